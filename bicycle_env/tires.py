@@ -1,0 +1,83 @@
+"""Lateral tire models: axle force Fy [N] from slip angle alpha [rad].
+
+Each model is one small compiled function of scalars, so the dynamics kernel, the
+vector env, the scenarios and the metrics all evaluate the same expression. They
+also work on plain Python floats (numba compiles them on first call) and, through
+:func:`lateral_force`, on numpy arrays, which is what the tire-curve figures use.
+
+Models (the seed report's section 1.1):
+
+* ``TIRE_LINEAR``: Fy = C_alpha * alpha (seed eq. 3 and 4).
+* ``TIRE_SEED_NONLINEAR``: Fy = A sin(B atan(C_alpha alpha / (A B))), A = mu Fz
+  (seed eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
+  C alpha / (1 + (C alpha / (2 mu Fz))^2), peaking at mu Fz when
+  alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, vectorize
+
+TIRE_LINEAR = 0
+TIRE_SEED_NONLINEAR = 1
+
+#: Names accepted wherever a tire model is chosen by the user.
+TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_SEED_NONLINEAR}
+
+
+@njit(cache=True, inline="always")
+def linear_tire_force(slip_angle, cornering_stiffness):
+    """Fy = C alpha [N]."""
+    return cornering_stiffness * slip_angle
+
+
+@njit(cache=True, inline="always")
+def seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+    """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force."""
+    return peak_force * math.sin(
+        shape_factor * math.atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
+    )
+
+
+@njit(cache=True, inline="always")
+def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+    """Dispatch on the ``TIRE_*`` model code."""
+    if model == TIRE_LINEAR:
+        return linear_tire_force(slip_angle, cornering_stiffness)
+    return seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor)
+
+
+def tire_model_code(tire: str | int) -> int:
+    """The ``TIRE_*`` code of a tire given by name ("linear", "nonlinear") or code."""
+    if isinstance(tire, str):
+        try:
+            return TIRE_MODELS[tire]
+        except KeyError:
+            raise ValueError(
+                f"unknown tire model {tire!r}; expected one of {sorted(TIRE_MODELS)}"
+            ) from None
+    if tire in (TIRE_LINEAR, TIRE_SEED_NONLINEAR):
+        return int(tire)
+    raise ValueError(f"unknown tire model code {tire!r}")
+
+
+@vectorize(["float64(int64, float64, float64, float64, float64)"], cache=True)
+def _tire_force_ufunc(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+    return tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
+
+
+def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0, shape_factor=2.0):
+    """Axle lateral force [N] for scalar or array slip angles [rad].
+
+    ``normal_load`` [N] and ``mu`` only matter for the nonlinear tire (A = mu Fz).
+    """
+    return _tire_force_ufunc(
+        tire_model_code(tire),
+        np.asarray(slip_angle, dtype=np.float64),
+        float(cornering_stiffness),
+        float(mu) * float(normal_load),
+        float(shape_factor),
+    )
