@@ -317,7 +317,8 @@ class BicyclePlanarEnv(gym.Env):
             start["yaw"] = heading + rng.uniform(-START_HEADING_ERROR, START_HEADING_ERROR)
             start["vx"] = self.target_speed * (1.0 + rng.uniform(-START_SPEED_FRACTION, START_SPEED_FRACTION))
         state = np.array([start[k] for k in STATE_NAMES], dtype=np.float64)
-        reset_record(self._record, state, self._params_array, self._task, self._road_array(), self._obs)
+        hint = self.road.nearest_segment(start["x"], start["y"]) if self.road is not None else 0
+        reset_record(self._record, state, hint, self._params_array, self._task, self._road_array(), self._obs)
         self._trace = [(start["x"], start["y"])]
         if self.render_mode == "human":
             self.render()
@@ -325,7 +326,10 @@ class BicyclePlanarEnv(gym.Env):
 
     def step(self, action):
         if type(action) is not np.ndarray:
-            action = np.asarray(action, dtype=np.float64)
+            try:
+                action = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action must be an array of {self._n_action} floats, got {action!r}") from None
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
         if action.dtype.kind != "f":

@@ -215,8 +215,11 @@ def observe(record, params, task, road, obs):
 
 
 @njit(cache=True)
-def reset_record(record, state, params, task, road, obs):
-    """Start a record at ``state`` (float64[6]) with zero inputs; fills ``obs``."""
+def reset_record(record, state, segment_hint, params, task, road, obs):
+    """Start a record at ``state`` (float64[6]) with zero inputs; fills ``obs``.
+
+    ``segment_hint`` is the road segment to start the centreline search from (the
+    one nearest the start position; see ``road.nearest_segment``)."""
     for k in range(N_STATE):
         record[k] = state[k]
     for k in range(N_INPUT):
@@ -225,7 +228,7 @@ def reset_record(record, state, params, task, road, obs):
     record[I_TORQUE_F] = 0.0
     record[I_TORQUE_R] = 0.0
     record[I_STEER_R] = 0.0
-    record[REC_SEGMENT] = 0.0
+    record[REC_SEGMENT] = segment_hint
     record[I_S_DOT] = 0.0
     observe(record, params, task, road, obs)
 

@@ -82,6 +82,12 @@ class Road:
         """float64 (5, n) read-only array of rows s, x, y, heading, curvature."""
         return self._packed
 
+    def nearest_segment(self, x: float, y: float) -> int:
+        """Index of the segment starting at the sample nearest (x, y) [m]. Where the
+        road passes the same place twice (laps of a circle) either pass may match."""
+        i = int(np.argmin((self.x - x) ** 2 + (self.y - y) ** 2))
+        return min(i, len(self.x) - 2)
+
     def max_speed(self, lateral_acceleration: float) -> float:
         """Speed [m/s] at which the tightest curve needs ``lateral_acceleration`` [m/s^2]."""
         kappa = float(np.max(np.abs(self.curvature)))
@@ -136,9 +142,9 @@ class Road:
         Sections along X [m]: entry lane 0-15, lateral transition 15-45, offset lane
         45-70 (shifted ``lateral_offset`` m to the left), transition back 70-95, exit
         lane 95-110, then straight to ``length``. The transitions are half-cosine
-        ramps, the smoothest path the course admits. Peak curvature is
-        offset pi^2 / (2 * 30^2) = 0.0192 1/m on the first ramp: a near-limit manoeuvre
-        at the ISO test speed of 80 km/h, as the standard intends.
+        ramps. Peak curvature is offset pi^2 / (2 * 25^2) = 0.0276 1/m on the return
+        ramp: following the centreline needs 6.2 m/s^2 at 15 m/s; at the ISO test
+        speed of 80 km/h only a driver who uses the width of the cone lanes gets through.
         """
         x = np.arange(0.0, length + ds, ds)
         y = np.zeros_like(x)
@@ -232,14 +238,25 @@ def project_onto_road(road, ds, x, y, hint):
     n_seg = road.shape[1] - 1
     i = min(max(hint, 0), n_seg - 1)
     t = 0.0
+    moved = 0
     for _ in range(road.shape[1]):
         dx = road[R_X, i + 1] - road[R_X, i]
         dy = road[R_Y, i + 1] - road[R_Y, i]
         t = ((x - road[R_X, i]) * dx + (y - road[R_Y, i]) * dy) / (dx * dx + dy * dy)
+        # Outside a bend the point can lie beyond the end of one segment and before
+        # the start of the next: then the nearest point is the vertex between them.
         if t > 1.0 and i < n_seg - 1:
+            if moved < 0:
+                t = 1.0
+                break
             i += 1
+            moved = 1
         elif t < 0.0 and i > 0:
+            if moved > 0:
+                t = 0.0
+                break
             i -= 1
+            moved = -1
         else:
             break
     tu = min(max(t, 0.0), 1.0)

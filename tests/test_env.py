@@ -1,0 +1,465 @@
+"""The Gymnasium env: registration, checkers, spaces, inputs, info, reset, episodes."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import bicycle_env
+from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
+
+ENV_IDS = ["BicyclePlanar-v0", "BicyclePlanarNonlinear-v0"]
+STATE_KEYS = ["vx", "vy", "yaw_rate", "yaw", "x", "y"]
+REQUIRED_INFO = STATE_KEYS + [
+    "ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear",
+    "steer", "torque_front", "torque_rear", "steer_rear",
+    "lateral_error", "heading_error", "curvature", "target_speed",
+]
+
+
+# --- registration -------------------------------------------------------------
+
+def test_ids_registered_with_tires_and_time_limit():
+    for env_id, tire in zip(ENV_IDS, ["linear", "nonlinear"]):
+        spec = gym.spec(env_id)
+        assert spec.max_episode_steps == bicycle_env.MAX_EPISODE_STEPS
+        env = gym.make(env_id)
+        assert env.unwrapped.tire == tire
+        assert isinstance(env.unwrapped.params, VehicleParams)
+        env.close()
+
+
+def test_registration_is_idempotent_without_warnings():
+    import importlib
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        bicycle_env._register()
+        importlib.reload(bicycle_env)
+    assert all(env_id in gym.registry for env_id in ENV_IDS)
+
+
+def test_module_prefixed_id_works_in_fresh_process():
+    code = (
+        "import gymnasium as gym\n"
+        "env = gym.make('bicycle_env:BicyclePlanar-v0')\n"
+        "obs, info = env.reset(seed=1)\n"
+        "print(obs.shape[0], info['vx'] > 0)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["18", "True"]
+
+
+def test_import_does_not_import_drawing_libraries():
+    code = "import sys, bicycle_env; print('pygame' in sys.modules, 'matplotlib' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["False", "False"]
+
+
+# --- the checkers ---------------------------------------------------------------
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_gymnasium_check_env_passes_without_warnings(env_id):
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make(env_id, render_mode="rgb_array").unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)
+    assert [str(w.message) for w in caught] == []
+    env.close()
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_sb3_check_env_passes_without_warnings(env_id):
+    from stable_baselines3.common.env_checker import check_env
+
+    env = gym.make(env_id).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+# --- spaces and types -------------------------------------------------------------
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_spaces_types_and_bounds(env_id):
+    env = gym.make(env_id)
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    assert env.observation_space.dtype == np.float32
+    assert np.all(np.isfinite(env.observation_space.low))
+    assert np.all(np.isfinite(env.observation_space.high))
+    obs, info = env.reset(seed=3)
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    for _ in range(50):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert type(reward) is float
+        assert type(terminated) is bool and type(truncated) is bool
+        assert env.observation_space.contains(obs)
+        if terminated:
+            obs, info = env.reset()
+
+
+def test_full_inputs_action_space_drives_rear_axle():
+    env = BicyclePlanarEnv(full_inputs=True, road=None)
+    assert env.action_space.shape == (4,)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.5, 0.5], np.float32))
+    assert info["torque_rear"] == pytest.approx(0.5 * env.max_torque_rear)
+    assert info["steer_rear"] == pytest.approx(0.5 * env.max_steer_rear)
+    assert info["torque_front"] == 0.0 and info["steer"] == 0.0
+    # Rear steer alone turns the car the other way: r -> Vx (tan df - tan dr) / L.
+    for _ in range(20):
+        _, _, _, _, info = env.step(np.array([0.0, 0.0, 0.0, 0.5], np.float32))
+    assert info["yaw_rate"] < 0
+
+
+def test_report_inputs_are_in_range():
+    env = BicyclePlanarEnv()
+    assert env.max_steer >= 0.2 and env.max_torque >= 2200.0
+
+
+# --- actions: scaling, saturation, refusal -----------------------------------------
+
+def test_action_scaling_and_saturation():
+    env = BicyclePlanarEnv(road=None)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.5, -0.25], np.float32))
+    assert info["steer"] == pytest.approx(0.5 * env.max_steer)
+    assert info["torque_front"] == pytest.approx(-0.25 * env.max_torque)
+    _, _, _, _, info = env.step(np.array([7.0, -3.0]))
+    assert info["steer"] == env.max_steer and info["torque_front"] == -env.max_torque
+    _, _, _, _, info = env.step([0.1, 0.2])  # a list is accepted
+    assert info["steer"] == pytest.approx(0.1 * env.max_steer)
+
+
+@pytest.mark.parametrize("bad", [
+    np.array([np.nan, 0.0]), np.array([0.0, np.inf]), np.array([-np.inf, 0.0], np.float32),
+    np.zeros(3), np.zeros((2, 1)), np.zeros(1), [0.0], "left",
+])
+def test_bad_action_raises_and_changes_nothing(bad):
+    env = BicyclePlanarEnv()
+    env.reset(seed=5)
+    env.step(np.array([0.1, 0.1], np.float32))
+    record_before = env._record.copy()
+    obs_before = env._obs.copy()
+    with pytest.raises(ValueError, match="action"):
+        env.step(bad)
+    np.testing.assert_array_equal(env._record, record_before)
+    np.testing.assert_array_equal(env._obs, obs_before)
+    # and it continues exactly as an untouched twin would
+    twin = BicyclePlanarEnv()
+    twin.reset(seed=5)
+    twin.step(np.array([0.1, 0.1], np.float32))
+    a = env.step(np.array([0.2, 0.0], np.float32))
+    b = twin.step(np.array([0.2, 0.0], np.float32))
+    np.testing.assert_array_equal(a[0], b[0])
+    assert a[1] == b[1] and a[4] == b[4]
+
+
+# --- info -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_info_keys_after_reset_and_step(env_id):
+    env = gym.make(env_id)
+    _, info = env.reset(seed=0)
+    assert set(REQUIRED_INFO) <= set(info)
+    assert all(type(info[k]) is float and math.isfinite(info[k]) for k in REQUIRED_INFO)
+    _, _, _, _, info = env.step(np.array([0.2, 0.3], np.float32))
+    assert set(REQUIRED_INFO) <= set(info)
+    assert info["termination_reason"] == ""
+
+
+def test_info_is_consistent_with_the_state_and_model():
+    """ay equals dVy/dt + r Vx from the dynamics; slip and forces match the tire model."""
+    from bicycle_env.dynamics import derivative
+
+    params = VehicleParams()
+    env = BicyclePlanarEnv(road=None)
+    env.reset(seed=0)
+    for _ in range(10):
+        _, _, _, _, info = env.step(np.array([0.4, 0.2], np.float32))
+    state = [info[k] for k in STATE_KEYS]
+    np.testing.assert_array_equal(state, env.unwrapped.state)
+    inputs = [info["steer"], info["torque_front"], info["torque_rear"], info["steer_rear"]]
+    d = derivative(state, inputs, params)
+    assert info["ay"] == pytest.approx(d[1] + info["yaw_rate"] * info["vx"], rel=1e-12)
+    alpha_f = info["steer"] - (info["vy"] + params.a * info["yaw_rate"]) / info["vx"]
+    alpha_r = -(info["vy"] - params.b * info["yaw_rate"]) / info["vx"]
+    assert info["alpha_front"] == pytest.approx(alpha_f, rel=1e-12)
+    assert info["alpha_rear"] == pytest.approx(alpha_r, rel=1e-12)
+    assert info["fy_front"] == pytest.approx(params.cornering_stiffness_front * alpha_f, rel=1e-12)
+    assert info["fy_rear"] == pytest.approx(params.cornering_stiffness_rear * alpha_r, rel=1e-12)
+
+
+def test_observation_has_no_lag():
+    """The observation after a step describes the state after it."""
+    env = BicyclePlanarEnv(road="straight")
+    env.reset(seed=0, options={"state": {"vx": 20.0}})
+    obs, _, _, _, info = env.step(np.array([0.5, 1.0], np.float32))
+    assert obs[0] == pytest.approx(info["vx"] / 40.0, rel=1e-6)
+    assert obs[2] == pytest.approx(info["yaw_rate"] / 1.0, rel=1e-6, abs=1e-7)
+    assert obs[3] == pytest.approx(info["lateral_error"] / 1.8, rel=1e-6, abs=1e-7)
+    assert obs[6] == pytest.approx(0.5) and obs[7] == pytest.approx(1.0)
+
+
+# --- reset ------------------------------------------------------------------------
+
+def test_reset_with_state_starts_exactly_there():
+    env = BicyclePlanarEnv(road="straight")
+    state = {"vx": 12.5, "vy": 0.25, "yaw_rate": -0.1, "yaw": 0.05, "x": 30.0, "y": 0.4}
+    _, info = env.reset(seed=0, options={"state": state})
+    for key, value in state.items():
+        assert info[key] == value
+    _, info = env.reset(seed=0, options={"state": {"vx": 7.0}})
+    assert info["vx"] == 7.0 and info["vy"] == 0.0 and info["x"] == 0.0 and info["y"] == 0.0
+    assert info["yaw"] == 0.0
+
+
+@pytest.mark.parametrize("options, match", [
+    ({"stat": {}}, "unknown reset option"),
+    ({"state": {"speed": 3.0}}, "unknown state key"),
+    ({"state": {"vx": float("nan")}}, "finite"),
+    ({"state": {"y": float("inf")}}, "finite"),
+    ({"state": {"vx": "fast"}}, "number"),
+    ({"state": [1, 2]}, "dict"),
+])
+def test_bad_reset_options_refused_and_env_stays_usable(options, match):
+    env = BicyclePlanarEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=match):
+        env.reset(options=options)
+    obs, info = env.reset(seed=1)
+    assert np.all(np.isfinite(obs))
+    env.step(env.action_space.sample())
+
+
+# --- determinism and roads --------------------------------------------------------
+
+def _rollout(env_id, seed, steps=200):
+    env = gym.make(env_id)
+    obs, info = env.reset(seed=seed)
+    env.action_space.seed(seed)
+    trajectory = [obs]
+    rewards = []
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample() * 0.2)
+        trajectory.append(obs)
+        rewards.append(reward)
+        if terminated or truncated:
+            obs, info = env.reset()
+    return np.array(trajectory), np.array(rewards), env.unwrapped.road
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_same_seed_gives_bit_identical_episodes(env_id):
+    a_obs, a_rew, _ = _rollout(env_id, 11)
+    b_obs, b_rew, _ = _rollout(env_id, 11)
+    assert a_obs.tobytes() == b_obs.tobytes()
+    assert a_rew.tobytes() == b_rew.tobytes()
+
+
+def test_different_seeds_give_different_roads():
+    roads = [_rollout("BicyclePlanar-v0", seed, steps=1)[2] for seed in range(5)]
+    for i in range(len(roads)):
+        for j in range(i + 1, len(roads)):
+            n = min(len(roads[i].x), len(roads[j].x))
+            assert not np.allclose(roads[i].curvature[:n], roads[j].curvature[:n])
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_generated_roads_are_drivable_at_target_speed(seed):
+    rng = np.random.default_rng(seed)
+    road = Road.random(rng, length=2500.0, design_speed=20.0)
+    assert road.length >= 2500.0
+    assert 3.5 <= road.lane_width <= 3.7
+    # tightest bend needs at most 0.3 g at the design speed
+    assert np.max(np.abs(road.curvature)) * 20.0**2 <= 0.3 * 9.81 * (1 + 1e-9)
+    # continuous curvature: at most kappa_max over a 30 m clothoid per 0.5 m sample
+    assert np.max(np.abs(np.diff(road.curvature))) <= 0.3 * 9.81 / 400.0 * 0.5 / 30.0 * 2.0 + 1e-12
+    assert np.any(road.curvature > 0) and np.any(road.curvature < 0)
+    # the sampled geometry agrees with its heading
+    step_heading = np.arctan2(np.diff(road.y), np.diff(road.x))
+    mid = 0.5 * (road.heading[1:] + road.heading[:-1])
+    assert np.max(np.abs(np.angle(np.exp(1j * (step_heading - mid))))) < 1e-9
+
+
+def test_road_tracking_matches_geometry_on_a_circle():
+    """On a circle of radius R centred at (0, R), lateral error is R - distance to centre."""
+    radius = 150.0
+    env = BicyclePlanarEnv(road="circle", circle_radius=radius)
+    for angle, offset in [(0.3, 0.5), (2.0, -1.2), (4.0, 0.0), (7.0, 1.0)]:
+        rho = radius - offset
+        x, y = rho * math.sin(angle), radius - rho * math.cos(angle)
+        _, info = env.reset(options={"state": {"x": x, "y": y, "yaw": angle + 0.01}})
+        assert info["lateral_error"] == pytest.approx(offset, abs=1e-3)
+        assert info["curvature"] == pytest.approx(1.0 / radius)
+        assert info["heading_error"] == pytest.approx(0.01, abs=1e-4)
+        # a place passed twice may match on either lap
+        lap = 2 * math.pi * radius
+        assert (info["s"] - radius * angle + 0.5 * lap) % lap - 0.5 * lap == pytest.approx(0.0, abs=1e-2)
+    # driving round: s keeps growing past one lap
+    env.reset(options={"state": {"x": 0.0, "y": 0.0, "vx": 20.0}})
+    feed_forward = env.params.wheelbase / radius + env.params.understeer_gradient * 400 / 9.81 / radius
+    _, info = env.reset(options={"state": {"x": 0.0, "y": 0.0, "vx": 20.0}})
+    for _ in range(1200):
+        steer = feed_forward - 0.1 * info["lateral_error"] - 0.5 * info["heading_error"]
+        torque = 0.2 * (20.0 - info["vx"])
+        _, _, terminated, _, info = env.step(np.array([steer / env.max_steer, torque], np.float32))
+        assert not terminated
+    assert info["s"] > 2 * math.pi * radius
+
+
+def test_named_roads_and_custom_road():
+    for name in ["straight", "circle", "double_lane_change"]:
+        env = BicyclePlanarEnv(road=name)
+        obs, info = env.reset(seed=0)
+        assert env.road.name == name and np.all(np.isfinite(obs))
+    road = Road.straight(500.0, lane_width=3.5)
+    env = BicyclePlanarEnv(road=road)
+    env.reset(seed=0)
+    assert env.road is road
+
+
+def test_double_lane_change_geometry():
+    road = Road.double_lane_change(300.0)
+    # the offset section is 3.5 m to the left
+    assert np.allclose(road.y[(road.x > 47) & (road.x < 68)], 3.5, atol=1e-6)
+    assert np.allclose(road.y[road.x < 15], 0.0) and np.allclose(road.y[road.x > 96], 0.0, atol=1e-9)
+    # half-cosine ramps: peak curvature offset pi^2 / (2 l^2), l = 30 m out, 25 m back
+    first = road.curvature[(road.x > 14) & (road.x < 46)]
+    second = road.curvature[(road.x > 69) & (road.x < 96)]
+    assert np.max(np.abs(first)) == pytest.approx(math.pi**2 * 3.5 / (2 * 30.0**2), rel=0.02)
+    assert np.max(np.abs(second)) == pytest.approx(math.pi**2 * 3.5 / (2 * 25.0**2), rel=0.02)
+
+
+def test_bad_constructor_arguments():
+    with pytest.raises(ValueError, match="tire"):
+        BicyclePlanarEnv(tire="square")
+    with pytest.raises(ValueError, match="slip"):
+        BicyclePlanarEnv(slip="big")
+    with pytest.raises(ValueError, match="road"):
+        BicyclePlanarEnv(road="moon")
+    with pytest.raises(ValueError, match="dt"):
+        BicyclePlanarEnv(dt=0.0)
+    with pytest.raises(ValueError, match="substeps"):
+        BicyclePlanarEnv(substeps=0)
+    with pytest.raises(ValueError, match="target_speed"):
+        BicyclePlanarEnv(target_speed=float("nan"))
+    with pytest.raises(ValueError, match="render_mode"):
+        BicyclePlanarEnv(render_mode="ascii")
+    with pytest.raises(TypeError, match="params"):
+        BicyclePlanarEnv(params={"mass": 1000.0})
+
+
+def test_params_argument_changes_the_vehicle():
+    heavy = VehicleParams(mass=6000.0)
+    env = gym.make("BicyclePlanar-v0", params=heavy, road=None)
+    assert env.unwrapped.params is heavy
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([0.0, 1.0], np.float32))
+    light = BicyclePlanarEnv(road=None)
+    light.reset(seed=0)
+    _, _, _, _, info_light = light.step(np.array([0.0, 1.0], np.float32))
+    gain_heavy = info["vx"] - 20.0
+    gain_light = info_light["vx"] - 20.0
+    assert gain_heavy == pytest.approx(gain_light * 3090.0 / 6000.0, rel=1e-9)
+
+
+# --- the task ---------------------------------------------------------------------
+
+def test_open_loop_vehicle_has_zero_reward_and_never_terminates():
+    env = gym.make("BicyclePlanar-v0", road=None)
+    _, info = env.reset(seed=0)
+    assert info["x"] == 0.0 and info["y"] == 0.0 and info["vx"] == 20.0
+    steps = 0
+    truncated = False
+    while not truncated:
+        _, reward, terminated, truncated, info = env.step(np.array([1.0, 1.0], np.float32))
+        assert reward == 0.0 and not terminated
+        steps += 1
+    assert steps == bicycle_env.MAX_EPISODE_STEPS
+    assert info["lateral_error"] == 0.0 and info["curvature"] == 0.0
+
+
+def test_leaving_the_lane_terminates_with_reason():
+    env = BicyclePlanarEnv(road="straight")
+    env.reset(seed=0, options={"state": {"vx": 20.0}})
+    for _ in range(200):
+        _, _, terminated, _, info = env.step(np.array([0.3, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["termination_reason"] == "off_lane"
+    assert abs(info["lateral_error"]) > env.lane_width / 2
+
+
+def test_spin_out_terminates_with_reason():
+    env = BicyclePlanarEnv(road="straight", tire="nonlinear", lane_width=1000.0)
+    env.reset(seed=0, options={"state": {"vx": 35.0}})
+    for _ in range(400):
+        _, _, terminated, _, info = env.step(np.array([1.0, 1.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["termination_reason"] == "spin_out"
+
+
+def test_road_end_terminates_with_reason():
+    env = BicyclePlanarEnv(road=Road.straight(30.0))
+    env.reset(seed=0, options={"state": {"vx": 20.0}})
+    for _ in range(40):
+        _, _, terminated, _, info = env.step(np.array([0.0, 0.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["termination_reason"] == "road_end"
+
+
+def test_reward_is_bounded_and_rewards_centred_progress():
+    env = BicyclePlanarEnv(road="straight")
+    env.reset(seed=0, options={"state": {"vx": 20.0}})
+    _, reward, _, _, info = env.step(np.array([0.0, 0.0], np.float32))
+    # on the centreline at the target speed: progress 1, centring 1, tiny speed penalty
+    assert reward == pytest.approx(1.0, abs=1e-3)
+    env.reset(seed=0, options={"state": {"vx": 20.0, "y": 1.2}})
+    _, off_centre, _, _, _ = env.step(np.array([0.0, 0.0], np.float32))
+    assert off_centre == pytest.approx(1.0 - (1.2 / 1.8) ** 2, abs=5e-3)
+    env.reset(seed=0, options={"state": {"vx": 40.0}})
+    _, too_fast, _, _, _ = env.step(np.array([0.0, 0.0], np.float32))
+    assert too_fast < reward - 0.25
+    low = env.reward_weights.min_reward
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        env.reset(seed=int(rng.integers(1000)))
+        for _ in range(100):
+            _, r, terminated, _, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+            assert low <= r <= 1.0
+            if terminated:
+                break
+
+
+def test_reward_cannot_be_farmed_by_wiggling_or_spinning():
+    def episode_return(policy, steps=300):
+        env = BicyclePlanarEnv(road="straight", tire="nonlinear")
+        env.reset(seed=0, options={"state": {"vx": 20.0}})
+        total = 0.0
+        for k in range(steps):
+            _, r, terminated, _, _ = env.step(policy(k))
+            total += r
+            if terminated:
+                break
+        return total
+
+    straight = episode_return(lambda k: np.array([0.0, 0.05], np.float32))
+    wiggle = episode_return(lambda k: np.array([0.15 * (-1) ** (k // 5), 0.05], np.float32))
+    spin = episode_return(lambda k: np.array([1.0, 1.0], np.float32))
+    assert straight > 0.95 * 300
+    assert wiggle < straight - 10
+    assert spin < 0.2 * straight
