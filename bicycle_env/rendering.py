@@ -243,7 +243,11 @@ class TopDownRenderer:
     def _draw_trace(self, trace, x0, y0):
         if trace is None or len(trace) < 2:
             return
-        pts = np.asarray(trace[-MAX_TRACE_POINTS:], dtype=np.float64)
+        try:
+            recent = trace[-MAX_TRACE_POINTS:]
+        except TypeError:  # not sliceable (e.g. a deque)
+            recent = list(trace)[-MAX_TRACE_POINTS:]
+        pts = np.asarray(recent, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2:
             return
         px, py = pts[:, 0], pts[:, 1]
