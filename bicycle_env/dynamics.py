@@ -61,6 +61,7 @@ from .params import (
     P_YAW_INERTIA,
     VehicleParams,
 )
+from .road import centreline_at, frenet_rates
 from .tires import tire_force, tire_model_code
 
 # State vector layout [SI]: longitudinal and lateral body velocity [m/s], yaw rate
@@ -68,6 +69,10 @@ from .tires import tire_force, tire_model_code
 S_VX, S_VY, S_YAW_RATE, S_YAW, S_X, S_Y = range(6)
 N_STATE = 6
 STATE_NAMES = ("vx", "vy", "yaw_rate", "yaw", "x", "y")
+# Road (Frenet) coordinates appended when following a road: arc length [m] and
+# lateral error [m, + left of the centreline].
+S_ROAD_S, S_LATERAL_ERROR = range(6, 8)
+N_STATE_ON_ROAD = 8
 
 # Input vector layout: front steer [rad], front wheel torque [N m], rear wheel
 # torque [N m], rear steer [rad]. The same order as the env's full action.
@@ -161,9 +166,16 @@ def state_derivative(vx, vy, yaw_rate, yaw, inputs, params, tire_model, slip_mod
 
 
 @njit(cache=True)
-def rk4_advance(state, inputs, params, tire_model, slip_model, dt, substeps):
-    """Advance ``state`` (float64[6], in place) by ``dt`` [s] with ``substeps`` classic
-    RK4 steps, the inputs held constant (zero-order hold)."""
+def rk4_advance(state, inputs, params, tire_model, slip_model, dt, substeps, profile, cursor):
+    """Advance ``state`` in place by ``dt`` [s] with ``substeps`` classic RK4 steps,
+    the inputs held constant (zero-order hold).
+
+    ``state`` is float64[6] (vx, vy, yaw_rate, yaw, x, y), or float64[8] with the
+    road coordinates (s, lateral error) appended when the vehicle follows a road
+    whose centreline is ``profile`` (``Road.profile``); pass a (3, 0) array for no
+    road. Returns the updated knot cursor (see ``road.centreline_at``).
+    """
+    on_road = profile.shape[1] > 0
     h = dt / substeps
     vx = state[S_VX]
     vy = state[S_VY]
@@ -171,27 +183,45 @@ def rk4_advance(state, inputs, params, tire_model, slip_model, dt, substeps):
     psi = state[S_YAW]
     x = state[S_X]
     y = state[S_Y]
+    s = state[S_ROAD_S] if on_road else 0.0
+    e = state[S_LATERAL_ERROR] if on_road else 0.0
+    # Stage rates of (vx, vy, r, psi, x, y) from the vehicle and (s, e) from the road.
+    k = np.zeros((4, 8))
     for _ in range(substeps):
-        k1 = state_derivative(vx, vy, r, psi, inputs, params, tire_model, slip_model)
-        k2 = state_derivative(vx + 0.5 * h * k1[0], vy + 0.5 * h * k1[1], r + 0.5 * h * k1[2],
-                              psi + 0.5 * h * k1[3], inputs, params, tire_model, slip_model)
-        k3 = state_derivative(vx + 0.5 * h * k2[0], vy + 0.5 * h * k2[1], r + 0.5 * h * k2[2],
-                              psi + 0.5 * h * k2[3], inputs, params, tire_model, slip_model)
-        k4 = state_derivative(vx + h * k3[0], vy + h * k3[1], r + h * k3[2],
-                              psi + h * k3[3], inputs, params, tire_model, slip_model)
+        for stage in range(4):
+            c = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
+            p = stage - 1 if stage > 0 else 0
+            vx_i = vx + c * k[p, 0]
+            vy_i = vy + c * k[p, 1]
+            psi_i = psi + c * k[p, 3]
+            rates = state_derivative(vx_i, vy_i, r + c * k[p, 2], psi_i, inputs, params,
+                                     tire_model, slip_model)
+            for j in range(6):
+                k[stage, j] = rates[j]
+            if on_road:
+                kappa, road_heading, cursor = centreline_at(profile, s + c * k[p, 6], cursor)
+                road_rates = frenet_rates(vx_i, vy_i, e + c * k[p, 7], psi_i - road_heading, kappa)
+                k[stage, 6] = road_rates[0]
+                k[stage, 7] = road_rates[1]
         w = h / 6.0
-        vx += w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
-        vy += w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
-        r += w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
-        psi += w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
-        x += w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
-        y += w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+        vx += w * (k[0, 0] + 2.0 * k[1, 0] + 2.0 * k[2, 0] + k[3, 0])
+        vy += w * (k[0, 1] + 2.0 * k[1, 1] + 2.0 * k[2, 1] + k[3, 1])
+        r += w * (k[0, 2] + 2.0 * k[1, 2] + 2.0 * k[2, 2] + k[3, 2])
+        psi += w * (k[0, 3] + 2.0 * k[1, 3] + 2.0 * k[2, 3] + k[3, 3])
+        x += w * (k[0, 4] + 2.0 * k[1, 4] + 2.0 * k[2, 4] + k[3, 4])
+        y += w * (k[0, 5] + 2.0 * k[1, 5] + 2.0 * k[2, 5] + k[3, 5])
+        s += w * (k[0, 6] + 2.0 * k[1, 6] + 2.0 * k[2, 6] + k[3, 6])
+        e += w * (k[0, 7] + 2.0 * k[1, 7] + 2.0 * k[2, 7] + k[3, 7])
     state[S_VX] = vx
     state[S_VY] = vy
     state[S_YAW_RATE] = r
     state[S_YAW] = psi
     state[S_X] = x
     state[S_Y] = y
+    if on_road:
+        state[S_ROAD_S] = s
+        state[S_LATERAL_ERROR] = e
+    return cursor
 
 
 # ---------------------------------------------------------------------------
@@ -237,7 +267,8 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
 def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out = np.empty((inputs.shape[0] + 1, N_STATE))
     out[0] = state
+    no_road = np.empty((3, 0))
     for i in range(inputs.shape[0]):
-        rk4_advance(state, inputs[i], params, tire_model, slip_model, dt, substeps)
+        rk4_advance(state, inputs[i], params, tire_model, slip_model, dt, substeps, no_road, 0)
         out[i + 1] = state
     return out

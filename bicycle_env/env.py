@@ -12,6 +12,7 @@ from gymnasium import spaces
 from .dynamics import N_INPUT, N_STATE, STATE_NAMES, slip_model_code
 from .lane_keeping import (
     DEFAULT_MAX_SIDESLIP,
+    I_STEER,
     INFO_KEYS,
     N_OBS_FIXED,
     REC_INFO,
@@ -244,7 +245,6 @@ class BicyclePlanarEnv(gym.Env):
         self._slip_code = slip_model_code(slip)
 
         self._road_spec = road
-        self.road: Road | None = self._build_road(None) if road not in (None, "random") else None
         self._params_array = params.to_array()
         self._n_action = N_INPUT if self.full_inputs else 2
         self._action_shape = (self._n_action,)
@@ -253,7 +253,8 @@ class BicyclePlanarEnv(gym.Env):
         self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), dtype=np.float32)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._obs = np.zeros(n_obs, dtype=np.float32)
-        self._task = self._make_task()
+        # A random road is drawn at each reset; until the first one, a straight stands in.
+        self._set_road(self._build_road(None) if road != "random" else Road.straight(self.road_length, lane_width=self.lane_width))
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
 
@@ -280,22 +281,23 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=self.max_torque_rear, max_steer_rear=self.max_steer_rear,
             target_speed=self.target_speed,
             lane_width=road.lane_width if road is not None else self.lane_width,
-            has_road=road is not None, road_ds=road.ds if road is not None else 1.0,
             road_length=road.length if road is not None else math.inf,
             max_sideslip=self.max_sideslip, reward=self.reward_weights,
             n_action=self._n_action, preview_distances=self.preview_distances,
         )
 
-    def _road_array(self) -> np.ndarray:
-        return self.road.as_array() if self.road is not None else _NO_ROAD
+    def _set_road(self, road: Road | None) -> None:
+        self.road = road
+        self._profile = _NO_ROAD if road is None else road.profile
+        self._task = self._make_task()
 
     def _nominal_start(self) -> dict[str, float]:
         start = dict.fromkeys(STATE_NAMES, 0.0)
         start["vx"] = self.target_speed
         if self.road is not None:
-            start["x"] = float(self.road.x[0])
-            start["y"] = float(self.road.y[0])
-            start["yaw"] = float(self.road.heading[0])
+            start["x"] = self.road.start_x
+            start["y"] = self.road.start_y
+            start["yaw"] = self.road.start_heading
         return start
 
     # --- Gymnasium API ------------------------------------------------------
@@ -303,22 +305,26 @@ class BicyclePlanarEnv(gym.Env):
         given_state = _validate_reset_options(options)
         super().reset(seed=seed)
         if self._road_spec == "random":
-            self.road = self._build_road(self.np_random)
-            self._task = self._make_task()
+            self._set_road(self._build_road(self.np_random))
         start = self._nominal_start()
+        road_coordinates = (0.0, 0.0)
         if given_state is not None:
             start.update(given_state)
+            if self.road is not None:
+                road_coordinates = self.road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         elif self.road is not None:
             rng = self.np_random
             offset = rng.uniform(-START_LATERAL_OFFSET, START_LATERAL_OFFSET)
-            heading = start["yaw"]
+            heading_error = rng.uniform(-START_HEADING_ERROR, START_HEADING_ERROR)
+            start["vx"] = self.target_speed * (1.0 + rng.uniform(-START_SPEED_FRACTION, START_SPEED_FRACTION))
+            # The road starts at s = 0 with a known pose: no projection needed.
+            heading = self.road.start_heading
             start["x"] -= offset * math.sin(heading)
             start["y"] += offset * math.cos(heading)
-            start["yaw"] = heading + rng.uniform(-START_HEADING_ERROR, START_HEADING_ERROR)
-            start["vx"] = self.target_speed * (1.0 + rng.uniform(-START_SPEED_FRACTION, START_SPEED_FRACTION))
-        state = np.array([start[k] for k in STATE_NAMES], dtype=np.float64)
-        hint = self.road.nearest_segment(start["x"], start["y"]) if self.road is not None else 0
-        reset_record(self._record, state, hint, self._params_array, self._task, self._road_array(), self._obs)
+            start["yaw"] = heading + heading_error
+            road_coordinates = (0.0, offset)
+        state = np.array([start[k] for k in STATE_NAMES] + list(road_coordinates), dtype=np.float64)
+        reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs)
         self._trace = [(start["x"], start["y"])]
         if self.render_mode == "human":
             self.render()
@@ -335,7 +341,7 @@ class BicyclePlanarEnv(gym.Env):
         if action.dtype.kind != "f":
             action = action.astype(np.float64)
         reward, status = step_record(self._record, action, self._params_array, self._task,
-                                     self._road_array(), self._obs)
+                                     self._profile, self._obs)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -362,7 +368,7 @@ class BicyclePlanarEnv(gym.Env):
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.render(self.road, self._record[:N_STATE], self.params,
-                                     self._record[REC_INFO + 11], self._trace)
+                                     self._record[I_STEER], self._trace)
 
     def close(self):
         if self._renderer is not None:
@@ -370,7 +376,7 @@ class BicyclePlanarEnv(gym.Env):
             self._renderer = None
 
 
-_NO_ROAD = np.zeros((5, 2), dtype=np.float64)
+_NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 
 
 def _validate_reset_options(options) -> dict[str, float] | None:

@@ -19,6 +19,9 @@ from numba import njit
 from .dynamics import (
     N_INPUT,
     N_STATE,
+    N_STATE_ON_ROAD,
+    S_LATERAL_ERROR,
+    S_ROAD_S,
     S_VX,
     S_VY,
     S_X,
@@ -33,15 +36,15 @@ from .dynamics import (
     body_accelerations,
     rk4_advance,
 )
-from .road import curvature_at, project_onto_road, wrap_angle
+from .road import centreline_at, wrap_angle
 
 # --- the record -------------------------------------------------------------
-# [0:6] state, [6:10] previous normalized command (steer, torque front, torque
-# rear, steer rear), then road-tracking memory, then the info values.
-REC_PREV_COMMAND = N_STATE
-REC_S = REC_PREV_COMMAND + N_INPUT          # arc length at the last observation [m]
-REC_SEGMENT = REC_S + 1                     # road segment of the last match (as float)
-REC_INFO = REC_SEGMENT + 1
+# [0:6] vehicle state, [6:8] road coordinates (s, lateral error; see
+# dynamics.S_ROAD_S), [8:12] previous normalized command (steer, torque front,
+# torque rear, steer rear), [12] the road-profile cursor, then the info values.
+REC_PREV_COMMAND = N_STATE_ON_ROAD
+REC_CURSOR = REC_PREV_COMMAND + N_INPUT     # knot interval of the last lookup (as float)
+REC_INFO = REC_CURSOR + 1
 
 #: ``info`` keys, in record order, all float [SI]. ``s`` is the arc length along the
 #: centreline [m]; ``speed_along_road`` its rate over the last step [m/s].
@@ -116,15 +119,14 @@ class RewardWeights:
 
 # --- the task array ---------------------------------------------------------
 (T_DT, T_SUBSTEPS, T_TIRE, T_SLIP, T_MAX_STEER, T_MAX_TORQUE, T_MAX_TORQUE_REAR,
- T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_HAS_ROAD, T_ROAD_DS, T_ROAD_LENGTH,
- T_MAX_SIDESLIP, T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_N_ACTION,
- T_N_PREVIEW) = range(20)
-T_PREVIEW = 20  # preview distances [m] follow
+ T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_ROAD_LENGTH, T_MAX_SIDESLIP,
+ T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_N_ACTION, T_N_PREVIEW) = range(18)
+T_PREVIEW = 18  # preview distances [m] follow
 
 
 def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torque,
-                    max_torque_rear, max_steer_rear, target_speed, lane_width, has_road,
-                    road_ds, road_length, max_sideslip, reward: RewardWeights, n_action,
+                    max_torque_rear, max_steer_rear, target_speed, lane_width,
+                    road_length, max_sideslip, reward: RewardWeights, n_action,
                     preview_distances) -> np.ndarray:
     """Pack the task constants for the kernels (see the ``T_*`` indices)."""
     preview = np.asarray(preview_distances, dtype=np.float64)
@@ -139,8 +141,6 @@ def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torq
     task[T_MAX_STEER_REAR] = max_steer_rear
     task[T_TARGET_SPEED] = target_speed
     task[T_HALF_LANE] = 0.5 * lane_width
-    task[T_HAS_ROAD] = 1.0 if has_road else 0.0
-    task[T_ROAD_DS] = road_ds
     task[T_ROAD_LENGTH] = road_length
     task[T_MAX_SIDESLIP] = max_sideslip
     task[T_W_HEADING] = reward.heading
@@ -159,8 +159,8 @@ def _clip_unit(value):
 
 
 @njit(cache=True)
-def observe(record, params, task, road, obs):
-    """Fill the record's road-tracking and info entries, and ``obs``, from its state.
+def observe(record, params, task, profile, obs):
+    """Fill the record's info entries and ``obs`` from its state.
 
     Uses the inputs already in the record's info entries (the ones last applied).
     """
@@ -184,14 +184,16 @@ def observe(record, params, task, road, obs):
     target = task[T_TARGET_SPEED]
     record[I_TARGET] = target
 
-    ds = task[T_ROAD_DS]
-    if task[T_HAS_ROAD] > 0.0:
-        seg, s, lateral, road_heading, curvature = project_onto_road(
-            road, ds, record[S_X], record[S_Y], int(record[REC_SEGMENT]))
+    on_road = profile.shape[1] > 0
+    s = record[S_ROAD_S]
+    lateral = record[S_LATERAL_ERROR]
+    cursor = int(record[REC_CURSOR])
+    curvature = 0.0
+    heading_error = 0.0
+    if on_road:
+        curvature, road_heading, cursor = centreline_at(profile, s, cursor)
         heading_error = wrap_angle(record[S_YAW] - road_heading)
-    else:
-        seg, s, lateral, heading_error, curvature = 0, 0.0, 0.0, 0.0, 0.0
-    record[REC_SEGMENT] = seg
+        record[REC_CURSOR] = cursor
     record[I_S] = s
     record[I_LAT_ERR] = lateral
     record[I_HEAD_ERR] = heading_error
@@ -205,36 +207,33 @@ def observe(record, params, task, road, obs):
     obs[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
     obs[6] = record[REC_PREV_COMMAND + U_STEER]
     obs[7] = record[REC_PREV_COMMAND + U_TORQUE_FRONT]
-    n_preview = int(task[T_N_PREVIEW])
-    for k in range(n_preview):
-        if task[T_HAS_ROAD] > 0.0:
-            kappa = curvature_at(road, ds, s + task[T_PREVIEW + k])
-        else:
-            kappa = 0.0
+    preview_cursor = cursor
+    for k in range(int(task[T_N_PREVIEW])):
+        kappa = 0.0
+        if on_road:
+            kappa, _, preview_cursor = centreline_at(profile, s + task[T_PREVIEW + k], preview_cursor)
         obs[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
 
 
 @njit(cache=True)
-def reset_record(record, state, segment_hint, params, task, road, obs):
-    """Start a record at ``state`` (float64[6]) with zero inputs; fills ``obs``.
-
-    ``segment_hint`` is the road segment to start the centreline search from (the
-    one nearest the start position; see ``road.nearest_segment``)."""
-    for k in range(N_STATE):
-        record[k] = state[k]
+def reset_record(record, state, params, task, profile, obs):
+    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
+    the road part is ignored without a road) with zero inputs; fills ``obs``."""
+    for k in range(N_STATE_ON_ROAD):
+        record[k] = state[k] if profile.shape[1] > 0 or k < N_STATE else 0.0
     for k in range(N_INPUT):
         record[REC_PREV_COMMAND + k] = 0.0
     record[I_STEER] = 0.0
     record[I_TORQUE_F] = 0.0
     record[I_TORQUE_R] = 0.0
     record[I_STEER_R] = 0.0
-    record[REC_SEGMENT] = segment_hint
+    record[REC_CURSOR] = 0.0
     record[I_S_DOT] = 0.0
-    observe(record, params, task, road, obs)
+    observe(record, params, task, profile, obs)
 
 
 @njit(cache=True)
-def step_record(record, action, params, task, road, obs):
+def step_record(record, action, params, task, profile, obs):
     """One control period: validate and apply ``action``, integrate, observe, score.
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
@@ -261,8 +260,8 @@ def step_record(record, action, params, task, road, obs):
     previous_steer_cmd = record[REC_PREV_COMMAND + U_STEER]
 
     dt = task[T_DT]
-    rk4_advance(record, inputs, params, int(task[T_TIRE]), int(task[T_SLIP]), dt,
-                int(task[T_SUBSTEPS]))
+    record[REC_CURSOR] = rk4_advance(record, inputs, params, int(task[T_TIRE]), int(task[T_SLIP]),
+                                     dt, int(task[T_SUBSTEPS]), profile, int(record[REC_CURSOR]))
     record[REC_PREV_COMMAND + U_STEER] = steer_cmd
     record[REC_PREV_COMMAND + U_TORQUE_FRONT] = torque_cmd
     record[REC_PREV_COMMAND + U_TORQUE_REAR] = torque_rear_cmd
@@ -272,9 +271,9 @@ def step_record(record, action, params, task, road, obs):
     record[I_TORQUE_R] = inputs[U_TORQUE_REAR]
     record[I_STEER_R] = inputs[U_STEER_REAR]
     s_before = record[I_S]
-    observe(record, params, task, road, obs)
+    observe(record, params, task, profile, obs)
 
-    if task[T_HAS_ROAD] <= 0.0:
+    if profile.shape[1] == 0:
         record[I_S_DOT] = 0.0
         return 0.0, STATUS_RUNNING
 

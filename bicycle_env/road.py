@@ -1,22 +1,25 @@
-"""Roads: a centreline sampled at uniform arc length, and compiled tracking kernels.
+"""Roads: a centreline defined by its curvature profile, and compiled kernels.
 
-A :class:`Road` is plain data: arrays of arc length s [m], position x, y [m],
-heading theta [rad, continuous, not wrapped] and curvature kappa [1/m], sampled
-every ``ds`` metres, plus a lane width. Generated roads are built from a
-piecewise-linear curvature profile kappa(s): straights (kappa = 0), arcs
-(constant kappa) and clothoids (kappa linear in s) between them, so that the
-curvature, and with it the steady-state steer and lateral acceleration, is
-continuous. Heading and position follow by integrating kappa(s).
+A :class:`Road` is plain data: a piecewise-linear curvature profile kappa(s)
+[1/m] through knots (s_k, kappa_k), a start pose and a lane width. Straights
+(kappa = 0), arcs (constant kappa) and clothoids (kappa linear in s) are all
+pieces of such a profile, so the curvature, and with it the steady-state steer
+and lateral acceleration, is continuous wherever the road's designer wants it.
 
-The tracking kernels project the vehicle onto the centreline with a local search
-that starts from the previous match, so a step costs O(distance travelled / ds)
-and a road that loops back over itself (a circle) is tracked without confusion.
+The vehicle is tracked in road (Frenet) coordinates: arc length s and lateral
+error e (+ left of the centreline), whose rates (:func:`frenet_rates`) are
+integrated together with the vehicle's own state; the heading error is yaw minus
+the centreline heading at s, which is known in closed form. Tracking therefore costs the same at any road length, needs no search,
+and a batched env keeps only the knots per vehicle. The sampled geometry (x, y,
+heading every ``sample_spacing`` metres) is computed on first use, for
+rendering, plotting and for placing a vehicle given in world coordinates.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit
@@ -25,103 +28,192 @@ from .params import GRAVITY
 
 #: Default lane width [m]; lanes of motorways and main roads are 3.5-3.75 m.
 DEFAULT_LANE_WIDTH = 3.6
-#: Arc-length sampling of the centreline [m]. Linear interpolation between samples
-#: has a position error of ds^2 kappa / 8, under 0.3 mm for kappa < 0.01 1/m.
+#: Spacing of the sampled geometry [m]. Linear interpolation between samples is
+#: off the true centreline by at most ds^2 kappa / 8: 0.3 mm for kappa < 0.01 1/m.
 DEFAULT_SAMPLE_SPACING = 0.5
+#: Floor on the Frenet scale factor 1 - kappa e: it reaches 0 only at the centre of
+#: curvature, hundreds of lane widths away on any drivable road.
+FRENET_MIN_SCALE = 0.05
 
 # Rows of Road.as_array().
 R_S, R_X, R_Y, R_HEADING, R_CURVATURE = range(5)
 
+# Random roads (see Road.random): section lengths [m].
+RANDOM_FIRST_STRAIGHT = 40.0
+RANDOM_STRAIGHT = (40.0, 200.0)
+RANDOM_CLOTHOID = (30.0, 90.0)
+RANDOM_ARC = (20.0, 200.0)
+RANDOM_CURVATURE_FRACTION = (0.25, 1.0)
+RANDOM_S_BEND_PROBABILITY = 1.0 / 3.0
+#: Uniform draws consumed per curve.
+RANDOM_DRAWS_PER_CURVE = 7
+
 
 @dataclass(frozen=True, eq=False)
 class Road:
-    """A centreline sampled at uniform arc length ``ds`` [m], with a lane width [m]."""
+    """A centreline: curvature kappa [1/m] piecewise linear in arc length s [m]
+    through the knots (a knot repeated at the same s is a step in curvature), starting at (start_x, start_y) [m] with heading
+    start_heading [rad], with a lane of ``lane_width`` [m]. Beyond the last knot the
+    road ends (the env terminates there)."""
 
-    x: np.ndarray
-    y: np.ndarray
-    heading: np.ndarray
-    curvature: np.ndarray
-    ds: float = DEFAULT_SAMPLE_SPACING
+    knot_s: np.ndarray
+    knot_curvature: np.ndarray
     lane_width: float = DEFAULT_LANE_WIDTH
+    start_x: float = 0.0
+    start_y: float = 0.0
+    start_heading: float = 0.0
     name: str = "custom"
-    _packed: np.ndarray = field(init=False, repr=False)
+    sample_spacing: float = DEFAULT_SAMPLE_SPACING
 
     def __post_init__(self) -> None:
-        n = len(self.x)
-        if n < 2:
-            raise ValueError("a road needs at least two samples")
-        for key in ("y", "heading", "curvature"):
-            if len(getattr(self, key)) != n:
-                raise ValueError(f"Road.{key} has {len(getattr(self, key))} samples, x has {n}")
-        if not (self.ds > 0 and math.isfinite(self.ds)):
-            raise ValueError(f"Road.ds must be a positive finite number, got {self.ds!r}")
-        if not (self.lane_width > 0 and math.isfinite(self.lane_width)):
-            raise ValueError(f"Road.lane_width must be a positive finite number, got {self.lane_width!r}")
-        packed = np.empty((5, n), dtype=np.float64)
-        packed[R_S] = np.arange(n) * self.ds
-        packed[R_X] = self.x
-        packed[R_Y] = self.y
-        packed[R_HEADING] = self.heading
-        packed[R_CURVATURE] = self.curvature
-        if not np.all(np.isfinite(packed)):
-            raise ValueError("road samples must be finite")
-        packed.setflags(write=False)
-        object.__setattr__(self, "_packed", packed)
+        knot_s = np.ascontiguousarray(self.knot_s, dtype=np.float64)
+        knot_k = np.ascontiguousarray(self.knot_curvature, dtype=np.float64)
+        if knot_s.ndim != 1 or knot_s.shape != knot_k.shape or len(knot_s) < 2:
+            raise ValueError("knot_s and knot_curvature must be 1-D of the same length >= 2")
+        if not (np.all(np.isfinite(knot_s)) and np.all(np.isfinite(knot_k))):
+            raise ValueError("road knots must be finite")
+        if knot_s[0] != 0.0 or np.any(np.diff(knot_s) < 0) or knot_s[-1] <= 0.0:
+            raise ValueError("knot_s must start at 0 and not decrease (a repeated knot is a "
+                             "curvature step)")
+        for key in ("lane_width", "sample_spacing"):
+            value = getattr(self, key)
+            if not (value > 0 and math.isfinite(value)):
+                raise ValueError(f"Road.{key} must be a positive finite number, got {value!r}")
+        for key in ("start_x", "start_y", "start_heading"):
+            if not math.isfinite(getattr(self, key)):
+                raise ValueError(f"Road.{key} must be finite, got {getattr(self, key)!r}")
+        knot_s.setflags(write=False)
+        knot_k.setflags(write=False)
+        object.__setattr__(self, "knot_s", knot_s)
+        object.__setattr__(self, "knot_curvature", knot_k)
 
     @property
     def length(self) -> float:
         """Centreline length [m]."""
-        return (len(self.x) - 1) * self.ds
+        return float(self.knot_s[-1])
+
+    @property
+    def ds(self) -> float:
+        """Spacing of the sampled geometry [m]."""
+        return self.sample_spacing
+
+    @cached_property
+    def profile(self) -> np.ndarray:
+        """float64 (3, n_knots) read-only array the kernels read: rows knot s [m],
+        curvature [1/m] and centreline heading [rad] at the knots."""
+        ks, kk = self.knot_s, self.knot_curvature
+        packed = np.empty((3, len(ks)), dtype=np.float64)
+        packed[0] = ks
+        packed[1] = kk
+        packed[2] = self.start_heading + np.concatenate(
+            ([0.0], np.cumsum(0.5 * np.diff(ks) * (kk[1:] + kk[:-1]))))
+        packed.setflags(write=False)
+        return packed
+
+    # --- sampled geometry (lazy) ---------------------------------------------
+    @cached_property
+    def _samples(self) -> np.ndarray:
+        n = int(math.floor(self.length / self.sample_spacing)) + 1
+        s = np.arange(n) * self.sample_spacing
+        heading = self.heading_at(s)
+        # Simpson's rule on each sample interval (heading is known exactly).
+        mid = self.heading_at(s[:-1] + 0.5 * self.sample_spacing)
+        w = self.sample_spacing / 6.0
+        dx = w * (np.cos(heading[:-1]) + 4.0 * np.cos(mid) + np.cos(heading[1:]))
+        dy = w * (np.sin(heading[:-1]) + 4.0 * np.sin(mid) + np.sin(heading[1:]))
+        packed = np.empty((5, n), dtype=np.float64)
+        packed[R_S] = s
+        packed[R_X] = self.start_x + np.concatenate(([0.0], np.cumsum(dx)))
+        packed[R_Y] = self.start_y + np.concatenate(([0.0], np.cumsum(dy)))
+        packed[R_HEADING] = heading
+        packed[R_CURVATURE] = np.interp(s, self.knot_s, self.knot_curvature)
+        packed.setflags(write=False)
+        return packed
+
+    def as_array(self) -> np.ndarray:
+        """float64 (5, n) read-only samples: rows s, x, y, heading, curvature."""
+        return self._samples
 
     @property
     def s(self) -> np.ndarray:
         """Arc length of each sample [m]."""
-        return self._packed[R_S]
+        return self._samples[R_S]
 
-    def as_array(self) -> np.ndarray:
-        """float64 (5, n) read-only array of rows s, x, y, heading, curvature."""
-        return self._packed
+    @property
+    def x(self) -> np.ndarray:
+        """Sampled centreline X [m]."""
+        return self._samples[R_X]
+
+    @property
+    def y(self) -> np.ndarray:
+        """Sampled centreline Y [m]."""
+        return self._samples[R_Y]
+
+    @property
+    def heading(self) -> np.ndarray:
+        """Sampled centreline heading [rad], continuous (not wrapped)."""
+        return self._samples[R_HEADING]
+
+    @property
+    def curvature(self) -> np.ndarray:
+        """Sampled centreline curvature [1/m]."""
+        return self._samples[R_CURVATURE]
+
+    def curvature_at(self, s) -> np.ndarray:
+        """Curvature [1/m] at arc length(s) s [m] (held beyond the ends)."""
+        return np.interp(s, self.knot_s, self.knot_curvature)
+
+    def heading_at(self, s) -> np.ndarray:
+        """Heading [rad] at arc length(s) s [m]: the exact integral of kappa(s)."""
+        s = np.asarray(s, dtype=np.float64)
+        ks, kk, at_knots = self.profile
+        seg_len = np.diff(ks)
+        i = np.clip(np.searchsorted(ks, s, side="right") - 1, 0, len(ks) - 2)
+        safe_len = np.where(seg_len > 0.0, seg_len, 1.0)
+        slope = np.where(seg_len[i] > 0.0, (kk[i + 1] - kk[i]) / safe_len[i], 0.0)
+        beyond = s > ks[-1]
+        u = np.where(beyond, seg_len[i], s - ks[i])
+        heading = at_knots[i] + kk[i] * u + 0.5 * slope * u**2
+        return np.where(beyond, heading + kk[-1] * (s - ks[-1]), heading)
 
     def nearest_segment(self, x: float, y: float) -> int:
-        """Index of the segment starting at the sample nearest (x, y) [m]. Where the
-        road passes the same place twice (laps of a circle) either pass may match."""
+        """Index of the sample segment starting nearest (x, y) [m]. Where the road
+        passes the same place twice (laps of a circle) either pass may match."""
         i = int(np.argmin((self.x - x) ** 2 + (self.y - y) ** 2))
         return min(i, len(self.x) - 2)
 
+    def to_frenet(self, x: float, y: float, yaw: float,
+                  near_s: float | None = None) -> tuple[float, float, float]:
+        """(s [m], lateral error [m, + left], heading error [rad, wrapped]) of a world
+        pose, projected onto the nearest part of the centreline, or onto the part
+        nearest arc length ``near_s`` [m] where the road passes a place twice."""
+        if near_s is None:
+            hint = self.nearest_segment(x, y)
+        else:
+            hint = int(min(max(near_s / self.sample_spacing, 0), len(self.x) - 2))
+        _, s, lateral, road_heading = project_onto_samples(
+            self.as_array(), self.sample_spacing, float(x), float(y), hint)
+        return s, lateral, float(wrap_angle(yaw - road_heading))
+
+    def from_frenet(self, s: float, lateral: float, heading_error: float) -> tuple[float, float, float]:
+        """World pose (x [m], y [m], yaw [rad]) of a Frenet pose on this road."""
+        heading = float(self.heading_at(s))
+        samples = self.as_array()
+        px = float(np.interp(s, samples[R_S], samples[R_X]))
+        py = float(np.interp(s, samples[R_S], samples[R_Y]))
+        return px - lateral * math.sin(heading), py + lateral * math.cos(heading), heading + heading_error
+
     def max_speed(self, lateral_acceleration: float) -> float:
         """Speed [m/s] at which the tightest curve needs ``lateral_acceleration`` [m/s^2]."""
-        kappa = float(np.max(np.abs(self.curvature)))
+        kappa = float(np.max(np.abs(self.knot_curvature)))
         return math.inf if kappa == 0.0 else math.sqrt(lateral_acceleration / kappa)
 
     # --- constructors -------------------------------------------------------
     @classmethod
-    def from_curvature(cls, knot_s, knot_curvature, *, ds: float = DEFAULT_SAMPLE_SPACING,
-                       lane_width: float = DEFAULT_LANE_WIDTH, start_heading: float = 0.0,
-                       name: str = "custom") -> "Road":
-        """A road whose curvature [1/m] is piecewise linear through the knots (s, kappa),
-        starting at the origin with heading ``start_heading`` [rad]."""
-        knot_s = np.asarray(knot_s, dtype=np.float64)
-        knot_curvature = np.asarray(knot_curvature, dtype=np.float64)
-        if knot_s.ndim != 1 or knot_s.shape != knot_curvature.shape or len(knot_s) < 2:
-            raise ValueError("knot_s and knot_curvature must be 1-D of the same length >= 2")
-        if knot_s[0] != 0.0 or np.any(np.diff(knot_s) <= 0):
-            raise ValueError("knot_s must start at 0 and increase strictly")
-        n = int(math.floor(knot_s[-1] / ds)) + 1
-        s = np.arange(n) * ds
-        kappa = np.interp(s, knot_s, knot_curvature)
-        # Exact integral of a piecewise-linear curvature between samples: trapezoid
-        # (knots falling between samples cost O(ds^2) once per knot).
-        heading = start_heading + np.concatenate(([0.0], np.cumsum(0.5 * ds * (kappa[1:] + kappa[:-1]))))
-        mid = 0.5 * (heading[1:] + heading[:-1])
-        x = np.concatenate(([0.0], np.cumsum(ds * np.cos(mid))))
-        y = np.concatenate(([0.0], np.cumsum(ds * np.sin(mid))))
-        return cls(x, y, heading, kappa, ds=ds, lane_width=lane_width, name=name)
-
-    @classmethod
     def straight(cls, length: float, **kwargs) -> "Road":
-        """A straight road of ``length`` [m] along +X."""
+        """A straight road of ``length`` [m] along the start heading."""
         kwargs.setdefault("name", "straight")
-        return cls.from_curvature([0.0, length], [0.0, 0.0], **kwargs)
+        return cls(np.array([0.0, length]), np.zeros(2), **kwargs)
 
     @classmethod
     def circle(cls, radius: float, length: float, *, left: bool = True, **kwargs) -> "Road":
@@ -131,94 +223,153 @@ class Road:
             raise ValueError(f"radius must be a positive finite number, got {radius!r}")
         kappa = (1.0 if left else -1.0) / radius
         kwargs.setdefault("name", "circle")
-        return cls.from_curvature([0.0, length], [kappa, kappa], **kwargs)
+        return cls(np.array([0.0, length]), np.array([kappa, kappa]), **kwargs)
+
+    @classmethod
+    def from_xy(cls, x, y, *, lane_width: float = DEFAULT_LANE_WIDTH, name: str = "custom",
+                sample_spacing: float = DEFAULT_SAMPLE_SPACING) -> "Road":
+        """A road through a dense polyline (x, y) [m]: a knot at every point, with
+        the curvature estimated by finite differences. The rebuilt centreline follows
+        the polyline closely when the points are dense and the path smooth; a
+        smooth path known in closed form is better given through its curvature."""
+        x = np.asarray(x, dtype=np.float64)
+        y = np.asarray(y, dtype=np.float64)
+        seg = np.hypot(np.diff(x), np.diff(y))
+        if len(seg) < 2 or np.any(seg <= 0):
+            raise ValueError("a polyline needs at least three distinct points")
+        s_raw = np.concatenate(([0.0], np.cumsum(seg)))
+        heading = np.unwrap(np.arctan2(np.gradient(y, s_raw), np.gradient(x, s_raw)))
+        return cls(s_raw, np.gradient(heading, s_raw), lane_width=lane_width,
+                   start_x=float(x[0]), start_y=float(y[0]), start_heading=float(heading[0]),
+                   name=name, sample_spacing=sample_spacing)
 
     @classmethod
     def double_lane_change(cls, length: float, *, lateral_offset: float = 3.5,
-                           ds: float = DEFAULT_SAMPLE_SPACING,
                            lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
         """The ISO 3888-1 double lane change course as a centreline.
 
         Sections along X [m]: entry lane 0-15, lateral transition 15-45, offset lane
         45-70 (shifted ``lateral_offset`` m to the left), transition back 70-95, exit
-        lane 95-110, then straight to ``length``. The transitions are half-cosine
-        ramps. Peak curvature is offset pi^2 / (2 * 25^2) = 0.0276 1/m on the return
-        ramp: following the centreline needs 6.2 m/s^2 at 15 m/s; at the ISO test
-        speed of 80 km/h only a driver who uses the width of the cone lanes gets through.
+        lane 95-110, then straight on to ``length`` [m] of arc. The transitions are
+        half-cosine ramps y(x); the curvature y'' / (1 + y'^2)^1.5 and arc length are
+        evaluated in closed form every 5 cm. Peak curvature is about
+        offset pi^2 / (2 * 25^2) = 0.0276 1/m on the return ramp: following the
+        centreline needs 6.2 m/s^2 at 15 m/s; at the ISO test speed of 80 km/h only a
+        driver who uses the width of the cone lanes gets through.
         """
-        x = np.arange(0.0, length + ds, ds)
-        y = np.zeros_like(x)
-        ramp_up = (x >= 15.0) & (x < 45.0)
-        y[ramp_up] = 0.5 * lateral_offset * (1.0 - np.cos(math.pi * (x[ramp_up] - 15.0) / 30.0))
-        y[(x >= 45.0) & (x < 70.0)] = lateral_offset
-        ramp_down = (x >= 70.0) & (x < 95.0)
-        y[ramp_down] = 0.5 * lateral_offset * (1.0 + np.cos(math.pi * (x[ramp_down] - 70.0) / 25.0))
-        return cls.from_xy(x, y, ds=ds, lane_width=lane_width, name="double_lane_change")
-
-    @classmethod
-    def from_xy(cls, x, y, *, ds: float = DEFAULT_SAMPLE_SPACING,
-                lane_width: float = DEFAULT_LANE_WIDTH, name: str = "custom") -> "Road":
-        """A road through a dense polyline (x, y) [m], resampled at arc length ``ds``."""
-        x = np.asarray(x, dtype=np.float64)
-        y = np.asarray(y, dtype=np.float64)
-        seg = np.hypot(np.diff(x), np.diff(y))
-        if np.any(seg <= 0):
-            raise ValueError("polyline points must be distinct")
-        s_raw = np.concatenate(([0.0], np.cumsum(seg)))
-        s = np.arange(0.0, s_raw[-1], ds)
-        xs = np.interp(s, s_raw, x)
-        ys = np.interp(s, s_raw, y)
-        heading = np.unwrap(np.arctan2(np.gradient(ys, ds), np.gradient(xs, ds)))
-        curvature = np.gradient(heading, ds)
-        return cls(xs, ys, heading, curvature, ds=ds, lane_width=lane_width, name=name)
+        step = 0.05
+        if length <= 110.0 + 1.0:
+            raise ValueError(f"a double lane change needs length > 111 m, got {length!r}")
+        knot_s = [0.0]
+        knot_k = [0.0]
+        x_done = 0.0
+        s_done = 0.0
+        for x0, span, sign in ((15.0, 30.0, 1.0), (70.0, 25.0, -1.0)):
+            x = x0 + np.linspace(0.0, span, int(round(span / step)) + 1)
+            w = math.pi / span
+            slope = sign * 0.5 * lateral_offset * w * np.sin(w * (x - x0))
+            bend = sign * 0.5 * lateral_offset * w * w * np.cos(w * (x - x0))
+            stretch = np.sqrt(1.0 + slope * slope)
+            s_ramp = s_done + (x0 - x_done) + np.concatenate(
+                ([0.0], np.cumsum(0.5 * np.diff(x) * (stretch[1:] + stretch[:-1]))))
+            # A cosine ramp starts and ends with a curvature step: repeated knots.
+            knot_s += [s_ramp[0], *s_ramp, s_ramp[-1]]
+            knot_k += [0.0, *(bend / stretch**3), 0.0]
+            x_done, s_done = x0 + span, s_ramp[-1]
+        knot_s.append(s_done + (length - x_done))
+        knot_k.append(0.0)
+        return cls(np.array(knot_s), np.array(knot_k), lane_width=lane_width,
+                   name="double_lane_change")
 
     @classmethod
     def random(cls, rng: np.random.Generator, *, length: float, design_speed: float,
                max_lateral_acceleration: float = 0.3 * GRAVITY,
-               lane_width: float = DEFAULT_LANE_WIDTH,
-               ds: float = DEFAULT_SAMPLE_SPACING) -> "Road":
+               lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
         """A procedurally generated road of at least ``length`` [m].
 
-        Alternates straights (40-200 m) and curves. A curve is a clothoid entry
-        (30-90 m), an arc (20-200 m) and a clothoid exit; a third of the curves run
-        straight into a curve of the opposite hand (an S-bend) instead of exiting to a
-        straight. Curve curvature is drawn in [0.25, 1] x kappa_max with a random hand,
-        where kappa_max = ``max_lateral_acceleration`` / ``design_speed``^2, so the
+        It opens with a 40 m straight, so every episode starts settled, then
+        alternates curves and straights (40-200 m). A curve is a clothoid entry
+        (30-90 m), an arc (20-200 m) and a clothoid exit (30-90 m) to a straight;
+        a third of the curves instead run straight into a curve of the opposite hand
+        (an S-bend). Arc curvature is drawn in [0.25, 1] x kappa_max with a random
+        hand, kappa_max = ``max_lateral_acceleration`` / ``design_speed``^2, so the
         tightest bend needs at most that lateral acceleration at the design speed
-        (0.3 g by default, well inside the grip of mu = 1). The road starts with a
-        40 m straight so every episode begins settled.
+        (0.3 g by default, well inside the grip of mu = 1).
         """
-        if not (design_speed > 0 and math.isfinite(design_speed)):
-            raise ValueError(f"design_speed must be a positive finite number, got {design_speed!r}")
-        kappa_max = max_lateral_acceleration / design_speed**2
-        knot_s = [0.0, 40.0]
-        knot_k = [0.0, 0.0]
-        s = 40.0
-        kappa = 0.0
-        while s < length:
-            new_kappa = rng.choice((-1.0, 1.0)) * rng.uniform(0.25, 1.0) * kappa_max
-            if kappa != 0.0 and np.sign(new_kappa) == np.sign(kappa):
-                new_kappa = -new_kappa
-            s += rng.uniform(30.0, 90.0)
-            knot_s.append(s)
-            knot_k.append(new_kappa)
-            s += rng.uniform(20.0, 200.0)
-            knot_s.append(s)
-            knot_k.append(new_kappa)
-            kappa = new_kappa
-            if rng.uniform() < 2.0 / 3.0:
-                s += rng.uniform(30.0, 90.0)
-                knot_s.append(s)
-                knot_k.append(0.0)
-                s += rng.uniform(40.0, 200.0)
-                knot_s.append(s)
-                knot_k.append(0.0)
-                kappa = 0.0
-        return cls.from_curvature(knot_s, knot_k, ds=ds, lane_width=lane_width, name="random")
+        draws = random_road_draws(rng, length)
+        knot_s, knot_k = random_road_knots(draws, length, random_road_max_curvature(
+            design_speed, max_lateral_acceleration))
+        return cls(knot_s, knot_k, lane_width=lane_width, name="random")
+
+
+def random_road_max_curvature(design_speed: float, max_lateral_acceleration: float) -> float:
+    """kappa_max [1/m] of random roads for a design speed [m/s] and lateral
+    acceleration [m/s^2]."""
+    if not (design_speed > 0 and math.isfinite(design_speed)):
+        raise ValueError(f"design_speed must be a positive finite number, got {design_speed!r}")
+    return max_lateral_acceleration / design_speed**2
+
+
+def random_road_max_curves(length: float) -> int:
+    """Curves enough to pass ``length`` [m] (each curve adds at least 50 m)."""
+    shortest_curve = RANDOM_CLOTHOID[0] + RANDOM_ARC[0]
+    return int(math.ceil(max(length - RANDOM_FIRST_STRAIGHT, 0.0) / shortest_curve)) + 1
+
+
+def random_road_draws(rng: np.random.Generator, length: float) -> np.ndarray:
+    """The uniform draws a random road of ``length`` [m] consumes from ``rng``."""
+    return rng.random((random_road_max_curves(length), RANDOM_DRAWS_PER_CURVE))
+
+
+def random_road_knots(draws: np.ndarray, length: float, max_curvature: float):
+    """(knot_s, knot_curvature) of the random road that ``draws`` describe."""
+    knot_s = np.empty(2 + 4 * len(draws))
+    knot_k = np.empty_like(knot_s)
+    n = _random_road_knots(draws, length, max_curvature, knot_s, knot_k)
+    return knot_s[:n].copy(), knot_k[:n].copy()
+
+
+@njit(cache=True)
+def _random_road_knots(draws, length, max_curvature, knot_s, knot_k):
+    """Fill the knots from uniform draws (one row of RANDOM_DRAWS_PER_CURVE per curve);
+    returns the knot count. Compiled so a batched env can build many roads at once."""
+    knot_s[0] = 0.0
+    knot_k[0] = 0.0
+    knot_s[1] = RANDOM_FIRST_STRAIGHT
+    knot_k[1] = 0.0
+    n = 2
+    s = RANDOM_FIRST_STRAIGHT
+    kappa = 0.0
+    for row in range(draws.shape[0]):
+        if s >= length:
+            break
+        u = draws[row]
+        hand = 1.0 if u[0] < 0.5 else -1.0
+        if kappa != 0.0:  # an S-bend reverses the hand of the curve before
+            hand = -1.0 if kappa > 0.0 else 1.0
+        frac = RANDOM_CURVATURE_FRACTION[0] + u[1] * (RANDOM_CURVATURE_FRACTION[1] - RANDOM_CURVATURE_FRACTION[0])
+        kappa = hand * frac * max_curvature
+        s += RANDOM_CLOTHOID[0] + u[2] * (RANDOM_CLOTHOID[1] - RANDOM_CLOTHOID[0])
+        knot_s[n] = s
+        knot_k[n] = kappa
+        s += RANDOM_ARC[0] + u[3] * (RANDOM_ARC[1] - RANDOM_ARC[0])
+        knot_s[n + 1] = s
+        knot_k[n + 1] = kappa
+        n += 2
+        if u[4] >= RANDOM_S_BEND_PROBABILITY:
+            s += RANDOM_CLOTHOID[0] + u[5] * (RANDOM_CLOTHOID[1] - RANDOM_CLOTHOID[0])
+            knot_s[n] = s
+            knot_k[n] = 0.0
+            s += RANDOM_STRAIGHT[0] + u[6] * (RANDOM_STRAIGHT[1] - RANDOM_STRAIGHT[0])
+            knot_s[n + 1] = s
+            knot_k[n + 1] = 0.0
+            n += 2
+            kappa = 0.0
+    return n
 
 
 # ---------------------------------------------------------------------------
-# Compiled tracking kernels. ``road`` is Road.as_array(), ``ds`` its spacing.
+# Compiled kernels.
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
@@ -227,22 +378,58 @@ def wrap_angle(angle):
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
-def project_onto_road(road, ds, x, y, hint):
-    """Project (x, y) onto the centreline, searching from segment ``hint``.
+@njit(cache=True, inline="always")
+def centreline_at(profile, s, cursor):
+    """(kappa [1/m], heading [rad], knot cursor) of the centreline at arc length
+    s [m]. ``profile`` is Road.profile; ``cursor`` the knot interval last used: the
+    search walks from it, so sequential queries cost O(1). Beyond the ends the
+    curvature is held and the heading extrapolated with it."""
+    knot_s = profile[0]
+    last = knot_s.shape[0] - 1
+    i = min(max(cursor, 0), last - 1)
+    while i < last - 1 and s >= knot_s[i + 1]:
+        i += 1
+    while i > 0 and s < knot_s[i]:
+        i -= 1
+    k0 = profile[1, i]
+    if s >= knot_s[last]:
+        return profile[1, last], profile[2, last] + profile[1, last] * (s - knot_s[last]), i
+    span = knot_s[i + 1] - knot_s[i]
+    u = s - knot_s[i]
+    if s <= knot_s[0] or span <= 0.0:
+        return k0, profile[2, i] + k0 * u, i
+    slope = (profile[1, i + 1] - k0) / span
+    return k0 + slope * u, profile[2, i] + (k0 + 0.5 * slope * u) * u, i
 
-    Returns (segment index, s [m], lateral error [m, + left], road heading [rad],
-    curvature [1/m]). Beyond either end the last segment is extrapolated, so s
-    can be < 0 or > length there.
+
+@njit(cache=True, inline="always")
+def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
+    """(ds/dt [m/s], de/dt [m/s]) of a body moving at (vx, vy) [m/s] in its own
+    frame, at lateral error e [m] and heading error [rad] from a centreline of the
+    given curvature [1/m]. The heading error itself is not integrated: it is
+    yaw - centreline heading(s), both known exactly, so a curvature step inside an
+    integration step cannot leave a lasting heading offset."""
+    cos_h = math.cos(heading_error)
+    sin_h = math.sin(heading_error)
+    s_dot = (vx * cos_h - vy * sin_h) / max(1.0 - curvature * lateral_error, FRENET_MIN_SCALE)
+    return s_dot, vx * sin_h + vy * cos_h
+
+
+@njit(cache=True)
+def project_onto_samples(samples, ds, x, y, hint):
+    """Project (x, y) onto the sampled centreline, searching from segment ``hint``.
+
+    Returns (segment index, s [m], lateral error [m, + left], road heading [rad]).
+    Beyond either end the end segment is extrapolated.
     """
-    n_seg = road.shape[1] - 1
+    n_seg = samples.shape[1] - 1
     i = min(max(hint, 0), n_seg - 1)
     t = 0.0
     moved = 0
-    for _ in range(road.shape[1]):
-        dx = road[R_X, i + 1] - road[R_X, i]
-        dy = road[R_Y, i + 1] - road[R_Y, i]
-        t = ((x - road[R_X, i]) * dx + (y - road[R_Y, i]) * dy) / (dx * dx + dy * dy)
+    for _ in range(samples.shape[1]):
+        dx = samples[R_X, i + 1] - samples[R_X, i]
+        dy = samples[R_Y, i + 1] - samples[R_Y, i]
+        t = ((x - samples[R_X, i]) * dx + (y - samples[R_Y, i]) * dy) / (dx * dx + dy * dy)
         # Outside a bend the point can lie beyond the end of one segment and before
         # the start of the next: then the nearest point is the vertex between them.
         if t > 1.0 and i < n_seg - 1:
@@ -260,23 +447,8 @@ def project_onto_road(road, ds, x, y, hint):
         else:
             break
     tu = min(max(t, 0.0), 1.0)
-    heading = road[R_HEADING, i] + tu * (road[R_HEADING, i + 1] - road[R_HEADING, i])
-    curvature = road[R_CURVATURE, i] + tu * (road[R_CURVATURE, i + 1] - road[R_CURVATURE, i])
-    px = road[R_X, i] + t * (road[R_X, i + 1] - road[R_X, i])
-    py = road[R_Y, i] + t * (road[R_Y, i + 1] - road[R_Y, i])
+    heading = samples[R_HEADING, i] + tu * (samples[R_HEADING, i + 1] - samples[R_HEADING, i])
+    px = samples[R_X, i] + t * (samples[R_X, i + 1] - samples[R_X, i])
+    py = samples[R_Y, i] + t * (samples[R_Y, i + 1] - samples[R_Y, i])
     lateral = -math.sin(heading) * (x - px) + math.cos(heading) * (y - py)
-    return i, (i + t) * ds, lateral, heading, curvature
-
-
-@njit(cache=True, inline="always")
-def curvature_at(road, ds, s):
-    """Centreline curvature [1/m] at arc length s [m], held constant beyond the ends."""
-    n = road.shape[1]
-    u = s / ds
-    if u <= 0.0:
-        return road[R_CURVATURE, 0]
-    if u >= n - 1:
-        return road[R_CURVATURE, n - 1]
-    i = int(u)
-    f = u - i
-    return road[R_CURVATURE, i] + f * (road[R_CURVATURE, i + 1] - road[R_CURVATURE, i])
+    return i, (i + t) * ds, lateral, heading

@@ -287,10 +287,15 @@ def test_generated_roads_are_drivable_at_target_speed(seed):
     # continuous curvature: at most kappa_max over a 30 m clothoid per 0.5 m sample
     assert np.max(np.abs(np.diff(road.curvature))) <= 0.3 * 9.81 / 400.0 * 0.5 / 30.0 * 2.0 + 1e-12
     assert np.any(road.curvature > 0) and np.any(road.curvature < 0)
-    # the sampled geometry agrees with its heading
+    # the sampled geometry is the integral of the heading: chords point along the
+    # heading at their midpoint (to O(ds^2) of the curvature-slope jump at knots),
+    # and a ten times finer sampling lands on the same points
     step_heading = np.arctan2(np.diff(road.y), np.diff(road.x))
-    mid = 0.5 * (road.heading[1:] + road.heading[:-1])
-    assert np.max(np.abs(np.angle(np.exp(1j * (step_heading - mid))))) < 1e-9
+    mid = road.heading_at(road.s[:-1] + 0.5 * road.ds)
+    assert np.max(np.abs(np.angle(np.exp(1j * (step_heading - mid))))) < 1e-5
+    fine = Road(road.knot_s, road.knot_curvature, sample_spacing=road.ds / 10)
+    np.testing.assert_allclose(fine.x[::10], road.x, atol=1e-6)
+    np.testing.assert_allclose(fine.y[::10], road.y, atol=1e-6)
 
 
 def test_road_tracking_matches_geometry_on_a_circle():
@@ -332,9 +337,11 @@ def test_named_roads_and_custom_road():
 
 def test_double_lane_change_geometry():
     road = Road.double_lane_change(300.0)
-    # the offset section is 3.5 m to the left
-    assert np.allclose(road.y[(road.x > 47) & (road.x < 68)], 3.5, atol=1e-6)
-    assert np.allclose(road.y[road.x < 15], 0.0) and np.allclose(road.y[road.x > 96], 0.0, atol=1e-9)
+    # the offset section is 3.5 m to the left (the centreline is rebuilt from its
+    # estimated curvature, so it reproduces the course to about a millimetre)
+    assert np.allclose(road.y[(road.x > 47) & (road.x < 68)], 3.5, atol=1e-3)
+    assert np.allclose(road.y[road.x < 15], 0.0, atol=1e-9)
+    assert np.allclose(road.y[road.x > 96], 0.0, atol=1e-3)
     # half-cosine ramps: peak curvature offset pi^2 / (2 l^2), l = 30 m out, 25 m back
     first = road.curvature[(road.x > 14) & (road.x < 46)]
     second = road.curvature[(road.x > 69) & (road.x < 96)]
@@ -463,3 +470,30 @@ def test_reward_cannot_be_farmed_by_wiggling_or_spinning():
     assert straight > 0.95 * 300
     assert wiggle < straight - 10
     assert spin < 0.2 * straight
+
+
+@pytest.mark.parametrize("road", ["random", "double_lane_change", "circle"])
+def test_road_coordinates_agree_with_the_geometry_after_driving(road):
+    """The integrated Frenet coordinates (s, e, heading error) match a geometric
+    projection of the world pose onto a finely sampled centreline after 40 s of
+    driving (2 cm samples: the chords are within 0.05 mm of the arcs)."""
+    import dataclasses
+
+    env = BicyclePlanarEnv(road=road, target_speed=15.0, lane_width=10.0)
+    _, info = env.reset(seed=2)
+    params = env.params
+    reference = dataclasses.replace(env.road, sample_spacing=0.02)
+    worst = 0.0
+    for k in range(800):
+        steer = (params.wheelbase * info["curvature"] - 0.2 * info["lateral_error"]
+                 - 0.8 * info["heading_error"] + 0.03 * math.sin(0.7 * k * env.dt))
+        torque = 0.3 * (15.0 - info["vx"])
+        _, _, terminated, _, info = env.step(np.array([steer / env.max_steer, torque], np.float32))
+        assert not terminated, info
+        if k % 50 == 49:
+            s, lateral, heading_error = reference.to_frenet(info["x"], info["y"], info["yaw"],
+                                                            near_s=info["s"])
+            assert info["s"] == pytest.approx(s, abs=2e-3)
+            assert info["heading_error"] == pytest.approx(heading_error, abs=1e-5)
+            worst = max(worst, abs(info["lateral_error"] - lateral))
+    assert worst < 1e-4
