@@ -33,8 +33,9 @@ reverse it keeps the force opposing the lateral sliding, which the seed's form
 does not). Below it each axle is a lateral damper of constant rate C / v_floor:
 the stiffness stays bounded at every speed (so RK4 with the default 12.5 ms step
 is stable with a margin of about 1.9 on the worst eigenvalue), the model is
-continuous, and its steady state is kinematic rolling (V_lat -> Vx delta at each
-axle, so r -> Vx (tan df - tan dr) / L), which is what a real car does when it
+continuous, and its steady state is kinematic rolling (the axle's lateral
+velocity goes to Vx delta, so r -> Vx (df - dr) / L with small-angle slip and
+Vx (tan df - tan dr) / L with exact slip), which is what a real car does when it
 crawls. There is no switch between models and nothing to tune but the floor.
 """
 

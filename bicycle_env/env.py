@@ -9,7 +9,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .dynamics import N_INPUT, N_STATE, STATE_NAMES, slip_model_code
+from .dynamics import N_INPUT, N_STATE, N_STATE_ON_ROAD, S_X, S_Y, STATE_NAMES, slip_model_code
+from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import (
     DEFAULT_MAX_SIDESLIP,
     I_STEER,
@@ -21,11 +22,12 @@ from .lane_keeping import (
     TERMINATION_REASONS,
     RewardWeights,
     make_task_array,
+    random_start_state,
     reset_record,
     step_record,
 )
 from .params import GRAVITY, VehicleParams
-from .road import DEFAULT_LANE_WIDTH, Road
+from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
 from .tires import tire_model_code
 
 #: Curvature preview distances ahead of the vehicle [m].
@@ -35,10 +37,6 @@ DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0,
 DEFAULT_ROAD_LENGTH = 2500.0
 ROAD_NAMES = ("random", "straight", "circle", "double_lane_change")
 
-# Start-state randomisation on a road (uniform, half-widths).
-START_LATERAL_OFFSET = 0.3      # m
-START_HEADING_ERROR = 0.03      # rad
-START_SPEED_FRACTION = 0.1      # of the target speed
 
 
 class BicyclePlanarEnv(gym.Env):
@@ -253,20 +251,19 @@ class BicyclePlanarEnv(gym.Env):
         self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), dtype=np.float32)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._obs = np.zeros(n_obs, dtype=np.float32)
+        self._random_road_max_curvature = random_road_max_curvature(
+            self.target_speed, self.road_max_lateral_acceleration)
         # A random road is drawn at each reset; until the first one, a straight stands in.
-        self._set_road(self._build_road(None) if road != "random" else Road.straight(self.road_length, lane_width=self.lane_width))
+        self._set_road(self._build_road() if road != "random" else Road.straight(self.road_length, lane_width=self.lane_width))
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
 
     # --- construction helpers ----------------------------------------------
-    def _build_road(self, rng: np.random.Generator | None) -> Road | None:
+    def _build_road(self) -> Road | None:
+        """The fixed road of a named or given road spec (not "random")."""
         spec = self._road_spec
         if spec is None or isinstance(spec, Road):
             return spec
-        if spec == "random":
-            return Road.random(rng, length=self.road_length, design_speed=self.target_speed,
-                               max_lateral_acceleration=self.road_max_lateral_acceleration,
-                               lane_width=self.lane_width)
         if spec == "straight":
             return Road.straight(self.road_length, lane_width=self.lane_width)
         if spec == "circle":
@@ -281,7 +278,6 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=self.max_torque_rear, max_steer_rear=self.max_steer_rear,
             target_speed=self.target_speed,
             lane_width=road.lane_width if road is not None else self.lane_width,
-            road_length=road.length if road is not None else math.inf,
             max_sideslip=self.max_sideslip, reward=self.reward_weights,
             n_action=self._n_action, preview_distances=self.preview_distances,
         )
@@ -304,28 +300,25 @@ class BicyclePlanarEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         given_state = _validate_reset_options(options)
         super().reset(seed=seed)
+        # Everything random about the episode comes from one key (see episode_rng).
+        stream = new_stream(draw_episode_key(self.np_random))
         if self._road_spec == "random":
-            self._set_road(self._build_road(self.np_random))
-        start = self._nominal_start()
-        road_coordinates = (0.0, 0.0)
-        if given_state is not None:
-            start.update(given_state)
-            if self.road is not None:
-                road_coordinates = self.road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        elif self.road is not None:
-            rng = self.np_random
-            offset = rng.uniform(-START_LATERAL_OFFSET, START_LATERAL_OFFSET)
-            heading_error = rng.uniform(-START_HEADING_ERROR, START_HEADING_ERROR)
-            start["vx"] = self.target_speed * (1.0 + rng.uniform(-START_SPEED_FRACTION, START_SPEED_FRACTION))
-            # The road starts at s = 0 with a known pose: no projection needed.
-            heading = self.road.start_heading
-            start["x"] -= offset * math.sin(heading)
-            start["y"] += offset * math.cos(heading)
-            start["yaw"] = heading + heading_error
-            road_coordinates = (0.0, offset)
-        state = np.array([start[k] for k in STATE_NAMES] + list(road_coordinates), dtype=np.float64)
+            self._set_road(Road.random_from_stream(stream, length=self.road_length,
+                                                   max_curvature=self._random_road_max_curvature,
+                                                   lane_width=self.lane_width))
+        state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
+        road = self.road
+        if given_state is None and road is not None:
+            random_start_state(stream, self._profile, road.start_x, road.start_y,
+                               self.target_speed, state)
+        else:
+            start = self._nominal_start()
+            start.update(given_state or {})
+            state[:N_STATE] = [start[k] for k in STATE_NAMES]
+            if road is not None:
+                state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs)
-        self._trace = [(start["x"], start["y"])]
+        self._trace = [(float(state[S_X]), float(state[S_Y]))]
         if self.render_mode == "human":
             self.render()
         return self._obs.copy(), self._get_info(0)

@@ -36,6 +36,7 @@ from .dynamics import (
     body_accelerations,
     rk4_advance,
 )
+from .episode_rng import next_uniform_in
 from .road import centreline_at, wrap_angle
 
 # --- the record -------------------------------------------------------------
@@ -79,6 +80,11 @@ OBS_SPEED_ERROR_SCALE = 10.0    # m/s, for vx - target speed
 OBS_CURVATURE_SCALE = 0.02      # 1/m (a 50 m radius)
 N_OBS_FIXED = 8                 # entries before the curvature preview
 
+# Start-state randomisation on a road (uniform, half-widths).
+START_LATERAL_OFFSET = 0.3      # m
+START_HEADING_ERROR = 0.03      # rad
+START_SPEED_FRACTION = 0.1      # of the target speed
+
 #: Spin-out: body sideslip atan2(vy, vx) beyond this [rad] while faster than
 #: SPIN_MIN_SPEED, or heading error beyond pi/2. Kinematic rolling at full steer
 #: stays below 0.2 rad, a recoverable slide below about 0.15 rad.
@@ -119,14 +125,14 @@ class RewardWeights:
 
 # --- the task array ---------------------------------------------------------
 (T_DT, T_SUBSTEPS, T_TIRE, T_SLIP, T_MAX_STEER, T_MAX_TORQUE, T_MAX_TORQUE_REAR,
- T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_ROAD_LENGTH, T_MAX_SIDESLIP,
- T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_N_ACTION, T_N_PREVIEW) = range(18)
-T_PREVIEW = 18  # preview distances [m] follow
+ T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_MAX_SIDESLIP,
+ T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_N_ACTION, T_N_PREVIEW) = range(17)
+T_PREVIEW = 17  # preview distances [m] follow
 
 
 def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torque,
                     max_torque_rear, max_steer_rear, target_speed, lane_width,
-                    road_length, max_sideslip, reward: RewardWeights, n_action,
+                    max_sideslip, reward: RewardWeights, n_action,
                     preview_distances) -> np.ndarray:
     """Pack the task constants for the kernels (see the ``T_*`` indices)."""
     preview = np.asarray(preview_distances, dtype=np.float64)
@@ -141,7 +147,6 @@ def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torq
     task[T_MAX_STEER_REAR] = max_steer_rear
     task[T_TARGET_SPEED] = target_speed
     task[T_HALF_LANE] = 0.5 * lane_width
-    task[T_ROAD_LENGTH] = road_length
     task[T_MAX_SIDESLIP] = max_sideslip
     task[T_W_HEADING] = reward.heading
     task[T_W_SPEED] = reward.speed
@@ -213,6 +218,25 @@ def observe(record, params, task, profile, obs):
         if on_road:
             kappa, _, preview_cursor = centreline_at(profile, s + task[T_PREVIEW + k], preview_cursor)
         obs[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+
+
+@njit(cache=True)
+def random_start_state(stream, profile, start_x, start_y, target_speed, state):
+    """Fill ``state`` (float64[8]) with the randomised start at s = 0 of a road whose
+    centreline starts at (start_x, start_y) [m] with the heading in ``profile``:
+    lateral offset, heading error and speed drawn from ``stream`` (in that order)."""
+    offset = next_uniform_in(stream, -START_LATERAL_OFFSET, START_LATERAL_OFFSET)
+    heading_error = next_uniform_in(stream, -START_HEADING_ERROR, START_HEADING_ERROR)
+    speed_factor = 1.0 + next_uniform_in(stream, -START_SPEED_FRACTION, START_SPEED_FRACTION)
+    heading = profile[2, 0]
+    state[S_VX] = target_speed * speed_factor
+    state[S_VY] = 0.0
+    state[S_YAW_RATE] = 0.0
+    state[S_YAW] = heading + heading_error
+    state[S_X] = start_x - offset * math.sin(heading)
+    state[S_Y] = start_y + offset * math.cos(heading)
+    state[S_ROAD_S] = 0.0
+    state[S_LATERAL_ERROR] = offset
 
 
 @njit(cache=True)
@@ -304,6 +328,6 @@ def step_record(record, action, params, task, profile, obs):
         math.hypot(vx, vy) > SPIN_MIN_SPEED and abs(math.atan2(vy, vx)) > task[T_MAX_SIDESLIP]
     ):
         status = STATUS_SPIN_OUT
-    elif record[I_S] >= task[T_ROAD_LENGTH]:
+    elif record[I_S] >= profile[0, profile.shape[1] - 1]:
         status = STATUS_ROAD_END
     return reward, status

@@ -24,6 +24,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
 
 #: Default lane width [m]; lanes of motorways and main roads are 3.5-3.75 m.
@@ -38,15 +39,13 @@ FRENET_MIN_SCALE = 0.05
 # Rows of Road.as_array().
 R_S, R_X, R_Y, R_HEADING, R_CURVATURE = range(5)
 
-# Random roads (see Road.random): section lengths [m].
+# Random roads (see Road.random): section lengths [m] and curvature range.
 RANDOM_FIRST_STRAIGHT = 40.0
 RANDOM_STRAIGHT = (40.0, 200.0)
 RANDOM_CLOTHOID = (30.0, 90.0)
 RANDOM_ARC = (20.0, 200.0)
 RANDOM_CURVATURE_FRACTION = (0.25, 1.0)
 RANDOM_S_BEND_PROBABILITY = 1.0 / 3.0
-#: Uniform draws consumed per curve.
-RANDOM_DRAWS_PER_CURVE = 7
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,12 +100,10 @@ class Road:
     def profile(self) -> np.ndarray:
         """float64 (3, n_knots) read-only array the kernels read: rows knot s [m],
         curvature [1/m] and centreline heading [rad] at the knots."""
-        ks, kk = self.knot_s, self.knot_curvature
-        packed = np.empty((3, len(ks)), dtype=np.float64)
-        packed[0] = ks
-        packed[1] = kk
-        packed[2] = self.start_heading + np.concatenate(
-            ([0.0], np.cumsum(0.5 * np.diff(ks) * (kk[1:] + kk[:-1]))))
+        packed = np.empty((3, len(self.knot_s)), dtype=np.float64)
+        packed[0] = self.knot_s
+        packed[1] = self.knot_curvature
+        fill_knot_headings(packed, len(self.knot_s), self.start_heading)
         packed.setflags(write=False)
         return packed
 
@@ -296,10 +293,27 @@ class Road:
         tightest bend needs at most that lateral acceleration at the design speed
         (0.3 g by default, well inside the grip of mu = 1).
         """
-        draws = random_road_draws(rng, length)
-        knot_s, knot_k = random_road_knots(draws, length, random_road_max_curvature(
-            design_speed, max_lateral_acceleration))
-        return cls(knot_s, knot_k, lane_width=lane_width, name="random")
+        return cls.random_from_key(draw_episode_key(rng), length=length, design_speed=design_speed,
+                                   max_lateral_acceleration=max_lateral_acceleration,
+                                   lane_width=lane_width)
+
+    @classmethod
+    def random_from_key(cls, key: int, *, length: float, design_speed: float,
+                        max_lateral_acceleration: float = 0.3 * GRAVITY,
+                        lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
+        """The random road of episode key ``key`` (see :mod:`bicycle_env.episode_rng`)."""
+        return cls.random_from_stream(
+            new_stream(key), length=length, lane_width=lane_width,
+            max_curvature=random_road_max_curvature(design_speed, max_lateral_acceleration))
+
+    @classmethod
+    def random_from_stream(cls, stream: np.ndarray, *, length: float, max_curvature: float,
+                           lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
+        """The random road drawn next from an episode stream (advanced in place)."""
+        knot_s = np.empty(random_road_max_knots(length))
+        knot_k = np.empty_like(knot_s)
+        n = random_road_knots(stream, length, max_curvature, knot_s, knot_k)
+        return cls(knot_s[:n], knot_k[:n], lane_width=lane_width, name="random")
 
 
 def random_road_max_curvature(design_speed: float, max_lateral_acceleration: float) -> float:
@@ -310,29 +324,18 @@ def random_road_max_curvature(design_speed: float, max_lateral_acceleration: flo
     return max_lateral_acceleration / design_speed**2
 
 
-def random_road_max_curves(length: float) -> int:
-    """Curves enough to pass ``length`` [m] (each curve adds at least 50 m)."""
+def random_road_max_knots(length: float) -> int:
+    """An upper bound on the knots of a random road of ``length`` [m]: each curve
+    adds at least 50 m and at most four knots."""
     shortest_curve = RANDOM_CLOTHOID[0] + RANDOM_ARC[0]
-    return int(math.ceil(max(length - RANDOM_FIRST_STRAIGHT, 0.0) / shortest_curve)) + 1
-
-
-def random_road_draws(rng: np.random.Generator, length: float) -> np.ndarray:
-    """The uniform draws a random road of ``length`` [m] consumes from ``rng``."""
-    return rng.random((random_road_max_curves(length), RANDOM_DRAWS_PER_CURVE))
-
-
-def random_road_knots(draws: np.ndarray, length: float, max_curvature: float):
-    """(knot_s, knot_curvature) of the random road that ``draws`` describe."""
-    knot_s = np.empty(2 + 4 * len(draws))
-    knot_k = np.empty_like(knot_s)
-    n = _random_road_knots(draws, length, max_curvature, knot_s, knot_k)
-    return knot_s[:n].copy(), knot_k[:n].copy()
+    return 2 + 4 * (int(math.ceil(max(length - RANDOM_FIRST_STRAIGHT, 0.0) / shortest_curve)) + 1)
 
 
 @njit(cache=True)
-def _random_road_knots(draws, length, max_curvature, knot_s, knot_k):
-    """Fill the knots from uniform draws (one row of RANDOM_DRAWS_PER_CURVE per curve);
-    returns the knot count. Compiled so a batched env can build many roads at once."""
+def random_road_knots(stream, length, max_curvature, knot_s, knot_k):
+    """Fill ``knot_s``/``knot_k`` with a random road of at least ``length`` [m] drawn
+    from ``stream`` (see Road.random); returns the knot count. The arrays need
+    ``random_road_max_knots(length)`` entries."""
     knot_s[0] = 0.0
     knot_k[0] = 0.0
     knot_s[1] = RANDOM_FIRST_STRAIGHT
@@ -340,32 +343,39 @@ def _random_road_knots(draws, length, max_curvature, knot_s, knot_k):
     n = 2
     s = RANDOM_FIRST_STRAIGHT
     kappa = 0.0
-    for row in range(draws.shape[0]):
-        if s >= length:
-            break
-        u = draws[row]
-        hand = 1.0 if u[0] < 0.5 else -1.0
+    while s < length and n + 4 <= knot_s.shape[0]:
+        hand = 1.0 if next_uniform(stream) < 0.5 else -1.0
         if kappa != 0.0:  # an S-bend reverses the hand of the curve before
             hand = -1.0 if kappa > 0.0 else 1.0
-        frac = RANDOM_CURVATURE_FRACTION[0] + u[1] * (RANDOM_CURVATURE_FRACTION[1] - RANDOM_CURVATURE_FRACTION[0])
-        kappa = hand * frac * max_curvature
-        s += RANDOM_CLOTHOID[0] + u[2] * (RANDOM_CLOTHOID[1] - RANDOM_CLOTHOID[0])
+        kappa = hand * max_curvature * next_uniform_in(stream, RANDOM_CURVATURE_FRACTION[0],
+                                                       RANDOM_CURVATURE_FRACTION[1])
+        s += next_uniform_in(stream, RANDOM_CLOTHOID[0], RANDOM_CLOTHOID[1])
         knot_s[n] = s
         knot_k[n] = kappa
-        s += RANDOM_ARC[0] + u[3] * (RANDOM_ARC[1] - RANDOM_ARC[0])
+        s += next_uniform_in(stream, RANDOM_ARC[0], RANDOM_ARC[1])
         knot_s[n + 1] = s
         knot_k[n + 1] = kappa
         n += 2
-        if u[4] >= RANDOM_S_BEND_PROBABILITY:
-            s += RANDOM_CLOTHOID[0] + u[5] * (RANDOM_CLOTHOID[1] - RANDOM_CLOTHOID[0])
+        if next_uniform(stream) >= RANDOM_S_BEND_PROBABILITY:
+            s += next_uniform_in(stream, RANDOM_CLOTHOID[0], RANDOM_CLOTHOID[1])
             knot_s[n] = s
             knot_k[n] = 0.0
-            s += RANDOM_STRAIGHT[0] + u[6] * (RANDOM_STRAIGHT[1] - RANDOM_STRAIGHT[0])
+            s += next_uniform_in(stream, RANDOM_STRAIGHT[0], RANDOM_STRAIGHT[1])
             knot_s[n + 1] = s
             knot_k[n + 1] = 0.0
             n += 2
             kappa = 0.0
     return n
+
+
+@njit(cache=True)
+def fill_knot_headings(profile, n_knots, start_heading):
+    """Row 2 of a profile: the centreline heading [rad] at each of the first
+    ``n_knots`` knots, integrating the piecewise-linear curvature exactly."""
+    profile[2, 0] = start_heading
+    for i in range(1, n_knots):
+        profile[2, i] = profile[2, i - 1] + 0.5 * (profile[0, i] - profile[0, i - 1]) * (
+            profile[1, i] + profile[1, i - 1])
 
 
 # ---------------------------------------------------------------------------

@@ -72,10 +72,16 @@ def _tire_force_ufunc(model, slip_angle, cornering_stiffness, peak_force, shape_
 def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0, shape_factor=2.0):
     """Axle lateral force [N] for scalar or array slip angles [rad].
 
-    ``normal_load`` [N] and ``mu`` only matter for the nonlinear tire (A = mu Fz).
+    ``normal_load`` [N] and ``mu`` only matter for the nonlinear tire (A = mu Fz),
+    and must then be positive.
     """
+    code = tire_model_code(tire)
+    if code == TIRE_SEED_NONLINEAR:
+        for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
     return _tire_force_ufunc(
-        tire_model_code(tire),
+        code,
         np.asarray(slip_angle, dtype=np.float64),
         float(cornering_stiffness),
         float(mu) * float(normal_load),

@@ -80,13 +80,34 @@ TIRES = {"linear": tire_linear, "nonlinear": tire_nonlinear}
 
 
 # --- equations of motion ----------------------------------------------------------
-def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear"):
+def slip_angle(vx, v_lat, steer, slip="seed", floor=1.0):
+    """Axle slip angle [rad]; the axle's contact point moves at (vx, v_lat) (body frame).
+
+    * ``"seed"``: delta - v_lat / vx, the seed report's form (valid for vx >> 0).
+    * ``"floored"``: (vx delta - v_lat) / max(|vx|, floor), the same for vx > floor; in
+      reverse the force still opposes lateral sliding, below the floor a lateral damper.
+    * ``"exact"``: -atan2(v_w, max(|u_w|, floor)) with (u_w, v_w) the contact velocity in
+      the wheel frame (rotated by the steer angle).
+    """
+    if slip == "seed":
+        return steer - v_lat / vx
+    if slip == "floored":
+        return (vx * steer - v_lat) / max(abs(vx), floor)
+    if slip == "exact":
+        u_w = vx * math.cos(steer) + v_lat * math.sin(steer)
+        v_w = -vx * math.sin(steer) + v_lat * math.cos(steer)
+        return -math.atan2(v_w, max(abs(u_w), floor))
+    raise ValueError(slip)
+
+
+def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear", slip: str = "seed",
+        floor: float = 1.0):
     """d/dt (vx, vy, r, psi, X, Y) for held inputs u = (delta_f, Qf, Qr, delta_r)."""
     vx, vy, r, psi = state[0], state[1], state[2], state[3]
     df, qf, qr, dr = u
     fy = TIRES[tire]
-    alpha_f = df - (vy + veh.a * r) / vx
-    alpha_r = dr - (vy - veh.b * r) / vx
+    alpha_f = slip_angle(vx, vy + veh.a * r, df, slip, floor)
+    alpha_r = slip_angle(vx, vy - veh.b * r, dr, slip, floor)
     fyf = fy(alpha_f, veh.cf, veh.fzf, veh.mu, veh.shape)
     fyr = fy(alpha_r, veh.cr, veh.fzr, veh.mu, veh.shape)
     fxf = qf / veh.rf
@@ -104,13 +125,13 @@ def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear"):
 
 
 def simulate_reference(initial_state, inputs, dt, veh: Vehicle = SEED, tire="linear",
-                       rtol=1e-12, atol=1e-12):
+                       slip="seed", floor=1.0, rtol=1e-12, atol=1e-12):
     """DOP853 solution at t = 0, dt, ..., n dt through rows of held ``inputs`` (n, 4)."""
     y = np.asarray(initial_state, dtype=float)
     out = [y.copy()]
     for u in np.asarray(inputs, dtype=float):
         uu = tuple(float(v) for v in u)
-        sol = solve_ivp(lambda t, s: rhs(s, uu, veh, tire), (0.0, dt), y,
+        sol = solve_ivp(lambda t, s: rhs(s, uu, veh, tire, slip, floor), (0.0, dt), y,
                         method="DOP853", rtol=rtol, atol=atol)
         if not sol.success:  # pragma: no cover - the reference itself failed
             raise RuntimeError(sol.message)
@@ -129,10 +150,11 @@ def steady_state(vx, steer, veh: Vehicle = SEED, tire="linear"):
         d = rhs([vx, vy, r, 0.0], (steer, qf, 0.0, 0.0), veh, tire)
         return [d[0] * veh.m, d[1] * veh.m, d[2] * veh.izz]
 
-    z, info, ok, msg = fsolve(residual, guess, full_output=True, xtol=1e-14)
-    if ok != 1:  # pragma: no cover
-        raise RuntimeError(msg)
-    return tuple(z)
+    z, _, _, msg = fsolve(residual, guess, full_output=True, xtol=1e-13)
+    scale = veh.m * G * max(abs(steer), 1e-12)  # residual forces relative to m g delta
+    if np.abs(residual(z)).max() > 1e-9 * scale:  # pragma: no cover
+        raise RuntimeError(f"reference steady state did not converge: {msg}")
+    return tuple(float(v) for v in z)
 
 
 # --- closed forms -----------------------------------------------------------------
@@ -146,10 +168,16 @@ def yaw_rate_gain(v, veh: Vehicle = SEED):
     return v / (veh.L + veh.k_us * v * v / G)
 
 
-def lateral_matrix(v, veh: Vehicle = SEED):
-    """Textbook linear lateral (Vy, r) system matrix at forward speed V, zero steer."""
+def lateral_matrix(v, veh: Vehicle = SEED, floor=None):
+    """Textbook linear lateral (Vy, r) system matrix at forward speed V, zero steer.
+
+    With ``floor`` given, the tire terms divide by max(|V|, floor) instead of V (the
+    ``"floored"`` slip angle: valid in reverse and below the floor); the Coriolis term
+    -V r keeps the signed speed.
+    """
     cf, cr, a, b, m, izz = veh.cf, veh.cr, veh.a, veh.b, veh.m, veh.izz
+    w = v if floor is None else max(abs(v), floor)
     return np.array([
-        [-(cf + cr) / (m * v), -(a * cf - b * cr) / (m * v) - v],
-        [-(a * cf - b * cr) / (izz * v), -(a * a * cf + b * b * cr) / (izz * v)],
+        [-(cf + cr) / (m * w), -(a * cf - b * cr) / (m * w) - v],
+        [-(a * cf - b * cr) / (izz * w), -(a * a * cf + b * b * cr) / (izz * w)],
     ])
