@@ -16,9 +16,11 @@ from .lane_keeping import INFO_KEYS, RewardWeights
 from .params import GRAVITY, VehicleParams
 from .road import Road
 from .tires import lateral_force
+from .vector_env import BicyclePlanarVectorEnv
 
 __all__ = [
     "BicyclePlanarEnv",
+    "BicyclePlanarVectorEnv",
     "GRAVITY",
     "INFO_KEYS",
     "Road",
@@ -47,6 +49,7 @@ def _register() -> None:
         gym.register(
             id=env_id,
             entry_point="bicycle_env.env:BicyclePlanarEnv",
+            vector_entry_point="bicycle_env.vector_env:BicyclePlanarVectorEnv",
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=kwargs,
         )

@@ -53,7 +53,8 @@ from .params import (
     P_C_REAR,
     P_FZ_FRONT,
     P_FZ_REAR,
-    P_MASS,
+    P_INV_MASS,
+    P_INV_YAW_INERTIA,
     P_MU,
     P_RADIUS_FRONT,
     P_RADIUS_REAR,
@@ -101,26 +102,41 @@ def slip_model_code(slip: str | int) -> int:
 
 
 @njit(cache=True, inline="always")
-def axle_slip_angle(vx, lateral_velocity, steer, speed_floor, slip_model):
+def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
     """Slip angle [rad] of an axle whose contact point moves at (vx, lateral_velocity)
-    in the body frame, steered by ``steer`` [rad]. See the module docstring."""
+    [m/s] in the body frame, steered by ``steer`` [rad] (its sine and cosine given
+    too, as they are computed once per held input). See the module docstring."""
     if slip_model == SLIP_SMALL_ANGLE:
         return (vx * steer - lateral_velocity) / max(abs(vx), speed_floor)
-    cos_s = math.cos(steer)
-    sin_s = math.sin(steer)
-    u_wheel = vx * cos_s + lateral_velocity * sin_s
-    v_wheel = -vx * sin_s + lateral_velocity * cos_s
+    u_wheel = vx * cos_steer + lateral_velocity * sin_steer
+    v_wheel = -vx * sin_steer + lateral_velocity * cos_steer
     return math.atan2(-v_wheel, max(abs(u_wheel), speed_floor))
 
 
 @njit(cache=True, inline="always")
-def axle_lateral_forces(vx, vy, yaw_rate, steer, steer_rear, params, tire_model, slip_model):
-    """(alpha_f, alpha_r, Fyf, Fyr): slip angles [rad] and lateral axle forces [N]."""
+def held_inputs(steer, torque_f, torque_r, steer_rear, params):
+    """What the equations need of a held input: (steer, sin, cos, rear steer, sin,
+    cos, Fxf, Fxr) [rad, -, -, rad, -, -, N, N], with Fx = Q / R_e."""
+    return (steer, math.sin(steer), math.cos(steer), steer_rear, math.sin(steer_rear),
+            math.cos(steer_rear), torque_f / params[P_RADIUS_FRONT], torque_r / params[P_RADIUS_REAR])
+
+
+@njit(cache=True, inline="always")
+def held_inputs_of(inputs, params):
+    """``held_inputs`` of an input vector (steer, torque_front, torque_rear, steer_rear)."""
+    return held_inputs(inputs[U_STEER], inputs[U_TORQUE_FRONT], inputs[U_TORQUE_REAR],
+                       inputs[U_STEER_REAR], params)
+
+
+@njit(cache=True, inline="always")
+def axle_lateral_forces(vx, vy, yaw_rate, held, params, tire_model, slip_model):
+    """(alpha_f, alpha_r, Fyf, Fyr): slip angles [rad] and lateral axle forces [N]
+    under the ``held_inputs`` ``held``."""
     a = params[P_A]
     b = params[P_B]
     floor = params[P_SLIP_SPEED_FLOOR]
-    alpha_f = axle_slip_angle(vx, vy + a * yaw_rate, steer, floor, slip_model)
-    alpha_r = axle_slip_angle(vx, vy - b * yaw_rate, steer_rear, floor, slip_model)
+    alpha_f = axle_slip_angle(vx, vy + a * yaw_rate, held[0], held[1], held[2], floor, slip_model)
+    alpha_r = axle_slip_angle(vx, vy - b * yaw_rate, held[3], held[4], held[5], floor, slip_model)
     mu = params[P_MU]
     shape = params[P_SHAPE]
     fy_f = tire_force(tire_model, alpha_f, params[P_C_FRONT], mu * params[P_FZ_FRONT], shape)
@@ -129,99 +145,99 @@ def axle_lateral_forces(vx, vy, yaw_rate, steer, steer_rear, params, tire_model,
 
 
 @njit(cache=True, inline="always")
-def body_accelerations(vx, vy, yaw_rate, steer, torque_f, torque_r, steer_rear, params,
-                       tire_model, slip_model):
+def body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model):
     """(dVx/dt, dVy/dt, dr/dt, ay): body-frame accelerations [m/s^2, rad/s^2] and the
-    lateral acceleration ay = dVy/dt + r Vx [m/s^2]."""
-    a = params[P_A]
-    b = params[P_B]
-    m = params[P_MASS]
-    fx_f = torque_f / params[P_RADIUS_FRONT]
-    fx_r = torque_r / params[P_RADIUS_REAR]
-    _, _, fy_f, fy_r = axle_lateral_forces(
-        vx, vy, yaw_rate, steer, steer_rear, params, tire_model, slip_model
-    )
-    sin_f = math.sin(steer)
-    cos_f = math.cos(steer)
-    sin_r = math.sin(steer_rear)
-    cos_r = math.cos(steer_rear)
+    lateral acceleration ay = dVy/dt + r Vx [m/s^2] under the ``held_inputs`` ``held``."""
+    _, sin_f, cos_f, _, sin_r, cos_r, fx_f, fx_r = held
+    _, _, fy_f, fy_r = axle_lateral_forces(vx, vy, yaw_rate, held, params, tire_model, slip_model)
     front_lateral = fx_f * sin_f + fy_f * cos_f  # body-y force of the front axle
     rear_lateral = fx_r * sin_r + fy_r * cos_r
     force_x = fx_f * cos_f - fy_f * sin_f + fx_r * cos_r - fy_r * sin_r
     force_y = front_lateral + rear_lateral
-    yaw_moment = a * front_lateral - b * rear_lateral
-    ay = force_y / m
-    return force_x / m + yaw_rate * vy, ay - yaw_rate * vx, yaw_moment / params[P_YAW_INERTIA], ay
+    yaw_moment = params[P_A] * front_lateral - params[P_B] * rear_lateral
+    # Multiplying by stored reciprocals keeps divisions off the RK4 stages' critical path.
+    ay = force_y * params[P_INV_MASS]
+    return (force_x * params[P_INV_MASS] + yaw_rate * vy, ay - yaw_rate * vx,
+            yaw_moment * params[P_INV_YAW_INERTIA], ay)
 
 
 @njit(cache=True, inline="always")
-def state_derivative(vx, vy, yaw_rate, yaw, inputs, params, tire_model, slip_model):
-    """Time derivative of the state (vx, vy, yaw_rate, yaw, x, y)."""
-    dvx, dvy, dr, _ = body_accelerations(
-        vx, vy, yaw_rate, inputs[U_STEER], inputs[U_TORQUE_FRONT], inputs[U_TORQUE_REAR],
-        inputs[U_STEER_REAR], params, tire_model, slip_model,
-    )
-    cos_y = math.cos(yaw)
-    sin_y = math.sin(yaw)
-    return dvx, dvy, dr, yaw_rate, vx * cos_y - vy * sin_y, vx * sin_y + vy * cos_y
+def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model):
+    dvx, dvy, dr, _ = body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model)
+    return dvx, dvy, dr, yaw_rate, vx * cos_yaw - vy * sin_yaw, vx * sin_yaw + vy * cos_yaw
+
+
+@njit(cache=True, inline="always")
+def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model):
+    """Time derivative of the vehicle state (vx, vy, yaw_rate, yaw, x, y) under the
+    ``held_inputs`` ``held``."""
+    return _planar_rates(vx, vy, yaw_rate, math.sin(yaw), math.cos(yaw), held, params,
+                         tire_model, slip_model)
+
+
+@njit(cache=True, inline="always")
+def _rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
+    half = 0.5 * h
+    k1 = state_derivative(vx, vy, r, psi, held, params, tire_model, slip_model)
+    k2 = state_derivative(vx + half * k1[0], vy + half * k1[1], r + half * k1[2],
+                          psi + half * k1[3], held, params, tire_model, slip_model)
+    k3 = state_derivative(vx + half * k2[0], vy + half * k2[1], r + half * k2[2],
+                          psi + half * k2[3], held, params, tire_model, slip_model)
+    k4 = state_derivative(vx + h * k3[0], vy + h * k3[1], r + h * k3[2], psi + h * k3[3],
+                          held, params, tire_model, slip_model)
+    w = h / 6.0
+    return (vx + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            vy + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            r + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            psi + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            y + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
+
+
+@njit(cache=True, inline="always")
+def _road_rates(vehicle, s, e, profile, cursor):
+    kappa, road_heading, cursor = centreline_at(profile, s, cursor)
+    ds, de = frenet_rates(vehicle[0], vehicle[1], e, vehicle[3] - road_heading, kappa)
+    return ds, de, cursor
 
 
 @njit(cache=True)
-def rk4_advance(state, inputs, params, tire_model, slip_model, dt, substeps, profile, cursor):
-    """Advance ``state`` in place by ``dt`` [s] with ``substeps`` classic RK4 steps,
-    the inputs held constant (zero-order hold).
+def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps, profile, cursor):
+    """Advance ``state`` in place by ``dt`` [s] under the inputs ``held`` (zero-order
+    hold; see ``held_inputs``).
 
     ``state`` is float64[6] (vx, vy, yaw_rate, yaw, x, y), or float64[8] with the
     road coordinates (s, lateral error) appended when the vehicle follows a road
     whose centreline is ``profile`` (``Road.profile``); pass a (3, 0) array for no
     road. Returns the updated knot cursor (see ``road.centreline_at``).
+
+    The vehicle takes ``substeps`` (an even number) classic RK4 steps. Its motion
+    does not depend on the road, and the road coordinates change on the time scale
+    of the vehicle's path, not of its tire dynamics: they take one classic RK4 step
+    of ``dt`` driven by the vehicle state at the start, middle and end of the period,
+    which is why ``substeps`` must be even.
     """
-    on_road = profile.shape[1] > 0
     h = dt / substeps
-    vx = state[S_VX]
-    vy = state[S_VY]
-    r = state[S_YAW_RATE]
-    psi = state[S_YAW]
-    x = state[S_X]
-    y = state[S_Y]
-    s = state[S_ROAD_S] if on_road else 0.0
-    e = state[S_LATERAL_ERROR] if on_road else 0.0
-    # Stage rates of (vx, vy, r, psi, x, y) from the vehicle and (s, e) from the road.
-    k = np.zeros((4, 8))
-    for _ in range(substeps):
-        for stage in range(4):
-            c = 0.0 if stage == 0 else (h if stage == 3 else 0.5 * h)
-            p = stage - 1 if stage > 0 else 0
-            vx_i = vx + c * k[p, 0]
-            vy_i = vy + c * k[p, 1]
-            psi_i = psi + c * k[p, 3]
-            rates = state_derivative(vx_i, vy_i, r + c * k[p, 2], psi_i, inputs, params,
-                                     tire_model, slip_model)
-            for j in range(6):
-                k[stage, j] = rates[j]
-            if on_road:
-                kappa, road_heading, cursor = centreline_at(profile, s + c * k[p, 6], cursor)
-                road_rates = frenet_rates(vx_i, vy_i, e + c * k[p, 7], psi_i - road_heading, kappa)
-                k[stage, 6] = road_rates[0]
-                k[stage, 7] = road_rates[1]
-        w = h / 6.0
-        vx += w * (k[0, 0] + 2.0 * k[1, 0] + 2.0 * k[2, 0] + k[3, 0])
-        vy += w * (k[0, 1] + 2.0 * k[1, 1] + 2.0 * k[2, 1] + k[3, 1])
-        r += w * (k[0, 2] + 2.0 * k[1, 2] + 2.0 * k[2, 2] + k[3, 2])
-        psi += w * (k[0, 3] + 2.0 * k[1, 3] + 2.0 * k[2, 3] + k[3, 3])
-        x += w * (k[0, 4] + 2.0 * k[1, 4] + 2.0 * k[2, 4] + k[3, 4])
-        y += w * (k[0, 5] + 2.0 * k[1, 5] + 2.0 * k[2, 5] + k[3, 5])
-        s += w * (k[0, 6] + 2.0 * k[1, 6] + 2.0 * k[2, 6] + k[3, 6])
-        e += w * (k[0, 7] + 2.0 * k[1, 7] + 2.0 * k[2, 7] + k[3, 7])
-    state[S_VX] = vx
-    state[S_VY] = vy
-    state[S_YAW_RATE] = r
-    state[S_YAW] = psi
-    state[S_X] = x
-    state[S_Y] = y
-    if on_road:
-        state[S_ROAD_S] = s
-        state[S_LATERAL_ERROR] = e
+    start = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])
+    vehicle = start
+    middle = start
+    for i in range(substeps):
+        vehicle = _rk4_substep(vehicle[0], vehicle[1], vehicle[2], vehicle[3], vehicle[4],
+                               vehicle[5], h, held, params, tire_model, slip_model)
+        if 2 * (i + 1) == substeps:
+            middle = vehicle
+    for j in range(N_STATE):
+        state[j] = vehicle[j]
+    if profile.shape[1] > 0:
+        s = state[S_ROAD_S]
+        e = state[S_LATERAL_ERROR]
+        half = 0.5 * dt
+        s1, e1, cursor = _road_rates(start, s, e, profile, cursor)
+        s2, e2, cursor = _road_rates(middle, s + half * s1, e + half * e1, profile, cursor)
+        s3, e3, cursor = _road_rates(middle, s + half * s2, e + half * e2, profile, cursor)
+        s4, e4, cursor = _road_rates(vehicle, s + dt * s3, e + dt * e3, profile, cursor)
+        state[S_ROAD_S] = s + dt / 6.0 * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
+        state[S_LATERAL_ERROR] = e + dt / 6.0 * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
     return cursor
 
 
@@ -235,8 +251,9 @@ def derivative(state, inputs, params: VehicleParams | None = None, tire="linear"
     p = (params or VehicleParams()).to_array()
     s = np.asarray(state, dtype=np.float64)
     u = np.asarray(inputs, dtype=np.float64)
-    return np.array(state_derivative(s[S_VX], s[S_VY], s[S_YAW_RATE], s[S_YAW], u, p,
-                                     tire_model_code(tire), slip_model_code(slip)))
+    return np.array(state_derivative(s[S_VX], s[S_VY], s[S_YAW_RATE], s[S_YAW],
+                                     held_inputs_of(u, p), p, tire_model_code(tire),
+                                     slip_model_code(slip)))
 
 
 def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = None,
@@ -270,6 +287,7 @@ def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out[0] = state
     no_road = np.empty((3, 0))
     for i in range(inputs.shape[0]):
-        rk4_advance(state, inputs[i], params, tire_model, slip_model, dt, substeps, no_road, 0)
+        rk4_advance(state, held_inputs_of(inputs[i], params), params, tire_model, slip_model, dt,
+                    substeps, no_road, 0)
         out[i + 1] = state
     return out

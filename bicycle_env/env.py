@@ -145,7 +145,7 @@ class BicyclePlanarEnv(gym.Env):
     |                     |                  | ``"double_lane_change"``, a :class:`Road`, or None    |
     | ``target_speed``    | 20.0             | m/s; also the design speed of generated roads         |
     | ``dt``              | 0.05             | control period [s]                                    |
-    | ``substeps``        | 4                | RK4 steps per control period                          |
+    | ``substeps``        | 4                | RK4 steps per control period (even)                   |
     | ``max_steer``       | 0.3              | rad                                                   |
     | ``max_torque``      | 2500.0           | N m                                                   |
     | ``full_inputs``     | False            | 4-D action with rear torque and rear steer            |
@@ -206,8 +206,10 @@ class BicyclePlanarEnv(gym.Env):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-            raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
+                or substeps % 2:
+            # Even: the road coordinates step with the vehicle state at mid-period.
+            raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
         if max_steer >= 0.5 * math.pi or max_steer_rear >= 0.5 * math.pi:
             raise ValueError("steer limits must be below pi/2 rad")
         preview = np.asarray(preview_distances, dtype=np.float64)

@@ -34,6 +34,7 @@ from .dynamics import (
     U_TORQUE_REAR,
     axle_lateral_forces,
     body_accelerations,
+    held_inputs,
     rk4_advance,
 )
 from .episode_rng import next_uniform_in
@@ -176,9 +177,9 @@ def observe(record, params, task, profile, obs):
     slip = int(task[T_SLIP])
     steer = record[I_STEER]
     steer_rear = record[I_STEER_R]
-    alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, steer, steer_rear, params, tire, slip)
-    _, _, _, ay = body_accelerations(vx, vy, r, steer, record[I_TORQUE_F], record[I_TORQUE_R],
-                                     steer_rear, params, tire, slip)
+    held = held_inputs(steer, record[I_TORQUE_F], record[I_TORQUE_R], steer_rear, params)
+    alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, params, tire, slip)
+    _, _, _, ay = body_accelerations(vx, vy, r, held, params, tire, slip)
     for k in range(N_STATE):
         record[REC_INFO + k] = record[k]
     record[I_AY] = ay
@@ -276,24 +277,24 @@ def step_record(record, action, params, task, profile, obs):
     if n_action == N_INPUT:
         torque_rear_cmd = _clip_unit(action[2])
         steer_rear_cmd = _clip_unit(action[3])
-    inputs = np.empty(N_INPUT)
-    inputs[U_STEER] = steer_cmd * task[T_MAX_STEER]
-    inputs[U_TORQUE_FRONT] = torque_cmd * task[T_MAX_TORQUE]
-    inputs[U_TORQUE_REAR] = torque_rear_cmd * task[T_MAX_TORQUE_REAR]
-    inputs[U_STEER_REAR] = steer_rear_cmd * task[T_MAX_STEER_REAR]
+    steer = steer_cmd * task[T_MAX_STEER]
+    torque_front = torque_cmd * task[T_MAX_TORQUE]
+    torque_rear = torque_rear_cmd * task[T_MAX_TORQUE_REAR]
+    steer_rear = steer_rear_cmd * task[T_MAX_STEER_REAR]
     previous_steer_cmd = record[REC_PREV_COMMAND + U_STEER]
 
     dt = task[T_DT]
-    record[REC_CURSOR] = rk4_advance(record, inputs, params, int(task[T_TIRE]), int(task[T_SLIP]),
+    held = held_inputs(steer, torque_front, torque_rear, steer_rear, params)
+    record[REC_CURSOR] = rk4_advance(record, held, params, int(task[T_TIRE]), int(task[T_SLIP]),
                                      dt, int(task[T_SUBSTEPS]), profile, int(record[REC_CURSOR]))
     record[REC_PREV_COMMAND + U_STEER] = steer_cmd
     record[REC_PREV_COMMAND + U_TORQUE_FRONT] = torque_cmd
     record[REC_PREV_COMMAND + U_TORQUE_REAR] = torque_rear_cmd
     record[REC_PREV_COMMAND + U_STEER_REAR] = steer_rear_cmd
-    record[I_STEER] = inputs[U_STEER]
-    record[I_TORQUE_F] = inputs[U_TORQUE_FRONT]
-    record[I_TORQUE_R] = inputs[U_TORQUE_REAR]
-    record[I_STEER_R] = inputs[U_STEER_REAR]
+    record[I_STEER] = steer
+    record[I_TORQUE_F] = torque_front
+    record[I_TORQUE_R] = torque_rear
+    record[I_STEER_R] = steer_rear
     s_before = record[I_S]
     observe(record, params, task, profile, obs)
 

@@ -34,7 +34,9 @@ P_SHAPE = 9
 P_FZ_FRONT = 10
 P_FZ_REAR = 11
 P_SLIP_SPEED_FLOOR = 12
-N_PARAMS = 13
+P_INV_MASS = 13
+P_INV_YAW_INERTIA = 14
+N_PARAMS = 15
 
 
 def _require(name: str, value: float, *, positive: bool = True) -> None:
@@ -159,4 +161,6 @@ class VehicleParams:
         out[P_FZ_FRONT] = self.static_load_front
         out[P_FZ_REAR] = self.static_load_rear
         out[P_SLIP_SPEED_FLOOR] = self.slip_speed_floor
+        out[P_INV_MASS] = 1.0 / self.mass
+        out[P_INV_YAW_INERTIA] = 1.0 / self.yaw_inertia
         return out

@@ -472,8 +472,13 @@ def test_reward_cannot_be_farmed_by_wiggling_or_spinning():
     assert spin < 0.2 * straight
 
 
-@pytest.mark.parametrize("road", ["random", "double_lane_change", "circle"])
-def test_road_coordinates_agree_with_the_geometry_after_driving(road):
+# Road coordinates take one RK4 step per control period: on curvature-continuous
+# roads they match the geometry to micrometres; the double lane change's cosine ramps
+# start and end with curvature steps, which cost about 2 mm of arc length and 0.2 mm
+# of lateral error per crossing (measured 2.0e-3 and 1.8e-4 m).
+@pytest.mark.parametrize("road, s_tol, lateral_tol", [
+    ("random", 1e-4, 1e-5), ("circle", 1e-4, 1e-5), ("double_lane_change", 5e-3, 5e-4)])
+def test_road_coordinates_agree_with_the_geometry_after_driving(road, s_tol, lateral_tol):
     """The integrated Frenet coordinates (s, e, heading error) match a geometric
     projection of the world pose onto a finely sampled centreline after 40 s of
     driving (2 cm samples: the chords are within 0.05 mm of the arcs)."""
@@ -493,7 +498,7 @@ def test_road_coordinates_agree_with_the_geometry_after_driving(road):
         if k % 50 == 49:
             s, lateral, heading_error = reference.to_frenet(info["x"], info["y"], info["yaw"],
                                                             near_s=info["s"])
-            assert info["s"] == pytest.approx(s, abs=2e-3)
+            assert info["s"] == pytest.approx(s, abs=s_tol)
             assert info["heading_error"] == pytest.approx(heading_error, abs=1e-5)
             worst = max(worst, abs(info["lateral_error"] - lateral))
-    assert worst < 1e-4
+    assert worst < lateral_tol
