@@ -111,8 +111,8 @@ class BicyclePlanarEnv(gym.Env):
     U(-0.03, 0.03) rad, Vx ~ ``target_speed`` * U(0.9, 1.1), Vy = r = 0. With
     ``road=None``: the origin, yaw 0, Vx = ``target_speed``, no randomisation.
     ``reset(options={"state": {"vx": 20.0, ...}})`` starts exactly at the given state
-    (keys ``vx, vy, yaw_rate, yaw, x, y``); missing keys take the un-randomised start
-    values above.
+    (keys ``vx, vy, yaw_rate, yaw, x, y``, each a finite real number, Python or numpy,
+    not a bool or a string); missing keys take the un-randomised start values above.
 
     ## Episode End
 
@@ -392,8 +392,13 @@ def _validate_reset_options(options) -> dict[str, float] | None:
         raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of {list(STATE_NAMES)}")
     out = {}
     for key, value in state.items():
+        # float() would also take True (1.0) and "3" (3.0): neither is a speed or a position.
+        if isinstance(value, (bool, np.bool_, str, bytes)):
+            raise ValueError(f"options['state'][{key!r}] must be a number, got {value!r}")
         try:
             number = float(value)
+        except OverflowError:  # an int beyond the float range
+            raise ValueError(f"options['state'][{key!r}] must be finite, got {value!r}") from None
         except (TypeError, ValueError):
             raise ValueError(f"options['state'][{key!r}] must be a number, got {value!r}") from None
         if not math.isfinite(number):
