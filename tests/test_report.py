@@ -1,0 +1,61 @@
+"""The report CLI end to end into a temporary directory."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("matplotlib")
+
+K_US = 0.0904673  # rad/g, physics.md
+FIGURES = ("fig_2_baseline.png", "fig_3_1_tire_curves.png", "fig_3_2_gacc.png", "fig_3_3_kus.png",
+           "fig_3_4_states.png", "fig_iso4138.png", "fig_iso7401.png", "fig_sine_with_dwell.png",
+           "fig_iso3888.png")
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def test_report_cli_writes_figures_and_summary(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "bicycle_env.report", "--out", str(tmp_path), "--quiet"],
+                         capture_output=True, text=True, timeout=300,
+                         env={"MPLBACKEND": "Agg", **__import__("os").environ})
+    assert out.returncode == 0, out.stderr
+    for name in FIGURES:
+        assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC, name
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["kus_analytic"] == pytest.approx(K_US, abs=1e-7)
+    assert summary["kus_steady_state"] == pytest.approx(K_US, rel=0.01)
+    assert summary["kus_report_method"] > 1.5 * K_US   # the report's method drifts (physics.md)
+    assert summary["gacc_lhs_final"] == pytest.approx(summary["gacc_rhs_final"], rel=0.01)
+    for key in ("understeer_gradient", "yaw_rate_gain"):
+        assert math.isfinite(summary["iso4138"][key])
+    for key in ("yaw_rate_response_time", "yaw_rate_peak_time", "yaw_rate_overshoot", "omega_n", "zeta"):
+        assert math.isfinite(summary["iso7401"][key])
+    for key in ("yaw_rate_ratio_1_00", "yaw_rate_ratio_1_75", "lateral_displacement"):
+        assert math.isfinite(summary["sine_with_dwell"][key])
+    assert summary["iso3888"]["completed"]
+
+
+def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
+    from bicycle_env.report import generate, parse_args
+
+    args = parse_args(["--out", str(tmp_path), "--tire", "nonlinear", "--speed", "25",
+                       "--mass", "2000", "--cornering-stiffness-rear", "120000"])
+    assert args.mass == 2000.0 and args.cornering_stiffness_rear == 120000.0
+    from bicycle_env import VehicleParams
+
+    params = VehicleParams(mass=2000.0, cornering_stiffness_rear=120000.0)
+    summary = generate(tmp_path, params, "nonlinear", 25.0, progress=False)
+    assert summary["tire"] == "nonlinear" and summary["params"]["mass"] == 2000.0
+    assert summary["kus_analytic"] == pytest.approx(params.understeer_gradient, rel=1e-12)
+    assert summary["iso7401"]["speed"] == pytest.approx(25.0, rel=1e-3)
+    assert summary["kus_steady_state"] == pytest.approx(params.understeer_gradient, rel=0.02)
+
+
+def test_report_rejects_bad_parameters(tmp_path):
+    from bicycle_env.report import main
+
+    assert main(["--out", str(tmp_path), "--mass", "-1", "--quiet"]) == 2
