@@ -75,15 +75,16 @@ def build_scenarios(params: VehicleParams, speed: float | None = None) -> dict[s
 
 def run_all(scenarios: dict[str, S.Scenario], params: VehicleParams, tire: str,
             progress: Callable[[str], None] = lambda label: None) -> dict[str, Any]:
-    """Run every scenario (the section 3.4 sweep with both tires)."""
+    """Run every scenario (the section 3.4 sweep with both tires); ``progress`` is
+    called after each."""
     runs: dict[str, Any] = {}
     for key, scenario in scenarios.items():
-        progress(f"simulate {scenario.name}")
         if key == "sweep":
             runs["sweep_linear"] = S.run_scenario(scenario, params, "linear")
             runs["sweep_nonlinear"] = S.run_scenario(scenario, params, "nonlinear")
         else:
             runs[key] = S.run_scenario(scenario, params, tire)
+        progress(f"simulated {scenario.name}")
     return runs
 
 
@@ -217,7 +218,7 @@ def fig_gacc(plt, runs, out: Path, tire: str) -> Path:
     ax_in.step(traj.input_time[1:], traj["steer"][1:], where="mid", color="tab:green")
     ax_in.set_ylabel("$\\delta_f$ [rad]", color="tab:green")
     ax_t = ax_in.twinx()
-    ax_t.step(traj.input_time[1:], traj["torque_front"][1:], where="mid", color="tab:purple")
+    ax_t.step(traj.input_time[1:], traj["torque_front"][1:], where="mid", color="tab:purple", ls="--")
     ax_t.set_ylabel("$Q_f$ [N m]", color="tab:purple")
     ax_in.set_xlabel("Time [s]")
     ax_in.set_title("3.2.2 Inputs: front steer and front torque ($Q_r = 0$, $\\delta_r = 0$)", fontsize=9)
@@ -443,7 +444,7 @@ def generate(out_dir, params: VehicleParams | None = None, tire: str = "linear",
     try:
         runs = run_all(scenarios, params, tire, advance)
         summary = compute_summary(runs, scenarios, params, tire)
-        advance("metrics")
+        advance("computed metrics")
         plt = _pyplot()
         paths = []
         for label, draw in zip(figures, (
@@ -458,7 +459,7 @@ def generate(out_dir, params: VehicleParams | None = None, tire: str = "linear",
                 lambda: fig_dlc(plt, runs, out, summary, tire))):
             paths.append(str(draw()))
             plt.close("all")
-            advance(f"figure {label}")
+            advance(f"drew {label}")
     finally:
         close()
     summary["figures"] = paths

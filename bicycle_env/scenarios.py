@@ -334,6 +334,10 @@ class Scenario:
         object.__setattr__(self, "controllers", controllers)
         object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
 
+    def __hash__(self) -> int:
+        # The mappings are dicts (picklable, printable); hash the serialised form.
+        return hash(self.to_json(sort_keys=True))
+
     # --- derived ----------------------------------------------------------------
     @property
     def n_vehicles(self) -> int:
@@ -565,8 +569,8 @@ def lateral_acceleration_gain(speed: float = REPORT_INITIAL_SPEED,
             f"Initial speed {speed:g} m/s (not given in the text).",
             "The report describes the LHS as 'huge (negative)' at first. With the sign typo "
             "of its eq. 6/7 corrected (physics.md) the first lateral acceleration has the sign "
-            "of the steer, so the LHS starts positive at C_alpha_f / (m g) = 2.53 and rises to "
-            "the RHS; the negative start was a symptom of the typo.",
+            "of the steer, so the LHS starts positive, near C_alpha_f / (m g) = 2.53, and rises "
+            "to the RHS; a negative start is what the typo's -Fyf cos delta gives.",
         ),
     )
 

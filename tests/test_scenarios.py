@@ -88,7 +88,7 @@ def test_catalogue_scenarios_are_documented_and_round_trip_through_json(name):
     sc = make_scenario(name)
     assert sc.notes and sc.reference and sc.description
     back = Scenario.from_dict(json.loads(sc.to_json()))
-    assert back == sc
+    assert back == sc and hash(back) == hash(sc)
     assert name.split("_")[0] in sc.describe()
 
 
