@@ -87,6 +87,34 @@ SLIP_EXACT = 1
 SLIP_MODELS = {"small_angle": SLIP_SMALL_ANGLE, "exact": SLIP_EXACT}
 
 
+#: Classic RK4 is stable for a decaying mode of rate lambda [1/s] while the step h
+#: keeps lambda h below this (the real root of z^3 - 4 z^2 + 12 z - 24, 2.7853).
+RK4_REAL_STABILITY_LIMIT = 2.785
+
+
+def low_speed_lateral_rate(params: VehicleParams) -> float:
+    """The fastest decay rate [1/s] of the lateral (Vy, r) dynamics below the slip
+    speed floor, where each axle is a damper of rate C / v_floor (module docstring).
+
+    It is the largest eigenvalue of M^-1 K / v_floor, with M = diag(m, Izz) and
+    K = [[Cf + Cr, a Cf - b Cr], [a Cf - b Cr, a^2 Cf + b^2 Cr]]: the straight-ahead
+    linearisation at Vx = 0, which bounds every speed (above the floor the rates fall
+    like 1 / |Vx|) and both tire models (the nonlinear tire is stiffest at zero slip);
+    steer and the Vx coupling add about 3 %. About 120 1/s for the seed vehicle.
+    A fixed-step RK4 integration needs ``rate * h < RK4_REAL_STABILITY_LIMIT``.
+    """
+    cf, cr = params.cornering_stiffness_front, params.cornering_stiffness_rear
+    a, b = params.a, params.b
+    # The 2x2 eigenproblem in closed form; its eigenvalues are real and positive
+    # (K is symmetric positive definite, M diagonal positive).
+    m11 = (cf + cr) / params.mass
+    m22 = (a * a * cf + b * b * cr) / params.yaw_inertia
+    coupling = (a * cf - b * cr) ** 2 / (params.mass * params.yaw_inertia)
+    half_trace = 0.5 * (m11 + m22)
+    det = m11 * m22 - coupling
+    return (half_trace + math.sqrt(max(half_trace * half_trace - det, 0.0))) / params.slip_speed_floor
+
+
 def slip_model_code(slip: str | int) -> int:
     """The ``SLIP_*`` code of a slip-angle model given by name or code."""
     if isinstance(slip, str):

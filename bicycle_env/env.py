@@ -9,7 +9,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .dynamics import N_INPUT, N_STATE, N_STATE_ON_ROAD, S_X, S_Y, STATE_NAMES, slip_model_code
+from .dynamics import (
+    N_INPUT,
+    N_STATE,
+    N_STATE_ON_ROAD,
+    RK4_REAL_STABILITY_LIMIT,
+    S_X,
+    S_Y,
+    STATE_NAMES,
+    low_speed_lateral_rate,
+    slip_model_code,
+)
 from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import (
     DEFAULT_MAX_SIDESLIP,
@@ -145,7 +155,8 @@ class BicyclePlanarEnv(gym.Env):
     |                     |                  | ``"double_lane_change"``, a :class:`Road`, or None    |
     | ``target_speed``    | 20.0             | m/s; also the design speed of generated roads         |
     | ``dt``              | 0.05             | control period [s]                                    |
-    | ``substeps``        | 4                | RK4 steps per control period (even)                   |
+    | ``substeps``        | 4                | RK4 steps per control period (even); a vehicle whose  |
+    |                     |                  | low-speed lateral modes need more is refused          |
     | ``max_steer``       | 0.3              | rad                                                   |
     | ``max_torque``      | 2500.0           | N m                                                   |
     | ``full_inputs``     | False            | 4-D action with rear torque and rear steer            |
@@ -212,6 +223,16 @@ class BicyclePlanarEnv(gym.Env):
             raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
         if max_steer >= 0.5 * math.pi or max_steer_rear >= 0.5 * math.pi:
             raise ValueError("steer limits must be below pi/2 rad")
+        # A stiff, light vehicle's lateral modes near standstill can be too fast for the
+        # RK4 step: the integration then diverges (to inf) instead of the vehicle.
+        rate = low_speed_lateral_rate(params)
+        if rate * dt / substeps > RK4_REAL_STABILITY_LIMIT:
+            needed = 2 * math.ceil(rate * dt / RK4_REAL_STABILITY_LIMIT / 2)
+            raise ValueError(
+                f"substeps={substeps} is too few for this vehicle at dt={dt}: its lateral "
+                f"dynamics below the slip speed floor decay at {rate:.0f} 1/s, beyond what RK4 "
+                f"integrates stably with a {1e3 * dt / substeps:.1f} ms step; use substeps >= "
+                f"{needed} (or a larger VehicleParams.slip_speed_floor)")
         preview = np.asarray(preview_distances, dtype=np.float64)
         if preview.ndim != 1 or not np.all(np.isfinite(preview)) or np.any(preview < 0):
             raise ValueError(f"preview_distances must be finite distances >= 0 m, got {preview_distances!r}")
