@@ -391,6 +391,13 @@ class BicyclePlanarEnv(gym.Env):
             self._renderer.close()
             self._renderer = None
 
+    def __getstate__(self):
+        # The renderer holds pygame objects (the module, surfaces, maybe a window) that
+        # cannot be pickled or copied; a copy rebuilds its own at its first render().
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
 
 _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 
