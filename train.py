@@ -44,7 +44,7 @@ class PPOSettings:
     n_steps: int = 512             # per env; 8 envs -> 4096 transitions per update
     batch_size: int = 512
     n_epochs: int = 5
-    learning_rate: float = 3e-4
+    learning_rate: float = 3e-4    # at the start; decays linearly to 0 by the end
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -94,15 +94,13 @@ def make_training_env(env_id: str, n_envs: int, seed: int, vector: str):
 
 
 def vehicle_metric_callbacks() -> list:
-    """The Gacc and K_us callbacks, when this version of bicycle_env has them."""
-    try:
-        from bicycle_env import callbacks
-    except ImportError:
-        return []
-    return [cls() for cls in getattr(callbacks, "DEFAULT_CALLBACKS", ())]
+    """The online Gacc and K_us callback (logs ``vehicle/gacc``, ``vehicle/kus``)."""
+    from bicycle_env.callbacks import HandlingMetricsCallback
+
+    return [HandlingMetricsCallback()]
 
 
-def train(args: argparse.Namespace) -> dict:
+def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict:
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
@@ -114,7 +112,7 @@ def train(args: argparse.Namespace) -> dict:
     env_id = ENV_IDS[args.tire]
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    settings = PPOSettings()
+    settings = settings or PPOSettings()
     config = {"env_id": env_id, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
               "ppo": asdict(settings), "normalize_observations": True, "normalize_rewards": True,
               "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
@@ -127,8 +125,10 @@ def train(args: argparse.Namespace) -> dict:
                              norm_obs=True, norm_reward=False, training=False)
     ppo_kwargs = asdict(settings)
     policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}
+    initial_lr = ppo_kwargs.pop("learning_rate")
     model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
-                tensorboard_log=str(out / "tb"), verbose=0, **ppo_kwargs)
+                tensorboard_log=str(out / "tb"), verbose=0,
+                learning_rate=lambda remaining: initial_lr * remaining, **ppo_kwargs)
     callbacks = [EvalCallback(eval_venv, n_eval_episodes=3, eval_freq=max(args.eval_every // args.n_envs, 1),
                               deterministic=True, best_model_save_path=None, verbose=0)]
     callbacks += vehicle_metric_callbacks()
