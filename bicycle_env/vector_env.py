@@ -20,6 +20,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -32,7 +33,6 @@ from .lane_keeping import (
     INFO_KEYS,
     REC_INFO,
     RECORD_SIZE,
-    STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
     random_start_state,
     reset_record,
@@ -40,7 +40,10 @@ from .lane_keeping import (
 )
 from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
-_REASONS = np.array(TERMINATION_REASONS)
+# An object array, as Gymnasium's sync vector env batches string infos, so that the
+# two give equal info dicts.
+_REASONS = np.array(TERMINATION_REASONS, dtype=object)
+N_INFO = len(INFO_KEYS)
 
 
 @njit(cache=True)
@@ -56,36 +59,56 @@ def first_invalid_row(actions, n_action, skip):
     return -1
 
 
+@njit(cache=True, inline="always")
+def _copy_info(record, info, i):
+    # The info values leave the kernel as one (N_INFO, num_envs) array, a column per
+    # vehicle, filled here while the record is in cache: each key is then a contiguous
+    # row, and no transposing copy of the records is needed afterwards.
+    for k in range(info.shape[0]):
+        info[k, i] = record[REC_INFO + k]
+
+
 @njit(cache=True, parallel=True)
-def step_batch(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status):
+def step_batch(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
     """Step every vehicle whose ``skip`` flag is False (the others are left as they
-    are); ``rewards`` and ``status`` receive each one's reward and STATUS_* code."""
+    are); ``rewards`` and ``status`` receive each one's reward and STATUS_* code, and
+    column ``i`` of ``info`` (N_INFO, num_envs) its info values."""
     for i in prange(records.shape[0]):
         if skip[i]:
             continue
         rewards[i], status[i] = step_record(records[i], actions[i], params, task,
                                             profiles[i, :, :n_knots[i]], obs[i])
+        _copy_info(records[i], info, i)
 
 
 @njit(cache=True, parallel=True)
-def reset_batch(indices, keys, given_states, records, params, task, profiles, n_knots, obs,
-                random_road, road_length, max_curvature, start_x, start_y, on_road, target_speed):
-    """Reset the vehicles ``indices``: a new random road (if ``random_road``) and a
-    randomised start (if ``on_road``) from each one's episode key, otherwise the start
-    state in ``given_states`` (rows aligned with ``indices``)."""
+def draw_random_roads(indices, streams, profiles, n_knots, road_length, max_curvature):
+    """Draw a random road for each vehicle in ``indices`` from its episode stream
+    (``streams[j]``, advanced in place, so that the start state is drawn next from
+    where the road left off, as in the single env)."""
     for j in prange(indices.shape[0]):
         i = indices[j]
-        stream = np.empty(1, dtype=np.uint64)
-        stream[0] = keys[j]
-        if random_road:
-            n = random_road_knots(stream, road_length, max_curvature, profiles[i, 0], profiles[i, 1])
-            fill_knot_headings(profiles[i], n, 0.0)
-            n_knots[i] = n
+        n = random_road_knots(streams[j:j + 1], road_length, max_curvature, profiles[i, 0], profiles[i, 1])
+        fill_knot_headings(profiles[i], n, 0.0)
+        n_knots[i] = n
+
+
+@njit(cache=True, parallel=True)
+def reset_batch(indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
+                start_x, start_y, on_road, target_speed):
+    """Reset the vehicles ``indices`` on their roads (``profiles``, only read: a fixed
+    road is one read-only view shared by all): a randomised start (if ``on_road``)
+    from each one's episode stream, otherwise the start state in ``given_states``
+    (rows aligned with ``indices``); their info values go to ``info`` as in
+    :func:`step_batch`."""
+    for j in prange(indices.shape[0]):
+        i = indices[j]
         profile = profiles[i, :, :n_knots[i]]
         state = given_states[j].copy()
         if on_road:
-            random_start_state(stream, profile, start_x, start_y, target_speed, state)
+            random_start_state(streams[j:j + 1], profile, start_x, start_y, target_speed, state)
         reset_record(records[i], state, params, task, profile, obs[i])
+        _copy_info(records[i], info, i)
 
 
 def _autoreset_mode(mode) -> AutoresetMode | None:
@@ -117,9 +140,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
     ``info`` dict of arrays (every single-env key, each with a ``_key`` mask as
     Gymnasium's vector envs give). In NEXT_STEP mode a sub-env that ended on the
     previous step is reset and its action ignored (reward 0, not terminated or
-    truncated); in SAME_STEP mode it is reset in the same step and ``info`` carries
-    ``final_obs`` and ``final_info`` for it. A non-finite action raises
-    ``ValueError`` naming the row, and no sub-env changes.
+    truncated); in SAME_STEP mode it is reset in the same step, the returned
+    observation is the reset one, and ``info`` carries ``final_obs`` (an object array,
+    None where not done) and ``final_info`` (a batched info dict of the final steps)
+    for it, each masked by ``_final_obs``/``_final_info``: the layout of
+    :class:`gymnasium.vector.SyncVectorEnv`, so that the two give equal info dicts. The
+    mask arrays are shared and read-only. A non-finite action raises ``ValueError``
+    naming the row, and no sub-env changes.
 
     Sub-env ``i`` seeded with ``seed + i`` (or ``seed[i]`` for a list) draws the same
     episodes as a single env reset with that seed.
@@ -185,20 +212,27 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._renderer = None
+        self._needs_reset = True
 
     # --- helpers ------------------------------------------------------------
-    def _reset_envs(self, indices: np.ndarray) -> None:
-        keys = np.array([draw_episode_key(self._rngs[i]) for i in indices], dtype=np.uint64)
+    def _reset_envs(self, indices: np.ndarray, info: np.ndarray) -> None:
+        # One episode key per reset from the sub-env's own np_random, as the single env
+        # draws it; the key seeds the episode's stream (see episode_rng).
+        streams = np.array([draw_episode_key(self._rngs[i]) for i in indices], dtype=np.uint64)
         given = np.broadcast_to(self._nominal_state, (len(indices), N_STATE_ON_ROAD))
         t = self.template
-        reset_batch(indices, keys, given, self._records, self._params_array, self._task,
-                    self._profiles, self._n_knots, self._obs, self._random_road, t.road_length,
-                    t._random_road_max_curvature, t.road.start_x if t.road is not None else 0.0,
+        if self._random_road:
+            draw_random_roads(indices, streams, self._profiles, self._n_knots, t.road_length,
+                              t._random_road_max_curvature)
+        reset_batch(indices, streams, given, self._records, self._params_array, self._task,
+                    self._profiles, self._n_knots, self._obs, info,
+                    t.road.start_x if t.road is not None else 0.0,
                     t.road.start_y if t.road is not None else 0.0, self._on_road, t.target_speed)
         self._elapsed[indices] = 0
 
-    def _infos(self, status: np.ndarray) -> dict[str, Any]:
-        values = self._records[:, REC_INFO:].T.copy()
+    def _info_dict(self, values: np.ndarray, status: np.ndarray) -> dict[str, Any]:
+        """The batched info of ``values`` (N_INFO, num_envs), laid out as
+        :class:`gymnasium.vector.SyncVectorEnv` lays out the single envs' infos."""
         infos: dict[str, Any] = {}
         for k, key in enumerate(INFO_KEYS):
             infos[key] = values[k]
@@ -207,8 +241,28 @@ class BicyclePlanarVectorEnv(VectorEnv):
         infos["_termination_reason"] = self._mask
         return infos
 
+    def _check_actions(self, actions) -> np.ndarray:
+        try:
+            actions = np.asarray(actions)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be an array of shape {(self.num_envs, self._n_action)}, "
+                             f"got {actions!r}") from None
+        if actions.shape != (self.num_envs, self._n_action):
+            raise ValueError(f"actions must have shape {(self.num_envs, self._n_action)}, got {actions.shape}")
+        # One float64 layout for the kernels (one compiled specialisation, not one per
+        # dtype). The per-vehicle kernel widens a float32 command to float64 before any
+        # arithmetic, and the widening is exact, so results equal a single env's
+        # stepped with the float32 row.
+        try:
+            return np.ascontiguousarray(actions, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"actions must be numbers, got {actions!r}") from None
+
     # --- VectorEnv API ------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Reset every sub-env. ``seed``: None (each sub-env goes on with its own random
+        stream, as a single env reset without a seed does), an int (sub-env ``i`` is
+        seeded with ``seed + i``) or one int-or-None per sub-env."""
         if options:
             raise ValueError("the vector env takes no reset options; use the single env to "
                              "start from a given state")
@@ -221,20 +275,21 @@ class BicyclePlanarVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
         for i, s in enumerate(seeds):
-            if s is not None or seed is None:
+            if s is not None:
                 self._rngs[i] = seeding.np_random(s)[0]
-        self._reset_envs(np.arange(self.num_envs))
+        values = np.empty((N_INFO, self.num_envs))
+        self._reset_envs(np.arange(self.num_envs), values)
         self._autoreset[:] = False
-        return self._obs.copy(), self._infos(np.zeros(self.num_envs, dtype=np.int64))
+        self._needs_reset = False
+        return self._obs.copy(), self._info_dict(values, np.zeros(self.num_envs, dtype=np.int64))
 
     def step(self, actions):
-        actions = np.asarray(actions)
-        if actions.shape != (self.num_envs, self._n_action):
-            raise ValueError(f"actions must have shape {(self.num_envs, self._n_action)}, got {actions.shape}")
-        if actions.dtype.kind != "f":
-            actions = actions.astype(np.float64)
-        skip = self._autoreset if self.autoreset_mode == AutoresetMode.NEXT_STEP else \
-            np.zeros(self.num_envs, dtype=np.bool_)
+        """Step every sub-env (see the class docstring for the autoreset modes)."""
+        if self._needs_reset:
+            raise ResetNeeded("call reset() before step()")
+        actions = self._check_actions(actions)
+        next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        skip = self._autoreset if next_step else np.zeros(self.num_envs, dtype=np.bool_)
         # Rows about to be autoreset ignore their action, so only the others must be finite.
         bad = first_invalid_row(actions, self._n_action, skip)
         if bad >= 0:
@@ -242,39 +297,55 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
         self._status[:] = 0
         self._rewards[:] = 0.0
+        # A fresh array each step: the info arrays handed out are never written again.
+        values = np.empty((N_INFO, self.num_envs))
         step_batch(self._records, actions, self._params_array, self._task, self._profiles,
-                   self._n_knots, skip, self._obs, self._rewards, self._status)
+                   self._n_knots, skip, self._obs, self._rewards, self._status, values)
         self._elapsed += 1
         terminated = self._status > 0
         truncated = self._elapsed >= self.max_episode_steps
-        status = self._status.copy()
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+        if next_step:
             resetting = np.flatnonzero(skip)
             if len(resetting):
-                self._reset_envs(resetting)
+                self._reset_envs(resetting, values)
                 terminated[resetting] = False
                 truncated[resetting] = False
             self._autoreset = terminated | truncated
-            infos = self._infos(status)
-            return self._obs.copy(), self._rewards.copy(), terminated, truncated, infos
+            return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
+                    self._info_dict(values, self._status))
 
         done = np.flatnonzero(terminated | truncated)
-        infos = self._infos(status)
-        if len(done):
-            final_obs = np.empty(self.num_envs, dtype=object)
-            final_info = np.empty(self.num_envs, dtype=object)
-            for i in done:
-                final_obs[i] = self._obs[i].copy()
-                final_info[i] = {key: float(infos[key][i]) for key in INFO_KEYS}
-                final_info[i]["termination_reason"] = str(infos["termination_reason"][i])
-            done_mask = np.zeros(self.num_envs, dtype=np.bool_)
-            done_mask[done] = True
-            self._reset_envs(done)
-            infos = self._infos(np.where(done_mask, 0, status))
-            infos["final_obs"] = final_obs
-            infos["_final_obs"] = done_mask
-            infos["final_info"] = final_info
-            infos["_final_info"] = done_mask
+        if not len(done):
+            return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
+                    self._info_dict(values, self._status))
+        # As SyncVectorEnv: final_obs an object array (None where not done), final_info
+        # the batched info of the final steps (zeros and None where not done), both masked.
+        done_mask = np.zeros(self.num_envs, dtype=np.bool_)
+        done_mask[done] = True
+        done_mask.setflags(write=False)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        rows = self._obs[done]
+        for j, i in enumerate(done):
+            final_obs[i] = rows[j]
+        final_values = np.zeros_like(values)
+        final_values[:, done] = values[:, done]
+        final_info = {}
+        for k, key in enumerate(INFO_KEYS):
+            final_info[key] = final_values[k]
+            final_info["_" + key] = done_mask
+        reasons = np.full(self.num_envs, None, dtype=object)
+        reasons[done] = _REASONS[self._status[done]]
+        final_info["termination_reason"] = reasons
+        final_info["_termination_reason"] = done_mask
+
+        self._reset_envs(done, values)
+        status = self._status.copy()
+        status[done] = 0
+        infos = self._info_dict(values, status)
+        infos["final_obs"] = final_obs
+        infos["_final_obs"] = done_mask
+        infos["final_info"] = final_info
+        infos["_final_info"] = done_mask
         return self._obs.copy(), self._rewards.copy(), terminated, truncated, infos
 
     def render(self):
