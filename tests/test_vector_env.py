@@ -1,0 +1,370 @@
+"""The native vector env (bicycle_env.vector_env) against Gymnasium's SyncVectorEnv of
+single envs: exact equivalence (autoresets included), autoreset semantics in both
+modes, truncation, spaces, seeding, and refusal of bad actions."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+from gymnasium.utils.env_checker import data_equivalence
+from gymnasium.utils.env_match import check_environments_match
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+import bicycle_env
+from bicycle_env import INFO_KEYS, BicyclePlanarVectorEnv
+
+IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
+MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+#: Random actions in the full box crash (off lane, spin) within a few dozen steps, so
+#: a few hundred steps see many autoresets.
+CRASH_SCALE = 1.0
+#: Small random actions rarely leave the lane within a short episode.
+GENTLE_SCALE = 0.05
+
+
+def make_pair(env_id, num_envs, mode, **kwargs):
+    """(sync of gym.make envs, native) vector envs of the same id and arguments."""
+    sync = gym.make_vec(env_id, num_envs, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": mode}, **kwargs)
+    native = gym.make_vec(env_id, num_envs, vectorization_mode="vector_entry_point",
+                          autoreset_mode=mode, **kwargs)
+    return sync, native
+
+
+def random_actions(rng, num_envs, n_action, scale, dtype=np.float32):
+    return rng.uniform(-scale, scale, (num_envs, n_action)).astype(dtype)
+
+
+def assert_same_run(sync, native, steps, seed, scale, action_seed=0):
+    """Step both with the same actions; every returned item (obs, rewards,
+    terminations, truncations and the whole info dict, final_obs/final_info
+    included) must be identical. Returns (terminations, truncations) counted."""
+    reset_sync, reset_native = sync.reset(seed=seed), native.reset(seed=seed)
+    assert data_equivalence(reset_sync, reset_native, exact=True)
+    rng = np.random.default_rng(action_seed)
+    n_action = native.single_action_space.shape[0]
+    terminations = truncations = 0
+    for step in range(steps):
+        actions = random_actions(rng, native.num_envs, n_action, scale)
+        out_sync, out_native = sync.step(actions), native.step(actions)
+        assert data_equivalence(out_sync, out_native, exact=True), f"step {step} differs"
+        terminations += int(out_sync[2].sum())
+        truncations += int(out_sync[3].sum())
+    return terminations, truncations
+
+
+# --- exact equivalence with SyncVectorEnv ------------------------------------------------
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("env_id", IDS)
+def test_matches_sync_with_autoresets(env_id, mode):
+    sync, native = make_pair(env_id, 4, mode)
+    terminations, _ = assert_same_run(sync, native, steps=300, seed=11, scale=CRASH_SCALE)
+    assert terminations >= 10, "the run should exercise autoreset"
+    # A reset without a seed goes on with each sub-env's own stream, as sync's does.
+    assert data_equivalence(sync.reset(), native.reset(), exact=True)
+    assert data_equivalence(sync.step(np.zeros((4, 2), np.float32)),
+                            native.step(np.zeros((4, 2), np.float32)), exact=True)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("kwargs", [
+    {"road": "straight"},
+    {"road": "double_lane_change"},
+    {"road": "circle"},
+    {"road": None},
+    {"full_inputs": True},
+    {"tire": "nonlinear", "slip": "exact", "substeps": 6},
+], ids=lambda k: ",".join(f"{a}={b}" for a, b in k.items()))
+def test_matches_sync_on_other_roads_and_inputs(kwargs, mode):
+    # Short episodes, so that truncation and its autoreset are compared too.
+    sync, native = make_pair("BicyclePlanar-v0", 3, mode, max_episode_steps=40, **kwargs)
+    terminations, truncations = assert_same_run(sync, native, steps=150, seed=5, scale=0.3)
+    assert terminations + truncations > 0
+
+
+def test_matches_sync_with_float64_and_integer_actions():
+    sync, native = make_pair("BicyclePlanar-v0", 2, AutoresetMode.NEXT_STEP)
+    assert data_equivalence(sync.reset(seed=1), native.reset(seed=1), exact=True)
+    for actions in (np.full((2, 2), 0.1), np.array([[0, 1], [1, 0]]), [[0.2, 0.0], [-0.2, 0.5]]):
+        assert data_equivalence(sync.step(actions), native.step(actions), exact=True)
+
+
+class _SubEnv(gym.Env):
+    """Sub-env 0 of a one-env native vector env, seen as a single gym.Env, so that
+    Gymnasium's own check_environments_match can compare it with gym.make."""
+
+    def __init__(self, env_id, **kwargs):
+        self.vec = gym.make_vec(env_id, 1, vectorization_mode="vector_entry_point",
+                                autoreset_mode=AutoresetMode.SAME_STEP, **kwargs)
+        self.action_space = self.vec.single_action_space
+        self.observation_space = self.vec.single_observation_space
+        self.render_mode = None
+
+    @staticmethod
+    def _info(batched):
+        info = {key: float(batched[key][0]) for key in INFO_KEYS}
+        info["termination_reason"] = str(batched["termination_reason"][0])
+        return info
+
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.vec.reset(seed=seed)
+        return obs[0], self._info(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.vec.step(np.asarray(action)[None])
+        if terminated[0] or truncated[0]:  # report the final step, as a single env does
+            return info["final_obs"][0], float(reward[0]), True if terminated[0] else False, \
+                bool(truncated[0]), self._info(info["final_info"])
+        return obs[0], float(reward[0]), False, False, self._info(info)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_environments_match(env_id):
+    check_environments_match(gym.make(env_id), _SubEnv(env_id), num_steps=300, seed=3,
+                             info_comparison="equivalence")
+
+
+# --- autoreset -----------------------------------------------------------------------
+
+def _first_termination(native, rng, n_action, max_steps=200):
+    """Step with crash-prone actions until some sub-env terminates; returns
+    (step index, row, actions so far, last step's output)."""
+    history = []
+    for step in range(max_steps):
+        actions = random_actions(rng, native.num_envs, n_action, CRASH_SCALE)
+        history.append(actions)
+        out = native.step(actions)
+        if out[2].any():
+            return step, int(np.flatnonzero(out[2])[0]), history, out
+    raise AssertionError("no sub-env terminated")
+
+
+def _replay_single(env_id, seed, actions):
+    """A single env seeded ``seed``: the last step's output after ``actions``, and
+    the observation of the reset that follows."""
+    env = gym.make(env_id)
+    env.reset(seed=seed)
+    for action in actions:
+        out = env.step(action)
+    return out, env.reset()[0]
+
+
+def test_next_step_autoreset():
+    native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point")
+    native.reset(seed=21)
+    step, row, history, (obs, rewards, terminated, truncated, info) = _first_termination(
+        native, np.random.default_rng(2), 2)
+    single_out, single_reset_obs = _replay_single("BicyclePlanar-v0", 21 + row, [a[row] for a in history])
+    assert single_out[2] and np.array_equal(obs[row], single_out[0])
+    assert info["termination_reason"][row] == single_out[4]["termination_reason"] != ""
+    assert "final_obs" not in info
+    # The next step resets that row and ignores its action (a NaN there is accepted).
+    actions = np.zeros((4, 2), np.float32)
+    actions[row] = np.nan
+    obs, rewards, terminated, truncated, info = native.step(actions)
+    assert rewards[row] == 0.0 and not terminated[row] and not truncated[row]
+    assert np.array_equal(obs[row], single_reset_obs)
+    assert info["termination_reason"][row] == "" and info["s"][row] == 0.0
+    # ... and the row is stepped again after that: the NaN is refused now.
+    with pytest.raises(ValueError, match=rf"actions\[{row}\]"):
+        native.step(actions)
+
+
+def test_same_step_autoreset():
+    native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point",
+                          autoreset_mode="same_step")
+    assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    native.reset(seed=21)
+    step, row, history, (obs, rewards, terminated, truncated, info) = _first_termination(
+        native, np.random.default_rng(2), 2)
+    single_out, single_reset_obs = _replay_single("BicyclePlanar-v0", 21 + row, [a[row] for a in history])
+    done = terminated | truncated
+    assert np.array_equal(info["_final_obs"], done) and np.array_equal(info["_final_info"], done)
+    assert np.array_equal(info["final_obs"][row], single_out[0])
+    assert rewards[row] == single_out[1]
+    assert info["final_info"]["termination_reason"][row] == single_out[4]["termination_reason"] != ""
+    for key in INFO_KEYS:
+        assert info["final_info"][key][row] == single_out[4][key]
+    for i in np.flatnonzero(~done):
+        assert info["final_obs"][i] is None and info["final_info"]["termination_reason"][i] is None
+    # The returned observation and info are the new episode's.
+    assert np.array_equal(obs[row], single_reset_obs)
+    assert info["termination_reason"][row] == "" and info["s"][row] == 0.0
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_truncation_at_max_episode_steps(mode):
+    steps = 20
+    native = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode="vector_entry_point",
+                          max_episode_steps=steps, road=None, autoreset_mode=mode)
+    assert native.max_episode_steps == steps
+    start_obs, _ = native.reset(seed=0)
+    # Some throttle and steer, so that the state moves away from the start.
+    actions = np.tile(np.array([0.05, 0.2], np.float32), (3, 1))
+    for k in range(1, steps):
+        _, _, terminated, truncated, _ = native.step(actions)
+        assert not terminated.any() and not truncated.any(), k
+    obs, rewards, terminated, truncated, info = native.step(actions)
+    assert truncated.all() and not terminated.any()
+    if mode == AutoresetMode.SAME_STEP:
+        # Without a road the start is deterministic: the reset obs is the first one.
+        assert np.array_equal(obs, start_obs)
+        assert all(not np.array_equal(final, start_obs[0]) for final in info["final_obs"])
+        assert info["_final_info"].all()
+        first_of_next = 1
+    else:
+        assert not np.array_equal(obs, start_obs)
+        obs, rewards, terminated, truncated, _ = native.step(actions)  # the reset step
+        assert np.array_equal(obs, start_obs) and not truncated.any() and (rewards == 0).all()
+        first_of_next = 1
+    # The step count restarts with the new episode.
+    for k in range(first_of_next, steps):
+        _, _, _, truncated, _ = native.step(actions)
+        assert not truncated.any(), k
+    assert native.step(actions)[3].all()
+
+
+def test_registered_max_episode_steps():
+    native = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point")
+    assert native.max_episode_steps == bicycle_env.MAX_EPISODE_STEPS
+    assert isinstance(native.unwrapped, BicyclePlanarVectorEnv)
+    # The id's default vectorisation is the native one.
+    assert isinstance(gym.make_vec("BicyclePlanarNonlinear-v0", 2).unwrapped, BicyclePlanarVectorEnv)
+
+
+# --- spaces -------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs", [{}, {"full_inputs": True}, {"preview_distances": (0.0, 10.0)}])
+def test_spaces(kwargs):
+    n = 5
+    native = gym.make_vec("BicyclePlanar-v0", n, vectorization_mode="vector_entry_point", **kwargs)
+    single = gym.make("BicyclePlanar-v0", **kwargs)
+    assert native.single_observation_space == single.observation_space
+    assert native.single_action_space == single.action_space
+    assert native.observation_space == batch_space(single.observation_space, n)
+    assert native.action_space == batch_space(single.action_space, n)
+    assert native.action_space.dtype == np.float32 and native.observation_space.dtype == np.float32
+    assert native.action_space.shape == (n, 4 if kwargs.get("full_inputs") else 2)
+    obs, info = native.reset(seed=0)
+    assert obs.dtype == np.float32 and obs in native.observation_space
+    native.action_space.seed(0)
+    for _ in range(30):
+        obs, rewards, terminated, truncated, info = native.step(native.action_space.sample())
+        assert obs.dtype == np.float32 and obs.shape == native.observation_space.shape
+        assert obs in native.observation_space
+        assert rewards.dtype == np.float64 and rewards.shape == (n,)
+        assert terminated.dtype == np.bool_ and truncated.dtype == np.bool_
+        for key in INFO_KEYS:
+            assert info[key].shape == (n,) and info[key].dtype == np.float64 and info["_" + key].all()
+
+
+def test_returned_arrays_are_not_overwritten():
+    native = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode="vector_entry_point")
+    obs, info = native.reset(seed=0)
+    kept = obs.copy(), info["vx"].copy()
+    out = native.step(np.full((3, 2), 0.5, np.float32))
+    native.step(np.full((3, 2), -0.5, np.float32))
+    assert np.array_equal(obs, kept[0]) and np.array_equal(info["vx"], kept[1])
+    assert not np.array_equal(out[0], obs)
+
+
+# --- seeding --------------------------------------------------------------------------
+
+def _run_native(num_envs, seed, actions, **kwargs):
+    native = gym.make_vec("BicyclePlanar-v0", num_envs, vectorization_mode="vector_entry_point", **kwargs)
+    outs = [native.reset(seed=seed)[0]]
+    for a in actions:
+        outs.append(native.step(a[:num_envs])[:4])
+    return outs
+
+
+def test_same_seed_same_run_and_different_seed_differs():
+    actions = random_actions(np.random.default_rng(0), 4, 2, CRASH_SCALE)[None].repeat(60, 0)
+    a, b, c = _run_native(4, 7, actions), _run_native(4, 7, actions), _run_native(4, 8, actions)
+    assert data_equivalence(a, b, exact=True)
+    assert not np.array_equal(a[0], c[0])
+
+
+@pytest.mark.parametrize("mode", ["next_step", "same_step"])
+def test_sub_env_results_do_not_depend_on_num_envs(mode):
+    rng = np.random.default_rng(4)
+    actions = [random_actions(rng, 7, 2, CRASH_SCALE) for _ in range(200)]
+    small, large = _run_native(3, 100, actions, autoreset_mode=mode), _run_native(7, 100, actions,
+                                                                                autoreset_mode=mode)
+    assert np.array_equal(small[0], large[0][:3])
+    for k, (s, l) in enumerate(zip(small[1:], large[1:])):
+        for item_small, item_large in zip(s, l):
+            assert np.array_equal(item_small, item_large[:3]), k
+    assert sum(int(s[2].sum()) for s in small[1:]) > 5  # autoresets happened
+
+
+def test_seed_list_and_none_entries():
+    native = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode="vector_entry_point")
+    obs_int, _ = native.reset(seed=10)
+    obs_list, _ = native.reset(seed=[10, 11, 12])
+    assert np.array_equal(obs_int, obs_list)
+    # None keeps that sub-env's stream going: its next episode is not the seeded first one.
+    obs_none, _ = native.reset(seed=[10, None, 12])
+    assert np.array_equal(obs_none[[0, 2]], obs_int[[0, 2]]) and not np.array_equal(obs_none[1], obs_int[1])
+    with pytest.raises(ValueError, match="seeds"):
+        native.reset(seed=[1, 2])
+
+
+# --- bad input ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_row_refused_and_nothing_changes(mode, bad):
+    make = lambda: gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point",  # noqa: E731
+                                autoreset_mode=mode)
+    native, twin = make(), make()
+    native.reset(seed=3)
+    twin.reset(seed=3)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = random_actions(rng, 4, 2, 0.2)
+        native.step(a)
+        twin.step(a)
+    inner = native.unwrapped
+    records, obs, elapsed = inner._records.copy(), inner._obs.copy(), inner._elapsed.copy()
+    actions = random_actions(rng, 4, 2, 0.2)
+    poisoned = actions.copy()
+    poisoned[2, 1] = bad
+    with pytest.raises(ValueError, match=r"actions\[2\] must be finite"):
+        native.step(poisoned)
+    assert np.array_equal(inner._records, records) and np.array_equal(inner._obs, obs)
+    assert np.array_equal(inner._elapsed, elapsed)
+    assert data_equivalence(native.step(actions), twin.step(actions), exact=True)
+
+
+@pytest.mark.parametrize("actions", [np.zeros((4, 3)), np.zeros((3, 2)), np.zeros(2), np.zeros((4, 2, 1)),
+                                     [["a", "b"]] * 4, np.zeros((4, 2), dtype=object)])
+def test_wrong_action_shape_or_type_refused(actions):
+    native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point")
+    native.reset(seed=0)
+    records = native.unwrapped._records.copy()
+    if isinstance(actions, np.ndarray) and actions.dtype == object:
+        actions[0, 0] = "x"
+    with pytest.raises(ValueError, match="actions"):
+        native.step(actions)
+    assert np.array_equal(native.unwrapped._records, records)
+
+
+def test_step_before_reset_and_bad_arguments():
+    native = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point")
+    with pytest.raises(ResetNeeded):
+        native.step(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="options"):
+        native.reset(options={"state": {"vx": 1.0}})
+    with pytest.raises(ValueError, match="num_envs"):
+        BicyclePlanarVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="max_episode_steps"):
+        BicyclePlanarVectorEnv(num_envs=1, max_episode_steps=0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        BicyclePlanarVectorEnv(num_envs=1, autoreset_mode="disabled")
+    with pytest.raises(ValueError, match="substeps"):
+        BicyclePlanarVectorEnv(num_envs=1, substeps=3)
