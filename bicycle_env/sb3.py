@@ -1,0 +1,252 @@
+"""stable-baselines3 from the native vector env: a ``VecEnv`` adapter and a factory.
+
+SB3 does not accept a :class:`gymnasium.vector.VectorEnv`: it has its own
+``VecEnv`` API (``step_async``/``step_wait``, a ``done`` flag, a list of info
+dicts with ``terminal_observation`` and ``TimeLimit.truncated``, float32 rewards,
+seeds set by ``seed()`` and used at the next ``reset()``).
+:class:`SB3VecEnvAdapter` gives that API over a
+:class:`~bicycle_env.vector_env.BicyclePlanarVectorEnv` in SAME_STEP autoreset mode,
+and gives the same observations, rewards, dones and infos as SB3's ``DummyVecEnv``
+of ``Monitor``-wrapped single envs seeded alike (``episode`` included, bar its
+wall-clock ``t``)::
+
+    from bicycle_env.sb3 import make_sb3_vec_env
+    venv = make_sb3_vec_env("BicyclePlanar-v0", n_envs=16, seed=0, vector="native")
+    model = stable_baselines3.PPO("MlpPolicy", venv).learn(100_000)
+
+stable-baselines3 is imported here only: ``import bicycle_env`` works without it.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from typing import Any, Iterable, Sequence
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
+
+from .lane_keeping import INFO_KEYS
+from .vector_env import BicyclePlanarVectorEnv
+
+__all__ = ["SB3VecEnvAdapter", "make_sb3_vec_env", "VECTOR_KINDS"]
+
+#: The ``vector`` choices of :func:`make_sb3_vec_env`.
+VECTOR_KINDS = ("native", "dummy", "subproc")
+#: Decimals of Monitor's episode return and time, matched here.
+_MONITOR_DECIMALS = 6
+
+
+class SB3VecEnvAdapter(VecEnv):
+    """An SB3 ``VecEnv`` over a :class:`BicyclePlanarVectorEnv` in SAME_STEP mode.
+
+    Args:
+        venv: the native vector env; its ``autoreset_mode`` must be SAME_STEP (SB3
+            expects the observation returned for a finished env to be the first of
+            its next episode).
+        info_keys: the physical info keys (SI floats, see
+            :data:`bicycle_env.INFO_KEYS`) copied into each env's info dict; default
+            all of them, which the handling-metrics callback needs (``ay``,
+            ``yaw_rate``, ``steer``, ``vx``, ...). Fewer keys make each step cheaper;
+            ``termination_reason`` and ``TimeLimit.truncated`` are always there.
+        monitor: add Monitor's ``info["episode"] = {"r", "l", "t"}`` to finished envs
+            (return rounded to 6 decimals, length in steps, seconds since the adapter
+            was made), so that SB3's ``ep_rew_mean`` logging and ``evaluate_policy``
+            work without a Monitor wrapper; ``env_is_wrapped(Monitor)`` is then True.
+
+    Each step returns float32 observations (n_envs, n_obs), float32 rewards, bool
+    dones (terminated or truncated) and a list of info dicts. A finished env's info
+    is that of its final step, with ``terminal_observation`` (its final
+    observation) and ``TimeLimit.truncated`` (truncated and not terminated, as
+    ``DummyVecEnv`` sets it on every step); its reset info goes to ``reset_infos``.
+
+    All sub-envs share one configuration compiled into the batch's kernels:
+    ``get_attr`` returns it for each index, ``set_attr`` and ``env_method`` are not
+    supported (build a new env instead, or call ``adapter.venv``).
+    """
+
+    def __init__(self, venv: BicyclePlanarVectorEnv, info_keys: Iterable[str] | None = None,
+                 monitor: bool = True):
+        inner = getattr(venv, "unwrapped", venv)
+        if not isinstance(inner, BicyclePlanarVectorEnv):
+            raise TypeError(f"venv must be a BicyclePlanarVectorEnv, got {type(venv).__name__}")
+        if inner.autoreset_mode != AutoresetMode.SAME_STEP:
+            raise ValueError("SB3VecEnvAdapter needs autoreset_mode='same_step' (SB3 resets a "
+                             f"finished env within the step); got {inner.autoreset_mode}")
+        keys = tuple(INFO_KEYS) if info_keys is None else tuple(info_keys)
+        unknown = [k for k in keys if k not in INFO_KEYS]
+        if unknown:
+            raise ValueError(f"unknown info key(s) {unknown}; expected some of {list(INFO_KEYS)}")
+        self.venv = venv
+        self.info_keys = keys
+        self.monitor = bool(monitor)
+        # get_attr("render_mode") in VecEnv.__init__ needs self.venv.
+        super().__init__(inner.num_envs, inner.single_observation_space, inner.single_action_space)
+        self._actions: np.ndarray | None = None
+        self._episode_returns = np.zeros(self.num_envs)
+        self._episode_lengths = np.zeros(self.num_envs, dtype=np.int64)
+        self._t_start = time.time()
+
+    # --- info construction ----------------------------------------------------
+    def _info_list(self, info: dict[str, Any], rows: np.ndarray | None = None) -> list[dict[str, Any]]:
+        """One dict per env (or per index in ``rows``) from a batched info dict.
+
+        The values go to Python floats in one ``tolist`` of a (n, n_keys) array;
+        building the dicts is then the only per-env work.
+        """
+        keys = self.info_keys
+        if rows is None:
+            table = np.stack([info[k] for k in keys], axis=1) if keys else np.empty((self.num_envs, 0))
+            reasons = info["termination_reason"].tolist()
+        else:
+            table = np.stack([info[k][rows] for k in keys], axis=1) if keys else np.empty((len(rows), 0))
+            reasons = info["termination_reason"][rows].tolist()
+        return [dict(zip(keys, values), termination_reason=reason)
+                for values, reason in zip(table.tolist(), reasons)]
+
+    # --- VecEnv API -----------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        """Reset every env with the seeds set by ``seed()`` (then forgotten, as in
+        SB3); without them each env goes on with its own random stream."""
+        if any(self._options):
+            raise ValueError("the native vector env takes no reset options")
+        seeds = self._seeds if any(s is not None for s in self._seeds) else None
+        obs, info = self.venv.reset(seed=seeds)
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = self._info_list(info)
+        self._episode_returns[:] = 0.0
+        self._episode_lengths[:] = 0
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = actions
+
+    def step_wait(self):
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        actions, self._actions = self._actions, None
+        obs, rewards, terminated, truncated, info = self.venv.step(actions)
+        dones = terminated | truncated
+        done = np.flatnonzero(dones)
+        # A finished env reports its final step (as DummyVecEnv does), not its reset.
+        infos = self._info_list(info)
+        if len(done):
+            final = self._info_list(info["final_info"], done)
+            final_obs = info["final_obs"]
+            for j, i in enumerate(done):
+                self.reset_infos[i] = infos[i]
+                final[j]["terminal_observation"] = final_obs[i]
+                infos[i] = final[j]
+        time_limit = (truncated & ~terminated).tolist()
+        for item, flag in zip(infos, time_limit):
+            item["TimeLimit.truncated"] = flag
+        if self.monitor:
+            self._episode_returns += rewards
+            self._episode_lengths += 1
+            if len(done):
+                elapsed = round(time.time() - self._t_start, _MONITOR_DECIMALS)
+                for i in done:
+                    infos[i]["episode"] = {"r": round(float(self._episode_returns[i]), _MONITOR_DECIMALS),
+                                           "l": int(self._episode_lengths[i]), "t": elapsed}
+                self._episode_returns[done] = 0.0
+                self._episode_lengths[done] = 0
+        # SB3 keeps float32 rewards (DummyVecEnv's buffer); the env computes float64.
+        return obs, rewards.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        if isinstance(indices, (int, np.integer)):
+            return [int(indices)]
+        return list(indices)
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        """The attribute of the vector env (``dt``, ``params``, ``render_mode``,
+        ``max_episode_steps``, ...) or else of its single-env template (``tire``,
+        ``target_speed``, ...), once per index: the sub-envs share it."""
+        inner = self.venv.unwrapped
+        if hasattr(inner, attr_name):
+            value = getattr(inner, attr_name)
+        elif hasattr(inner.template, attr_name):
+            value = getattr(inner.template, attr_name)
+        else:
+            raise AttributeError(f"the native vector env has no attribute {attr_name!r}")
+        return [value] * len(self._indices(indices))
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise NotImplementedError(
+            "the native vector env's sub-envs share one configuration compiled into its kernels; "
+            f"cannot set {attr_name!r} per env: make a new env with the new arguments")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise NotImplementedError(
+            f"the native vector env's sub-envs are rows of one batch, not objects: cannot call "
+            f"{method_name!r} on them; call it on adapter.venv (the whole batch)")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
+        """True for ``Monitor`` when ``monitor`` is on (the adapter gives its episode
+        info), False otherwise: there are no per-env wrappers."""
+        wrapped = self.monitor and issubclass(wrapper_class, Monitor)
+        return [wrapped] * len(self._indices(indices))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """The frame of sub-env 0 (the vector env renders one vehicle)."""
+        return [self.venv.render()]
+
+    def render(self, mode: str | None = None) -> np.ndarray | None:
+        """The rgb_array frame of sub-env 0 (``render_mode="rgb_array"``), or None."""
+        if self.render_mode is None or (mode is not None and mode != self.render_mode):
+            return None
+        return self.venv.render()
+
+
+def _qualified(env_id: str) -> str:
+    # "bicycle_env:ID" makes gym.make import the package first, so that subprocess
+    # workers (forkserver/spawn) find the ids without an import of their own.
+    from . import _ENV_IDS
+
+    return f"bicycle_env:{env_id}" if env_id in _ENV_IDS else env_id
+
+
+def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, vector: str = "native",
+                     info_keys: Iterable[str] | None = None, **env_kwargs: Any) -> VecEnv:
+    """An SB3 ``VecEnv`` of ``n_envs`` copies of ``env_id``, seeded ``seed + i``.
+
+    ``vector``: ``"native"`` (one :class:`BicyclePlanarVectorEnv` batch through
+    :class:`SB3VecEnvAdapter`), ``"dummy"`` (SB3's ``DummyVecEnv`` of
+    ``Monitor(gym.make(env_id))``, a Python loop in this process) or ``"subproc"``
+    (``SubprocVecEnv``, one process per env; the caller needs a ``__main__``
+    guard). All three give the same episodes for the same seed. ``env_kwargs`` go
+    to the env (``road=``, ``tire=``, ``max_episode_steps=``, ``render_mode=``,
+    ...); ``info_keys`` to the adapter (native only).
+    """
+    if vector not in VECTOR_KINDS:
+        raise ValueError(f"vector must be one of {VECTOR_KINDS}, got {vector!r}")
+    if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
+        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    # SB3's make_vec_env defaults render_mode to "rgb_array"; keep the envs alike
+    # (and the step free of trace keeping) unless a render mode is asked for.
+    env_kwargs.setdefault("render_mode", None)
+    if vector == "native":
+        module, _, name = env_id.rpartition(":")
+        if module:
+            importlib.import_module(module)
+        if gym.spec(name).vector_entry_point is None:
+            raise ValueError(f"{env_id} has no native vector env; use vector='dummy'")
+        venv = gym.make_vec(name, num_envs=int(n_envs), vectorization_mode="vector_entry_point",
+                            autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        adapter = SB3VecEnvAdapter(venv, info_keys=info_keys)
+        adapter.seed(seed)
+        return adapter
+    if info_keys is not None:
+        raise ValueError("info_keys applies to vector='native' only")
+    cls = DummyVecEnv if vector == "dummy" else SubprocVecEnv
+    return make_vec_env(_qualified(env_id), n_envs=int(n_envs), seed=seed, vec_env_cls=cls, env_kwargs=env_kwargs)
