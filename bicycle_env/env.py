@@ -104,16 +104,17 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Rewards
 
-    Per step, bounded in [``reward_weights.min_reward``, 1] ([-0.62, 1] by default)::
+    Per step, bounded in [``reward_weights.min_reward``, 1] ([-0.52, 1] by default)::
 
-        progress * centring - 0.1 min(1, (heading_error / 0.5)^2)
-        - 0.3 min(1, ((Vx - v_t) / v_t)^2) - 0.2 (d steer_cmd / 2)^2 - 0.02 torque_cmd^2
+        progress * exp(-(e / 0.5 m)^2) - 0.1 min(1, (heading_error / 0.5 rad)^2)
+        - 0.3 min(1, ((Vx - v_t) / 2 m/s)^2) - 0.1 min(1, (d steer_cmd / 0.1)^2)
+        - 0.02 torque_cmd^2
 
     ``progress = clip((s' - s) / dt / v_t, 0, 1)`` is the speed along the centreline as
-    a fraction of the target, capped at 1, and ``centring = max(0, 1 - (e / (w/2))^2)``.
-    Speed beyond the target earns nothing more; wiggling loses progress, centring and
-    steer-rate reward; spinning makes no progress. Weights: :class:`RewardWeights`.
-    With ``road=None`` the reward is 0.
+    a fraction of the target, capped at 1, and e the lateral error. Speed beyond the
+    target earns nothing more; wiggling loses progress, centring and steer-rate reward;
+    spinning makes no progress. Weights and scales: :class:`RewardWeights`. With
+    ``road=None`` the reward is 0.
 
     ## Starting State
 
@@ -167,7 +168,7 @@ class BicyclePlanarEnv(gym.Env):
     | ``road_max_lateral_acceleration`` | 0.3 g | m/s^2 at ``target_speed`` in the tightest bend   |
     | ``circle_radius``   | 150.0            | m, for ``road="circle"``                              |
     | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
-    | ``reward_weights``  | RewardWeights()  | penalty weights                                       |
+    | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
 

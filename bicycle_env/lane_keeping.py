@@ -95,28 +95,40 @@ SPIN_MIN_SPEED = 2.0            # m/s; below it the sideslip angle is ill-condit
 
 @dataclass(frozen=True)
 class RewardWeights:
-    """Weights of the lane-keeping reward's penalty terms (each term is in [0, 1]).
+    """The lane-keeping reward's weights and scales::
 
-    reward = progress * centring
-             - heading   * min(1, (heading_error / 0.5 rad)^2)
-             - speed     * min(1, ((vx - v_target) / v_target)^2)
-             - steer_rate * ((steer_cmd - previous steer_cmd) / 2)^2
-             - torque    * torque_cmd^2
+        reward = progress * exp(-(lateral_error / lateral_scale)^2)
+                 - heading    * min(1, (heading_error / 0.5 rad)^2)
+                 - speed      * min(1, ((vx - v_target) / speed_scale)^2)
+                 - steer_rate * min(1, ((steer_cmd - previous steer_cmd) / steer_rate_scale)^2)
+                 - torque     * torque_cmd^2
 
-    with progress = clip(ds/dt / v_target, 0, 1) the speed along the centreline
-    over the step, and centring = max(0, 1 - (lateral_error / half lane width)^2).
+    with progress = clip(ds/dt / v_target, 0, 1) the speed along the centreline over
+    the step. Each penalty term is in [0, 1], so a step earns at most 1 and at least
+    ``min_reward``. The Gaussian centring term still pays for a few centimetres
+    (0.99 at 5 cm with the default 0.5 m scale), which a quadratic over the half lane
+    width (0.9992 at 5 cm) would not.
     """
 
     heading: float = 0.1
     speed: float = 0.3
-    steer_rate: float = 0.2
+    steer_rate: float = 0.1
     torque: float = 0.02
+    lateral_scale: float = 0.5       # m
+    speed_scale: float = 2.0         # m/s
+    steer_rate_scale: float = 0.1    # change of the normalized steer command per step
 
     def __post_init__(self) -> None:
         for name in ("heading", "speed", "steer_rate", "torque"):
             value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                               and value >= 0):
                 raise ValueError(f"RewardWeights.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("lateral_scale", "speed_scale", "steer_rate_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                               and value > 0):
+                raise ValueError(f"RewardWeights.{name} must be a finite number > 0, got {value!r}")
 
     @property
     def min_reward(self) -> float:
@@ -127,8 +139,9 @@ class RewardWeights:
 # --- the task array ---------------------------------------------------------
 (T_DT, T_SUBSTEPS, T_TIRE, T_SLIP, T_MAX_STEER, T_MAX_TORQUE, T_MAX_TORQUE_REAR,
  T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_MAX_SIDESLIP,
- T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_N_ACTION, T_N_PREVIEW) = range(17)
-T_PREVIEW = 17  # preview distances [m] follow
+ T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_LATERAL_SCALE, T_SPEED_SCALE,
+ T_STEER_RATE_SCALE, T_N_ACTION, T_N_PREVIEW) = range(20)
+T_PREVIEW = 20  # preview distances [m] follow
 
 
 def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torque,
@@ -153,6 +166,9 @@ def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torq
     task[T_W_SPEED] = reward.speed
     task[T_W_STEER_RATE] = reward.steer_rate
     task[T_W_TORQUE] = reward.torque
+    task[T_LATERAL_SCALE] = reward.lateral_scale
+    task[T_SPEED_SCALE] = reward.speed_scale
+    task[T_STEER_RATE_SCALE] = reward.steer_rate_scale
     task[T_N_ACTION] = n_action
     task[T_N_PREVIEW] = len(preview)
     task[T_PREVIEW:] = preview
@@ -309,14 +325,14 @@ def step_record(record, action, params, task, profile, obs):
     lateral = record[I_LAT_ERR]
     heading_error = record[I_HEAD_ERR]
     progress = min(max(s_dot / target, 0.0), 1.0)
-    centring = max(0.0, 1.0 - (lateral / half_lane) ** 2)
-    speed_error = (record[S_VX] - target) / target
-    steer_rate = 0.5 * (steer_cmd - previous_steer_cmd)
+    centring = math.exp(-(lateral / task[T_LATERAL_SCALE]) ** 2)
+    speed_error = (record[S_VX] - target) / task[T_SPEED_SCALE]
+    steer_rate = (steer_cmd - previous_steer_cmd) / task[T_STEER_RATE_SCALE]
     reward = (
         progress * centring
         - task[T_W_HEADING] * min(1.0, (heading_error / OBS_HEADING_SCALE) ** 2)
         - task[T_W_SPEED] * min(1.0, speed_error * speed_error)
-        - task[T_W_STEER_RATE] * steer_rate * steer_rate
+        - task[T_W_STEER_RATE] * min(1.0, steer_rate * steer_rate)
         - task[T_W_TORQUE] * torque_cmd * torque_cmd
     )
 

@@ -437,7 +437,11 @@ def test_reward_is_bounded_and_rewards_centred_progress():
     assert reward == pytest.approx(1.0, abs=1e-3)
     env.reset(seed=0, options={"state": {"vx": 20.0, "y": 1.2}})
     _, off_centre, _, _, _ = env.step(np.array([0.0, 0.0], np.float32))
-    assert off_centre == pytest.approx(1.0 - (1.2 / 1.8) ** 2, abs=5e-3)
+    assert off_centre == pytest.approx(math.exp(-(1.2 / 0.5) ** 2), abs=5e-3)
+    env.reset(seed=0, options={"state": {"vx": 20.0, "y": 0.05}})
+    _, near_centre, _, _, _ = env.step(np.array([0.0, 0.0], np.float32))
+    assert near_centre == pytest.approx(math.exp(-(0.05 / 0.5) ** 2), abs=1e-3)
+    assert near_centre < reward - 0.008  # five centimetres cost about 1% of a step
     env.reset(seed=0, options={"state": {"vx": 40.0}})
     _, too_fast, _, _, _ = env.step(np.array([0.0, 0.0], np.float32))
     assert too_fast < reward - 0.25
@@ -453,20 +457,21 @@ def test_reward_is_bounded_and_rewards_centred_progress():
 
 
 def test_reward_cannot_be_farmed_by_wiggling_or_spinning():
-    def episode_return(policy, steps=300):
+    def episode_return(steer, steps=300):
         env = BicyclePlanarEnv(road="straight", tire="nonlinear")
-        env.reset(seed=0, options={"state": {"vx": 20.0}})
+        _, info = env.reset(seed=0, options={"state": {"vx": 20.0}})
         total = 0.0
         for k in range(steps):
-            _, r, terminated, _, _ = env.step(policy(k))
+            torque = np.clip(0.5 * (20.0 - info["vx"]), -1.0, 1.0)
+            _, r, terminated, _, info = env.step(np.array([steer(k), torque], np.float32))
             total += r
             if terminated:
                 break
         return total
 
-    straight = episode_return(lambda k: np.array([0.0, 0.05], np.float32))
-    wiggle = episode_return(lambda k: np.array([0.15 * (-1) ** (k // 5), 0.05], np.float32))
-    spin = episode_return(lambda k: np.array([1.0, 1.0], np.float32))
+    straight = episode_return(lambda k: 0.0)
+    wiggle = episode_return(lambda k: 0.15 * (-1) ** (k // 5))
+    spin = episode_return(lambda k: 1.0)
     assert straight > 0.95 * 300
     assert wiggle < straight - 10
     assert spin < 0.2 * straight
