@@ -1,7 +1,7 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run (about 8 minutes on 2 cores)
+    python train.py                      # the default run (2-5 minutes on 2 cores)
     python train.py --tire nonlinear --timesteps 500000 --out runs/nonlinear
 
 It writes to ``--out`` (default ``runs/ppo_<tire>``):
@@ -57,7 +57,7 @@ class PPOSettings:
 
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--timesteps", type=int, default=600_000, help="environment steps to train for")
+    parser.add_argument("--timesteps", type=int, default=1_000_000, help="environment steps to train for")
     parser.add_argument("--tire", choices=sorted(ENV_IDS), default="linear", help="tire model to train on")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--n-envs", type=int, default=8, help="parallel training envs")
