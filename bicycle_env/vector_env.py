@@ -17,8 +17,10 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
+import numba
 import numpy as np
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
@@ -40,10 +42,23 @@ from .lane_keeping import (
 )
 from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
+# numba's threading layer, chosen at its first parallel launch: unless the user has
+# chosen one, the workqueue layer rather than OpenMP. OpenMP's workers spin after each
+# parallel region and, on a small machine, take the CPU from the caller's next work:
+# stable-baselines3 PPO on 256 native envs ran 4 to 20 times slower with OpenMP than with
+# workqueue on 2 cores (benchmarks/ppo_wall_time.py), and the batched step itself was
+# no faster. workqueue must not run parallel kernels from two Python threads at once;
+# set NUMBA_THREADING_LAYER (omp, tbb) for that.
+if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
+    numba.config.THREADING_LAYER = "workqueue"
+
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 N_INFO = len(INFO_KEYS)
+#: Batches of at least this many vehicles step (and reset) on all numba threads by
+#: default; smaller ones in the calling thread (see the kernels' note).
+PARALLEL_MIN_ENVS = 128
 
 
 @njit(cache=True)
@@ -68,17 +83,54 @@ def _copy_info(record, info, i):
         info[k, i] = record[REC_INFO + k]
 
 
+# --- per-vehicle bodies, each run by a serial and a parallel batch driver -----------
+# Small batches run serially: a parallel region costs tens of microseconds to start,
+# and its OpenMP workers spin for a while after it, taking the CPU from the caller's
+# next work (a policy's forward pass).
+
+@njit(cache=True, inline="always")
+def _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
+    if skip[i]:
+        return
+    rewards[i], status[i] = step_record(records[i], actions[i], params, task,
+                                        profiles[i, :, :n_knots[i]], obs[i])
+    _copy_info(records[i], info, i)
+
+
+@njit(cache=True, inline="always")
+def _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature):
+    i = indices[j]
+    n = random_road_knots(streams[j:j + 1], road_length, max_curvature, profiles[i, 0], profiles[i, 1])
+    fill_knot_headings(profiles[i], n, 0.0)
+    n_knots[i] = n
+
+
+@njit(cache=True, inline="always")
+def _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
+               start_x, start_y, on_road, target_speed):
+    i = indices[j]
+    profile = profiles[i, :, :n_knots[i]]
+    state = given_states[j].copy()
+    if on_road:
+        random_start_state(streams[j:j + 1], profile, start_x, start_y, target_speed, state)
+    reset_record(records[i], state, params, task, profile, obs[i])
+    _copy_info(records[i], info, i)
+
+
 @njit(cache=True, parallel=True)
 def step_batch(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
     """Step every vehicle whose ``skip`` flag is False (the others are left as they
     are); ``rewards`` and ``status`` receive each one's reward and STATUS_* code, and
     column ``i`` of ``info`` (N_INFO, num_envs) its info values."""
     for i in prange(records.shape[0]):
-        if skip[i]:
-            continue
-        rewards[i], status[i] = step_record(records[i], actions[i], params, task,
-                                            profiles[i, :, :n_knots[i]], obs[i])
-        _copy_info(records[i], info, i)
+        _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info)
+
+
+@njit(cache=True)
+def step_batch_serial(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
+    """:func:`step_batch` in the calling thread."""
+    for i in range(records.shape[0]):
+        _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info)
 
 
 @njit(cache=True, parallel=True)
@@ -87,10 +139,14 @@ def draw_random_roads(indices, streams, profiles, n_knots, road_length, max_curv
     (``streams[j]``, advanced in place, so that the start state is drawn next from
     where the road left off, as in the single env)."""
     for j in prange(indices.shape[0]):
-        i = indices[j]
-        n = random_road_knots(streams[j:j + 1], road_length, max_curvature, profiles[i, 0], profiles[i, 1])
-        fill_knot_headings(profiles[i], n, 0.0)
-        n_knots[i] = n
+        _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature)
+
+
+@njit(cache=True)
+def draw_random_roads_serial(indices, streams, profiles, n_knots, road_length, max_curvature):
+    """:func:`draw_random_roads` in the calling thread."""
+    for j in range(indices.shape[0]):
+        _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature)
 
 
 @njit(cache=True, parallel=True)
@@ -102,13 +158,17 @@ def reset_batch(indices, streams, given_states, records, params, task, profiles,
     (rows aligned with ``indices``); their info values go to ``info`` as in
     :func:`step_batch`."""
     for j in prange(indices.shape[0]):
-        i = indices[j]
-        profile = profiles[i, :, :n_knots[i]]
-        state = given_states[j].copy()
-        if on_road:
-            random_start_state(streams[j:j + 1], profile, start_x, start_y, target_speed, state)
-        reset_record(records[i], state, params, task, profile, obs[i])
-        _copy_info(records[i], info, i)
+        _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
+                   start_x, start_y, on_road, target_speed)
+
+
+@njit(cache=True)
+def reset_batch_serial(indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
+                       start_x, start_y, on_road, target_speed):
+    """:func:`reset_batch` in the calling thread."""
+    for j in range(indices.shape[0]):
+        _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
+                   start_x, start_y, on_road, target_speed)
 
 
 def _autoreset_mode(mode) -> AutoresetMode | None:
@@ -133,6 +193,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     | ``num_envs``        | 1           | vehicles in the batch                            |
     | ``max_episode_steps`` | 1000      | truncation, as the registered ids' TimeLimit     |
     | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode.NEXT_STEP`` or ``SAME_STEP``     |
+    | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
@@ -160,7 +221,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int = 1000,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-                 render_mode: str | None = None, **env_kwargs: Any):
+                 render_mode: str | None = None, parallel: bool | None = None, **env_kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)) \
@@ -171,11 +232,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {autoreset_mode!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        if parallel is not None and not isinstance(parallel, bool):
+            raise ValueError(f"parallel must be True, False or None, got {parallel!r}")
         # The single env validates the arguments and builds the shared constants.
         self.template = BicyclePlanarEnv(**env_kwargs)
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
+        self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode,
                          "render_fps": self.template.metadata["render_fps"]}
@@ -221,13 +285,15 @@ class BicyclePlanarVectorEnv(VectorEnv):
         streams = np.array([draw_episode_key(self._rngs[i]) for i in indices], dtype=np.uint64)
         given = np.broadcast_to(self._nominal_state, (len(indices), N_STATE_ON_ROAD))
         t = self.template
+        parallel = self.parallel and len(indices) >= PARALLEL_MIN_ENVS
         if self._random_road:
-            draw_random_roads(indices, streams, self._profiles, self._n_knots, t.road_length,
-                              t._random_road_max_curvature)
-        reset_batch(indices, streams, given, self._records, self._params_array, self._task,
-                    self._profiles, self._n_knots, self._obs, info,
-                    t.road.start_x if t.road is not None else 0.0,
-                    t.road.start_y if t.road is not None else 0.0, self._on_road, t.target_speed)
+            (draw_random_roads if parallel else draw_random_roads_serial)(
+                indices, streams, self._profiles, self._n_knots, t.road_length,
+                t._random_road_max_curvature)
+        (reset_batch if parallel else reset_batch_serial)(
+            indices, streams, given, self._records, self._params_array, self._task, self._profiles,
+            self._n_knots, self._obs, info, t.road.start_x if t.road is not None else 0.0,
+            t.road.start_y if t.road is not None else 0.0, self._on_road, t.target_speed)
         self._elapsed[indices] = 0
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray) -> dict[str, Any]:
@@ -299,8 +365,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._rewards[:] = 0.0
         # A fresh array each step: the info arrays handed out are never written again.
         values = np.empty((N_INFO, self.num_envs))
-        step_batch(self._records, actions, self._params_array, self._task, self._profiles,
-                   self._n_knots, skip, self._obs, self._rewards, self._status, values)
+        (step_batch if self.parallel else step_batch_serial)(
+            self._records, actions, self._params_array, self._task, self._profiles, self._n_knots,
+            skip, self._obs, self._rewards, self._status, values)
         self._elapsed += 1
         terminated = self._status > 0
         truncated = self._elapsed >= self.max_episode_steps

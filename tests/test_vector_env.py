@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import bicycle_env
-from bicycle_env import INFO_KEYS, BicyclePlanarVectorEnv
+from bicycle_env import INFO_KEYS, BicyclePlanarVectorEnv, vector_env
 
 IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
@@ -228,6 +228,28 @@ def test_truncation_at_max_episode_steps(mode):
     assert native.step(actions)[3].all()
 
 
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_parallel_and_serial_kernels_agree(mode):
+    # Enough vehicles that the full resets run the parallel reset kernel too.
+    n = vector_env.PARALLEL_MIN_ENVS + 3
+    make = lambda parallel: gym.make_vec("BicyclePlanar-v0", n, vectorization_mode="vector_entry_point",  # noqa: E731
+                                         autoreset_mode=mode, parallel=parallel)
+    parallel, serial = make(True), make(False)
+    assert parallel.unwrapped.parallel and not serial.unwrapped.parallel
+    assert data_equivalence(parallel.reset(seed=9), serial.reset(seed=9), exact=True)
+    rng = np.random.default_rng(6)
+    terminations = 0
+    for step in range(80):
+        actions = random_actions(rng, n, 2, CRASH_SCALE)
+        out_parallel, out_serial = parallel.step(actions), serial.step(actions)
+        assert data_equivalence(out_parallel, out_serial, exact=True), f"step {step}"
+        terminations += int(out_parallel[2].sum())
+    assert terminations > n
+    # The default: serial below PARALLEL_MIN_ENVS, parallel from it.
+    assert not gym.make_vec("BicyclePlanar-v0", n - 4, vectorization_mode="vector_entry_point").unwrapped.parallel
+    assert gym.make_vec("BicyclePlanar-v0", n, vectorization_mode="vector_entry_point").unwrapped.parallel
+
+
 def test_registered_max_episode_steps():
     native = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point")
     assert native.max_episode_steps == bicycle_env.MAX_EPISODE_STEPS
@@ -368,3 +390,5 @@ def test_step_before_reset_and_bad_arguments():
         BicyclePlanarVectorEnv(num_envs=1, autoreset_mode="disabled")
     with pytest.raises(ValueError, match="substeps"):
         BicyclePlanarVectorEnv(num_envs=1, substeps=3)
+    with pytest.raises(ValueError, match="parallel"):
+        BicyclePlanarVectorEnv(num_envs=1, parallel="yes")
