@@ -398,35 +398,35 @@ def test_open_loop_vehicle_has_zero_reward_and_never_terminates():
     assert info["lateral_error"] == 0.0 and info["curvature"] == 0.0
 
 
+def _drive_until_terminated(env, action, start_speed, max_steps):
+    """Hold ``action`` from a straight start at ``start_speed`` [m/s]; the last info
+    and whether the episode terminated."""
+    env.reset(seed=0, options={"state": {"vx": start_speed}})
+    for _ in range(max_steps):
+        _, _, terminated, _, info = env.step(np.array(action, np.float32))
+        if terminated:
+            return True, info
+    return False, info
+
+
 def test_leaving_the_lane_terminates_with_reason():
     env = BicyclePlanarEnv(road="straight")
-    env.reset(seed=0, options={"state": {"vx": 20.0}})
-    for _ in range(200):
-        _, _, terminated, _, info = env.step(np.array([0.3, 0.0], np.float32))
-        if terminated:
-            break
+    terminated, info = _drive_until_terminated(env, [0.3, 0.0], 20.0, 200)
     assert terminated and info["termination_reason"] == "off_lane"
     assert abs(info["lateral_error"]) > env.lane_width / 2
 
 
 def test_spin_out_terminates_with_reason():
     env = BicyclePlanarEnv(road="straight", tire="nonlinear", lane_width=1000.0)
-    env.reset(seed=0, options={"state": {"vx": 35.0}})
-    for _ in range(400):
-        _, _, terminated, _, info = env.step(np.array([1.0, 1.0], np.float32))
-        if terminated:
-            break
+    terminated, info = _drive_until_terminated(env, [1.0, 1.0], 35.0, 400)
     assert terminated and info["termination_reason"] == "spin_out"
 
 
 def test_road_end_terminates_with_reason():
     env = BicyclePlanarEnv(road=Road.straight(30.0))
-    env.reset(seed=0, options={"state": {"vx": 20.0}})
-    for _ in range(40):
-        _, _, terminated, _, info = env.step(np.array([0.0, 0.0], np.float32))
-        if terminated:
-            break
+    terminated, info = _drive_until_terminated(env, [0.0, 0.0], 20.0, 40)
     assert terminated and info["termination_reason"] == "road_end"
+    assert info["s"] >= 30.0
 
 
 def test_reward_is_bounded_and_rewards_centred_progress():
