@@ -433,7 +433,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
                                      rec[REC_INFO + INFO_KEYS.index("steer")], [])
 
     def close_extras(self, **kwargs):
-        if self._renderer is not None:
+        # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
+        # arguments, before these attributes exist.
+        if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
             self._renderer = None
-        self.template.close()
+        if getattr(self, "template", None) is not None:
+            self.template.close()
