@@ -57,8 +57,10 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 N_INFO = len(INFO_KEYS)
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
-#: default; smaller ones in the calling thread (see the kernels' note).
-PARALLEL_MIN_ENVS = 128
+#: default; smaller ones in the calling thread (see the kernels' note). On 2 cores the
+#: serial step is faster up to about 256 vehicles (196 vs 223 us) and slower from 384
+#: (300 vs 208 us).
+PARALLEL_MIN_ENVS = 320
 
 
 @njit(cache=True)
@@ -193,7 +195,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     | ``num_envs``        | 1           | vehicles in the batch                            |
     | ``max_episode_steps`` | 1000      | truncation, as the registered ids' TimeLimit     |
     | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode.NEXT_STEP`` or ``SAME_STEP``     |
-    | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
+    | ``parallel``        | None        | step on all numba threads; None: from 320 envs   |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
