@@ -1,0 +1,121 @@
+"""Does the native vector env shorten PPO's wall time? stable-baselines3 PPO for the
+same number of env steps on SB3's ``DummyVecEnv`` of single envs and on the native
+vector env through :class:`bicycle_env.sb3.SB3VecEnvAdapter`.
+
+    python benchmarks/ppo_wall_time.py [--timesteps 50000] [--n-envs 16] [--n-steps 512] [--json out.json]
+
+The two VecEnvs give identical observations, rewards, dones and infos for the same
+seed (tests/test_sb3.py), and PPO is seeded alike and runs single-threaded
+(``torch.set_num_threads(1)``), so both runs should learn the same policy and
+differ only in time. The wall time is split into rollout collection (env steps plus
+the policy's forward passes) and the gradient updates; the final policy is scored
+by ``evaluate_policy`` (deterministic) on the same held-out seeds for both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from bicycle_env.sb3 import make_sb3_vec_env
+
+ENV_ID = "BicyclePlanar-v0"
+#: train.py's PPO settings (512 steps per env per update, 5 epochs of 512-sample
+#: minibatches, a 64x64 MLP); 16 envs make 8,192 transitions per update.
+PPO_KWARGS = {"n_steps": 512, "batch_size": 512, "n_epochs": 5, "learning_rate": 3e-4,
+              "policy_kwargs": {"net_arch": [64, 64]}}
+EVAL_SEED = 10_000
+EVAL_ENVS = 8
+
+
+class RolloutTimer(BaseCallback):
+    """Wall time spent collecting rollouts (the rest of ``learn`` is the updates)."""
+
+    def __init__(self):
+        super().__init__()
+        self.rollout_s = 0.0
+        self._start = 0.0
+
+    def _on_rollout_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_rollout_end(self) -> None:
+        self.rollout_s += time.perf_counter() - self._start
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def warm_up(vector: str, n_envs: int) -> None:
+    """Load (or compile) the numba kernels outside the timed run, on a throwaway env
+    (a reset of the timed env would use up the seeds PPO's first reset needs)."""
+    env = make_sb3_vec_env(ENV_ID, n_envs, seed=0, vector=vector)
+    env.reset()
+    env.step(np.zeros((n_envs,) + env.action_space.shape, np.float32))
+    env.close()
+
+
+def run(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, eval_episodes: int) -> dict:
+    warm_up(vector, n_envs)
+    env = make_sb3_vec_env(ENV_ID, n_envs, seed=seed, vector=vector)
+    model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **{**PPO_KWARGS, "n_steps": n_steps})
+    timer = RolloutTimer()
+    start = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=timer)
+    wall = time.perf_counter() - start
+    env.close()
+    eval_env = make_sb3_vec_env(ENV_ID, EVAL_ENVS, seed=EVAL_SEED, vector="native")
+    returns, lengths = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True,
+                                       return_episode_rewards=True)
+    return {"vector": vector, "n_envs": n_envs, "timesteps": int(model.num_timesteps), "wall_s": wall,
+            "rollout_s": timer.rollout_s, "update_s": wall - timer.rollout_s,
+            "steps_per_s": model.num_timesteps / wall,
+            "eval_return_mean": float(np.mean(returns)), "eval_return_std": float(np.std(returns)),
+            "eval_length_mean": float(np.mean(lengths)),
+            "first_params": float(next(model.policy.parameters()).detach().flatten()[0])}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--timesteps", type=int, default=50_000)
+    parser.add_argument("--n-envs", type=int, default=16)
+    parser.add_argument("--n-steps", type=int, default=PPO_KWARGS["n_steps"],
+                        help="PPO steps per env per update (keep n_envs * n_steps for the same update size)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--eval-episodes", type=int, default=16)
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    # One thread: steady timings when the other core is busy, and deterministic updates.
+    torch.set_num_threads(1)
+    load_start = os.getloadavg()
+    rows = []
+    for vector in ("dummy", "native"):
+        row = run(vector, args.n_envs, args.n_steps, args.timesteps, args.seed, args.eval_episodes)
+        rows.append(row)
+        print(f"{vector:7s} wall {row['wall_s']:7.1f} s (rollouts {row['rollout_s']:6.1f}, updates "
+              f"{row['update_s']:6.1f})  {row['steps_per_s']:7.0f} steps/s  eval return "
+              f"{row['eval_return_mean']:8.2f} +- {row['eval_return_std']:.2f}", flush=True)
+    dummy, native = rows
+    same = dummy["first_params"] == native["first_params"] and \
+        dummy["eval_return_mean"] == native["eval_return_mean"]
+    print(f"\nload average {load_start} -> {os.getloadavg()}; torch threads 1; {platform.processor() or ''}")
+    print(f"native / dummy wall time: {native['wall_s'] / dummy['wall_s']:.3f}; rollout time: "
+          f"{native['rollout_s'] / dummy['rollout_s']:.3f}; same trained policy: {same}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"date": time.strftime("%Y-%m-%d %H:%M"), "load_average": [load_start, os.getloadavg()],
+                       "ppo_kwargs": {**PPO_KWARGS, "n_steps": args.n_steps}, "results": rows,
+                       "same_policy": same}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

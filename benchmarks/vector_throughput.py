@@ -1,0 +1,293 @@
+"""Env-steps per second of the batched (native) vector env, beside the single env,
+Gymnasium's SyncVectorEnv, the bare RK4 kernel (the CPU ceiling) and highway-env.
+
+    python benchmarks/vector_throughput.py [--quick] [--repeats 3] [--json out.json]
+                                           [--skip-compile]
+
+Rows:
+
+* ``single``: one ``gym.make`` env, random actions (benchmarks/step_throughput.py);
+* ``sync``: ``gym.make_vec(..., vectorization_mode="sync")`` of N single envs;
+* ``native``: ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, N from 1
+  to 65,536, the full step (dynamics, road tracking, observation, reward, truncation,
+  autoreset, batched info), with two policies:
+  ``random`` (uniform over the action box: the vehicles crash within a few dozen
+  steps, so about one in 30 vehicles resets each step) and ``lane-keeper`` (a
+  proportional steer/speed controller on the observation that holds the lane: the
+  only resets are the 1000-step truncations);
+* ``bare kernel``: benchmarks/bare_kernel.py, 4,096 vehicles, 4 substeps (the env's
+  default) and 2;
+* ``sb3 adapter``: bicycle_env.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
+  every info key and with none, beside the native step it wraps (the price of
+  SB3's list of info dicts);
+* ``highway-env lane-keeping-v0`` through ``gym.make`` when it is installed.
+
+An env step is one vehicle advanced by one control period (0.05 s). A NEXT_STEP
+autoreset step does not simulate the vehicle and is not counted (as in
+``gymnasium.utils.performance.benchmark_vector_step``). Only the ``step`` call is
+timed: the actions are pre-sampled (random) or computed outside the timer
+(lane-keeper). Each row is the best of ``--repeats`` runs.
+
+Numba compile time is measured apart, in fresh subprocesses with an empty numba
+cache (``NUMBA_CACHE_DIR`` a new temporary folder) and then with that cache filled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import bicycle_env  # noqa: F401  (registers the ids)
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bare_kernel import bare_rk4_batch, default_params, make_states  # noqa: E402
+from step_throughput import steps_per_second as single_steps_per_second  # noqa: E402
+
+ENV_ID = "BicyclePlanar-v0"
+DT = 0.05                       # s, the env's control period
+BARE_KERNEL_VEHICLES = 4096
+#: Env-steps each native/sync measurement aims at, and the bounds on its step calls.
+TARGET_ENV_STEPS = 2_000_000
+MIN_CALLS, MAX_CALLS = 20, 20_000
+#: Distinct pre-sampled random action batches cycled through (bounded memory at large N).
+ACTION_BANK = 8
+#: Lane-keeper gains on the normalised observation (obs[3] lateral error / half lane,
+#: obs[4] heading error / 0.5 rad, obs[5] speed error / 10 m/s, obs[8] curvature at
+#: the vehicle / 0.02 1/m); steer feed-forward about wheelbase * curvature.
+KEEPER_LATERAL, KEEPER_HEADING, KEEPER_CURVATURE, KEEPER_SPEED = 1.0, 1.5, 0.17, 1.0
+
+
+def lane_keeper(obs: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """A proportional lane keeper on a batch of observations (writes ``out``)."""
+    np.clip(-KEEPER_LATERAL * obs[:, 3] - KEEPER_HEADING * obs[:, 4] + KEEPER_CURVATURE * obs[:, 8],
+            -1.0, 1.0, out=out[:, 0])
+    np.clip(-KEEPER_SPEED * obs[:, 5], -1.0, 1.0, out=out[:, 1])
+    return out
+
+
+def _calls_for(num_envs: int, target: int) -> int:
+    return int(min(MAX_CALLS, max(MIN_CALLS, target // num_envs)))
+
+
+def vector_steps_per_second(env: gym.vector.VectorEnv, policy: str, calls: int, repeats: int,
+                            warmup: int = 5) -> dict:
+    """Best-of-``repeats`` env-steps/s of ``env.step`` over ``calls`` calls."""
+    n = env.num_envs
+    n_action = env.single_action_space.shape[0]
+    rng = np.random.default_rng(0)
+    bank = rng.uniform(-1.0, 1.0, (min(ACTION_BANK, calls), n, n_action)).astype(np.float32)
+    actions = np.zeros((n, n_action), np.float32)
+    best = None
+    for _ in range(repeats):
+        obs, _ = env.reset(seed=0)
+        pending_reset = np.zeros(n, dtype=bool)
+        for k in range(warmup):  # JIT (from cache), first-touch of the buffers
+            obs, *_ = env.step(bank[k % len(bank)] if policy == "random" else lane_keeper(obs, actions))
+        obs, _ = env.reset(seed=0)
+        simulated = resets = 0
+        elapsed = 0.0
+        for k in range(calls):
+            a = bank[k % len(bank)] if policy == "random" else lane_keeper(obs, actions)
+            start = time.perf_counter()
+            obs, _, terminated, truncated, _ = env.step(a)
+            elapsed += time.perf_counter() - start
+            # NEXT_STEP: rows that ended last step were reset, not simulated, this step.
+            skipped = int(np.count_nonzero(pending_reset))
+            simulated += n - skipped
+            resets += skipped
+            pending_reset = terminated | truncated
+        rate = simulated / elapsed
+        if best is None or rate > best["steps_per_s"]:
+            best = {"steps_per_s": rate, "resets_per_step": resets / calls / n, "calls": calls}
+    return best
+
+
+def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int) -> float:
+    states = make_states(n)
+    rng = np.random.default_rng(0)
+    steer = rng.uniform(-0.02, 0.02, n)  # mild, so the states stay ordinary
+    torque = rng.uniform(-100.0, 100.0, n)
+    p = default_params()
+    bare_rk4_batch(states, steer, torque, p, DT, substeps)  # compile / load
+    best = 0.0
+    for _ in range(repeats):
+        states[:] = make_states(n)
+        start = time.perf_counter()
+        for _ in range(calls):
+            bare_rk4_batch(states, steer, torque, p, DT, substeps)
+        best = max(best, n * calls / (time.perf_counter() - start))
+    return best
+
+
+def sb3_adapter_cost(num_envs: int, calls: int, repeats: int) -> dict | None:
+    """Microseconds per step call: the native SAME_STEP step, and the adapter's with all
+    info keys and with none."""
+    try:
+        from bicycle_env.sb3 import make_sb3_vec_env
+    except ImportError:
+        return None
+    out = {}
+    zeros = np.zeros((num_envs, 2), np.float32)
+    for label, keys in (("adapter, all info keys", None), ("adapter, no info keys", ())):
+        adapter = make_sb3_vec_env(ENV_ID, num_envs, seed=0, info_keys=keys)
+        adapter.reset()
+        best = float("inf")
+        for _ in range(repeats):
+            for _ in range(5):
+                adapter.step(zeros)
+            start = time.perf_counter()
+            for _ in range(calls):
+                adapter.step(zeros)
+            best = min(best, (time.perf_counter() - start) / calls)
+        out[label] = best * 1e6
+        if keys is None:
+            venv = adapter.venv
+            best = float("inf")
+            for _ in range(repeats):
+                start = time.perf_counter()
+                for _ in range(calls):
+                    venv.step(zeros)
+                best = min(best, (time.perf_counter() - start) / calls)
+            out["native step (same_step)"] = best * 1e6
+    return out
+
+
+_COMPILE_PROBE = r"""
+import time
+t0 = time.perf_counter()
+import numpy as np, gymnasium as gym, bicycle_env
+t1 = time.perf_counter()
+env = gym.make("BicyclePlanar-v0"); env.reset(seed=0); env.step(np.zeros(2, np.float32))
+t2 = time.perf_counter()
+venv = gym.make_vec("BicyclePlanar-v0", 16, vectorization_mode="vector_entry_point")
+venv.reset(seed=0); venv.step(np.zeros((16, 2), np.float32))
+t3 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2)
+"""
+
+
+def compile_times() -> dict:
+    """Seconds for import, the single env's first reset+step, and the vector env's
+    first reset+step, in a fresh process with an empty numba cache and then with it
+    filled."""
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for label in ("empty cache", "filled cache"):
+            start = time.perf_counter()
+            res = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], env=env, capture_output=True,
+                                 text=True, check=True)
+            total = time.perf_counter() - start
+            imp, single, vector = (float(x) for x in res.stdout.split())
+            out[label] = {"process_s": total, "import_s": imp, "single_first_step_s": single,
+                          "vector_first_step_s": vector}
+    return out
+
+
+def machine() -> dict:
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    import numba
+
+    return {"date": time.strftime("%Y-%m-%d %H:%M"), "cpu": cpu, "cores": os.cpu_count(),
+            "numba_threads": numba.get_num_threads(), "python": platform.python_version(),
+            "numpy": np.__version__, "numba": numba.__version__, "gymnasium": gym.__version__,
+            "load_average_start": os.getloadavg()}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="a tenth of the steps (a smoke run)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    parser.add_argument("--skip-compile", action="store_true", help="skip the compile-time subprocesses")
+    args = parser.parse_args()
+    target = TARGET_ENV_STEPS // (10 if args.quick else 1)
+    meta = machine()
+    rows: list[dict] = []
+
+    def add(kind, n, policy, rate, **extra):
+        rows.append({"kind": kind, "num_envs": n, "policy": policy, "steps_per_s": rate, **extra})
+        print(f"  {kind:28s} N={n:<6d} {policy:12s} {rate:14,.0f} steps/s", flush=True)
+
+    print(f"machine: {meta['cpu']}, {meta['cores']} cores, load {meta['load_average_start']}")
+    add("single (gym.make)", 1, "random",
+        single_steps_per_second(ENV_ID, max(2000, target // 20), args.repeats))
+    for n in (16, 64):
+        env = gym.make_vec(ENV_ID, n, vectorization_mode="sync")
+        res = vector_steps_per_second(env, "random", _calls_for(n, target // 20), args.repeats)
+        add("sync (SyncVectorEnv)", n, "random", res.pop("steps_per_s"), **res)
+        env.close()
+    for n in (1, 16, 256, 4096, 65536):
+        env = gym.make_vec(ENV_ID, n, vectorization_mode="vector_entry_point")
+        for policy in ("random", "lane-keeper"):
+            res = vector_steps_per_second(env, policy, _calls_for(n, target), args.repeats)
+            add("native", n, policy, res.pop("steps_per_s"), **res)
+        env.close()
+    for substeps in (4, 2):
+        add(f"bare kernel, {substeps} substeps", BARE_KERNEL_VEHICLES, "mild",
+            bare_kernel_steps_per_second(BARE_KERNEL_VEHICLES, substeps,
+                                         _calls_for(BARE_KERNEL_VEHICLES, 2 * target), args.repeats))
+    try:
+        import highway_env
+
+        gym.register_envs(highway_env)
+        add("highway-env lane-keeping-v0", 1, "random",
+            single_steps_per_second("lane-keeping-v0", max(500, target // 400), args.repeats))
+    except ImportError:
+        print("  highway-env not installed: skipping lane-keeping-v0")
+
+    sb3 = {}
+    for n in (16, 256):
+        cost = sb3_adapter_cost(n, max(50, target // 200 // n * 4), args.repeats)
+        if cost is not None:
+            sb3[n] = cost
+    compile_s = None if args.skip_compile else compile_times()
+    meta["load_average_end"] = os.getloadavg()
+
+    native_4096 = next(r["steps_per_s"] for r in rows if r["kind"] == "native" and r["num_envs"] == 4096
+                       and r["policy"] == "random")
+    bare = next(r["steps_per_s"] for r in rows if r["kind"].startswith("bare kernel, 4"))
+    print(f"\n{meta['date']}, {meta['cpu']}, {meta['cores']} cores, numba threads "
+          f"{meta['numba_threads']}, load average {meta['load_average_start']} -> {meta['load_average_end']}")
+    print(f"\n{'row':30s} {'N':>6s} {'policy':12s} {'env-steps/s':>14s} {'x single':>9s} "
+          f"{'x bare@4096':>11s} {'resets/step':>11s}")
+    single = rows[0]["steps_per_s"]
+    for r in rows:
+        resets = f"{r['resets_per_step']:11.4f}" if "resets_per_step" in r else f"{'-':>11s}"
+        print(f"{r['kind']:30s} {r['num_envs']:6d} {r['policy']:12s} {r['steps_per_s']:14,.0f} "
+              f"{r['steps_per_s'] / single:9.1f} {r['steps_per_s'] / bare:11.3f} {resets}")
+    print(f"\nnative at 4096 (random actions) / bare kernel (4 substeps): {native_4096 / bare:.3f}")
+    if sb3:
+        print(f"\n{'SB3 adapter step [us per call]':38s} " + " ".join(f"{'N=' + str(n):>10s}" for n in sb3))
+        for label in next(iter(sb3.values())):
+            print(f"  {label:36s} " + " ".join(f"{sb3[n][label]:10.0f}" for n in sb3))
+        for n, cost in sb3.items():
+            per_env = (cost["adapter, all info keys"] - cost["native step (same_step)"]) / n
+            print(f"  adapter overhead with all info keys at N={n}: {per_env:.2f} us per env-step")
+    if compile_s:
+        print("\nnumba compile / warm-up (fresh process; first reset + step) [s]:")
+        for label, t in compile_s.items():
+            print(f"  {label:13s} process {t['process_s']:6.1f}  import {t['import_s']:5.2f}  "
+                  f"single env {t['single_first_step_s']:6.2f}  vector env {t['vector_first_step_s']:6.2f}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"meta": meta, "results": rows, "sb3_adapter_us": sb3, "compile_s": compile_s},
+                      fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()
