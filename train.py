@@ -63,7 +63,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument("--n-envs", type=int, default=8, help="parallel training envs")
     parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="dummy",
                         help="how the training envs are vectorised (native: the batched "
-                             "BicyclePlanarVectorEnv through bicycle_env.sb3, when available)")
+                             "BicyclePlanarVectorEnv through bicycle_env.sb3)")
     parser.add_argument("--out", type=Path, default=None, help="output directory (default runs/ppo_<tire>)")
     parser.add_argument("--eval-every", type=int, default=100_000, help="steps between periodic evaluations")
     parser.add_argument("--eval-episodes", type=int, default=20, help="held-out roads in the final evaluation")
@@ -79,18 +79,9 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def make_training_env(env_id: str, n_envs: int, seed: int, vector: str):
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+    from bicycle_env.sb3 import make_sb3_vec_env
 
-    if vector == "native":
-        try:
-            from bicycle_env.sb3 import make_sb3_vec_env
-        except ImportError as error:  # pragma: no cover - depends on the installed version
-            raise SystemExit(f"--vector native needs bicycle_env.sb3 ({error})") from None
-        return make_sb3_vec_env(env_id, n_envs, seed, vector="native")
-    vec_cls = SubprocVecEnv if vector == "subproc" else DummyVecEnv
-    # "bicycle_env:" makes subprocess workers import the package, which registers the ids.
-    return make_vec_env(f"bicycle_env:{env_id}", n_envs=n_envs, seed=seed, vec_env_cls=vec_cls)
+    return make_sb3_vec_env(env_id, n_envs, seed, vector=vector)
 
 
 def vehicle_metric_callbacks() -> list:
