@@ -96,6 +96,14 @@ class VehicleParams:
         # whether the caller passed numpy scalars or ints.
         for field in dataclasses.fields(self):
             object.__setattr__(self, field.name, float(getattr(self, field.name)))
+        # Finite fields can still give infinite derived values (mass=1e308: m g overflows).
+        derived = self.to_array()
+        if not np.all(np.isfinite(derived)) or np.any(derived[[P_FZ_FRONT, P_FZ_REAR, P_INV_MASS,
+                                                               P_INV_YAW_INERTIA]] <= 0.0):
+            raise ValueError(f"VehicleParams gives non-finite or zero derived values (static loads "
+                             f"{derived[P_FZ_FRONT]!r}, {derived[P_FZ_REAR]!r} N, 1/mass "
+                             f"{derived[P_INV_MASS]!r}, 1/yaw_inertia {derived[P_INV_YAW_INERTIA]!r}): "
+                             f"mass={self.mass!r}, yaw_inertia={self.yaw_inertia!r} are out of range")
 
     # --- derived quantities -------------------------------------------------
     @property

@@ -434,6 +434,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
         return self._renderer.render(road, rec[:N_STATE], self.params,
                                      rec[REC_INFO + INFO_KEYS.index("steer")], [])
 
+    def __getstate__(self):
+        # As the single env: the renderer's pygame objects cannot be pickled or copied;
+        # a copy rebuilds its own at its first render().
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
         # arguments, before these attributes exist.

@@ -641,3 +641,10 @@ def test_simulate_and_tire_reject_bad_arguments():
         simulate(_start(10.0), np.zeros((5, 4)), 0.05, slip="huge_angle")
     with pytest.raises(ValueError):
         lateral_force("pacejka", 0.1, 1.0)
+
+
+@pytest.mark.parametrize("changes", [{"mass": 1e308}, {"mass": 1e-320}, {"yaw_inertia": 1e-320}])
+def test_params_with_non_finite_derived_values_are_refused(changes):
+    """Finite fields whose static loads or reciprocals overflow are refused by name."""
+    with pytest.raises(ValueError, match="derived"):
+        VehicleParams(**changes)

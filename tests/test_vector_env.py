@@ -392,3 +392,22 @@ def test_step_before_reset_and_bad_arguments():
         BicyclePlanarVectorEnv(num_envs=1, substeps=3)
     with pytest.raises(ValueError, match="parallel"):
         BicyclePlanarVectorEnv(num_envs=1, parallel="yes")
+
+
+def test_vector_env_pickles_after_rendering():
+    """A vector env that has rendered copies to an identical continuation (the
+    renderer is left out of its state and rebuilt on demand)."""
+    import pickle
+
+    envs = BicyclePlanarVectorEnv(num_envs=2, render_mode="rgb_array")
+    envs.reset(seed=4)
+    assert envs.render().shape == (400, 600, 3)
+    twin = pickle.loads(pickle.dumps(envs))
+    actions = np.array([[0.1, 0.2], [-0.1, 0.0]])
+    for _ in range(5):
+        a, b = envs.step(actions), twin.step(actions)
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+    assert twin.render().shape == (400, 600, 3)
+    envs.close()
+    twin.close()
