@@ -35,6 +35,8 @@ from pathlib import Path
 from agents.evaluate import TIRE_ENV_IDS as ENV_IDS
 
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
+#: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
+PERIODIC_EVAL_SEED_OFFSET = 20_000
 
 
 @dataclass
@@ -112,7 +114,8 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
 
     venv = VecNormalize(make_training_env(env_id, args.n_envs, args.seed, args.vector),
                         norm_obs=True, norm_reward=True, gamma=settings.gamma)
-    eval_venv = VecNormalize(make_training_env(env_id, 1, args.seed + 10_000, "dummy"),
+    # Periodic evaluation on seeds clear of the held-out roads (10000-10019).
+    eval_venv = VecNormalize(make_training_env(env_id, 1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
                              norm_obs=True, norm_reward=False, training=False)
     ppo_kwargs = asdict(settings)
     policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}

@@ -49,6 +49,7 @@ import numpy as np
 import scipy.linalg
 
 from bicycle_env.params import GRAVITY, VehicleParams
+from bicycle_env.road import frenet_rates
 
 # --- gain schedule -------------------------------------------------------------
 #: Speeds [m/s] at which LQR gains are computed; gains are interpolated linearly in
@@ -334,9 +335,9 @@ class LQRLaneKeeper:
         _require_info(info, LQR_INFO_KEYS, type(self).__name__)
         vx, vy, r = info["vx"], info["vy"], info["yaw_rate"]
         e1, e2, kappa = info["lateral_error"], info["heading_error"], info["curvature"]
-        cos_e, sin_e = math.cos(e2), math.sin(e2)
-        s_dot = (vx * cos_e - vy * sin_e) / max(1.0 - kappa * e1, FRENET_SCALE_FLOOR)
-        return np.array([e1, vx * sin_e + vy * cos_e, e2, r - kappa * s_dot])
+        # The env's own road-coordinate rates (bicycle_env.road.frenet_rates).
+        s_dot, e1_dot = frenet_rates(vx, vy, e1, e2, kappa)
+        return np.array([e1, e1_dot, e2, r - kappa * s_dot])
 
     def feedforward_curvature(self, info: Mapping[str, float]) -> float:
         """Road curvature [1/m] ``preview_time`` ahead of the vehicle."""
@@ -604,8 +605,6 @@ class BaselineDriver:
 
 # --- helpers -----------------------------------------------------------------------
 
-#: Floor on 1 - kappa e1 in the Frenet rate (as the env's FRENET_MIN_SCALE).
-FRENET_SCALE_FLOOR = 0.05
 #: Floor on the squared look-ahead distance [m^2] (the point can never coincide
 #: with the rear axle on a sane road; this only keeps the division finite).
 MIN_LOOKAHEAD_SQ = 1.0

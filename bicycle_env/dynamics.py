@@ -7,7 +7,7 @@ Frames and signs: body frame, x forward, y left, yaw rate r counter-clockwise
 positive; world frame X, Y with yaw psi from the X axis. Forces are per axle.
 
 Equations (the seed report's, with its sign typo in eq. 6/7 corrected, and the
-standard rear-steer terms added; see ``shared/notes/physics.md``)::
+standard rear-steer terms added; see ``docs/physics.md``)::
 
     Fxf = Qf / Rfe,  Fxr = Qr / Rre
     alpha_f = delta_f - (Vy + a r) / Vx,  alpha_r = delta_r - (Vy - b r) / Vx
@@ -60,7 +60,6 @@ from .params import (
     P_RADIUS_REAR,
     P_SHAPE,
     P_SLIP_SPEED_FLOOR,
-    P_YAW_INERTIA,
     VehicleParams,
 )
 from .road import centreline_at, frenet_rates
@@ -239,11 +238,12 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps, profi
     whose centreline is ``profile`` (``Road.profile``); pass a (3, 0) array for no
     road. Returns the updated knot cursor (see ``road.centreline_at``).
 
-    The vehicle takes ``substeps`` (an even number) classic RK4 steps. Its motion
+    The vehicle takes ``substeps`` classic RK4 steps (an even number when following a
+    road; any number without one, as ``simulate``). Its motion
     does not depend on the road, and the road coordinates change on the time scale
     of the vehicle's path, not of its tire dynamics: they take one classic RK4 step
     of ``dt`` driven by the vehicle state at the start, middle and end of the period,
-    which is why ``substeps`` must be even.
+    which is why ``substeps`` must then be even.
     """
     h = dt / substeps
     start = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])

@@ -222,8 +222,9 @@ class BicyclePlanarEnv(gym.Env):
                 or substeps % 2:
             # Even: the road coordinates step with the vehicle state at mid-period.
             raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
-        if max_steer >= 0.5 * math.pi or max_steer_rear >= 0.5 * math.pi:
-            raise ValueError("steer limits must be below pi/2 rad")
+        for name, value in (("max_steer", max_steer), ("max_steer_rear", max_steer_rear)):
+            if value >= 0.5 * math.pi:
+                raise ValueError(f"{name} must be below pi/2 rad, got {value!r}")
         # A stiff, light vehicle's lateral modes near standstill can be too fast for the
         # RK4 step: the integration then diverges (to inf) instead of the vehicle.
         rate = low_speed_lateral_rate(params)
@@ -362,7 +363,7 @@ class BicyclePlanarEnv(gym.Env):
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
-            self._trace.append((self._record[4], self._record[5]))
+            self._trace.append((self._record[S_X], self._record[S_Y]))
             if self.render_mode == "human":
                 self.render()
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)

@@ -68,12 +68,16 @@ class Road:
         knot_s = np.ascontiguousarray(self.knot_s, dtype=np.float64)
         knot_k = np.ascontiguousarray(self.knot_curvature, dtype=np.float64)
         if knot_s.ndim != 1 or knot_s.shape != knot_k.shape or len(knot_s) < 2:
-            raise ValueError("knot_s and knot_curvature must be 1-D of the same length >= 2")
-        if not (np.all(np.isfinite(knot_s)) and np.all(np.isfinite(knot_k))):
-            raise ValueError("road knots must be finite")
+            raise ValueError(f"knot_s and knot_curvature must be 1-D of the same length >= 2, "
+                             f"got shapes {knot_s.shape} and {knot_k.shape}")
+        bad = np.flatnonzero(~(np.isfinite(knot_s) & np.isfinite(knot_k)))
+        if len(bad):
+            raise ValueError(f"road knots must be finite, knot {bad[0]} is "
+                             f"(s={knot_s[bad[0]]!r}, curvature={knot_k[bad[0]]!r})")
         if knot_s[0] != 0.0 or np.any(np.diff(knot_s) < 0) or knot_s[-1] <= 0.0:
-            raise ValueError("knot_s must start at 0 and not decrease (a repeated knot is a "
-                             "curvature step)")
+            raise ValueError(f"knot_s must start at 0, not decrease (a repeated knot is a curvature "
+                             f"step) and end beyond 0; got knot_s starting {knot_s[:4].tolist()} and "
+                             f"ending {knot_s[-1]!r}")
         for key in ("lane_width", "sample_spacing"):
             value = getattr(self, key)
             if not (value > 0 and math.isfinite(value)):
@@ -161,13 +165,14 @@ class Road:
         return np.interp(s, self.knot_s, self.knot_curvature)
 
     def heading_at(self, s) -> np.ndarray:
-        """Heading [rad] at arc length(s) s [m]: the exact integral of kappa(s)."""
+        """Heading [rad] at arc length(s) s [m]: the exact integral of kappa(s), with
+        the curvature held beyond either end (as the kernels' ``centreline_at``)."""
         s = np.asarray(s, dtype=np.float64)
         ks, kk, at_knots = self.profile
         seg_len = np.diff(ks)
         i = np.clip(np.searchsorted(ks, s, side="right") - 1, 0, len(ks) - 2)
         safe_len = np.where(seg_len > 0.0, seg_len, 1.0)
-        slope = np.where(seg_len[i] > 0.0, (kk[i + 1] - kk[i]) / safe_len[i], 0.0)
+        slope = np.where((seg_len[i] > 0.0) & (s >= ks[0]), (kk[i + 1] - kk[i]) / safe_len[i], 0.0)
         beyond = s > ks[-1]
         u = np.where(beyond, seg_len[i], s - ks[i])
         heading = at_knots[i] + kk[i] * u + 0.5 * slope * u**2

@@ -421,6 +421,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         """Frame of sub-env 0 (``render_mode="rgb_array"``)."""
         if self.render_mode is None:
             return None
+        if self._needs_reset:
+            raise ResetNeeded("call reset() before render()")
         if self._renderer is None:
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"])
