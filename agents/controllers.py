@@ -48,6 +48,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import scipy.linalg
 
+from bicycle_env.dynamics import front_torque_for
 from bicycle_env.params import GRAVITY, VehicleParams
 from bicycle_env.road import frenet_rates
 
@@ -147,11 +148,10 @@ def steady_state_cornering(params: VehicleParams, vx: float, curvature: float) -
     if not math.isfinite(curvature):
         raise ValueError(f"curvature must be finite, got {curvature!r}")
     v = _model_speed(vx)
-    wheelbase = params.wheelbase
-    steer = wheelbase * curvature + params.understeer_gradient * v * v * curvature / GRAVITY
+    steer = params.steady_state_steer(v, curvature)
     heading_error = (-params.b * curvature
                      + params.a * params.mass * v * v * curvature
-                     / (params.cornering_stiffness_rear * wheelbase))
+                     / (params.cornering_stiffness_rear * params.wheelbase))
     return steer, heading_error
 
 
@@ -541,10 +541,10 @@ class SpeedController:
 
         def torque_for(integral: float) -> float:
             accel = self.kp * error + self.ki * integral
-            force = m * accel
             if self.feedforward:
-                force += -m * info["yaw_rate"] * info["vy"] + info["fy_front"] * math.sin(steer)
-            return radius * force / cos_steer
+                return front_torque_for(accel, info["vx"], info["vy"], info["yaw_rate"], steer,
+                                        info["fy_front"], self.params)
+            return radius * m * accel / cos_steer
 
         candidate = self.integral + error * self.dt
         unsaturated = torque_for(candidate)

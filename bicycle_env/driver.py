@@ -37,7 +37,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .params import GRAVITY, VehicleParams
+from .dynamics import front_torque_for
+from .params import VehicleParams
 
 #: Speeds below this [m/s] are treated as this in the gain design: the loop gains
 #: grow like 1/V^2 and would demand full lock at a crawl.
@@ -93,9 +94,8 @@ class PathFollower:
             raise ValueError("PathFollower needs a road: run the scenario on an env with a road")
         vx = float(info["vx"])
         speed = max(abs(vx), DRIVER_MIN_DESIGN_SPEED)
-        understeer = params.understeer_gradient
-        steer_per_curvature = params.wheelbase + understeer * speed * speed / GRAVITY
         kappa_ahead = float(road.curvature_at(float(info["s"]) + speed * self.preview_time))
+        steer_per_curvature = params.steady_state_steer(speed, 1.0)
         # The path's tangent is the velocity direction, not the body axis: in a steady
         # corner the body yaws inside the path by the sideslip, which is no error.
         course_error = float(info["heading_error"]) + math.atan2(float(info["vy"]), speed)
@@ -138,11 +138,9 @@ class SpeedHold:
     def torque(self, info: Mapping[str, float], params: VehicleParams) -> float:
         """Front wheel torque [N m] for the vehicle described by ``info`` (needs
         ``vx, vy, yaw_rate, steer, fy_front``)."""
-        steer = float(info["steer"])
-        force = (params.mass * self.gain * (self.speed - float(info["vx"]))
-                 + float(info["fy_front"]) * math.sin(steer)
-                 - params.mass * float(info["yaw_rate"]) * float(info["vy"]))
-        torque = params.wheel_radius_front * force / math.cos(steer)
+        torque = front_torque_for(self.gain * (self.speed - float(info["vx"])), float(info["vx"]),
+                                  float(info["vy"]), float(info["yaw_rate"]), float(info["steer"]),
+                                  float(info["fy_front"]), params)
         return min(max(torque, -self.max_torque), self.max_torque)
 
     def to_dict(self) -> dict[str, Any]:

@@ -269,6 +269,15 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps, profi
     return cursor
 
 
+def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: VehicleParams) -> float:
+    """Front wheel torque [N m] that gives the body a longitudinal acceleration
+    dVx/dt = ``acceleration`` [m/s^2], from the Vx equation with no rear force:
+    Qf = Rfe (m (dVx/dt - r Vy) + Fyf sin df) / cos df. Speed controllers use it as
+    feed-forward for the tire's drag (-Fyf sin df) and the r Vy coupling."""
+    force = params.mass * (acceleration - yaw_rate * vy) + fy_front * math.sin(steer)
+    return params.wheel_radius_front * force / math.cos(steer)
+
+
 # ---------------------------------------------------------------------------
 # Thin Python entry points (tests, scenarios, metrics, notebooks).
 # ---------------------------------------------------------------------------

@@ -149,6 +149,11 @@ class VehicleParams:
             return math.inf
         return math.sqrt(-GRAVITY * self.wheelbase / k)
 
+    def steady_state_steer(self, speed: float, curvature: float) -> float:
+        """Front steer [rad] of a steady turn of ``curvature`` [1/m] at ``speed`` [m/s]
+        (Gillespie): delta = (L + K_us V^2 / g) kappa."""
+        return (self.wheelbase + self.understeer_gradient * speed * speed / GRAVITY) * curvature
+
     def replace(self, **changes: float) -> "VehicleParams":
         """A copy with some fields changed (validated like a new instance)."""
         return dataclasses.replace(self, **changes)
