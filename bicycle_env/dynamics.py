@@ -9,7 +9,7 @@ positive; world frame X, Y with yaw psi from the X axis. Forces are per axle.
 Equations (the seed report's, with its sign typo in eq. 6/7 corrected, and the
 standard rear-steer terms added; see ``docs/physics.md``)::
 
-    Fxf = Qf / Rfe,  Fxr = Qr / Rre
+    Fxf = Qf / Rfe,  Fxr = Qr / Rre   (limited to +-mu Fz with the nonlinear tire)
     alpha_f = delta_f - (Vy + a r) / Vx,  alpha_r = delta_r - (Vy - b r) / Vx
     m (dVx/dt - r Vy) = Fxf cos df - Fyf sin df + Fxr cos dr - Fyr sin dr
     m (dVy/dt + r Vx) = Fxf sin df + Fyf cos df + Fxr sin dr + Fyr cos dr
@@ -63,7 +63,7 @@ from .params import (
     VehicleParams,
 )
 from .road import centreline_at, frenet_rates
-from .tires import tire_force, tire_model_code
+from .tires import TIRE_SEED_NONLINEAR, tire_force, tire_model_code
 
 # State vector layout [SI]: longitudinal and lateral body velocity [m/s], yaw rate
 # [rad/s], yaw [rad], world position [m].
@@ -141,18 +141,36 @@ def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_flo
 
 
 @njit(cache=True, inline="always")
-def held_inputs(steer, torque_f, torque_r, steer_rear, params):
-    """What the equations need of a held input: (steer, sin, cos, rear steer, sin,
-    cos, Fxf, Fxr) [rad, -, -, rad, -, -, N, N], with Fx = Q / R_e."""
-    return (steer, math.sin(steer), math.cos(steer), steer_rear, math.sin(steer_rear),
-            math.cos(steer_rear), torque_f / params[P_RADIUS_FRONT], torque_r / params[P_RADIUS_REAR])
+def drive_force(torque, radius, peak_force, tire_model):
+    """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (seed eq. 1/2).
+
+    With the nonlinear tire, whose grip is limited to A = mu Fz, the force is also
+    limited to +-mu Fz: more torque spins the wheel. Without the limit a light car on
+    low friction held at full steer and full torque spins up without bound (its tire
+    side force falls off with slip while the drive force keeps turning it). The
+    linear tire has no grip limit by construction, so it keeps the seed's Q / R_e."""
+    force = torque / radius
+    if tire_model == TIRE_SEED_NONLINEAR:
+        return min(max(force, -peak_force), peak_force)
+    return force
 
 
 @njit(cache=True, inline="always")
-def held_inputs_of(inputs, params):
+def held_inputs(steer, torque_f, torque_r, steer_rear, params, tire_model):
+    """What the equations need of a held input: (steer, sin, cos, rear steer, sin,
+    cos, Fxf, Fxr) [rad, -, -, rad, -, -, N, N], with Fx from ``drive_force``."""
+    mu = params[P_MU]
+    return (steer, math.sin(steer), math.cos(steer), steer_rear, math.sin(steer_rear),
+            math.cos(steer_rear),
+            drive_force(torque_f, params[P_RADIUS_FRONT], mu * params[P_FZ_FRONT], tire_model),
+            drive_force(torque_r, params[P_RADIUS_REAR], mu * params[P_FZ_REAR], tire_model))
+
+
+@njit(cache=True, inline="always")
+def held_inputs_of(inputs, params, tire_model):
     """``held_inputs`` of an input vector (steer, torque_front, torque_rear, steer_rear)."""
     return held_inputs(inputs[U_STEER], inputs[U_TORQUE_FRONT], inputs[U_TORQUE_REAR],
-                       inputs[U_STEER_REAR], params)
+                       inputs[U_STEER_REAR], params, tire_model)
 
 
 @njit(cache=True, inline="always")
@@ -289,8 +307,8 @@ def derivative(state, inputs, params: VehicleParams | None = None, tire="linear"
     s = np.asarray(state, dtype=np.float64)
     u = np.asarray(inputs, dtype=np.float64)
     return np.array(state_derivative(s[S_VX], s[S_VY], s[S_YAW_RATE], s[S_YAW],
-                                     held_inputs_of(u, p), p, tire_model_code(tire),
-                                     slip_model_code(slip)))
+                                     held_inputs_of(u, p, tire_model_code(tire)), p,
+                                     tire_model_code(tire), slip_model_code(slip)))
 
 
 def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = None,
@@ -324,7 +342,7 @@ def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out[0] = state
     no_road = np.empty((3, 0))
     for i in range(inputs.shape[0]):
-        rk4_advance(state, held_inputs_of(inputs[i], params), params, tire_model, slip_model, dt,
+        rk4_advance(state, held_inputs_of(inputs[i], params, tire_model), params, tire_model, slip_model, dt,
                     substeps, no_road, 0)
         out[i + 1] = state
     return out

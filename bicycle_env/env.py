@@ -82,6 +82,7 @@ class BicyclePlanarEnv(gym.Env):
     | 3   | rear steer angle command       | +-``max_steer_rear`` (0.1)     | rad  |
 
     Torque is at the wheel: negative torque brakes, and reverses from standstill.
+    With the nonlinear tire the drive force Q / R is limited to +-mu Fz.
 
     ## Observation Space
 

@@ -193,7 +193,7 @@ def observe(record, params, task, profile, obs):
     slip = int(task[T_SLIP])
     steer = record[I_STEER]
     steer_rear = record[I_STEER_R]
-    held = held_inputs(steer, record[I_TORQUE_F], record[I_TORQUE_R], steer_rear, params)
+    held = held_inputs(steer, record[I_TORQUE_F], record[I_TORQUE_R], steer_rear, params, tire)
     alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, params, tire, slip)
     _, _, _, ay = body_accelerations(vx, vy, r, held, params, tire, slip)
     for k in range(N_STATE):
@@ -300,7 +300,7 @@ def step_record(record, action, params, task, profile, obs):
     previous_steer_cmd = record[REC_PREV_COMMAND + U_STEER]
 
     dt = task[T_DT]
-    held = held_inputs(steer, torque_front, torque_rear, steer_rear, params)
+    held = held_inputs(steer, torque_front, torque_rear, steer_rear, params, int(task[T_TIRE]))
     record[REC_CURSOR] = rk4_advance(record, held, params, int(task[T_TIRE]), int(task[T_SLIP]),
                                      dt, int(task[T_SUBSTEPS]), profile, int(record[REC_CURSOR]))
     record[REC_PREV_COMMAND + U_STEER] = steer_cmd

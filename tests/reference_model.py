@@ -112,6 +112,9 @@ def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear", slip: str = "seed",
     fyr = fy(alpha_r, veh.cr, veh.fzr, veh.mu, veh.shape)
     fxf = qf / veh.rf
     fxr = qr / veh.rr
+    if tire == "nonlinear":  # the grip-limited tire cannot transmit more than mu Fz
+        fxf = min(max(fxf, -veh.mu * veh.fzf), veh.mu * veh.fzf)
+        fxr = min(max(fxr, -veh.mu * veh.fzr), veh.mu * veh.fzr)
     sf, cf_ = math.sin(df), math.cos(df)
     sr, cr_ = math.sin(dr), math.cos(dr)
     fx_body = fxf * cf_ - fyf * sf + fxr * cr_ - fyr * sr

@@ -62,9 +62,6 @@ N_WORKERS = 2
 _ENV_DEFAULTS = inspect.signature(BicyclePlanarEnv).parameters
 DEFAULT_DT = _ENV_DEFAULTS["dt"].default
 DEFAULT_SUBSTEPS = _ENV_DEFAULTS["substeps"].default
-#: Classic RK4 is stable on the imaginary axis for |lambda h| < 2 sqrt(2): the
-#: body-frame rotation at yaw rate r (Vx' = r Vy, Vy' = -r Vx) needs |r| h below it.
-RK4_IMAGINARY_STABILITY_LIMIT = 2.0 * math.sqrt(2.0)
 
 TIRES = ("linear", "nonlinear")
 SLIPS = ("small_angle", "exact")
@@ -332,21 +329,6 @@ def _stable_env(params, **kwargs):
         return BicyclePlanarEnv(params=params, substeps=needed, **kwargs)
 
 
-def drive_spin_up(env) -> float:
-    """The yaw rate [rad/s] the front drive force alone (full torque, full steer:
-    a Q/R_f sin(delta_max) / Izz) builds up over a whole episode.
-
-    The drive force Q/R is not limited by friction, and in a fast spin the nonlinear
-    tire's force falls towards mu Fz (shape factor <= 1) or towards 0 (shape factor
-    2), so on low friction nothing balances this moment: open loop, full steer and
-    full torque spin the vehicle up at this rate for as long as the episode lasts,
-    and once |r| h passes RK4_IMAGINARY_STABILITY_LIMIT the integration overflows
-    (see test_light_car_on_ice_spun_up_by_full_torque_stays_finite)."""
-    p = env.params
-    moment = p.a * env.max_torque / p.wheel_radius_front * math.sin(env.max_steer)
-    return moment / p.yaw_inertia * EPISODE_STEPS * env.dt
-
-
 @_settings(VEHICLE_EXAMPLES)
 @given(params=vehicles(), tire=st.sampled_from(TIRES), slip=st.sampled_from(SLIPS),
        start_speed=st.floats(0.0, MAX_START_SPEED), seed=st.integers(0, 2**31 - 1))
@@ -354,20 +336,13 @@ def test_arbitrary_vehicles_run_full_episodes_finite(params, tire, slip, start_s
     """Any plausible vehicle, open loop and on a road, full steer and full torque
     then random (uniform and bang-bang) actions for a whole 1000-step episode: every
     value stays finite. An oversteering vehicle above its critical speed may spin
-    (and on a road terminate), but never overflows.
-
-    Left out: nonlinear-tire vehicles that full torque could spin up past RK4's
-    limit within the episode (``drive_spin_up``), a known open failure kept as a
-    strict xfail below; they are the lightest cars with small wheels (1 in 15 of
-    the vehicles drawn here)."""
+    (and on a road terminate), but never overflows."""
     rng = np.random.default_rng(seed)
     uniform = rng.uniform(-1.0, 1.0, size=(EPISODE_STEPS, 2)).astype(np.float32)
     bang = rng.choice(np.array([-1.0, 1.0], dtype=np.float32), size=(EPISODE_STEPS, 2))
     full = np.ones(2, dtype=np.float32)
     for road in (None, "random"):
         raw = _stable_env(params, tire=tire, slip=slip, road=road)
-        if tire == "nonlinear":
-            assume(drive_spin_up(raw) * raw.dt / raw.substeps < RK4_IMAGINARY_STABILITY_LIMIT)
         env = TimeLimit(raw, max_episode_steps=EPISODE_STEPS)
         for policy in (lambda k: full, lambda k: uniform[k] if k % 2 else bang[k]):
             obs, info = env.reset(seed=seed, options={"state": {"vx": start_speed}})
@@ -399,15 +374,12 @@ def test_stiff_light_vehicle_is_refused_and_finite_with_enough_substeps():
     assert low_speed_lateral_rate(VehicleParams()) * 0.05 / 4 < RK4_REAL_STABILITY_LIMIT / 1.8
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "open: the front drive force Q/R is not friction-limited, so on low friction full "
-    "steer and full torque spin the car up without bound (6 rad/s^2 here) until RK4 "
-    "on the body-frame rotation diverges (|r| h > 2.83 at r = 226 rad/s): NaN at "
-    "step 958 of the open-loop episode"))
 def test_light_car_on_ice_spun_up_by_full_torque_stays_finite():
-    """Found by the property above (before the drive_spin_up exclusion): a 625 kg
-    car with 0.25 m front wheels on mu = 0.25, open loop (road=None never
-    terminates). On a road it would end as a spin-out long before."""
+    """Found by the property above: a 625 kg car with 0.25 m front wheels on mu = 0.25,
+    open loop (road=None never terminates), full steer and full torque. With the drive
+    force Q/R unlimited it spun up without bound (6 rad/s^2) until RK4 diverged (NaN at
+    step 958, |r| 305 rad/s); the nonlinear tire now limits the drive force to mu Fz
+    (dynamics.drive_force) and the car circles at under 2 rad/s."""
     params = VehicleParams(mass=625.0, yaw_inertia=545.0, a=1.6, b=0.73,
                            cornering_stiffness_front=5750.0, cornering_stiffness_rear=12640.0,
                            wheel_radius_front=0.25, wheel_radius_rear=0.5, mu=0.25,
@@ -416,6 +388,10 @@ def test_light_car_on_ice_spun_up_by_full_torque_stays_finite():
     env.reset(options={"state": {"vx": 0.0}})
     full = np.ones(2, dtype=np.float32)
     run_episode(env, lambda k: full, EPISODE_STEPS)
+    raw = env.unwrapped
+    raw.reset(options={"state": {"vx": 0.0}})
+    yaw_rates = [raw.step(full)[4]["yaw_rate"] for _ in range(EPISODE_STEPS)]
+    assert np.all(np.isfinite(yaw_rates)) and np.max(np.abs(yaw_rates)) < 5.0
 
 
 _PARAM_FIELDS = tuple(f for f in VehicleParams.__dataclass_fields__)
