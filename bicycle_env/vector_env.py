@@ -298,15 +298,18 @@ class BicyclePlanarVectorEnv(VectorEnv):
             t.road.start_y if t.road is not None else 0.0, self._on_road, t.target_speed)
         self._elapsed[indices] = 0
 
-    def _info_dict(self, values: np.ndarray, status: np.ndarray) -> dict[str, Any]:
-        """The batched info of ``values`` (N_INFO, num_envs), laid out as
+    def _info_dict(self, values: np.ndarray, reasons: np.ndarray,
+                   mask: np.ndarray | None = None) -> dict[str, Any]:
+        """The batched info of ``values`` (N_INFO, num_envs) and termination
+        ``reasons``, each key masked by ``mask`` (default: every env), laid out as
         :class:`gymnasium.vector.SyncVectorEnv` lays out the single envs' infos."""
+        mask = self._mask if mask is None else mask
         infos: dict[str, Any] = {}
         for k, key in enumerate(INFO_KEYS):
             infos[key] = values[k]
-            infos["_" + key] = self._mask
-        infos["termination_reason"] = _REASONS[status]
-        infos["_termination_reason"] = self._mask
+            infos["_" + key] = mask
+        infos["termination_reason"] = reasons
+        infos["_termination_reason"] = mask
         return infos
 
     def _check_actions(self, actions) -> np.ndarray:
@@ -349,7 +352,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._reset_envs(np.arange(self.num_envs), values)
         self._autoreset[:] = False
         self._needs_reset = False
-        return self._obs.copy(), self._info_dict(values, np.zeros(self.num_envs, dtype=np.int64))
+        return self._obs.copy(), self._info_dict(values, _REASONS[np.zeros(self.num_envs, dtype=np.int64)])
 
     def step(self, actions):
         """Step every sub-env (see the class docstring for the autoreset modes)."""
@@ -381,12 +384,12 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 truncated[resetting] = False
             self._autoreset = terminated | truncated
             return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
-                    self._info_dict(values, self._status))
+                    self._info_dict(values, _REASONS[self._status]))
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
             return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
-                    self._info_dict(values, self._status))
+                    self._info_dict(values, _REASONS[self._status]))
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
         done_mask = np.zeros(self.num_envs, dtype=np.bool_)
@@ -398,19 +401,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
             final_obs[i] = rows[j]
         final_values = np.zeros_like(values)
         final_values[:, done] = values[:, done]
-        final_info = {}
-        for k, key in enumerate(INFO_KEYS):
-            final_info[key] = final_values[k]
-            final_info["_" + key] = done_mask
-        reasons = np.full(self.num_envs, None, dtype=object)
-        reasons[done] = _REASONS[self._status[done]]
-        final_info["termination_reason"] = reasons
-        final_info["_termination_reason"] = done_mask
+        final_reasons = np.full(self.num_envs, None, dtype=object)
+        final_reasons[done] = _REASONS[self._status[done]]
+        final_info = self._info_dict(final_values, final_reasons, done_mask)
 
         self._reset_envs(done, values)
         status = self._status.copy()
         status[done] = 0
-        infos = self._info_dict(values, status)
+        infos = self._info_dict(values, _REASONS[status])
         infos["final_obs"] = final_obs
         infos["_final_obs"] = done_mask
         infos["final_info"] = final_info
