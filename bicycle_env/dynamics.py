@@ -62,8 +62,42 @@ from .params import (
     P_SLIP_SPEED_FLOOR,
     VehicleParams,
 )
+from .lanes import (
+    L_COS_STEER,
+    L_COS_STEER_REAR,
+    L_CURVATURE,
+    L_E,
+    L_E_STAGE,
+    L_E_SUM,
+    L_FX_FRONT,
+    L_FX_REAR,
+    L_ROAD_HEADING,
+    L_S,
+    L_S_STAGE,
+    L_S_SUM,
+    L_SIN_STEER,
+    L_SIN_STEER_REAR,
+    L_STEER,
+    L_STEER_REAR,
+    L_TORQUE_FRONT,
+    L_TORQUE_REAR,
+    L_VX,
+    L_VX_MID,
+    L_VX_START,
+    L_VY,
+    L_YAW_RATE,
+    L_VY_MID,
+    L_VY_START,
+    L_X,
+    L_Y,
+    L_YAW,
+    L_YAW_MID,
+    L_YAW_START,
+    held_at,
+)
 from .road import centreline_at, frenet_rates
 from .tires import TIRE_SEED_NONLINEAR, tire_force, tire_model_code
+from .trig import sincos
 
 # State vector layout [SI]: longitudinal and lateral body velocity [m/s], yaw rate
 # [rad/s], yaw [rad], world position [m].
@@ -128,7 +162,7 @@ def slip_model_code(slip: str | int) -> int:
     raise ValueError(f"unknown slip-angle model code {slip!r}")
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
     """Slip angle [rad] of an axle whose contact point moves at (vx, lateral_velocity)
     [m/s] in the body frame, steered by ``steer`` [rad] (its sine and cosine given
@@ -140,7 +174,7 @@ def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_flo
     return math.atan2(-v_wheel, max(abs(u_wheel), speed_floor))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def drive_force(torque, radius, peak_force, tire_model):
     """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (seed eq. 1/2).
 
@@ -160,8 +194,9 @@ def held_inputs(steer, torque_f, torque_r, steer_rear, params, tire_model):
     """What the equations need of a held input: (steer, sin, cos, rear steer, sin,
     cos, Fxf, Fxr) [rad, -, -, rad, -, -, N, N], with Fx from ``drive_force``."""
     mu = params[P_MU]
-    return (steer, math.sin(steer), math.cos(steer), steer_rear, math.sin(steer_rear),
-            math.cos(steer_rear),
+    sin_f, cos_f = sincos(steer)
+    sin_r, cos_r = sincos(steer_rear)
+    return (steer, sin_f, cos_f, steer_rear, sin_r, cos_r,
             drive_force(torque_f, params[P_RADIUS_FRONT], mu * params[P_FZ_FRONT], tire_model),
             drive_force(torque_r, params[P_RADIUS_REAR], mu * params[P_FZ_REAR], tire_model))
 
@@ -216,8 +251,8 @@ def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, 
 def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model):
     """Time derivative of the vehicle state (vx, vy, yaw_rate, yaw, x, y) under the
     ``held_inputs`` ``held``."""
-    return _planar_rates(vx, vy, yaw_rate, math.sin(yaw), math.cos(yaw), held, params,
-                         tire_model, slip_model)
+    sin_yaw, cos_yaw = sincos(yaw)
+    return _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model)
 
 
 @njit(cache=True, inline="always")
@@ -244,6 +279,13 @@ def _road_rates(vehicle, s, e, profile, cursor):
     kappa, road_heading, cursor = centreline_at(profile, s, cursor)
     ds, de = frenet_rates(vehicle[0], vehicle[1], e, vehicle[3] - road_heading, kappa)
     return ds, de, cursor
+
+
+@njit(cache=True, inline="always")
+def _rk4_road_update(y, stage_sum, dt):
+    # The classic RK4 combination y + dt/6 (k1 + 2 k2 + 2 k3 + k4), with stage_sum
+    # accumulated in that order, as rk4_advance writes it.
+    return y + dt / 6.0 * stage_sum
 
 
 @njit(cache=True)
@@ -282,9 +324,112 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps, profi
         s2, e2, cursor = _road_rates(middle, s + half * s1, e + half * e1, profile, cursor)
         s3, e3, cursor = _road_rates(middle, s + half * s2, e + half * e2, profile, cursor)
         s4, e4, cursor = _road_rates(vehicle, s + dt * s3, e + dt * e3, profile, cursor)
-        state[S_ROAD_S] = s + dt / 6.0 * (s1 + 2.0 * s2 + 2.0 * s3 + s4)
-        state[S_LATERAL_ERROR] = e + dt / 6.0 * (e1 + 2.0 * e2 + 2.0 * e3 + e4)
+        state[S_ROAD_S] = _rk4_road_update(s, s1 + 2.0 * s2 + 2.0 * s3 + s4, dt)
+        state[S_LATERAL_ERROR] = _rk4_road_update(e, e1 + 2.0 * e2 + 2.0 * e3 + e4, dt)
     return cursor
+
+
+# ---------------------------------------------------------------------------
+# Lane kernels: the same equations over a block of vehicles in a lane buffer
+# (see bicycle_env.lanes). ``params`` is lanes.params_tuple(...); tire_model and
+# slip_model must be compile-time constants for the loops to vectorise (the
+# callers dispatch on them).
+# ---------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def held_inputs_lanes(buf, m, params, tire_model):
+    """Fill the held-input rows of lanes 0..m-1 from their steer and torque rows."""
+    for j in range(m):
+        held = held_inputs(buf[L_STEER + j], buf[L_TORQUE_FRONT + j], buf[L_TORQUE_REAR + j],
+                           buf[L_STEER_REAR + j], params, tire_model)
+        buf[L_SIN_STEER + j] = held[1]
+        buf[L_COS_STEER + j] = held[2]
+        buf[L_SIN_STEER_REAR + j] = held[4]
+        buf[L_COS_STEER_REAR + j] = held[5]
+        buf[L_FX_FRONT + j] = held[6]
+        buf[L_FX_REAR + j] = held[7]
+
+
+@njit(cache=True, inline="always")
+def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
+    for j in range(m):
+        buf[vx_row + j] = buf[L_VX + j]
+        buf[vy_row + j] = buf[L_VY + j]
+        buf[yaw_row + j] = buf[L_YAW + j]
+
+
+@njit(cache=True, inline="always")
+def advance_vehicle_lanes(buf, m, params, tire_model, slip_model, dt, substeps):
+    """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of lanes
+    0..m-1 under their held inputs, as rk4_advance; the (vx, vy, yaw) rows at the
+    start and middle of the period are kept for advance_road_lanes."""
+    h = dt / substeps
+    _copy_road_drive_rows(buf, m, L_VX_START, L_VY_START, L_YAW_START)
+    for i in range(substeps):
+        for j in range(m):
+            v = _rk4_substep(buf[L_VX + j], buf[L_VY + j], buf[L_YAW_RATE + j], buf[L_YAW + j],
+                             buf[L_X + j], buf[L_Y + j], h, held_at(buf, j), params, tire_model,
+                             slip_model)
+            buf[L_VX + j] = v[0]
+            buf[L_VY + j] = v[1]
+            buf[L_YAW_RATE + j] = v[2]
+            buf[L_YAW + j] = v[3]
+            buf[L_X + j] = v[4]
+            buf[L_Y + j] = v[5]
+        if 2 * (i + 1) == substeps:
+            _copy_road_drive_rows(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID)
+
+
+@njit(cache=True, inline="always")
+def lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, s_row):
+    """Curvature and heading rows of lanes 0..m-1 at the arc lengths in row
+    ``s_row``, on the road ``profiles[rows[j], :, :n_knots[rows[j]]]`` of each
+    (road.centreline_at; a search, so a scalar loop)."""
+    for j in range(m):
+        i = rows[j]
+        kappa, heading, cursors[j] = centreline_at(profiles[i, :, :n_knots[i]], buf[s_row + j],
+                                                   cursors[j])
+        buf[L_CURVATURE + j] = kappa
+        buf[L_ROAD_HEADING + j] = heading
+
+
+@njit(cache=True, inline="always")
+def _road_stage_lanes(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
+    # One RK4 stage of (s, e): rates at the stage point, added to the sums with
+    # ``weight`` (the first stage sets them), and the next stage point.
+    for j in range(m):
+        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[L_E_STAGE + j],
+                              buf[yaw_row + j] - buf[L_ROAD_HEADING + j], buf[L_CURVATURE + j])
+        if weight == 0.0:
+            buf[L_S_SUM + j] = ds
+            buf[L_E_SUM + j] = de
+        else:
+            buf[L_S_SUM + j] = buf[L_S_SUM + j] + weight * ds
+            buf[L_E_SUM + j] = buf[L_E_SUM + j] + weight * de
+        buf[L_S_STAGE + j] = buf[L_S + j] + next_step * ds
+        buf[L_E_STAGE + j] = buf[L_E + j] + next_step * de
+
+
+@njit(cache=True, inline="always")
+def advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt):
+    """One RK4 step of dt for the road coordinates (s, e) of lanes 0..m-1, driven by
+    the vehicle rows at the start, middle and end of the period (after
+    advance_vehicle_lanes), as rk4_advance."""
+    half = 0.5 * dt
+    for j in range(m):
+        buf[L_S_STAGE + j] = buf[L_S + j]
+        buf[L_E_STAGE + j] = buf[L_E + j]
+    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_lanes(buf, m, L_VX_START, L_VY_START, L_YAW_START, 0.0, half, dt)
+    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_lanes(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, half, dt)
+    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_lanes(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, dt, dt)
+    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_lanes(buf, m, L_VX, L_VY, L_YAW, 1.0, 0.0, dt)
+    for j in range(m):
+        buf[L_S + j] = _rk4_road_update(buf[L_S + j], buf[L_S_SUM + j], dt)
+        buf[L_E + j] = _rk4_road_update(buf[L_E + j], buf[L_E_SUM + j], dt)
 
 
 def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: VehicleParams) -> float:

@@ -23,8 +23,76 @@ KEY_RANGE = 2**63
 
 
 def draw_episode_key(rng: np.random.Generator) -> int:
-    """One episode key from a Gymnasium ``np_random`` generator."""
-    return int(rng.integers(0, KEY_RANGE))
+    """One episode key from a Gymnasium ``np_random`` generator: its next 64 raw bits
+    shifted right by one, which is ``rng.integers(0, KEY_RANGE)`` for numpy's
+    generators (``tests/test_episode_rng.py``)."""
+    return int(rng.bit_generator.random_raw()) >> 1
+
+
+# --- numpy's PCG64, compiled ----------------------------------------------------
+# The vector env keeps each sub-env's Gymnasium generator (seeding.np_random, a
+# PCG64) as its 128-bit state and increment, and draws the episode keys of
+# resetting sub-envs inside its compiled step: the draws equal the single env's
+# ``draw_episode_key(env.np_random)`` bit for bit, without a Python call per reset.
+# PCG64 is O'Neill's PCG XSL RR 128/64: state <- state * M + inc (mod 2^128), output
+# rotr64(hi ^ lo, hi >> 58) of the new state.
+PCG64_STATE_HI, PCG64_STATE_LO, PCG64_INC_HI, PCG64_INC_LO = range(4)
+_PCG_MULT_HI = np.uint64(2549297995355413924)
+_PCG_MULT_LO = np.uint64(4865540595714422341)
+_LOW_32 = np.uint64(0xFFFFFFFF)
+_U32 = np.uint64(32)
+_U58 = np.uint64(58)
+_U63 = np.uint64(63)
+_U1 = np.uint64(1)
+_MASK_64 = (1 << 64) - 1
+
+
+def pcg64_words(rng: np.random.Generator) -> np.ndarray:
+    """uint64[4] (state hi, state lo, inc hi, inc lo) of a PCG64 generator."""
+    state = rng.bit_generator.state
+    if state["bit_generator"] != "PCG64":
+        raise ValueError(f"expected a PCG64 generator, got {state['bit_generator']}")
+    words = state["state"]
+    return np.array([words["state"] >> 64, words["state"] & _MASK_64, words["inc"] >> 64,
+                     words["inc"] & _MASK_64], dtype=np.uint64)
+
+
+@njit(cache=True, inline="always")
+def _mul_64x64(a, b):
+    # (high, low) 64-bit words of the 128-bit product a b, from 32-bit halves.
+    a_lo = a & _LOW_32
+    a_hi = a >> _U32
+    b_lo = b & _LOW_32
+    b_hi = b >> _U32
+    p0 = a_lo * b_lo
+    p1 = a_lo * b_hi
+    p2 = a_hi * b_lo
+    mid = (p0 >> _U32) + (p1 & _LOW_32) + (p2 & _LOW_32)
+    high = a_hi * b_hi + (p1 >> _U32) + (p2 >> _U32) + (mid >> _U32)
+    return high, a * b
+
+
+@njit(cache=True, inline="always")
+def pcg64_next(words):
+    """The next 64 raw bits of the PCG64 generator in ``words`` (uint64[4],
+    pcg64_words layout, advanced in place): numpy's ``bit_generator.random_raw()``."""
+    hi = words[PCG64_STATE_HI]
+    lo = words[PCG64_STATE_LO]
+    carry_hi, low = _mul_64x64(lo, _PCG_MULT_LO)
+    high = carry_hi + lo * _PCG_MULT_HI + hi * _PCG_MULT_LO
+    low_sum = low + words[PCG64_INC_LO]
+    high = high + words[PCG64_INC_HI] + (_U1 if low_sum < low else np.uint64(0))
+    words[PCG64_STATE_HI] = high
+    words[PCG64_STATE_LO] = low_sum
+    mixed = high ^ low_sum
+    rot = high >> _U58
+    return (mixed >> rot) | (mixed << ((np.uint64(64) - rot) & _U63))
+
+
+@njit(cache=True, inline="always")
+def pcg64_episode_key(words):
+    """``draw_episode_key`` of the PCG64 generator in ``words``."""
+    return pcg64_next(words) >> _U1
 
 
 def new_stream(key: int) -> np.ndarray:

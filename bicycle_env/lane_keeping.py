@@ -32,13 +32,54 @@ from .dynamics import (
     U_STEER_REAR,
     U_TORQUE_FRONT,
     U_TORQUE_REAR,
+    SLIP_EXACT,
+    SLIP_SMALL_ANGLE,
+    advance_road_lanes,
+    advance_vehicle_lanes,
     axle_lateral_forces,
     body_accelerations,
-    held_inputs,
-    rk4_advance,
+    held_inputs_lanes,
+    lookup_centreline_lanes,
 )
 from .episode_rng import next_uniform_in
-from .road import centreline_at, wrap_angle
+from .lanes import (
+    BUFFER_SIZE,
+    L_ALPHA_FRONT,
+    L_ALPHA_REAR,
+    L_AY,
+    L_CURVATURE,
+    L_E,
+    L_FY_FRONT,
+    L_FY_REAR,
+    L_HEADING_ERROR,
+    L_PREV_STEER_CMD,
+    L_REWARD,
+    L_ROAD_HEADING,
+    L_S,
+    L_S_BEFORE,
+    L_S_DOT,
+    L_STATE,
+    L_STEER,
+    L_STEER_CMD,
+    L_STEER_REAR,
+    L_STEER_REAR_CMD,
+    L_TORQUE_CMD,
+    L_TORQUE_FRONT,
+    L_TORQUE_REAR,
+    L_TORQUE_REAR_CMD,
+    L_VX,
+    L_VY,
+    L_X,
+    L_Y,
+    L_YAW,
+    L_YAW_RATE,
+    LANES,
+    held_at,
+    params_tuple,
+)
+from .road import centreline_at
+from .tires import TIRE_LINEAR, TIRE_SEED_NONLINEAR
+from .trig import wrap_angle
 
 # --- the record -------------------------------------------------------------
 # [0:6] vehicle state, [6:8] road coordinates (s, lateral error; see
@@ -60,7 +101,8 @@ INFO_KEYS = (
 (I_VX, I_VY, I_YAW_RATE, I_YAW, I_X, I_Y, I_AY, I_ALPHA_F, I_ALPHA_R, I_FY_F, I_FY_R,
  I_STEER, I_TORQUE_F, I_TORQUE_R, I_STEER_R, I_LAT_ERR, I_HEAD_ERR, I_CURV, I_TARGET,
  I_S, I_S_DOT) = range(REC_INFO, REC_INFO + len(INFO_KEYS))
-RECORD_SIZE = REC_INFO + len(INFO_KEYS)
+N_INFO = len(INFO_KEYS)
+RECORD_SIZE = REC_INFO + N_INFO
 
 # --- outcomes of a step -----------------------------------------------------
 STATUS_INVALID_ACTION = -1
@@ -140,8 +182,8 @@ class RewardWeights:
 (T_DT, T_SUBSTEPS, T_TIRE, T_SLIP, T_MAX_STEER, T_MAX_TORQUE, T_MAX_TORQUE_REAR,
  T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_MAX_SIDESLIP,
  T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_LATERAL_SCALE, T_SPEED_SCALE,
- T_STEER_RATE_SCALE, T_N_ACTION, T_N_PREVIEW) = range(20)
-T_PREVIEW = 20  # preview distances [m] follow
+ T_STEER_RATE_SCALE, T_N_ACTION, T_N_PREVIEW, T_SIDESLIP_SLOPE) = range(21)
+T_PREVIEW = 21  # preview distances [m] follow
 
 
 def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torque,
@@ -162,6 +204,9 @@ def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torq
     task[T_TARGET_SPEED] = target_speed
     task[T_HALF_LANE] = 0.5 * lane_width
     task[T_MAX_SIDESLIP] = max_sideslip
+    # |vy| / |vx| at the sideslip limit, for sideslip_exceeds (the cone test).
+    task[T_SIDESLIP_SLOPE] = math.tan(max_sideslip if max_sideslip < 0.5 * math.pi
+                                      else math.pi - min(max_sideslip, math.pi))
     task[T_W_HEADING] = reward.heading
     task[T_W_SPEED] = reward.speed
     task[T_W_STEER_RATE] = reward.steer_rate
@@ -178,63 +223,6 @@ def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torq
 @njit(cache=True, inline="always")
 def _clip_unit(value):
     return min(max(value, -1.0), 1.0)
-
-
-@njit(cache=True)
-def observe(record, params, task, profile, obs):
-    """Fill the record's info entries and ``obs`` from its state.
-
-    Uses the inputs already in the record's info entries (the ones last applied).
-    """
-    vx = record[S_VX]
-    vy = record[S_VY]
-    r = record[S_YAW_RATE]
-    tire = int(task[T_TIRE])
-    slip = int(task[T_SLIP])
-    steer = record[I_STEER]
-    steer_rear = record[I_STEER_R]
-    held = held_inputs(steer, record[I_TORQUE_F], record[I_TORQUE_R], steer_rear, params, tire)
-    alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, params, tire, slip)
-    _, _, _, ay = body_accelerations(vx, vy, r, held, params, tire, slip)
-    for k in range(N_STATE):
-        record[REC_INFO + k] = record[k]
-    record[I_AY] = ay
-    record[I_ALPHA_F] = alpha_f
-    record[I_ALPHA_R] = alpha_r
-    record[I_FY_F] = fy_f
-    record[I_FY_R] = fy_r
-    target = task[T_TARGET_SPEED]
-    record[I_TARGET] = target
-
-    on_road = profile.shape[1] > 0
-    s = record[S_ROAD_S]
-    lateral = record[S_LATERAL_ERROR]
-    cursor = int(record[REC_CURSOR])
-    curvature = 0.0
-    heading_error = 0.0
-    if on_road:
-        curvature, road_heading, cursor = centreline_at(profile, s, cursor)
-        heading_error = wrap_angle(record[S_YAW] - road_heading)
-        record[REC_CURSOR] = cursor
-    record[I_S] = s
-    record[I_LAT_ERR] = lateral
-    record[I_HEAD_ERR] = heading_error
-    record[I_CURV] = curvature
-
-    obs[0] = _clip_unit(vx / OBS_SPEED_SCALE)
-    obs[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-    obs[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-    obs[3] = _clip_unit(lateral / task[T_HALF_LANE])
-    obs[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
-    obs[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
-    obs[6] = record[REC_PREV_COMMAND + U_STEER]
-    obs[7] = record[REC_PREV_COMMAND + U_TORQUE_FRONT]
-    preview_cursor = cursor
-    for k in range(int(task[T_N_PREVIEW])):
-        kappa = 0.0
-        if on_road:
-            kappa, _, preview_cursor = centreline_at(profile, s + task[T_PREVIEW + k], preview_cursor)
-        obs[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
 
 
 @njit(cache=True)
@@ -256,21 +244,354 @@ def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     state[S_LATERAL_ERROR] = offset
 
 
+
+@njit(cache=True, inline="always")
+def sideslip_exceeds(vx, vy, max_sideslip, slope):
+    """|atan2(vy, vx)| > max_sideslip [rad] without the arctangent: the body velocity
+    lies outside the cone |vy| <= slope vx about +x (limit below pi/2, slope its
+    tangent) or inside the cone about -x (limit in [pi/2, pi), slope tan(pi - limit)).
+    A comparison of products, so that the scoring loop vectorises."""
+    if max_sideslip < 0.5 * math.pi:
+        return not (vx > 0.0 and abs(vy) <= slope * vx)
+    if max_sideslip < math.pi:
+        return vx < 0.0 and abs(vy) < -slope * vx
+    return False
+
+
+# --- the lane kernels ---------------------------------------------------------
+# A block of up to LANES vehicles, records[rows[j]] for lanes j < m, is stepped
+# (or observed after a reset) phase by phase in a lane buffer (see bicycle_env.lanes).
+# Scalar work per lane (the record, the road searches, exp) sits in plain loops; the
+# arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
+# slip models by _vehicle_phase/_forces_phase.
+
+@njit(cache=True, inline="always")
+def _forces_lanes(buf, m, params, tire_model, slip_model):
+    for j in range(m):
+        held = held_at(buf, j)
+        vx = buf[L_VX + j]
+        vy = buf[L_VY + j]
+        r = buf[L_YAW_RATE + j]
+        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, params, tire_model, slip_model)
+        buf[L_AY + j] = body_accelerations(vx, vy, r, held, params, tire_model, slip_model)[3]
+        buf[L_ALPHA_FRONT + j] = alpha_f
+        buf[L_ALPHA_REAR + j] = alpha_r
+        buf[L_FY_FRONT + j] = fy_f
+        buf[L_FY_REAR + j] = fy_r
+
+
+# One compiled copy of each arithmetic phase per model pair, with the model codes as
+# constants so that the branches on them fold away and the loops vectorise. They take
+# only the buffer and scalars, so each compiles once, whatever arrays the env passes.
+
+@njit(cache=True, error_model="numpy")
+def _vehicle_linear_small_angle(buf, m, params, dt, substeps):
+    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
+    advance_vehicle_lanes(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+
+
+@njit(cache=True, error_model="numpy")
+def _vehicle_linear_exact(buf, m, params, dt, substeps):
+    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
+    advance_vehicle_lanes(buf, m, params, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+
+
+@njit(cache=True, error_model="numpy")
+def _vehicle_nonlinear_small_angle(buf, m, params, dt, substeps):
+    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
+    advance_vehicle_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+
+
+@njit(cache=True, error_model="numpy")
+def _vehicle_nonlinear_exact(buf, m, params, dt, substeps):
+    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
+    advance_vehicle_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_EXACT, dt, substeps)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces_linear_small_angle(buf, m, params):
+    _forces_lanes(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces_linear_exact(buf, m, params):
+    _forces_lanes(buf, m, params, TIRE_LINEAR, SLIP_EXACT)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces_nonlinear_small_angle(buf, m, params):
+    _forces_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_SMALL_ANGLE)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces_nonlinear_exact(buf, m, params):
+    _forces_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_EXACT)
+
+
+@njit(cache=True, error_model="numpy")
+def _inputs_linear(buf, m, params):
+    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
+
+
+@njit(cache=True, error_model="numpy")
+def _inputs_nonlinear(buf, m, params):
+    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
+
+
+@njit(cache=True, inline="always")
+def _vehicle_phase(buf, m, params, tire_model, slip_model, dt, substeps):
+    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps."""
+    if tire_model == TIRE_LINEAR:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _vehicle_linear_small_angle(buf, m, params, dt, substeps)
+        else:
+            _vehicle_linear_exact(buf, m, params, dt, substeps)
+    elif slip_model == SLIP_SMALL_ANGLE:
+        _vehicle_nonlinear_small_angle(buf, m, params, dt, substeps)
+    else:
+        _vehicle_nonlinear_exact(buf, m, params, dt, substeps)
+
+
+@njit(cache=True, inline="always")
+def _forces_phase(buf, m, params, tire_model, slip_model):
+    """Slip angles, lateral forces and ay of the vehicle rows."""
+    if tire_model == TIRE_LINEAR:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _forces_linear_small_angle(buf, m, params)
+        else:
+            _forces_linear_exact(buf, m, params)
+    elif slip_model == SLIP_SMALL_ANGLE:
+        _forces_nonlinear_small_angle(buf, m, params)
+    else:
+        _forces_nonlinear_exact(buf, m, params)
+
+
+@njit(cache=True, inline="always")
+def _load_record(buf, j, record):
+    # The record's state, road coordinates and last inputs into lane j.
+    buf[L_VX + j] = record[S_VX]
+    buf[L_VY + j] = record[S_VY]
+    buf[L_YAW_RATE + j] = record[S_YAW_RATE]
+    buf[L_YAW + j] = record[S_YAW]
+    buf[L_X + j] = record[S_X]
+    buf[L_Y + j] = record[S_Y]
+    buf[L_S + j] = record[S_ROAD_S]
+    buf[L_E + j] = record[S_LATERAL_ERROR]
+
+
+@njit(cache=True, error_model="numpy")
+def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info):
+    """Observe lanes 0..m-1 (after a step or a reset): slip angles, forces and ay
+    under the held inputs in the buffer, the centreline at s, the observation
+    ``obs[rows[j]]`` and the info values, written to the record and to column
+    ``rows[j]`` of ``info`` (N_INFO, num_envs). ``params`` is params_tuple(...).
+    Writes the vehicle, road and command rows back to the records."""
+    _forces_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]))
+    on_road = n_knots[rows[0]] > 0
+    if on_road:
+        lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S)
+        for j in range(m):
+            buf[L_HEADING_ERROR + j] = wrap_angle(buf[L_YAW + j] - buf[L_ROAD_HEADING + j])
+    else:
+        for j in range(m):
+            buf[L_CURVATURE + j] = 0.0
+            buf[L_HEADING_ERROR + j] = 0.0
+    target = task[T_TARGET_SPEED]
+    half_lane = task[T_HALF_LANE]
+    n_preview = int(task[T_N_PREVIEW])
+    for j in range(m):
+        i = rows[j]
+        record = records[i]
+        vx = buf[L_VX + j]
+        vy = buf[L_VY + j]
+        r = buf[L_YAW_RATE + j]
+        s = buf[L_S + j]
+        lateral = buf[L_E + j]
+        heading_error = buf[L_HEADING_ERROR + j]
+        for k in range(N_STATE):
+            record[k] = buf[L_STATE + k * LANES + j]
+        record[S_ROAD_S] = s
+        record[S_LATERAL_ERROR] = lateral
+        record[REC_PREV_COMMAND + U_STEER] = buf[L_STEER_CMD + j]
+        record[REC_PREV_COMMAND + U_TORQUE_FRONT] = buf[L_TORQUE_CMD + j]
+        record[REC_PREV_COMMAND + U_TORQUE_REAR] = buf[L_TORQUE_REAR_CMD + j]
+        record[REC_PREV_COMMAND + U_STEER_REAR] = buf[L_STEER_REAR_CMD + j]
+        record[REC_CURSOR] = cursors[j]
+        for k in range(N_STATE):
+            record[REC_INFO + k] = record[k]
+        record[I_AY] = buf[L_AY + j]
+        record[I_ALPHA_F] = buf[L_ALPHA_FRONT + j]
+        record[I_ALPHA_R] = buf[L_ALPHA_REAR + j]
+        record[I_FY_F] = buf[L_FY_FRONT + j]
+        record[I_FY_R] = buf[L_FY_REAR + j]
+        record[I_STEER] = buf[L_STEER + j]
+        record[I_TORQUE_F] = buf[L_TORQUE_FRONT + j]
+        record[I_TORQUE_R] = buf[L_TORQUE_REAR + j]
+        record[I_STEER_R] = buf[L_STEER_REAR + j]
+        record[I_LAT_ERR] = lateral
+        record[I_HEAD_ERR] = heading_error
+        record[I_CURV] = buf[L_CURVATURE + j]
+        record[I_TARGET] = target
+        record[I_S] = s
+        record[I_S_DOT] = buf[L_S_DOT + j]
+        # The info values leave as one (N_INFO, num_envs) array, a column per vehicle,
+        # filled here while the record is in cache: each key is then a contiguous row.
+        for k in range(N_INFO):
+            info[k, i] = record[REC_INFO + k]
+
+        o = obs[i]
+        o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
+        o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+        o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+        o[3] = _clip_unit(lateral / half_lane)
+        o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+        o[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
+        o[6] = buf[L_STEER_CMD + j]
+        o[7] = buf[L_TORQUE_CMD + j]
+        if on_road:
+            profile = profiles[i, :, :n_knots[i]]
+            preview_cursor = cursors[j]
+            for k in range(n_preview):
+                kappa, _, preview_cursor = centreline_at(profile, s + task[T_PREVIEW + k], preview_cursor)
+                o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+        else:
+            for k in range(n_preview):
+                o[N_OBS_FIXED + k] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+               rewards, status, info):
+    """One control period for the vehicles records[rows[j]], j < m (finite actions:
+    the caller checks): apply actions[rows[j]], integrate, observe, score; their
+    reward and STATUS_* code go to rewards[rows[j]] and status[rows[j]]."""
+    n_action = int(task[T_N_ACTION])
+    max_steer = task[T_MAX_STEER]
+    max_torque = task[T_MAX_TORQUE]
+    max_torque_rear = task[T_MAX_TORQUE_REAR]
+    max_steer_rear = task[T_MAX_STEER_REAR]
+    for j in range(m):
+        i = rows[j]
+        record = records[i]
+        _load_record(buf, j, record)
+        cursors[j] = int(record[REC_CURSOR])
+        buf[L_S_BEFORE + j] = record[S_ROAD_S]
+        buf[L_PREV_STEER_CMD + j] = record[REC_PREV_COMMAND + U_STEER]
+        # Commands saturate at the box; an action of length 2 drives front steer and
+        # front torque only.
+        steer_cmd = _clip_unit(actions[i, 0])
+        torque_cmd = _clip_unit(actions[i, 1])
+        torque_rear_cmd = 0.0
+        steer_rear_cmd = 0.0
+        if n_action == N_INPUT:
+            torque_rear_cmd = _clip_unit(actions[i, 2])
+            steer_rear_cmd = _clip_unit(actions[i, 3])
+        buf[L_STEER_CMD + j] = steer_cmd
+        buf[L_TORQUE_CMD + j] = torque_cmd
+        buf[L_TORQUE_REAR_CMD + j] = torque_rear_cmd
+        buf[L_STEER_REAR_CMD + j] = steer_rear_cmd
+        buf[L_STEER + j] = steer_cmd * max_steer
+        buf[L_TORQUE_FRONT + j] = torque_cmd * max_torque
+        buf[L_TORQUE_REAR + j] = torque_rear_cmd * max_torque_rear
+        buf[L_STEER_REAR + j] = steer_rear_cmd * max_steer_rear
+
+    dt = task[T_DT]
+    _vehicle_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]), dt, int(task[T_SUBSTEPS]))
+    on_road = n_knots[rows[0]] > 0
+    if on_road:
+        advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt)
+    for j in range(m):
+        buf[L_S_DOT + j] = (buf[L_S + j] - buf[L_S_BEFORE + j]) / dt if on_road else 0.0
+    observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
+    if not on_road:
+        for j in range(m):
+            rewards[rows[j]] = 0.0
+            status[rows[j]] = STATUS_RUNNING
+        return
+
+    # The reward's penalty terms, each in [0, 1] (RewardWeights).
+    target = task[T_TARGET_SPEED]
+    w_heading = task[T_W_HEADING]
+    w_speed = task[T_W_SPEED]
+    w_steer_rate = task[T_W_STEER_RATE]
+    w_torque = task[T_W_TORQUE]
+    inv_speed_scale = 1.0 / task[T_SPEED_SCALE]
+    inv_steer_rate_scale = 1.0 / task[T_STEER_RATE_SCALE]
+    for j in range(m):
+        heading = buf[L_HEADING_ERROR + j] / OBS_HEADING_SCALE
+        speed_error = (buf[L_VX + j] - target) * inv_speed_scale
+        steer_rate = (buf[L_STEER_CMD + j] - buf[L_PREV_STEER_CMD + j]) * inv_steer_rate_scale
+        torque_cmd = buf[L_TORQUE_CMD + j]
+        buf[L_REWARD + j] = (- w_heading * min(1.0, heading * heading)
+                             - w_speed * min(1.0, speed_error * speed_error)
+                             - w_steer_rate * min(1.0, steer_rate * steer_rate)
+                             - w_torque * torque_cmd * torque_cmd)
+    # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
+    half_lane = task[T_HALF_LANE]
+    lateral_scale = task[T_LATERAL_SCALE]
+    max_sideslip = task[T_MAX_SIDESLIP]
+    slope = task[T_SIDESLIP_SLOPE]
+    for j in range(m):
+        i = rows[j]
+        lateral = buf[L_E + j]
+        progress = min(max(buf[L_S_DOT + j] / target, 0.0), 1.0)
+        rewards[i] = progress * math.exp(-(lateral / lateral_scale) ** 2) + buf[L_REWARD + j]
+        vx = buf[L_VX + j]
+        vy = buf[L_VY + j]
+        if abs(lateral) > half_lane:
+            status[i] = STATUS_OFF_LANE
+        elif abs(buf[L_HEADING_ERROR + j]) > 0.5 * math.pi or (
+                vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
+                and sideslip_exceeds(vx, vy, max_sideslip, slope)):
+            status[i] = STATUS_SPIN_OUT
+        elif buf[L_S + j] >= profiles[i, 0, n_knots[i] - 1]:
+            status[i] = STATUS_ROAD_END
+        else:
+            status[i] = STATUS_RUNNING
+
+
+@njit(cache=True, error_model="numpy")
+def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info):
+    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
+    state and road coordinates; the road part is ignored without a road) with zero
+    inputs, and observe them."""
+    on_road = n_knots[rows[0]] > 0
+    for j in range(m):
+        state = states[j]
+        buf[L_VX + j] = state[S_VX]
+        buf[L_VY + j] = state[S_VY]
+        buf[L_YAW_RATE + j] = state[S_YAW_RATE]
+        buf[L_YAW + j] = state[S_YAW]
+        buf[L_X + j] = state[S_X]
+        buf[L_Y + j] = state[S_Y]
+        buf[L_S + j] = state[S_ROAD_S] if on_road else 0.0
+        buf[L_E + j] = state[S_LATERAL_ERROR] if on_road else 0.0
+        cursors[j] = 0
+        for row in (L_STEER_CMD, L_TORQUE_CMD, L_TORQUE_REAR_CMD, L_STEER_REAR_CMD, L_STEER,
+                    L_TORQUE_FRONT, L_TORQUE_REAR, L_STEER_REAR, L_S_DOT):
+            buf[row + j] = 0.0
+    if int(task[T_TIRE]) == TIRE_LINEAR:
+        _inputs_linear(buf, m, params)
+    else:
+        _inputs_nonlinear(buf, m, params)
+    observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
+
+
+# --- one vehicle: the single env ---------------------------------------------------
+
 @njit(cache=True)
 def reset_record(record, state, params, task, profile, obs):
     """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs; fills ``obs``."""
-    for k in range(N_STATE_ON_ROAD):
-        record[k] = state[k] if profile.shape[1] > 0 or k < N_STATE else 0.0
-    for k in range(N_INPUT):
-        record[REC_PREV_COMMAND + k] = 0.0
-    record[I_STEER] = 0.0
-    record[I_TORQUE_F] = 0.0
-    record[I_TORQUE_R] = 0.0
-    record[I_STEER_R] = 0.0
-    record[REC_CURSOR] = 0.0
-    record[I_S_DOT] = 0.0
-    observe(record, params, task, profile, obs)
+    the road part is ignored without a road) with zero inputs; fills ``obs``. The
+    lane kernels on a block of one."""
+    buf = np.empty(BUFFER_SIZE)
+    cursors = np.zeros(1, dtype=np.int64)
+    rows = np.zeros(1, dtype=np.int64)
+    info = np.empty((N_INFO, 1))
+    reset_lanes(buf, rows.shape[0], rows, state.reshape((1, state.shape[0])), record.reshape((1, record.shape[0])),
+                params_tuple(params), task, profile.reshape((1,) + profile.shape),
+                np.full(1, profile.shape[1], dtype=np.int64), cursors,
+                obs.reshape((1, obs.shape[0])), info)
 
 
 @njit(cache=True)
@@ -279,72 +600,19 @@ def step_record(record, action, params, task, profile, obs):
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
     (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
+    The lane kernels on a block of one.
     """
-    n_action = int(task[T_N_ACTION])
-    for k in range(n_action):
+    for k in range(int(task[T_N_ACTION])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
-    # Commands saturate at the box; an action of length 2 drives front steer and
-    # front torque only.
-    steer_cmd = _clip_unit(action[0])
-    torque_cmd = _clip_unit(action[1])
-    torque_rear_cmd = 0.0
-    steer_rear_cmd = 0.0
-    if n_action == N_INPUT:
-        torque_rear_cmd = _clip_unit(action[2])
-        steer_rear_cmd = _clip_unit(action[3])
-    steer = steer_cmd * task[T_MAX_STEER]
-    torque_front = torque_cmd * task[T_MAX_TORQUE]
-    torque_rear = torque_rear_cmd * task[T_MAX_TORQUE_REAR]
-    steer_rear = steer_rear_cmd * task[T_MAX_STEER_REAR]
-    previous_steer_cmd = record[REC_PREV_COMMAND + U_STEER]
-
-    dt = task[T_DT]
-    held = held_inputs(steer, torque_front, torque_rear, steer_rear, params, int(task[T_TIRE]))
-    record[REC_CURSOR] = rk4_advance(record, held, params, int(task[T_TIRE]), int(task[T_SLIP]),
-                                     dt, int(task[T_SUBSTEPS]), profile, int(record[REC_CURSOR]))
-    record[REC_PREV_COMMAND + U_STEER] = steer_cmd
-    record[REC_PREV_COMMAND + U_TORQUE_FRONT] = torque_cmd
-    record[REC_PREV_COMMAND + U_TORQUE_REAR] = torque_rear_cmd
-    record[REC_PREV_COMMAND + U_STEER_REAR] = steer_rear_cmd
-    record[I_STEER] = steer
-    record[I_TORQUE_F] = torque_front
-    record[I_TORQUE_R] = torque_rear
-    record[I_STEER_R] = steer_rear
-    s_before = record[I_S]
-    observe(record, params, task, profile, obs)
-
-    if profile.shape[1] == 0:
-        record[I_S_DOT] = 0.0
-        return 0.0, STATUS_RUNNING
-
-    s_dot = (record[I_S] - s_before) / dt
-    record[I_S_DOT] = s_dot
-    target = task[T_TARGET_SPEED]
-    half_lane = task[T_HALF_LANE]
-    lateral = record[I_LAT_ERR]
-    heading_error = record[I_HEAD_ERR]
-    progress = min(max(s_dot / target, 0.0), 1.0)
-    centring = math.exp(-(lateral / task[T_LATERAL_SCALE]) ** 2)
-    speed_error = (record[S_VX] - target) / task[T_SPEED_SCALE]
-    steer_rate = (steer_cmd - previous_steer_cmd) / task[T_STEER_RATE_SCALE]
-    reward = (
-        progress * centring
-        - task[T_W_HEADING] * min(1.0, (heading_error / OBS_HEADING_SCALE) ** 2)
-        - task[T_W_SPEED] * min(1.0, speed_error * speed_error)
-        - task[T_W_STEER_RATE] * min(1.0, steer_rate * steer_rate)
-        - task[T_W_TORQUE] * torque_cmd * torque_cmd
-    )
-
-    status = STATUS_RUNNING
-    vx = record[S_VX]
-    vy = record[S_VY]
-    if abs(lateral) > half_lane:
-        status = STATUS_OFF_LANE
-    elif abs(heading_error) > 0.5 * math.pi or (
-        math.hypot(vx, vy) > SPIN_MIN_SPEED and abs(math.atan2(vy, vx)) > task[T_MAX_SIDESLIP]
-    ):
-        status = STATUS_SPIN_OUT
-    elif record[I_S] >= profile[0, profile.shape[1] - 1]:
-        status = STATUS_ROAD_END
-    return reward, status
+    buf = np.empty(BUFFER_SIZE)
+    cursors = np.zeros(1, dtype=np.int64)
+    rows = np.zeros(1, dtype=np.int64)
+    info = np.empty((N_INFO, 1))
+    rewards = np.zeros(1)
+    status = np.zeros(1, dtype=np.int64)
+    step_lanes(buf, rows.shape[0], rows, record.reshape((1, record.shape[0])), action.reshape((1, action.shape[0])),
+               params_tuple(params), task, profile.reshape((1,) + profile.shape),
+               np.full(1, profile.shape[1], dtype=np.int64), cursors, obs.reshape((1, obs.shape[0])),
+               rewards, status, info)
+    return rewards[0], status[0]

@@ -26,6 +26,7 @@ from numba import njit
 
 from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
+from .trig import sincos, wrap_angle  # noqa: F401  (wrap_angle is part of this module's API)
 
 #: Default lane width [m]; lanes of motorways and main roads are 3.5-3.75 m.
 DEFAULT_LANE_WIDTH = 3.6
@@ -388,12 +389,6 @@ def fill_knot_headings(profile, n_knots, start_heading):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
-def wrap_angle(angle):
-    """Angle wrapped to [-pi, pi)."""
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
-
-
-@njit(cache=True, inline="always")
 def centreline_at(profile, s, cursor):
     """(kappa [1/m], heading [rad], knot cursor) of the centreline at arc length
     s [m]. ``profile`` is Road.profile; ``cursor`` the knot interval last used: the
@@ -424,8 +419,7 @@ def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
     given curvature [1/m]. The heading error itself is not integrated: it is
     yaw - centreline heading(s), both known exactly, so a curvature step inside an
     integration step cannot leave a lasting heading offset."""
-    cos_h = math.cos(heading_error)
-    sin_h = math.sin(heading_error)
+    sin_h, cos_h = sincos(heading_error)
     s_dot = (vx * cos_h - vy * sin_h) / max(1.0 - curvature * lateral_error, FRENET_MIN_SCALE)
     return s_dot, vx * sin_h + vy * cos_h
 

@@ -28,13 +28,13 @@ TIRE_SEED_NONLINEAR = 1
 TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_SEED_NONLINEAR}
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def linear_tire_force(slip_angle, cornering_stiffness):
     """Fy = C alpha [N]."""
     return cornering_stiffness * slip_angle
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force."""
     return peak_force * math.sin(
@@ -42,7 +42,7 @@ def seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Dispatch on the ``TIRE_*`` model code."""
     if model == TIRE_LINEAR:

@@ -30,16 +30,19 @@ from numba import njit, prange
 
 from .dynamics import N_STATE, N_STATE_ON_ROAD, STATE_NAMES
 from .env import BicyclePlanarEnv
-from .episode_rng import draw_episode_key
+from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import (
     INFO_KEYS,
+    N_INFO,
     REC_INFO,
     RECORD_SIZE,
+    T_TARGET_SPEED,
     TERMINATION_REASONS,
     random_start_state,
-    reset_record,
-    step_record,
+    reset_lanes,
+    step_lanes,
 )
+from .lanes import BUFFER_SIZE, LANES, params_tuple
 from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
 # numba's threading layer, chosen at its first parallel launch: unless the user has
@@ -55,7 +58,6 @@ if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER ==
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
-N_INFO = len(INFO_KEYS)
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
 #: default; smaller ones in the calling thread (see the kernels' note). On 2 cores the
 #: serial step is faster up to about 256 vehicles (196 vs 223 us) and slower from 384
@@ -76,101 +78,89 @@ def first_invalid_row(actions, n_action, skip):
     return -1
 
 
-@njit(cache=True, inline="always")
-def _copy_info(record, info, i):
-    # The info values leave the kernel as one (N_INFO, num_envs) array, a column per
-    # vehicle, filled here while the record is in cache: each key is then a contiguous
-    # row, and no transposing copy of the records is needed afterwards.
-    for k in range(info.shape[0]):
-        info[k, i] = record[REC_INFO + k]
+_NO_DRAWN_ROADS = np.zeros((1, 3, 2))
 
-
-# --- per-vehicle bodies, each run by a serial and a parallel batch driver -----------
-# Small batches run serially: a parallel region costs tens of microseconds to start,
-# and its OpenMP workers spin for a while after it, taking the CPU from the caller's
-# next work (a policy's forward pass).
+# --- batch drivers: blocks of LANES vehicles, each run by the lane kernels ---------
+# Small batches run serially: a parallel region costs tens of microseconds to start.
 
 @njit(cache=True, inline="always")
-def _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
-    if skip[i]:
-        return
-    rewards[i], status[i] = step_record(records[i], actions[i], params, task,
-                                        profiles[i, :, :n_knots[i]], obs[i])
-    _copy_info(records[i], info, i)
+def _collect_rows(mask, lo, hi, rows):
+    m = 0
+    for i in range(lo, hi):
+        if mask[i]:
+            rows[m] = i
+            m += 1
+    return m
 
 
-@njit(cache=True, inline="always")
-def _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature):
-    i = indices[j]
-    n = random_road_knots(streams[j:j + 1], road_length, max_curvature, profiles[i, 0], profiles[i, 1])
-    fill_knot_headings(profiles[i], n, 0.0)
-    n_knots[i] = n
+@njit(cache=True, error_model="numpy", inline="always")
+def _run_block(b, stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards,
+               status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
+               road_length, max_curvature, drawn_roads):
+    n = records.shape[0]
+    lo = b * LANES
+    hi = min(lo + LANES, n)
+    buf = np.empty(BUFFER_SIZE)
+    cursors = np.empty(LANES, dtype=np.int64)
+    rows = np.empty(LANES, dtype=np.int64)
+    m = _collect_rows(stepping, lo, hi, rows)
+    if m > 0:
+        step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+                   rewards, status, info)
+    m = _collect_rows(resetting, lo, hi, rows)
+    if m > 0:
+        # One episode key per reset from the sub-env's own generator, as the single env
+        # draws it from np_random; the key seeds the episode's stream: the road first,
+        # then the start state (see episode_rng).
+        states = np.empty((LANES, N_STATE_ON_ROAD))
+        stream = np.empty(1, dtype=np.uint64)
+        target_speed = task[T_TARGET_SPEED]
+        for j in range(m):
+            i = rows[j]
+            stream[0] = pcg64_episode_key(rng_words[i])
+            if random_road:
+                n_knots[i] = random_road_knots(stream, road_length, max_curvature, drawn_roads[i, 0],
+                                               drawn_roads[i, 1])
+                fill_knot_headings(drawn_roads[i], n_knots[i], 0.0)
+            states[j] = nominal_state
+            if on_road:
+                random_start_state(stream, profiles[i, :, :n_knots[i]], start_x, start_y, target_speed,
+                                   states[j])
+        reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info)
 
 
-@njit(cache=True, inline="always")
-def _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
-               start_x, start_y, on_road, target_speed):
-    i = indices[j]
-    profile = profiles[i, :, :n_knots[i]]
-    state = given_states[j].copy()
-    if on_road:
-        random_start_state(streams[j:j + 1], profile, start_x, start_y, target_speed, state)
-    reset_record(records[i], state, params, task, profile, obs[i])
-    _copy_info(records[i], info, i)
+@njit(cache=True, error_model="numpy", parallel=True)
+def run_batch(stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards, status,
+              info, rng_words, nominal_state, start_x, start_y, random_road, on_road, road_length,
+              max_curvature, drawn_roads):
+    """Step the vehicles flagged in ``stepping`` (their actions finite: the caller
+    checks) and reset those flagged in ``resetting``, a block of LANES vehicles per
+    task on all numba threads. Stepped rows get their reward and STATUS_* code in
+    ``rewards``/``status``; every touched row its observation in ``obs`` and its info
+    values in column ``i`` of ``info`` (N_INFO, num_envs). A reset draws its episode key
+    from ``rng_words[i]`` (episode_rng.pcg64_words), then on a random road
+    (``random_road``) draws the road into ``profiles[i]``/``n_knots[i]``, and on any road
+    (``on_road``) the randomised start; otherwise it starts at ``nominal_state``. A random
+    road is drawn into ``drawn_roads`` (the same array as ``profiles``; a fixed road's
+    ``profiles`` is one read-only view shared by all rows, and ``drawn_roads`` then an
+    unused placeholder)."""
+    params_t = params_tuple(params)
+    for b in prange((records.shape[0] + LANES - 1) // LANES):
+        _run_block(b, stepping, resetting, records, actions, params_t, task, profiles, n_knots, obs, rewards,
+                   status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
+                   road_length, max_curvature, drawn_roads)
 
 
-@njit(cache=True, parallel=True)
-def step_batch(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
-    """Step every vehicle whose ``skip`` flag is False (the others are left as they
-    are); ``rewards`` and ``status`` receive each one's reward and STATUS_* code, and
-    column ``i`` of ``info`` (N_INFO, num_envs) its info values."""
-    for i in prange(records.shape[0]):
-        _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info)
-
-
-@njit(cache=True)
-def step_batch_serial(records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info):
-    """:func:`step_batch` in the calling thread."""
-    for i in range(records.shape[0]):
-        _step_row(i, records, actions, params, task, profiles, n_knots, skip, obs, rewards, status, info)
-
-
-@njit(cache=True, parallel=True)
-def draw_random_roads(indices, streams, profiles, n_knots, road_length, max_curvature):
-    """Draw a random road for each vehicle in ``indices`` from its episode stream
-    (``streams[j]``, advanced in place, so that the start state is drawn next from
-    where the road left off, as in the single env)."""
-    for j in prange(indices.shape[0]):
-        _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature)
-
-
-@njit(cache=True)
-def draw_random_roads_serial(indices, streams, profiles, n_knots, road_length, max_curvature):
-    """:func:`draw_random_roads` in the calling thread."""
-    for j in range(indices.shape[0]):
-        _draw_road_row(j, indices, streams, profiles, n_knots, road_length, max_curvature)
-
-
-@njit(cache=True, parallel=True)
-def reset_batch(indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
-                start_x, start_y, on_road, target_speed):
-    """Reset the vehicles ``indices`` on their roads (``profiles``, only read: a fixed
-    road is one read-only view shared by all): a randomised start (if ``on_road``)
-    from each one's episode stream, otherwise the start state in ``given_states``
-    (rows aligned with ``indices``); their info values go to ``info`` as in
-    :func:`step_batch`."""
-    for j in prange(indices.shape[0]):
-        _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
-                   start_x, start_y, on_road, target_speed)
-
-
-@njit(cache=True)
-def reset_batch_serial(indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
-                       start_x, start_y, on_road, target_speed):
-    """:func:`reset_batch` in the calling thread."""
-    for j in range(indices.shape[0]):
-        _reset_row(j, indices, streams, given_states, records, params, task, profiles, n_knots, obs, info,
-                   start_x, start_y, on_road, target_speed)
+@njit(cache=True, error_model="numpy")
+def run_batch_serial(stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards,
+                     status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
+                     road_length, max_curvature, drawn_roads):
+    """:func:`run_batch` in the calling thread."""
+    params_t = params_tuple(params)
+    for b in range((records.shape[0] + LANES - 1) // LANES):
+        _run_block(b, stepping, resetting, records, actions, params_t, task, profiles, n_knots, obs, rewards,
+                   status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
+                   road_length, max_curvature, drawn_roads)
 
 
 def _autoreset_mode(mode) -> AutoresetMode | None:
@@ -274,29 +264,30 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._nominal_state = np.zeros(N_STATE_ON_ROAD)
         self._nominal_state[:N_STATE] = [t._nominal_start()[k] for k in STATE_NAMES]
-        self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(self.num_envs)]
+        # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
+        # that resets draw from it in compiled code (episode_rng.pcg64_next).
+        self._rng_words = np.stack([pcg64_words(seeding.np_random()[0]) for _ in range(self.num_envs)])
+        self._no_rows = np.zeros(self.num_envs, dtype=np.bool_)
+        self._no_actions = np.zeros((self.num_envs, self._n_action))
+        self._all_rows = np.ones(self.num_envs, dtype=np.bool_)
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._renderer = None
         self._needs_reset = True
 
     # --- helpers ------------------------------------------------------------
-    def _reset_envs(self, indices: np.ndarray, info: np.ndarray) -> None:
-        # One episode key per reset from the sub-env's own np_random, as the single env
-        # draws it; the key seeds the episode's stream (see episode_rng).
-        streams = np.array([draw_episode_key(self._rngs[i]) for i in indices], dtype=np.uint64)
-        given = np.broadcast_to(self._nominal_state, (len(indices), N_STATE_ON_ROAD))
+    def _run(self, stepping: np.ndarray, resetting: np.ndarray, actions: np.ndarray,
+             info: np.ndarray) -> None:
+        """Step the rows flagged in ``stepping`` and reset those in ``resetting``, in one
+        compiled call (run_batch)."""
         t = self.template
-        parallel = self.parallel and len(indices) >= PARALLEL_MIN_ENVS
-        if self._random_road:
-            (draw_random_roads if parallel else draw_random_roads_serial)(
-                indices, streams, self._profiles, self._n_knots, t.road_length,
-                t._random_road_max_curvature)
-        (reset_batch if parallel else reset_batch_serial)(
-            indices, streams, given, self._records, self._params_array, self._task, self._profiles,
-            self._n_knots, self._obs, info, t.road.start_x if t.road is not None else 0.0,
-            t.road.start_y if t.road is not None else 0.0, self._on_road, t.target_speed)
-        self._elapsed[indices] = 0
+        (run_batch if self.parallel else run_batch_serial)(
+            stepping, resetting, self._records, actions, self._params_array, self._task, self._profiles,
+            self._n_knots, self._obs, self._rewards, self._status, info, self._rng_words,
+            self._nominal_state, t.road.start_x if t.road is not None else 0.0,
+            t.road.start_y if t.road is not None else 0.0, self._random_road, self._on_road,
+            t.road_length, t._random_road_max_curvature,
+            self._profiles if self._random_road else _NO_DRAWN_ROADS)
 
     def _info_dict(self, values: np.ndarray, reasons: np.ndarray,
                    mask: np.ndarray | None = None) -> dict[str, Any]:
@@ -347,9 +338,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
         for i, s in enumerate(seeds):
             if s is not None:
-                self._rngs[i] = seeding.np_random(s)[0]
+                self._rng_words[i] = pcg64_words(seeding.np_random(s)[0])
         values = np.empty((N_INFO, self.num_envs))
-        self._reset_envs(np.arange(self.num_envs), values)
+        self._run(self._no_rows, self._all_rows, self._no_actions, values)
+        self._elapsed[:] = 0
         self._autoreset[:] = False
         self._needs_reset = False
         return self._obs.copy(), self._info_dict(values, _REASONS[np.zeros(self.num_envs, dtype=np.int64)])
@@ -370,18 +362,18 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._rewards[:] = 0.0
         # A fresh array each step: the info arrays handed out are never written again.
         values = np.empty((N_INFO, self.num_envs))
-        (step_batch if self.parallel else step_batch_serial)(
-            self._records, actions, self._params_array, self._task, self._profiles, self._n_knots,
-            skip, self._obs, self._rewards, self._status, values)
-        self._elapsed += 1
+        if next_step:
+            # The rows that ended on the last step are reset in the same compiled call.
+            self._run(~skip, skip, actions, values)
+            self._elapsed += 1
+            self._elapsed[skip] = 0
+        else:
+            self._run(self._all_rows, self._no_rows, actions, values)
+            self._elapsed += 1
         terminated = self._status > 0
         truncated = self._elapsed >= self.max_episode_steps
         if next_step:
-            resetting = np.flatnonzero(skip)
-            if len(resetting):
-                self._reset_envs(resetting, values)
-                terminated[resetting] = False
-                truncated[resetting] = False
+            truncated[skip] = False
             self._autoreset = terminated | truncated
             return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
                     self._info_dict(values, _REASONS[self._status]))
@@ -405,7 +397,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
         final_reasons[done] = _REASONS[self._status[done]]
         final_info = self._info_dict(final_values, final_reasons, done_mask)
 
-        self._reset_envs(done, values)
+        resetting = np.zeros(self.num_envs, dtype=np.bool_)
+        resetting[done] = True
+        self._run(self._no_rows, resetting, self._no_actions, values)
+        self._elapsed[done] = 0
         status = self._status.copy()
         status[done] = 0
         infos = self._info_dict(values, _REASONS[status])
