@@ -95,7 +95,7 @@ from .lanes import (
     L_YAW_START,
     held_at,
 )
-from .road import centreline_at, frenet_rates
+from .road import centreline_in, frenet_rates
 from .tires import TIRE_SEED_NONLINEAR, tire_force, tire_model_code
 from .trig import sincos
 
@@ -274,59 +274,20 @@ def _rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
             y + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
 
 
-@njit(cache=True, inline="always")
-def _road_rates(vehicle, s, e, profile, cursor):
-    kappa, road_heading, cursor = centreline_at(profile, s, cursor)
-    ds, de = frenet_rates(vehicle[0], vehicle[1], e, vehicle[3] - road_heading, kappa)
-    return ds, de, cursor
-
-
-@njit(cache=True, inline="always")
-def _rk4_road_update(y, stage_sum, dt):
-    # The classic RK4 combination y + dt/6 (k1 + 2 k2 + 2 k3 + k4), with stage_sum
-    # accumulated in that order, as rk4_advance writes it.
-    return y + dt / 6.0 * stage_sum
-
-
 @njit(cache=True)
-def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps, profile, cursor):
-    """Advance ``state`` in place by ``dt`` [s] under the inputs ``held`` (zero-order
-    hold; see ``held_inputs``).
-
-    ``state`` is float64[6] (vx, vy, yaw_rate, yaw, x, y), or float64[8] with the
-    road coordinates (s, lateral error) appended when the vehicle follows a road
-    whose centreline is ``profile`` (``Road.profile``); pass a (3, 0) array for no
-    road. Returns the updated knot cursor (see ``road.centreline_at``).
-
-    The vehicle takes ``substeps`` classic RK4 steps (an even number when following a
-    road; any number without one, as ``simulate``). Its motion
-    does not depend on the road, and the road coordinates change on the time scale
-    of the vehicle's path, not of its tire dynamics: they take one classic RK4 step
-    of ``dt`` driven by the vehicle state at the start, middle and end of the period,
-    which is why ``substeps`` must then be even.
-    """
+def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps):
+    """Advance the vehicle ``state`` (float64[6+]: vx, vy, yaw_rate, yaw, x, y first)
+    in place by ``dt`` [s] under the inputs ``held`` (zero-order hold; see
+    ``held_inputs``): ``substeps`` classic RK4 steps of dt / substeps. One vehicle, for
+    ``simulate``; the envs advance blocks of vehicles, road coordinates included, with
+    advance_vehicle_lanes and advance_road_lanes, which take the same RK4 substeps."""
     h = dt / substeps
-    start = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])
-    vehicle = start
-    middle = start
-    for i in range(substeps):
+    vehicle = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])
+    for _ in range(substeps):
         vehicle = _rk4_substep(vehicle[0], vehicle[1], vehicle[2], vehicle[3], vehicle[4],
                                vehicle[5], h, held, params, tire_model, slip_model)
-        if 2 * (i + 1) == substeps:
-            middle = vehicle
     for j in range(N_STATE):
         state[j] = vehicle[j]
-    if profile.shape[1] > 0:
-        s = state[S_ROAD_S]
-        e = state[S_LATERAL_ERROR]
-        half = 0.5 * dt
-        s1, e1, cursor = _road_rates(start, s, e, profile, cursor)
-        s2, e2, cursor = _road_rates(middle, s + half * s1, e + half * e1, profile, cursor)
-        s3, e3, cursor = _road_rates(middle, s + half * s2, e + half * e2, profile, cursor)
-        s4, e4, cursor = _road_rates(vehicle, s + dt * s3, e + dt * e3, profile, cursor)
-        state[S_ROAD_S] = _rk4_road_update(s, s1 + 2.0 * s2 + 2.0 * s3 + s4, dt)
-        state[S_LATERAL_ERROR] = _rk4_road_update(e, e1 + 2.0 * e2 + 2.0 * e3 + e4, dt)
-    return cursor
 
 
 # ---------------------------------------------------------------------------
@@ -361,8 +322,8 @@ def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
 @njit(cache=True, inline="always")
 def advance_vehicle_lanes(buf, m, params, tire_model, slip_model, dt, substeps):
     """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of lanes
-    0..m-1 under their held inputs, as rk4_advance; the (vx, vy, yaw) rows at the
-    start and middle of the period are kept for advance_road_lanes."""
+    0..m-1 under their held inputs (the substeps of rk4_advance); the (vx, vy, yaw)
+    rows at the start and middle of the period are kept for advance_road_lanes."""
     h = dt / substeps
     _copy_road_drive_rows(buf, m, L_VX_START, L_VY_START, L_YAW_START)
     for i in range(substeps):
@@ -384,11 +345,10 @@ def advance_vehicle_lanes(buf, m, params, tire_model, slip_model, dt, substeps):
 def lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, s_row):
     """Curvature and heading rows of lanes 0..m-1 at the arc lengths in row
     ``s_row``, on the road ``profiles[rows[j], :, :n_knots[rows[j]]]`` of each
-    (road.centreline_at; a search, so a scalar loop)."""
+    (road.centreline_in; a search, so a scalar loop)."""
     for j in range(m):
         i = rows[j]
-        kappa, heading, cursors[j] = centreline_at(profiles[i, :, :n_knots[i]], buf[s_row + j],
-                                                   cursors[j])
+        kappa, heading, cursors[j] = centreline_in(profiles, i, n_knots[i], buf[s_row + j], cursors[j])
         buf[L_CURVATURE + j] = kappa
         buf[L_ROAD_HEADING + j] = heading
 
@@ -414,7 +374,12 @@ def _road_stage_lanes(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
 def advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt):
     """One RK4 step of dt for the road coordinates (s, e) of lanes 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after
-    advance_vehicle_lanes), as rk4_advance."""
+    advance_vehicle_lanes, whose substeps must therefore be even).
+
+    The vehicle's motion does not depend on the road, and the road coordinates change
+    on the time scale of the vehicle's path, not of its tire dynamics, so one classic
+    RK4 step per control period follows them as closely as the vehicle's own
+    substeps (tests/test_env.py checks it against a projection onto the centreline)."""
     half = 0.5 * dt
     for j in range(m):
         buf[L_S_STAGE + j] = buf[L_S + j]
@@ -428,8 +393,9 @@ def advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt):
     lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
     _road_stage_lanes(buf, m, L_VX, L_VY, L_YAW, 1.0, 0.0, dt)
     for j in range(m):
-        buf[L_S + j] = _rk4_road_update(buf[L_S + j], buf[L_S_SUM + j], dt)
-        buf[L_E + j] = _rk4_road_update(buf[L_E + j], buf[L_E_SUM + j], dt)
+        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
+        buf[L_S + j] = buf[L_S + j] + dt / 6.0 * buf[L_S_SUM + j]
+        buf[L_E + j] = buf[L_E + j] + dt / 6.0 * buf[L_E_SUM + j]
 
 
 def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: VehicleParams) -> float:
@@ -485,9 +451,8 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
 def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out = np.empty((inputs.shape[0] + 1, N_STATE))
     out[0] = state
-    no_road = np.empty((3, 0))
     for i in range(inputs.shape[0]):
         rk4_advance(state, held_inputs_of(inputs[i], params, tire_model), params, tire_model, slip_model, dt,
-                    substeps, no_road, 0)
+                    substeps)
         out[i + 1] = state
     return out

@@ -77,7 +77,7 @@ from .lanes import (
     held_at,
     params_tuple,
 )
-from .road import centreline_at
+from .road import curvature_in
 from .tires import TIRE_LINEAR, TIRE_SEED_NONLINEAR
 from .trig import wrap_angle
 
@@ -449,10 +449,10 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
         o[6] = buf[L_STEER_CMD + j]
         o[7] = buf[L_TORQUE_CMD + j]
         if on_road:
-            profile = profiles[i, :, :n_knots[i]]
             preview_cursor = cursors[j]
+            n = n_knots[i]
             for k in range(n_preview):
-                kappa, _, preview_cursor = centreline_at(profile, s + task[T_PREVIEW + k], preview_cursor)
+                kappa, preview_cursor = curvature_in(profiles, i, n, s + task[T_PREVIEW + k], preview_cursor)
                 o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
         else:
             for k in range(n_preview):

@@ -389,27 +389,59 @@ def fill_knot_headings(profile, n_knots, start_heading):
 # ---------------------------------------------------------------------------
 
 @njit(cache=True, inline="always")
+def _knot_interval(profiles, road, last, s, cursor):
+    # The knot interval [s_c, s_c+1) holding s (clamped to the first and last), found
+    # by walking from ``cursor``: sequential queries cost O(1).
+    c = min(max(cursor, 0), last - 1)
+    while c < last - 1 and s >= profiles[road, 0, c + 1]:
+        c += 1
+    while c > 0 and s < profiles[road, 0, c]:
+        c -= 1
+    return c
+
+
+@njit(cache=True, inline="always")
+def centreline_in(profiles, road, n_knots, s, cursor):
+    """(kappa [1/m], heading [rad], knot cursor) of the centreline of road ``road`` of
+    a stack of profiles (n_roads, 3, max_knots; each a Road.profile in its first
+    ``n_knots`` columns) at arc length s [m]. ``cursor`` is the knot interval last
+    used: the search walks from it, so sequential queries cost O(1). Beyond the ends
+    the curvature is held and the heading extrapolated with it. The stack is read in
+    place, so a batched env looks up thousands of roads without making views."""
+    last = n_knots - 1
+    c = _knot_interval(profiles, road, last, s, cursor)
+    knot_s = profiles[road, 0, c]
+    k0 = profiles[road, 1, c]
+    if s >= profiles[road, 0, last]:
+        k_last = profiles[road, 1, last]
+        return k_last, profiles[road, 2, last] + k_last * (s - profiles[road, 0, last]), c
+    span = profiles[road, 0, c + 1] - knot_s
+    u = s - knot_s
+    if s <= profiles[road, 0, 0] or span <= 0.0:
+        return k0, profiles[road, 2, c] + k0 * u, c
+    slope = (profiles[road, 1, c + 1] - k0) / span
+    return k0 + slope * u, profiles[road, 2, c] + (k0 + 0.5 * slope * u) * u, c
+
+
+@njit(cache=True, inline="always")
+def curvature_in(profiles, road, n_knots, s, cursor):
+    """(kappa [1/m], knot cursor): the curvature of :func:`centreline_in` alone, for
+    the observation's preview."""
+    last = n_knots - 1
+    c = _knot_interval(profiles, road, last, s, cursor)
+    if s >= profiles[road, 0, last]:
+        return profiles[road, 1, last], c
+    k0 = profiles[road, 1, c]
+    span = profiles[road, 0, c + 1] - profiles[road, 0, c]
+    if s <= profiles[road, 0, 0] or span <= 0.0:
+        return k0, c
+    return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
+
+
+@njit(cache=True)
 def centreline_at(profile, s, cursor):
-    """(kappa [1/m], heading [rad], knot cursor) of the centreline at arc length
-    s [m]. ``profile`` is Road.profile; ``cursor`` the knot interval last used: the
-    search walks from it, so sequential queries cost O(1). Beyond the ends the
-    curvature is held and the heading extrapolated with it."""
-    knot_s = profile[0]
-    last = knot_s.shape[0] - 1
-    i = min(max(cursor, 0), last - 1)
-    while i < last - 1 and s >= knot_s[i + 1]:
-        i += 1
-    while i > 0 and s < knot_s[i]:
-        i -= 1
-    k0 = profile[1, i]
-    if s >= knot_s[last]:
-        return profile[1, last], profile[2, last] + profile[1, last] * (s - knot_s[last]), i
-    span = knot_s[i + 1] - knot_s[i]
-    u = s - knot_s[i]
-    if s <= knot_s[0] or span <= 0.0:
-        return k0, profile[2, i] + k0 * u, i
-    slope = (profile[1, i + 1] - k0) / span
-    return k0 + slope * u, profile[2, i] + (k0 + 0.5 * slope * u) * u, i
+    """:func:`centreline_in` of one road's ``profile`` (Road.profile, C-contiguous)."""
+    return centreline_in(profile.reshape((1, 3, profile.shape[1])), 0, profile.shape[1], s, cursor)
 
 
 @njit(cache=True, inline="always")

@@ -20,7 +20,6 @@ from __future__ import annotations
 import os
 from typing import Any
 
-import numba
 import numpy as np
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
@@ -36,6 +35,7 @@ from .lane_keeping import (
     N_INFO,
     REC_INFO,
     RECORD_SIZE,
+    T_N_ACTION,
     T_TARGET_SPEED,
     TERMINATION_REASONS,
     random_start_state,
@@ -45,15 +45,12 @@ from .lane_keeping import (
 from .lanes import BUFFER_SIZE, LANES, params_tuple
 from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
-# numba's threading layer, chosen at its first parallel launch: unless the user has
-# chosen one, the workqueue layer rather than OpenMP. OpenMP's workers spin after each
-# parallel region and, on a small machine, take the CPU from the caller's next work:
-# stable-baselines3 PPO on 256 native envs ran 4 to 20 times slower with OpenMP than with
-# workqueue on 2 cores (benchmarks/ppo_wall_time.py), and the batched step itself was
-# no faster. workqueue must not run parallel kernels from two Python threads at once;
-# set NUMBA_THREADING_LAYER (omp, tbb) for that.
-if "NUMBA_THREADING_LAYER" not in os.environ and numba.config.THREADING_LAYER == "default":
-    numba.config.THREADING_LAYER = "workqueue"
+# numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
+# NUMBA_THREADING_LAYER to choose). On 2 cores OpenMP steps 4,096 envs in a mean
+# 0.63 ms against workqueue's 1.4 ms, whose thread wake-ups are slow and erratic;
+# OpenMP's workers spin briefly after a region; stable-baselines3 PPO on 512 and 1,024
+# native envs (n_steps 32, 3 updates) took the same wall time with either layer (0.5 s
+# and 1.0 s). Batches below PARALLEL_MIN_ENVS never start the threads.
 
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
@@ -65,12 +62,25 @@ _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 PARALLEL_MIN_ENVS = 320
 
 
+#: run_batch modes: step every row except those flagged, which are reset (a NEXT_STEP
+#: autoreset step); step every row; reset the flagged rows only.
+MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
+#: Entries of run_batch's ``reset_config``: the road's start point [m], whether roads are
+#: random and whether there is one (0 or 1), the random roads' length [m] and their
+#: largest curvature [1/m].
+RC_START_X, RC_START_Y, RC_RANDOM_ROAD, RC_ON_ROAD, RC_ROAD_LENGTH, RC_MAX_CURVATURE = range(6)
+
+_NO_DRAWN_ROADS = np.zeros((1, 3, 2))
+
+
 @njit(cache=True)
-def first_invalid_row(actions, n_action, skip):
-    """Index of the first row of ``actions`` not flagged in ``skip`` with a
-    non-finite entry, or -1."""
+def first_invalid_row(actions, n_action, mode, mask):
+    """Index of the first row of ``actions`` that a ``mode`` step would step (see
+    MODE_*) with a non-finite entry, or -1."""
+    if mode == MODE_RESET:
+        return -1
     for i in range(actions.shape[0]):
-        if skip[i]:
+        if mode == MODE_NEXT_STEP and mask[i]:
             continue
         for k in range(n_action):
             if not np.isfinite(actions[i, k]):
@@ -78,89 +88,122 @@ def first_invalid_row(actions, n_action, skip):
     return -1
 
 
-_NO_DRAWN_ROADS = np.zeros((1, 3, 2))
-
 # --- batch drivers: blocks of LANES vehicles, each run by the lane kernels ---------
-# Small batches run serially: a parallel region costs tens of microseconds to start.
 
 @njit(cache=True, inline="always")
-def _collect_rows(mask, lo, hi, rows):
-    m = 0
+def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
+    n_step = 0
+    n_reset = 0
     for i in range(lo, hi):
-        if mask[i]:
-            rows[m] = i
-            m += 1
-    return m
+        if mode != MODE_STEP and mask[i]:
+            reset_rows[n_reset] = i
+            n_reset += 1
+        elif mode != MODE_RESET:
+            step_rows[n_step] = i
+            n_step += 1
+    return n_step, n_reset
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _run_block(b, stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards,
-               status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
-               road_length, max_curvature, drawn_roads):
-    n = records.shape[0]
+def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
+               elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
+               drawn_roads):
     lo = b * LANES
-    hi = min(lo + LANES, n)
+    hi = min(lo + LANES, records.shape[0])
     buf = np.empty(BUFFER_SIZE)
     cursors = np.empty(LANES, dtype=np.int64)
-    rows = np.empty(LANES, dtype=np.int64)
-    m = _collect_rows(stepping, lo, hi, rows)
-    if m > 0:
-        step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+    step_rows = np.empty(LANES, dtype=np.int64)
+    reset_rows = np.empty(LANES, dtype=np.int64)
+    n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
+    if n_step > 0:
+        step_lanes(buf, n_step, step_rows, records, actions, params, task, profiles, n_knots, cursors, obs,
                    rewards, status, info)
-    m = _collect_rows(resetting, lo, hi, rows)
-    if m > 0:
+        for j in range(n_step):
+            i = step_rows[j]
+            elapsed[i] += 1
+            terminated[i] = status[i] > 0
+            truncated[i] = elapsed[i] >= max_episode_steps
+    if n_reset > 0:
         # One episode key per reset from the sub-env's own generator, as the single env
         # draws it from np_random; the key seeds the episode's stream: the road first,
         # then the start state (see episode_rng).
         states = np.empty((LANES, N_STATE_ON_ROAD))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T_TARGET_SPEED]
-        for j in range(m):
-            i = rows[j]
+        for j in range(n_reset):
+            i = reset_rows[j]
             stream[0] = pcg64_episode_key(rng_words[i])
-            if random_road:
-                n_knots[i] = random_road_knots(stream, road_length, max_curvature, drawn_roads[i, 0],
+            if reset_config[RC_RANDOM_ROAD] != 0.0:
+                n_knots[i] = random_road_knots(stream, reset_config[RC_ROAD_LENGTH],
+                                               reset_config[RC_MAX_CURVATURE], drawn_roads[i, 0],
                                                drawn_roads[i, 1])
                 fill_knot_headings(drawn_roads[i], n_knots[i], 0.0)
             states[j] = nominal_state
-            if on_road:
-                random_start_state(stream, profiles[i, :, :n_knots[i]], start_x, start_y, target_speed,
-                                   states[j])
-        reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info)
+            if reset_config[RC_ON_ROAD] != 0.0:
+                random_start_state(stream, profiles[i, :, :n_knots[i]], reset_config[RC_START_X],
+                                   reset_config[RC_START_Y], target_speed, states[j])
+            elapsed[i] = 0
+            if mode == MODE_NEXT_STEP:
+                # An autoreset step: no reward, not ended.
+                rewards[i] = 0.0
+                status[i] = 0
+                terminated[i] = False
+                truncated[i] = False
+        reset_lanes(buf, n_reset, reset_rows, states, records, params, task, profiles, n_knots, cursors, obs,
+                    info)
+    if mode == MODE_NEXT_STEP:
+        for i in range(lo, hi):
+            mask[i] = terminated[i] or truncated[i]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards, status,
-              info, rng_words, nominal_state, start_x, start_y, random_road, on_road, road_length,
-              max_curvature, drawn_roads):
-    """Step the vehicles flagged in ``stepping`` (their actions finite: the caller
-    checks) and reset those flagged in ``resetting``, a block of LANES vehicles per
-    task on all numba threads. Stepped rows get their reward and STATUS_* code in
-    ``rewards``/``status``; every touched row its observation in ``obs`` and its info
-    values in column ``i`` of ``info`` (N_INFO, num_envs). A reset draws its episode key
-    from ``rng_words[i]`` (episode_rng.pcg64_words), then on a random road
-    (``random_road``) draws the road into ``profiles[i]``/``n_knots[i]``, and on any road
-    (``on_road``) the randomised start; otherwise it starts at ``nominal_state``. A random
-    road is drawn into ``drawn_roads`` (the same array as ``profiles``; a fixed road's
+def run_batch(mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
+              elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
+              drawn_roads):
+    """One batched step, a block of LANES vehicles per task on all numba threads.
+
+    ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
+    in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
+    steps applies ``actions[i]`` and gets its reward and STATUS_* code in
+    ``rewards``/``status``, ``elapsed[i]`` one more step, and ``terminated[i]``
+    (status > 0) and ``truncated[i]`` (elapsed >= ``max_episode_steps``). A reset draws
+    its episode key from ``rng_words[i]`` (episode_rng.pcg64_words), on random roads
+    the road into ``drawn_roads[i]`` (the array ``profiles`` itself; a fixed road's
     ``profiles`` is one read-only view shared by all rows, and ``drawn_roads`` then an
-    unused placeholder)."""
+    unused placeholder), on any road the randomised start, otherwise starts at
+    ``nominal_state``; its step count goes to 0. Every touched row gets its
+    observation in ``obs`` and its info values in column ``i`` of ``info`` (N_INFO,
+    num_envs).
+
+    Returns -1, or the first row due to step whose action is not finite: then nothing
+    was changed.
+    """
+    bad = first_invalid_row(actions, int(task[T_N_ACTION]), mode, mask)
+    if bad >= 0:
+        return bad
     params_t = params_tuple(params)
     for b in prange((records.shape[0] + LANES - 1) // LANES):
-        _run_block(b, stepping, resetting, records, actions, params_t, task, profiles, n_knots, obs, rewards,
-                   status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
-                   road_length, max_curvature, drawn_roads)
+        _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
+                   info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
+                   reset_config, drawn_roads)
+    return -1
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(stepping, resetting, records, actions, params, task, profiles, n_knots, obs, rewards,
-                     status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
-                     road_length, max_curvature, drawn_roads):
-    """:func:`run_batch` in the calling thread."""
+def run_batch_serial(mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status,
+                     info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
+                     reset_config, drawn_roads):
+    """:func:`run_batch` in the calling thread (small batches: a parallel region costs
+    more to start than they take)."""
+    bad = first_invalid_row(actions, int(task[T_N_ACTION]), mode, mask)
+    if bad >= 0:
+        return bad
     params_t = params_tuple(params)
     for b in range((records.shape[0] + LANES - 1) // LANES):
-        _run_block(b, stepping, resetting, records, actions, params_t, task, profiles, n_knots, obs, rewards,
-                   status, info, rng_words, nominal_state, start_x, start_y, random_road, on_road,
-                   road_length, max_curvature, drawn_roads)
+        _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
+                   info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
+                   reset_config, drawn_roads)
+    return -1
 
 
 def _autoreset_mode(mode) -> AutoresetMode | None:
@@ -267,26 +310,29 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
         # that resets draw from it in compiled code (episode_rng.pcg64_next).
         self._rng_words = np.stack([pcg64_words(seeding.np_random()[0]) for _ in range(self.num_envs)])
-        self._no_rows = np.zeros(self.num_envs, dtype=np.bool_)
         self._no_actions = np.zeros((self.num_envs, self._n_action))
         self._all_rows = np.ones(self.num_envs, dtype=np.bool_)
+        road = t.road
+        self._reset_config = np.zeros(6)
+        self._reset_config[RC_START_X] = road.start_x if road is not None else 0.0
+        self._reset_config[RC_START_Y] = road.start_y if road is not None else 0.0
+        self._reset_config[RC_RANDOM_ROAD] = self._random_road
+        self._reset_config[RC_ON_ROAD] = self._on_road
+        self._reset_config[RC_ROAD_LENGTH] = t.road_length
+        self._reset_config[RC_MAX_CURVATURE] = t._random_road_max_curvature
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._renderer = None
         self._needs_reset = True
 
     # --- helpers ------------------------------------------------------------
-    def _run(self, stepping: np.ndarray, resetting: np.ndarray, actions: np.ndarray,
-             info: np.ndarray) -> None:
-        """Step the rows flagged in ``stepping`` and reset those in ``resetting``, in one
-        compiled call (run_batch)."""
-        t = self.template
-        (run_batch if self.parallel else run_batch_serial)(
-            stepping, resetting, self._records, actions, self._params_array, self._task, self._profiles,
-            self._n_knots, self._obs, self._rewards, self._status, info, self._rng_words,
-            self._nominal_state, t.road.start_x if t.road is not None else 0.0,
-            t.road.start_y if t.road is not None else 0.0, self._random_road, self._on_road,
-            t.road_length, t._random_road_max_curvature,
+    def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, obs: np.ndarray, rewards: np.ndarray,
+             info: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> int:
+        """One compiled batched call (run_batch); returns its invalid-row index."""
+        return (run_batch if self.parallel else run_batch_serial)(
+            mode, mask, self._records, actions, self._params_array, self._task, self._profiles, self._n_knots,
+            obs, rewards, self._status, info, self._elapsed, terminated, truncated, self.max_episode_steps,
+            self._rng_words, self._nominal_state, self._reset_config,
             self._profiles if self._random_road else _NO_DRAWN_ROADS)
 
     def _info_dict(self, values: np.ndarray, reasons: np.ndarray,
@@ -340,8 +386,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
             if s is not None:
                 self._rng_words[i] = pcg64_words(seeding.np_random(s)[0])
         values = np.empty((N_INFO, self.num_envs))
-        self._run(self._no_rows, self._all_rows, self._no_actions, values)
-        self._elapsed[:] = 0
+        self._obs = np.empty_like(self._obs)
+        no_flags = np.zeros(self.num_envs, dtype=np.bool_)
+        self._run(MODE_RESET, self._all_rows, self._no_actions, self._obs, self._rewards, values, no_flags,
+                  no_flags)
         self._autoreset[:] = False
         self._needs_reset = False
         return self._obs.copy(), self._info_dict(values, _REASONS[np.zeros(self.num_envs, dtype=np.int64)])
@@ -352,36 +400,27 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ResetNeeded("call reset() before step()")
         actions = self._check_actions(actions)
         next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
-        skip = self._autoreset if next_step else np.zeros(self.num_envs, dtype=np.bool_)
-        # Rows about to be autoreset ignore their action, so only the others must be finite.
-        bad = first_invalid_row(actions, self._n_action, skip)
+        n = self.num_envs
+        # Fresh arrays each step, written by the kernel: what was handed out before is
+        # never written again.
+        obs = np.empty_like(self._obs)
+        rewards = np.empty(n)
+        values = np.empty((N_INFO, n))
+        terminated = np.empty(n, dtype=np.bool_)
+        truncated = np.empty(n, dtype=np.bool_)
+        # NEXT_STEP: the rows that ended on the last step are reset in the same call, and
+        # their actions ignored (so only the others must be finite).
+        bad = self._run(MODE_NEXT_STEP if next_step else MODE_STEP, self._autoreset, actions, obs, rewards,
+                        values, terminated, truncated)
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
-
-        self._status[:] = 0
-        self._rewards[:] = 0.0
-        # A fresh array each step: the info arrays handed out are never written again.
-        values = np.empty((N_INFO, self.num_envs))
+        self._obs = obs
         if next_step:
-            # The rows that ended on the last step are reset in the same compiled call.
-            self._run(~skip, skip, actions, values)
-            self._elapsed += 1
-            self._elapsed[skip] = 0
-        else:
-            self._run(self._all_rows, self._no_rows, actions, values)
-            self._elapsed += 1
-        terminated = self._status > 0
-        truncated = self._elapsed >= self.max_episode_steps
-        if next_step:
-            truncated[skip] = False
-            self._autoreset = terminated | truncated
-            return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
-                    self._info_dict(values, _REASONS[self._status]))
+            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._status])
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
-            return (self._obs.copy(), self._rewards.copy(), terminated, truncated,
-                    self._info_dict(values, _REASONS[self._status]))
+            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._status])
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
         done_mask = np.zeros(self.num_envs, dtype=np.bool_)
@@ -399,8 +438,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
         resetting = np.zeros(self.num_envs, dtype=np.bool_)
         resetting[done] = True
-        self._run(self._no_rows, resetting, self._no_actions, values)
-        self._elapsed[done] = 0
+        self._run(MODE_RESET, resetting, self._no_actions, obs, rewards, values, terminated, truncated)
         status = self._status.copy()
         status[done] = 0
         infos = self._info_dict(values, _REASONS[status])
@@ -408,7 +446,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         infos["_final_obs"] = done_mask
         infos["final_info"] = final_info
         infos["_final_info"] = done_mask
-        return self._obs.copy(), self._rewards.copy(), terminated, truncated, infos
+        return obs, rewards, terminated, truncated, infos
 
     def render(self):
         """Frame of sub-env 0 (``render_mode="rgb_array"``)."""
