@@ -16,7 +16,8 @@ Rows:
   proportional steer/speed controller on the observation that holds the lane: the
   only resets are the 1000-step truncations);
 * ``bare kernel``: benchmarks/bare_kernel.py, 4,096 vehicles, 4 substeps (the env's
-  default) and 2;
+  default) and 2, in its scalar form (one vehicle per loop iteration) and its SIMD
+  form (blocks of 64 in a structure-of-arrays buffer, as the env's lane kernels);
 * ``sb3 adapter``: bicycle_env.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
   every info key and with none, beside the native step it wraps (the price of
   SB3's list of info dicts);
@@ -49,7 +50,7 @@ import numpy as np
 import bicycle_env  # noqa: F401  (registers the ids)
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bare_kernel import bare_rk4_batch, default_params, make_states  # noqa: E402
+from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states  # noqa: E402
 from step_throughput import steps_per_second as single_steps_per_second  # noqa: E402
 
 ENV_ID = "BicyclePlanar-v0"
@@ -111,19 +112,20 @@ def vector_steps_per_second(env: gym.vector.VectorEnv, policy: str, calls: int, 
     return best
 
 
-def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int) -> float:
+def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int,
+                                 kernel=bare_rk4_batch) -> float:
     states = make_states(n)
     rng = np.random.default_rng(0)
     steer = rng.uniform(-0.02, 0.02, n)  # mild, so the states stay ordinary
     torque = rng.uniform(-100.0, 100.0, n)
     p = default_params()
-    bare_rk4_batch(states, steer, torque, p, DT, substeps)  # compile / load
+    kernel(states, steer, torque, p, DT, substeps)  # compile / load
     best = 0.0
     for _ in range(repeats):
         states[:] = make_states(n)
         start = time.perf_counter()
         for _ in range(calls):
-            bare_rk4_batch(states, steer, torque, p, DT, substeps)
+            kernel(states, steer, torque, p, DT, substeps)
         best = max(best, n * calls / (time.perf_counter() - start))
     return best
 
@@ -237,10 +239,12 @@ def main() -> None:
             res = vector_steps_per_second(env, policy, _calls_for(n, target), args.repeats)
             add("native", n, policy, res.pop("steps_per_s"), **res)
         env.close()
-    for substeps in (4, 2):
-        add(f"bare kernel, {substeps} substeps", BARE_KERNEL_VEHICLES, "mild",
-            bare_kernel_steps_per_second(BARE_KERNEL_VEHICLES, substeps,
-                                         _calls_for(BARE_KERNEL_VEHICLES, 2 * target), args.repeats))
+    for form, kernel in (("scalar", bare_rk4_batch), ("SIMD", bare_rk4_batch_simd)):
+        for substeps in (4, 2):
+            add(f"bare kernel {form}, {substeps} substeps", BARE_KERNEL_VEHICLES, "mild",
+                bare_kernel_steps_per_second(BARE_KERNEL_VEHICLES, substeps,
+                                             _calls_for(BARE_KERNEL_VEHICLES, 2 * target), args.repeats,
+                                             kernel))
     try:
         import highway_env
 
@@ -260,17 +264,17 @@ def main() -> None:
 
     native_4096 = next(r["steps_per_s"] for r in rows if r["kind"] == "native" and r["num_envs"] == 4096
                        and r["policy"] == "random")
-    bare = next(r["steps_per_s"] for r in rows if r["kind"].startswith("bare kernel, 4"))
+    bare = next(r["steps_per_s"] for r in rows if r["kind"].startswith("bare kernel SIMD, 4"))
     print(f"\n{meta['date']}, {meta['cpu']}, {meta['cores']} cores, numba threads "
           f"{meta['numba_threads']}, load average {meta['load_average_start']} -> {meta['load_average_end']}")
     print(f"\n{'row':30s} {'N':>6s} {'policy':12s} {'env-steps/s':>14s} {'x single':>9s} "
-          f"{'x bare@4096':>11s} {'resets/step':>11s}")
+          f"{'x bare SIMD':>11s} {'resets/step':>11s}")
     single = rows[0]["steps_per_s"]
     for r in rows:
         resets = f"{r['resets_per_step']:11.4f}" if "resets_per_step" in r else f"{'-':>11s}"
         print(f"{r['kind']:30s} {r['num_envs']:6d} {r['policy']:12s} {r['steps_per_s']:14,.0f} "
               f"{r['steps_per_s'] / single:9.1f} {r['steps_per_s'] / bare:11.3f} {resets}")
-    print(f"\nnative at 4096 (random actions) / bare kernel (4 substeps): {native_4096 / bare:.3f}")
+    print(f"\nnative at 4096 (random actions) / SIMD bare kernel (4 substeps): {native_4096 / bare:.3f}")
     if sb3:
         print(f"\n{'SB3 adapter step [us per call]':38s} " + " ".join(f"{'N=' + str(n):>10s}" for n in sb3))
         for label in next(iter(sb3.values())):

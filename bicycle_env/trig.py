@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from numba import njit
 
 # pi/2 split into three parts of 33 significant bits each: k * part is exact for
@@ -50,22 +52,26 @@ _INV_TWO_PI = 1.0 / _TWO_PI
 @njit(cache=True)
 def sincos(x):
     """(sin x, cos x) of an angle x [rad], vectorisable (see the module docstring)."""
-    quadrant = math.floor(x * _TWO_OVER_PI + 0.5)
+    quadrant = np.floor(x * _TWO_OVER_PI + 0.5)
     y = ((x - quadrant * _PIO2_HI) - quadrant * _PIO2_MID) - quadrant * _PIO2_LO
     z = y * y
     sin_y = y + y * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
     cos_y = 1.0 - 0.5 * z + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))
-    q = int(quadrant)
-    odd = (q & 1) == 1
-    # Quadrant q of x: sin x = (+sin y, +cos y, -sin y, -cos y)[q % 4], and cos x the
-    # same sequence shifted by one. The signs are 1 - (q & 2) and 1 - ((q + 1) & 2).
-    sin_x = (1 - (q & 2)) * (cos_y if odd else sin_y)
-    cos_x = (1 - ((q + 1) & 2)) * (sin_y if odd else cos_y)
+    # Quadrant q of x: sin x = (+sin y, +cos y, -sin y, -cos y)[q mod 4], and cos x the
+    # same sequence shifted by one. The bits of q are taken in floating point (an int
+    # conversion of a NaN quadrant would be undefined), so that NaN and inf give NaN.
+    half = np.floor(0.5 * quadrant)
+    odd = quadrant - 2.0 * half == 1.0
+    sin_negative = half - 2.0 * np.floor(0.5 * half)          # bit 1 of q
+    half_next = np.floor(0.5 * (quadrant + 1.0))
+    cos_negative = half_next - 2.0 * np.floor(0.5 * half_next)  # bit 1 of q + 1
+    sin_x = (1.0 - 2.0 * sin_negative) * (cos_y if odd else sin_y)
+    cos_x = (1.0 - 2.0 * cos_negative) * (sin_y if odd else cos_y)
     return sin_x, cos_x
 
 
 @njit(cache=True)
 def wrap_angle(angle):
-    """Angle [rad] wrapped to [-pi, pi), vectorisable (floor, not the modulo's
+    """Angle [rad] wrapped to [-pi, pi), vectorisable (np.floor, not the modulo's
     library call)."""
-    return angle - _TWO_PI * math.floor((angle + math.pi) * _INV_TWO_PI)
+    return angle - _TWO_PI * np.floor((angle + math.pi) * _INV_TWO_PI)

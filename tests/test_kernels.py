@@ -1,0 +1,177 @@
+"""The compiled building blocks of the batched kernels, each against an independent
+reference: trig.sincos/wrap_angle against libm, the compiled PCG64 against numpy's,
+the cone form of the sideslip test against atan2, and the lane kernels on many
+vehicles against the same kernels on one vehicle at a time."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+from numba import njit
+
+from bicycle_env import lane_keeping
+from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
+from bicycle_env.lane_keeping import sideslip_exceeds
+from bicycle_env.trig import sincos, wrap_angle
+from bicycle_env.vector_env import BicyclePlanarVectorEnv
+
+
+@njit
+def _sincos_array(x):
+    s = np.empty_like(x)
+    c = np.empty_like(x)
+    for i in range(x.shape[0]):
+        s[i], c[i] = sincos(x[i])
+    return s, c
+
+
+@njit
+def _wrap_array(x):
+    out = np.empty_like(x)
+    for i in range(x.shape[0]):
+        out[i] = wrap_angle(x[i])
+    return out
+
+
+def test_sincos_is_within_an_ulp_of_libm():
+    rng = np.random.default_rng(0)
+    x = np.concatenate([
+        np.linspace(-2000.0, 2000.0, 400_001),
+        rng.uniform(-1e5, 1e5, 100_000),
+        # quadrant boundaries, where the reduction and the quadrant choice meet
+        np.arange(-4000, 4001) * (0.5 * math.pi),
+        np.arange(-4000, 4001) * (0.5 * math.pi) + 1e-9,
+        [0.0, -0.0, 1e-300, -1e-300, 5e-324],
+    ])
+    s, c = _sincos_array(x)
+    ulp = np.spacing(1.0)
+    assert np.max(np.abs(s - np.sin(x))) <= ulp
+    assert np.max(np.abs(c - np.cos(x))) <= ulp
+    # near zero the error is relative: sin x = x to the last bit
+    tiny = np.array([1e-300, -1e-20, 1e-8])
+    assert np.array_equal(_sincos_array(tiny)[0], np.sin(tiny))
+
+
+def test_sincos_of_non_finite_is_nan():
+    s, c = _sincos_array(np.array([np.nan, np.inf, -np.inf]))
+    assert np.all(np.isnan(s)) and np.all(np.isnan(c))
+
+
+def test_wrap_angle_matches_the_modulo_form():
+    x = np.concatenate([np.linspace(-50.0, 50.0, 100_001), [math.pi, -math.pi, 3 * math.pi, 0.0]])
+    wrapped = _wrap_array(x)
+    reference = (x + math.pi) % (2 * math.pi) - math.pi
+    assert np.all((wrapped >= -math.pi) & (wrapped < math.pi))
+    assert np.max(np.abs(wrapped - reference)) < 1e-14
+    assert wrapped[-4] == -math.pi  # pi wraps to -pi, as the modulo form
+
+
+@njit
+def _pcg64_draws(words, n):
+    out = np.empty(n, dtype=np.uint64)
+    for i in range(n):
+        out[i] = pcg64_next(words)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2**40 + 7, None])
+def test_compiled_pcg64_equals_numpy(seed):
+    rng = seeding.np_random(seed)[0]
+    words = pcg64_words(rng)
+    mine = _pcg64_draws(words, 20_000)
+    reference = np.array([rng.bit_generator.random_raw() for _ in range(20_000)], dtype=np.uint64)
+    assert np.array_equal(mine, reference)
+    # ... and the words advanced exactly as the generator did
+    assert np.array_equal(words, pcg64_words(rng))
+
+
+def test_episode_keys_are_numpys_bounded_integers():
+    """draw_episode_key (one raw draw >> 1) is what rng.integers(0, 2**63) returns, so
+    episodes keyed before this form keep their keys; the compiled draw agrees."""
+    a, b = seeding.np_random(3)[0], seeding.np_random(3)[0]
+    words = pcg64_words(seeding.np_random(3)[0])
+
+    @njit
+    def key(w):
+        return pcg64_episode_key(w)
+
+    for _ in range(2000):
+        expected = int(a.integers(0, KEY_RANGE))
+        assert draw_episode_key(b) == expected
+        assert int(key(words)) == expected
+
+
+def test_pcg64_words_refuse_other_generators():
+    with pytest.raises(ValueError, match="PCG64"):
+        pcg64_words(np.random.Generator(np.random.MT19937(0)))
+
+
+@pytest.mark.parametrize("limit", [0.05, 0.35, 1.2, 0.5 * math.pi, 2.0, 3.0, math.pi, 4.0])
+def test_sideslip_cone_test_matches_atan2(limit):
+    task_slope = lane_keeping.make_task_array(
+        dt=0.05, substeps=4, tire_model=0, slip_model=0, max_steer=0.5, max_torque=1.0,
+        max_torque_rear=1.0, max_steer_rear=0.1, target_speed=20.0, lane_width=3.6,
+        max_sideslip=limit, reward=lane_keeping.RewardWeights(), n_action=2,
+        preview_distances=(0.0,))[lane_keeping.T_SIDESLIP_SLOPE]
+    rng = np.random.default_rng(1)
+    angles = rng.uniform(-math.pi, math.pi, 20_000)
+    # keep clear of the boundary, where rounding may decide either way
+    angles = angles[np.abs(np.abs(angles) - limit) > 1e-9]
+    speeds = rng.uniform(2.5, 40.0, len(angles))
+    vx, vy = speeds * np.cos(angles), speeds * np.sin(angles)
+
+    @njit
+    def cone(vx, vy, limit, slope):
+        out = np.empty(vx.shape[0], dtype=np.bool_)
+        for i in range(vx.shape[0]):
+            out[i] = sideslip_exceeds(vx[i], vy[i], limit, slope)
+        return out
+
+    assert np.array_equal(cone(vx, vy, limit, task_slope), np.abs(np.arctan2(vy, vx)) > limit)
+
+
+@pytest.mark.parametrize("tire", ["linear", "nonlinear"])
+def test_lane_blocks_equal_one_vehicle_at_a_time(tire):
+    """The vector env steps blocks of 64 lanes (vectorised loops and their scalar
+    remainders); each vehicle must come out exactly as the same kernels give it alone.
+    200 vehicles make three full blocks and a remainder of 8."""
+    n = 200
+    batched = BicyclePlanarVectorEnv(num_envs=n, tire=tire)
+    alone = [BicyclePlanarVectorEnv(num_envs=1, tire=tire) for _ in range(n)]
+    obs, _ = batched.reset(seed=11)
+    for i, env in enumerate(alone):
+        env.reset(seed=11 + i)
+    rng = np.random.default_rng(2)
+    for _ in range(60):
+        actions = rng.uniform(-0.3, 0.3, (n, 2)).astype(np.float32)
+        obs, reward, terminated, truncated, info = batched.step(actions)
+        for i, env in enumerate(alone):
+            o, r, te, tr, inf = env.step(actions[i:i + 1])
+            assert np.array_equal(o[0], obs[i]) and r[0] == reward[i]
+            assert te[0] == terminated[i] and tr[0] == truncated[i]
+            assert inf["yaw"][0] == info["yaw"][i] and inf["s"][0] == info["s"][i]
+
+
+def test_benchmark_bare_kernels_compute_the_same_vehicle():
+    """benchmarks/bare_kernel.py's two forms must be the same arithmetic, or the
+    benchmark's ceiling would measure something else."""
+    import os
+    import sys
+
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "benchmarks"))
+    try:
+        from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states
+    finally:
+        sys.path.pop(0)
+    n = 150  # two full blocks of 64 and a remainder
+    rng = np.random.default_rng(4)
+    steer = rng.uniform(-0.05, 0.05, n)
+    torque = rng.uniform(-200.0, 200.0, n)
+    a, b = make_states(n), make_states(n)
+    for _ in range(40):
+        bare_rk4_batch(a, steer, torque, default_params(), 0.05, 4)
+        bare_rk4_batch_simd(b, steer, torque, default_params(), 0.05, 4)
+    assert np.abs(a).max() > 1.0 and np.max(np.abs(a - b)) < 1e-9
