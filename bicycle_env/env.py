@@ -26,8 +26,8 @@ from .lane_keeping import (
     I_STEER,
     INFO_KEYS,
     N_OBS_FIXED,
-    REC_INFO,
     RECORD_SIZE,
+    single_scratch,
     STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
     RewardWeights,
@@ -276,6 +276,7 @@ class BicyclePlanarEnv(gym.Env):
         n_obs = N_OBS_FIXED + len(self.preview_distances)
         self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), dtype=np.float32)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
+        self._scratch = single_scratch()
         self._obs = np.zeros(n_obs, dtype=np.float32)
         self._random_road_max_curvature = random_road_max_curvature(
             self.target_speed, self.road_max_lateral_acceleration)
@@ -343,7 +344,8 @@ class BicyclePlanarEnv(gym.Env):
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
                 state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs)
+        reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs,
+                     self._scratch)
         self._trace = [(float(state[S_X]), float(state[S_Y]))]
         if self.render_mode == "human":
             self.render()
@@ -362,7 +364,7 @@ class BicyclePlanarEnv(gym.Env):
             # float32 command is exact.
             action = action.astype(np.float64)
         reward, status = step_record(self._record, action, self._params_array, self._task,
-                                     self._profile, self._obs)
+                                     self._profile, self._obs, self._scratch)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -372,7 +374,7 @@ class BicyclePlanarEnv(gym.Env):
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
 
     def _get_info(self, status: int) -> dict[str, Any]:
-        info = dict(zip(INFO_KEYS, self._record[REC_INFO:].tolist()))
+        info = dict(zip(INFO_KEYS, self._scratch.info[:, 0].tolist()))
         info["termination_reason"] = TERMINATION_REASONS[status]
         return info
 
@@ -389,7 +391,7 @@ class BicyclePlanarEnv(gym.Env):
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.render(self.road, self._record[:N_STATE], self.params,
-                                     self._record[I_STEER], self._trace)
+                                     self._scratch.info[I_STEER, 0], self._trace)
 
     def close(self):
         if self._renderer is not None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -84,12 +85,14 @@ from .trig import wrap_angle
 # --- the record -------------------------------------------------------------
 # [0:6] vehicle state, [6:8] road coordinates (s, lateral error; see
 # dynamics.S_ROAD_S), [8:12] previous normalized command (steer, torque front,
-# torque rear, steer rear), [12] the road-profile cursor, then the info values.
+# torque rear, steer rear), [12] the road-profile cursor. The info values of the last
+# step or reset are not kept here: the kernels write them to a separate info array.
 REC_PREV_COMMAND = N_STATE_ON_ROAD
 REC_CURSOR = REC_PREV_COMMAND + N_INPUT     # knot interval of the last lookup (as float)
-REC_INFO = REC_CURSOR + 1
+RECORD_SIZE = REC_CURSOR + 1
 
-#: ``info`` keys, in record order, all float [SI]. ``s`` is the arc length along the
+#: ``info`` keys, in the row order of the kernels' info array (N_INFO, n_vehicles),
+#: all float [SI]. ``s`` is the arc length along the
 #: centreline [m]; ``speed_along_road`` its rate over the last step [m/s].
 INFO_KEYS = (
     "vx", "vy", "yaw_rate", "yaw", "x", "y",
@@ -100,9 +103,8 @@ INFO_KEYS = (
 )
 (I_VX, I_VY, I_YAW_RATE, I_YAW, I_X, I_Y, I_AY, I_ALPHA_F, I_ALPHA_R, I_FY_F, I_FY_R,
  I_STEER, I_TORQUE_F, I_TORQUE_R, I_STEER_R, I_LAT_ERR, I_HEAD_ERR, I_CURV, I_TARGET,
- I_S, I_S_DOT) = range(REC_INFO, REC_INFO + len(INFO_KEYS))
+ I_S, I_S_DOT) = range(len(INFO_KEYS))
 N_INFO = len(INFO_KEYS)
-RECORD_SIZE = REC_INFO + N_INFO
 
 # --- outcomes of a step -----------------------------------------------------
 STATUS_INVALID_ACTION = -1
@@ -417,27 +419,25 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
         record[REC_PREV_COMMAND + U_TORQUE_REAR] = buf[L_TORQUE_REAR_CMD + j]
         record[REC_PREV_COMMAND + U_STEER_REAR] = buf[L_STEER_REAR_CMD + j]
         record[REC_CURSOR] = cursors[j]
+        # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
+        # each key is then a contiguous row, and no transposing copy is needed.
         for k in range(N_STATE):
-            record[REC_INFO + k] = record[k]
-        record[I_AY] = buf[L_AY + j]
-        record[I_ALPHA_F] = buf[L_ALPHA_FRONT + j]
-        record[I_ALPHA_R] = buf[L_ALPHA_REAR + j]
-        record[I_FY_F] = buf[L_FY_FRONT + j]
-        record[I_FY_R] = buf[L_FY_REAR + j]
-        record[I_STEER] = buf[L_STEER + j]
-        record[I_TORQUE_F] = buf[L_TORQUE_FRONT + j]
-        record[I_TORQUE_R] = buf[L_TORQUE_REAR + j]
-        record[I_STEER_R] = buf[L_STEER_REAR + j]
-        record[I_LAT_ERR] = lateral
-        record[I_HEAD_ERR] = heading_error
-        record[I_CURV] = buf[L_CURVATURE + j]
-        record[I_TARGET] = target
-        record[I_S] = s
-        record[I_S_DOT] = buf[L_S_DOT + j]
-        # The info values leave as one (N_INFO, num_envs) array, a column per vehicle,
-        # filled here while the record is in cache: each key is then a contiguous row.
-        for k in range(N_INFO):
-            info[k, i] = record[REC_INFO + k]
+            info[I_VX + k, i] = buf[L_STATE + k * LANES + j]
+        info[I_AY, i] = buf[L_AY + j]
+        info[I_ALPHA_F, i] = buf[L_ALPHA_FRONT + j]
+        info[I_ALPHA_R, i] = buf[L_ALPHA_REAR + j]
+        info[I_FY_F, i] = buf[L_FY_FRONT + j]
+        info[I_FY_R, i] = buf[L_FY_REAR + j]
+        info[I_STEER, i] = buf[L_STEER + j]
+        info[I_TORQUE_F, i] = buf[L_TORQUE_FRONT + j]
+        info[I_TORQUE_R, i] = buf[L_TORQUE_REAR + j]
+        info[I_STEER_R, i] = buf[L_STEER_REAR + j]
+        info[I_LAT_ERR, i] = lateral
+        info[I_HEAD_ERR, i] = heading_error
+        info[I_CURV, i] = buf[L_CURVATURE + j]
+        info[I_TARGET, i] = target
+        info[I_S, i] = s
+        info[I_S_DOT, i] = buf[L_S_DOT + j]
 
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
@@ -579,40 +579,53 @@ def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, 
 
 # --- one vehicle: the single env ---------------------------------------------------
 
+class SingleScratch(NamedTuple):
+    """The work arrays of the lane kernels for a block of one vehicle, kept by the
+    single env so that a step allocates nothing. ``info`` (N_INFO, 1) receives the
+    info values of the last step or reset."""
+
+    buf: np.ndarray
+    rows: np.ndarray
+    cursors: np.ndarray
+    n_knots: np.ndarray
+    rewards: np.ndarray
+    status: np.ndarray
+    info: np.ndarray
+
+
+def single_scratch() -> SingleScratch:
+    """Fresh work arrays for reset_record/step_record."""
+    return SingleScratch(np.zeros(BUFFER_SIZE), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
+                         np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int64),
+                         np.zeros((N_INFO, 1)))
+
+
 @njit(cache=True)
-def reset_record(record, state, params, task, profile, obs):
+def reset_record(record, state, params, task, profile, obs, scratch):
     """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs; fills ``obs``. The
-    lane kernels on a block of one."""
-    buf = np.empty(BUFFER_SIZE)
-    cursors = np.zeros(1, dtype=np.int64)
-    rows = np.zeros(1, dtype=np.int64)
-    info = np.empty((N_INFO, 1))
-    reset_lanes(buf, rows.shape[0], rows, state.reshape((1, state.shape[0])), record.reshape((1, record.shape[0])),
-                params_tuple(params), task, profile.reshape((1,) + profile.shape),
-                np.full(1, profile.shape[1], dtype=np.int64), cursors,
-                obs.reshape((1, obs.shape[0])), info)
+    the road part is ignored without a road) with zero inputs; fills ``obs`` and
+    ``scratch.info``. The lane kernels on a block of one."""
+    scratch.n_knots[0] = profile.shape[1]
+    reset_lanes(scratch.buf, scratch.rows.shape[0], scratch.rows, state.reshape((1, state.shape[0])),
+                record.reshape((1, record.shape[0])), params_tuple(params), task,
+                profile.reshape((1,) + profile.shape), scratch.n_knots, scratch.cursors,
+                obs.reshape((1, obs.shape[0])), scratch.info)
 
 
 @njit(cache=True)
-def step_record(record, action, params, task, profile, obs):
+def step_record(record, action, params, task, profile, obs, scratch):
     """One control period: validate and apply ``action``, integrate, observe, score.
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
     (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The lane kernels on a block of one.
+    The lane kernels on a block of one; ``scratch.info`` receives the info values.
     """
     for k in range(int(task[T_N_ACTION])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
-    buf = np.empty(BUFFER_SIZE)
-    cursors = np.zeros(1, dtype=np.int64)
-    rows = np.zeros(1, dtype=np.int64)
-    info = np.empty((N_INFO, 1))
-    rewards = np.zeros(1)
-    status = np.zeros(1, dtype=np.int64)
-    step_lanes(buf, rows.shape[0], rows, record.reshape((1, record.shape[0])), action.reshape((1, action.shape[0])),
-               params_tuple(params), task, profile.reshape((1,) + profile.shape),
-               np.full(1, profile.shape[1], dtype=np.int64), cursors, obs.reshape((1, obs.shape[0])),
-               rewards, status, info)
-    return rewards[0], status[0]
+    scratch.n_knots[0] = profile.shape[1]
+    step_lanes(scratch.buf, scratch.rows.shape[0], scratch.rows, record.reshape((1, record.shape[0])),
+               action.reshape((1, action.shape[0])), params_tuple(params), task,
+               profile.reshape((1,) + profile.shape), scratch.n_knots, scratch.cursors,
+               obs.reshape((1, obs.shape[0])), scratch.rewards, scratch.status, scratch.info)
+    return scratch.rewards[0], scratch.status[0]

@@ -31,9 +31,9 @@ from .dynamics import N_STATE, N_STATE_ON_ROAD, STATE_NAMES
 from .env import BicyclePlanarEnv
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import (
+    I_STEER,
     INFO_KEYS,
     N_INFO,
-    REC_INFO,
     RECORD_SIZE,
     T_N_ACTION,
     T_TARGET_SPEED,
@@ -392,6 +392,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
                   no_flags)
         self._autoreset[:] = False
         self._needs_reset = False
+        self._last_info = values
         return self._obs.copy(), self._info_dict(values, _REASONS[np.zeros(self.num_envs, dtype=np.int64)])
 
     def step(self, actions):
@@ -415,6 +416,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
         self._obs = obs
+        self._last_info = values
         if next_step:
             return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._status])
 
@@ -463,9 +465,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
             n = int(self._n_knots[0])
             road = Road(self._profiles[0, 0, :n].copy(), self._profiles[0, 1, :n].copy(),
                         lane_width=self.template.lane_width, name="random")
-        rec = self._records[0]
-        return self._renderer.render(road, rec[:N_STATE], self.params,
-                                     rec[REC_INFO + INFO_KEYS.index("steer")], [])
+        return self._renderer.render(road, self._records[0, :N_STATE], self.params,
+                                     float(self._last_info[I_STEER, 0]), [])
 
     def __getstate__(self):
         # As the single env: the renderer's pygame objects cannot be pickled or copied;
