@@ -17,7 +17,6 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
-import os
 from typing import Any
 
 import numpy as np
@@ -47,19 +46,21 @@ from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). On 2 cores OpenMP steps 4,096 envs in a mean
-# 0.63 ms against workqueue's 1.4 ms, whose thread wake-ups are slow and erratic;
-# OpenMP's workers spin briefly after a region; stable-baselines3 PPO on 512 and 1,024
-# native envs (n_steps 32, 3 updates) took the same wall time with either layer (0.5 s
-# and 1.0 s). Batches below PARALLEL_MIN_ENVS never start the threads.
+# 0.63 ms against workqueue's 1.4 ms, whose thread wake-ups are slow and erratic.
+# OpenMP's workers spin for a while after each region, but stable-baselines3 PPO on
+# 256, 512 and 1,024 native envs (torch's default threads; n_steps 32, 3 updates)
+# took the same wall time with either layer (0.3, 0.5 and 1.0 s, the numba cache
+# filled: a first run that compiles takes about 7 s longer, which is easily mistaken
+# for contention). Batches below PARALLEL_MIN_ENVS never start the threads.
 
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
-#: default; smaller ones in the calling thread (see the kernels' note). On 2 cores the
-#: serial step is faster up to about 256 vehicles (196 vs 223 us) and slower from 384
-#: (300 vs 208 us).
-PARALLEL_MIN_ENVS = 320
+#: default; smaller ones in the calling thread. Median step on 2 cores with OpenMP:
+#: 64 envs (one block) 36 us serial, 38 us parallel; 128 envs 58 vs 40 us; 256 envs
+#: 105 vs 45 us.
+PARALLEL_MIN_ENVS = 2 * LANES
 
 
 #: run_batch modes: step every row except those flagged, which are reset (a NEXT_STEP
@@ -228,7 +229,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     | ``num_envs``        | 1           | vehicles in the batch                            |
     | ``max_episode_steps`` | 1000      | truncation, as the registered ids' TimeLimit     |
     | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode.NEXT_STEP`` or ``SAME_STEP``     |
-    | ``parallel``        | None        | step on all numba threads; None: from 320 envs   |
+    | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
