@@ -345,7 +345,7 @@ class BicyclePlanarEnv(gym.Env):
             if road is not None:
                 state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs,
-                     self._scratch)
+                     self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S_X]), float(state[S_Y]))]
         if self.render_mode == "human":
             self.render()
@@ -364,7 +364,7 @@ class BicyclePlanarEnv(gym.Env):
             # float32 command is exact.
             action = action.astype(np.float64)
         reward, status = step_record(self._record, action, self._params_array, self._task,
-                                     self._profile, self._obs, self._scratch)
+                                     self._profile, self._obs, self._scratch.floats, self._scratch.ints)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -374,7 +374,7 @@ class BicyclePlanarEnv(gym.Env):
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
 
     def _get_info(self, status: int) -> dict[str, Any]:
-        info = dict(zip(INFO_KEYS, self._scratch.info[:, 0].tolist()))
+        info = dict(zip(INFO_KEYS, self._scratch.info_values().tolist()))
         info["termination_reason"] = TERMINATION_REASONS[status]
         return info
 
@@ -391,7 +391,7 @@ class BicyclePlanarEnv(gym.Env):
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.render(self.road, self._record[:N_STATE], self.params,
-                                     self._scratch.info[I_STEER, 0], self._trace)
+                                     self._scratch.info_values()[I_STEER], self._trace)
 
     def close(self):
         if self._renderer is not None:

@@ -579,53 +579,65 @@ def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, 
 
 # --- one vehicle: the single env ---------------------------------------------------
 
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: lane buffer, reward, info
+_SINGLE_INFO = BUFFER_SIZE + 1
+_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+
+
 class SingleScratch(NamedTuple):
     """The work arrays of the lane kernels for a block of one vehicle, kept by the
-    single env so that a step allocates nothing. ``info`` (N_INFO, 1) receives the
-    info values of the last step or reset."""
+    single env so that a step allocates nothing: one float64 array (the lane buffer,
+    the reward, the info values) and one int64 array (row, cursor, knot count,
+    status), two arguments for numba to unbox per call."""
 
-    buf: np.ndarray
-    rows: np.ndarray
-    cursors: np.ndarray
-    n_knots: np.ndarray
-    rewards: np.ndarray
-    status: np.ndarray
-    info: np.ndarray
+    floats: np.ndarray
+    ints: np.ndarray
+
+    def info_values(self) -> np.ndarray:
+        """The N_INFO info values of the last step or reset (a view, INFO_KEYS order)."""
+        return self.floats[_SINGLE_INFO:]
 
 
 def single_scratch() -> SingleScratch:
     """Fresh work arrays for reset_record/step_record."""
-    return SingleScratch(np.zeros(BUFFER_SIZE), np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.int64),
-                         np.zeros(1, dtype=np.int64), np.zeros(1), np.zeros(1, dtype=np.int64),
-                         np.zeros((N_INFO, 1)))
+    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
 
 
 @njit(cache=True)
-def reset_record(record, state, params, task, profile, obs, scratch):
+def reset_record(record, state, params, task, profile, obs, floats, ints):
     """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs; fills ``obs`` and
-    ``scratch.info``. The lane kernels on a block of one."""
-    scratch.n_knots[0] = profile.shape[1]
-    reset_lanes(scratch.buf, scratch.rows.shape[0], scratch.rows, state.reshape((1, state.shape[0])),
-                record.reshape((1, record.shape[0])), params_tuple(params), task,
-                profile.reshape((1,) + profile.shape), scratch.n_knots, scratch.cursors,
-                obs.reshape((1, obs.shape[0])), scratch.info)
+    the road part is ignored without a road) with zero inputs; fills ``obs`` and the
+    info values of the SingleScratch arrays ``floats``/``ints``. The lane kernels on
+    a block of one."""
+    ints[_SINGLE_ROW] = 0
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    reset_lanes(floats[:BUFFER_SIZE], rows.shape[0], rows,
+                state.reshape((1, state.shape[0])), record.reshape((1, record.shape[0])), params_tuple(params),
+                task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+                ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),
+                floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
 
 
 @njit(cache=True)
-def step_record(record, action, params, task, profile, obs, scratch):
+def step_record(record, action, params, task, profile, obs, floats, ints):
     """One control period: validate and apply ``action``, integrate, observe, score.
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
     (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The lane kernels on a block of one; ``scratch.info`` receives the info values.
+    The lane kernels on a block of one; the info values go to the SingleScratch
+    arrays ``floats``/``ints``.
     """
     for k in range(int(task[T_N_ACTION])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
-    scratch.n_knots[0] = profile.shape[1]
-    step_lanes(scratch.buf, scratch.rows.shape[0], scratch.rows, record.reshape((1, record.shape[0])),
-               action.reshape((1, action.shape[0])), params_tuple(params), task,
-               profile.reshape((1,) + profile.shape), scratch.n_knots, scratch.cursors,
-               obs.reshape((1, obs.shape[0])), scratch.rewards, scratch.status, scratch.info)
-    return scratch.rewards[0], scratch.status[0]
+    ints[_SINGLE_ROW] = 0
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    step_lanes(floats[:BUFFER_SIZE], rows.shape[0], rows,
+               record.reshape((1, record.shape[0])), action.reshape((1, action.shape[0])), params_tuple(params),
+               task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+               ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),
+               floats[_SINGLE_REWARD:_SINGLE_REWARD + 1], ints[_SINGLE_STATUS:_SINGLE_STATUS + 1],
+               floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+    return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
