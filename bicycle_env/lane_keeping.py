@@ -1,11 +1,15 @@
-"""The lane-keeping task as compiled per-vehicle kernels: inputs, observation,
-reward and termination on top of :mod:`bicycle_env.dynamics`.
+"""The lane-keeping task as compiled lane kernels: inputs, observation, reward
+and termination on top of :mod:`bicycle_env.dynamics`.
 
-One vehicle's mutable data lives in a flat float64 *record* (state, the previous
-command, the road-tracking memory and the ``info`` values), and the task's
+One vehicle's mutable data lives in a flat float64 *record* (state, road
+coordinates, the previous command and the road-search cursor), and the task's
 constants in a flat float64 *task* array built by :func:`make_task_array`. The
-single env holds one record; a batched env holds a 2-D array of them and calls
-the same kernels row by row, so there is one implementation of the task.
+kernels (``step_lanes``, ``reset_lanes``, ``observe_lanes``) take a block of up to
+``lanes.LANES`` records at once through a lane buffer (see :mod:`bicycle_env.lanes`)
+and write each vehicle's observation, reward, status and info values (an
+(N_INFO, n) array) out. The vector env runs them on blocks of 64; the single env on
+a block of one (``step_record``, ``reset_record``), so there is one implementation
+of the task.
 """
 
 from __future__ import annotations

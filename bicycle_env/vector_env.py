@@ -1,12 +1,14 @@
 """A native batched :class:`gymnasium.vector.VectorEnv` of the bicycle-model envs.
 
-All vehicles step in one compiled, multi-threaded call that runs the single
-env's own per-vehicle kernels (``lane_keeping.step_record``) row by row, and the
-roads and start states of resetting vehicles are drawn in one compiled call
-(``road.random_road_knots``, ``lane_keeping.random_start_state``) from one episode
-key per reset, taken from each sub-env's own ``np_random``. The equations,
-road, reward and observation are therefore exactly the single env's, and sub-env
-``i`` seeded with ``seed + i`` runs the same episodes as
+All vehicles step in one compiled, multi-threaded call (:func:`run_batch`): blocks of
+``lanes.LANES`` vehicles, each run through the lane kernels of
+:mod:`bicycle_env.lane_keeping` (``step_lanes``, ``reset_lanes``), which the single
+env runs on a block of one. Vehicles due for an autoreset are reset in the same
+call: one episode key each, drawn from the sub-env's own generator (its
+``seeding.np_random`` PCG64, compiled in ``episode_rng``), seeds the road
+(``road.random_road_knots``) and the start (``lane_keeping.random_start_state``).
+The equations, road, reward and observation are therefore exactly the single
+env's, and sub-env ``i`` seeded with ``seed + i`` runs the same episodes as
 ``gymnasium.make_vec(..., vectorization_mode="sync")`` does, autoresets included.
 
 Registered as the ``vector_entry_point`` of both ids::
