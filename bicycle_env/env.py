@@ -359,10 +359,10 @@ class BicyclePlanarEnv(gym.Env):
                 raise ValueError(f"action must be an array of {self._n_action} floats, got {action!r}") from None
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
-        if action.dtype != np.float64:
-            # One compiled specialisation of the kernels (the vector env's); widening a
-            # float32 command is exact.
-            action = action.astype(np.float64)
+        # One contiguous float64 layout for the kernels (the vector env's; a strided
+        # view would not reshape into a block of one); widening a float32 command is
+        # exact, and an array already in that layout is not copied.
+        action = np.ascontiguousarray(action, dtype=np.float64)
         reward, status = step_record(self._record, action, self._params_array, self._task,
                                      self._profile, self._obs, self._scratch.floats, self._scratch.ints)
         if status == STATUS_INVALID_ACTION:

@@ -256,7 +256,8 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
     """|atan2(vy, vx)| > max_sideslip [rad] without the arctangent: the body velocity
     lies outside the cone |vy| <= slope vx about +x (limit below pi/2, slope its
     tangent) or inside the cone about -x (limit in [pi/2, pi), slope tan(pi - limit)).
-    A comparison of products, so that the scoring loop vectorises."""
+    A comparison of products, so that the scoring loop vectorises. For finite
+    velocities (the kernels test the speed first, which is False for NaN)."""
     if max_sideslip < 0.5 * math.pi:
         return not (vx > 0.0 and abs(vy) <= slope * vx)
     if max_sideslip < math.pi:
@@ -389,7 +390,7 @@ def _load_record(buf, j, record):
 def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info):
     """Observe lanes 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline at s, the observation
-    ``obs[rows[j]]`` and the info values, written to the record and to column
+    ``obs[rows[j]]`` and the info values, written to column
     ``rows[j]`` of ``info`` (N_INFO, num_envs). ``params`` is params_tuple(...).
     Writes the vehicle, road and command rows back to the records."""
     _forces_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]))

@@ -167,7 +167,7 @@ class Road:
 
     def heading_at(self, s) -> np.ndarray:
         """Heading [rad] at arc length(s) s [m]: the exact integral of kappa(s), with
-        the curvature held beyond either end (as the kernels' ``centreline_at``)."""
+        the curvature held beyond either end (as the kernels' ``centreline_in``)."""
         s = np.asarray(s, dtype=np.float64)
         ks, kk, at_knots = self.profile
         seg_len = np.diff(ks)

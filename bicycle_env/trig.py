@@ -9,9 +9,12 @@ three-part Cody-Waite reduction by pi/2 and the minimax polynomials of fdlibm's
 ``__kernel_sin``/``__kernel_cos`` on [-pi/4, pi/4], with the quadrant chosen by
 arithmetic instead of branches.
 
-Accuracy: within 1 ulp of ``math.sin``/``math.cos`` (absolute error < 2.3e-16 for
-|x| < 2000 rad, ``tests/test_trig.py``) while |x| < 2^20 pi/2 (1.6e6 rad), the range
-in which the reduction is exact; a yaw angle stays far inside it (a vehicle
+Accuracy: an absolute error within 1 ulp of 1 against ``math.sin``/``math.cos``
+(< 2.3e-16, ``tests/test_kernels.py``) while |x| < 2^20 pi/2 (1.6e6 rad), the range
+in which the reduction by the three parts of pi/2 is exact. Near a zero of sin or
+cos far from the origin the *relative* error is larger (fdlibm's last, fourth part
+of pi/2 is left out): harmless for a yaw angle, whose sine and cosine enter sums of
+order one; a yaw angle stays far inside it (a vehicle
 spinning at 10 rad/s for an hour reaches 3.6e4 rad). NaN and inf give NaN.
 """
 
@@ -74,4 +77,8 @@ def sincos(x):
 def wrap_angle(angle):
     """Angle [rad] wrapped to [-pi, pi), vectorisable (np.floor, not the modulo's
     library call)."""
-    return angle - _TWO_PI * np.floor((angle + math.pi) * _INV_TWO_PI)
+    wrapped = angle - _TWO_PI * np.floor((angle + math.pi) * _INV_TWO_PI)
+    # The product can round across an integer next to an odd multiple of pi; the
+    # selects put such a result back inside [-pi, pi).
+    wrapped = wrapped + _TWO_PI if wrapped < -math.pi else wrapped
+    return wrapped - _TWO_PI if wrapped >= math.pi else wrapped

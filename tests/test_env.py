@@ -520,3 +520,20 @@ def test_road_heading_agrees_with_the_kernel_beyond_both_ends():
         kappa, heading, cursor = centreline_at(road.profile, s, cursor)
         assert float(road.heading_at(s)) == pytest.approx(heading, abs=1e-12), s
         assert float(road.curvature_at(s)) == pytest.approx(kappa, abs=1e-15), s
+
+
+def test_strided_and_float32_actions_step_as_contiguous_float64():
+    """A view into a larger array (strided), a Fortran-ordered row and a float32 action
+    are the same command as a fresh float64 array."""
+    rows = np.array([[0.1, 9.0], [0.3, 9.0]])
+    fortran = np.asfortranarray(np.array([[0.1, 0.3], [5.0, 5.0]]))
+    variants = [np.array([0.1, 0.3]), rows[:, 0], fortran[0], np.array([0.1, 0.3], dtype=np.float32)]
+    results = []
+    for action in variants:
+        env = gym.make("BicyclePlanar-v0")
+        env.reset(seed=5)
+        results.append(env.step(action)[:2])
+    for obs, reward in results[1:3]:
+        assert np.array_equal(obs, results[0][0]) and reward == results[0][1]
+    obs32, reward32 = results[3]  # float32 0.1 is not float64 0.1: close, not equal
+    assert np.allclose(obs32, results[0][0], atol=1e-6)

@@ -67,6 +67,11 @@ def test_wrap_angle_matches_the_modulo_form():
     assert np.all((wrapped >= -math.pi) & (wrapped < math.pi))
     assert np.max(np.abs(wrapped - reference)) < 1e-14
     assert wrapped[-4] == -math.pi  # pi wraps to -pi, as the modulo form
+    # next to odd multiples of pi the scaled angle rounds across an integer
+    edges = np.array([np.nextafter(k * math.pi, d) for k in range(-41, 42, 2) for d in (-np.inf, np.inf)])
+    edge_wrapped = _wrap_array(edges)
+    assert np.all((edge_wrapped >= -math.pi) & (edge_wrapped < math.pi))
+    assert np.max(np.abs(np.sin(edge_wrapped) - np.sin(edges))) < 1e-13
 
 
 @njit
