@@ -375,7 +375,7 @@ def _forces_phase(buf, m, params, tire_model, slip_model):
 
 @njit(cache=True, inline="always")
 def _load_record(buf, j, record):
-    # The record's state, road coordinates and last inputs into lane j.
+    # The vehicle state and road coordinates of a record (or a start state) into lane j.
     buf[L_VX + j] = record[S_VX]
     buf[L_VY + j] = record[S_VY]
     buf[L_YAW_RATE + j] = record[S_YAW_RATE]
@@ -562,15 +562,10 @@ def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, 
     inputs, and observe them."""
     on_road = n_knots[rows[0]] > 0
     for j in range(m):
-        state = states[j]
-        buf[L_VX + j] = state[S_VX]
-        buf[L_VY + j] = state[S_VY]
-        buf[L_YAW_RATE + j] = state[S_YAW_RATE]
-        buf[L_YAW + j] = state[S_YAW]
-        buf[L_X + j] = state[S_X]
-        buf[L_Y + j] = state[S_Y]
-        buf[L_S + j] = state[S_ROAD_S] if on_road else 0.0
-        buf[L_E + j] = state[S_LATERAL_ERROR] if on_road else 0.0
+        _load_record(buf, j, states[j])  # a start state has the record's first 8 entries
+        if not on_road:
+            buf[L_S + j] = 0.0
+            buf[L_E + j] = 0.0
         cursors[j] = 0
         for row in (L_STEER_CMD, L_TORQUE_CMD, L_TORQUE_REAR_CMD, L_STEER_REAR_CMD, L_STEER,
                     L_TORQUE_FRONT, L_TORQUE_REAR, L_STEER_REAR, L_S_DOT):
