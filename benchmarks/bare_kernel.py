@@ -1,4 +1,4 @@
-"""Bare batched RK4 kernels of the seed vehicle: the CPU ceiling for a batched env.
+"""Bare batched RK4 kernels of the report's vehicle: the CPU ceiling for a batched env.
 
 Linear tires, small-angle slip with the same 1 m/s floor, the six vehicle states,
 no road, observation, reward or reset: only what any batched model of this
@@ -11,7 +11,7 @@ from the bare arithmetic. Two forms:
 * ``bare_rk4_batch_simd``: blocks of 64 vehicles in a structure-of-arrays buffer,
   one RK4 substep per pass over the block, with the vectorisable ``trig.sincos``
   (the only piece taken from the package), so that LLVM steps four vehicles per
-  AVX2 instruction: the layout of the env's lane kernels, without the env.
+  AVX2 instruction: the layout of the env's block kernels, without the env.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ Rows:
   only resets are the 1000-step truncations);
 * ``bare kernel``: benchmarks/bare_kernel.py, 4,096 vehicles, 4 substeps (the env's
   default) and 2, in its scalar form (one vehicle per loop iteration) and its SIMD
-  form (blocks of 64 in a structure-of-arrays buffer, as the env's lane kernels);
+  form (blocks of 64 in a structure-of-arrays buffer, as the env's block kernels);
 * ``sb3 adapter``: bicycle_env.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
   every info key and with none, beside the native step it wraps (the price of
   SB3's list of info dicts);

@@ -2,7 +2,7 @@
 
 ``import bicycle_env`` registers:
 
-* ``BicyclePlanar-v0``: linear tires (the seed report's eq. 3/4);
+* ``BicyclePlanar-v0``: linear tires (the report's eq. 3/4);
 * ``BicyclePlanarNonlinear-v0``: the report's nonlinear tires (eq. 3a/3b).
 """
 

@@ -25,7 +25,7 @@ course-angle error chi (yaw + sideslip - road heading) obey ``de/dt = V chi`` an
 
 the error dynamics are ``e'' + 2 zeta omega e' + omega^2 e = 0``: a second-order
 loop of bandwidth omega and damping zeta at every speed. omega is kept well below
-the vehicle's own lateral modes (6.3 rad/s at 20 m/s for the seed vehicle), which the
+the vehicle's own lateral modes (6.3 rad/s at 20 m/s for the report's vehicle), which the
 design above neglects. The feed-forward reads the curvature ``preview_time`` ahead
 to make up for the lag of those modes.
 """

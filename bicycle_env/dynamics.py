@@ -6,7 +6,7 @@ env, the vector env, the scenarios and the metrics all call these kernels.
 Frames and signs: body frame, x forward, y left, yaw rate r counter-clockwise
 positive; world frame X, Y with yaw psi from the X axis. Forces are per axle.
 
-Equations (the seed report's, with its sign typo in eq. 6/7 corrected, and the
+Equations (the report's, with its sign typo in eq. 6/7 corrected, and the
 standard rear-steer terms added; see ``docs/physics.md``)::
 
     Fxf = Qf / Rfe,  Fxr = Qr / Rre   (limited to +-mu Fz with the nonlinear tire)
@@ -20,7 +20,7 @@ Low speed, standstill and reverse
 ---------------------------------
 The slip angle ``delta - V_lat / Vx`` is singular at Vx = 0, and the lateral
 dynamics are stiff at low speed (eigenvalues grow like 1/Vx, about 120 1/s at
-1 m/s for the seed vehicle), which breaks any fixed-step integrator. We write the
+1 m/s for the report's vehicle), which breaks any fixed-step integrator. We write the
 slip angle in its velocity form and bound the denominator::
 
     alpha = (Vx delta - V_lat) / max(|Vx|, v_floor)        (small-angle, default)
@@ -28,8 +28,8 @@ slip angle in its velocity form and bound the denominator::
 
 with V_lat = Vy + a r (front) or Vy - b r (rear), (u_w, v_w) the axle velocity in
 the wheel frame, and ``v_floor = VehicleParams.slip_speed_floor`` (1 m/s). Above
-the floor this is the textbook slip angle (for Vx > 0 exactly the seed's form; in
-reverse it keeps the force opposing the lateral sliding, which the seed's form
+the floor this is the textbook slip angle (for Vx > 0 exactly the report's form; in
+reverse it keeps the force opposing the lateral sliding, which the report's form
 does not). Below it each axle is a lateral damper of constant rate C / v_floor:
 the stiffness stays bounded at every speed (so RK4 with the default 12.5 ms step
 is stable with a margin of about 1.9 on the worst eigenvalue), the model is
@@ -62,41 +62,7 @@ from .params import (
     P_SLIP_SPEED_FLOOR,
     VehicleParams,
 )
-from .lanes import (
-    L_COS_STEER,
-    L_COS_STEER_REAR,
-    L_CURVATURE,
-    L_E,
-    L_E_STAGE,
-    L_E_SUM,
-    L_FX_FRONT,
-    L_FX_REAR,
-    L_ROAD_HEADING,
-    L_S,
-    L_S_STAGE,
-    L_S_SUM,
-    L_SIN_STEER,
-    L_SIN_STEER_REAR,
-    L_STEER,
-    L_STEER_REAR,
-    L_TORQUE_FRONT,
-    L_TORQUE_REAR,
-    L_VX,
-    L_VX_MID,
-    L_VX_START,
-    L_VY,
-    L_YAW_RATE,
-    L_VY_MID,
-    L_VY_START,
-    L_X,
-    L_Y,
-    L_YAW,
-    L_YAW_MID,
-    L_YAW_START,
-    held_at,
-)
-from .road import centreline_in, frenet_rates
-from .tires import TIRE_SEED_NONLINEAR, tire_force, tire_model_code
+from .tires import TIRE_REPORT_NONLINEAR, tire_force, tire_model_code
 from .trig import sincos
 
 # State vector layout [SI]: longitudinal and lateral body velocity [m/s], yaw rate
@@ -133,7 +99,7 @@ def low_speed_lateral_rate(params: VehicleParams) -> float:
     K = [[Cf + Cr, a Cf - b Cr], [a Cf - b Cr, a^2 Cf + b^2 Cr]]: the straight-ahead
     linearisation at Vx = 0, which bounds every speed (above the floor the rates fall
     like 1 / |Vx|) and both tire models (the nonlinear tire is stiffest at zero slip);
-    steer and the Vx coupling add about 3 %. About 120 1/s for the seed vehicle.
+    steer and the Vx coupling add about 3 %. About 120 1/s for the report's vehicle.
     A fixed-step RK4 integration needs ``rate * h < RK4_REAL_STABILITY_LIMIT``.
     """
     cf, cr = params.cornering_stiffness_front, params.cornering_stiffness_rear
@@ -176,15 +142,15 @@ def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_flo
 
 @njit(cache=True)
 def drive_force(torque, radius, peak_force, tire_model):
-    """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (seed eq. 1/2).
+    """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (report eq. 1/2).
 
     With the nonlinear tire, whose grip is limited to A = mu Fz, the force is also
     limited to +-mu Fz: more torque spins the wheel. Without the limit a light car on
     low friction held at full steer and full torque spins up without bound (its tire
     side force falls off with slip while the drive force keeps turning it). The
-    linear tire has no grip limit by construction, so it keeps the seed's Q / R_e."""
+    linear tire has no grip limit by construction, so it keeps the report's Q / R_e."""
     force = torque / radius
-    if tire_model == TIRE_SEED_NONLINEAR:
+    if tire_model == TIRE_REPORT_NONLINEAR:
         return min(max(force, -peak_force), peak_force)
     return force
 
@@ -256,7 +222,7 @@ def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model
 
 
 @njit(cache=True, inline="always")
-def _rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
+def rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
     half = 0.5 * h
     k1 = state_derivative(vx, vy, r, psi, held, params, tire_model, slip_model)
     k2 = state_derivative(vx + half * k1[0], vy + half * k1[1], r + half * k1[2],
@@ -280,122 +246,14 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps):
     in place by ``dt`` [s] under the inputs ``held`` (zero-order hold; see
     ``held_inputs``): ``substeps`` classic RK4 steps of dt / substeps. One vehicle, for
     ``simulate``; the envs advance blocks of vehicles, road coordinates included, with
-    advance_vehicle_lanes and advance_road_lanes, which take the same RK4 substeps."""
+    advance_vehicle_block and advance_road_block, which take the same RK4 substeps."""
     h = dt / substeps
     vehicle = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])
     for _ in range(substeps):
-        vehicle = _rk4_substep(vehicle[0], vehicle[1], vehicle[2], vehicle[3], vehicle[4],
+        vehicle = rk4_substep(vehicle[0], vehicle[1], vehicle[2], vehicle[3], vehicle[4],
                                vehicle[5], h, held, params, tire_model, slip_model)
     for j in range(N_STATE):
         state[j] = vehicle[j]
-
-
-# ---------------------------------------------------------------------------
-# Lane kernels: the same equations over a block of vehicles in a lane buffer
-# (see bicycle_env.lanes). ``params`` is lanes.params_tuple(...); tire_model and
-# slip_model must be compile-time constants for the loops to vectorise (the
-# callers dispatch on them).
-# ---------------------------------------------------------------------------
-
-@njit(cache=True, inline="always")
-def held_inputs_lanes(buf, m, params, tire_model):
-    """Fill the held-input rows of lanes 0..m-1 from their steer and torque rows."""
-    for j in range(m):
-        held = held_inputs(buf[L_STEER + j], buf[L_TORQUE_FRONT + j], buf[L_TORQUE_REAR + j],
-                           buf[L_STEER_REAR + j], params, tire_model)
-        buf[L_SIN_STEER + j] = held[1]
-        buf[L_COS_STEER + j] = held[2]
-        buf[L_SIN_STEER_REAR + j] = held[4]
-        buf[L_COS_STEER_REAR + j] = held[5]
-        buf[L_FX_FRONT + j] = held[6]
-        buf[L_FX_REAR + j] = held[7]
-
-
-@njit(cache=True, inline="always")
-def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
-    for j in range(m):
-        buf[vx_row + j] = buf[L_VX + j]
-        buf[vy_row + j] = buf[L_VY + j]
-        buf[yaw_row + j] = buf[L_YAW + j]
-
-
-@njit(cache=True, inline="always")
-def advance_vehicle_lanes(buf, m, params, tire_model, slip_model, dt, substeps):
-    """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of lanes
-    0..m-1 under their held inputs (the substeps of rk4_advance); the (vx, vy, yaw)
-    rows at the start and middle of the period are kept for advance_road_lanes."""
-    h = dt / substeps
-    _copy_road_drive_rows(buf, m, L_VX_START, L_VY_START, L_YAW_START)
-    for i in range(substeps):
-        for j in range(m):
-            v = _rk4_substep(buf[L_VX + j], buf[L_VY + j], buf[L_YAW_RATE + j], buf[L_YAW + j],
-                             buf[L_X + j], buf[L_Y + j], h, held_at(buf, j), params, tire_model,
-                             slip_model)
-            buf[L_VX + j] = v[0]
-            buf[L_VY + j] = v[1]
-            buf[L_YAW_RATE + j] = v[2]
-            buf[L_YAW + j] = v[3]
-            buf[L_X + j] = v[4]
-            buf[L_Y + j] = v[5]
-        if 2 * (i + 1) == substeps:
-            _copy_road_drive_rows(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID)
-
-
-@njit(cache=True, inline="always")
-def lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, s_row):
-    """Curvature and heading rows of lanes 0..m-1 at the arc lengths in row
-    ``s_row``, on the road ``profiles[rows[j], :, :n_knots[rows[j]]]`` of each
-    (road.centreline_in; a search, so a scalar loop)."""
-    for j in range(m):
-        i = rows[j]
-        kappa, heading, cursors[j] = centreline_in(profiles, i, n_knots[i], buf[s_row + j], cursors[j])
-        buf[L_CURVATURE + j] = kappa
-        buf[L_ROAD_HEADING + j] = heading
-
-
-@njit(cache=True, inline="always")
-def _road_stage_lanes(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
-    # One RK4 stage of (s, e): rates at the stage point, added to the sums with
-    # ``weight`` (the first stage sets them), and the next stage point.
-    for j in range(m):
-        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[L_E_STAGE + j],
-                              buf[yaw_row + j] - buf[L_ROAD_HEADING + j], buf[L_CURVATURE + j])
-        if weight == 0.0:
-            buf[L_S_SUM + j] = ds
-            buf[L_E_SUM + j] = de
-        else:
-            buf[L_S_SUM + j] = buf[L_S_SUM + j] + weight * ds
-            buf[L_E_SUM + j] = buf[L_E_SUM + j] + weight * de
-        buf[L_S_STAGE + j] = buf[L_S + j] + next_step * ds
-        buf[L_E_STAGE + j] = buf[L_E + j] + next_step * de
-
-
-@njit(cache=True, inline="always")
-def advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt):
-    """One RK4 step of dt for the road coordinates (s, e) of lanes 0..m-1, driven by
-    the vehicle rows at the start, middle and end of the period (after
-    advance_vehicle_lanes, whose substeps must therefore be even).
-
-    The vehicle's motion does not depend on the road, and the road coordinates change
-    on the time scale of the vehicle's path, not of its tire dynamics, so one classic
-    RK4 step per control period follows them as closely as the vehicle's own
-    substeps (tests/test_env.py checks it against a projection onto the centreline)."""
-    half = 0.5 * dt
-    for j in range(m):
-        buf[L_S_STAGE + j] = buf[L_S + j]
-        buf[L_E_STAGE + j] = buf[L_E + j]
-    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_lanes(buf, m, L_VX_START, L_VY_START, L_YAW_START, 0.0, half, dt)
-    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_lanes(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, half, dt)
-    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_lanes(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, dt, dt)
-    lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_lanes(buf, m, L_VX, L_VY, L_YAW, 1.0, 0.0, dt)
-    for j in range(m):
-        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
-        buf[L_S + j] = buf[L_S + j] + dt / 6.0 * buf[L_S_SUM + j]
-        buf[L_E + j] = buf[L_E + j] + dt / 6.0 * buf[L_E_SUM + j]
 
 
 def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: VehicleParams) -> float:

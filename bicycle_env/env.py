@@ -55,7 +55,7 @@ class BicyclePlanarEnv(gym.Env):
 
     A planar single-track ("bicycle") vehicle, driven by steer angle and wheel torque,
     that has to keep its lane at a target speed on a generated road. The dynamics are
-    the seed report's (Vehicle Dynamics I, 2017) with its sign typo corrected: a rigid
+    the report's (Vehicle Dynamics I, 2017) with its sign typo corrected: a rigid
     body with longitudinal, lateral and yaw degrees of freedom, axle forces from
     linear or the report's nonlinear tires, integrated with fixed-step RK4 (see
     :mod:`bicycle_env.dynamics` for the equations and the low-speed scheme). With
@@ -150,8 +150,8 @@ class BicyclePlanarEnv(gym.Env):
 
     | Argument            | Default          | Meaning                                               |
     |---------------------|------------------|-------------------------------------------------------|
-    | ``params``          | seed vehicle     | :class:`VehicleParams`                                |
-    | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (seed eq. 3a/3b)      |
+    | ``params``          | report's vehicle     | :class:`VehicleParams`                                |
+    | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (report eq. 3a/3b)      |
     | ``slip``            | ``"small_angle"``| ``"small_angle"`` (seed) or ``"exact"`` slip angles   |
     | ``road``            | ``"random"``     | ``"random"``, ``"straight"``, ``"circle"``,           |
     |                     |                  | ``"double_lane_change"``, a :class:`Road`, or None    |

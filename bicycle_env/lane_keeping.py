@@ -1,11 +1,11 @@
-"""The lane-keeping task as compiled lane kernels: inputs, observation, reward
+"""The lane-keeping task as compiled block kernels: inputs, observation, reward
 and termination on top of :mod:`bicycle_env.dynamics`.
 
 One vehicle's mutable data lives in a flat float64 *record* (state, road
 coordinates, the previous command and the road-search cursor), and the task's
 constants in a flat float64 *task* array built by :func:`make_task_array`. The
-kernels (``step_lanes``, ``reset_lanes``, ``observe_lanes``) take a block of up to
-``lanes.LANES`` records at once through a lane buffer (see :mod:`bicycle_env.lanes`)
+kernels (``step_block``, ``reset_block``, ``observe_block``) take a block of up to
+``block.BLOCK_SIZE`` records at once through a block buffer (see :mod:`bicycle_env.block`)
 and write each vehicle's observation, reward, status and info values (an
 (N_INFO, n) array) out. The vector env runs them on blocks of 64; the single env on
 a block of one (``step_record``, ``reset_record``), so there is one implementation
@@ -39,15 +39,11 @@ from .dynamics import (
     U_TORQUE_REAR,
     SLIP_EXACT,
     SLIP_SMALL_ANGLE,
-    advance_road_lanes,
-    advance_vehicle_lanes,
     axle_lateral_forces,
     body_accelerations,
-    held_inputs_lanes,
-    lookup_centreline_lanes,
 )
 from .episode_rng import next_uniform_in
-from .lanes import (
+from .block import (
     BUFFER_SIZE,
     L_ALPHA_FRONT,
     L_ALPHA_REAR,
@@ -78,12 +74,14 @@ from .lanes import (
     L_Y,
     L_YAW,
     L_YAW_RATE,
-    LANES,
+    BLOCK_SIZE,
+    advance_vehicle_block,
     held_at,
+    held_inputs_block,
     params_tuple,
 )
-from .road import curvature_in
-from .tires import TIRE_LINEAR, TIRE_SEED_NONLINEAR
+from .road import advance_road_block, curvature_in, lookup_centreline_block
+from .tires import TIRE_LINEAR, TIRE_REPORT_NONLINEAR
 from .trig import wrap_angle
 
 # --- the record -------------------------------------------------------------
@@ -265,15 +263,15 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
     return False
 
 
-# --- the lane kernels ---------------------------------------------------------
-# A block of up to LANES vehicles, records[rows[j]] for lanes j < m, is stepped
-# (or observed after a reset) phase by phase in a lane buffer (see bicycle_env.lanes).
-# Scalar work per lane (the record, the road searches, exp) sits in plain loops; the
+# --- the block kernels ---------------------------------------------------------
+# A block of up to BLOCK_SIZE vehicles, records[rows[j]] for slots j < m, is stepped
+# (or observed after a reset) phase by phase in a block buffer (see bicycle_env.block).
+# Scalar work per slot (the record, the road searches, exp) sits in plain loops; the
 # arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
 # slip models by _vehicle_phase/_forces_phase.
 
 @njit(cache=True, inline="always")
-def _forces_lanes(buf, m, params, tire_model, slip_model):
+def _forces_block(buf, m, params, tire_model, slip_model):
     for j in range(m):
         held = held_at(buf, j)
         vx = buf[L_VX + j]
@@ -293,56 +291,56 @@ def _forces_lanes(buf, m, params, tire_model, slip_model):
 
 @njit(cache=True, error_model="numpy")
 def _vehicle_linear_small_angle(buf, m, params, dt, substeps):
-    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
-    advance_vehicle_lanes(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+    held_inputs_block(buf, m, params, TIRE_LINEAR)
+    advance_vehicle_block(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
 def _vehicle_linear_exact(buf, m, params, dt, substeps):
-    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
-    advance_vehicle_lanes(buf, m, params, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+    held_inputs_block(buf, m, params, TIRE_LINEAR)
+    advance_vehicle_block(buf, m, params, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
 def _vehicle_nonlinear_small_angle(buf, m, params, dt, substeps):
-    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
-    advance_vehicle_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
+    advance_vehicle_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
 def _vehicle_nonlinear_exact(buf, m, params, dt, substeps):
-    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
-    advance_vehicle_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_EXACT, dt, substeps)
+    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
+    advance_vehicle_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
 def _forces_linear_small_angle(buf, m, params):
-    _forces_lanes(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE)
+    _forces_block(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE)
 
 
 @njit(cache=True, error_model="numpy")
 def _forces_linear_exact(buf, m, params):
-    _forces_lanes(buf, m, params, TIRE_LINEAR, SLIP_EXACT)
+    _forces_block(buf, m, params, TIRE_LINEAR, SLIP_EXACT)
 
 
 @njit(cache=True, error_model="numpy")
 def _forces_nonlinear_small_angle(buf, m, params):
-    _forces_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_SMALL_ANGLE)
+    _forces_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
 
 
 @njit(cache=True, error_model="numpy")
 def _forces_nonlinear_exact(buf, m, params):
-    _forces_lanes(buf, m, params, TIRE_SEED_NONLINEAR, SLIP_EXACT)
+    _forces_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
 
 
 @njit(cache=True, error_model="numpy")
 def _inputs_linear(buf, m, params):
-    held_inputs_lanes(buf, m, params, TIRE_LINEAR)
+    held_inputs_block(buf, m, params, TIRE_LINEAR)
 
 
 @njit(cache=True, error_model="numpy")
 def _inputs_nonlinear(buf, m, params):
-    held_inputs_lanes(buf, m, params, TIRE_SEED_NONLINEAR)
+    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
 
 
 @njit(cache=True, inline="always")
@@ -375,7 +373,7 @@ def _forces_phase(buf, m, params, tire_model, slip_model):
 
 @njit(cache=True, inline="always")
 def _load_record(buf, j, record):
-    # The vehicle state and road coordinates of a record (or a start state) into lane j.
+    # The vehicle state and road coordinates of a record (or a start state) into slot j.
     buf[L_VX + j] = record[S_VX]
     buf[L_VY + j] = record[S_VY]
     buf[L_YAW_RATE + j] = record[S_YAW_RATE]
@@ -387,8 +385,8 @@ def _load_record(buf, j, record):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info):
-    """Observe lanes 0..m-1 (after a step or a reset): slip angles, forces and ay
+def observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info):
+    """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline at s, the observation
     ``obs[rows[j]]`` and the info values, written to column
     ``rows[j]`` of ``info`` (N_INFO, num_envs). ``params`` is params_tuple(...).
@@ -396,7 +394,7 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
     _forces_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]))
     on_road = n_knots[rows[0]] > 0
     if on_road:
-        lookup_centreline_lanes(buf, m, rows, profiles, n_knots, cursors, L_S)
+        lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S)
         for j in range(m):
             buf[L_HEADING_ERROR + j] = wrap_angle(buf[L_YAW + j] - buf[L_ROAD_HEADING + j])
     else:
@@ -416,7 +414,7 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
         lateral = buf[L_E + j]
         heading_error = buf[L_HEADING_ERROR + j]
         for k in range(N_STATE):
-            record[k] = buf[L_STATE + k * LANES + j]
+            record[k] = buf[L_STATE + k * BLOCK_SIZE + j]
         record[S_ROAD_S] = s
         record[S_LATERAL_ERROR] = lateral
         record[REC_PREV_COMMAND + U_STEER] = buf[L_STEER_CMD + j]
@@ -427,7 +425,7 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
         # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
         # each key is then a contiguous row, and no transposing copy is needed.
         for k in range(N_STATE):
-            info[I_VX + k, i] = buf[L_STATE + k * LANES + j]
+            info[I_VX + k, i] = buf[L_STATE + k * BLOCK_SIZE + j]
         info[I_AY, i] = buf[L_AY + j]
         info[I_ALPHA_F, i] = buf[L_ALPHA_FRONT + j]
         info[I_ALPHA_R, i] = buf[L_ALPHA_REAR + j]
@@ -465,7 +463,7 @@ def observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursor
 
 
 @njit(cache=True, error_model="numpy")
-def step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+def step_block(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
                rewards, status, info):
     """One control period for the vehicles records[rows[j]], j < m (finite actions:
     the caller checks): apply actions[rows[j]], integrate, observe, score; their
@@ -504,10 +502,10 @@ def step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, 
     _vehicle_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]), dt, int(task[T_SUBSTEPS]))
     on_road = n_knots[rows[0]] > 0
     if on_road:
-        advance_road_lanes(buf, m, rows, profiles, n_knots, cursors, dt)
+        advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt)
     for j in range(m):
         buf[L_S_DOT + j] = (buf[L_S + j] - buf[L_S_BEFORE + j]) / dt if on_road else 0.0
-    observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
+    observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
     if not on_road:
         for j in range(m):
             rewards[rows[j]] = 0.0
@@ -556,7 +554,7 @@ def step_lanes(buf, m, rows, records, actions, params, task, profiles, n_knots, 
 
 
 @njit(cache=True, error_model="numpy")
-def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info):
+def reset_block(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
     state and road coordinates; the road part is ignored without a road) with zero
     inputs, and observe them."""
@@ -574,19 +572,19 @@ def reset_lanes(buf, m, rows, states, records, params, task, profiles, n_knots, 
         _inputs_linear(buf, m, params)
     else:
         _inputs_nonlinear(buf, m, params)
-    observe_lanes(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
+    observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
 
 
 # --- one vehicle: the single env ---------------------------------------------------
 
-_SINGLE_REWARD = BUFFER_SIZE            # float work array: lane buffer, reward, info
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
 _SINGLE_INFO = BUFFER_SIZE + 1
 _SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
 
 
 class SingleScratch(NamedTuple):
-    """The work arrays of the lane kernels for a block of one vehicle, kept by the
-    single env so that a step allocates nothing: one float64 array (the lane buffer,
+    """The work arrays of the block kernels for a block of one vehicle, kept by the
+    single env so that a step allocates nothing: one float64 array (the block buffer,
     the reward, the info values) and one int64 array (row, cursor, knot count,
     status), two arguments for numba to unbox per call."""
 
@@ -607,12 +605,12 @@ def single_scratch() -> SingleScratch:
 def reset_record(record, state, params, task, profile, obs, floats, ints):
     """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
     the road part is ignored without a road) with zero inputs; fills ``obs`` and the
-    info values of the SingleScratch arrays ``floats``/``ints``. The lane kernels on
+    info values of the SingleScratch arrays ``floats``/``ints``. The block kernels on
     a block of one."""
     ints[_SINGLE_ROW] = 0
     ints[_SINGLE_N_KNOTS] = profile.shape[1]
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    reset_lanes(floats[:BUFFER_SIZE], rows.shape[0], rows,
+    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows,
                 state.reshape((1, state.shape[0])), record.reshape((1, record.shape[0])), params_tuple(params),
                 task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
                 ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),
@@ -625,7 +623,7 @@ def step_record(record, action, params, task, profile, obs, floats, ints):
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
     (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The lane kernels on a block of one; the info values go to the SingleScratch
+    The block kernels on a block of one; the info values go to the SingleScratch
     arrays ``floats``/``ints``.
     """
     for k in range(int(task[T_N_ACTION])):
@@ -634,7 +632,7 @@ def step_record(record, action, params, task, profile, obs, floats, ints):
     ints[_SINGLE_ROW] = 0
     ints[_SINGLE_N_KNOTS] = profile.shape[1]
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    step_lanes(floats[:BUFFER_SIZE], rows.shape[0], rows,
+    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows,
                record.reshape((1, record.shape[0])), action.reshape((1, action.shape[0])), params_tuple(params),
                task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
                ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),

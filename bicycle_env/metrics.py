@@ -1,4 +1,4 @@
-"""Handling metrics: the seed report's Gacc and K_us, and the ISO test figures.
+"""Handling metrics: the report's Gacc and K_us, and the ISO test figures.
 
 Everything here reads recorded runs: a :class:`~bicycle_env.scenarios.Trajectory`
 (anything with ``traj["ay"]``-style arrays, ``.time``, ``.dt`` and ``.params``), or a
@@ -83,7 +83,7 @@ ISO4138_LINEAR_RANGE = (0.02, 0.15)
 ISO4138_SETTLE_TIME = 2.0
 
 # --- ISO 3888-1 -------------------------------------------------------------------
-#: Vehicle width w [m] for the cone lanes. The seed report gives none; 1.9 m is the
+#: Vehicle width w [m] for the cone lanes. The report gives none; 1.9 m is the
 #: renderer's body width for this vehicle (a 3.1 t SUV / van).
 DLC_VEHICLE_WIDTH = 1.9
 #: Cone-lane sections of ISO 3888-1 on Road.double_lane_change: (name, x start [m],
@@ -112,7 +112,7 @@ def _time_of(traj) -> np.ndarray:
 
 def kus_analytic(params: VehicleParams | None = None) -> float:
     """K_us = Fzf / Caf - Fzr / Car [rad/g] with static loads Fzf = b m g / L,
-    Fzr = a m g / L: > 0 understeer. 0.0904673 rad/g for the seed vehicle."""
+    Fzr = a m g / L: > 0 understeer. 0.0904673 rad/g for the report's vehicle."""
     return (params or VehicleParams()).understeer_gradient
 
 

@@ -1,7 +1,7 @@
 """Vehicle parameters as plain, validated data.
 
 :class:`VehicleParams` holds the physical constants of the single-track (bicycle)
-model. Its defaults are the vehicle of the seed report ("Modelling Planar Vehicle
+model. Its defaults are the vehicle of the report ("Modelling Planar Vehicle
 Dynamics using Bicycle model", Vehicle Dynamics I, 2017). Everything is SI.
 
 The compiled kernels do not take the dataclass: they take the flat ``float64``
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Standard gravity [m/s^2]; the seed report's closed-form numbers use this value.
+#: Standard gravity [m/s^2]; the report's closed-form numbers use this value.
 GRAVITY = 9.81
 
 # Indices into the array produced by VehicleParams.to_array().
@@ -52,7 +52,7 @@ def _require(name: str, value: float, *, positive: bool = True) -> None:
 class VehicleParams:
     """Physical parameters of the planar single-track vehicle (SI units).
 
-    Defaults are the seed report's vehicle; ``mu`` is not given by the report and
+    Defaults are the report's vehicle; ``mu`` is not given by the report and
     is chosen here as 1.0 (dry asphalt).
 
     Attributes:
@@ -65,7 +65,7 @@ class VehicleParams:
         wheel_radius_front: front effective rolling radius R_fe [m]; Fxf = Qf / R_fe.
         wheel_radius_rear: rear effective rolling radius R_re [m]; Fxr = Qr / R_re.
         mu: tire-road friction coefficient [-]; peak force of the nonlinear tire is mu Fz.
-        shape_factor: the seed's B in Fy = A sin(B atan(C alpha / (A B))) [-]. It must
+        shape_factor: the report's B in Fy = A sin(B atan(C alpha / (A B))) [-]. It must
             lie in (0, 2]: then B atan(.) stays within [-pi, pi] and the force always has
             the sign of the slip angle; above 2 it reverses at large slip.
         slip_speed_floor: lower bound on |Vx| in the slip-angle denominator [m/s]. Below

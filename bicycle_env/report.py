@@ -1,4 +1,4 @@
-"""Regenerate the seed report's figures and the handling tests' figures.
+"""Regenerate the report's figures and the handling tests' figures.
 
     python -m bicycle_env.report --out DIR [--tire linear|nonlinear] [--speed V]
                                  [--mass 3090 --a 1.65 ... any VehicleParams field]
@@ -37,8 +37,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import metrics as M
-from . import scenarios as S
+from . import metrics, scenarios
 from .params import GRAVITY, VehicleParams
 from .road import Road
 
@@ -56,34 +55,34 @@ COURSE_PLOT_MARGIN = 10.0
 # Running everything
 # ---------------------------------------------------------------------------
 
-def build_scenarios(params: VehicleParams, speed: float | None = None) -> dict[str, S.Scenario]:
+def build_scenarios(params: VehicleParams, speed: float | None = None) -> dict[str, scenarios.Scenario]:
     """The report's and the handling tests' scenarios for ``params``, all at ``speed``
     [m/s] if given (else each at its own documented speed)."""
     kw = {} if speed is None else {"speed": float(speed)}
     return {
-        "baseline": S.baseline_validation(**kw),
-        "gacc": S.lateral_acceleration_gain(**kw),
-        "pair_1_2": S.understeer_pair(torque=S.UNDERSTEER_PAIR_TORQUE_1_2, **kw),
-        "pair_3_3": S.understeer_pair(torque=S.UNDERSTEER_PAIR_TORQUE_3_3, **kw),
-        "sweep": S.steer_sweep(**kw),
-        "iso4138": S.iso4138_constant_speed(params=params, **kw),
-        "iso7401": S.iso7401_step_steer(params=params, **kw),
-        "swd": S.sine_with_dwell(params=params, **kw),
-        "dlc": S.iso3888_double_lane_change(**kw),
+        "baseline": scenarios.baseline_validation(**kw),
+        "gacc": scenarios.lateral_acceleration_gain(**kw),
+        "pair_1_2": scenarios.understeer_pair(torque=scenarios.UNDERSTEER_PAIR_TORQUE_1_2, **kw),
+        "pair_3_3": scenarios.understeer_pair(torque=scenarios.UNDERSTEER_PAIR_TORQUE_3_3, **kw),
+        "sweep": scenarios.steer_sweep(**kw),
+        "iso4138": scenarios.iso4138_constant_speed(params=params, **kw),
+        "iso7401": scenarios.iso7401_step_steer(params=params, **kw),
+        "swd": scenarios.sine_with_dwell(params=params, **kw),
+        "dlc": scenarios.iso3888_double_lane_change(**kw),
     }
 
 
-def run_all(scenarios: dict[str, S.Scenario], params: VehicleParams, tire: str,
+def run_all(catalogue: dict[str, scenarios.Scenario], params: VehicleParams, tire: str,
             progress: Callable[[str], None] = lambda label: None) -> dict[str, Any]:
     """Run every scenario (the section 3.4 sweep with both tires); ``progress`` is
     called after each."""
     runs: dict[str, Any] = {}
-    for key, scenario in scenarios.items():
+    for key, scenario in catalogue.items():
         if key == "sweep":
-            runs["sweep_linear"] = S.run_scenario(scenario, params, "linear")
-            runs["sweep_nonlinear"] = S.run_scenario(scenario, params, "nonlinear")
+            runs["sweep_linear"] = scenarios.run_scenario(scenario, params, "linear")
+            runs["sweep_nonlinear"] = scenarios.run_scenario(scenario, params, "nonlinear")
         else:
-            runs[key] = S.run_scenario(scenario, params, tire)
+            runs[key] = scenarios.run_scenario(scenario, params, tire)
         progress(f"simulated {scenario.name}")
     return runs
 
@@ -93,20 +92,20 @@ def _final(values: np.ndarray) -> float:
     return float(finite[-1]) if finite.size else math.nan
 
 
-def compute_summary(runs: dict[str, Any], scenarios: dict[str, S.Scenario],
+def compute_summary(runs: dict[str, Any], catalogue: dict[str, scenarios.Scenario],
                     params: VehicleParams, tire: str) -> dict[str, Any]:
     """Every number the figures show, as plain JSON data."""
     gacc = runs["gacc"]
     pair = runs["pair_3_3"]
     pair_1_2 = runs["pair_1_2"]
-    kus_report = M.kus_report_method(*pair)
-    kus_report_1_2 = M.kus_report_method(*pair_1_2)
-    iso4138 = M.iso4138_metrics(runs["iso4138"])
-    step = M.step_steer_metrics(runs["iso7401"])
-    steer_schedule = scenarios["iso7401"].inputs[0]["steer"]
-    mode = M.lateral_mode(runs["iso7401"], steer_schedule.times[-1] + scenarios["iso7401"].dt)
-    swd = M.sine_with_dwell_metrics(runs["swd"])
-    dlc = M.double_lane_change_metrics(runs["dlc"])
+    kus_report = metrics.kus_report_method(*pair)
+    kus_report_1_2 = metrics.kus_report_method(*pair_1_2)
+    iso4138 = metrics.iso4138_metrics(runs["iso4138"])
+    step = metrics.step_steer_metrics(runs["iso7401"])
+    steer_schedule = catalogue["iso7401"].inputs[0]["steer"]
+    mode = metrics.lateral_mode(runs["iso7401"], steer_schedule.times[-1] + catalogue["iso7401"].dt)
+    swd = metrics.sine_with_dwell_metrics(runs["swd"])
+    dlc = metrics.double_lane_change_metrics(runs["dlc"])
     t = pair[0].time
 
     def at(series, when):
@@ -115,23 +114,23 @@ def compute_summary(runs: dict[str, Any], scenarios: dict[str, S.Scenario],
     return {
         "tire": tire,
         "params": dataclasses.asdict(params),
-        "kus_analytic": M.kus_analytic(params),
-        "kus_steady_state": M.kus_steady_state(runs["iso4138"]),
+        "kus_analytic": metrics.kus_analytic(params),
+        "kus_steady_state": metrics.kus_steady_state(runs["iso4138"]),
         "kus_steady_state_source": "quasi-steady samples of the ISO 4138 constant-speed steer ramp "
                                    "(metrics.kus_steady_state, odd-cubic regression, gradient at ay = 0)",
-        "kus_quasi_steady_gacc_run": M.kus_steady_state(gacc),
+        "kus_quasi_steady_gacc_run": metrics.kus_steady_state(gacc),
         "kus_report_method": _final(kus_report),
-        "kus_report_method_source": f"{scenarios['pair_3_3'].name} ({S.UNDERSTEER_PAIR_TORQUE_3_3:g} N m), "
+        "kus_report_method_source": f"{catalogue['pair_3_3'].name} ({scenarios.UNDERSTEER_PAIR_TORQUE_3_3:g} N m), "
                                     f"at t = {t[-1]:g} s",
         "kus_report_method_series_3_3": {f"t_{w:g}s": at(kus_report, w) for w in (0.5, 2.0, 5.0, 10.0)},
         "kus_report_method_series_1_2": {f"t_{w:g}s": at(kus_report_1_2, w) for w in (0.5, 2.0, 5.0, 10.0)},
-        "gacc_lhs_final": _final(M.gacc_lhs(gacc)),
-        "gacc_rhs_final": _final(M.gacc_rhs(gacc)),
+        "gacc_lhs_final": _final(metrics.gacc_lhs(gacc)),
+        "gacc_rhs_final": _final(metrics.gacc_rhs(gacc)),
         "iso4138": iso4138,
         "iso7401": {**step, "omega_n": mode["omega_n"], "zeta": mode["zeta"]},
         "sine_with_dwell": swd,
         "iso3888": {**dlc, "termination_reason": runs["dlc"].termination_reason},
-        "scenarios": {key: sc.to_dict() for key, sc in scenarios.items()},
+        "scenarios": {key: sc.to_dict() for key, sc in catalogue.items()},
     }
 
 
@@ -181,7 +180,7 @@ def fig_baseline(plt, runs, out: Path, tire: str) -> Path:
 
 
 def fig_tire_curves(plt, runs, out: Path, params: VehicleParams) -> Path:
-    curves = S.TIRE_CURVES_3_1.evaluate(params)
+    curves = scenarios.TIRE_CURVES_3_1.evaluate(params)
     fig, axes = plt.subplots(1, 2, figsize=(FIGURE_SIZE[0], FIGURE_SIZE[1] * 0.6))
     for ax, axle, alpha_key, fy_key in ((axes[0], "front", "alpha_front", "fy_front"),
                                         (axes[1], "rear", "alpha_rear", "fy_rear")):
@@ -207,9 +206,9 @@ def fig_gacc(plt, runs, out: Path, tire: str) -> Path:
     traj = runs["gacc"]
     fig, (ax, ax_in) = plt.subplots(2, 1, figsize=FIGURE_SIZE, sharex=True,
                                     gridspec_kw={"height_ratios": [3, 1]})
-    ax.plot(traj.time, M.gacc_rhs(traj), color="tab:blue", lw=2,
+    ax.plot(traj.time, metrics.gacc_rhs(traj), color="tab:blue", lw=2,
             label="RHS $V_x^2 / (g L + V_x^2 K_{US})$, $K_{US}$ analytic")
-    ax.plot(traj.time, M.gacc_lhs(traj), color="tab:orange", ls="--", lw=2,
+    ax.plot(traj.time, metrics.gacc_lhs(traj), color="tab:orange", ls="--", lw=2,
             label="LHS $(a_y / g) / \\delta_f$")
     ax.set_ylabel("Lateral acceleration gain $G_{acc}$ [-]")
     ax.set_title(f"3.2 Lateral acceleration gain vs time, Linear Vehicle 1 ({tire} tires)")
@@ -229,10 +228,10 @@ def fig_gacc(plt, runs, out: Path, tire: str) -> Path:
 def fig_kus(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     fig, (ax, ax_v) = plt.subplots(2, 1, figsize=FIGURE_SIZE, sharex=True,
                                    gridspec_kw={"height_ratios": [3, 1.3]})
-    for key, torque, colour in (("pair_3_3", S.UNDERSTEER_PAIR_TORQUE_3_3, "tab:blue"),
-                                ("pair_1_2", S.UNDERSTEER_PAIR_TORQUE_1_2, "tab:cyan")):
+    for key, torque, colour in (("pair_3_3", scenarios.UNDERSTEER_PAIR_TORQUE_3_3, "tab:blue"),
+                                ("pair_1_2", scenarios.UNDERSTEER_PAIR_TORQUE_1_2, "tab:cyan")):
         t1, t2 = runs[key]
-        ax.plot(t1.time, M.kus_report_method(t1, t2), color=colour,
+        ax.plot(t1.time, metrics.kus_report_method(t1, t2), color=colour,
                 label=f"report's two-vehicle formula, $Q_f$ = {torque:g} N m")
         ax_v.plot(t1.time, t1.speed - t2.speed, color=colour, label=f"$Q_f$ = {torque:g} N m")
     ax.axhline(summary["kus_analytic"], color="k", ls="--",
@@ -241,7 +240,7 @@ def fig_kus(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
                label=f"steady-state estimate (ISO 4138 run) = {summary['kus_steady_state']:.5f}")
     ax.set_ylabel("Understeer coefficient $K_{US}$ [rad/g]")
     ax.set_title(f"3.3 Understeer coefficient vs time: $\\delta_f$ = 0.09 / 0.10 rad ({tire} tires)")
-    finite = M.kus_report_method(*runs["pair_3_3"])
+    finite = metrics.kus_report_method(*runs["pair_3_3"])
     finite = finite[np.isfinite(finite)]
     ax.set_ylim(0.0, max(0.25, 1.1 * float(np.max(finite))) if finite.size else 0.25)
     ax.grid(alpha=0.3)
@@ -289,7 +288,7 @@ def fig_iso4138(plt, runs, out: Path, summary: dict[str, Any], params: VehiclePa
     ax.set_title(f"Steer vs lateral acceleration at {vx:.1f} m/s")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    mask = M.quasi_steady_mask(traj)
+    mask = metrics.quasi_steady_mask(traj)
     with np.errstate(divide="ignore", invalid="ignore"):
         # Secant with the fit's intercept (the response's lag behind the ramp) removed.
         secant = GRAVITY * (traj["steer"] - res["fit_intercept"]
@@ -324,7 +323,7 @@ def fig_iso7401(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Pat
         ax.plot(traj.time - t_ref, traj[key], label=key)
         steady = res[f"{name}_steady"]
         ax.axhline(steady, color="k", ls=":", lw=1, label="steady state")
-        ax.axhline(M.RESPONSE_FRACTION * steady, color="grey", ls=":", lw=1, label="90 %")
+        ax.axhline(metrics.RESPONSE_FRACTION * steady, color="grey", ls=":", lw=1, label="90 %")
         rt = res[f"{name}_response_time"]
         ax.axvline(rt, color="tab:green", ls="--", label=f"response time {rt * 1e3:.0f} ms")
         pt = res[f"{name}_peak_time"]
@@ -351,7 +350,7 @@ def fig_swd(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     ax_s.grid(alpha=0.3)
     ax_r.plot(traj.time, traj["yaw_rate"], label="yaw rate")
     ax_r.axhline(res["peak_yaw_rate"], color="grey", ls=":", label="peak after steer reversal")
-    for dt_after, limit in zip(M.SWD_RATIO_TIMES, M.SWD_RATIO_LIMITS):
+    for dt_after, limit in zip(metrics.SWD_RATIO_TIMES, metrics.SWD_RATIO_LIMITS):
         key = f"{dt_after:.2f}".replace(".", "_")
         ratio = res[f"yaw_rate_ratio_{key}"]
         ax_r.axvline(res["steer_end"] + dt_after, ls="--", color="tab:red" if ratio > limit else "tab:green",
@@ -361,7 +360,7 @@ def fig_swd(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     ax_r.set_ylabel("Yaw rate $r$ [rad/s]")
     ax_r.set_xlabel("Time [s]")
     ax_r.set_title(f"lateral displacement at 1.07 s: {res['lateral_displacement']:.2f} m "
-                   f"(limit {M.SWD_MIN_DISPLACEMENT} m)", fontsize=9)
+                   f"(limit {metrics.SWD_MIN_DISPLACEMENT} m)", fontsize=9)
     ax_r.grid(alpha=0.3)
     ax_r.legend(fontsize=8)
     return _save(fig, out, "fig_sine_with_dwell.png")
@@ -370,11 +369,11 @@ def fig_swd(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
 def fig_dlc(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     traj = runs["dlc"]
     res = summary["iso3888"]
-    road = Road.double_lane_change(M.DLC_CONE_SECTIONS[-1][2] + S.DLC_RUN_OUT)
+    road = Road.double_lane_change(metrics.DLC_CONE_SECTIONS[-1][2] + scenarios.DLC_RUN_OUT)
     fig, (ax, ax_e) = plt.subplots(2, 1, figsize=FIGURE_SIZE, sharex=True)
     ax.plot(road.x, road.y, "k--", lw=1, label="course centreline")
-    for name, x0, x1, factor, allowance in M.DLC_CONE_SECTIONS:
-        half = 0.5 * (factor * M.DLC_VEHICLE_WIDTH + allowance)
+    for name, x0, x1, factor, allowance in metrics.DLC_CONE_SECTIONS:
+        half = 0.5 * (factor * metrics.DLC_VEHICLE_WIDTH + allowance)
         xs = np.linspace(x0, x1, 20)
         yc = np.interp(xs, road.x, road.y)
         for side in (-1.0, 1.0):
@@ -394,7 +393,7 @@ def fig_dlc(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     ax_e.set_ylabel("value")
     ax_e.grid(alpha=0.3)
     ax_e.legend(fontsize=8)
-    ax_e.set_xlim(-1.0, M.DLC_CONE_SECTIONS[-1][2] + COURSE_PLOT_MARGIN)
+    ax_e.set_xlim(-1.0, metrics.DLC_CONE_SECTIONS[-1][2] + COURSE_PLOT_MARGIN)
     return _save(fig, out, "fig_iso3888.png")
 
 
@@ -437,13 +436,13 @@ def generate(out_dir, params: VehicleParams | None = None, tire: str = "linear",
         raise ValueError(f"speed must be a positive finite number of m/s, got {speed!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    scenarios = build_scenarios(params, speed)
+    catalogue = build_scenarios(params, speed)
     figures = ("baseline", "tire curves", "Gacc", "K_us", "states", "ISO 4138", "ISO 7401",
                "sine with dwell", "ISO 3888")
-    advance, close = _progress_bar(len(scenarios) + len(figures) + 1, progress)
+    advance, close = _progress_bar(len(catalogue) + len(figures) + 1, progress)
     try:
-        runs = run_all(scenarios, params, tire, advance)
-        summary = compute_summary(runs, scenarios, params, tire)
+        runs = run_all(catalogue, params, tire, advance)
+        summary = compute_summary(runs, catalogue, params, tire)
         advance("computed metrics")
         plt = _pyplot()
         paths = []
@@ -494,7 +493,7 @@ def _field_help() -> dict[str, str]:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m bicycle_env.report",
-        description="Regenerate the seed report's figures (sections 3.1-3.4) and the ISO "
+        description="Regenerate the report's figures (sections 3.1-3.4) and the ISO "
                     "handling tests' figures as PNG, with summary.json.")
     parser.add_argument("--out", required=True, help="output directory (created if missing)")
     parser.add_argument("--tire", choices=("linear", "nonlinear"), default="linear",

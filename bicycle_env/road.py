@@ -24,6 +24,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
+from .block import L_CURVATURE, L_E, L_E_STAGE, L_E_SUM, L_ROAD_HEADING, L_S, L_S_STAGE, L_S_SUM, L_VX, L_VX_MID, L_VX_START, L_VY, L_VY_MID, L_VY_START, L_YAW, L_YAW_MID, L_YAW_START
 from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
 from .trig import sincos, wrap_angle  # noqa: F401  (wrap_angle is part of this module's API)
@@ -454,6 +455,67 @@ def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
     sin_h, cos_h = sincos(heading_error)
     s_dot = (vx * cos_h - vy * sin_h) / max(1.0 - curvature * lateral_error, FRENET_MIN_SCALE)
     return s_dot, vx * sin_h + vy * cos_h
+
+
+# --- road coordinates over a block -------------------------------------------
+# The RK4 step of (s, e) for slots 0..m-1 of a block buffer (bicycle_env.block),
+# driven by the vehicle rows that advance_vehicle_block keeps.
+
+@njit(cache=True, inline="always")
+def lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, s_row):
+    """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
+    ``s_row``, on the road ``profiles[rows[j], :, :n_knots[rows[j]]]`` of each
+    (road.centreline_in; a search, so a scalar loop)."""
+    for j in range(m):
+        i = rows[j]
+        kappa, heading, cursors[j] = centreline_in(profiles, i, n_knots[i], buf[s_row + j], cursors[j])
+        buf[L_CURVATURE + j] = kappa
+        buf[L_ROAD_HEADING + j] = heading
+
+
+@njit(cache=True, inline="always")
+def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
+    # One RK4 stage of (s, e): rates at the stage point, added to the sums with
+    # ``weight`` (the first stage sets them), and the next stage point.
+    for j in range(m):
+        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[L_E_STAGE + j],
+                              buf[yaw_row + j] - buf[L_ROAD_HEADING + j], buf[L_CURVATURE + j])
+        if weight == 0.0:
+            buf[L_S_SUM + j] = ds
+            buf[L_E_SUM + j] = de
+        else:
+            buf[L_S_SUM + j] = buf[L_S_SUM + j] + weight * ds
+            buf[L_E_SUM + j] = buf[L_E_SUM + j] + weight * de
+        buf[L_S_STAGE + j] = buf[L_S + j] + next_step * ds
+        buf[L_E_STAGE + j] = buf[L_E + j] + next_step * de
+
+
+@njit(cache=True, inline="always")
+def advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt):
+    """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
+    the vehicle rows at the start, middle and end of the period (after
+    advance_vehicle_block, whose substeps must therefore be even).
+
+    The vehicle's motion does not depend on the road, and the road coordinates change
+    on the time scale of the vehicle's path, not of its tire dynamics, so one classic
+    RK4 step per control period follows them as closely as the vehicle's own
+    substeps (tests/test_env.py checks it against a projection onto the centreline)."""
+    half = 0.5 * dt
+    for j in range(m):
+        buf[L_S_STAGE + j] = buf[L_S + j]
+        buf[L_E_STAGE + j] = buf[L_E + j]
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_block(buf, m, L_VX_START, L_VY_START, L_YAW_START, 0.0, half, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_block(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, half, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_block(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, dt, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
+    _road_stage_block(buf, m, L_VX, L_VY, L_YAW, 1.0, 0.0, dt)
+    for j in range(m):
+        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
+        buf[L_S + j] = buf[L_S + j] + dt / 6.0 * buf[L_S_SUM + j]
+        buf[L_E + j] = buf[L_E + j] + dt / 6.0 * buf[L_E_SUM + j]
 
 
 @njit(cache=True)

@@ -5,7 +5,7 @@ period, and for each vehicle the input schedules over time of the four physical
 inputs (front steer [rad], front and rear wheel torque [N m], rear steer [rad]),
 each a piecewise-linear :class:`Schedule`; optionally a closed-loop driver on some
 channels (:mod:`bicycle_env.driver`) and a road. Its ``notes`` record every choice
-made where the source (the seed report, whose figures were lost in the text
+made where the source (the report, whose figures were lost in the text
 extraction, or a standard that leaves a value to the tester) does not fix one.
 Scenarios print readably and round-trip through JSON (:meth:`Scenario.to_dict`).
 
@@ -24,7 +24,7 @@ from row k's ``info``.
 
 The catalogue (see :data:`SCENARIOS`):
 
-* the seed report's experiments: :func:`baseline_validation` (section 2),
+* the report's experiments: :func:`baseline_validation` (section 2),
   :func:`lateral_acceleration_gain` (3.2), :func:`understeer_pair` (1.2 and 3.3),
   :func:`steer_sweep` (3.4) and the tire curves :data:`TIRE_CURVES_3_1` (3.1);
 * handling tests: :func:`iso4138_constant_speed` (steady-state circular driving,
@@ -65,7 +65,7 @@ STEP_COUNT_TOLERANCE = 1e-9
 #: (only the observation scaling reads it; the state is given exactly at reset).
 STANDSTILL_TARGET_SPEED = 1.0
 
-# --- the seed report's experiments -----------------------------------------
+# --- the report's experiments -----------------------------------------
 #: Initial speed of the report's runs [m/s]. The report never states it (it was in
 #: the lost figures); physics.md measures the report's K_us method from 20 m/s.
 REPORT_INITIAL_SPEED = 20.0
@@ -80,7 +80,7 @@ UNDERSTEER_PAIR_TORQUE_3_3 = 32.0
 #: Section 3.4: front steer swept between these [rad] with this front torque [N m].
 SWEEP_STEER_RANGE = (-0.2, 0.2)
 SWEEP_TORQUE = 2200.0
-#: Section 3.4's initial speed [m/s]: 2200 N m accelerates the seed vehicle at
+#: Section 3.4's initial speed [m/s]: 2200 N m accelerates the report's vehicle at
 #: 2.2 m/s^2, so 10 m/s ends a 10 s run at about 30 m/s instead of 42 m/s.
 SWEEP_INITIAL_SPEED = 10.0
 #: Section 2: the steer step [rad], its start and end [s], ramp time [s] and the
@@ -497,11 +497,11 @@ TIRE_CURVES_3_1 = TireSweep(
     name="tire_curves",
     description="Lateral tire force against slip angle, linear and nonlinear, front and rear axle",
     max_slip=0.6,
-    reference="seed report section 3.1 (Fig. 'Variation of lateral tire force with side slip angle')",
+    reference="report section 3.1 (Fig. 'Variation of lateral tire force with side slip angle')",
     notes=(
         "The report plots the curves its vehicles visited; the slip range is not given. "
         "+-0.6 rad spans both nonlinear peaks (alpha* = 2 mu Fz / C_alpha: 0.359 rad front, "
-        "0.178 rad rear for the seed vehicle with mu = 1) and the fall beyond them.",
+        "0.178 rad rear for the report's vehicle with mu = 1) and the fall beyond them.",
         "mu is not given by the report; VehicleParams.mu (1.0, dry asphalt) is used.",
         "The report's figure also shows the operating points of its runs; "
         "report.py overlays those of the section 3.4 runs.",
@@ -536,7 +536,7 @@ def baseline_validation(speed: float = REPORT_INITIAL_SPEED) -> Scenario:
         duration=REPORT_DURATION,
         initial_state=_open_road_start(speed),
         inputs=({"steer": steer, "torque_front": Schedule.constant(BASELINE_TORQUE)},),
-        reference="seed report section 2 (inputs and outputs of the baseline model)",
+        reference="report section 2 (inputs and outputs of the baseline model)",
         notes=(
             "The report's section 2 shows its four inputs (front steer, rear steer, front and "
             "rear torque) only as lost figures. Chosen: front steer 0 -> 0.05 rad ramped over "
@@ -558,7 +558,7 @@ def lateral_acceleration_gain(speed: float = REPORT_INITIAL_SPEED,
         duration=REPORT_DURATION,
         initial_state=_open_road_start(speed),
         inputs=({"steer": Schedule.step(steer), "torque_front": Schedule.constant(torque)},),
-        reference="seed report section 3.2 (Linear Vehicle 1) and section 4.4",
+        reference="report section 3.2 (Linear Vehicle 1) and section 4.4",
         notes=(
             f"Input 1 (front steer) was a lost figure. Chosen: a step to {steer:g} rad at t = 0, "
             "held: Linear Vehicle 1 also feeds the report's K_us block (section 4.1), whose first "
@@ -590,7 +590,7 @@ def understeer_pair(torque: float = UNDERSTEER_PAIR_TORQUE_1_2,
         initial_state=_open_road_start(speed),
         inputs=tuple({"steer": Schedule.step(d), "torque_front": Schedule.constant(torque)}
                      for d in steer),
-        reference=(f"seed report section {section}" if section else "seed report sections 1.2/3.3"),
+        reference=(f"report section {section}" if section else "report sections 1.2/3.3"),
         notes=(
             "Steer is a step at t = 0, held (the report gives constant angles).",
             f"Initial speed {speed:g} m/s for both vehicles (not given in the text; physics.md "
@@ -616,7 +616,7 @@ def steer_sweep(speed: float = SWEEP_INITIAL_SPEED, duration: float = REPORT_DUR
         initial_state=_open_road_start(speed),
         inputs=({"steer": Schedule((0.0, duration), steer_range),
                  "torque_front": Schedule.constant(torque)},),
-        reference="seed report section 3.4 (Linear Vehicle 2 against the Non-Linear Vehicle)",
+        reference="report section 3.4 (Linear Vehicle 2 against the Non-Linear Vehicle)",
         notes=(
             "The report says only 'front steer angle -0.2 to 0.2' (its 'delta_r' is a typo for "
             "delta_f). Chosen: a linear ramp from -0.2 rad at t = 0 to +0.2 rad at the end.",
@@ -759,7 +759,7 @@ def iso3888_double_lane_change(speed: float = DLC_SPEED,
             "A SpeedHold driver holds Vx (the standard releases the throttle at entry).",
             "Cone lanes for the metrics: widths 1.1 w + 0.25, 1.2 w + 0.25, 1.3 w + 0.25 m for "
             "sections 1, 3, 5, w the vehicle width (metrics.DLC_VEHICLE_WIDTH, an assumption: the "
-            "seed gives none), centred on the centreline.",
+            "report gives none), centred on the centreline.",
         ),
     )
 
@@ -915,7 +915,7 @@ def run_scenario(scenario: Scenario, params: VehicleParams | None = None, tire: 
 
     Args:
         scenario: what to run.
-        params: the vehicle (default: the seed report's).
+        params: the vehicle (default: the report's).
         tire: ``"linear"`` or ``"nonlinear"``.
         slip: the env's slip-angle model.
         substeps: RK4 steps per control period (default: enough for MAX_RK4_STEP).

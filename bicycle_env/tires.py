@@ -5,11 +5,11 @@ vector env, the scenarios and the metrics all evaluate the same expression. They
 also work on plain Python floats (numba compiles them on first call) and, through
 :func:`lateral_force`, on numpy arrays, which is what the tire-curve figures use.
 
-Models (the seed report's section 1.1):
+Models (the report's section 1.1):
 
-* ``TIRE_LINEAR``: Fy = C_alpha * alpha (seed eq. 3 and 4).
-* ``TIRE_SEED_NONLINEAR``: Fy = A sin(B atan(C_alpha alpha / (A B))), A = mu Fz
-  (seed eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
+* ``TIRE_LINEAR``: Fy = C_alpha * alpha (report eq. 3 and 4).
+* ``TIRE_REPORT_NONLINEAR``: Fy = A sin(B atan(C_alpha alpha / (A B))), A = mu Fz
+  (report eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
   C alpha / (1 + (C alpha / (2 mu Fz))^2), peaking at mu Fz when
   alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
 """
@@ -22,10 +22,10 @@ import numpy as np
 from numba import njit, vectorize
 
 TIRE_LINEAR = 0
-TIRE_SEED_NONLINEAR = 1
+TIRE_REPORT_NONLINEAR = 1
 
 #: Names accepted wherever a tire model is chosen by the user.
-TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_SEED_NONLINEAR}
+TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_REPORT_NONLINEAR}
 
 
 @njit(cache=True)
@@ -35,7 +35,7 @@ def linear_tire_force(slip_angle, cornering_stiffness):
 
 
 @njit(cache=True)
-def seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+def report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force."""
     return peak_force * math.sin(
         shape_factor * math.atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
@@ -47,7 +47,7 @@ def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
     """Dispatch on the ``TIRE_*`` model code."""
     if model == TIRE_LINEAR:
         return linear_tire_force(slip_angle, cornering_stiffness)
-    return seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor)
+    return report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor)
 
 
 def tire_model_code(tire: str | int) -> int:
@@ -59,7 +59,7 @@ def tire_model_code(tire: str | int) -> int:
             raise ValueError(
                 f"unknown tire model {tire!r}; expected one of {sorted(TIRE_MODELS)}"
             ) from None
-    if tire in (TIRE_LINEAR, TIRE_SEED_NONLINEAR):
+    if tire in (TIRE_LINEAR, TIRE_REPORT_NONLINEAR):
         return int(tire)
     raise ValueError(f"unknown tire model code {tire!r}")
 
@@ -76,7 +76,7 @@ def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0
     and must then be positive.
     """
     code = tire_model_code(tire)
-    if code == TIRE_SEED_NONLINEAR:
+    if code == TIRE_REPORT_NONLINEAR:
         for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")

@@ -1,6 +1,6 @@
 """Sine, cosine and angle wrapping that compile to SIMD code.
 
-The batched kernels (``bicycle_env.lanes``) step many vehicles in loops that LLVM
+The batched kernels (``bicycle_env.block``) step many vehicles in loops that LLVM
 vectorises, four vehicles per AVX2 instruction. A loop that calls ``math.sin``
 cannot be vectorised (numba's LLVM has no vector math library unless Intel SVML is
 installed), and the vehicle's yaw enters every RK4 stage through its sine and

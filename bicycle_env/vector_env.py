@@ -1,8 +1,8 @@
 """A native batched :class:`gymnasium.vector.VectorEnv` of the bicycle-model envs.
 
 All vehicles step in one compiled, multi-threaded call (:func:`run_batch`): blocks of
-``lanes.LANES`` vehicles, each run through the lane kernels of
-:mod:`bicycle_env.lane_keeping` (``step_lanes``, ``reset_lanes``), which the single
+``block.BLOCK_SIZE`` vehicles, each run through the block kernels of
+:mod:`bicycle_env.lane_keeping` (``step_block``, ``reset_block``), which the single
 env runs on a block of one. Vehicles due for an autoreset are reset in the same
 call: one episode key each, drawn from the sub-env's own generator (its
 ``seeding.np_random`` PCG64, compiled in ``episode_rng``), seeds the road
@@ -40,29 +40,24 @@ from .lane_keeping import (
     T_TARGET_SPEED,
     TERMINATION_REASONS,
     random_start_state,
-    reset_lanes,
-    step_lanes,
+    reset_block,
+    step_block,
 )
-from .lanes import BUFFER_SIZE, LANES, params_tuple
+from .block import BUFFER_SIZE, BLOCK_SIZE, params_tuple
 from .road import fill_knot_headings, random_road_knots, random_road_max_knots
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
-# NUMBA_THREADING_LAYER to choose). On 2 cores OpenMP steps 4,096 envs in a mean
-# 0.63 ms against workqueue's 1.4 ms, whose thread wake-ups are slow and erratic.
-# OpenMP's workers spin for a while after each region, but stable-baselines3 PPO on
-# 256, 512 and 1,024 native envs (torch's default threads; n_steps 32, 3 updates)
-# took the same wall time with either layer (0.3, 0.5 and 1.0 s, the numba cache
-# filled: a first run that compiles takes about 7 s longer, which is easily mistaken
-# for contention). Batches below PARALLEL_MIN_ENVS never start the threads.
+# NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
+# (README, "Many vehicles at once", has the measurements). Batches below
+# PARALLEL_MIN_ENVS never start the threads.
 
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
-#: default; smaller ones in the calling thread. Median step on 2 cores with OpenMP:
-#: 64 envs (one block) 36 us serial, 38 us parallel; 128 envs 58 vs 40 us; 256 envs
-#: 105 vs 45 us.
-PARALLEL_MIN_ENVS = 2 * LANES
+#: default; smaller ones in the calling thread, where a parallel region would cost
+#: more to start than a block or two take (benchmarks/vector_throughput.py).
+PARALLEL_MIN_ENVS = 2 * BLOCK_SIZE
 
 
 #: run_batch modes: step every row except those flagged, which are reset (a NEXT_STEP
@@ -91,7 +86,7 @@ def first_invalid_row(actions, n_action, mode, mask):
     return -1
 
 
-# --- batch drivers: blocks of LANES vehicles, each run by the lane kernels ---------
+# --- batch drivers: blocks of BLOCK_SIZE vehicles, each run by the block kernels ---------
 
 @njit(cache=True, inline="always")
 def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
@@ -111,15 +106,15 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
 def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
                elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
                drawn_roads):
-    lo = b * LANES
-    hi = min(lo + LANES, records.shape[0])
+    lo = b * BLOCK_SIZE
+    hi = min(lo + BLOCK_SIZE, records.shape[0])
     buf = np.empty(BUFFER_SIZE)
-    cursors = np.empty(LANES, dtype=np.int64)
-    step_rows = np.empty(LANES, dtype=np.int64)
-    reset_rows = np.empty(LANES, dtype=np.int64)
+    cursors = np.empty(BLOCK_SIZE, dtype=np.int64)
+    step_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
+    reset_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
     if n_step > 0:
-        step_lanes(buf, n_step, step_rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+        step_block(buf, n_step, step_rows, records, actions, params, task, profiles, n_knots, cursors, obs,
                    rewards, status, info)
         for j in range(n_step):
             i = step_rows[j]
@@ -130,7 +125,7 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
         # One episode key per reset from the sub-env's own generator, as the single env
         # draws it from np_random; the key seeds the episode's stream: the road first,
         # then the start state (see episode_rng).
-        states = np.empty((LANES, N_STATE_ON_ROAD))
+        states = np.empty((BLOCK_SIZE, N_STATE_ON_ROAD))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T_TARGET_SPEED]
         for j in range(n_reset):
@@ -152,7 +147,7 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
                 status[i] = 0
                 terminated[i] = False
                 truncated[i] = False
-        reset_lanes(buf, n_reset, reset_rows, states, records, params, task, profiles, n_knots, cursors, obs,
+        reset_block(buf, n_reset, reset_rows, states, records, params, task, profiles, n_knots, cursors, obs,
                     info)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
@@ -163,7 +158,7 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
 def run_batch(mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
               elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
               drawn_roads):
-    """One batched step, a block of LANES vehicles per task on all numba threads.
+    """One batched step, a block of BLOCK_SIZE vehicles per task on all numba threads.
 
     ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
     in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
@@ -185,7 +180,7 @@ def run_batch(mode, mask, records, actions, params, task, profiles, n_knots, obs
     if bad >= 0:
         return bad
     params_t = params_tuple(params)
-    for b in prange((records.shape[0] + LANES - 1) // LANES):
+    for b in prange((records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
         _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
                    info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
                    reset_config, drawn_roads)
@@ -202,7 +197,7 @@ def run_batch_serial(mode, mask, records, actions, params, task, profiles, n_kno
     if bad >= 0:
         return bad
     params_t = params_tuple(params)
-    for b in range((records.shape[0] + LANES - 1) // LANES):
+    for b in range((records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
         _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
                    info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
                    reset_config, drawn_roads)

@@ -4,7 +4,7 @@ A plain-Python/numpy transcription of the equations in ``shared/notes/physics.md
 imports nothing from ``bicycle_env`` so that the tests compare the package against a
 second, separately written model and against closed forms, never against itself.
 
-Slip angles use the seed's form alpha_f = delta_f - (Vy + a r)/Vx, alpha_r = delta_r -
+Slip angles use the report's form alpha_f = delta_f - (Vy + a r)/Vx, alpha_r = delta_r -
 (Vy - b r)/Vx, which is only meaningful for Vx well above the package's slip-speed floor
 (1 m/s). Integration is scipy's DOP853 with rtol = atol = 1e-12, restarted at every input
 change (inputs are held piecewise constant).
@@ -24,7 +24,7 @@ G = 9.81
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Raw physical constants (the seed vehicle by default); derived values computed here."""
+    """Raw physical constants (the report's vehicle by default); derived values computed here."""
 
     m: float = 3090.0
     izz: float = 5980.0
@@ -55,7 +55,7 @@ class Vehicle:
         return self.fzf / self.cf - self.fzr / self.cr
 
 
-SEED = Vehicle()
+REPORT_VEHICLE = Vehicle()
 
 
 # --- tires ------------------------------------------------------------------------
@@ -65,7 +65,7 @@ def tire_linear(alpha, c, fz, mu=1.0, shape=2.0):
 
 
 def tire_nonlinear(alpha, c, fz, mu=1.0, shape=2.0):
-    """Fy = A sin(B atan(C alpha / (A B))), A = mu Fz (seed eq. 3a/3b)."""
+    """Fy = A sin(B atan(C alpha / (A B))), A = mu Fz (report eq. 3a/3b)."""
     A = mu * fz
     return A * np.sin(shape * np.arctan(c * alpha / (A * shape)))
 
@@ -80,16 +80,16 @@ TIRES = {"linear": tire_linear, "nonlinear": tire_nonlinear}
 
 
 # --- equations of motion ----------------------------------------------------------
-def slip_angle(vx, v_lat, steer, slip="seed", floor=1.0):
+def slip_angle(vx, v_lat, steer, slip="report", floor=1.0):
     """Axle slip angle [rad]; the axle's contact point moves at (vx, v_lat) (body frame).
 
-    * ``"seed"``: delta - v_lat / vx, the seed report's form (valid for vx >> 0).
+    * ``"report"``: delta - v_lat / vx, the report's form (valid for vx >> 0).
     * ``"floored"``: (vx delta - v_lat) / max(|vx|, floor), the same for vx > floor; in
       reverse the force still opposes lateral sliding, below the floor a lateral damper.
     * ``"exact"``: -atan2(v_w, max(|u_w|, floor)) with (u_w, v_w) the contact velocity in
       the wheel frame (rotated by the steer angle).
     """
-    if slip == "seed":
+    if slip == "report":
         return steer - v_lat / vx
     if slip == "floored":
         return (vx * steer - v_lat) / max(abs(vx), floor)
@@ -100,7 +100,7 @@ def slip_angle(vx, v_lat, steer, slip="seed", floor=1.0):
     raise ValueError(slip)
 
 
-def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear", slip: str = "seed",
+def rhs(state, u, veh: Vehicle = REPORT_VEHICLE, tire: str = "linear", slip: str = "report",
         floor: float = 1.0):
     """d/dt (vx, vy, r, psi, X, Y) for held inputs u = (delta_f, Qf, Qr, delta_r)."""
     vx, vy, r, psi = state[0], state[1], state[2], state[3]
@@ -127,8 +127,8 @@ def rhs(state, u, veh: Vehicle = SEED, tire: str = "linear", slip: str = "seed",
     return [dvx, dvy, dr_dt, r, vx * cpsi - vy * spsi, vx * spsi + vy * cpsi]
 
 
-def simulate_reference(initial_state, inputs, dt, veh: Vehicle = SEED, tire="linear",
-                       slip="seed", floor=1.0, rtol=1e-12, atol=1e-12):
+def simulate_reference(initial_state, inputs, dt, veh: Vehicle = REPORT_VEHICLE, tire="linear",
+                       slip="report", floor=1.0, rtol=1e-12, atol=1e-12):
     """DOP853 solution at t = 0, dt, ..., n dt through rows of held ``inputs`` (n, 4)."""
     y = np.asarray(initial_state, dtype=float)
     out = [y.copy()]
@@ -143,7 +143,7 @@ def simulate_reference(initial_state, inputs, dt, veh: Vehicle = SEED, tire="lin
     return np.array(out)
 
 
-def steady_state(vx, steer, veh: Vehicle = SEED, tire="linear"):
+def steady_state(vx, steer, veh: Vehicle = REPORT_VEHICLE, tire="linear"):
     """(vy, r, Qf): the steady turn at speed ``vx`` and front steer ``steer`` with the
     front torque that holds the speed (dVx/dt = dVy/dt = dr/dt = 0), solved numerically."""
     guess = [0.0, steer * yaw_rate_gain(vx, veh), 0.0]  # closed-form yaw rate
@@ -161,17 +161,17 @@ def steady_state(vx, steer, veh: Vehicle = SEED, tire="linear"):
 
 
 # --- closed forms -----------------------------------------------------------------
-def lateral_acceleration_gain(v, veh: Vehicle = SEED):
+def lateral_acceleration_gain(v, veh: Vehicle = REPORT_VEHICLE):
     """ay / (g delta) = V^2 / (g L + K_us V^2) (Gillespie)."""
     return v * v / (G * veh.L + veh.k_us * v * v)
 
 
-def yaw_rate_gain(v, veh: Vehicle = SEED):
+def yaw_rate_gain(v, veh: Vehicle = REPORT_VEHICLE):
     """r / delta = V / (L + K_us V^2 / g) [1/s]."""
     return v / (veh.L + veh.k_us * v * v / G)
 
 
-def lateral_matrix(v, veh: Vehicle = SEED, floor=None):
+def lateral_matrix(v, veh: Vehicle = REPORT_VEHICLE, floor=None):
     """Textbook linear lateral (Vy, r) system matrix at forward speed V, zero steer.
 
     With ``floor`` given, the tire terms divide by max(|V|, floor) instead of V (the

@@ -31,8 +31,8 @@ TIRES = ("linear", "nonlinear")
 SLIPS = ("small_angle", "exact")
 STATE_NAMES = ("vx", "vy", "yaw_rate", "yaw", "x", "y")
 
-SEED_PARAMS = VehicleParams()
-SEED = ref.SEED
+REPORT_PARAMS = VehicleParams()
+REPORT_VEHICLE = ref.REPORT_VEHICLE
 
 
 def _vehicle_from_params(p: VehicleParams) -> ref.Vehicle:
@@ -52,7 +52,7 @@ def _start(vx):
     return np.array([vx, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
-def _lateral_jacobian(vx, params=SEED_PARAMS, tire="linear", slip="small_angle", h=1e-6):
+def _lateral_jacobian(vx, params=REPORT_PARAMS, tire="linear", slip="small_angle", h=1e-6):
     """Central finite-difference d(dVy/dt, dr/dt)/d(Vy, r) of the package's derivative."""
     jac = np.empty((2, 2))
     for col, idx in enumerate((1, 2)):
@@ -66,7 +66,7 @@ def _lateral_jacobian(vx, params=SEED_PARAMS, tire="linear", slip="small_angle",
     return jac
 
 
-def _kinetic_energy(states, p=SEED_PARAMS):
+def _kinetic_energy(states, p=REPORT_PARAMS):
     return 0.5 * p.mass * (states[:, 0] ** 2 + states[:, 1] ** 2) \
         + 0.5 * p.yaw_inertia * states[:, 2] ** 2
 
@@ -77,23 +77,23 @@ def _kinetic_energy(states, p=SEED_PARAMS):
 
 def test_params_derived_quantities_match_physics_notes():
     """K_us, characteristic speed, static loads and wheelbase against physics.md's table."""
-    p = SEED_PARAMS
+    p = REPORT_PARAMS
     assert p.wheelbase == pytest.approx(3.02, abs=1e-12)
     assert p.static_load_front == pytest.approx(13751.2, abs=0.05)
     assert p.static_load_rear == pytest.approx(16561.7, abs=0.05)
     assert p.understeer_gradient == pytest.approx(0.0904673, abs=5e-8)
     assert p.characteristic_speed == pytest.approx(18.10, abs=0.005)
     # and against the independent transcription b m g / L, Fzf/Cf - Fzr/Cr, sqrt(gL/K)
-    assert p.static_load_front == pytest.approx(SEED.fzf, rel=1e-13)
-    assert p.static_load_rear == pytest.approx(SEED.fzr, rel=1e-13)
-    assert p.understeer_gradient == pytest.approx(SEED.k_us, rel=1e-12)
-    assert p.characteristic_speed == pytest.approx(math.sqrt(G * SEED.L / SEED.k_us), rel=1e-12)
+    assert p.static_load_front == pytest.approx(REPORT_VEHICLE.fzf, rel=1e-13)
+    assert p.static_load_rear == pytest.approx(REPORT_VEHICLE.fzr, rel=1e-13)
+    assert p.understeer_gradient == pytest.approx(REPORT_VEHICLE.k_us, rel=1e-12)
+    assert p.characteristic_speed == pytest.approx(math.sqrt(G * REPORT_VEHICLE.L / REPORT_VEHICLE.k_us), rel=1e-12)
     assert p.critical_speed == math.inf  # understeering: no critical speed
 
 
 def test_params_critical_speed_of_oversteering_variant():
     """Swapped stiffnesses oversteer; critical_speed = sqrt(-g L / K_us), K_us < 0."""
-    p = SEED_PARAMS.replace(cornering_stiffness_front=186300.0,
+    p = REPORT_PARAMS.replace(cornering_stiffness_front=186300.0,
                             cornering_stiffness_rear=76666.0)
     k = 13751.216225165565 / 186300.0 - 16561.683774834437 / 76666.0
     assert k < 0
@@ -105,7 +105,7 @@ def test_params_critical_speed_of_oversteering_variant():
 
 def test_critical_speed_is_the_lateral_stability_boundary():
     """Oversteer variant: FD lateral eigenvalues stable at 0.97 sqrt(-gL/K), unstable at 1.03."""
-    p = SEED_PARAMS.replace(cornering_stiffness_front=186300.0,
+    p = REPORT_PARAMS.replace(cornering_stiffness_front=186300.0,
                             cornering_stiffness_rear=76666.0)
     veh = _vehicle_from_params(p)
     vc = p.critical_speed
@@ -118,14 +118,14 @@ def test_critical_speed_is_the_lateral_stability_boundary():
 
 def test_params_to_array_holds_fields_and_static_loads():
     """to_array carries the raw fields and b m g / L, a m g / L at the documented indices."""
-    from bicycle_env import params as P
+    from bicycle_env import params
 
-    arr = SEED_PARAMS.to_array()
-    assert arr.dtype == np.float64 and arr.shape == (P.N_PARAMS,)
-    expect = {P.P_MASS: 3090.0, P.P_YAW_INERTIA: 5980.0, P.P_A: 1.65, P.P_B: 1.37,
-              P.P_C_FRONT: 76666.0, P.P_C_REAR: 186300.0, P.P_RADIUS_FRONT: 0.32,
-              P.P_RADIUS_REAR: 0.32, P.P_MU: 1.0, P.P_SHAPE: 2.0,
-              P.P_FZ_FRONT: SEED.fzf, P.P_FZ_REAR: SEED.fzr, P.P_SLIP_SPEED_FLOOR: 1.0}
+    arr = REPORT_PARAMS.to_array()
+    assert arr.dtype == np.float64 and arr.shape == (params.N_PARAMS,)
+    expect = {params.P_MASS: 3090.0, params.P_YAW_INERTIA: 5980.0, params.P_A: 1.65, params.P_B: 1.37,
+              params.P_C_FRONT: 76666.0, params.P_C_REAR: 186300.0, params.P_RADIUS_FRONT: 0.32,
+              params.P_RADIUS_REAR: 0.32, params.P_MU: 1.0, params.P_SHAPE: 2.0,
+              params.P_FZ_FRONT: REPORT_VEHICLE.fzf, params.P_FZ_REAR: REPORT_VEHICLE.fzr, params.P_SLIP_SPEED_FLOOR: 1.0}
     for idx, value in expect.items():
         assert arr[idx] == pytest.approx(value, rel=1e-13)
 
@@ -172,11 +172,11 @@ def test_closed_form_gains_match_published_numbers():
 def _steady_turn(v, steer, tire="linear", seconds=10.0):
     """Run the package from straight running at ``v`` with the speed-holding front torque
     of the reference steady state; return the final state and its derivative."""
-    _, _, qf = ref.steady_state(v, steer, SEED, tire)
+    _, _, qf = ref.steady_state(v, steer, REPORT_VEHICLE, tire)
     u = np.array([steer, qf, 0.0, 0.0])
-    traj = simulate(_start(v), _held(u, seconds), 0.05, SEED_PARAMS, tire=tire, substeps=4)
+    traj = simulate(_start(v), _held(u, seconds), 0.05, REPORT_PARAMS, tire=tire, substeps=4)
     final = traj[-1]
-    return final, derivative(final, u, SEED_PARAMS, tire=tire)
+    return final, derivative(final, u, REPORT_PARAMS, tire=tire)
 
 
 @pytest.mark.parametrize("v", (10.0, 20.0, 30.0))
@@ -191,7 +191,7 @@ def test_steady_state_gains_match_closed_form(v):
     assert ay / (G * steer) == pytest.approx(ref.lateral_acceleration_gain(vx), rel=5e-3)
     assert r / steer == pytest.approx(ref.yaw_rate_gain(vx), rel=5e-3)
     # single-vehicle understeer estimator g delta / ay - g L / V^2 (physics.md: 0.0905)
-    k_est = G * steer / ay - G * SEED.L / vx ** 2
+    k_est = G * steer / ay - G * REPORT_VEHICLE.L / vx ** 2
     assert k_est == pytest.approx(0.0904673, abs=2e-4)
 
 
@@ -200,16 +200,16 @@ def test_steady_state_gains_match_closed_form(v):
 def test_reference_steady_state_is_an_equilibrium_of_the_package(v, tire):
     """Reference steady turn (fsolve, speed-holding torque) is the package's equilibrium."""
     steer = 0.01
-    vy_ref, r_ref, qf = ref.steady_state(v, steer, SEED, tire)
+    vy_ref, r_ref, qf = ref.steady_state(v, steer, REPORT_VEHICLE, tire)
     u = np.array([steer, qf, 0.0, 0.0])
-    d = derivative([v, vy_ref, r_ref, 0.0, 0.0, 0.0], u, SEED_PARAMS, tire=tire)
+    d = derivative([v, vy_ref, r_ref, 0.0, 0.0, 0.0], u, REPORT_PARAMS, tire=tire)
     accel_scale = G * steer
     assert np.abs(d[:2]).max() < 1e-9 * accel_scale
     assert abs(d[2]) < 1e-9 * accel_scale
     final, _ = _steady_turn(v, steer, tire)
     # the transient from Vy = r = 0 shifts the (neutrally stable) speed by ~1e-4 m/s,
     # so compare with the reference steady turn at the speed actually reached
-    vy_at, r_at, _ = ref.steady_state(final[0], steer, SEED, tire)
+    vy_at, r_at, _ = ref.steady_state(final[0], steer, REPORT_VEHICLE, tire)
     assert final[1] == pytest.approx(vy_at, rel=1e-5, abs=1e-9)
     assert final[2] == pytest.approx(r_at, rel=1e-5)
 
@@ -227,15 +227,15 @@ def test_nonlinear_tire_large_steer_reaches_lower_yaw_rate():
     """0.2 rad, 20 m/s: seed tire caps |ay| <= mu g, r below linear run and closed form."""
     steer = 0.2
     u = _held([steer, 0.0, 0.0, 0.0], 3.0)
-    lin = simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire="linear")
-    non = simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire="nonlinear")
+    lin = simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire="linear")
+    non = simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire="nonlinear")
     assert np.all(np.isfinite(lin)) and np.all(np.isfinite(non))
     tail = slice(-10, None)
     assert np.all(non[tail, 2] < 0.9 * lin[tail, 2])
     assert np.all(non[tail, 2] < 0.9 * steer * ref.yaw_rate_gain(non[tail, 0]))
-    ay = np.array([derivative(s, u[0], SEED_PARAMS, tire="nonlinear")[1] + s[2] * s[0]
+    ay = np.array([derivative(s, u[0], REPORT_PARAMS, tire="nonlinear")[1] + s[2] * s[0]
                    for s in non])
-    assert np.abs(ay).max() <= SEED_PARAMS.mu * G * (1 + 1e-12)
+    assert np.abs(ay).max() <= REPORT_PARAMS.mu * G * (1 + 1e-12)
     assert steer * ref.lateral_acceleration_gain(20.0) > 1.2  # linear closed form: 1.22 g
 
 
@@ -267,7 +267,7 @@ def _reference_run(tire, rear, seed):
     key = (tire, rear, seed)
     if key not in _REFERENCE_CACHE:
         u = _random_inputs(seed, rear=rear)
-        _REFERENCE_CACHE[key] = (u, ref.simulate_reference(_start(20.0), u, 0.05, SEED, tire))
+        _REFERENCE_CACHE[key] = (u, ref.simulate_reference(_start(20.0), u, 0.05, REPORT_VEHICLE, tire))
     return _REFERENCE_CACHE[key]
 
 
@@ -276,7 +276,7 @@ def _reference_run(tire, rear, seed):
 def test_rk4_matches_dop853_reference(tire, rear):
     """Random held inputs, 10 s from 20 m/s: within 1e-5 of range of the DOP853 reference."""
     u, reference = _reference_run(tire, rear, seed=12345 + rear)
-    sim = simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire=tire, substeps=4)
+    sim = simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire=tire, substeps=4)
     assert sim.shape == reference.shape
     err = _relative_errors(sim, reference)
     worst = dict(zip(STATE_NAMES, err))
@@ -287,9 +287,9 @@ def test_rk4_matches_dop853_reference(tire, rear):
 def test_rk4_error_shrinks_at_fourth_order(tire):
     """Halving the RK4 step (2 -> 4 substeps) cuts the error vs DOP853 about 16x."""
     u, reference = _reference_run(tire, False, seed=12345)
-    e2 = _relative_errors(simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire=tire,
+    e2 = _relative_errors(simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire=tire,
                                    substeps=2), reference).max()
-    e4 = _relative_errors(simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire=tire,
+    e4 = _relative_errors(simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire=tire,
                                    substeps=4), reference).max()
     assert 10.0 < e2 / e4 < 25.0
 
@@ -298,8 +298,8 @@ def test_rk4_error_shrinks_at_fourth_order(tire):
 def test_rk4_matches_dop853_reference_exact_slip(tire):
     """Exact (wheel-frame atan2) slip: within 1e-5 of range of the DOP853 exact-slip reference."""
     u = _random_inputs(99, rear=True)
-    reference = ref.simulate_reference(_start(20.0), u, 0.05, SEED, tire, slip="exact")
-    sim = simulate(_start(20.0), u, 0.05, SEED_PARAMS, tire=tire, slip="exact", substeps=4)
+    reference = ref.simulate_reference(_start(20.0), u, 0.05, REPORT_VEHICLE, tire, slip="exact")
+    sim = simulate(_start(20.0), u, 0.05, REPORT_PARAMS, tire=tire, slip="exact", substeps=4)
     err = _relative_errors(sim, reference)
     assert err.max() <= 1e-5, dict(zip(STATE_NAMES, err))
 
@@ -336,9 +336,9 @@ def test_low_speed_and_reverse_match_floored_reference(tire, slip, vx0, steer, t
     """Crawl/reverse: follows the reference with slip denominator max(|Vx|, 1 m/s)."""
     u = _held([steer, 0.0, 0.0, 0.0], 10.0)
     ref_slip = "floored" if slip == "small_angle" else "exact"
-    reference = ref.simulate_reference(_start(vx0), u, 0.05, SEED, tire, slip=ref_slip,
-                                       floor=SEED_PARAMS.slip_speed_floor)
-    sim = simulate(_start(vx0), u, 0.05, SEED_PARAMS, tire=tire, slip=slip)
+    reference = ref.simulate_reference(_start(vx0), u, 0.05, REPORT_VEHICLE, tire, slip=ref_slip,
+                                       floor=REPORT_PARAMS.slip_speed_floor)
+    sim = simulate(_start(vx0), u, 0.05, REPORT_PARAMS, tire=tire, slip=slip)
     err = _relative_errors(sim, reference)
     assert err.max() <= tol, dict(zip(STATE_NAMES, err))
 
@@ -373,7 +373,7 @@ def test_lateral_jacobian_in_reverse_and_below_floor(tire, slip):
     """FD Jacobian at any Vx = textbook matrix, tire terms over max(|Vx|, 1), Coriolis -Vx r."""
     for vx in (-30.0, -5.0, -1.5, -0.5, 0.0, 0.3, 0.99, 1.5, 5.0, 30.0):
         jac = _lateral_jacobian(vx, tire=tire, slip=slip)
-        np.testing.assert_allclose(jac, ref.lateral_matrix(vx, SEED, floor=1.0),
+        np.testing.assert_allclose(jac, ref.lateral_matrix(vx, REPORT_VEHICLE, floor=1.0),
                                    rtol=1e-6, atol=1e-6, err_msg=f"vx={vx}")
 
 
@@ -404,8 +404,8 @@ def test_mirrored_steer_gives_mirrored_trajectory(tire, slip):
     mirrored_u = u * np.array([-1.0, 1.0, 1.0, -1.0])
     x0 = np.array([15.0, 0.3, -0.1, 0.2, 1.0, 2.0])
     mirrored_x0 = x0 * np.array([1, -1, -1, -1, 1, -1])
-    a = simulate(x0, u, 0.05, SEED_PARAMS, tire=tire, slip=slip)
-    b = simulate(mirrored_x0, mirrored_u, 0.05, SEED_PARAMS, tire=tire, slip=slip)
+    a = simulate(x0, u, 0.05, REPORT_PARAMS, tire=tire, slip=slip)
+    b = simulate(mirrored_x0, mirrored_u, 0.05, REPORT_PARAMS, tire=tire, slip=slip)
     assert np.all(np.isfinite(a))
     span = np.maximum(a.max(axis=0) - a.min(axis=0), 1e-300)
     flip = np.array([1, -1, -1, -1, 1, -1])
@@ -417,7 +417,7 @@ def test_mirrored_steer_gives_mirrored_trajectory(tire, slip):
 def test_tires_only_dissipate_energy_with_exact_slip(tire):
     """Zero torque, exact slip: dKE/dt = sum Fy v_wheel <= 0 at any state (incl. reverse)."""
     rng = np.random.default_rng(3)
-    p = SEED_PARAMS
+    p = REPORT_PARAMS
     for k in range(3000):
         scale = 40.0 if k % 2 else 2.0
         s = [rng.uniform(-scale, scale), rng.uniform(-scale / 4, scale / 4),
@@ -521,7 +521,7 @@ def test_tire_slope_at_zero_equals_cornering_stiffness(tire):
 def test_standstill_full_torque_accelerates_straight(tire, slip):
     """From rest, Qf = 2500 N m: Vx = Qf/(R m) t, X = Vx t / 2, vy = r = yaw = Y = 0 exactly."""
     qf = 2500.0
-    traj = simulate(_start(0.0), _held([0.0, qf, 0.0, 0.0], 5.0), 0.05, SEED_PARAMS,
+    traj = simulate(_start(0.0), _held([0.0, qf, 0.0, 0.0], 5.0), 0.05, REPORT_PARAMS,
                     tire=tire, slip=slip)
     t = 0.05 * np.arange(traj.shape[0])
     acc = qf / (0.32 * 3090.0)
@@ -544,7 +544,7 @@ def test_standstill_both_torques_accelerate_at_sum_of_q_over_r():
 @pytest.mark.parametrize("tire", TIRES)
 def test_standstill_zero_torque_full_steer_stays_at_rest(tire, slip):
     """At rest, zero torque, steer 0.3 rad (and rear 0.1): nothing moves, exactly."""
-    traj = simulate(_start(0.0), _held([0.3, 0.0, 0.0, 0.1], 5.0), 0.05, SEED_PARAMS,
+    traj = simulate(_start(0.0), _held([0.3, 0.0, 0.0, 0.1], 5.0), 0.05, REPORT_PARAMS,
                     tire=tire, slip=slip)
     assert np.all(traj == 0.0)
 
@@ -554,7 +554,7 @@ def test_standstill_zero_torque_full_steer_stays_at_rest(tire, slip):
 def test_crawl_full_steer_converges_to_kinematic_rolling(tire, slip):
     """0.5 m/s, 0.3 rad, 20 s: r -> Vx tan(delta)/L (4%; own slip kinematics 0.5%), Vy = b r."""
     steer = 0.3
-    traj = simulate(_start(0.5), _held([steer, 0.0, 0.0, 0.0], 20.0), 0.05, SEED_PARAMS,
+    traj = simulate(_start(0.5), _held([steer, 0.0, 0.0, 0.0], 20.0), 0.05, REPORT_PARAMS,
                     tire=tire, slip=slip)
     assert np.all(np.isfinite(traj))
     vx, vy, r = traj[-1, :3]
@@ -574,7 +574,7 @@ def test_crawl_full_steer_converges_to_kinematic_rolling(tire, slip):
 def test_reverse_turns_the_kinematically_correct_way(tire, slip):
     """-5 m/s, steer 0.1: finite, keeps reversing, r ~ Vx tan(delta)/L < 0 within 10%."""
     steer = 0.1
-    traj = simulate(_start(-5.0), _held([steer, 0.0, 0.0, 0.0], 10.0), 0.05, SEED_PARAMS,
+    traj = simulate(_start(-5.0), _held([steer, 0.0, 0.0, 0.0], 10.0), 0.05, REPORT_PARAMS,
                     tire=tire, slip=slip)
     assert np.all(np.isfinite(traj))
     vx, r = traj[:, 0], traj[:, 2]
@@ -591,7 +591,7 @@ def test_reverse_turns_the_kinematically_correct_way(tire, slip):
 def test_spin_out_at_35ms_full_steer_stays_bounded(tire, slip, torque):
     """35 m/s, 0.3 rad, 10 s: bounded; coasting loses kinetic energy, seed tire |ay| <= mu g."""
     u = _held([0.3, torque, 0.0, 0.0], 10.0)
-    traj = simulate(_start(35.0), u, 0.05, SEED_PARAMS, tire=tire, slip=slip)
+    traj = simulate(_start(35.0), u, 0.05, REPORT_PARAMS, tire=tire, slip=slip)
     assert np.all(np.isfinite(traj))
     assert np.abs(traj[:, :2]).max() < 100.0
     assert np.abs(traj[:, 2]).max() < 20.0
@@ -599,7 +599,7 @@ def test_spin_out_at_35ms_full_steer_stays_bounded(tire, slip, torque):
         ke = _kinetic_energy(traj)
         assert np.all(np.diff(ke) <= 1e-9 * ke[0])
         if tire == "nonlinear":
-            ay = np.array([derivative(s, u[0], SEED_PARAMS, tire=tire, slip=slip)[1]
+            ay = np.array([derivative(s, u[0], REPORT_PARAMS, tire=tire, slip=slip)[1]
                            + s[2] * s[0] for s in traj])
             assert np.abs(ay).max() <= G * (1 + 1e-12)
 
@@ -614,7 +614,7 @@ def test_low_speed_sweep_with_random_inputs_stays_finite(tire, slip):
     for vx0 in starts:
         u = np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-2500, 2500, n),
                              rng.uniform(-2500, 2500, n), rng.uniform(-0.1, 0.1, n)])
-        traj = simulate(_start(vx0), u, 0.05, SEED_PARAMS, tire=tire, slip=slip)
+        traj = simulate(_start(vx0), u, 0.05, REPORT_PARAMS, tire=tire, slip=slip)
         assert np.all(np.isfinite(traj)), vx0
         # |acceleration| from torque alone is at most 2 * 2500 / (0.32 * 3090) = 5.06 m/s^2
         assert np.abs(traj[:, :2]).max() < abs(vx0) + 5.06 * 5.0 + 1.0, vx0

@@ -1,6 +1,6 @@
 """The compiled building blocks of the batched kernels, each against an independent
 reference: trig.sincos/wrap_angle against libm, the compiled PCG64 against numpy's,
-the cone form of the sideslip test against atan2, and the lane kernels on many
+the cone form of the sideslip test against atan2, and the block kernels on many
 vehicles against the same kernels on one vehicle at a time."""
 
 from __future__ import annotations
@@ -140,7 +140,7 @@ def test_sideslip_cone_test_matches_atan2(limit):
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
 def test_lane_blocks_equal_one_vehicle_at_a_time(tire):
-    """The vector env steps blocks of 64 lanes (vectorised loops and their scalar
+    """The vector env steps blocks of 64 slots (vectorised loops and their scalar
     remainders); each vehicle must come out exactly as the same kernels give it alone.
     200 vehicles make three full blocks and a remainder of 8."""
     n = 200

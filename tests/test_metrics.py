@@ -15,7 +15,7 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from bicycle_env import VehicleParams
-from bicycle_env import metrics as M
+from bicycle_env import metrics
 from bicycle_env.scenarios import Trajectory, make_scenario, run_scenario
 from bicycle_env.wrappers import HandlingMonitor, ScenarioReplay
 
@@ -43,8 +43,8 @@ def fake_trajectory(time, **data):
 
 def test_kus_analytic_is_the_closed_form():
     fzf, fzr = B * M_ * G / L, A * M_ * G / L
-    assert M.kus_analytic(VehicleParams()) == pytest.approx(fzf / CF - fzr / CR, rel=1e-12)
-    assert M.kus_analytic() == pytest.approx(K_US, abs=1e-7)
+    assert metrics.kus_analytic(VehicleParams()) == pytest.approx(fzf / CF - fzr / CR, rel=1e-12)
+    assert metrics.kus_analytic() == pytest.approx(K_US, abs=1e-7)
 
 
 def test_gacc_sides_on_a_constructed_steady_state():
@@ -53,15 +53,15 @@ def test_gacc_sides_on_a_constructed_steady_state():
     gacc = v**2 / (G * L + K_US * v**2)
     np.testing.assert_allclose(gacc, [2.5858, 6.0778, 8.1047], atol=1e-4)  # physics.md
     traj = fake_trajectory([0.0, 1.0, 2.0], vx=v, steer=[0.02] * 3, ay=G * 0.02 * gacc)
-    np.testing.assert_allclose(M.gacc_lhs(traj), gacc, rtol=1e-12)
-    np.testing.assert_allclose(M.gacc_rhs(traj, kus=K_US), gacc, rtol=1e-12)
-    assert np.isnan(M.gacc_lhs(fake_trajectory([0.0, 1.0], vx=[1, 1], steer=[0, 0], ay=[0, 0]))).all()
+    np.testing.assert_allclose(metrics.gacc_lhs(traj), gacc, rtol=1e-12)
+    np.testing.assert_allclose(metrics.gacc_rhs(traj, kus=K_US), gacc, rtol=1e-12)
+    assert np.isnan(metrics.gacc_lhs(fake_trajectory([0.0, 1.0], vx=[1, 1], steer=[0, 0], ay=[0, 0]))).all()
 
 
 @pytest.mark.parametrize("scenario", ["lateral_acceleration_gain", "iso7401_step_steer"])
 def test_gacc_lhs_within_1_percent_of_rhs_at_the_end_of_the_step_steer_run(scenario):
     traj = run_scenario(make_scenario(scenario))
-    lhs, rhs = M.gacc_lhs(traj)[-1], M.gacc_rhs(traj)[-1]
+    lhs, rhs = metrics.gacc_lhs(traj)[-1], metrics.gacc_rhs(traj)[-1]
     assert lhs == pytest.approx(rhs, rel=0.01)
     # ... and RHS is the closed form at the end speed.
     v = traj["vx"][-1]
@@ -75,43 +75,43 @@ def test_report_method_is_exact_on_an_ideal_pair():
     ay = [G * d / (G * L / v**2 + k) for d in (steer1, steer2)]
     t1 = fake_trajectory([0.0, 1.0], steer=[steer1] * 2, ay=[ay[0]] * 2, vx=[v, v], vy=[0, 0])
     t2 = fake_trajectory([0.0, 1.0], steer=[steer2] * 2, ay=[ay[1]] * 2, vx=[v, v], vy=[0, 0])
-    np.testing.assert_allclose(M.kus_report_method(t1, t2), k, rtol=1e-12)
+    np.testing.assert_allclose(metrics.kus_report_method(t1, t2), k, rtol=1e-12)
 
 
 def test_report_method_reproduces_its_known_upward_drift():
     # physics.md: from 20 m/s with Qf = 100 N m it reads 0.099 / 0.104 / 0.130 / 0.198 at
     # 0.5 / 2 / 5 / 10 s, because the two vehicles slow down at different rates.
     t1, t2 = run_scenario(make_scenario("understeer_pair_1_2"))
-    kus = M.kus_report_method(t1, t2)
+    kus = metrics.kus_report_method(t1, t2)
     for when, expected in ((0.5, 0.099), (2.0, 0.104), (5.0, 0.130), (10.0, 0.198)):
         assert np.interp(when, t1.time, kus) == pytest.approx(expected, rel=0.05)
     settled = t1.time >= 1.0
     assert np.all(np.diff(kus[settled]) > 0)           # it drifts upward, monotonically
-    assert kus[-1] > 2.0 * M.kus_analytic()            # ... far from the vehicle's value
+    assert kus[-1] > 2.0 * metrics.kus_analytic()            # ... far from the vehicle's value
     assert t1.speed[-1] - t2.speed[-1] > 0.5           # ... because the speeds part
 
 
 def test_kus_fit_recovers_known_coefficients():
     x = np.linspace(-0.6, 0.6, 200)
-    fit = M.KusFit()
+    fit = metrics.KusFit()
     fit.add(x, 0.003 + 0.08 * x - 0.02 * x**3)
     np.testing.assert_allclose(fit.coefficients(), [0.003, 0.08, -0.02], atol=1e-12)
     assert fit.kus("regression") == pytest.approx(0.08, rel=1e-12)
     assert fit.gradient_at(0.5) == pytest.approx(0.08 - 3 * 0.02 * 0.25, rel=1e-12)
-    one_point = M.KusFit()
+    one_point = metrics.KusFit()
     one_point.add([0.5] * 20, [0.5 * 0.085] * 20)
     assert one_point.kus() == pytest.approx(0.085, rel=1e-12)   # auto -> ratio
     with pytest.raises(ValueError):
         fit.kus("mean")
-    assert math.isnan(M.KusFit().kus())
+    assert math.isnan(metrics.KusFit().kus())
 
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
 def test_steady_state_kus_within_1_percent_of_analytic(tire):
     # ISO 4138 ramp at constant speed; small-slip K_us is the same for both tires.
     traj = run_scenario(make_scenario("iso4138_constant_speed"), tire=tire)
-    assert M.kus_steady_state(traj) == pytest.approx(K_US, rel=0.01)
-    iso = M.iso4138_metrics(traj)
+    assert metrics.kus_steady_state(traj) == pytest.approx(K_US, rel=0.01)
+    iso = metrics.iso4138_metrics(traj)
     assert iso["understeer_gradient"] == pytest.approx(K_US, rel=0.01)
     assert iso["understeer_gradient_deg"] == pytest.approx(5.18, abs=0.05)
     assert iso["characteristic_speed"] == pytest.approx(18.10, rel=0.01)
@@ -123,20 +123,20 @@ def test_steady_state_kus_within_1_percent_of_analytic(tire):
 
 def test_steady_state_kus_of_a_single_step_steer_vehicle():
     traj = run_scenario(make_scenario("lateral_acceleration_gain"))
-    assert M.kus_steady_state(traj) == pytest.approx(K_US, rel=0.01)
-    mask = M.quasi_steady_mask(traj)
+    assert metrics.kus_steady_state(traj) == pytest.approx(K_US, rel=0.01)
+    mask = metrics.quasi_steady_mask(traj)
     assert not mask[traj.time < 0.5].any()     # the transient is ignored
     assert mask[traj.time > 3.0].all()         # the settled turn is used
     # Without the quasi-steady selection the transient biases the estimate badly.
     everything = traj["steer"] != 0
-    assert abs(M.kus_steady_state(traj, mask=everything) / K_US - 1.0) > 0.02
+    assert abs(metrics.kus_steady_state(traj, mask=everything) / K_US - 1.0) > 0.02
 
 
 def test_quasi_steady_rejects_bad_thresholds():
     with pytest.raises(ValueError):
-        M.QuasiSteady(max_ay_rate=-1.0)
+        metrics.QuasiSteady(max_ay_rate=-1.0)
     with pytest.raises(ValueError):
-        M.QuasiSteady(min_speed=float("nan"))
+        metrics.QuasiSteady(min_speed=float("nan"))
 
 
 # --- ISO 7401 --------------------------------------------------------------------
@@ -151,7 +151,7 @@ def test_step_response_metrics_of_a_second_order_system():
         tau = np.maximum(np.asarray(tt) - t0, 0.0)
         return 1.0 - np.exp(-zeta * wn * tau) * (np.cos(wd * tau) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * tau))
 
-    res = M.step_response(t, y(t), t0)
+    res = metrics.step_response(t, y(t), t0)
     assert res["peak_time"] == pytest.approx(math.pi / wd, abs=1e-4)
     assert res["overshoot"] == pytest.approx(math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2)), abs=1e-4)
     t90 = brentq(lambda tt: y(tt) - 0.9, t0 + 1e-6, t0 + math.pi / wd)
@@ -171,7 +171,7 @@ def test_iso7401_metrics_match_the_linear_model_and_its_modes():
     v = 20.0
     sc = make_scenario("iso7401_step_steer", speed=v, lateral_acceleration=0.5, ramp_time=0.0)
     traj = run_scenario(sc)
-    res = M.step_steer_metrics(traj)
+    res = metrics.step_steer_metrics(traj)
     t_step = sc.inputs[0]["steer"].times[0]
     assert res["t_reference"] == pytest.approx(t_step, abs=1e-9)
     # Independent: the linear model's exact step response r(t) = C A^-1 (e^At - I) B delta.
@@ -194,7 +194,7 @@ def test_iso7401_metrics_match_the_linear_model_and_its_modes():
     assert res["yaw_rate_response_time"] == pytest.approx(t_90, abs=1e-3)
     assert res["yaw_rate_overshoot"] == pytest.approx(yaw_rate(t_peak) / r_ss - 1.0, abs=1e-3)
     # The lateral modes fitted to the simulated response: physics.md's wn and zeta.
-    mode = M.lateral_mode(traj, t_step + sc.dt, t_step + 1.5)
+    mode = metrics.lateral_mode(traj, t_step + sc.dt, t_step + 1.5)
     assert mode["omega_n"] == pytest.approx(6.26, rel=2e-3)
     assert mode["zeta"] == pytest.approx(0.713, rel=2e-3)
 
@@ -210,7 +210,7 @@ def test_sine_with_dwell_metrics_on_a_constructed_run():
     r = -0.8 * np.exp(-((t - 2.0) / 0.4) ** 2)          # one negative peak of -0.8 rad/s at 2 s
     traj = fake_trajectory(t, steer=steer, yaw_rate=r, yaw=np.zeros_like(t), x=20.0 * t,
                            y=np.where(t > start, 2.0 * (t - start), 0.0))
-    res = M.sine_with_dwell_metrics(traj, steer_start=start, steer_end=end)
+    res = metrics.sine_with_dwell_metrics(traj, steer_start=start, steer_end=end)
     assert res["peak_yaw_rate"] == pytest.approx(-0.8, rel=1e-4)
     assert res["yaw_rate_ratio_1_00"] == pytest.approx(np.exp(-((end + 1.0 - 2.0) / 0.4) ** 2), rel=1e-3)
     assert res["yaw_rate_ratio_1_75"] == pytest.approx(np.exp(-((end + 1.75 - 2.0) / 0.4) ** 2), rel=1e-2)
@@ -221,7 +221,7 @@ def test_sine_with_dwell_metrics_on_a_constructed_run():
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
 def test_sine_with_dwell_run(tire):
     sc = make_scenario("sine_with_dwell")
-    res = M.sine_with_dwell_metrics(run_scenario(sc, tire=tire))
+    res = metrics.sine_with_dwell_metrics(run_scenario(sc, tire=tire))
     steer_end = 0.5 + 1 / 0.7 + 0.5
     assert res["steer_start"] == pytest.approx(0.5, abs=1e-9)
     assert res["steer_end"] == pytest.approx(steer_end, abs=sc.dt)
@@ -231,7 +231,7 @@ def test_sine_with_dwell_run(tire):
         assert res["passes_ratio_1_00"] and res["passes_ratio_1_75"] and res["passes_displacement"]
         assert abs(res["yaw_rate_ratio_1_75"]) < 0.01
     else:
-        # 6.5 x the 0.3 g steer saturates the rear tire: the seed vehicle spins.
+        # 6.5 x the 0.3 g steer saturates the rear tire: the report's vehicle spins.
         assert not res["passes_ratio_1_00"]
 
 
@@ -241,12 +241,12 @@ def test_double_lane_change_metrics_judge_cones_from_the_lateral_error():
     x = np.linspace(0.0, 120.0, 241)
     ok = dict(x=x, lateral_error=np.zeros_like(x), ay=np.zeros_like(x), yaw_rate=np.zeros_like(x),
               steer=np.zeros_like(x), vx=np.full_like(x, 16.0), vy=np.zeros_like(x))
-    res = M.double_lane_change_metrics(fake_trajectory(np.arange(241) * 0.05, **ok))
+    res = metrics.double_lane_change_metrics(fake_trajectory(np.arange(241) * 0.05, **ok))
     assert res["cleared_cones"] and res["completed"]
     # (1.2 w + 0.25 - w) / 2 with w = 1.9 m: 0.315 m in the offset lane.
     assert res["allowed_offset"] == pytest.approx(0.315, abs=1e-12)
     bad = dict(ok, lateral_error=np.where((x > 50) & (x < 60), 0.4, 0.0))
-    res = M.double_lane_change_metrics(fake_trajectory(np.arange(241) * 0.05, **bad))
+    res = metrics.double_lane_change_metrics(fake_trajectory(np.arange(241) * 0.05, **bad))
     assert not res["cleared_cones"] and res["max_lateral_error_offset"] == pytest.approx(0.4)
 
 
@@ -264,7 +264,7 @@ def test_handling_from_recorded_infos_and_the_monitor_wrapper():
         _, _, term, trunc, info = env.step(None)
         infos.append(info)
         done = term or trunc
-    summary = M.handling_from_infos(infos, dt=sc.dt, params=VehicleParams())
+    summary = metrics.handling_from_infos(infos, dt=sc.dt, params=VehicleParams())
     assert summary["kus"] == pytest.approx(K_US, rel=0.01)
     assert summary["gacc"] == pytest.approx(summary["gacc_rhs"], rel=0.01)
     assert 0.5 < summary["quasi_steady_fraction"] < 1.0
@@ -272,5 +272,5 @@ def test_handling_from_recorded_infos_and_the_monitor_wrapper():
     assert info["kus"] == pytest.approx(summary["kus"], rel=1e-12)
     assert math.isfinite(info["gacc"]) and math.isfinite(info["gacc_rhs"])
     # Two episodes: no rate is taken across the boundary.
-    twice = M.handling_from_infos([infos, infos], dt=sc.dt, params=VehicleParams())
+    twice = metrics.handling_from_infos([infos, infos], dt=sc.dt, params=VehicleParams())
     assert twice["kus_samples"] == 2 * summary["kus_samples"]

@@ -370,7 +370,7 @@ def test_stiff_light_vehicle_is_refused_and_finite_with_enough_substeps():
     env.reset(options={"state": {"vx": 40.0}})
     action = np.array([0.3, 1.0], dtype=np.float32)
     run_episode(env, lambda k: action, EPISODE_STEPS)
-    # the seed vehicle keeps a margin of almost 2 at the default step
+    # the report's vehicle keeps a margin of almost 2 at the default step
     assert low_speed_lateral_rate(VehicleParams()) * 0.05 / 4 < RK4_REAL_STABILITY_LIMIT / 1.8
 
 

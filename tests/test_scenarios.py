@@ -32,7 +32,7 @@ from bicycle_env.scenarios import (
 from bicycle_env.wrappers import ScenarioReplay
 
 G = 9.81
-SEED = VehicleParams()
+REPORT_VEHICLE = VehicleParams()
 K_US = 0.0904673  # rad/g, physics.md
 L = 3.02
 
@@ -108,8 +108,8 @@ def test_steer_sweep_spans_the_reports_range_with_2200_nm():
 
 
 def test_tire_sweep_curves_match_closed_forms():
-    curves = TIRE_CURVES_3_1.evaluate(SEED)
-    fzf = SEED.b * SEED.mass * G / L
+    curves = TIRE_CURVES_3_1.evaluate(REPORT_VEHICLE)
+    fzf = REPORT_VEHICLE.b * REPORT_VEHICLE.mass * G / L
     alpha = curves["slip"]
     np.testing.assert_allclose(curves["linear_front"], 76666.0 * alpha)
     # B = 2: exactly C alpha / (1 + (C alpha / (2 mu Fz))^2), peak mu Fz (physics.md).
