@@ -5,9 +5,10 @@ Every controller is a small object with ``reset()`` (call it after ``env.reset``
 and ``act(obs, info) -> action``, a float32 array of shape (2,) in [-1, 1]: the
 env's normalized [steer command, front torque command]. ``controller(obs, info)``
 is the same as ``act``. Build one from the env it will drive with
-``Controller.from_env(env)``: it reads the vehicle (``env.unwrapped.params``), the
-control period ``dt``, the actuator scales ``max_steer`` [rad] and ``max_torque``
-[N m] and the ``target_speed`` [m/s].
+``Controller.from_env(env)``: it reads the env's task (``env.unwrapped.task``, a
+:class:`bicycle_env.LaneKeepingSpec`): the vehicle ``params``, the control period
+``dt``, the actuator scales ``max_steer`` [rad] and ``max_torque`` [N m] and the
+``target_speed`` [m/s].
 
 **What they observe.** The env's observation is normalized and clipped, so these
 controllers read the physical quantities in ``info`` instead (``vx, vy, yaw_rate,
@@ -51,6 +52,7 @@ import scipy.linalg
 from bicycle_env.dynamics import front_torque_for
 from bicycle_env.params import GRAVITY, VehicleParams
 from bicycle_env.road import frenet_rates
+from bicycle_env.task import LaneKeepingSpec
 
 # --- gain schedule -------------------------------------------------------------
 #: Speeds [m/s] at which LQR gains are computed; gains are interpolated linearly in
@@ -314,9 +316,9 @@ class LQRLaneKeeper:
     def from_env(cls, env, **kwargs) -> "LQRLaneKeeper":
         """A keeper for ``env`` (a BicyclePlanarEnv, wrapped or not); ``kwargs`` as
         for the constructor."""
-        base = _unwrap(env)
+        base, task = _unwrap(env)
         kwargs.setdefault("road", lambda: base.road)
-        return cls(base.params, base.dt, base.max_steer, **kwargs)
+        return cls(task.params, task.dt, task.max_steer, **kwargs)
 
     def reset(self) -> None:
         """Start an episode (the controller is static: nothing to clear)."""
@@ -426,8 +428,8 @@ class PurePursuit:
     @classmethod
     def from_env(cls, env, **kwargs) -> "PurePursuit":
         """A pure-pursuit steerer for ``env``; ``kwargs`` as for the constructor."""
-        base = _unwrap(env)
-        return cls(base.params, base.max_steer, lambda: base.road, **kwargs)
+        base, task = _unwrap(env)
+        return cls(task.params, task.max_steer, lambda: base.road, **kwargs)
 
     def reset(self) -> None:
         """Start an episode (nothing to clear)."""
@@ -522,8 +524,8 @@ class SpeedController:
     @classmethod
     def from_env(cls, env, **kwargs) -> "SpeedController":
         """A speed controller for ``env`` at its target speed."""
-        base = _unwrap(env)
-        return cls(base.params, base.dt, base.max_torque, base.target_speed, **kwargs)
+        _, task = _unwrap(env)
+        return cls(task.params, task.dt, task.max_torque, task.target_speed, **kwargs)
 
     def reset(self) -> None:
         """Start an episode: clear the integrator."""
@@ -611,12 +613,16 @@ MIN_LOOKAHEAD_SQ = 1.0
 
 
 def _unwrap(env):
+    """(the unwrapped env, its LaneKeepingSpec): the task says the vehicle and the
+    scaling, the env the road of the current episode."""
     base = getattr(env, "unwrapped", env)
-    for attribute in ("params", "dt", "max_steer", "max_torque", "target_speed"):
-        if not hasattr(base, attribute):
-            raise ValueError(f"expected a BicyclePlanarEnv (wrapped or not); {type(base).__name__} "
-                             f"has no {attribute!r}")
-    return base
+    task = getattr(base, "task", None)
+    if not isinstance(task, LaneKeepingSpec):
+        raise ValueError(f"expected a BicyclePlanarEnv (wrapped or not); {type(base).__name__} "
+                         f"has no LaneKeepingSpec 'task'")
+    if not hasattr(base, "road"):
+        raise ValueError(f"expected a BicyclePlanarEnv (wrapped or not); {type(base).__name__} has no 'road'")
+    return base, task
 
 
 def _check_params(params) -> None:

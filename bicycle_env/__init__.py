@@ -12,9 +12,9 @@ import gymnasium as gym
 
 from .dynamics import simulate
 from .env import BicyclePlanarEnv
-from .lane_keeping import INFO_KEYS, RewardWeights
 from .params import GRAVITY, VehicleParams
 from .road import Road
+from .task import INFO_KEYS, LaneKeepingSpec, RewardWeights
 from .tires import lateral_force
 from .vector_env import BicyclePlanarVectorEnv
 
@@ -23,6 +23,7 @@ __all__ = [
     "BicyclePlanarVectorEnv",
     "GRAVITY",
     "INFO_KEYS",
+    "LaneKeepingSpec",
     "Road",
     "RewardWeights",
     "VehicleParams",
@@ -34,7 +35,7 @@ __version__ = "0.1.0"
 #: Steps per episode of the registered ids (50 s at the default dt of 0.05 s).
 MAX_EPISODE_STEPS = 1000
 
-_ENV_IDS = {
+ENV_IDS = {
     "BicyclePlanar-v0": {"tire": "linear"},
     "BicyclePlanarNonlinear-v0": {"tire": "nonlinear"},
 }
@@ -43,7 +44,7 @@ _ENV_IDS = {
 def _register() -> None:
     # Idempotent: a worker that re-imports the package must not re-register (Gymnasium
     # warns on overriding an id).
-    for env_id, kwargs in _ENV_IDS.items():
+    for env_id, kwargs in ENV_IDS.items():
         if env_id in gym.registry:
             continue
         gym.register(

@@ -42,44 +42,39 @@ crawls. There is no switch between models and nothing to tune but the floor.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
 
-from .params import (
-    P_A,
-    P_B,
-    P_C_FRONT,
-    P_C_REAR,
-    P_FZ_FRONT,
-    P_FZ_REAR,
-    P_INV_MASS,
-    P_INV_YAW_INERTIA,
-    P_MU,
-    P_RADIUS_FRONT,
-    P_RADIUS_REAR,
-    P_SHAPE,
-    P_SLIP_SPEED_FLOOR,
-    VehicleParams,
-)
+from .layout import index_of
+from .params import VehicleParams
 from .tires import TIRE_REPORT_NONLINEAR, tire_force, tire_model_code
 from .trig import sincos
 
-# State vector layout [SI]: longitudinal and lateral body velocity [m/s], yaw rate
-# [rad/s], yaw [rad], world position [m].
-S_VX, S_VY, S_YAW_RATE, S_YAW, S_X, S_Y = range(6)
-N_STATE = 6
+#: The vehicle state [SI]: longitudinal and lateral body velocity [m/s], yaw rate
+#: [rad/s], yaw [rad], world position [m].
 STATE_NAMES = ("vx", "vy", "yaw_rate", "yaw", "x", "y")
-# Road (Frenet) coordinates appended when following a road: arc length [m] and
-# lateral error [m, + left of the centreline].
-S_ROAD_S, S_LATERAL_ERROR = range(6, 8)
-N_STATE_ON_ROAD = 8
+N_STATE = len(STATE_NAMES)
+#: Road (Frenet) coordinates appended when following a road: arc length [m] and
+#: lateral error [m, + left of the centreline].
+ROAD_COORDINATE_NAMES = ("s", "lateral_error")
+N_STATE_ON_ROAD = N_STATE + len(ROAD_COORDINATE_NAMES)
+#: Index of each entry of a state vector (on a road: with the road coordinates): ``S.vx``.
+S = index_of(STATE_NAMES + ROAD_COORDINATE_NAMES, "StateIndex")
 
-# Input vector layout: front steer [rad], front wheel torque [N m], rear wheel
-# torque [N m], rear steer [rad]. The same order as the env's full action.
-U_STEER, U_TORQUE_FRONT, U_TORQUE_REAR, U_STEER_REAR = range(4)
-N_INPUT = 4
+#: The inputs: front steer [rad], front wheel torque [N m], rear wheel torque [N m],
+#: rear steer [rad]. The same order as the env's full action.
 INPUT_NAMES = ("steer", "torque_front", "torque_rear", "steer_rear")
+N_INPUT = len(INPUT_NAMES)
+#: Index of each input in an input vector: ``U.steer``.
+U = index_of(INPUT_NAMES, "InputIndex")
+
+#: What the equations need of a held input (``held_inputs``): the steer angles [rad]
+#: with their sines and cosines, and the axle drive forces Fx [N].
+HELD_INPUT_NAMES = ("steer", "sin_steer", "cos_steer", "steer_rear", "sin_steer_rear",
+                    "cos_steer_rear", "fx_front", "fx_rear")
+HeldInputs = namedtuple("HeldInputs", HELD_INPUT_NAMES)
 
 SLIP_SMALL_ANGLE = 0
 SLIP_EXACT = 1
@@ -156,55 +151,53 @@ def drive_force(torque, radius, peak_force, tire_model):
 
 
 @njit(cache=True, inline="always")
-def held_inputs(steer, torque_f, torque_r, steer_rear, params, tire_model):
-    """What the equations need of a held input: (steer, sin, cos, rear steer, sin,
-    cos, Fxf, Fxr) [rad, -, -, rad, -, -, N, N], with Fx from ``drive_force``."""
-    mu = params[P_MU]
+def held_inputs(steer, torque_f, torque_r, steer_rear, p, tire_model):
+    """The ``HeldInputs`` of a held input: steer angles with their sines and cosines,
+    and Fx from ``drive_force``. ``p`` is a ``VehicleRow``."""
     sin_f, cos_f = sincos(steer)
     sin_r, cos_r = sincos(steer_rear)
-    return (steer, sin_f, cos_f, steer_rear, sin_r, cos_r,
-            drive_force(torque_f, params[P_RADIUS_FRONT], mu * params[P_FZ_FRONT], tire_model),
-            drive_force(torque_r, params[P_RADIUS_REAR], mu * params[P_FZ_REAR], tire_model))
+    return HeldInputs(steer=steer, sin_steer=sin_f, cos_steer=cos_f, steer_rear=steer_rear,
+                      sin_steer_rear=sin_r, cos_steer_rear=cos_r,
+                      fx_front=drive_force(torque_f, p.radius_front, p.mu * p.fz_front, tire_model),
+                      fx_rear=drive_force(torque_r, p.radius_rear, p.mu * p.fz_rear, tire_model))
 
 
 @njit(cache=True, inline="always")
-def held_inputs_of(inputs, params, tire_model):
+def held_inputs_of(inputs, p, tire_model):
     """``held_inputs`` of an input vector (steer, torque_front, torque_rear, steer_rear)."""
-    return held_inputs(inputs[U_STEER], inputs[U_TORQUE_FRONT], inputs[U_TORQUE_REAR],
-                       inputs[U_STEER_REAR], params, tire_model)
+    return held_inputs(inputs[U.steer], inputs[U.torque_front], inputs[U.torque_rear],
+                       inputs[U.steer_rear], p, tire_model)
 
 
 @njit(cache=True, inline="always")
-def axle_lateral_forces(vx, vy, yaw_rate, held, params, tire_model, slip_model):
+def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(alpha_f, alpha_r, Fyf, Fyr): slip angles [rad] and lateral axle forces [N]
-    under the ``held_inputs`` ``held``."""
-    a = params[P_A]
-    b = params[P_B]
-    floor = params[P_SLIP_SPEED_FLOOR]
-    alpha_f = axle_slip_angle(vx, vy + a * yaw_rate, held[0], held[1], held[2], floor, slip_model)
-    alpha_r = axle_slip_angle(vx, vy - b * yaw_rate, held[3], held[4], held[5], floor, slip_model)
-    mu = params[P_MU]
-    shape = params[P_SHAPE]
-    fy_f = tire_force(tire_model, alpha_f, params[P_C_FRONT], mu * params[P_FZ_FRONT], shape)
-    fy_r = tire_force(tire_model, alpha_r, params[P_C_REAR], mu * params[P_FZ_REAR], shape)
+    under the ``HeldInputs`` ``held`` of the vehicle ``p`` (a ``VehicleRow``)."""
+    floor = p.slip_speed_floor
+    alpha_f = axle_slip_angle(vx, vy + p.a * yaw_rate, held.steer, held.sin_steer, held.cos_steer,
+                              floor, slip_model)
+    alpha_r = axle_slip_angle(vx, vy - p.b * yaw_rate, held.steer_rear, held.sin_steer_rear,
+                              held.cos_steer_rear, floor, slip_model)
+    fy_f = tire_force(tire_model, alpha_f, p.c_front, p.mu * p.fz_front, p.shape)
+    fy_r = tire_force(tire_model, alpha_r, p.c_rear, p.mu * p.fz_rear, p.shape)
     return alpha_f, alpha_r, fy_f, fy_r
 
 
 @njit(cache=True, inline="always")
-def body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model):
+def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(dVx/dt, dVy/dt, dr/dt, ay): body-frame accelerations [m/s^2, rad/s^2] and the
-    lateral acceleration ay = dVy/dt + r Vx [m/s^2] under the ``held_inputs`` ``held``."""
-    _, sin_f, cos_f, _, sin_r, cos_r, fx_f, fx_r = held
-    _, _, fy_f, fy_r = axle_lateral_forces(vx, vy, yaw_rate, held, params, tire_model, slip_model)
-    front_lateral = fx_f * sin_f + fy_f * cos_f  # body-y force of the front axle
-    rear_lateral = fx_r * sin_r + fy_r * cos_r
-    force_x = fx_f * cos_f - fy_f * sin_f + fx_r * cos_r - fy_r * sin_r
+    lateral acceleration ay = dVy/dt + r Vx [m/s^2] under the ``HeldInputs`` ``held``."""
+    _, _, fy_f, fy_r = axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model)
+    sin_f, cos_f, sin_r, cos_r = held.sin_steer, held.cos_steer, held.sin_steer_rear, held.cos_steer_rear
+    front_lateral = held.fx_front * sin_f + fy_f * cos_f  # body-y force of the front axle
+    rear_lateral = held.fx_rear * sin_r + fy_r * cos_r
+    force_x = held.fx_front * cos_f - fy_f * sin_f + held.fx_rear * cos_r - fy_r * sin_r
     force_y = front_lateral + rear_lateral
-    yaw_moment = params[P_A] * front_lateral - params[P_B] * rear_lateral
+    yaw_moment = p.a * front_lateral - p.b * rear_lateral
     # Multiplying by stored reciprocals keeps divisions off the RK4 stages' critical path.
-    ay = force_y * params[P_INV_MASS]
-    return (force_x * params[P_INV_MASS] + yaw_rate * vy, ay - yaw_rate * vx,
-            yaw_moment * params[P_INV_YAW_INERTIA], ay)
+    ay = force_y * p.inv_mass
+    return (force_x * p.inv_mass + yaw_rate * vy, ay - yaw_rate * vx,
+            yaw_moment * p.inv_yaw_inertia, ay)
 
 
 @njit(cache=True, inline="always")
@@ -245,10 +238,10 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps):
     """Advance the vehicle ``state`` (float64[6+]: vx, vy, yaw_rate, yaw, x, y first)
     in place by ``dt`` [s] under the inputs ``held`` (zero-order hold; see
     ``held_inputs``): ``substeps`` classic RK4 steps of dt / substeps. One vehicle, for
-    ``simulate``; the envs advance blocks of vehicles, road coordinates included, with
-    advance_vehicle_block and advance_road_block, which take the same RK4 substeps."""
+    ``simulate``; the envs advance blocks of vehicles with block.advance_vehicle_block,
+    which takes the same RK4 substeps."""
     h = dt / substeps
-    vehicle = (state[S_VX], state[S_VY], state[S_YAW_RATE], state[S_YAW], state[S_X], state[S_Y])
+    vehicle = (state[S.vx], state[S.vy], state[S.yaw_rate], state[S.yaw], state[S.x], state[S.y])
     for _ in range(substeps):
         vehicle = rk4_substep(vehicle[0], vehicle[1], vehicle[2], vehicle[3], vehicle[4],
                                vehicle[5], h, held, params, tire_model, slip_model)
@@ -272,10 +265,10 @@ def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: Ve
 def derivative(state, inputs, params: VehicleParams | None = None, tire="linear",
                slip="small_angle") -> np.ndarray:
     """d(state)/dt as a float64[6] array, for one state and input vector."""
-    p = (params or VehicleParams()).to_array()
+    p = (params or VehicleParams()).to_row()
     s = np.asarray(state, dtype=np.float64)
     u = np.asarray(inputs, dtype=np.float64)
-    return np.array(state_derivative(s[S_VX], s[S_VY], s[S_YAW_RATE], s[S_YAW],
+    return np.array(state_derivative(s[S.vx], s[S.vy], s[S.yaw_rate], s[S.yaw],
                                      held_inputs_of(u, p, tire_model_code(tire)), p,
                                      tire_model_code(tire), slip_model_code(slip)))
 
@@ -293,7 +286,7 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
     Returns:
         float64 array (n + 1, 6): the state at t = 0, dt, ..., n dt.
     """
-    p = (params or VehicleParams()).to_array()
+    p = (params or VehicleParams()).to_row()
     u = np.ascontiguousarray(inputs, dtype=np.float64)
     if u.ndim != 2 or u.shape[1] != N_INPUT:
         raise ValueError(f"inputs must have shape (n, {N_INPUT}), got {u.shape}")

@@ -3,50 +3,34 @@
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .dynamics import (
-    N_INPUT,
-    N_STATE,
-    N_STATE_ON_ROAD,
-    RK4_REAL_STABILITY_LIMIT,
-    S_X,
-    S_Y,
-    STATE_NAMES,
-    low_speed_lateral_rate,
-    slip_model_code,
-)
+from numba import njit
+
+from .block import BUFFER_SIZE
+from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
-from .lane_keeping import (
+from .lane_keeping import random_start_state, reset_block, step_block
+from .params import GRAVITY, VehicleParams
+from .road import DEFAULT_LANE_WIDTH, Road
+from .task import (
     DEFAULT_MAX_SIDESLIP,
-    I_STEER,
+    DEFAULT_PREVIEW_DISTANCES,
+    DEFAULT_ROAD_LENGTH,
     INFO_KEYS,
-    N_OBS_FIXED,
+    N_INFO,
     RECORD_SIZE,
-    single_scratch,
     STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
+    LaneKeepingSpec,
     RewardWeights,
-    make_task_array,
-    random_start_state,
-    reset_record,
-    step_record,
+    I,
+    T,
 )
-from .params import GRAVITY, VehicleParams
-from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
-from .tires import tire_model_code
-
-#: Curvature preview distances ahead of the vehicle [m].
-DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0)
-#: Generated roads are this long [m]: at the default 20 m/s a 1000-step (50 s)
-#: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
-DEFAULT_ROAD_LENGTH = 2500.0
-ROAD_NAMES = ("random", "straight", "circle", "double_lane_change")
-
 
 
 class BicyclePlanarEnv(gym.Env):
@@ -203,125 +187,56 @@ class BicyclePlanarEnv(gym.Env):
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         render_mode: str | None = None,
     ):
-        if params is None:
-            params = VehicleParams()
-        if not isinstance(params, VehicleParams):
-            raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
-        reward_weights = RewardWeights() if reward_weights is None else reward_weights
-        if not isinstance(reward_weights, RewardWeights):
-            raise TypeError(f"reward_weights must be a RewardWeights, got {type(reward_weights).__name__}")
-        for name, value in (("target_speed", target_speed), ("dt", dt), ("max_steer", max_steer),
-                            ("max_torque", max_torque), ("max_torque_rear", max_torque_rear),
-                            ("max_steer_rear", max_steer_rear), ("lane_width", lane_width),
-                            ("road_length", road_length), ("circle_radius", circle_radius),
-                            ("road_max_lateral_acceleration", road_max_lateral_acceleration),
-                            ("max_sideslip", max_sideslip)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
-                or substeps % 2:
-            # Even: the road coordinates step with the vehicle state at mid-period.
-            raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
-        for name, value in (("max_steer", max_steer), ("max_steer_rear", max_steer_rear)):
-            if value >= 0.5 * math.pi:
-                raise ValueError(f"{name} must be below pi/2 rad, got {value!r}")
-        # A stiff, light vehicle's lateral modes near standstill can be too fast for the
-        # RK4 step: the integration then diverges (to inf) instead of the vehicle.
-        rate = low_speed_lateral_rate(params)
-        if rate * dt / substeps > RK4_REAL_STABILITY_LIMIT:
-            needed = 2 * math.ceil(rate * dt / RK4_REAL_STABILITY_LIMIT / 2)
-            raise ValueError(
-                f"substeps={substeps} is too few for this vehicle at dt={dt}: its lateral "
-                f"dynamics below the slip speed floor decay at {rate:.0f} 1/s, beyond what RK4 "
-                f"integrates stably with a {1e3 * dt / substeps:.1f} ms step; use substeps >= "
-                f"{needed} (or a larger VehicleParams.slip_speed_floor)")
-        preview = np.asarray(preview_distances, dtype=np.float64)
-        if preview.ndim != 1 or not np.all(np.isfinite(preview)) or np.any(preview < 0):
-            raise ValueError(f"preview_distances must be finite distances >= 0 m, got {preview_distances!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
-        if road is not None and not isinstance(road, Road) and road not in ROAD_NAMES:
-            raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, or None, got {road!r}")
-
-        self.params = params
-        self.tire = tire
-        self.slip = slip
-        self.target_speed = float(target_speed)
-        self.dt = float(dt)
-        self.substeps = int(substeps)
-        self.max_steer = float(max_steer)
-        self.max_torque = float(max_torque)
-        self.full_inputs = bool(full_inputs)
-        self.max_torque_rear = float(max_torque_rear)
-        self.max_steer_rear = float(max_steer_rear)
-        self.lane_width = float(lane_width)
-        self.road_length = float(road_length)
-        self.road_max_lateral_acceleration = float(road_max_lateral_acceleration)
-        self.circle_radius = float(circle_radius)
-        self.preview_distances = tuple(float(d) for d in preview)
-        self.reward_weights = reward_weights
-        self.max_sideslip = float(max_sideslip)
+        # The spec validates every other argument.
+        self.task = LaneKeepingSpec(
+            params=params, tire=tire, slip=slip, road=road, target_speed=target_speed, dt=dt,
+            substeps=substeps, max_steer=max_steer, max_torque=max_torque, full_inputs=full_inputs,
+            max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
+            road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
+            circle_radius=circle_radius, preview_distances=preview_distances,
+            reward_weights=reward_weights, max_sideslip=max_sideslip)
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.dt))}
-        self._tire_code = tire_model_code(tire)
-        self._slip_code = slip_model_code(slip)
-
-        self._road_spec = road
-        self._params_array = params.to_array()
-        self._n_action = N_INPUT if self.full_inputs else 2
-        self._action_shape = (self._n_action,)
-        self.action_space = spaces.Box(-1.0, 1.0, self._action_shape, dtype=np.float32)
-        n_obs = N_OBS_FIXED + len(self.preview_distances)
-        self.observation_space = spaces.Box(-1.0, 1.0, (n_obs,), dtype=np.float32)
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
+        self.action_space = self.task.action_space()
+        self.observation_space = self.task.observation_space()
+        self._action_shape = self.action_space.shape
+        self._params = self.task.params.to_array().reshape(1, -1)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
-        self._obs = np.zeros(n_obs, dtype=np.float32)
-        self._random_road_max_curvature = random_road_max_curvature(
-            self.target_speed, self.road_max_lateral_acceleration)
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         # A random road is drawn at each reset; until the first one, a straight stands in.
-        self._set_road(self._build_road() if road != "random" else Road.straight(self.road_length, lane_width=self.lane_width))
+        self._set_road(self.task.fixed_road())
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
 
-    # --- construction helpers ----------------------------------------------
-    def _build_road(self) -> Road | None:
-        """The fixed road of a named or given road spec (not "random")."""
-        spec = self._road_spec
-        if spec is None or isinstance(spec, Road):
-            return spec
-        if spec == "straight":
-            return Road.straight(self.road_length, lane_width=self.lane_width)
-        if spec == "circle":
-            return Road.circle(self.circle_radius, self.road_length, lane_width=self.lane_width)
-        return Road.double_lane_change(self.road_length, lane_width=self.lane_width)
-
-    def _make_task(self) -> np.ndarray:
-        road = self.road
-        return make_task_array(
-            dt=self.dt, substeps=self.substeps, tire_model=self._tire_code,
-            slip_model=self._slip_code, max_steer=self.max_steer, max_torque=self.max_torque,
-            max_torque_rear=self.max_torque_rear, max_steer_rear=self.max_steer_rear,
-            target_speed=self.target_speed,
-            lane_width=road.lane_width if road is not None else self.lane_width,
-            max_sideslip=self.max_sideslip, reward=self.reward_weights,
-            n_action=self._n_action, preview_distances=self.preview_distances,
-        )
+    # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
+    params = property(lambda self: self.task.params)
+    tire = property(lambda self: self.task.tire)
+    slip = property(lambda self: self.task.slip)
+    target_speed = property(lambda self: self.task.target_speed)
+    dt = property(lambda self: self.task.dt)
+    substeps = property(lambda self: self.task.substeps)
+    max_steer = property(lambda self: self.task.max_steer)
+    max_torque = property(lambda self: self.task.max_torque)
+    full_inputs = property(lambda self: self.task.full_inputs)
+    max_torque_rear = property(lambda self: self.task.max_torque_rear)
+    max_steer_rear = property(lambda self: self.task.max_steer_rear)
+    lane_width = property(lambda self: self.task.lane_width)
+    road_length = property(lambda self: self.task.road_length)
+    road_max_lateral_acceleration = property(lambda self: self.task.road_max_lateral_acceleration)
+    circle_radius = property(lambda self: self.task.circle_radius)
+    preview_distances = property(lambda self: self.task.preview_distances)
+    reward_weights = property(lambda self: self.task.reward_weights)
+    max_sideslip = property(lambda self: self.task.max_sideslip)
 
     def _set_road(self, road: Road | None) -> None:
+        #: The road of the current episode (a fixed road, the last random one, or None).
         self.road = road
         self._profile = _NO_ROAD if road is None else road.profile
-        self._task = self._make_task()
-
-    def _nominal_start(self) -> dict[str, float]:
-        start = dict.fromkeys(STATE_NAMES, 0.0)
-        start["vx"] = self.target_speed
-        if self.road is not None:
-            start["x"] = self.road.start_x
-            start["y"] = self.road.start_y
-            start["yaw"] = self.road.start_heading
-        return start
+        self._task = self.task.task_array(road)
 
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -329,24 +244,25 @@ class BicyclePlanarEnv(gym.Env):
         super().reset(seed=seed)
         # Everything random about the episode comes from one key (see episode_rng).
         stream = new_stream(draw_episode_key(self.np_random))
-        if self._road_spec == "random":
-            self._set_road(Road.random_from_stream(stream, length=self.road_length,
-                                                   max_curvature=self._random_road_max_curvature,
-                                                   lane_width=self.lane_width))
+        task = self.task
+        if task.random_road:
+            self._set_road(Road.random_from_stream(stream, length=task.road_length,
+                                                   max_curvature=task.random_road_max_curvature,
+                                                   lane_width=task.lane_width))
         state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
         road = self.road
         if given_state is None and road is not None:
             random_start_state(stream, self._profile, road.start_x, road.start_y,
-                               self.target_speed, state)
+                               task.target_speed, state)
         else:
-            start = self._nominal_start()
+            start = task.nominal_start(road)
             start.update(given_state or {})
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
                 state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        reset_record(self._record, state, self._params_array, self._task, self._profile, self._obs,
+        reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
                      self._scratch.floats, self._scratch.ints)
-        self._trace = [(float(state[S_X]), float(state[S_Y]))]
+        self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
             self.render()
         return self._obs.copy(), self._get_info(0)
@@ -356,19 +272,19 @@ class BicyclePlanarEnv(gym.Env):
             try:
                 action = np.asarray(action, dtype=np.float64)
             except (TypeError, ValueError):
-                raise ValueError(f"action must be an array of {self._n_action} floats, got {action!r}") from None
+                raise ValueError(f"action must be an array of {self._action_shape[0]} floats, got {action!r}") from None
         if action.shape != self._action_shape:
             raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
         # One contiguous float64 layout for the kernels (the vector env's; a strided
         # view would not reshape into a block of one); widening a float32 command is
         # exact, and an array already in that layout is not copied.
         action = np.ascontiguousarray(action, dtype=np.float64)
-        reward, status = step_record(self._record, action, self._params_array, self._task,
+        reward, status = step_record(self._record, action, self._params, self._task,
                                      self._profile, self._obs, self._scratch.floats, self._scratch.ints)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
-            self._trace.append((self._record[S_X], self._record[S_Y]))
+            self._trace.append((self._record[S.x], self._record[S.y]))
             if self.render_mode == "human":
                 self.render()
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
@@ -391,7 +307,7 @@ class BicyclePlanarEnv(gym.Env):
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.render(self.road, self._record[:N_STATE], self.params,
-                                     self._scratch.info_values()[I_STEER], self._trace)
+                                     self._scratch.info_values()[I.steer], self._trace)
 
     def close(self):
         if self._renderer is not None:
@@ -407,6 +323,70 @@ class BicyclePlanarEnv(gym.Env):
 
 
 _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
+
+
+# --- one vehicle: the block kernels on a block of one ------------------------------
+
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
+_SINGLE_INFO = BUFFER_SIZE + 1
+_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+
+
+class SingleScratch(NamedTuple):
+    """The work arrays of the block kernels for a block of one vehicle, kept by the
+    single env so that a step allocates nothing: one float64 array (the block buffer,
+    the reward, the info values) and one int64 array (row, cursor, knot count,
+    status), two arguments for numba to unbox per call."""
+
+    floats: np.ndarray
+    ints: np.ndarray
+
+    def info_values(self) -> np.ndarray:
+        """The N_INFO info values of the last step or reset (a view, INFO_KEYS order)."""
+        return self.floats[_SINGLE_INFO:]
+
+
+def single_scratch() -> SingleScratch:
+    """Fresh work arrays for reset_record/step_record."""
+    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
+
+
+@njit(cache=True)
+def reset_record(record, state, params, task, profile, obs, floats, ints):
+    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
+    the road part is ignored without a road) with zero inputs, driving the vehicle
+    ``params`` (float64[1, N_PARAMS]); fills ``obs`` and the info values of the
+    SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
+    ints[_SINGLE_ROW] = 0
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
+                state.reshape((1, state.shape[0])), task, profile.reshape((1,) + profile.shape),
+                ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1], ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+
+
+@njit(cache=True)
+def step_record(record, action, params, task, profile, obs, floats, ints):
+    """One control period: validate and apply ``action``, integrate, observe, score.
+
+    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
+    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
+    The block kernels on a block of one; the info values go to the SingleScratch
+    arrays ``floats``/``ints``.
+    """
+    for k in range(int(task[T.n_action])):
+        if not math.isfinite(action[k]):
+            return 0.0, STATUS_INVALID_ACTION
+    ints[_SINGLE_ROW] = 0
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
+               action.reshape((1, action.shape[0])), task, profile.reshape((1,) + profile.shape),
+               ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1], ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+               obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
+               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+    return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
 def _validate_reset_options(options) -> dict[str, float] | None:

@@ -1,227 +1,61 @@
-"""The lane-keeping task as compiled block kernels: inputs, observation, reward
-and termination on top of :mod:`bicycle_env.dynamics`.
+"""The lane-keeping task's block kernels: inputs, observation, reward and
+termination on top of :mod:`bicycle_env.dynamics`.
 
-One vehicle's mutable data lives in a flat float64 *record* (state, road
-coordinates, the previous command and the road-search cursor), and the task's
-constants in a flat float64 *task* array built by :func:`make_task_array`. The
-kernels (``step_block``, ``reset_block``, ``observe_block``) take a block of up to
-``block.BLOCK_SIZE`` records at once through a block buffer (see :mod:`bicycle_env.block`)
-and write each vehicle's observation, reward, status and info values (an
-(N_INFO, n) array) out. The vector env runs them on blocks of 64; the single env on
-a block of one (``step_record``, ``reset_record``), so there is one implementation
-of the task.
+One vehicle's mutable data lives in a flat float64 *record* (layout
+``task.REC``), its vehicle in a parameter row (``params.P``), and the task's
+constants in the task array (``task.T``, from :meth:`LaneKeepingSpec.task_array`).
+The kernels (``step_block``, ``reset_block``, ``observe_block``) take a block of
+up to ``block.BLOCK_SIZE`` vehicles at once through a block buffer (see
+:mod:`bicycle_env.block`), gathering each vehicle's record and parameter row, and
+write each vehicle's observation, reward, status and info values (an (N_INFO, n)
+array) out. The vector env runs them on blocks of 64
+(``vector_env.run_batch``); the single env on a block of one (``env.step_record``),
+so there is one implementation of the task.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import NamedTuple
 
-import numpy as np
 from numba import njit
 
-from .dynamics import (
-    N_INPUT,
-    N_STATE,
-    N_STATE_ON_ROAD,
-    S_LATERAL_ERROR,
-    S_ROAD_S,
-    S_VX,
-    S_VY,
-    S_X,
-    S_Y,
-    S_YAW,
-    S_YAW_RATE,
-    U_STEER,
-    U_STEER_REAR,
-    U_TORQUE_FRONT,
-    U_TORQUE_REAR,
-    SLIP_EXACT,
-    SLIP_SMALL_ANGLE,
-    axle_lateral_forces,
-    body_accelerations,
-)
-from .episode_rng import next_uniform_in
 from .block import (
-    BUFFER_SIZE,
-    L_ALPHA_FRONT,
-    L_ALPHA_REAR,
-    L_AY,
-    L_CURVATURE,
-    L_E,
-    L_FY_FRONT,
-    L_FY_REAR,
-    L_HEADING_ERROR,
-    L_PREV_STEER_CMD,
-    L_REWARD,
-    L_ROAD_HEADING,
-    L_S,
-    L_S_BEFORE,
-    L_S_DOT,
-    L_STATE,
-    L_STEER,
-    L_STEER_CMD,
-    L_STEER_REAR,
-    L_STEER_REAR_CMD,
-    L_TORQUE_CMD,
-    L_TORQUE_FRONT,
-    L_TORQUE_REAR,
-    L_TORQUE_REAR_CMD,
-    L_VX,
-    L_VY,
-    L_X,
-    L_Y,
-    L_YAW,
-    L_YAW_RATE,
     BLOCK_SIZE,
+    ROW,
+    ROW_STATE,
     advance_vehicle_block,
     held_at,
     held_inputs_block,
-    params_tuple,
+    load_state,
+    load_vehicle,
+    vehicle_at,
 )
+from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
+from .episode_rng import next_uniform_in
 from .road import advance_road_block, curvature_in, lookup_centreline_block
+from .task import (
+    N_OBS_FIXED,
+    OBS_CURVATURE_SCALE,
+    OBS_HEADING_SCALE,
+    OBS_LATERAL_SPEED_SCALE,
+    OBS_SPEED_ERROR_SCALE,
+    OBS_SPEED_SCALE,
+    OBS_YAW_RATE_SCALE,
+    PREVIEW_START,
+    REC,
+    SPIN_MIN_SPEED,
+    START_HEADING_ERROR,
+    START_LATERAL_OFFSET,
+    START_SPEED_FRACTION,
+    STATUS_OFF_LANE,
+    STATUS_ROAD_END,
+    STATUS_RUNNING,
+    STATUS_SPIN_OUT,
+    I,
+    T,
+)
 from .tires import TIRE_LINEAR, TIRE_REPORT_NONLINEAR
 from .trig import wrap_angle
-
-# --- the record -------------------------------------------------------------
-# [0:6] vehicle state, [6:8] road coordinates (s, lateral error; see
-# dynamics.S_ROAD_S), [8:12] previous normalized command (steer, torque front,
-# torque rear, steer rear), [12] the road-profile cursor. The info values of the last
-# step or reset are not kept here: the kernels write them to a separate info array.
-REC_PREV_COMMAND = N_STATE_ON_ROAD
-REC_CURSOR = REC_PREV_COMMAND + N_INPUT     # knot interval of the last lookup (as float)
-RECORD_SIZE = REC_CURSOR + 1
-
-#: ``info`` keys, in the row order of the kernels' info array (N_INFO, n_vehicles),
-#: all float [SI]. ``s`` is the arc length along the
-#: centreline [m]; ``speed_along_road`` its rate over the last step [m/s].
-INFO_KEYS = (
-    "vx", "vy", "yaw_rate", "yaw", "x", "y",
-    "ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear",
-    "steer", "torque_front", "torque_rear", "steer_rear",
-    "lateral_error", "heading_error", "curvature", "target_speed",
-    "s", "speed_along_road",
-)
-(I_VX, I_VY, I_YAW_RATE, I_YAW, I_X, I_Y, I_AY, I_ALPHA_F, I_ALPHA_R, I_FY_F, I_FY_R,
- I_STEER, I_TORQUE_F, I_TORQUE_R, I_STEER_R, I_LAT_ERR, I_HEAD_ERR, I_CURV, I_TARGET,
- I_S, I_S_DOT) = range(len(INFO_KEYS))
-N_INFO = len(INFO_KEYS)
-
-# --- outcomes of a step -----------------------------------------------------
-STATUS_INVALID_ACTION = -1
-STATUS_RUNNING = 0
-STATUS_OFF_LANE = 1
-STATUS_SPIN_OUT = 2
-STATUS_ROAD_END = 3
-#: ``info["termination_reason"]`` for each non-negative status.
-TERMINATION_REASONS = ("", "off_lane", "spin_out", "road_end")
-
-# --- observation ------------------------------------------------------------
-# Each entry is a physical quantity divided by its scale and clipped to [-1, 1].
-OBS_SPEED_SCALE = 40.0          # m/s, for vx
-OBS_LATERAL_SPEED_SCALE = 5.0   # m/s, for vy
-OBS_YAW_RATE_SCALE = 1.0        # rad/s
-OBS_HEADING_SCALE = 0.5         # rad, for the heading error
-OBS_SPEED_ERROR_SCALE = 10.0    # m/s, for vx - target speed
-OBS_CURVATURE_SCALE = 0.02      # 1/m (a 50 m radius)
-N_OBS_FIXED = 8                 # entries before the curvature preview
-
-# Start-state randomisation on a road (uniform, half-widths).
-START_LATERAL_OFFSET = 0.3      # m
-START_HEADING_ERROR = 0.03      # rad
-START_SPEED_FRACTION = 0.1      # of the target speed
-
-#: Spin-out: body sideslip atan2(vy, vx) beyond this [rad] while faster than
-#: SPIN_MIN_SPEED, or heading error beyond pi/2. Kinematic rolling at full steer
-#: stays below 0.2 rad, a recoverable slide below about 0.15 rad.
-DEFAULT_MAX_SIDESLIP = 0.35
-SPIN_MIN_SPEED = 2.0            # m/s; below it the sideslip angle is ill-conditioned
-
-
-@dataclass(frozen=True)
-class RewardWeights:
-    """The lane-keeping reward's weights and scales::
-
-        reward = progress * exp(-(lateral_error / lateral_scale)^2)
-                 - heading    * min(1, (heading_error / 0.5 rad)^2)
-                 - speed      * min(1, ((vx - v_target) / speed_scale)^2)
-                 - steer_rate * min(1, ((steer_cmd - previous steer_cmd) / steer_rate_scale)^2)
-                 - torque     * torque_cmd^2
-
-    with progress = clip(ds/dt / v_target, 0, 1) the speed along the centreline over
-    the step. Each penalty term is in [0, 1], so a step earns at most 1 and at least
-    ``min_reward``. The Gaussian centring term still pays for a few centimetres
-    (0.99 at 5 cm with the default 0.5 m scale), which a quadratic over the half lane
-    width (0.9992 at 5 cm) would not.
-    """
-
-    heading: float = 0.1
-    speed: float = 0.3
-    steer_rate: float = 0.1
-    torque: float = 0.02
-    lateral_scale: float = 0.5       # m
-    speed_scale: float = 2.0         # m/s
-    steer_rate_scale: float = 0.1    # change of the normalized steer command per step
-
-    def __post_init__(self) -> None:
-        for name in ("heading", "speed", "steer_rate", "torque"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
-                                               and value >= 0):
-                raise ValueError(f"RewardWeights.{name} must be a finite number >= 0, got {value!r}")
-        for name in ("lateral_scale", "speed_scale", "steer_rate_scale"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
-                                               and value > 0):
-                raise ValueError(f"RewardWeights.{name} must be a finite number > 0, got {value!r}")
-
-    @property
-    def min_reward(self) -> float:
-        """The lowest reward one step can give."""
-        return -(self.heading + self.speed + self.steer_rate + self.torque)
-
-
-# --- the task array ---------------------------------------------------------
-(T_DT, T_SUBSTEPS, T_TIRE, T_SLIP, T_MAX_STEER, T_MAX_TORQUE, T_MAX_TORQUE_REAR,
- T_MAX_STEER_REAR, T_TARGET_SPEED, T_HALF_LANE, T_MAX_SIDESLIP,
- T_W_HEADING, T_W_SPEED, T_W_STEER_RATE, T_W_TORQUE, T_LATERAL_SCALE, T_SPEED_SCALE,
- T_STEER_RATE_SCALE, T_N_ACTION, T_N_PREVIEW, T_SIDESLIP_SLOPE) = range(21)
-T_PREVIEW = 21  # preview distances [m] follow
-
-
-def make_task_array(*, dt, substeps, tire_model, slip_model, max_steer, max_torque,
-                    max_torque_rear, max_steer_rear, target_speed, lane_width,
-                    max_sideslip, reward: RewardWeights, n_action,
-                    preview_distances) -> np.ndarray:
-    """Pack the task constants for the kernels (see the ``T_*`` indices)."""
-    preview = np.asarray(preview_distances, dtype=np.float64)
-    task = np.empty(T_PREVIEW + len(preview), dtype=np.float64)
-    task[T_DT] = dt
-    task[T_SUBSTEPS] = substeps
-    task[T_TIRE] = tire_model
-    task[T_SLIP] = slip_model
-    task[T_MAX_STEER] = max_steer
-    task[T_MAX_TORQUE] = max_torque
-    task[T_MAX_TORQUE_REAR] = max_torque_rear
-    task[T_MAX_STEER_REAR] = max_steer_rear
-    task[T_TARGET_SPEED] = target_speed
-    task[T_HALF_LANE] = 0.5 * lane_width
-    task[T_MAX_SIDESLIP] = max_sideslip
-    # |vy| / |vx| at the sideslip limit, for sideslip_exceeds (the cone test).
-    task[T_SIDESLIP_SLOPE] = math.tan(max_sideslip if max_sideslip < 0.5 * math.pi
-                                      else math.pi - min(max_sideslip, math.pi))
-    task[T_W_HEADING] = reward.heading
-    task[T_W_SPEED] = reward.speed
-    task[T_W_STEER_RATE] = reward.steer_rate
-    task[T_W_TORQUE] = reward.torque
-    task[T_LATERAL_SCALE] = reward.lateral_scale
-    task[T_SPEED_SCALE] = reward.speed_scale
-    task[T_STEER_RATE_SCALE] = reward.steer_rate_scale
-    task[T_N_ACTION] = n_action
-    task[T_N_PREVIEW] = len(preview)
-    task[T_PREVIEW:] = preview
-    return task
 
 
 @njit(cache=True, inline="always")
@@ -231,22 +65,22 @@ def _clip_unit(value):
 
 @njit(cache=True)
 def random_start_state(stream, profile, start_x, start_y, target_speed, state):
-    """Fill ``state`` (float64[8]) with the randomised start at s = 0 of a road whose
-    centreline starts at (start_x, start_y) [m] with the heading in ``profile``:
-    lateral offset, heading error and speed drawn from ``stream`` (in that order)."""
+    """Fill ``state`` (float64[8], layout dynamics.S) with the randomised start at
+    s = 0 of a road whose centreline starts at (start_x, start_y) [m] with the heading
+    in ``profile``: lateral offset, heading error and speed drawn from ``stream`` (in
+    that order)."""
     offset = next_uniform_in(stream, -START_LATERAL_OFFSET, START_LATERAL_OFFSET)
     heading_error = next_uniform_in(stream, -START_HEADING_ERROR, START_HEADING_ERROR)
     speed_factor = 1.0 + next_uniform_in(stream, -START_SPEED_FRACTION, START_SPEED_FRACTION)
     heading = profile[2, 0]
-    state[S_VX] = target_speed * speed_factor
-    state[S_VY] = 0.0
-    state[S_YAW_RATE] = 0.0
-    state[S_YAW] = heading + heading_error
-    state[S_X] = start_x - offset * math.sin(heading)
-    state[S_Y] = start_y + offset * math.cos(heading)
-    state[S_ROAD_S] = 0.0
-    state[S_LATERAL_ERROR] = offset
-
+    state[S.vx] = target_speed * speed_factor
+    state[S.vy] = 0.0
+    state[S.yaw_rate] = 0.0
+    state[S.yaw] = heading + heading_error
+    state[S.x] = start_x - offset * math.sin(heading)
+    state[S.y] = start_y + offset * math.cos(heading)
+    state[S.s] = 0.0
+    state[S.lateral_error] = offset
 
 
 @njit(cache=True, inline="always")
@@ -271,176 +105,175 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # slip models by _vehicle_phase/_forces_phase.
 
 @njit(cache=True, inline="always")
-def _forces_block(buf, m, params, tire_model, slip_model):
+def _forces_block(buf, m, tire_model, slip_model):
     for j in range(m):
         held = held_at(buf, j)
-        vx = buf[L_VX + j]
-        vy = buf[L_VY + j]
-        r = buf[L_YAW_RATE + j]
-        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, params, tire_model, slip_model)
-        buf[L_AY + j] = body_accelerations(vx, vy, r, held, params, tire_model, slip_model)[3]
-        buf[L_ALPHA_FRONT + j] = alpha_f
-        buf[L_ALPHA_REAR + j] = alpha_r
-        buf[L_FY_FRONT + j] = fy_f
-        buf[L_FY_REAR + j] = fy_r
+        p = vehicle_at(buf, j)
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        r = buf[ROW.yaw_rate + j]
+        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
+        buf[ROW.ay + j] = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)[3]
+        buf[ROW.alpha_front + j] = alpha_f
+        buf[ROW.alpha_rear + j] = alpha_r
+        buf[ROW.fy_front + j] = fy_f
+        buf[ROW.fy_rear + j] = fy_r
 
 
 # One compiled copy of each arithmetic phase per model pair, with the model codes as
 # constants so that the branches on them fold away and the loops vectorise. They take
 # only the buffer and scalars, so each compiles once, whatever arrays the env passes.
+# (Passing the tire and slip functions as first-class function arguments instead
+# would make numba call them through a pointer, which LLVM can neither inline nor
+# vectorise.)
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_linear_small_angle(buf, m, params, dt, substeps):
-    held_inputs_block(buf, m, params, TIRE_LINEAR)
-    advance_vehicle_block(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
-
-
-@njit(cache=True, error_model="numpy")
-def _vehicle_linear_exact(buf, m, params, dt, substeps):
-    held_inputs_block(buf, m, params, TIRE_LINEAR)
-    advance_vehicle_block(buf, m, params, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+def _vehicle_linear_small_angle(buf, m, dt, substeps):
+    held_inputs_block(buf, m, TIRE_LINEAR)
+    advance_vehicle_block(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_nonlinear_small_angle(buf, m, params, dt, substeps):
-    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
-    advance_vehicle_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+def _vehicle_linear_exact(buf, m, dt, substeps):
+    held_inputs_block(buf, m, TIRE_LINEAR)
+    advance_vehicle_block(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_nonlinear_exact(buf, m, params, dt, substeps):
-    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
-    advance_vehicle_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
+def _vehicle_nonlinear_small_angle(buf, m, dt, substeps):
+    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
+    advance_vehicle_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
-def _forces_linear_small_angle(buf, m, params):
-    _forces_block(buf, m, params, TIRE_LINEAR, SLIP_SMALL_ANGLE)
+def _vehicle_nonlinear_exact(buf, m, dt, substeps):
+    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
+    advance_vehicle_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
-def _forces_linear_exact(buf, m, params):
-    _forces_block(buf, m, params, TIRE_LINEAR, SLIP_EXACT)
+def _forces_linear_small_angle(buf, m):
+    _forces_block(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
 
 
 @njit(cache=True, error_model="numpy")
-def _forces_nonlinear_small_angle(buf, m, params):
-    _forces_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
+def _forces_linear_exact(buf, m):
+    _forces_block(buf, m, TIRE_LINEAR, SLIP_EXACT)
 
 
 @njit(cache=True, error_model="numpy")
-def _forces_nonlinear_exact(buf, m, params):
-    _forces_block(buf, m, params, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
+def _forces_nonlinear_small_angle(buf, m):
+    _forces_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
 
 
 @njit(cache=True, error_model="numpy")
-def _inputs_linear(buf, m, params):
-    held_inputs_block(buf, m, params, TIRE_LINEAR)
+def _forces_nonlinear_exact(buf, m):
+    _forces_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
 
 
 @njit(cache=True, error_model="numpy")
-def _inputs_nonlinear(buf, m, params):
-    held_inputs_block(buf, m, params, TIRE_REPORT_NONLINEAR)
+def _inputs_linear(buf, m):
+    held_inputs_block(buf, m, TIRE_LINEAR)
+
+
+@njit(cache=True, error_model="numpy")
+def _inputs_nonlinear(buf, m):
+    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
 
 
 @njit(cache=True, inline="always")
-def _vehicle_phase(buf, m, params, tire_model, slip_model, dt, substeps):
+def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
     """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps."""
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
-            _vehicle_linear_small_angle(buf, m, params, dt, substeps)
+            _vehicle_linear_small_angle(buf, m, dt, substeps)
         else:
-            _vehicle_linear_exact(buf, m, params, dt, substeps)
+            _vehicle_linear_exact(buf, m, dt, substeps)
     elif slip_model == SLIP_SMALL_ANGLE:
-        _vehicle_nonlinear_small_angle(buf, m, params, dt, substeps)
+        _vehicle_nonlinear_small_angle(buf, m, dt, substeps)
     else:
-        _vehicle_nonlinear_exact(buf, m, params, dt, substeps)
+        _vehicle_nonlinear_exact(buf, m, dt, substeps)
 
 
 @njit(cache=True, inline="always")
-def _forces_phase(buf, m, params, tire_model, slip_model):
+def _forces_phase(buf, m, tire_model, slip_model):
     """Slip angles, lateral forces and ay of the vehicle rows."""
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
-            _forces_linear_small_angle(buf, m, params)
+            _forces_linear_small_angle(buf, m)
         else:
-            _forces_linear_exact(buf, m, params)
+            _forces_linear_exact(buf, m)
     elif slip_model == SLIP_SMALL_ANGLE:
-        _forces_nonlinear_small_angle(buf, m, params)
+        _forces_nonlinear_small_angle(buf, m)
     else:
-        _forces_nonlinear_exact(buf, m, params)
+        _forces_nonlinear_exact(buf, m)
 
 
 @njit(cache=True, inline="always")
 def _load_record(buf, j, record):
     # The vehicle state and road coordinates of a record (or a start state) into slot j.
-    buf[L_VX + j] = record[S_VX]
-    buf[L_VY + j] = record[S_VY]
-    buf[L_YAW_RATE + j] = record[S_YAW_RATE]
-    buf[L_YAW + j] = record[S_YAW]
-    buf[L_X + j] = record[S_X]
-    buf[L_Y + j] = record[S_Y]
-    buf[L_S + j] = record[S_ROAD_S]
-    buf[L_E + j] = record[S_LATERAL_ERROR]
+    load_state(buf, j, record)
+    buf[ROW.s + j] = record[S.s]
+    buf[ROW.e + j] = record[S.lateral_error]
 
 
 @njit(cache=True, error_model="numpy")
-def observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info):
+def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline at s, the observation
-    ``obs[rows[j]]`` and the info values, written to column
-    ``rows[j]`` of ``info`` (N_INFO, num_envs). ``params`` is params_tuple(...).
+    ``obs[rows[j]]`` and the info values, written to column ``rows[j]`` of ``info``
+    (N_INFO, num_envs), but for the reward terms (step_block, reset_block write them).
     Writes the vehicle, road and command rows back to the records."""
-    _forces_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]))
+    _forces_phase(buf, m, int(task[T.tire]), int(task[T.slip]))
     on_road = n_knots[rows[0]] > 0
     if on_road:
-        lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S)
+        lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s)
         for j in range(m):
-            buf[L_HEADING_ERROR + j] = wrap_angle(buf[L_YAW + j] - buf[L_ROAD_HEADING + j])
+            buf[ROW.heading_error + j] = wrap_angle(buf[ROW.yaw + j] - buf[ROW.road_heading + j])
     else:
         for j in range(m):
-            buf[L_CURVATURE + j] = 0.0
-            buf[L_HEADING_ERROR + j] = 0.0
-    target = task[T_TARGET_SPEED]
-    half_lane = task[T_HALF_LANE]
-    n_preview = int(task[T_N_PREVIEW])
+            buf[ROW.curvature + j] = 0.0
+            buf[ROW.heading_error + j] = 0.0
+    target = task[T.target_speed]
+    half_lane = task[T.half_lane]
+    n_preview = int(task[T.n_preview])
     for j in range(m):
         i = rows[j]
         record = records[i]
-        vx = buf[L_VX + j]
-        vy = buf[L_VY + j]
-        r = buf[L_YAW_RATE + j]
-        s = buf[L_S + j]
-        lateral = buf[L_E + j]
-        heading_error = buf[L_HEADING_ERROR + j]
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        r = buf[ROW.yaw_rate + j]
+        s = buf[ROW.s + j]
+        lateral = buf[ROW.e + j]
+        heading_error = buf[ROW.heading_error + j]
         for k in range(N_STATE):
-            record[k] = buf[L_STATE + k * BLOCK_SIZE + j]
-        record[S_ROAD_S] = s
-        record[S_LATERAL_ERROR] = lateral
-        record[REC_PREV_COMMAND + U_STEER] = buf[L_STEER_CMD + j]
-        record[REC_PREV_COMMAND + U_TORQUE_FRONT] = buf[L_TORQUE_CMD + j]
-        record[REC_PREV_COMMAND + U_TORQUE_REAR] = buf[L_TORQUE_REAR_CMD + j]
-        record[REC_PREV_COMMAND + U_STEER_REAR] = buf[L_STEER_REAR_CMD + j]
-        record[REC_CURSOR] = cursors[j]
+            record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
+        record[REC.s] = s
+        record[REC.lateral_error] = lateral
+        record[REC.prev_steer] = buf[ROW.steer_cmd + j]
+        record[REC.prev_torque_front] = buf[ROW.torque_cmd + j]
+        record[REC.prev_torque_rear] = buf[ROW.torque_rear_cmd + j]
+        record[REC.prev_steer_rear] = buf[ROW.steer_rear_cmd + j]
+        record[REC.cursor] = cursors[j]
         # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
         # each key is then a contiguous row, and no transposing copy is needed.
         for k in range(N_STATE):
-            info[I_VX + k, i] = buf[L_STATE + k * BLOCK_SIZE + j]
-        info[I_AY, i] = buf[L_AY + j]
-        info[I_ALPHA_F, i] = buf[L_ALPHA_FRONT + j]
-        info[I_ALPHA_R, i] = buf[L_ALPHA_REAR + j]
-        info[I_FY_F, i] = buf[L_FY_FRONT + j]
-        info[I_FY_R, i] = buf[L_FY_REAR + j]
-        info[I_STEER, i] = buf[L_STEER + j]
-        info[I_TORQUE_F, i] = buf[L_TORQUE_FRONT + j]
-        info[I_TORQUE_R, i] = buf[L_TORQUE_REAR + j]
-        info[I_STEER_R, i] = buf[L_STEER_REAR + j]
-        info[I_LAT_ERR, i] = lateral
-        info[I_HEAD_ERR, i] = heading_error
-        info[I_CURV, i] = buf[L_CURVATURE + j]
-        info[I_TARGET, i] = target
-        info[I_S, i] = s
-        info[I_S_DOT, i] = buf[L_S_DOT + j]
+            info[I.vx + k, i] = buf[ROW_STATE + k * BLOCK_SIZE + j]
+        info[I.ay, i] = buf[ROW.ay + j]
+        info[I.alpha_front, i] = buf[ROW.alpha_front + j]
+        info[I.alpha_rear, i] = buf[ROW.alpha_rear + j]
+        info[I.fy_front, i] = buf[ROW.fy_front + j]
+        info[I.fy_rear, i] = buf[ROW.fy_rear + j]
+        info[I.steer, i] = buf[ROW.steer + j]
+        info[I.torque_front, i] = buf[ROW.torque_front + j]
+        info[I.torque_rear, i] = buf[ROW.torque_rear + j]
+        info[I.steer_rear, i] = buf[ROW.steer_rear + j]
+        info[I.lateral_error, i] = lateral
+        info[I.heading_error, i] = heading_error
+        info[I.curvature, i] = buf[ROW.curvature + j]
+        info[I.target_speed, i] = target
+        info[I.s, i] = s
+        info[I.speed_along_road, i] = buf[ROW.s_dot + j]
 
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
@@ -449,37 +282,105 @@ def observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursor
         o[3] = _clip_unit(lateral / half_lane)
         o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
         o[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
-        o[6] = buf[L_STEER_CMD + j]
-        o[7] = buf[L_TORQUE_CMD + j]
+        o[6] = buf[ROW.steer_cmd + j]
+        o[7] = buf[ROW.torque_cmd + j]
         if on_road:
             preview_cursor = cursors[j]
             n = n_knots[i]
             for k in range(n_preview):
-                kappa, preview_cursor = curvature_in(profiles, i, n, s + task[T_PREVIEW + k], preview_cursor)
+                kappa, preview_cursor = curvature_in(profiles, i, n, s + task[PREVIEW_START + k],
+                                                     preview_cursor)
                 o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info):
+    # The reward's terms (RewardWeights; the penalties each in [-weight, 0]), their sum
+    # and the outcome, after observe_block (which finds the heading error).
+    target = task[T.target_speed]
+    w_heading = task[T.w_heading]
+    w_speed = task[T.w_speed]
+    w_steer_rate = task[T.w_steer_rate]
+    w_torque = task[T.w_torque]
+    inv_heading_scale = 1.0 / task[T.heading_scale]
+    inv_speed_scale = 1.0 / task[T.speed_scale]
+    inv_steer_rate_scale = 1.0 / task[T.steer_rate_scale]
+    for j in range(m):
+        heading = buf[ROW.heading_error + j] * inv_heading_scale
+        speed_error = (buf[ROW.vx + j] - target) * inv_speed_scale
+        steer_rate = (buf[ROW.steer_cmd + j] - buf[ROW.prev_steer_cmd + j]) * inv_steer_rate_scale
+        torque_cmd = buf[ROW.torque_cmd + j]
+        buf[ROW.reward_heading + j] = -(w_heading * min(1.0, heading * heading))
+        buf[ROW.reward_speed + j] = -(w_speed * min(1.0, speed_error * speed_error))
+        buf[ROW.reward_steer_rate + j] = -(w_steer_rate * min(1.0, steer_rate * steer_rate))
+        buf[ROW.reward_torque + j] = -(w_torque * torque_cmd * torque_cmd)
+    # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
+    half_lane = task[T.half_lane]
+    lateral_scale = task[T.lateral_scale]
+    max_sideslip = task[T.max_sideslip]
+    slope = task[T.sideslip_slope]
+    for j in range(m):
+        i = rows[j]
+        lateral = buf[ROW.e + j]
+        progress = min(max(buf[ROW.s_dot + j] / target, 0.0), 1.0)
+        buf[ROW.reward_progress + j] = progress * math.exp(-(lateral / lateral_scale) ** 2)
+        rewards[i] = buf[ROW.reward_progress + j] + (
+            buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
+            + buf[ROW.reward_torque + j])
+        info[I.reward_progress, i] = buf[ROW.reward_progress + j]
+        info[I.reward_heading, i] = buf[ROW.reward_heading + j]
+        info[I.reward_speed, i] = buf[ROW.reward_speed + j]
+        info[I.reward_steer_rate, i] = buf[ROW.reward_steer_rate + j]
+        info[I.reward_torque, i] = buf[ROW.reward_torque + j]
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        if abs(lateral) > half_lane:
+            status[i] = STATUS_OFF_LANE
+        elif abs(buf[ROW.heading_error + j]) > 0.5 * math.pi or (
+                vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
+                and sideslip_exceeds(vx, vy, max_sideslip, slope)):
+            status[i] = STATUS_SPIN_OUT
+        elif buf[ROW.s + j] >= profiles[i, 0, n_knots[i] - 1]:
+            status[i] = STATUS_ROAD_END
+        else:
+            status[i] = STATUS_RUNNING
+
+
+@njit(cache=True, inline="always")
+def _no_reward(m, rows, info):
+    # The reward terms of a reset, or of a step without a road: all zero.
+    for j in range(m):
+        i = rows[j]
+        info[I.reward_progress, i] = 0.0
+        info[I.reward_heading, i] = 0.0
+        info[I.reward_speed, i] = 0.0
+        info[I.reward_steer_rate, i] = 0.0
+        info[I.reward_torque, i] = 0.0
+
+
 @njit(cache=True, error_model="numpy")
-def step_block(buf, m, rows, records, actions, params, task, profiles, n_knots, cursors, obs,
+def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, cursors, obs,
                rewards, status, info):
-    """One control period for the vehicles records[rows[j]], j < m (finite actions:
-    the caller checks): apply actions[rows[j]], integrate, observe, score; their
-    reward and STATUS_* code go to rewards[rows[j]] and status[rows[j]]."""
-    n_action = int(task[T_N_ACTION])
-    max_steer = task[T_MAX_STEER]
-    max_torque = task[T_MAX_TORQUE]
-    max_torque_rear = task[T_MAX_TORQUE_REAR]
-    max_steer_rear = task[T_MAX_STEER_REAR]
+    """One control period for the vehicles records[rows[j]], j < m, each driving the
+    vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array; finite
+    actions: the caller checks): apply actions[rows[j]], integrate, observe, score;
+    their reward and STATUS_* code go to rewards[rows[j]] and status[rows[j]]."""
+    n_action = int(task[T.n_action])
+    max_steer = task[T.max_steer]
+    max_torque = task[T.max_torque]
+    max_torque_rear = task[T.max_torque_rear]
+    max_steer_rear = task[T.max_steer_rear]
     for j in range(m):
         i = rows[j]
         record = records[i]
         _load_record(buf, j, record)
-        cursors[j] = int(record[REC_CURSOR])
-        buf[L_S_BEFORE + j] = record[S_ROAD_S]
-        buf[L_PREV_STEER_CMD + j] = record[REC_PREV_COMMAND + U_STEER]
+        load_vehicle(buf, j, params[i])
+        cursors[j] = int(record[REC.cursor])
+        buf[ROW.s_before + j] = record[REC.s]
+        buf[ROW.prev_steer_cmd + j] = record[REC.prev_steer]
         # Commands saturate at the box; an action of length 2 drives front steer and
         # front torque only.
         steer_cmd = _clip_unit(actions[i, 0])
@@ -489,153 +390,51 @@ def step_block(buf, m, rows, records, actions, params, task, profiles, n_knots, 
         if n_action == N_INPUT:
             torque_rear_cmd = _clip_unit(actions[i, 2])
             steer_rear_cmd = _clip_unit(actions[i, 3])
-        buf[L_STEER_CMD + j] = steer_cmd
-        buf[L_TORQUE_CMD + j] = torque_cmd
-        buf[L_TORQUE_REAR_CMD + j] = torque_rear_cmd
-        buf[L_STEER_REAR_CMD + j] = steer_rear_cmd
-        buf[L_STEER + j] = steer_cmd * max_steer
-        buf[L_TORQUE_FRONT + j] = torque_cmd * max_torque
-        buf[L_TORQUE_REAR + j] = torque_rear_cmd * max_torque_rear
-        buf[L_STEER_REAR + j] = steer_rear_cmd * max_steer_rear
+        buf[ROW.steer_cmd + j] = steer_cmd
+        buf[ROW.torque_cmd + j] = torque_cmd
+        buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
+        buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
+        buf[ROW.steer + j] = steer_cmd * max_steer
+        buf[ROW.torque_front + j] = torque_cmd * max_torque
+        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
 
-    dt = task[T_DT]
-    _vehicle_phase(buf, m, params, int(task[T_TIRE]), int(task[T_SLIP]), dt, int(task[T_SUBSTEPS]))
+    dt = task[T.dt]
+    _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
     on_road = n_knots[rows[0]] > 0
     if on_road:
         advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt)
     for j in range(m):
-        buf[L_S_DOT + j] = (buf[L_S + j] - buf[L_S_BEFORE + j]) / dt if on_road else 0.0
-    observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
-    if not on_road:
-        for j in range(m):
-            rewards[rows[j]] = 0.0
-            status[rows[j]] = STATUS_RUNNING
+        buf[ROW.s_dot + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
+    observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info)
+    if on_road:
+        _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info)
         return
-
-    # The reward's penalty terms, each in [0, 1] (RewardWeights).
-    target = task[T_TARGET_SPEED]
-    w_heading = task[T_W_HEADING]
-    w_speed = task[T_W_SPEED]
-    w_steer_rate = task[T_W_STEER_RATE]
-    w_torque = task[T_W_TORQUE]
-    inv_speed_scale = 1.0 / task[T_SPEED_SCALE]
-    inv_steer_rate_scale = 1.0 / task[T_STEER_RATE_SCALE]
+    _no_reward(m, rows, info)
     for j in range(m):
-        heading = buf[L_HEADING_ERROR + j] / OBS_HEADING_SCALE
-        speed_error = (buf[L_VX + j] - target) * inv_speed_scale
-        steer_rate = (buf[L_STEER_CMD + j] - buf[L_PREV_STEER_CMD + j]) * inv_steer_rate_scale
-        torque_cmd = buf[L_TORQUE_CMD + j]
-        buf[L_REWARD + j] = (- w_heading * min(1.0, heading * heading)
-                             - w_speed * min(1.0, speed_error * speed_error)
-                             - w_steer_rate * min(1.0, steer_rate * steer_rate)
-                             - w_torque * torque_cmd * torque_cmd)
-    # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
-    half_lane = task[T_HALF_LANE]
-    lateral_scale = task[T_LATERAL_SCALE]
-    max_sideslip = task[T_MAX_SIDESLIP]
-    slope = task[T_SIDESLIP_SLOPE]
-    for j in range(m):
-        i = rows[j]
-        lateral = buf[L_E + j]
-        progress = min(max(buf[L_S_DOT + j] / target, 0.0), 1.0)
-        rewards[i] = progress * math.exp(-(lateral / lateral_scale) ** 2) + buf[L_REWARD + j]
-        vx = buf[L_VX + j]
-        vy = buf[L_VY + j]
-        if abs(lateral) > half_lane:
-            status[i] = STATUS_OFF_LANE
-        elif abs(buf[L_HEADING_ERROR + j]) > 0.5 * math.pi or (
-                vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
-                and sideslip_exceeds(vx, vy, max_sideslip, slope)):
-            status[i] = STATUS_SPIN_OUT
-        elif buf[L_S + j] >= profiles[i, 0, n_knots[i] - 1]:
-            status[i] = STATUS_ROAD_END
-        else:
-            status[i] = STATUS_RUNNING
+        rewards[rows[j]] = 0.0
+        status[rows[j]] = STATUS_RUNNING
 
 
 @njit(cache=True, error_model="numpy")
-def reset_block(buf, m, rows, states, records, params, task, profiles, n_knots, cursors, obs, info):
+def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
     state and road coordinates; the road part is ignored without a road) with zero
-    inputs, and observe them."""
+    inputs, each driving the vehicle params[rows[j]], and observe them."""
     on_road = n_knots[rows[0]] > 0
     for j in range(m):
         _load_record(buf, j, states[j])  # a start state has the record's first 8 entries
+        load_vehicle(buf, j, params[rows[j]])
         if not on_road:
-            buf[L_S + j] = 0.0
-            buf[L_E + j] = 0.0
+            buf[ROW.s + j] = 0.0
+            buf[ROW.e + j] = 0.0
         cursors[j] = 0
-        for row in (L_STEER_CMD, L_TORQUE_CMD, L_TORQUE_REAR_CMD, L_STEER_REAR_CMD, L_STEER,
-                    L_TORQUE_FRONT, L_TORQUE_REAR, L_STEER_REAR, L_S_DOT):
+        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.steer,
+                    ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot):
             buf[row + j] = 0.0
-    if int(task[T_TIRE]) == TIRE_LINEAR:
-        _inputs_linear(buf, m, params)
+    _no_reward(m, rows, info)
+    if int(task[T.tire]) == TIRE_LINEAR:
+        _inputs_linear(buf, m)
     else:
-        _inputs_nonlinear(buf, m, params)
-    observe_block(buf, m, rows, records, params, task, profiles, n_knots, cursors, obs, info)
-
-
-# --- one vehicle: the single env ---------------------------------------------------
-
-_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
-_SINGLE_INFO = BUFFER_SIZE + 1
-_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
-
-
-class SingleScratch(NamedTuple):
-    """The work arrays of the block kernels for a block of one vehicle, kept by the
-    single env so that a step allocates nothing: one float64 array (the block buffer,
-    the reward, the info values) and one int64 array (row, cursor, knot count,
-    status), two arguments for numba to unbox per call."""
-
-    floats: np.ndarray
-    ints: np.ndarray
-
-    def info_values(self) -> np.ndarray:
-        """The N_INFO info values of the last step or reset (a view, INFO_KEYS order)."""
-        return self.floats[_SINGLE_INFO:]
-
-
-def single_scratch() -> SingleScratch:
-    """Fresh work arrays for reset_record/step_record."""
-    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
-
-
-@njit(cache=True)
-def reset_record(record, state, params, task, profile, obs, floats, ints):
-    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs; fills ``obs`` and the
-    info values of the SingleScratch arrays ``floats``/``ints``. The block kernels on
-    a block of one."""
-    ints[_SINGLE_ROW] = 0
-    ints[_SINGLE_N_KNOTS] = profile.shape[1]
-    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows,
-                state.reshape((1, state.shape[0])), record.reshape((1, record.shape[0])), params_tuple(params),
-                task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
-                ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),
-                floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
-
-
-@njit(cache=True)
-def step_record(record, action, params, task, profile, obs, floats, ints):
-    """One control period: validate and apply ``action``, integrate, observe, score.
-
-    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
-    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The block kernels on a block of one; the info values go to the SingleScratch
-    arrays ``floats``/``ints``.
-    """
-    for k in range(int(task[T_N_ACTION])):
-        if not math.isfinite(action[k]):
-            return 0.0, STATUS_INVALID_ACTION
-    ints[_SINGLE_ROW] = 0
-    ints[_SINGLE_N_KNOTS] = profile.shape[1]
-    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows,
-               record.reshape((1, record.shape[0])), action.reshape((1, action.shape[0])), params_tuple(params),
-               task, profile.reshape((1,) + profile.shape), ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
-               ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1], obs.reshape((1, obs.shape[0])),
-               floats[_SINGLE_REWARD:_SINGLE_REWARD + 1], ints[_SINGLE_STATUS:_SINGLE_STATUS + 1],
-               floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
-    return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
+        _inputs_nonlinear(buf, m)
+    observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info)

@@ -4,39 +4,40 @@
 model. Its defaults are the vehicle of the report ("Modelling Planar Vehicle
 Dynamics using Bicycle model", Vehicle Dynamics I, 2017). Everything is SI.
 
-The compiled kernels do not take the dataclass: they take the flat ``float64``
-array returned by :meth:`VehicleParams.to_array`, indexed by the ``P_*``
-constants of this module, so that a batch of vehicles is just a 2-D array.
+The compiled kernels do not take the dataclass: they take a :data:`VehicleRow`
+(:meth:`VehicleParams.to_row`), a named tuple of floats, and a batch of vehicles is a
+2-D float64 array of such rows (columns :data:`P`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
 
+from .layout import index_of
+
 #: Standard gravity [m/s^2]; the report's closed-form numbers use this value.
 GRAVITY = 9.81
 
-# Indices into the array produced by VehicleParams.to_array().
-P_MASS = 0
-P_YAW_INERTIA = 1
-P_A = 2
-P_B = 3
-P_C_FRONT = 4
-P_C_REAR = 5
-P_RADIUS_FRONT = 6
-P_RADIUS_REAR = 7
-P_MU = 8
-P_SHAPE = 9
-P_FZ_FRONT = 10
-P_FZ_REAR = 11
-P_SLIP_SPEED_FLOOR = 12
-P_INV_MASS = 13
-P_INV_YAW_INERTIA = 14
-N_PARAMS = 15
+#: The vehicle as the compiled kernels read it, in this order: the fields, then the
+#: static axle loads and reciprocals derived from them (see VehicleParams.to_row).
+#: Adding an entry here and in ``to_row`` is all a new kernel parameter needs: the
+#: row layouts (``P``, the block rows, per-vehicle arrays) are generated from it.
+PARAM_NAMES = (
+    "mass", "yaw_inertia", "a", "b", "c_front", "c_rear", "radius_front", "radius_rear",
+    "mu", "shape", "fz_front", "fz_rear", "slip_speed_floor", "inv_mass", "inv_yaw_inertia",
+)
+N_PARAMS = len(PARAM_NAMES)
+#: The kernels' vehicle: a named tuple of floats (``p.a``, ``p.mu``), which numba keeps
+#: in registers, so loops over vehicles that read it still vectorise.
+VehicleRow = namedtuple("VehicleRow", PARAM_NAMES)
+#: Column of each entry in a parameter array (``to_array()``, or the (n, N_PARAMS)
+#: array of a batch): ``P.mu``.
+P = index_of(PARAM_NAMES, "ParamIndex")
 
 
 def _require(name: str, value: float, *, positive: bool = True) -> None:
@@ -97,12 +98,12 @@ class VehicleParams:
         for field in dataclasses.fields(self):
             object.__setattr__(self, field.name, float(getattr(self, field.name)))
         # Finite fields can still give infinite derived values (mass=1e308: m g overflows).
-        derived = self.to_array()
-        if not np.all(np.isfinite(derived)) or np.any(derived[[P_FZ_FRONT, P_FZ_REAR, P_INV_MASS,
-                                                               P_INV_YAW_INERTIA]] <= 0.0):
+        row = self.to_row()
+        if not np.all(np.isfinite(row)) or min(row.fz_front, row.fz_rear, row.inv_mass,
+                                               row.inv_yaw_inertia) <= 0.0:
             raise ValueError(f"VehicleParams gives non-finite or zero derived values (static loads "
-                             f"{derived[P_FZ_FRONT]!r}, {derived[P_FZ_REAR]!r} N, 1/mass "
-                             f"{derived[P_INV_MASS]!r}, 1/yaw_inertia {derived[P_INV_YAW_INERTIA]!r}): "
+                             f"{row.fz_front!r}, {row.fz_rear!r} N, 1/mass "
+                             f"{row.inv_mass!r}, 1/yaw_inertia {row.inv_yaw_inertia!r}): "
                              f"mass={self.mass!r}, yaw_inertia={self.yaw_inertia!r} are out of range")
 
     # --- derived quantities -------------------------------------------------
@@ -158,22 +159,18 @@ class VehicleParams:
         """A copy with some fields changed (validated like a new instance)."""
         return dataclasses.replace(self, **changes)
 
+    def to_row(self) -> VehicleRow:
+        """The vehicle as the compiled kernels take it (see ``PARAM_NAMES``)."""
+        return VehicleRow(
+            mass=self.mass, yaw_inertia=self.yaw_inertia, a=self.a, b=self.b,
+            c_front=self.cornering_stiffness_front, c_rear=self.cornering_stiffness_rear,
+            radius_front=self.wheel_radius_front, radius_rear=self.wheel_radius_rear,
+            mu=self.mu, shape=self.shape_factor,
+            fz_front=self.static_load_front, fz_rear=self.static_load_rear,
+            slip_speed_floor=self.slip_speed_floor,
+            inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia)
+
     def to_array(self) -> np.ndarray:
-        """The flat float64 array the compiled kernels read (see the ``P_*`` indices)."""
-        out = np.empty(N_PARAMS, dtype=np.float64)
-        out[P_MASS] = self.mass
-        out[P_YAW_INERTIA] = self.yaw_inertia
-        out[P_A] = self.a
-        out[P_B] = self.b
-        out[P_C_FRONT] = self.cornering_stiffness_front
-        out[P_C_REAR] = self.cornering_stiffness_rear
-        out[P_RADIUS_FRONT] = self.wheel_radius_front
-        out[P_RADIUS_REAR] = self.wheel_radius_rear
-        out[P_MU] = self.mu
-        out[P_SHAPE] = self.shape_factor
-        out[P_FZ_FRONT] = self.static_load_front
-        out[P_FZ_REAR] = self.static_load_rear
-        out[P_SLIP_SPEED_FLOOR] = self.slip_speed_floor
-        out[P_INV_MASS] = 1.0 / self.mass
-        out[P_INV_YAW_INERTIA] = 1.0 / self.yaw_inertia
-        return out
+        """``to_row()`` as a float64 array (N_PARAMS,), columns ``P``: one row of a batch's
+        per-vehicle parameter array."""
+        return np.array(self.to_row(), dtype=np.float64)

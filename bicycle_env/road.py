@@ -24,7 +24,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from .block import L_CURVATURE, L_E, L_E_STAGE, L_E_SUM, L_ROAD_HEADING, L_S, L_S_STAGE, L_S_SUM, L_VX, L_VX_MID, L_VX_START, L_VY, L_VY_MID, L_VY_START, L_YAW, L_YAW_MID, L_YAW_START
+from .block import ROW
 from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
 from .trig import sincos, wrap_angle  # noqa: F401  (wrap_angle is part of this module's API)
@@ -469,8 +469,8 @@ def lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, s_row):
     for j in range(m):
         i = rows[j]
         kappa, heading, cursors[j] = centreline_in(profiles, i, n_knots[i], buf[s_row + j], cursors[j])
-        buf[L_CURVATURE + j] = kappa
-        buf[L_ROAD_HEADING + j] = heading
+        buf[ROW.curvature + j] = kappa
+        buf[ROW.road_heading + j] = heading
 
 
 @njit(cache=True, inline="always")
@@ -478,16 +478,16 @@ def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
     # One RK4 stage of (s, e): rates at the stage point, added to the sums with
     # ``weight`` (the first stage sets them), and the next stage point.
     for j in range(m):
-        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[L_E_STAGE + j],
-                              buf[yaw_row + j] - buf[L_ROAD_HEADING + j], buf[L_CURVATURE + j])
+        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[ROW.e_stage + j],
+                              buf[yaw_row + j] - buf[ROW.road_heading + j], buf[ROW.curvature + j])
         if weight == 0.0:
-            buf[L_S_SUM + j] = ds
-            buf[L_E_SUM + j] = de
+            buf[ROW.s_sum + j] = ds
+            buf[ROW.e_sum + j] = de
         else:
-            buf[L_S_SUM + j] = buf[L_S_SUM + j] + weight * ds
-            buf[L_E_SUM + j] = buf[L_E_SUM + j] + weight * de
-        buf[L_S_STAGE + j] = buf[L_S + j] + next_step * ds
-        buf[L_E_STAGE + j] = buf[L_E + j] + next_step * de
+            buf[ROW.s_sum + j] = buf[ROW.s_sum + j] + weight * ds
+            buf[ROW.e_sum + j] = buf[ROW.e_sum + j] + weight * de
+        buf[ROW.s_stage + j] = buf[ROW.s + j] + next_step * ds
+        buf[ROW.e_stage + j] = buf[ROW.e + j] + next_step * de
 
 
 @njit(cache=True, inline="always")
@@ -502,20 +502,20 @@ def advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt):
     substeps (tests/test_env.py checks it against a projection onto the centreline)."""
     half = 0.5 * dt
     for j in range(m):
-        buf[L_S_STAGE + j] = buf[L_S + j]
-        buf[L_E_STAGE + j] = buf[L_E + j]
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_block(buf, m, L_VX_START, L_VY_START, L_YAW_START, 0.0, half, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_block(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, half, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_block(buf, m, L_VX_MID, L_VY_MID, L_YAW_MID, 2.0, dt, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, L_S_STAGE)
-    _road_stage_block(buf, m, L_VX, L_VY, L_YAW, 1.0, 0.0, dt)
+        buf[ROW.s_stage + j] = buf[ROW.s + j]
+        buf[ROW.e_stage + j] = buf[ROW.e + j]
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt, dt)
+    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0, dt)
     for j in range(m):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
-        buf[L_S + j] = buf[L_S + j] + dt / 6.0 * buf[L_S_SUM + j]
-        buf[L_E + j] = buf[L_E + j] + dt / 6.0 * buf[L_E_SUM + j]
+        buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
+        buf[ROW.e + j] = buf[ROW.e + j] + dt / 6.0 * buf[ROW.e_sum + j]
 
 
 @njit(cache=True)

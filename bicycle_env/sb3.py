@@ -30,7 +30,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from .lane_keeping import INFO_KEYS
+from .task import INFO_KEYS
 from .vector_env import BicyclePlanarVectorEnv
 
 __all__ = ["SB3VecEnvAdapter", "make_sb3_vec_env", "VECTOR_KINDS"]
@@ -169,17 +169,21 @@ class SB3VecEnvAdapter(VecEnv):
         return list(indices)
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        """The attribute of the vector env (``dt``, ``params``, ``render_mode``,
-        ``max_episode_steps``, ...) or else of its single-env template (``tire``,
-        ``target_speed``, ...), once per index: the sub-envs share it."""
+        """The attribute of the vector env (``dt``, ``render_mode``,
+        ``max_episode_steps``, ...) or else of its task (:class:`LaneKeepingSpec`:
+        ``tire``, ``target_speed``, ...), once per index: the sub-envs share it. For
+        ``params``, each index's own vehicle."""
         inner = self.venv.unwrapped
+        rows = self._indices(indices)
+        if attr_name == "params":
+            return [inner.vehicles[i] for i in rows]
         if hasattr(inner, attr_name):
             value = getattr(inner, attr_name)
-        elif hasattr(inner.template, attr_name):
-            value = getattr(inner.template, attr_name)
+        elif hasattr(inner.task, attr_name):
+            value = getattr(inner.task, attr_name)
         else:
             raise AttributeError(f"the native vector env has no attribute {attr_name!r}")
-        return [value] * len(self._indices(indices))
+        return [value] * len(rows)
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         raise NotImplementedError(
@@ -211,9 +215,9 @@ class SB3VecEnvAdapter(VecEnv):
 def _qualified(env_id: str) -> str:
     # "bicycle_env:ID" makes gym.make import the package first, so that subprocess
     # workers (forkserver/spawn) find the ids without an import of their own.
-    from . import _ENV_IDS
+    from . import ENV_IDS
 
-    return f"bicycle_env:{env_id}" if env_id in _ENV_IDS else env_id
+    return f"bicycle_env:{env_id}" if env_id in ENV_IDS else env_id
 
 
 def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, vector: str = "native",

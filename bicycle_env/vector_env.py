@@ -19,7 +19,7 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple, Sequence
 
 import numpy as np
 from gymnasium.error import ResetNeeded
@@ -28,23 +28,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
-from .dynamics import N_STATE, N_STATE_ON_ROAD, STATE_NAMES
-from .env import BicyclePlanarEnv
+from .block import BLOCK_SIZE, BUFFER_SIZE
+from .dynamics import N_STATE, N_STATE_ON_ROAD
 from .episode_rng import pcg64_episode_key, pcg64_words
-from .lane_keeping import (
-    I_STEER,
-    INFO_KEYS,
-    N_INFO,
-    RECORD_SIZE,
-    T_N_ACTION,
-    T_TARGET_SPEED,
-    TERMINATION_REASONS,
-    random_start_state,
-    reset_block,
-    step_block,
-)
-from .block import BUFFER_SIZE, BLOCK_SIZE, params_tuple
-from .road import fill_knot_headings, random_road_knots, random_road_max_knots
+from .lane_keeping import random_start_state, reset_block, step_block
+from .params import N_PARAMS, VehicleParams
+from .road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
+from .task import INFO_KEYS, N_INFO, RC, RECORD_SIZE, TERMINATION_REASONS, I, LaneKeepingSpec, T
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -63,12 +53,39 @@ PARALLEL_MIN_ENVS = 2 * BLOCK_SIZE
 #: run_batch modes: step every row except those flagged, which are reset (a NEXT_STEP
 #: autoreset step); step every row; reset the flagged rows only.
 MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
-#: Entries of run_batch's ``reset_config``: the road's start point [m], whether roads are
-#: random and whether there is one (0 or 1), the random roads' length [m] and their
-#: largest curvature [1/m].
-RC_START_X, RC_START_Y, RC_RANDOM_ROAD, RC_ON_ROAD, RC_ROAD_LENGTH, RC_MAX_CURVATURE = range(6)
+
+
+class Batch(NamedTuple):
+    """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
+    them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
+    vehicle), ``profiles`` (n, 3, max knots: each row's road; one read-only broadcast
+    view for a fixed road) with ``n_knots`` (n,), ``status`` (n,) STATUS_* codes,
+    ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states, and ``drawn_roads``
+    (the writable ``profiles`` with random roads; a placeholder otherwise)."""
+
+    records: np.ndarray
+    params: np.ndarray
+    profiles: np.ndarray
+    n_knots: np.ndarray
+    status: np.ndarray
+    elapsed: np.ndarray
+    rng_words: np.ndarray
+    drawn_roads: np.ndarray
+
+
+class StepOutput(NamedTuple):
+    """The arrays one run_batch call writes: ``obs`` (n, n_obs), ``rewards`` (n,),
+    ``info`` (N_INFO, n), ``terminated`` and ``truncated`` (n,)."""
+
+    obs: np.ndarray
+    rewards: np.ndarray
+    info: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+
 
 _NO_DRAWN_ROADS = np.zeros((1, 3, 2))
+_NO_ROAD = np.zeros((3, 0))
 
 
 @njit(cache=True)
@@ -103,9 +120,8 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
-               elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
-               drawn_roads):
+def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+    records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
     buf = np.empty(BUFFER_SIZE)
@@ -113,9 +129,17 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
     step_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
     reset_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
+    status = batch.status
+    elapsed = batch.elapsed
+    n_knots = batch.n_knots
+    # Each array is named once: numba's parfor lowering drops a setitem on an
+    # attribute of a tuple argument (``out.rewards[i] = 0.0``) inside prange (numba 0.68).
+    rewards = out.rewards
+    terminated = out.terminated
+    truncated = out.truncated
     if n_step > 0:
-        step_block(buf, n_step, step_rows, records, actions, params, task, profiles, n_knots, cursors, obs,
-                   rewards, status, info)
+        step_block(buf, n_step, step_rows, records, batch.params, actions, task, batch.profiles, n_knots,
+                   cursors, out.obs, rewards, status, out.info)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -127,19 +151,20 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
         # then the start state (see episode_rng).
         states = np.empty((BLOCK_SIZE, N_STATE_ON_ROAD))
         stream = np.empty(1, dtype=np.uint64)
-        target_speed = task[T_TARGET_SPEED]
+        target_speed = task[T.target_speed]
+        drawn_roads = batch.drawn_roads
         for j in range(n_reset):
             i = reset_rows[j]
-            stream[0] = pcg64_episode_key(rng_words[i])
-            if reset_config[RC_RANDOM_ROAD] != 0.0:
-                n_knots[i] = random_road_knots(stream, reset_config[RC_ROAD_LENGTH],
-                                               reset_config[RC_MAX_CURVATURE], drawn_roads[i, 0],
+            stream[0] = pcg64_episode_key(batch.rng_words[i])
+            if reset_config[RC.random_road] != 0.0:
+                n_knots[i] = random_road_knots(stream, reset_config[RC.road_length],
+                                               reset_config[RC.max_curvature], drawn_roads[i, 0],
                                                drawn_roads[i, 1])
                 fill_knot_headings(drawn_roads[i], n_knots[i], 0.0)
             states[j] = nominal_state
-            if reset_config[RC_ON_ROAD] != 0.0:
-                random_start_state(stream, profiles[i, :, :n_knots[i]], reset_config[RC_START_X],
-                                   reset_config[RC_START_Y], target_speed, states[j])
+            if reset_config[RC.on_road] != 0.0:
+                random_start_state(stream, batch.profiles[i, :, :n_knots[i]], reset_config[RC.start_x],
+                                   reset_config[RC.start_y], target_speed, states[j])
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
                 # An autoreset step: no reward, not ended.
@@ -147,60 +172,50 @@ def _run_block(b, mode, mask, records, actions, params, task, profiles, n_knots,
                 status[i] = 0
                 terminated[i] = False
                 truncated[i] = False
-        reset_block(buf, n_reset, reset_rows, states, records, params, task, profiles, n_knots, cursors, obs,
-                    info)
+        reset_block(buf, n_reset, reset_rows, records, batch.params, states, task, batch.profiles, n_knots,
+                    cursors, out.obs, out.info)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status, info,
-              elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state, reset_config,
-              drawn_roads):
-    """One batched step, a block of BLOCK_SIZE vehicles per task on all numba threads.
+def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+    """One batched step of the vehicles of ``batch`` (a Batch), a block of BLOCK_SIZE
+    vehicles per task on all numba threads, writing ``out`` (a StepOutput).
 
     ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
     in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
-    steps applies ``actions[i]`` and gets its reward and STATUS_* code in
-    ``rewards``/``status``, ``elapsed[i]`` one more step, and ``terminated[i]``
-    (status > 0) and ``truncated[i]`` (elapsed >= ``max_episode_steps``). A reset draws
-    its episode key from ``rng_words[i]`` (episode_rng.pcg64_words), on random roads
-    the road into ``drawn_roads[i]`` (the array ``profiles`` itself; a fixed road's
-    ``profiles`` is one read-only view shared by all rows, and ``drawn_roads`` then an
-    unused placeholder), on any road the randomised start, otherwise starts at
-    ``nominal_state``; its step count goes to 0. Every touched row gets its
-    observation in ``obs`` and its info values in column ``i`` of ``info`` (N_INFO,
-    num_envs).
+    steps applies ``actions[i]`` to its vehicle ``batch.params[i]`` and gets its reward
+    and STATUS_* code in ``out.rewards``/``batch.status``, one more step in
+    ``batch.elapsed``, and ``out.terminated[i]`` (status > 0) and ``out.truncated[i]``
+    (elapsed >= ``max_episode_steps``). A reset draws its episode key from
+    ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
+    ``batch.drawn_roads[i]``, on any road the randomised start (``reset_config``,
+    layout task.RC), otherwise starts at ``nominal_state``; its step count goes to 0.
+    Every touched row gets its observation in ``out.obs`` and its info values in
+    column ``i`` of ``out.info`` (N_INFO, num_envs).
 
     Returns -1, or the first row due to step whose action is not finite: then nothing
     was changed.
     """
-    bad = first_invalid_row(actions, int(task[T_N_ACTION]), mode, mask)
+    bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    params_t = params_tuple(params)
-    for b in prange((records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
-                   info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
-                   reset_config, drawn_roads)
+    for b in prange((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
+        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
     return -1
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(mode, mask, records, actions, params, task, profiles, n_knots, obs, rewards, status,
-                     info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
-                     reset_config, drawn_roads):
+def run_batch_serial(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
     """:func:`run_batch` in the calling thread (small batches: a parallel region costs
     more to start than they take)."""
-    bad = first_invalid_row(actions, int(task[T_N_ACTION]), mode, mask)
+    bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    params_t = params_tuple(params)
-    for b in range((records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, records, actions, params_t, task, profiles, n_knots, obs, rewards, status,
-                   info, elapsed, terminated, truncated, max_episode_steps, rng_words, nominal_state,
-                   reset_config, drawn_roads)
+    for b in range((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
+        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
     return -1
 
 
@@ -218,8 +233,12 @@ def _autoreset_mode(mode) -> AutoresetMode | None:
 class BicyclePlanarVectorEnv(VectorEnv):
     """``num_envs`` :class:`BicyclePlanarEnv` vehicles stepped as one batch.
 
-    Arguments are those of :class:`BicyclePlanarEnv` (``params``, ``tire``,
-    ``road``, ``target_speed``, ...; one value shared by all sub-envs), plus:
+    Arguments are those of :class:`BicyclePlanarEnv` (``tire``, ``road``,
+    ``target_speed``, ...; one value shared by all sub-envs, validated by
+    :class:`LaneKeepingSpec`, which is ``self.task``) and ``params``: one
+    :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
+    (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
+    env made with that vehicle would. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
@@ -267,71 +286,85 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         if parallel is not None and not isinstance(parallel, bool):
             raise ValueError(f"parallel must be True, False or None, got {parallel!r}")
-        # The single env validates the arguments and builds the shared constants.
-        self.template = BicyclePlanarEnv(**env_kwargs)
+        # A sequence of vehicles gives each sub-env its own; the spec validates the
+        # other arguments, and every vehicle against them.
+        vehicles = env_kwargs.pop("params", None)
+        if vehicles is None or isinstance(vehicles, VehicleParams):
+            self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
+            vehicles = None
+        else:
+            vehicles = tuple(vehicles)
+            if len(vehicles) != num_envs:
+                raise ValueError(f"params must be one VehicleParams or one per sub-env ({num_envs}), "
+                                 f"got {len(vehicles)}")
+            self.task = LaneKeepingSpec(params=vehicles[0], **env_kwargs)
+            for i, vehicle in enumerate(vehicles):
+                try:
+                    self.task.check_vehicle(vehicle)
+                except (TypeError, ValueError) as error:
+                    raise type(error)(f"params[{i}]: {error}") from None
+        task = self.task
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
         self.render_mode = render_mode
-        self.metadata = {**self.metadata, "autoreset_mode": mode,
-                         "render_fps": self.template.metadata["render_fps"]}
-        self.single_action_space = self.template.action_space
-        self.single_observation_space = self.template.observation_space
+        self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
+        self.single_action_space = task.action_space()
+        self.single_observation_space = task.observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-
-        t = self.template
-        self.params = t.params
-        self.dt = t.dt
-        self._n_action = t.action_space.shape[0]
-        self._params_array = t._params_array
-        self._task = t._task
-        self._random_road = t._road_spec == "random"
-        self._on_road = t._road_spec is not None
-        if self._random_road:
-            self._profiles = np.zeros((self.num_envs, 3, random_road_max_knots(t.road_length)))
-            self._n_knots = np.full(self.num_envs, 2, dtype=np.int64)
+        #: Each sub-env's vehicle (one VehicleParams per sub-env).
+        self.vehicles = vehicles if vehicles is not None else (task.params,) * self.num_envs
+        self.dt = task.dt
+        self._n_action = task.n_action
+        #: The fixed road shared by every sub-env (None without a road; with random
+        #: roads, the stand-in straight: each row's road is in its profile).
+        self.road = task.fixed_road()
+        if task.random_road:
+            profiles = np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length)))
+            n_knots = np.full(self.num_envs, 2, dtype=np.int64)
+            drawn_roads = profiles
         else:
             # One fixed road (or none) shared by every vehicle: a broadcast view.
-            profile = t._profile
-            self._profiles = np.broadcast_to(profile, (self.num_envs,) + profile.shape)
-            self._n_knots = np.full(self.num_envs, profile.shape[1], dtype=np.int64)
-        self._records = np.zeros((self.num_envs, RECORD_SIZE))
-        self._obs = np.zeros((self.num_envs,) + t.observation_space.shape, dtype=np.float32)
-        self._rewards = np.zeros(self.num_envs)
-        self._status = np.zeros(self.num_envs, dtype=np.int64)
-        self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
-        self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
-        self._nominal_state = np.zeros(N_STATE_ON_ROAD)
-        self._nominal_state[:N_STATE] = [t._nominal_start()[k] for k in STATE_NAMES]
+            profile = _NO_ROAD if self.road is None else self.road.profile
+            profiles = np.broadcast_to(profile, (self.num_envs,) + profile.shape)
+            n_knots = np.full(self.num_envs, profile.shape[1], dtype=np.int64)
+            drawn_roads = _NO_DRAWN_ROADS
+        params = np.empty((self.num_envs, N_PARAMS))
+        params[:] = [vehicle.to_array() for vehicle in self.vehicles] if vehicles is not None \
+            else task.params.to_array()
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
         # that resets draw from it in compiled code (episode_rng.pcg64_next).
-        self._rng_words = np.stack([pcg64_words(seeding.np_random()[0]) for _ in range(self.num_envs)])
+        rng_words = np.stack([pcg64_words(seeding.np_random()[0]) for _ in range(self.num_envs)])
+        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, profiles=profiles,
+                            n_knots=n_knots, status=np.zeros(self.num_envs, dtype=np.int64),
+                            elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
+                            drawn_roads=drawn_roads)
+        self._task = task.task_array(self.road)
+        self._reset_config = task.reset_config(self.road)
+        self._nominal_state = task.nominal_state(self.road)
+        self._obs = np.zeros((self.num_envs,) + self.single_observation_space.shape, dtype=np.float32)
+        self._rewards = np.zeros(self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
         self._no_actions = np.zeros((self.num_envs, self._n_action))
         self._all_rows = np.ones(self.num_envs, dtype=np.bool_)
-        road = t.road
-        self._reset_config = np.zeros(6)
-        self._reset_config[RC_START_X] = road.start_x if road is not None else 0.0
-        self._reset_config[RC_START_Y] = road.start_y if road is not None else 0.0
-        self._reset_config[RC_RANDOM_ROAD] = self._random_road
-        self._reset_config[RC_ON_ROAD] = self._on_road
-        self._reset_config[RC_ROAD_LENGTH] = t.road_length
-        self._reset_config[RC_MAX_CURVATURE] = t._random_road_max_curvature
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._renderer = None
         self._needs_reset = True
 
+    @property
+    def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
+        """The vehicle: one VehicleParams when all sub-envs share it, else ``vehicles``."""
+        return self.vehicles[0] if all(v == self.vehicles[0] for v in self.vehicles) else self.vehicles
+
     # --- helpers ------------------------------------------------------------
-    def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, obs: np.ndarray, rewards: np.ndarray,
-             info: np.ndarray, terminated: np.ndarray, truncated: np.ndarray) -> int:
+    def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
         return (run_batch if self.parallel else run_batch_serial)(
-            mode, mask, self._records, actions, self._params_array, self._task, self._profiles, self._n_knots,
-            obs, rewards, self._status, info, self._elapsed, terminated, truncated, self.max_episode_steps,
-            self._rng_words, self._nominal_state, self._reset_config,
-            self._profiles if self._random_road else _NO_DRAWN_ROADS)
+            mode, mask, actions, self._batch, out, self._task, self._reset_config, self._nominal_state,
+            self.max_episode_steps)
 
     def _info_dict(self, values: np.ndarray, reasons: np.ndarray,
                    mask: np.ndarray | None = None) -> dict[str, Any]:
@@ -382,12 +415,12 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
         for i, s in enumerate(seeds):
             if s is not None:
-                self._rng_words[i] = pcg64_words(seeding.np_random(s)[0])
+                self._batch.rng_words[i] = pcg64_words(seeding.np_random(s)[0])
         values = np.empty((N_INFO, self.num_envs))
         self._obs = np.empty_like(self._obs)
         no_flags = np.zeros(self.num_envs, dtype=np.bool_)
-        self._run(MODE_RESET, self._all_rows, self._no_actions, self._obs, self._rewards, values, no_flags,
-                  no_flags)
+        self._run(MODE_RESET, self._all_rows, self._no_actions,
+                  StepOutput(self._obs, self._rewards, values, no_flags, no_flags))
         self._autoreset[:] = False
         self._needs_reset = False
         self._last_info = values
@@ -409,18 +442,18 @@ class BicyclePlanarVectorEnv(VectorEnv):
         truncated = np.empty(n, dtype=np.bool_)
         # NEXT_STEP: the rows that ended on the last step are reset in the same call, and
         # their actions ignored (so only the others must be finite).
-        bad = self._run(MODE_NEXT_STEP if next_step else MODE_STEP, self._autoreset, actions, obs, rewards,
-                        values, terminated, truncated)
+        bad = self._run(MODE_NEXT_STEP if next_step else MODE_STEP, self._autoreset, actions,
+                        StepOutput(obs, rewards, values, terminated, truncated))
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
         self._obs = obs
         self._last_info = values
         if next_step:
-            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._status])
+            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._batch.status])
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
-            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._status])
+            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._batch.status])
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
         done_mask = np.zeros(self.num_envs, dtype=np.bool_)
@@ -433,13 +466,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
         final_values = np.zeros_like(values)
         final_values[:, done] = values[:, done]
         final_reasons = np.full(self.num_envs, None, dtype=object)
-        final_reasons[done] = _REASONS[self._status[done]]
+        final_reasons[done] = _REASONS[self._batch.status[done]]
         final_info = self._info_dict(final_values, final_reasons, done_mask)
 
         resetting = np.zeros(self.num_envs, dtype=np.bool_)
         resetting[done] = True
-        self._run(MODE_RESET, resetting, self._no_actions, obs, rewards, values, terminated, truncated)
-        status = self._status.copy()
+        self._run(MODE_RESET, resetting, self._no_actions, StepOutput(obs, rewards, values, terminated, truncated))
+        status = self._batch.status.copy()
         status[done] = 0
         infos = self._info_dict(values, _REASONS[status])
         infos["final_obs"] = final_obs
@@ -457,14 +490,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if self._renderer is None:
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"])
-        road = self.template.road
-        if self._random_road:
-            from .road import Road
-            n = int(self._n_knots[0])
-            road = Road(self._profiles[0, 0, :n].copy(), self._profiles[0, 1, :n].copy(),
-                        lane_width=self.template.lane_width, name="random")
-        return self._renderer.render(road, self._records[0, :N_STATE], self.params,
-                                     float(self._last_info[I_STEER, 0]), [])
+        road = self.road
+        if self.task.random_road:
+            n = int(self._batch.n_knots[0])
+            profile = self._batch.profiles[0]
+            road = Road(profile[0, :n].copy(), profile[1, :n].copy(), lane_width=self.task.lane_width,
+                        name="random")
+        return self._renderer.render(road, self._batch.records[0, :N_STATE], self.vehicles[0],
+                                     float(self._last_info[I.steer, 0]), [])
 
     def __getstate__(self):
         # As the single env: the renderer's pygame objects cannot be pickled or copied;
@@ -479,5 +512,3 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if getattr(self, "_renderer", None) is not None:
             self._renderer.close()
             self._renderer = None
-        if getattr(self, "template", None) is not None:
-            self.template.close()

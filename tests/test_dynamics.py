@@ -122,10 +122,11 @@ def test_params_to_array_holds_fields_and_static_loads():
 
     arr = REPORT_PARAMS.to_array()
     assert arr.dtype == np.float64 and arr.shape == (params.N_PARAMS,)
-    expect = {params.P_MASS: 3090.0, params.P_YAW_INERTIA: 5980.0, params.P_A: 1.65, params.P_B: 1.37,
-              params.P_C_FRONT: 76666.0, params.P_C_REAR: 186300.0, params.P_RADIUS_FRONT: 0.32,
-              params.P_RADIUS_REAR: 0.32, params.P_MU: 1.0, params.P_SHAPE: 2.0,
-              params.P_FZ_FRONT: REPORT_VEHICLE.fzf, params.P_FZ_REAR: REPORT_VEHICLE.fzr, params.P_SLIP_SPEED_FLOOR: 1.0}
+    P = params.P
+    expect = {P.mass: 3090.0, P.yaw_inertia: 5980.0, P.a: 1.65, P.b: 1.37,
+              P.c_front: 76666.0, P.c_rear: 186300.0, P.radius_front: 0.32,
+              P.radius_rear: 0.32, P.mu: 1.0, P.shape: 2.0,
+              P.fz_front: REPORT_VEHICLE.fzf, P.fz_rear: REPORT_VEHICLE.fzr, P.slip_speed_floor: 1.0}
     for idx, value in expect.items():
         assert arr[idx] == pytest.approx(value, rel=1e-13)
 

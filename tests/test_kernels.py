@@ -12,9 +12,9 @@ import pytest
 from gymnasium.utils import seeding
 from numba import njit
 
-from bicycle_env import lane_keeping
 from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
 from bicycle_env.lane_keeping import sideslip_exceeds
+from bicycle_env.task import LaneKeepingSpec, T
 from bicycle_env.trig import sincos, wrap_angle
 from bicycle_env.vector_env import BicyclePlanarVectorEnv
 
@@ -116,11 +116,7 @@ def test_pcg64_words_refuse_other_generators():
 
 @pytest.mark.parametrize("limit", [0.05, 0.35, 1.2, 0.5 * math.pi, 2.0, 3.0, math.pi, 4.0])
 def test_sideslip_cone_test_matches_atan2(limit):
-    task_slope = lane_keeping.make_task_array(
-        dt=0.05, substeps=4, tire_model=0, slip_model=0, max_steer=0.5, max_torque=1.0,
-        max_torque_rear=1.0, max_steer_rear=0.1, target_speed=20.0, lane_width=3.6,
-        max_sideslip=limit, reward=lane_keeping.RewardWeights(), n_action=2,
-        preview_distances=(0.0,))[lane_keeping.T_SIDESLIP_SLOPE]
+    task_slope = LaneKeepingSpec(max_sideslip=limit, preview_distances=(0.0,)).task_array(None)[T.sideslip_slope]
     rng = np.random.default_rng(1)
     angles = rng.uniform(-math.pi, math.pi, 20_000)
     # keep clear of the boundary, where rounding may decide either way

@@ -39,7 +39,7 @@ from hypothesis import strategies as st
 import bicycle_env
 from bicycle_env import BicyclePlanarEnv, BicyclePlanarVectorEnv, VehicleParams
 from bicycle_env.dynamics import RK4_REAL_STABILITY_LIMIT, STATE_NAMES, low_speed_lateral_rate
-from bicycle_env.lane_keeping import INFO_KEYS, SPIN_MIN_SPEED, TERMINATION_REASONS
+from bicycle_env.task import INFO_KEYS, SPIN_MIN_SPEED, TERMINATION_REASONS
 from bicycle_env.params import GRAVITY
 
 # --- example counts (the whole file runs in 30-45 s on 2 shared cores) ---------------
@@ -889,10 +889,10 @@ def test_vector_env_random_actions_finite_and_in_bounds(one_numba_thread, num_en
     actions = np.array(batches, dtype=np.float32)
     envs = BicyclePlanarVectorEnv(num_envs=num_envs, max_episode_steps=HORIZON // 2, tire=tire,
                                   slip=slip, road=road, road_length=150.0)
-    template = envs.template
+    task = envs.task
     obs, _ = envs.reset(seed=seed)
     assert envs.observation_space.contains(obs)
-    low = template.reward_weights.min_reward
+    low = task.reward_weights.min_reward
     for k in range(HORIZON):
         obs, rewards, terminated, truncated, infos = envs.step(actions[k % len(actions)])
         assert obs.dtype == np.float32 and np.all(np.isfinite(obs))
@@ -903,6 +903,6 @@ def test_vector_env_random_actions_finite_and_in_bounds(one_numba_thread, num_en
         for i in range(num_envs):
             info = {key: float(infos[key][i]) for key in INFO_KEYS}
             reason = str(infos["termination_reason"][i])
-            assert reason == documented_reason(info, template.road, template.max_sideslip)
+            assert reason == documented_reason(info, envs.road, task.max_sideslip)
             assert bool(terminated[i]) == (reason in DOCUMENTED_REASONS)
     envs.close()

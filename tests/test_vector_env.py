@@ -86,6 +86,109 @@ def test_matches_sync_on_other_roads_and_inputs(kwargs, mode):
     assert terminations + truncations > 0
 
 
+# --- a different vehicle in every sub-env ------------------------------------------
+
+#: Vehicles far apart: light and stiff, the report's, heavy and oversteering at low
+#: friction, and a long wheelbase with a small shape factor.
+VEHICLES = (
+    bicycle_env.VehicleParams(mass=1500.0, yaw_inertia=2500.0, a=1.1, b=1.4, cornering_stiffness_front=60000.0,
+                              cornering_stiffness_rear=80000.0, mu=1.2),
+    bicycle_env.VehicleParams(),
+    bicycle_env.VehicleParams(mass=5000.0, yaw_inertia=15000.0, a=2.2, b=1.0,
+                              cornering_stiffness_front=150000.0, cornering_stiffness_rear=120000.0,
+                              mu=0.5),
+    bicycle_env.VehicleParams(a=1.9, b=1.9, shape_factor=1.2, wheel_radius_front=0.36),
+)
+
+
+def make_per_vehicle_pair(env_id, mode, vehicles=VEHICLES, **kwargs):
+    """(SyncVectorEnv of gym.make(env_id, params=vehicles[i]), native with params=vehicles)."""
+    sync = gym.vector.SyncVectorEnv(
+        [lambda p=p: gym.make(env_id, params=p, **kwargs) for p in vehicles], autoreset_mode=mode)
+    native = gym.make_vec(env_id, len(vehicles), vectorization_mode="vector_entry_point",
+                          autoreset_mode=mode, params=list(vehicles), **kwargs)
+    return sync, native
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("road", ["random", "straight", "double_lane_change"])
+@pytest.mark.parametrize("env_id", IDS)
+def test_per_vehicle_params_match_sync_of_single_envs(env_id, road, mode):
+    """params=[p0, p1, ...] gives sub-env i the vehicle p_i: step for step the
+    SyncVectorEnv of gym.make(env_id, params=p_i), whole step tuples compared."""
+    sync, native = make_per_vehicle_pair(env_id, mode, road=road)
+    terminations, _ = assert_same_run(sync, native, steps=200, seed=5, scale=CRASH_SCALE)
+    assert terminations >= 4, "the run should exercise autoreset"
+    # the vehicles do differ: the same gentle actions give different yaw rates
+    _, native_shared = make_per_vehicle_pair(env_id, mode, vehicles=(VEHICLES[1],) * 4, road=road)
+    native.reset(seed=5)
+    native_shared.reset(seed=5)
+    actions = np.full((4, 2), 0.3, np.float32)
+    for _ in range(5):
+        info, shared_info = native.step(actions)[4], native_shared.step(actions)[4]
+    assert np.array_equal(info["yaw_rate"][1], shared_info["yaw_rate"][1])
+    assert not np.any(info["yaw_rate"][[0, 2, 3]] == shared_info["yaw_rate"][[0, 2, 3]])
+
+
+def test_per_vehicle_params_in_blocks_of_64_match_one_vehicle_at_a_time():
+    """A batch of 150 different vehicles (two full blocks and a remainder): each row
+    must come out as the native env gives that vehicle alone."""
+    rng = np.random.default_rng(3)
+    vehicles = [bicycle_env.VehicleParams(mass=m, yaw_inertia=2.0 * m, mu=mu)
+                for m, mu in zip(rng.uniform(2500.0, 5000.0, 150), rng.uniform(0.4, 1.2, 150))]
+    batched = BicyclePlanarVectorEnv(num_envs=150, params=vehicles, road="circle")
+    alone = [BicyclePlanarVectorEnv(num_envs=1, params=p, road="circle") for p in vehicles]
+    obs, _ = batched.reset(seed=2)
+    for i, env in enumerate(alone):
+        env.reset(seed=2 + i)
+    for _ in range(30):
+        actions = rng.uniform(-0.5, 0.5, (150, 2)).astype(np.float32)
+        obs, reward, terminated, truncated, info = batched.step(actions)
+        for i, env in enumerate(alone):
+            o, r, te, tr, inf = env.step(actions[i:i + 1])
+            assert np.array_equal(o[0], obs[i]) and r[0] == reward[i] and te[0] == terminated[i]
+            assert all(inf[k][0] == info[k][i] for k in INFO_KEYS)
+
+
+def test_per_vehicle_params_are_checked_and_reported():
+    with pytest.raises(ValueError, match="one per sub-env"):
+        BicyclePlanarVectorEnv(num_envs=3, params=VEHICLES[:2])
+    with pytest.raises(TypeError, match=r"params\[1\]"):
+        BicyclePlanarVectorEnv(num_envs=2, params=[VEHICLES[0], "car"])
+    # a vehicle too stiff for the RK4 step is refused, naming its row
+    stiff = bicycle_env.VehicleParams(mass=300.0, yaw_inertia=100.0, cornering_stiffness_front=3e5,
+                                      cornering_stiffness_rear=3e5)
+    with pytest.raises(ValueError, match=r"params\[1\]: substeps=4 is too few"):
+        BicyclePlanarVectorEnv(num_envs=2, params=[VEHICLES[0], stiff])
+    envs = BicyclePlanarVectorEnv(num_envs=4, params=VEHICLES)
+    assert envs.vehicles == VEHICLES and envs.params == VEHICLES
+    shared = BicyclePlanarVectorEnv(num_envs=2, params=VEHICLES[0])
+    assert shared.params == VEHICLES[0] and shared.vehicles == (VEHICLES[0],) * 2
+
+
+def test_reward_terms_in_info_add_up_to_the_reward():
+    """info carries each reward term (MuJoCo v5 style); they sum to the reward, in the
+    single env and the vector env alike (the vector env's equality with sync is above)."""
+    env = gym.make("BicyclePlanar-v0")
+    _, info = env.reset(seed=3)
+    assert all(info[k] == 0.0 for k in bicycle_env.task.REWARD_TERMS)
+    rng = np.random.default_rng(0)
+    weights = env.unwrapped.task.reward_weights
+    for _ in range(50):
+        _, reward, terminated, truncated, info = env.step(rng.uniform(-0.2, 0.2, 2).astype(np.float32))
+        terms = [info[k] for k in bicycle_env.task.REWARD_TERMS]
+        assert reward == pytest.approx(sum(terms), abs=1e-15)
+        assert 0.0 <= terms[0] <= 1.0
+        assert all(-w <= t <= 0.0 for t, w in zip(terms[1:], (weights.heading, weights.speed,
+                                                               weights.steer_rate, weights.torque)))
+        if terminated or truncated:
+            break
+    # the torque term is exactly -w torque_cmd^2 for the command in the box
+    env.reset(seed=3)
+    info = env.step(np.array([0.0, 0.5], np.float32))[4]
+    assert info["reward_torque"] == -weights.torque * 0.5 * 0.5
+
+
 def test_matches_sync_with_float64_and_integer_actions():
     sync, native = make_pair("BicyclePlanar-v0", 2, AutoresetMode.NEXT_STEP)
     assert data_equivalence(sync.reset(seed=1), native.reset(seed=1), exact=True)
@@ -352,14 +455,14 @@ def test_non_finite_action_row_refused_and_nothing_changes(mode, bad):
         native.step(a)
         twin.step(a)
     inner = native.unwrapped
-    records, obs, elapsed = inner._records.copy(), inner._obs.copy(), inner._elapsed.copy()
+    records, obs, elapsed = inner._batch.records.copy(), inner._obs.copy(), inner._batch.elapsed.copy()
     actions = random_actions(rng, 4, 2, 0.2)
     poisoned = actions.copy()
     poisoned[2, 1] = bad
     with pytest.raises(ValueError, match=r"actions\[2\] must be finite"):
         native.step(poisoned)
-    assert np.array_equal(inner._records, records) and np.array_equal(inner._obs, obs)
-    assert np.array_equal(inner._elapsed, elapsed)
+    assert np.array_equal(inner._batch.records, records) and np.array_equal(inner._obs, obs)
+    assert np.array_equal(inner._batch.elapsed, elapsed)
     assert data_equivalence(native.step(actions), twin.step(actions), exact=True)
 
 
@@ -368,12 +471,12 @@ def test_non_finite_action_row_refused_and_nothing_changes(mode, bad):
 def test_wrong_action_shape_or_type_refused(actions):
     native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point")
     native.reset(seed=0)
-    records = native.unwrapped._records.copy()
+    records = native.unwrapped._batch.records.copy()
     if isinstance(actions, np.ndarray) and actions.dtype == object:
         actions[0, 0] = "x"
     with pytest.raises(ValueError, match="actions"):
         native.step(actions)
-    assert np.array_equal(native.unwrapped._records, records)
+    assert np.array_equal(native.unwrapped._batch.records, records)
 
 
 def test_step_before_reset_and_bad_arguments():

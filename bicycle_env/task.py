@@ -1,0 +1,357 @@
+"""The lane-keeping task as data: :class:`LaneKeepingSpec` and the flat layouts the
+compiled kernels read.
+
+A :class:`LaneKeepingSpec` is the task's one public, frozen description: the vehicle,
+the tire and slip models, the road source, the action scaling, the observation's
+preview, the reward, the episode end. :func:`LaneKeepingSpec` validates every
+argument; the single env, the vector env, the SB3 adapter and the baseline agents
+all read the same spec (``env.unwrapped.task``). It also builds what the kernels
+take: the task array (:meth:`LaneKeepingSpec.task_array`, layout ``T``), the reset
+configuration (``RC``), the nominal start state and the spaces.
+
+The kernels' flat layouts are declared here as tuples of names
+(:mod:`bicycle_env.layout`): a vehicle's record (``REC``), the info values
+(``INFO_KEYS``, ``I``), the task constants (``T``) and the reset configuration
+(``RC``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from gymnasium import spaces
+
+from .dynamics import (
+    INPUT_NAMES,
+    N_INPUT,
+    N_STATE,
+    RK4_REAL_STABILITY_LIMIT,
+    ROAD_COORDINATE_NAMES,
+    STATE_NAMES,
+    low_speed_lateral_rate,
+    slip_model_code,
+)
+from .layout import index_of
+from .params import GRAVITY, VehicleParams
+from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
+from .tires import tire_model_code
+
+# --- the record -------------------------------------------------------------
+#: One vehicle's mutable data between steps: its state and road coordinates, the
+#: previous normalised command, and the road-profile cursor (the knot interval of the
+#: last lookup, as a float). The info values of the last step or reset are not kept
+#: here: the kernels write them to a separate info array.
+RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
+                + ("cursor",))
+REC = index_of(RECORD_NAMES, "RecordIndex")
+RECORD_SIZE = len(RECORD_NAMES)
+
+#: The terms of the reward (RewardWeights), each as it enters the sum: the progress
+#: term (>= 0) and the four penalties (<= 0). They add up to the step's reward.
+REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_steer_rate",
+                "reward_torque")
+#: ``info`` keys, in the row order of the kernels' info array (N_INFO, n_vehicles),
+#: all float [SI]. ``s`` is the arc length along the centreline [m];
+#: ``speed_along_road`` its rate over the last step [m/s].
+INFO_KEYS = (
+    STATE_NAMES
+    + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear")
+    + INPUT_NAMES
+    + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
+    + REWARD_TERMS
+)
+I = index_of(INFO_KEYS, "InfoIndex")  # noqa: E741  (the info layout, as S, U, P, T)
+N_INFO = len(INFO_KEYS)
+
+# --- outcomes of a step -----------------------------------------------------
+STATUS_INVALID_ACTION = -1
+STATUS_RUNNING = 0
+STATUS_OFF_LANE = 1
+STATUS_SPIN_OUT = 2
+STATUS_ROAD_END = 3
+#: ``info["termination_reason"]`` for each non-negative status.
+TERMINATION_REASONS = ("", "off_lane", "spin_out", "road_end")
+
+# --- observation ------------------------------------------------------------
+# Each entry is a physical quantity divided by its scale and clipped to [-1, 1].
+OBS_SPEED_SCALE = 40.0          # m/s, for vx
+OBS_LATERAL_SPEED_SCALE = 5.0   # m/s, for vy
+OBS_YAW_RATE_SCALE = 1.0        # rad/s
+OBS_HEADING_SCALE = 0.5         # rad, for the heading error
+OBS_SPEED_ERROR_SCALE = 10.0    # m/s, for vx - target speed
+OBS_CURVATURE_SCALE = 0.02      # 1/m (a 50 m radius)
+N_OBS_FIXED = 8                 # entries before the curvature preview
+
+# Start-state randomisation on a road (uniform, half-widths).
+START_LATERAL_OFFSET = 0.3      # m
+START_HEADING_ERROR = 0.03      # rad
+START_SPEED_FRACTION = 0.1      # of the target speed
+
+#: Spin-out: body sideslip atan2(vy, vx) beyond this [rad] while faster than
+#: SPIN_MIN_SPEED, or heading error beyond pi/2. Kinematic rolling at full steer
+#: stays below 0.2 rad, a recoverable slide below about 0.15 rad.
+DEFAULT_MAX_SIDESLIP = 0.35
+SPIN_MIN_SPEED = 2.0            # m/s; below it the sideslip angle is ill-conditioned
+
+#: Curvature preview distances ahead of the vehicle [m].
+DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0)
+#: Generated roads are this long [m]: at the default 20 m/s a 1000-step (50 s)
+#: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
+DEFAULT_ROAD_LENGTH = 2500.0
+ROAD_NAMES = ("random", "straight", "circle", "double_lane_change")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """The lane-keeping reward's weights and scales::
+
+        reward = progress * exp(-(lateral_error / lateral_scale)^2)
+                 - heading    * min(1, (heading_error / heading_scale)^2)
+                 - speed      * min(1, ((vx - v_target) / speed_scale)^2)
+                 - steer_rate * min(1, ((steer_cmd - previous steer_cmd) / steer_rate_scale)^2)
+                 - torque     * torque_cmd^2
+
+    with progress = clip(ds/dt / v_target, 0, 1) the speed along the centreline over
+    the step. Each penalty term is in [0, 1], so a step earns at most 1 and at least
+    ``min_reward``. The Gaussian centring term still pays for a few centimetres
+    (0.99 at 5 cm with the default 0.5 m scale), which a quadratic over the half lane
+    width (0.9992 at 5 cm) would not. Each term is in ``info`` (``REWARD_TERMS``).
+    """
+
+    heading: float = 0.1
+    speed: float = 0.3
+    steer_rate: float = 0.1
+    torque: float = 0.02
+    lateral_scale: float = 0.5       # m
+    heading_scale: float = 0.5       # rad
+    speed_scale: float = 2.0         # m/s
+    steer_rate_scale: float = 0.1    # change of the normalized steer command per step
+
+    def __post_init__(self) -> None:
+        for name in ("heading", "speed", "steer_rate", "torque"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                               and value >= 0):
+                raise ValueError(f"RewardWeights.{name} must be a finite number >= 0, got {value!r}")
+        for name in ("lateral_scale", "heading_scale", "speed_scale", "steer_rate_scale"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
+                                               and value > 0):
+                raise ValueError(f"RewardWeights.{name} must be a finite number > 0, got {value!r}")
+
+    @property
+    def min_reward(self) -> float:
+        """The lowest reward one step can give."""
+        return -(self.heading + self.speed + self.steer_rate + self.torque)
+
+
+# --- the task array ---------------------------------------------------------
+#: The task constants the kernels read, ``task[T.<name>]``; the preview distances [m]
+#: follow from ``PREVIEW_START``. Codes (tire, slip, n_action, n_preview) are stored
+#: as floats.
+TASK_NAMES = (
+    "dt", "substeps", "tire", "slip", "max_steer", "max_torque", "max_torque_rear",
+    "max_steer_rear", "target_speed", "half_lane", "max_sideslip", "sideslip_slope",
+    "w_heading", "w_speed", "w_steer_rate", "w_torque", "lateral_scale", "heading_scale",
+    "speed_scale", "steer_rate_scale", "n_action", "n_preview",
+)
+T = index_of(TASK_NAMES, "TaskIndex")
+PREVIEW_START = len(TASK_NAMES)
+
+#: What a reset needs besides the task array: the road's start point [m], whether
+#: roads are random and whether there is one (0 or 1), the random roads' length [m]
+#: and their largest curvature [1/m]; ``reset_config[RC.<name>]``.
+RESET_NAMES = ("start_x", "start_y", "random_road", "on_road", "road_length", "max_curvature")
+RC = index_of(RESET_NAMES, "ResetIndex")
+
+
+@dataclass(frozen=True)
+class LaneKeepingSpec:
+    """The lane-keeping task, validated and frozen. Its fields are the arguments of
+    :class:`bicycle_env.BicyclePlanarEnv` (whose docstring gives their units and
+    defaults) less ``render_mode``; constructing one refuses a bad argument with a
+    ``ValueError`` naming it. ``road`` is the road *source*: a name from
+    ``ROAD_NAMES``, a :class:`Road`, or None (the open-loop vehicle).
+
+    Everything the envs derive from it is a method or property here: the spaces,
+    the fixed road (:meth:`fixed_road`), the kernels' task array
+    (:meth:`task_array`), the reset configuration and the nominal start.
+    """
+
+    params: VehicleParams = VehicleParams()
+    tire: str = "linear"
+    slip: str = "small_angle"
+    road: str | Road | None = "random"
+    target_speed: float = 20.0
+    dt: float = 0.05
+    substeps: int = 4
+    max_steer: float = 0.3
+    max_torque: float = 2500.0
+    full_inputs: bool = False
+    max_torque_rear: float = 2500.0
+    max_steer_rear: float = 0.1
+    lane_width: float = DEFAULT_LANE_WIDTH
+    road_length: float = DEFAULT_ROAD_LENGTH
+    road_max_lateral_acceleration: float = 0.3 * GRAVITY
+    circle_radius: float = 150.0
+    preview_distances: tuple[float, ...] = DEFAULT_PREVIEW_DISTANCES
+    reward_weights: RewardWeights = RewardWeights()
+    max_sideslip: float = DEFAULT_MAX_SIDESLIP
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__  # frozen: normalise the fields once, here
+        if self.params is None:
+            set_(self, "params", VehicleParams())
+        if not isinstance(self.params, VehicleParams):
+            raise TypeError(f"params must be a VehicleParams, got {type(self.params).__name__}")
+        if self.reward_weights is None:
+            set_(self, "reward_weights", RewardWeights())
+        if not isinstance(self.reward_weights, RewardWeights):
+            raise TypeError(f"reward_weights must be a RewardWeights, got {type(self.reward_weights).__name__}")
+        tire_model_code(self.tire)
+        slip_model_code(self.slip)
+        for name in ("target_speed", "dt", "max_steer", "max_torque", "max_torque_rear", "max_steer_rear",
+                     "lane_width", "road_length", "circle_radius", "road_max_lateral_acceleration",
+                     "max_sideslip"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+            set_(self, name, float(value))
+        substeps = self.substeps
+        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
+                or substeps % 2:
+            # Even: the road coordinates step with the vehicle state at mid-period.
+            raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
+        set_(self, "substeps", int(substeps))
+        for name in ("max_steer", "max_steer_rear"):
+            if getattr(self, name) >= 0.5 * math.pi:
+                raise ValueError(f"{name} must be below pi/2 rad, got {getattr(self, name)!r}")
+        set_(self, "full_inputs", bool(self.full_inputs))
+        preview = np.asarray(self.preview_distances, dtype=np.float64)
+        if preview.ndim != 1 or not np.all(np.isfinite(preview)) or np.any(preview < 0):
+            raise ValueError(f"preview_distances must be finite distances >= 0 m, got "
+                             f"{self.preview_distances!r}")
+        set_(self, "preview_distances", tuple(float(d) for d in preview))
+        road = self.road
+        if road is not None and not isinstance(road, Road) and road not in ROAD_NAMES:
+            raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, or None, got {road!r}")
+        self.check_vehicle(self.params)
+
+    def check_vehicle(self, params: VehicleParams) -> None:
+        """Refuse a vehicle this task cannot integrate stably: a stiff, light vehicle's
+        lateral modes near standstill can be too fast for the RK4 step, and the
+        integration would then diverge (to inf) instead of the vehicle."""
+        if not isinstance(params, VehicleParams):
+            raise TypeError(f"params must be a VehicleParams, got {type(params).__name__}")
+        rate = low_speed_lateral_rate(params)
+        if rate * self.dt / self.substeps > RK4_REAL_STABILITY_LIMIT:
+            needed = 2 * math.ceil(rate * self.dt / RK4_REAL_STABILITY_LIMIT / 2)
+            raise ValueError(
+                f"substeps={self.substeps} is too few for this vehicle at dt={self.dt}: its lateral "
+                f"dynamics below the slip speed floor decay at {rate:.0f} 1/s, beyond what RK4 "
+                f"integrates stably with a {1e3 * self.dt / self.substeps:.1f} ms step; use substeps >= "
+                f"{needed} (or a larger VehicleParams.slip_speed_floor)")
+
+    def replace(self, **changes) -> "LaneKeepingSpec":
+        """A copy with some fields changed (validated like a new spec)."""
+        return type(self)(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+
+    # --- derived ----------------------------------------------------------------
+    @property
+    def tire_model(self) -> int:
+        """The ``tires.TIRE_*`` code."""
+        return tire_model_code(self.tire)
+
+    @property
+    def slip_model(self) -> int:
+        """The ``dynamics.SLIP_*`` code."""
+        return slip_model_code(self.slip)
+
+    @property
+    def n_action(self) -> int:
+        return N_INPUT if self.full_inputs else 2
+
+    @property
+    def random_road(self) -> bool:
+        """Whether every reset draws a new road."""
+        return isinstance(self.road, str) and self.road == "random"
+
+    @property
+    def random_road_max_curvature(self) -> float:
+        """The largest curvature [1/m] of the random roads: the tightest bend needs
+        ``road_max_lateral_acceleration`` at ``target_speed``."""
+        return random_road_max_curvature(self.target_speed, self.road_max_lateral_acceleration)
+
+    def action_space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, (self.n_action,), dtype=np.float32)
+
+    def observation_space(self) -> spaces.Box:
+        return spaces.Box(-1.0, 1.0, (N_OBS_FIXED + len(self.preview_distances),), dtype=np.float32)
+
+    def fixed_road(self) -> Road | None:
+        """The road of a named or given road source; for ``"random"`` the straight that
+        stands in until the first reset draws one."""
+        road = self.road
+        if road is None or isinstance(road, Road):
+            return road
+        if road in ("straight", "random"):
+            return Road.straight(self.road_length, lane_width=self.lane_width)
+        if road == "circle":
+            return Road.circle(self.circle_radius, self.road_length, lane_width=self.lane_width)
+        return Road.double_lane_change(self.road_length, lane_width=self.lane_width)
+
+    def nominal_start(self, road: Road | None) -> dict[str, float]:
+        """The un-randomised start on ``road``: its start pose at the target speed (the
+        origin, yaw 0, without a road)."""
+        start = dict.fromkeys(STATE_NAMES, 0.0)
+        start["vx"] = self.target_speed
+        if road is not None:
+            start["x"] = road.start_x
+            start["y"] = road.start_y
+            start["yaw"] = road.start_heading
+        return start
+
+    def nominal_state(self, road: Road | None) -> np.ndarray:
+        """``nominal_start`` as a float64[N_STATE_ON_ROAD] start state (road
+        coordinates 0)."""
+        state = np.zeros(len(STATE_NAMES) + len(ROAD_COORDINATE_NAMES))
+        start = self.nominal_start(road)
+        state[:N_STATE] = [start[k] for k in STATE_NAMES]
+        return state
+
+    def task_array(self, road: Road | None) -> np.ndarray:
+        """The task constants for the kernels (layout ``T``, then the preview), on
+        ``road`` (its lane width; the spec's without a road)."""
+        reward = self.reward_weights
+        max_sideslip = self.max_sideslip
+        values = {
+            "dt": self.dt, "substeps": self.substeps, "tire": self.tire_model, "slip": self.slip_model,
+            "max_steer": self.max_steer, "max_torque": self.max_torque,
+            "max_torque_rear": self.max_torque_rear, "max_steer_rear": self.max_steer_rear,
+            "target_speed": self.target_speed,
+            "half_lane": 0.5 * (road.lane_width if road is not None else self.lane_width),
+            "max_sideslip": max_sideslip,
+            # |vy| / |vx| at the sideslip limit, for sideslip_exceeds (the cone test).
+            "sideslip_slope": math.tan(max_sideslip if max_sideslip < 0.5 * math.pi
+                                       else math.pi - min(max_sideslip, math.pi)),
+            "w_heading": reward.heading, "w_speed": reward.speed, "w_steer_rate": reward.steer_rate,
+            "w_torque": reward.torque, "lateral_scale": reward.lateral_scale,
+            "heading_scale": reward.heading_scale, "speed_scale": reward.speed_scale,
+            "steer_rate_scale": reward.steer_rate_scale,
+            "n_action": self.n_action, "n_preview": len(self.preview_distances),
+        }
+        task = np.empty(PREVIEW_START + len(self.preview_distances))
+        task[:PREVIEW_START] = [values[name] for name in TASK_NAMES]
+        task[PREVIEW_START:] = self.preview_distances
+        return task
+
+    def reset_config(self, road: Road | None) -> np.ndarray:
+        """The reset configuration for the batched kernels (layout ``RC``)."""
+        values = {"start_x": road.start_x if road is not None else 0.0,
+                  "start_y": road.start_y if road is not None else 0.0,
+                  "random_road": float(self.random_road), "on_road": float(self.road is not None),
+                  "road_length": self.road_length, "max_curvature": self.random_road_max_curvature}
+        return np.array([values[name] for name in RESET_NAMES])
