@@ -18,7 +18,7 @@ import numpy as np
 
 from .metrics import HandlingEstimator, QuasiSteady
 from .params import VehicleParams
-from .scenarios import CHANNELS, STEP_COUNT_TOLERANCE, Scenario, Trajectory
+from .scenario import CHANNELS, STEP_COUNT_TOLERANCE, Scenario, Trajectory
 
 #: Relative slack when checking a schedule against the env's limits (a limit equal
 #: to the peak must pass despite rounding).
