@@ -2,7 +2,7 @@
 Gymnasium's SyncVectorEnv, the bare RK4 kernel (the CPU ceiling) and highway-env.
 
     python benchmarks/vector_throughput.py [--quick] [--repeats 3] [--json out.json]
-                                           [--skip-compile]
+                                           [--skip-compile] [--only ROW ...]
 
 Rows:
 
@@ -21,7 +21,14 @@ Rows:
 * ``sb3 adapter``: bicycle_env.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
   every info key and with none, beside the native step it wraps (the price of
   SB3's list of info dicts);
-* ``highway-env lane-keeping-v0`` through ``gym.make`` when it is installed.
+* ``highway-env lane-keeping-v0`` through ``gym.make`` when it is installed;
+* ``per-vehicle`` (also ``--only per-vehicle``): the native env at 4,096 envs with
+  random actions, every sub-env driving the report's vehicle (``params=`` one
+  VehicleParams) against every sub-env driving its own (``params=`` a list of 4,096
+  different vehicles), and their ratio.
+
+``--only native-4096`` runs just the native row at 4,096 envs with random actions
+(for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
 
 An env step is one vehicle advanced by one control period (0.05 s). A NEXT_STEP
 autoreset step does not simulate the vehicle and is not counted (as in
@@ -48,6 +55,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env import VehicleParams
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states  # noqa: E402
@@ -110,6 +118,29 @@ def vector_steps_per_second(env: gym.vector.VectorEnv, policy: str, calls: int, 
         if best is None or rate > best["steps_per_s"]:
             best = {"steps_per_s": rate, "resets_per_step": resets / calls / n, "calls": calls}
     return best
+
+
+def different_vehicles(n: int, seed: int = 0) -> list[VehicleParams]:
+    """``n`` different vehicles around the report's: mass and yaw inertia scaled
+    together by 0.8-1.3, friction 0.6-1.2, the CG moved by up to +-10 cm."""
+    rng = np.random.default_rng(seed)
+    base = VehicleParams()
+    out = []
+    for scale, mu, shift in zip(rng.uniform(0.8, 1.3, n), rng.uniform(0.6, 1.2, n), rng.uniform(-0.1, 0.1, n)):
+        out.append(base.replace(mass=base.mass * scale, yaw_inertia=base.yaw_inertia * scale, mu=mu,
+                                a=base.a + shift, b=base.b - shift))
+    return out
+
+
+def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, float]:
+    """Env-steps/s of the native env at ``n`` envs with random actions, one vehicle
+    shared by all rows, then a different vehicle in every row."""
+    rates = []
+    for params in (VehicleParams(), different_vehicles(n)):
+        env = gym.make_vec(ENV_ID, n, vectorization_mode="vector_entry_point", params=params)
+        rates.append(vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"])
+        env.close()
+    return rates[0], rates[1]
 
 
 def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int,
@@ -210,16 +241,47 @@ def machine() -> dict:
             "load_average_start": os.getloadavg()}
 
 
+ONLY_ROWS = ("native-4096", "per-vehicle")
+
+
+def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: str | None) -> None:
+    """The ``--only`` rows, printed as a table (and written to ``json_path``)."""
+    rows = []
+    print(f"machine: {meta['cpu']}, {meta['cores']} cores, load {meta['load_average_start']}")
+    if "native-4096" in names:
+        env = gym.make_vec(ENV_ID, 4096, vectorization_mode="vector_entry_point")
+        rows.append({"row": "native, N=4096, random", "steps_per_s":
+                     vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]})
+        env.close()
+    if "per-vehicle" in names:
+        shared, own = per_vehicle_rows(calls, repeats)
+        rows.append({"row": "native, N=4096, random, one vehicle for all", "steps_per_s": shared})
+        rows.append({"row": "native, N=4096, random, a vehicle per row", "steps_per_s": own,
+                     "x one vehicle": own / shared})
+    print(f"\n{'row':46s} {'env-steps/s':>14s} {'x one vehicle':>14s}")
+    for r in rows:
+        ratio = f"{r['x one vehicle']:14.3f}" if "x one vehicle" in r else f"{'':14s}"
+        print(f"{r['row']:46s} {r['steps_per_s']:14,.0f} {ratio}")
+    if json_path:
+        with open(json_path, "w") as fh:
+            json.dump({"meta": meta, "results": rows}, fh, indent=2)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--quick", action="store_true", help="a tenth of the steps (a smoke run)")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", default=None, help="also write the results to this JSON file")
     parser.add_argument("--skip-compile", action="store_true", help="skip the compile-time subprocesses")
+    parser.add_argument("--only", action="append", choices=ONLY_ROWS,
+                        help="run just this row (repeatable): " + ", ".join(ONLY_ROWS))
     args = parser.parse_args()
     target = TARGET_ENV_STEPS // (10 if args.quick else 1)
     meta = machine()
     rows: list[dict] = []
+    if args.only:
+        run_only(args.only, _calls_for(4096, target), args.repeats, meta, args.json)
+        return
 
     def add(kind, n, policy, rate, **extra):
         rows.append({"kind": kind, "num_envs": n, "policy": policy, "steps_per_s": rate, **extra})

@@ -123,9 +123,8 @@ def _forces_block(buf, m, tire_model, slip_model):
 # One compiled copy of each arithmetic phase per model pair, with the model codes as
 # constants so that the branches on them fold away and the loops vectorise. They take
 # only the buffer and scalars, so each compiles once, whatever arrays the env passes.
-# (Passing the tire and slip functions as first-class function arguments instead
-# would make numba call them through a pointer, which LLVM can neither inline nor
-# vectorise.)
+# Not one advance_vehicle_block(buf, m, tire_fn, slip_fn, ...): numba 0.68 vectorises it, but
+# keys its cache on the functions' addresses, so every new process would compile it again.
 
 @njit(cache=True, error_model="numpy")
 def _vehicle_linear_small_angle(buf, m, dt, substeps):
