@@ -206,6 +206,7 @@ class BicyclePlanarEnv(gym.Env):
         self._params = self.task.params.to_array().reshape(1, -1)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
+        self._info_values = self._scratch.info_values()
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         # A random road is drawn at each reset; until the first one, a straight stands in.
         self._set_road(self.task.fixed_road())
@@ -290,9 +291,9 @@ class BicyclePlanarEnv(gym.Env):
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
 
     def _get_info(self, status: int) -> dict[str, Any]:
-        info = dict(zip(INFO_KEYS, self._scratch.info_values().tolist()))
-        info["termination_reason"] = TERMINATION_REASONS[status]
-        return info
+        values = self._info_values.tolist()
+        values.append(TERMINATION_REASONS[status])
+        return dict(zip(_INFO_DICT_KEYS, values))
 
     @property
     def state(self) -> np.ndarray:
@@ -307,7 +308,7 @@ class BicyclePlanarEnv(gym.Env):
             from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
         return self._renderer.render(self.road, self._record[:N_STATE], self.params,
-                                     self._scratch.info_values()[I.steer], self._trace)
+                                     self._info_values[I.steer], self._trace)
 
     def close(self):
         if self._renderer is not None:
@@ -319,8 +320,17 @@ class BicyclePlanarEnv(gym.Env):
         # cannot be pickled or copied; a copy rebuilds its own at its first render().
         state = self.__dict__.copy()
         state["_renderer"] = None
+        del state["_info_values"]
         return state
 
+    def __setstate__(self, state):
+        # The info values are a view of the work array, which a copy must share.
+        self.__dict__.update(state)
+        self._info_values = self._scratch.info_values()
+
+
+#: The info dict's keys: INFO_KEYS, then the termination reason.
+_INFO_DICT_KEYS = INFO_KEYS + ("termination_reason",)
 
 _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 
