@@ -19,8 +19,8 @@ standard rear-steer terms added; see ``docs/physics.md``)::
 Low speed, standstill and reverse
 ---------------------------------
 The slip angle ``delta - V_lat / Vx`` is singular at Vx = 0, and the lateral
-dynamics are stiff at low speed (eigenvalues grow like 1/Vx, about 120 1/s at
-1 m/s for the report's vehicle), which breaks any fixed-step integrator. We write the
+dynamics are stiff at low speed (eigenvalues grow like 1/Vx: -59 and -119 1/s at
+1 m/s for the report's vehicle, docs/physics.md), which breaks any fixed-step integrator. We write the
 slip angle in its velocity form and bound the denominator::
 
     alpha = (Vx delta - V_lat) / max(|Vx|, v_floor)        (small-angle, default)
@@ -94,7 +94,7 @@ def low_speed_lateral_rate(params: VehicleParams) -> float:
     K = [[Cf + Cr, a Cf - b Cr], [a Cf - b Cr, a^2 Cf + b^2 Cr]]: the straight-ahead
     linearisation at Vx = 0, which bounds every speed (above the floor the rates fall
     like 1 / |Vx|) and both tire models (the nonlinear tire is stiffest at zero slip);
-    steer and the Vx coupling add about 3 %. About 120 1/s for the report's vehicle.
+    steer and the Vx coupling add about 3 %. 119.5 1/s for the report's vehicle.
     A fixed-step RK4 integration needs ``rate * h < RK4_REAL_STABILITY_LIMIT``.
     """
     cf, cr = params.cornering_stiffness_front, params.cornering_stiffness_rear

@@ -1,6 +1,6 @@
 """Independent reference for the planar bicycle model, used by ``test_dynamics.py``.
 
-A plain-Python/numpy transcription of the equations in ``shared/notes/physics.md``; it
+A plain-Python/numpy transcription of the equations in ``docs/physics.md``; it
 imports nothing from ``bicycle_env`` so that the tests compare the package against a
 second, separately written model and against closed forms, never against itself.
 

@@ -1,7 +1,7 @@
 """Physics tests for ``bicycle_env`` (params, tires, dynamics).
 
 Every expectation comes from a closed form, a published number in
-``shared/notes/physics.md``, or the independent reference model in
+``docs/physics.md``, or the independent reference model in
 ``tests/reference_model.py`` (own numpy transcription + scipy DOP853 at rtol 1e-12);
 nothing is checked against the package's own output.
 """
