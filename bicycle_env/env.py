@@ -128,7 +128,10 @@ class BicyclePlanarEnv(gym.Env):
     yaw, x, y``; derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front,
     fy_rear``; applied inputs ``steer, torque_front, torque_rear, steer_rear``; road
     ``lateral_error, heading_error, curvature, target_speed, s`` (arc length) and
-    ``speed_along_road``; and the string ``termination_reason`` ("" while running).
+    ``speed_along_road``; the reward's terms ``reward_progress`` (>= 0) and
+    ``reward_heading, reward_speed, reward_steer_rate, reward_torque`` (<= 0), which add
+    up to the reward (all 0 after a reset); and the string ``termination_reason`` (""
+    while running).
 
     ## Arguments
 
@@ -156,6 +159,10 @@ class BicyclePlanarEnv(gym.Env):
     | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
+
+    The arguments (all but ``render_mode``) are validated into a frozen
+    :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
+    adapter and the baseline agents read too.
 
     ## Version History
 

@@ -16,8 +16,8 @@ from .scenario import STEP_COUNT_TOLERANCE, Scenario
 from .wrappers import ScenarioReplay
 
 #: Longest RK4 step the runner takes [s] (the env's default: 0.05 s / 4 substeps).
-#: physics.md measures the RK4 error at 1.1e-4 of each state's range with 0.05 s
-#: steps; at 0.0125 s it is about 4e-7.
+#: docs/physics.md (section 6) measures the RK4 error at 1.2e-4 to 1.7e-4 of each
+#: state's range with 0.05 s steps, 4.8e-7 to 6.3e-7 at 0.0125 s.
 MAX_RK4_STEP = 0.0125
 #: The env needs a positive target speed; a scenario starting at rest uses this [m/s]
 #: (only the observation scaling reads it; the state is given exactly at reset).

@@ -316,6 +316,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         #: Each sub-env's vehicle (one VehicleParams per sub-env).
         self.vehicles = vehicles if vehicles is not None else (task.params,) * self.num_envs
+        self._one_vehicle = all(vehicle == self.vehicles[0] for vehicle in self.vehicles)
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -357,7 +358,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
         """The vehicle: one VehicleParams when all sub-envs share it, else ``vehicles``."""
-        return self.vehicles[0] if all(v == self.vehicles[0] for v in self.vehicles) else self.vehicles
+        return self.vehicles[0] if self._one_vehicle else self.vehicles
 
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
