@@ -7,7 +7,6 @@ from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 
 from numba import njit
 
@@ -219,6 +218,13 @@ class BicyclePlanarEnv(gym.Env):
         self._set_road(self.task.fixed_road())
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
+
+    @classmethod
+    def from_task(cls, task: LaneKeepingSpec, render_mode: str | None = None) -> "BicyclePlanarEnv":
+        """The env of a LaneKeepingSpec (``env.unwrapped.task`` of another env, say)."""
+        if not isinstance(task, LaneKeepingSpec):
+            raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")
+        return cls(render_mode=render_mode, **task.as_kwargs())
 
     # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
     params = property(lambda self: self.task.params)

@@ -255,9 +255,13 @@ class LaneKeepingSpec:
                 f"integrates stably with a {1e3 * self.dt / self.substeps:.1f} ms step; use substeps >= "
                 f"{needed} (or a larger VehicleParams.slip_speed_floor)")
 
+    def as_kwargs(self) -> dict:
+        """The fields by name: the env arguments that make this task."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
     def replace(self, **changes) -> "LaneKeepingSpec":
         """A copy with some fields changed (validated like a new spec)."""
-        return type(self)(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+        return type(self)(**{**self.as_kwargs(), **changes})
 
     # --- derived ----------------------------------------------------------------
     @property

@@ -235,7 +235,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
     Arguments are those of :class:`BicyclePlanarEnv` (``tire``, ``road``,
     ``target_speed``, ...; one value shared by all sub-envs, validated by
-    :class:`LaneKeepingSpec`, which is ``self.task``) and ``params``: one
+    :class:`LaneKeepingSpec`, which is ``self.task``; its ``params`` is sub-env 0's
+    vehicle) and ``params``: one
     :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
     (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
     env made with that vehicle would. Plus:
@@ -354,6 +355,19 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._mask.setflags(write=False)
         self._renderer = None
         self._needs_reset = True
+
+    @classmethod
+    def from_task(cls, task: LaneKeepingSpec, num_envs: int = 1,
+                  vehicles: Sequence[VehicleParams] | None = None, **kwargs: Any) -> "BicyclePlanarVectorEnv":
+        """``num_envs`` sub-envs of a LaneKeepingSpec, each driving ``task.params`` or its
+        own of ``vehicles``; ``kwargs`` are the vector env's own arguments
+        (``max_episode_steps``, ``autoreset_mode``, ``render_mode``, ``parallel``)."""
+        if not isinstance(task, LaneKeepingSpec):
+            raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")
+        env_kwargs = task.as_kwargs()
+        if vehicles is not None:
+            env_kwargs["params"] = list(vehicles)
+        return cls(num_envs=num_envs, **kwargs, **env_kwargs)
 
     @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:

@@ -14,7 +14,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import bicycle_env
-from bicycle_env import INFO_KEYS, BicyclePlanarVectorEnv, vector_env
+from bicycle_env import INFO_KEYS, BicyclePlanarEnv, BicyclePlanarVectorEnv, vector_env
 
 IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
@@ -164,6 +164,26 @@ def test_per_vehicle_params_are_checked_and_reported():
     assert envs.vehicles == VEHICLES and envs.params == VEHICLES
     shared = BicyclePlanarVectorEnv(num_envs=2, params=VEHICLES[0])
     assert shared.params == VEHICLES[0] and shared.vehicles == (VEHICLES[0],) * 2
+
+
+def test_envs_from_one_task_spec_run_alike():
+    """A LaneKeepingSpec makes both envs (from_task), and a spec that another env holds
+    gives the same episodes; a bad spec argument is refused by the spec itself."""
+    task = bicycle_env.LaneKeepingSpec(tire="nonlinear", road="circle", target_speed=15.0)
+    single = BicyclePlanarEnv.from_task(task)
+    assert single.task == task
+    native = BicyclePlanarVectorEnv.from_task(single.task, num_envs=2, vehicles=VEHICLES[:2])
+    assert native.task == task.replace(params=VEHICLES[0]) and native.vehicles == VEHICLES[:2]
+    twin = BicyclePlanarEnv.from_task(task.replace(params=VEHICLES[1]))
+    obs, _ = native.reset(seed=[4, 7])
+    assert np.array_equal(twin.reset(seed=7)[0], obs[1])
+    for _ in range(20):
+        obs = native.step(np.full((2, 2), 0.2, np.float32))[0]
+        assert np.array_equal(twin.step(np.full(2, 0.2, np.float32))[0], obs[1])
+    with pytest.raises(ValueError, match="target_speed"):
+        task.replace(target_speed=-1.0)
+    with pytest.raises(TypeError, match="LaneKeepingSpec"):
+        BicyclePlanarEnv.from_task({"tire": "linear"})
 
 
 def test_reward_terms_in_info_add_up_to_the_reward():
