@@ -1,21 +1,36 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run (2-5 minutes on 2 cores)
-    python train.py --tire nonlinear --timesteps 500000 --out runs/nonlinear
+    python train.py                      # the default run: about 2.5 minutes on 2 cores
+    python train.py --timesteps 50000    # a smoke run, well under a minute
+    python train.py --tire nonlinear --out runs/ppo_nonlinear
+    python train.py --resume runs/ppo_linear   # continue an interrupted run
+    tensorboard --logdir runs/ppo_linear/tb
 
-It writes to ``--out`` (default ``runs/ppo_<tire>``):
+The first run in a fresh environment also compiles the env's kernels (about 45 s,
+said once); later runs load them from numba's cache.
 
-* ``model.zip`` (stable-baselines3 PPO) and ``vecnormalize.pkl`` (observation
-  statistics): the policy acts on ``gymnasium.make("BicyclePlanar-v0")``
-  observations normalised with them (``agents.evaluate.PPOPolicy.load`` does it);
-* ``config.json``: every setting of the run;
+It writes to ``--out`` (default ``runs/ppo_<tire>``), and refuses a folder that
+already holds a run unless ``--force`` (which replaces it) or ``--resume``:
+
+* ``model.zip`` (stable-baselines3 PPO, optimizer state and step count included)
+  and ``vecnormalize.pkl`` (observation and reward statistics): the policy acts on
+  ``gymnasium.make("BicyclePlanar-v0")`` observations normalised with them
+  (``agents.evaluate.PPOPolicy.load`` does it). Both are rewritten every
+  ``--checkpoint-every`` steps, at the end, and on Ctrl-C;
+* ``config.json``: every setting of the run, its ``status`` (``running``,
+  ``interrupted`` or ``complete``) and ``num_timesteps``, the steps in the saved model;
 * ``eval.json``: the agent and the LQR and pure-pursuit baselines on the same 20
   held-out roads (seeds 10000-10019) on the tire model it trained on, and the agent
-  on the other tire model, untrained there; the table is also printed;
-* ``lap.png``: road, PPO and LQR paths and lateral error over distance of one lap;
+  and the LQR on the other tire model (the agent untrained there); the table is
+  also printed, as Markdown;
+* ``lap.png``: road, lane edges, PPO and LQR paths and lateral error of one lap;
 * ``tb/``: TensorBoard logs (reward, losses, periodic evaluation, and the vehicle
   metrics ``vehicle/gacc`` and ``vehicle/kus`` when available).
+
+Ctrl-C stops training at the next environment step, saves the model as of the last
+completed PPO update (exit status 130); ``--resume DIR`` continues it with the same
+optimizer, normaliser, step count, learning-rate schedule and TensorBoard curve.
 
 Re-evaluate a saved agent, on either tire model, with a frame strip or video::
 
@@ -28,15 +43,28 @@ import argparse
 import json
 import os
 import platform
+import shutil
+import signal
+import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from agents.evaluate import TIRE_ENV_IDS as ENV_IDS
+from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int, output_dir, positive_int
 
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
 PERIODIC_EVAL_SEED_OFFSET = 20_000
+#: Files of a run; a folder holding any of them is not trained into without --force.
+RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "eval.json", "lap.png")
+TB_DIR = "tb"
+TB_RUN_NAME = "ppo"
+#: Exit status after Ctrl-C (128 + SIGINT), as a shell reports it.
+EXIT_INTERRUPTED = 130
+#: Options a resumed run takes from its config.json; giving one with --resume is an error.
+RUN_SETTINGS = ("timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_every",
+                "eval_episodes", "checkpoint_every")
 
 
 @dataclass
@@ -57,26 +85,71 @@ class PPOSettings:
     log_std_init: float = -1.0     # initial action std 0.37: early episodes survive longer
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--timesteps", type=int, default=1_000_000, help="environment steps to train for")
+class LinearDecay:
+    """Learning rate ``initial * progress_remaining`` (SB3 calls it with 1 at the first
+    step, 0 at ``total_timesteps``): a class, not a lambda, so a saved model reloads it."""
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--timesteps", type=positive_int, default=1_000_000, help="environment steps to train for")
     parser.add_argument("--tire", choices=sorted(ENV_IDS), default="linear", help="tire model to train on")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-envs", type=int, default=8, help="parallel training envs")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
+    parser.add_argument("--n-envs", type=positive_int, default=8, help="parallel training envs")
     parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="dummy",
                         help="how the training envs are vectorised (native: the batched "
                              "BicyclePlanarVectorEnv through bicycle_env.sb3)")
-    parser.add_argument("--out", type=Path, default=None, help="output directory (default runs/ppo_<tire>)")
-    parser.add_argument("--eval-every", type=int, default=100_000, help="steps between periodic evaluations")
-    parser.add_argument("--eval-episodes", type=int, default=20, help="held-out roads in the final evaluation")
-    parser.add_argument("--threads", type=int, default=1,
+    parser.add_argument("--out", type=output_dir, default=None,
+                        help="output directory (default: runs/ppo_<tire>)")
+    parser.add_argument("--force", action="store_true",
+                        help="train into --out even if it holds a run (its files and tb/ are replaced)")
+    parser.add_argument("--resume", type=existing_dir, default=None, metavar="DIR",
+                        help="continue the run saved in DIR with its own settings")
+    parser.add_argument("--eval-every", type=positive_int, default=100_000, help="steps between periodic evaluations")
+    parser.add_argument("--eval-episodes", type=positive_int, default=20, help="held-out roads in the final evaluation")
+    parser.add_argument("--checkpoint-every", type=positive_int, default=100_000,
+                        help="steps between saves of model.zip and vecnormalize.pkl")
+    parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch threads (1 leaves the other core to the envs and evaluation)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
-    if args.timesteps < 1 or args.n_envs < 1 or args.eval_episodes < 1:
-        parser.error("--timesteps, --n-envs and --eval-episodes must be positive")
+    args.resumed_steps = 0
+    if args.resume is not None:
+        defaults = vars(parser.parse_args([]))
+        given = [k for k in RUN_SETTINGS if getattr(args, k) != defaults[k]]
+        if given or args.force:
+            names = ", ".join("--" + k.replace("_", "-") for k in given + (["force"] if args.force else []))
+            parser.error(f"--resume takes the run's settings from {args.resume}/config.json; drop {names}")
+        try:
+            config = json.loads((args.resume / "config.json").read_text())
+        except (OSError, ValueError) as err:
+            parser.error(f"--resume {args.resume}: no readable config.json ({err})")
+        if not (args.resume / "model.zip").is_file() or not (args.resume / "vecnormalize.pkl").is_file():
+            parser.error(f"--resume {args.resume}: no saved model.zip and vecnormalize.pkl to continue from")
+        if config.get("status") == "complete":
+            parser.error(f"--resume {args.resume}: that run is complete")
+        for key in RUN_SETTINGS:
+            setattr(args, key, config["args"][key])
+        args.out = args.resume
+        args.resumed_steps = int(config["num_timesteps"])
+        return args
     if args.out is None:
         args.out = Path("runs") / f"ppo_{args.tire}"
+    existing = [name for name in RUN_FILES if (args.out / name).exists()]
+    if existing and not args.force:
+        parser.error(f"{args.out} already holds a run ({', '.join(existing)}); pass --force to replace it, "
+                     f"--resume {args.out} to continue it, or another --out")
     return args
 
 
@@ -93,10 +166,65 @@ def vehicle_metric_callbacks() -> list:
     return [HandlingMetricsCallback()]
 
 
+class RunState:
+    """What a run needs to be saved at any moment: its folder, config, model and
+    normaliser, the step count of the last completed PPO update, and the Ctrl-C flag."""
+
+    def __init__(self, out: Path, config: dict, model, venv, checkpoint_every: int):
+        self.out = out
+        self.config = config
+        self.model = model
+        self.venv = venv
+        self.checkpoint_every = checkpoint_every
+        self.updated_steps = model.num_timesteps
+        self.last_checkpoint = model.num_timesteps
+        self.stop_requested = False
+
+    def save(self, status: str) -> None:
+        """Write model.zip, vecnormalize.pkl and config.json as of the last completed
+        update (each through a temporary file, so a kill mid-save leaves the old one)."""
+        steps_now = self.model.num_timesteps
+        self.model.num_timesteps = self.updated_steps
+        try:
+            self.model.save(self.out / "model.zip.tmp")
+        finally:
+            self.model.num_timesteps = steps_now
+        os.replace(self.out / "model.zip.tmp", self.out / "model.zip")
+        self.venv.save(str(self.out / "vecnormalize.pkl.tmp"))
+        os.replace(self.out / "vecnormalize.pkl.tmp", self.out / "vecnormalize.pkl")
+        self.config.update(status=status, num_timesteps=self.updated_steps)
+        write_config(self.out, self.config)
+        self.last_checkpoint = self.updated_steps
+
+
+def write_config(out: Path, config: dict) -> None:
+    (out / "config.json.tmp").write_text(json.dumps(config, indent=2))
+    os.replace(out / "config.json.tmp", out / "config.json")
+
+
+def run_callbacks(state: RunState):
+    """The callback that checkpoints between updates and stops at a Ctrl-C."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CheckpointAndStop(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            # The previous rollout's update is done: the model is consistent here.
+            state.updated_steps = self.model.num_timesteps
+            if state.updated_steps - state.last_checkpoint >= state.checkpoint_every:
+                state.save("running")
+
+        def _on_step(self) -> bool:
+            return not state.stop_requested
+
+    return CheckpointAndStop()
+
+
 def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict:
+    """Train (or continue) the run in ``args.out``. Returns the timing and the status,
+    ``"complete"`` or ``"interrupted"``."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback, ProgressBarCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     import bicycle_env  # noqa: F401  (registers the ids)
@@ -104,37 +232,74 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
     torch.set_num_threads(args.threads)
     env_id = ENV_IDS[args.tire]
     out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
     settings = settings or PPOSettings()
-    config = {"env_id": env_id, "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()},
-              "ppo": asdict(settings), "normalize_observations": True, "normalize_rewards": True,
-              "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
-              "python": platform.python_version(), "torch": torch.__version__}
-    (out / "config.json").write_text(json.dumps(config, indent=2))
-
-    venv = VecNormalize(make_training_env(env_id, args.n_envs, args.seed, args.vector),
-                        norm_obs=True, norm_reward=True, gamma=settings.gamma)
+    resuming = args.resume is not None
+    # A resumed run meets new roads: its envs are seeded past the steps already run.
+    train_seed = args.seed + args.resumed_steps
+    venv = make_training_env(env_id, args.n_envs, train_seed, args.vector)
+    if resuming:
+        config = json.loads((out / "config.json").read_text())
+        config.setdefault("resumed_at", []).append(args.resumed_steps)
+        venv = VecNormalize.load(str(out / "vecnormalize.pkl"), venv)
+        schedule = LinearDecay(config["ppo"]["learning_rate"])
+        model = PPO.load(out / "model.zip", env=venv, device="cpu", tensorboard_log=str(out / TB_DIR),
+                         custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        if args.force:
+            shutil.rmtree(out / TB_DIR, ignore_errors=True)
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+        config = {"env_id": env_id,
+                  "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
+                           if k in RUN_SETTINGS},
+                  "ppo": asdict(settings), "normalize_observations": True, "normalize_rewards": True,
+                  "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
+                  "python": platform.python_version(), "torch": torch.__version__,
+                  "status": "running", "num_timesteps": 0}
+        write_config(out, config)
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=settings.gamma)
+        ppo_kwargs = asdict(settings)
+        policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}
+        schedule = LinearDecay(ppo_kwargs.pop("learning_rate"))
+        model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
+                    tensorboard_log=str(out / TB_DIR), verbose=0, learning_rate=schedule, **ppo_kwargs)
     # Periodic evaluation on seeds clear of the held-out roads (10000-10019).
     eval_venv = VecNormalize(make_training_env(env_id, 1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
                              norm_obs=True, norm_reward=False, training=False)
-    ppo_kwargs = asdict(settings)
-    policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}
-    initial_lr = ppo_kwargs.pop("learning_rate")
-    model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
-                tensorboard_log=str(out / "tb"), verbose=0,
-                learning_rate=lambda remaining: initial_lr * remaining, **ppo_kwargs)
+    state = RunState(out, config, model, venv, args.checkpoint_every)
     callbacks = [EvalCallback(eval_venv, n_eval_episodes=3, eval_freq=max(args.eval_every // args.n_envs, 1),
                               deterministic=True, best_model_save_path=None, verbose=0)]
     callbacks += vehicle_metric_callbacks()
+    callbacks.append(run_callbacks(state))
+    if not args.no_progress:
+        callbacks.append(ProgressBarCallback())
+
+    def request_stop(signum, frame):
+        state.stop_requested = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C aborts
+
+    previous_handler = signal.signal(signal.SIGINT, request_stop)
+    start_steps = model.num_timesteps
     start = time.perf_counter()
-    model.learn(total_timesteps=args.timesteps, callback=CallbackList(callbacks),
-                progress_bar=not args.no_progress, tb_log_name="ppo")
+    try:
+        model.learn(total_timesteps=args.timesteps - model.num_timesteps, callback=CallbackList(callbacks),
+                    tb_log_name=TB_RUN_NAME, reset_num_timesteps=not resuming)
+    finally:
+        signal.signal(signal.SIGINT, previous_handler)
     train_seconds = time.perf_counter() - start
-    model.save(out / "model.zip")
-    venv.save(str(out / "vecnormalize.pkl"))
+    steps_run = model.num_timesteps - start_steps
+    if state.stop_requested:
+        status = "interrupted"
+    else:
+        state.updated_steps = model.num_timesteps
+        status = "complete"
+    state.save(status)
     venv.close()
     eval_venv.close()
-    return {"train_seconds": train_seconds, "steps_per_second": args.timesteps / train_seconds}
+    return {"train_seconds": train_seconds, "steps_run": steps_run,
+            "steps_per_second": steps_run / train_seconds if train_seconds > 0 else float("nan"),
+            "num_timesteps": state.updated_steps, "status": status}
 
 
 def evaluate_run(args: argparse.Namespace, timing: dict) -> dict:
@@ -159,14 +324,15 @@ def evaluate_run(args: argparse.Namespace, timing: dict) -> dict:
     lqr_other = evaluate("lqr", env_id=ENV_IDS[other], seeds=seeds, name=f"lqr on {other}")
     eval_seconds = time.perf_counter() - start
     table = {**results, untrained["name"]: untrained, lqr_other["name"]: lqr_other}
-    print(f"\n{env_id}: {args.eval_episodes} held-out roads (seeds {seeds[0]}-{seeds[-1]})")
-    print(format_table(table))
+    print(f"\n{env_id}: {args.eval_episodes} held-out roads (seeds {seeds[0]}-{seeds[-1]})\n")
+    print(format_table(table, markdown=True))
     plot_first_lap(results, args.out / "lap.png", agents=["ppo", "lqr"])
     report = to_json_dict(table, env_id=env_id, tire=args.tire, **timing, eval_seconds=eval_seconds)
     (args.out / "eval.json").write_text(json.dumps(report, indent=2, sort_keys=True))
     ratio = results["ppo"]["summary"]["rms_lateral_error"] / results["lqr"]["summary"]["rms_lateral_error"]
     print(f"\nPPO / LQR RMS lateral error: {ratio:.2f}   training {timing['train_seconds']:.0f} s "
-          f"({timing['steps_per_second']:.0f} steps/s), evaluation {eval_seconds:.0f} s")
+          f"({timing['steps_run']:,} steps, {timing['steps_per_second']:,.0f} steps/s), "
+          f"evaluation {eval_seconds:.0f} s")
     print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, eval.json, lap.png")
     return report
 
@@ -175,8 +341,19 @@ def main(argv=None) -> int:
     # Keep numpy/BLAS from oversubscribing the two cores PPO and the envs share.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     args = parse_args(argv)
-    timing = train(args)
-    evaluate_run(args, timing)
+    try:
+        timing = train(args)
+        if timing["status"] == "interrupted":
+            print(f"\ninterrupted: saved {args.out}/model.zip and vecnormalize.pkl at step "
+                  f"{timing['num_timesteps']:,} of {args.timesteps:,}; continue with "
+                  f"python train.py --resume {args.out}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        evaluate_run(args, timing)
+    except KeyboardInterrupt:
+        saved = args.out / "model.zip"
+        where = f"the last saved model is {saved}" if saved.is_file() else "nothing was saved"
+        print(f"\ninterrupted; {where}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0
 
 

@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .compile_notice import announce_cold_compile
 from .dynamics import (
     N_INPUT,
     N_STATE,
@@ -203,6 +204,7 @@ class BicyclePlanarEnv(gym.Env):
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         render_mode: str | None = None,
     ):
+        announce_cold_compile("single env", reset_record, step_record)
         if params is None:
             params = VehicleParams()
         if not isinstance(params, VehicleParams):

@@ -28,6 +28,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
+from .compile_notice import announce_cold_compile
 from .dynamics import N_STATE, N_STATE_ON_ROAD, STATE_NAMES
 from .env import BicyclePlanarEnv
 from .episode_rng import pcg64_episode_key, pcg64_words
@@ -278,6 +279,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
+        announce_cold_compile("vector env", run_batch if self.parallel else run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode,
                          "render_fps": self.template.metadata["render_fps"]}

@@ -1,0 +1,73 @@
+"""One line on stderr before numba compiles the env's kernels from cold.
+
+The kernels are compiled on their first call and cached on disk (``cache=True``);
+later processes load them in under a second. The first call in a fresh environment
+(or after an edit) compiles for a while with nothing on screen, so the envs call
+:func:`announce_cold_compile` with their entry kernels when they are built: if a
+kernel's cache index is missing, or older than the kernel's source file, it prints
+once per process::
+
+    bicycle_env: compiling the single env's kernels once (about 20 s); later runs load them from numba's cache
+
+The check reads only file names and times (numba's own cache locators say where the
+index lives), so it costs microseconds when the cache is warm. It is a forecast: an
+index that exists but lacks this call's argument types, or whose inlined callees
+were edited, still compiles without the line.
+"""
+
+from __future__ import annotations
+
+import inspect
+import os
+import sys
+from pathlib import Path
+
+from numba.core import caching
+
+#: About how long each kind of env compiles from cold on the project's 2-core
+#: machine [s]: the compile-time rows of ``benchmarks/vector_throughput.py``.
+COLD_COMPILE_SECONDS = {"single env": 20, "vector env": 30}
+
+_announced: set[str] = set()
+_LOCATORS = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+             caching.UserWideCacheLocator)
+
+
+def cache_index_path(kernel) -> Path | None:
+    """Where numba keeps the cache index of the ``@njit(cache=True)`` ``kernel``
+    (None when no cache location applies)."""
+    py_func = kernel.py_func
+    source = inspect.getfile(py_func)
+    for locator_class in _LOCATORS:
+        locator = locator_class.from_function(py_func, source)
+        if locator is not None:
+            module = py_func.__module__.split(".")[-1]
+            name = (f"{module}.{py_func.__qualname__}-{py_func.__code__.co_firstlineno}"
+                    f".py{sys.version_info[0]}{sys.version_info[1]}{sys.abiflags}.nbi")
+            return Path(locator.get_cache_path()) / name
+    return None
+
+
+def is_cold(kernel) -> bool:
+    """True when ``kernel`` has no cache index, or one older than its source."""
+    index = cache_index_path(kernel)
+    if index is None:
+        return True
+    try:
+        return index.stat().st_mtime < os.stat(inspect.getfile(kernel.py_func)).st_mtime
+    except OSError:
+        return True
+
+
+def announce_cold_compile(what: str, *kernels, stream=None) -> bool:
+    """Print the one-line notice for ``what`` (a key of :data:`COLD_COMPILE_SECONDS`)
+    if any of ``kernels`` will compile from cold and it has not been printed in this
+    process; returns whether it printed."""
+    if what not in COLD_COMPILE_SECONDS:
+        raise ValueError(f"what must be one of {sorted(COLD_COMPILE_SECONDS)}, got {what!r}")
+    if what in _announced or not any(is_cold(k) for k in kernels):
+        return False
+    _announced.add(what)
+    print(f"bicycle_env: compiling the {what}'s kernels once (about {COLD_COMPILE_SECONDS[what]} s); "
+          "later runs load them from numba's cache", file=stream or sys.stderr, flush=True)
+    return True
