@@ -97,7 +97,7 @@ class LinearDecay:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--timesteps", type=positive_int, default=1_000_000, help="environment steps to train for")
     parser.add_argument("--tire", choices=sorted(ENV_IDS), default="linear", help="tire model to train on")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")

@@ -1,10 +1,15 @@
 """train.py end to end: a few thousand PPO steps train, save, reload, evaluate and
-write the JSON and the lap plot."""
+write the JSON and the lap plot; Ctrl-C, checkpoints, --resume and --force on real
+runs (subprocesses where a signal is involved)."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -14,41 +19,211 @@ sys.path.insert(0, str(ROOT))
 
 pytest.importorskip("stable_baselines3")
 
+#: Two envs of PPOSettings.n_steps = 512: one PPO update per 1,024 steps.
+N_ENVS = 2
+UPDATE_STEPS = 1024
+#: How long a subprocess may take to reach its first checkpoint [s] (imports, env
+#: compile from cold on a loaded machine included): a bound on the wait, not a timing.
+START_WAIT_S = 300
+
+
+def short_run_args(out: Path, timesteps: int, *extra: str) -> list[str]:
+    return ["--timesteps", str(timesteps), "--n-envs", str(N_ENVS), "--eval-episodes", "1",
+            "--eval-every", "1000000", "--out", str(out), *extra]
+
+
+def start_training(out: Path, timesteps: int, *extra: str) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *short_run_args(out, timesteps, *extra)],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_checkpoint(process: subprocess.Popen, out: Path, min_steps: int) -> dict:
+    """Poll config.json until a checkpoint of at least ``min_steps`` is saved."""
+    deadline = time.monotonic() + START_WAIT_S
+    while time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()
+        try:
+            config = json.loads((out / "config.json").read_text())
+        except (OSError, ValueError):
+            config = {}
+        if config.get("num_timesteps", 0) >= min_steps:
+            return config
+        time.sleep(0.05)
+    process.kill()
+    pytest.fail(f"no checkpoint of {min_steps} steps within {START_WAIT_S} s")
+
+
+def learning_rates(out: Path) -> dict[int, float]:
+    """step -> train/learning_rate from every TensorBoard run folder under out/tb."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    rates = {}
+    for run in sorted((out / "tb").iterdir()):
+        events = EventAccumulator(str(run))
+        events.Reload()
+        if "train/learning_rate" in events.Tags()["scalars"]:
+            rates.update({e.step: e.value for e in events.Scalars("train/learning_rate")})
+    return rates
+
 
 def test_short_training_run_end_to_end(tmp_path, capsys):
     import train
 
     out = tmp_path / "run"
-    assert train.main(["--timesteps", "2048", "--n-envs", "2", "--eval-episodes", "2",
-                       "--eval-every", "1024", "--out", str(out), "--no-progress"]) == 0
+    # 10 steps asked, but PPO collects whole rollouts: the timing names the steps run.
+    assert train.main(short_run_args(out, 10, "--no-progress")) == 0
     for name in ("model.zip", "vecnormalize.pkl", "config.json", "eval.json", "lap.png"):
         assert (out / name).is_file(), name
     config = json.loads((out / "config.json").read_text())
-    assert config["env_id"] == "BicyclePlanar-v0" and config["args"]["timesteps"] == 2048
+    assert config["env_id"] == "BicyclePlanar-v0" and config["args"]["timesteps"] == 10
+    assert config["status"] == "complete" and config["num_timesteps"] == UPDATE_STEPS
     report = json.loads((out / "eval.json").read_text())
+    assert report["steps_run"] == UPDATE_STEPS
     agents = report["agents"]
     assert {"ppo", "lqr", "pure_pursuit", "ppo on nonlinear (untrained)"} <= set(agents)
     for name, result in agents.items():
-        assert len(result["episodes"]) == 2, name
+        assert len(result["episodes"]) == 1, name
         summary = result["summary"]
         assert 0.0 <= summary["completion_rate"] <= 1.0
         assert summary["rms_lateral_error"] >= 0.0
-    # the baselines hold the lane; the table is printed
     assert agents["lqr"]["summary"]["completion_rate"] == 1.0
-    assert "PPO / LQR RMS lateral error" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "PPO / LQR RMS lateral error" in printed and f"({UPDATE_STEPS:,} steps, " in printed
 
     # the saved policy acts on plain gymnasium.make observations plus the statistics
     from agents.evaluate import PPOPolicy, evaluate
 
     policy = PPOPolicy.load(out, "BicyclePlanar-v0")
-    again = evaluate(policy, env_id="BicyclePlanar-v0", seeds=[10_000, 10_001], name="ppo")
+    again = evaluate(policy, env_id="BicyclePlanar-v0", seeds=[10_000], name="ppo")
     assert again["summary"] == agents["ppo"]["summary"]
 
+    # a second run into the same folder is refused, and --force replaces it
+    with pytest.raises(SystemExit) as refused:
+        train.parse_args(short_run_args(out, 10))
+    assert refused.value.code == 2
+    assert "--force" in capsys.readouterr().err
+    assert train.parse_args(short_run_args(out, 10, "--force")).force
 
-def test_bad_arguments_are_refused():
+
+def test_ctrl_c_saves_a_usable_model_and_exits_130(tmp_path):
+    out = tmp_path / "run"
+    process = start_training(out, 1_000_000, "--checkpoint-every", "1")  # progress bar on
+    wait_for_checkpoint(process, out, UPDATE_STEPS)
+    process.send_signal(signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=120)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(f"interrupted: saved {out}/model.zip"), stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "interrupted"
+    assert config["num_timesteps"] >= UPDATE_STEPS and config["num_timesteps"] % UPDATE_STEPS == 0
+    assert not list(out.glob("*.tmp"))
+
+    from agents.evaluate import PPOPolicy, evaluate
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip").num_timesteps == config["num_timesteps"]
+    result = evaluate(PPOPolicy.load(out, "BicyclePlanar-v0"), env_id="BicyclePlanar-v0", seeds=[10_000])
+    assert result["summary"]["rms_lateral_error"] >= 0.0
+
+
+def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path, monkeypatch):
     import train
 
+    timesteps, stop_at = 4 * UPDATE_STEPS, 2 * UPDATE_STEPS
+    straight = tmp_path / "straight"
+    train.train(train.parse_args(short_run_args(straight, timesteps, "--no-progress")))
+
+    original = train.run_callbacks
+
+    def stop_after_two_updates(state):
+        callback = original(state)
+        on_step = callback._on_step
+
+        def step() -> bool:
+            if state.model.num_timesteps > stop_at:
+                state.stop_requested = True  # what Ctrl-C does
+            return on_step()
+
+        callback._on_step = step
+        return callback
+
+    monkeypatch.setattr(train, "run_callbacks", stop_after_two_updates)
+    resumed = tmp_path / "resumed"
+    first = train.train(train.parse_args(short_run_args(resumed, timesteps, "--no-progress")))
+    assert first["status"] == "interrupted" and first["num_timesteps"] == stop_at
+    monkeypatch.setattr(train, "run_callbacks", original)
+
+    args = train.parse_args(["--resume", str(resumed), "--no-progress"])
+    assert args.timesteps == timesteps and args.resumed_steps == stop_at
+    second = train.train(args)
+    assert second["status"] == "complete" and second["num_timesteps"] == timesteps
+    assert second["steps_run"] == timesteps - stop_at
+    config = json.loads((resumed / "config.json").read_text())
+    assert config["status"] == "complete" and config["resumed_at"] == [stop_at]
+
+    from stable_baselines3 import PPO
+
+    for run in (straight, resumed):
+        model = PPO.load(run / "model.zip")
+        assert model.num_timesteps == timesteps
+        # the schedule reached its end: the last update used learning rate 0
+        assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+    # one TensorBoard curve, and at every step both runs logged the same learning rate
+    assert [p.name for p in (resumed / "tb").iterdir()] == ["ppo_1"]
+    straight_rates, resumed_rates = learning_rates(straight), learning_rates(resumed)
+    assert max(resumed_rates) == timesteps
+    for step, rate in resumed_rates.items():
+        assert rate == pytest.approx(straight_rates[step], rel=1e-6), step
+
+
+def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    timesteps = 64 * UPDATE_STEPS
+    process = start_training(out, timesteps, "--checkpoint-every", str(UPDATE_STEPS), "--no-progress")
+    checkpoint = wait_for_checkpoint(process, out, UPDATE_STEPS)
+    process.kill()
+    process.communicate()
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "running" and config["num_timesteps"] >= checkpoint["num_timesteps"]
+    saved = config["num_timesteps"]
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    done = subprocess.run([sys.executable, str(ROOT / "train.py"), "--resume", str(out), "--no-progress"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    config = json.loads((out / "config.json").read_text())
+    assert config["status"] == "complete" and config["num_timesteps"] == timesteps
+    assert config["resumed_at"] == [saved]
+    report = json.loads((out / "eval.json").read_text())
+    assert report["steps_run"] == timesteps - saved
+
+
+@pytest.mark.parametrize("argv", [
+    ["--timesteps", "0"], ["--timesteps", "ten"], ["--tire", "square"], ["--eval-every", "0"],
+    ["--threads", "0"], ["--n-envs", "0"], ["--eval-episodes", "0"], ["--checkpoint-every", "0"],
+    ["--seed", "-1"], ["--out", "/dev/null/x"], ["--resume", "/nonexistent/run"],
+])
+def test_bad_arguments_are_refused(argv, capsys):
+    import train
+
+    with pytest.raises(SystemExit) as refused:
+        train.parse_args(argv)
+    assert refused.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].startswith("train.py: error: ")
+
+
+def test_resume_refuses_settings_of_its_own(tmp_path, capsys):
+    import train
+
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "config.json").write_text(json.dumps({"status": "interrupted"}))
     with pytest.raises(SystemExit):
-        train.parse_args(["--timesteps", "0"])
+        train.parse_args(["--resume", str(out), "--tire", "nonlinear"])
+    assert "drop --tire" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        train.parse_args(["--tire", "square"])
+        train.parse_args(["--resume", str(out)])
+    assert "no saved model.zip" in capsys.readouterr().err
