@@ -13,10 +13,17 @@ import numpy as np
 TRAJECTORY_KEYS = ("x", "y", "s", "lateral_error")
 #: Road drawn this far [m] beyond the furthest station any agent reached.
 ROAD_MARGIN = 50.0
-FIGURE_SIZE = (10.0, 8.0)     # inches
+FIGURE_SIZE = (10.0, 10.0)    # inches
 FIGURE_DPI = 120
 ROAD_COLOUR = "0.55"
-EDGE_STYLE = dict(color="0.35", linewidth=0.8)
+EDGE_STYLE = dict(color="0.2", linewidth=1.6)
+#: Line styles of the agents' paths, in order: overlapping paths stay distinguishable.
+PATH_STYLES = (dict(color="tab:blue", linewidth=2.4, alpha=0.8),
+               dict(color="tab:orange", linewidth=1.2, linestyle=(0, (4, 2))),
+               dict(color="tab:green", linewidth=1.0, linestyle=(0, (1, 1.5))),
+               dict(color="tab:red", linewidth=1.0, linestyle="-."))
+#: The unrolled-lane panel shows this multiple of the half lane width.
+LANE_PANEL_MARGIN = 1.25
 #: Frame-strip figure size over the frames' own pixel size: room for the gaps and
 #: (vertically) the per-frame time titles, so frames are drawn about 1:1.
 STRIP_WIDTH_PADDING = 1.05
@@ -26,7 +33,8 @@ STRIP_HEIGHT_PADDING = 1.15
 def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
              title: str | None = None) -> Path:
     """Save a figure of one lap: the road with its lane edges and each agent's CG
-    path (top), and each agent's lateral error [m] over arc length s [m] (bottom).
+    path (top), the lane unrolled along arc length s [m] with its edges and each
+    path's offset in it (middle), and the lateral errors [m] zoomed (bottom).
 
     Args:
         road: the :class:`bicycle_env.Road` driven (``env.unwrapped.road`` of the
@@ -66,21 +74,33 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
     normal_x, normal_y = -np.sin(heading), np.cos(heading)
 
     fig = Figure(figsize=FIGURE_SIZE)
-    ax_map, ax_err = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3, 2]})
+    ax_map, ax_lane, ax_err = fig.subplots(3, 1, gridspec_kw={"height_ratios": [3, 1.3, 2]})
     ax_map.plot(rx, ry, color=ROAD_COLOUR, linewidth=0.8, linestyle="--", label="centreline")
     for side in (1.0, -1.0):
-        ax_map.plot(rx + side * half * normal_x, ry + side * half * normal_y, **EDGE_STYLE)
-    for name, a in arrays.items():
-        ax_map.plot(a["x"], a["y"], linewidth=1.2, label=name)
-        ax_err.plot(a["s"], a["lateral_error"], linewidth=1.0, label=name)
+        ax_map.plot(rx + side * half * normal_x, ry + side * half * normal_y,
+                    label="lane edges" if side > 0 else None, **EDGE_STYLE)
+    ax_lane.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8, linestyle="--")
+    for side in (1.0, -1.0):
+        ax_lane.axhline(side * half, **EDGE_STYLE)
+    ax_err.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8)
+    # Paths that agree to centimetres overlap on the map: each gets its own dash
+    # pattern and width, so one drawn over another still shows.
+    for k, (name, a) in enumerate(arrays.items()):
+        style = PATH_STYLES[k % len(PATH_STYLES)]
+        ax_map.plot(a["x"], a["y"], label=name, **style)
+        ax_lane.plot(a["s"], a["lateral_error"], label=name, **style)
+        ax_err.plot(a["s"], a["lateral_error"], label=name, **style)
     ax_map.set_aspect("equal", adjustable="datalim")
     ax_map.set_xlabel("X [m]")
     ax_map.set_ylabel("Y [m]")
     ax_map.legend(loc="best", fontsize="small")
-    ax_err.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8)
+    ax_lane.set_ylim(-LANE_PANEL_MARGIN * half, LANE_PANEL_MARGIN * half)
+    ax_lane.set_ylabel("offset [m]")
+    ax_lane.set_title(f"the lane unrolled: lane edges at +-{half:.2f} m", fontsize="small")
+    ax_lane.grid(True, alpha=0.3)
     ax_err.set_xlabel("arc length s [m]")
     ax_err.set_ylabel("lateral error [m] (+ left)")
-    ax_err.set_title(f"lane edges at +-{half:.2f} m", fontsize="small")
+    ax_err.set_title("lateral error, zoomed to the paths", fontsize="small")
     ax_err.grid(True, alpha=0.3)
     ax_err.legend(loc="best", fontsize="small")
     return _save(fig, path, title)

@@ -19,7 +19,15 @@ from pathlib import Path
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Keeps the description's line breaks (the module docstrings are the help) and
-    appends ``(default: ...)`` to every option that has one."""
+    appends ``(default: ...)`` to every option that has a default and whose help
+    does not already say it (argparse's documented hook for this is the help-string
+    method overridden here)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if action.default is None or action.default is False or "default" in text:
+            return text
+        return super()._get_help_string(action)
 
 
 def positive_int(text: str) -> int:

@@ -40,6 +40,7 @@ import numpy as np
 from . import metrics as M
 from . import scenarios as S
 from .params import GRAVITY, VehicleParams
+from .cli import HelpFormatter, float_in, output_dir
 from .road import Road
 
 #: Figure size [inch] and resolution [dpi] of the PNGs.
@@ -50,6 +51,14 @@ TIRE_POINT_STRIDE = 10
 #: Half-width [m] drawn for the lane in the ISO 3888 figure's course plot beyond the
 #: cone sections (only for orientation).
 COURSE_PLOT_MARGIN = 10.0
+#: Range of ``--speed`` [m/s]: below it the steer the ISO scenarios need for their
+#: lateral-acceleration targets passes pi/2 (refused at 5 m/s); above it the vehicle is
+#: far past the speeds its parameters describe (the envs' observation scale is 40 m/s).
+SPEED_RANGE = (8.0, 60.0)
+#: Times [s] at which the table quotes the report's two-vehicle K_us.
+KUS_REPORT_TIMES = (0.5, 2.0, 5.0, 10.0)
+#: Every n-th sample of the ISO 4138 ramp drawn as a marker.
+ISO4138_MARKER_STRIDE = 40
 
 
 # ---------------------------------------------------------------------------
@@ -123,16 +132,62 @@ def compute_summary(runs: dict[str, Any], scenarios: dict[str, S.Scenario],
         "kus_report_method": _final(kus_report),
         "kus_report_method_source": f"{scenarios['pair_3_3'].name} ({S.UNDERSTEER_PAIR_TORQUE_3_3:g} N m), "
                                     f"at t = {t[-1]:g} s",
-        "kus_report_method_series_3_3": {f"t_{w:g}s": at(kus_report, w) for w in (0.5, 2.0, 5.0, 10.0)},
-        "kus_report_method_series_1_2": {f"t_{w:g}s": at(kus_report_1_2, w) for w in (0.5, 2.0, 5.0, 10.0)},
+        "kus_report_method_series_3_3": {f"t_{w:g}s": at(kus_report, w) for w in KUS_REPORT_TIMES},
+        "kus_report_method_series_1_2": {f"t_{w:g}s": at(kus_report_1_2, w) for w in KUS_REPORT_TIMES},
         "gacc_lhs_final": _final(M.gacc_lhs(gacc)),
         "gacc_rhs_final": _final(M.gacc_rhs(gacc)),
         "iso4138": iso4138,
-        "iso7401": {**step, "omega_n": mode["omega_n"], "zeta": mode["zeta"]},
+        "iso7401": {**step, "omega_n": mode["omega_n"], "zeta": mode["zeta"],
+                    **closed_form_lateral_mode(params, step["speed"])},
         "sine_with_dwell": swd,
         "iso3888": {**dlc, "termination_reason": runs["dlc"].termination_reason},
         "scenarios": {key: sc.to_dict() for key, sc in scenarios.items()},
     }
+
+
+def closed_form_lateral_mode(params: VehicleParams, speed: float) -> dict[str, float]:
+    """Natural frequency [rad/s] and damping ratio of the linear single-track model's
+    lateral (Vy, r) modes at ``speed`` [m/s], from its 2x2 state matrix:
+    m dVy/dt = -(Cf + Cr)/V Vy + ((b Cr - a Cf)/V - m V) r,
+    Izz dr/dt = (b Cr - a Cf)/V Vy - (a^2 Cf + b^2 Cr)/V r."""
+    cf, cr = params.cornering_stiffness_front, params.cornering_stiffness_rear
+    m, izz, a, b = params.mass, params.yaw_inertia, params.a, params.b
+    matrix = np.array([[-(cf + cr) / (m * speed), (b * cr - a * cf) / (m * speed) - speed],
+                       [(b * cr - a * cf) / (izz * speed), -(a * a * cf + b * b * cr) / (izz * speed)]])
+    omega_n = math.sqrt(np.linalg.det(matrix))
+    return {"omega_n_closed_form": omega_n, "zeta_closed_form": float(-np.trace(matrix) / (2.0 * omega_n))}
+
+
+def summary_table(summary: dict[str, Any]) -> str:
+    """The headline numbers of ``summary`` as the Markdown table the CLI prints (and
+    the README quotes)."""
+    kus = summary["kus_analytic"]
+    steady = summary["kus_steady_state"]
+    step = summary["iso7401"]
+
+    def series(key):
+        return " / ".join(f"{summary[key][f't_{w:g}s']:.3f}" for w in KUS_REPORT_TIMES)
+
+    times = " / ".join(f"{w:g}" for w in KUS_REPORT_TIMES)
+    rows = [
+        ("K_us analytic, Fzf/Caf - Fzr/Car", f"{kus:.5f} rad/g"),
+        (f"K_us steady state (ISO 4138 constant-speed steer ramp at {summary['iso4138']['speed']:.1f} m/s, "
+         "gradient at 0 g)", f"{steady:.5f} rad/g ({100 * (steady / kus - 1):+.2f}%)"),
+        (f"K_us by the report's two-vehicle formula, {S.UNDERSTEER_PAIR_TORQUE_3_3:g} N m (section 3.3), "
+         f"at {times} s", series("kus_report_method_series_3_3")),
+        (f"K_us by the report's two-vehicle formula, {S.UNDERSTEER_PAIR_TORQUE_1_2:g} N m (section 1.2), "
+         f"at {times} s", series("kus_report_method_series_1_2")),
+        ("Gacc at the end of the 3.2 run, LHS (ay/g)/delta / RHS V^2/(gL + K_us V^2)",
+         f"{summary['gacc_lhs_final']:.4f} / {summary['gacc_rhs_final']:.4f}"),
+        (f"ISO 7401 step steer, {step['speed']:.1f} m/s: 90% response time, peak time, overshoot",
+         f"{step['yaw_rate_response_time']:.3f} s, {step['yaw_rate_peak_time']:.3f} s, "
+         f"{100 * step['yaw_rate_overshoot']:.1f}%"),
+        ("lateral modes from the step response: wn, zeta",
+         f"{step['omega_n']:.3f} rad/s, {step['zeta']:.3f} (linear closed form "
+         f"{step['omega_n_closed_form']:.3f}, {step['zeta_closed_form']:.3f})"),
+    ]
+    lines = ["| quantity | value |", "|---|---|"] + [f"| {q} | {v} |" for q, v in rows]
+    return "\n".join(lines)
 
 
 # ---------------------------------------------------------------------------
@@ -277,18 +332,30 @@ def fig_iso4138(plt, runs, out: Path, summary: dict[str, Any], params: VehiclePa
     res = summary["iso4138"]
     x = traj["ay"] / GRAVITY
     vx = res["speed"]
-    fig, (ax, ax_k) = plt.subplots(1, 2, figsize=(FIGURE_SIZE[0], FIGURE_SIZE[1] * 0.65))
-    ax.plot(x[1:], traj["steer"][1:], label=f"simulated ({tire} tires)")
+    fig = plt.figure(figsize=FIGURE_SIZE)
+    grid = fig.add_gridspec(2, 2, height_ratios=[2, 1])
+    ax = fig.add_subplot(grid[0, 0])
+    ax_r = fig.add_subplot(grid[1, 0], sharex=ax)
+    ax_k = fig.add_subplot(grid[:, 1])
     xs = np.linspace(0.0, float(np.max(x)), 50)
     ackermann = params.wheelbase * xs * GRAVITY / vx**2
     ax.plot(xs, ackermann, "k:", label="neutral steer $L a_y / V^2$")
-    ax.plot(xs, ackermann + summary["kus_analytic"] * xs, "k--",
+    ax.plot(xs, ackermann + summary["kus_analytic"] * xs, "k--", lw=1,
             label=f"linear theory, $K_{{US}}$ = {summary['kus_analytic']:.4f} rad/g")
-    ax.set_xlabel("Lateral acceleration $a_y$ [g]")
+    # Markers, every n-th sample: the simulation lies on the theory line and would hide it.
+    ax.plot(x[1::ISO4138_MARKER_STRIDE], traj["steer"][1::ISO4138_MARKER_STRIDE], "o", ms=3, mfc="none",
+            color="tab:blue", label=f"simulated ({tire} tires)")
     ax.set_ylabel("Front steer $\\delta_f$ [rad]")
     ax.set_title(f"Steer vs lateral acceleration at {vx:.1f} m/s")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
+    theory = params.wheelbase * traj["ay"] / vx**2 + summary["kus_analytic"] * x
+    ax_r.plot(x[1:], 1e3 * (traj["steer"][1:] - theory[1:]), color="tab:blue")
+    ax_r.axhline(0.0, color="k", lw=0.8)
+    ax_r.set_xlabel("Lateral acceleration $a_y$ [g]")
+    ax_r.set_ylabel("simulated - theory [mrad]")
+    ax_r.set_title("Residual: simulated steer minus linear theory", fontsize=9)
+    ax_r.grid(alpha=0.3)
     mask = M.quasi_steady_mask(traj)
     with np.errstate(divide="ignore", invalid="ignore"):
         # Secant with the fit's intercept (the response's lag behind the ramp) removed.
@@ -391,7 +458,7 @@ def fig_dlc(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     ax_e.plot(traj["x"], traj["steer"] * 10.0, label="front steer x 10 [rad]")
     ax_e.plot(traj["x"], traj["ay"] / GRAVITY, label="$a_y$ [g]")
     ax_e.set_xlabel("X [m]")
-    ax_e.set_ylabel("value")
+    ax_e.set_ylabel("lateral error [m], $\\delta_f$ x 10 [rad], $a_y$ [g]")
     ax_e.grid(alpha=0.3)
     ax_e.legend(fontsize=8)
     ax_e.set_xlim(-1.0, M.DLC_CONE_SECTIONS[-1][2] + COURSE_PLOT_MARGIN)
@@ -491,41 +558,46 @@ def _field_help() -> dict[str, str]:
     return out
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m bicycle_env.report",
+        prog="python -m bicycle_env.report", formatter_class=HelpFormatter,
         description="Regenerate the seed report's figures (sections 3.1-3.4) and the ISO "
-                    "handling tests' figures as PNG, with summary.json.")
-    parser.add_argument("--out", required=True, help="output directory (created if missing)")
+                    "handling tests' figures as PNG, with summary.json; print the headline numbers.")
+    parser.add_argument("--out", type=output_dir, required=True, help="output directory (created if missing)")
     parser.add_argument("--tire", choices=("linear", "nonlinear"), default="linear",
                         help="tire model of every run but section 3.4, which runs both")
-    parser.add_argument("--speed", type=float, default=None,
-                        help="initial / test speed of every scenario [m/s] (default: each "
-                             "scenario's own, see bicycle_env.scenarios)")
+    low, high = SPEED_RANGE
+    parser.add_argument("--speed", type=float_in(low, high, low_open=False, unit="m/s"), default=None,
+                        help=f"initial / test speed of every scenario [m/s], {low:g}-{high:g} (default: each "
+                             "scenario's own: the report's 20 m/s, ISO 7401 and sine with dwell at 80 km/h, "
+                             "ISO 3888 at 60 km/h; see bicycle_env.scenarios)")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
     group = parser.add_argument_group("vehicle parameters (VehicleParams fields, SI)")
     for name, text in _field_help().items():
-        group.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, default=None,
-                           help=text)
-    return parser.parse_args(argv)
+        group.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float_in(-math.inf, math.inf),
+                           default=None, help=text)
+    return parser
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    """The command line; a vehicle VehicleParams refuses is an argparse error too."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(VehicleParams)
+                 if getattr(args, f.name) is not None}
+    try:
+        args.params = VehicleParams(**overrides)
+    except ValueError as err:
+        parser.error(str(err))
+    return args
 
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(VehicleParams)
-                 if getattr(args, f.name) is not None}
-    try:
-        params = VehicleParams(**overrides)
-    except ValueError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
-    summary = generate(args.out, params, args.tire, args.speed, progress=not args.quiet)
+    summary = generate(args.out, args.params, args.tire, args.speed, progress=not args.quiet)
     print(f"wrote {len(summary['figures'])} figures and summary.json to {args.out} "
-          f"in {summary['elapsed_s']:.1f} s")
-    print(f"K_us [rad/g]: analytic {summary['kus_analytic']:.6f}, steady-state "
-          f"{summary['kus_steady_state']:.6f}, report method (final) {summary['kus_report_method']:.6f}")
-    print(f"Gacc at the end of the 3.2 run: LHS {summary['gacc_lhs_final']:.4f}, "
-          f"RHS {summary['gacc_rhs_final']:.4f}")
+          f"in {summary['elapsed_s']:.1f} s ({summary['tire']} tires)\n")
+    print(summary_table(summary))
     return 0
 
 

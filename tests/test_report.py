@@ -6,8 +6,13 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+#: The README line that names the command its report table comes from.
+README_TABLE_COMMAND = "as `python -m bicycle_env.report --out /tmp/report` prints it"
 
 pytest.importorskip("matplotlib")
 
@@ -23,6 +28,9 @@ def test_report_cli_writes_figures_and_summary(tmp_path):
                          capture_output=True, text=True, timeout=300,
                          env={"MPLBACKEND": "Agg", **__import__("os").environ})
     assert out.returncode == 0, out.stderr
+    # the README quotes the table this command prints, character for character
+    printed = [line for line in out.stdout.splitlines() if line.startswith("|")]
+    assert printed == readme_table_after(README_TABLE_COMMAND)
     for name in FIGURES:
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC, name
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -55,7 +63,37 @@ def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
     assert summary["kus_steady_state"] == pytest.approx(params.understeer_gradient, rel=0.02)
 
 
-def test_report_rejects_bad_parameters(tmp_path):
+def readme_table_after(marker: str) -> list[str]:
+    """The lines of the first Markdown table after the README line containing ``marker``."""
+    lines = README.read_text().splitlines()
+    start = next(k for k, line in enumerate(lines) if marker in line)
+    table = []
+    for line in lines[start + 1:]:
+        if line.startswith("|"):
+            table.append(line)
+        elif table:
+            break
+    assert table, f"no table after {marker!r} in README.md"
+    return table
+
+
+def test_closed_form_lateral_modes_match_the_eigenvalues():
+    from bicycle_env import VehicleParams
+    from bicycle_env.report import closed_form_lateral_mode
+
+    # physics.md: lateral eigenvalues of the seed vehicle at 20 m/s, -4.462 +- 4.387j
+    mode = closed_form_lateral_mode(VehicleParams(), 20.0)
+    assert mode["omega_n_closed_form"] == pytest.approx(abs(complex(-4.462, 4.387)), rel=1e-3)
+    assert mode["zeta_closed_form"] == pytest.approx(4.462 / abs(complex(-4.462, 4.387)), rel=1e-3)
+
+
+@pytest.mark.parametrize("argv", [["--speed", "-5"], ["--speed", "0"], ["--speed", "nan"], ["--speed", "200"],
+                                  ["--mass", "-1"], ["--mass", "inf"], ["--tire", "square"]])
+def test_report_rejects_bad_values(tmp_path, argv, capsys):
     from bicycle_env.report import main
 
-    assert main(["--out", str(tmp_path), "--mass", "-1", "--quiet"]) == 2
+    with pytest.raises(SystemExit) as refused:
+        main(["--out", str(tmp_path), "--quiet", *argv])
+    assert refused.value.code == 2
+    assert capsys.readouterr().err.splitlines()[-1].startswith("python -m bicycle_env.report: error: ")
+    assert not (tmp_path / "summary.json").exists()
