@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import os
+import sys
+import warnings
 
 import numpy as np
 
@@ -52,6 +54,20 @@ TEXT_COLOUR = (255, 255, 255)
 TEXT_BACKGROUND = (0, 0, 0, 140)
 
 RENDER_MODES = ("human", "rgb_array")
+NO_DISPLAY_WARNING = ("render_mode='human': no display is available (neither DISPLAY nor WAYLAND_DISPLAY "
+                      "is set), so frames are drawn off-screen and not shown; use render_mode='rgb_array' "
+                      "to get them as arrays")
+_warned_no_display = False
+
+
+def no_display_available() -> bool:
+    """True on Linux and the BSDs when no X11 or Wayland display is set and SDL's
+    video driver was not chosen (``SDL_VIDEODRIVER``)."""
+    if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return False
+    if os.environ.get("SDL_VIDEODRIVER"):
+        return False
+    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
 def _import_pygame():
@@ -148,10 +164,7 @@ class TopDownRenderer:
 
         if self.render_mode == "human":
             if self._screen is None:
-                pygame.display.init()
-                pygame.display.set_caption("BicyclePlanar")
-                self._screen = pygame.display.set_mode((self.width, self.height))
-                self._clock = pygame.time.Clock()
+                self._open_window()
             self._screen.blit(surf, (0, 0))
             pygame.event.pump()
             pygame.display.flip()
@@ -163,6 +176,25 @@ class TopDownRenderer:
         finally:
             del pixels  # unlock
         return frame
+
+    def _open_window(self) -> None:
+        """Open the ``"human"`` window; without a display, draw off-screen and say so
+        once per process (SDL alone would print only an XDG_RUNTIME_DIR error)."""
+        pygame = self._pygame
+        if no_display_available():
+            os.environ["SDL_VIDEODRIVER"] = "dummy"
+            global _warned_no_display
+            if not _warned_no_display:
+                _warned_no_display = True
+                warnings.warn(NO_DISPLAY_WARNING, UserWarning, stacklevel=4)
+        try:
+            pygame.display.init()
+            pygame.display.set_caption("BicyclePlanar")
+            self._screen = pygame.display.set_mode((self.width, self.height))
+        except pygame.error as err:
+            raise RuntimeError(f"render_mode='human' could not open a window ({err}); "
+                               "use render_mode='rgb_array' to get the frames as arrays") from err
+        self._clock = pygame.time.Clock()
 
     def close(self):
         """Close the window, if one was opened. Safe to call more than once."""

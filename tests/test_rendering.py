@@ -7,6 +7,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import subprocess
+from pathlib import Path
 import sys
 
 import gymnasium as gym
@@ -301,3 +302,23 @@ def test_many_frames_do_not_leak():
     # (each is 0.7 MB, so a leak would show as > 1 GB here).
     assert _rss_bytes() - start < 30e6
     env.close()
+
+
+def test_human_mode_without_a_display_warns_once_and_draws_off_screen():
+    script = (
+        "import gymnasium as gym, numpy as np, bicycle_env\n"
+        "for _ in range(2):\n"
+        "    env = gym.make('BicyclePlanar-v0', render_mode='human', road='straight')\n"
+        "    env.reset(seed=0)\n"
+        "    for _ in range(3):\n"
+        "        env.step(np.zeros(2, dtype=np.float32))\n"
+        "    assert env.render() is None\n"
+        "    env.close()\n"
+        "print('ok')\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER")}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(Path(__file__).resolve().parents[1]),
+                                                      os.environ.get("PYTHONPATH")]))
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+    assert done.stderr.count(rendering.NO_DISPLAY_WARNING) == 1, done.stderr
+    assert "XDG_RUNTIME_DIR" not in done.stderr
