@@ -54,6 +54,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the env ids)
+from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int, positive_int
 
 from .controllers import LATERAL_CONTROLLERS, BaselineDriver
 from .plotting import plot_lap, save_frame_strip
@@ -510,23 +511,19 @@ def write_video(policy_or_name, path, env_id: str | None = None, seed: int = HEL
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m agents.evaluate",
+        prog="python -m agents.evaluate", formatter_class=HelpFormatter,
         description="Evaluate a saved PPO agent (DIR/model.zip, DIR/vecnormalize.pkl) and the "
                     "classical baselines on the same held-out seeded roads.")
-    parser.add_argument("directory", type=Path, help="the training output folder")
+    parser.add_argument("directory", type=existing_dir, help="the training output folder")
     parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default=DEFAULT_TIRE,
-                        help="tire model to evaluate on (default: %(default)s)")
-    parser.add_argument("--episodes", type=int, default=N_HELD_OUT,
-                        help="held-out roads, seeds %d.. (default: %%(default)s)" % HELD_OUT_SEED_START)
-    parser.add_argument("--seed-start", type=int, default=HELD_OUT_SEED_START,
-                        help="first road seed (default: %(default)s)")
+                        help="tire model to evaluate on")
+    parser.add_argument("--episodes", type=positive_int, default=N_HELD_OUT,
+                        help=f"held-out roads, seeds {HELD_OUT_SEED_START}..")
+    parser.add_argument("--seed-start", type=nonnegative_int, default=HELD_OUT_SEED_START,
+                        help="first road seed")
     parser.add_argument("--video", action="store_true", help="also save a video of the first road")
     parser.add_argument("--no-frames", action="store_true", help="skip the frame strip and lap plot")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error("--episodes must be >= 1")
-    if not args.directory.is_dir():
-        parser.error(f"{args.directory} is not a directory")
 
     import torch
     # One evaluation env steps one small MLP: more threads only contend for the cores.

@@ -26,6 +26,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
+from bicycle_env.cli import HelpFormatter, nonnegative_int, output_file, positive_int
 from bicycle_env.sb3 import make_sb3_vec_env
 
 ENV_ID = "BicyclePlanar-v0"
@@ -85,14 +86,14 @@ def run(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, eval_
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--timesteps", type=int, default=50_000)
-    parser.add_argument("--n-envs", type=int, default=16)
-    parser.add_argument("--n-steps", type=int, default=PPO_KWARGS["n_steps"],
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--timesteps", type=positive_int, default=50_000, help="PPO steps per run")
+    parser.add_argument("--n-envs", type=positive_int, default=16, help="training envs")
+    parser.add_argument("--n-steps", type=positive_int, default=PPO_KWARGS["n_steps"],
                         help="PPO steps per env per update (keep n_envs * n_steps for the same update size)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--eval-episodes", type=int, default=16)
-    parser.add_argument("--json", default=None)
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of envs and PPO")
+    parser.add_argument("--eval-episodes", type=positive_int, default=16, help="evaluation episodes per run")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     # One thread: steady timings when the other core is busy, and deterministic updates.
     torch.set_num_threads(1)

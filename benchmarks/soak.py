@@ -39,6 +39,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import bicycle_env  # noqa: E402,F401  (registers the ids)
+from bicycle_env.cli import HelpFormatter, nonnegative_int, output_file, positive_float, positive_int
 
 ENV_ID = "BicyclePlanar-v0"
 STEP_SAMPLE_EVERY = 100_000
@@ -151,13 +152,13 @@ def display_opened() -> bool:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=1_000_000, help="steps of part (a)")
-    parser.add_argument("--frames", type=int, default=10_000, help="rgb_array frames of part (b)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--max-growth-mb", type=float, default=20.0,
+                                     formatter_class=HelpFormatter)
+    parser.add_argument("--steps", type=positive_int, default=1_000_000, help="steps of part (a)")
+    parser.add_argument("--frames", type=positive_int, default=10_000, help="rgb_array frames of part (b)")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="env seed")
+    parser.add_argument("--max-growth-mb", type=positive_float, default=20.0,
                         help="RSS growth above which a part fails")
-    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
 
     results = {"python": platform.python_version(), "machine": platform.machine(),

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env.cli import HelpFormatter, output_file, positive_int
 
 
 def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
@@ -44,10 +45,10 @@ def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--steps", type=int, default=100_000)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--steps", type=positive_int, default=100_000, help="steps per timed run")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs per env (the best is reported)")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
 
     rows = []

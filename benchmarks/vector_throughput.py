@@ -48,6 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env.cli import HelpFormatter, output_file, positive_int
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states  # noqa: E402
@@ -211,10 +212,10 @@ def machine() -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--quick", action="store_true", help="a tenth of the steps (a smoke run)")
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--json", default=None, help="also write the results to this JSON file")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs per row (the best is reported)")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     parser.add_argument("--skip-compile", action="store_true", help="skip the compile-time subprocesses")
     args = parser.parse_args()
     target = TARGET_ENV_STEPS // (10 if args.quick else 1)

@@ -19,13 +19,13 @@ from pathlib import Path
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
     """Keeps the description's line breaks (the module docstrings are the help) and
-    appends ``(default: ...)`` to every option that has a default and whose help
-    does not already say it (argparse's documented hook for this is the help-string
-    method overridden here)."""
+    appends ``(default: ...)`` to every option that takes a value, unless its help
+    already says its default or it is required (argparse's documented hook for this
+    is the help-string method overridden here)."""
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if action.default is None or action.default is False or "default" in text:
+        if "default" in text or action.required or action.nargs == 0:
             return text
         return super()._get_help_string(action)
 
@@ -85,6 +85,15 @@ def output_dir(text: str) -> Path:
         raise argparse.ArgumentTypeError(f"{text!r} {where}")
     if not os.access(probe, os.W_OK | os.X_OK):
         raise argparse.ArgumentTypeError(f"{text!r} cannot be written: {probe} is not writable")
+    return path
+
+
+def output_file(text: str) -> Path:
+    """A file to write: not a directory, in a directory that exists or can be created."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory")
+    output_dir(str(path.parent))
     return path
 
 

@@ -34,45 +34,42 @@ import argparse
 import os
 import time
 
+from bicycle_env.cli import HelpFormatter, nonnegative_int, output_dir, positive_float, positive_int
+
 #: Registered ids with a native vector env.
 ENV_IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--address", default=None,
                         help='Ray cluster address ("auto" to join the running cluster); default: '
                              "start a local Ray instance")
-    parser.add_argument("--env-id", default=ENV_IDS[0], choices=ENV_IDS)
-    parser.add_argument("--num-env-runners", type=int, default=2,
+    parser.add_argument("--env-id", default=ENV_IDS[0], choices=ENV_IDS, help="env id (both have a native vector env)")
+    parser.add_argument("--num-env-runners", type=nonnegative_int, default=2,
                         help="remote env runners (0: sample in the driver process)")
-    parser.add_argument("--envs-per-runner", type=int, default=64,
+    parser.add_argument("--envs-per-runner", type=positive_int, default=64,
                         help="vehicles per env runner, stepped as one batch")
-    parser.add_argument("--num-learners", type=int, default=0,
+    parser.add_argument("--num-learners", type=nonnegative_int, default=0,
                         help="remote learners (0: learn in the driver process)")
-    parser.add_argument("--iterations", type=int, default=20)
-    parser.add_argument("--train-batch", type=int, default=16_384, help="env steps per iteration")
-    parser.add_argument("--minibatch", type=int, default=1024)
-    parser.add_argument("--epochs", type=int, default=8)
-    parser.add_argument("--lr", type=float, default=3e-4)
-    parser.add_argument("--max-episode-steps", type=int, default=1000, help="truncation [steps of 0.05 s]")
+    parser.add_argument("--iterations", type=positive_int, default=20, help="training iterations")
+    parser.add_argument("--train-batch", type=positive_int, default=16_384, help="env steps per iteration")
+    parser.add_argument("--minibatch", type=positive_int, default=1024, help="env steps per SGD minibatch")
+    parser.add_argument("--epochs", type=positive_int, default=8, help="passes over each iteration's batch")
+    parser.add_argument("--lr", type=positive_float, default=3e-4, help="learning rate")
+    parser.add_argument("--max-episode-steps", type=positive_int, default=1000, help="truncation [steps of 0.05 s]")
     parser.add_argument("--road", default="random",
-                        choices=("random", "straight", "circle", "double_lane_change"))
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--checkpoint-dir", default=None,
+                        choices=("random", "straight", "circle", "double_lane_change"), help="road of every episode")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="RLlib seed")
+    parser.add_argument("--checkpoint-dir", type=output_dir, default=None,
                         help="where to save checkpoints (a path every node can reach on a cluster)")
-    parser.add_argument("--checkpoint-every", type=int, default=10, help="iterations between checkpoints")
+    parser.add_argument("--checkpoint-every", type=positive_int, default=10, help="iterations between checkpoints")
     parser.add_argument("--ship-package", action="store_true",
                         help="upload this checkout's bicycle_env to the workers (runtime_env "
                              "py_modules) instead of installing it on every node")
     args = parser.parse_args(argv)
-    for name in ("num_env_runners", "num_learners"):
-        if getattr(args, name) < 0:
-            parser.error(f"--{name.replace('_', '-')} must be >= 0")
-    for name in ("envs_per_runner", "iterations", "train_batch", "minibatch", "epochs",
-                 "max_episode_steps", "checkpoint_every"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.minibatch > args.train_batch:
+        parser.error(f"--minibatch {args.minibatch} is larger than --train-batch {args.train_batch}")
     return args
 
 
@@ -98,7 +95,11 @@ def build_config(args: argparse.Namespace):
 
 def main(argv=None) -> None:
     args = parse_args(argv)
-    import ray
+    try:
+        import ray
+        import ray.rllib  # noqa: F401
+    except ModuleNotFoundError as err:
+        raise SystemExit(f"{__file__}: needs Ray RLlib ({err}); install it with: pip install -e \".[rllib]\"") from None
 
     runtime_env = None
     if args.ship_package:

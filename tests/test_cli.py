@@ -1,0 +1,112 @@
+"""Every command line of the project: ``--help`` states each option's default, and a
+bad value is refused by argparse (exit status 2, the last line ``... error: ...``,
+no traceback) before any work starts.
+
+The commands run in this process through ``runpy`` with ``sys.argv`` set, exactly as
+``python FILE`` / ``python -m MODULE`` would run them."""
+
+from __future__ import annotations
+
+import os
+import re
+import runpy
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+#: command -> (how runpy runs it, needs)
+COMMANDS = {
+    "train.py": ("path", "stable_baselines3"),
+    "agents.evaluate": ("module", "stable_baselines3"),
+    "bicycle_env.report": ("module", "matplotlib"),
+    "benchmarks/step_throughput.py": ("path", None),
+    "benchmarks/vector_throughput.py": ("path", None),
+    "benchmarks/soak.py": ("path", None),
+    "benchmarks/ppo_wall_time.py": ("path", "stable_baselines3"),
+    "examples/rllib_cluster.py": ("path", None),
+}
+
+BAD_VALUES = {
+    "train.py": [["--timesteps", "0"], ["--eval-every", "0"], ["--threads", "0"], ["--out", "/dev/null/x"],
+                 ["--n-envs", "-2"], ["--seed", "x"]],
+    "agents.evaluate": [["/nonexistent/run"], [".", "--episodes", "0"], [".", "--seed-start", "-1"],
+                        [".", "--tire", "square"]],
+    "bicycle_env.report": [["--out", "/tmp/x", "--speed", "-5"], ["--out", "/tmp/x", "--speed", "0"],
+                           ["--out", "/tmp/x", "--speed", "nan"], ["--out", "/tmp/x", "--speed", "200"],
+                           ["--out", "/dev/null/x"], ["--out", "/tmp/x", "--mass", "-1"], ["--speed", "20"]],
+    "benchmarks/step_throughput.py": [["--steps", "0"], ["--repeats", "-1"], ["--json", "/dev/null/x.json"]],
+    "benchmarks/vector_throughput.py": [["--repeats", "0"], ["--json", "/"]],
+    "benchmarks/soak.py": [["--steps", "0"], ["--frames", "-1"], ["--max-growth-mb", "nan"]],
+    "benchmarks/ppo_wall_time.py": [["--timesteps", "0"], ["--n-envs", "0"], ["--n-steps", "1.5"]],
+    "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],
+                                  ["--train-batch", "1024", "--minibatch", "2048"]],
+}
+
+
+def run_command(command: str, argv: list[str], monkeypatch) -> int:
+    """Run ``command`` with ``argv`` as ``__main__``; its exit status."""
+    how, needs = COMMANDS[command]
+    if needs:
+        pytest.importorskip(needs)
+    monkeypatch.setattr(sys, "argv", [command, *argv])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # runpy: module already imported
+        try:
+            if how == "module":
+                runpy.run_module(command, run_name="__main__", alter_sys=False)
+            else:
+                monkeypatch.syspath_prepend(str((ROOT / command).parent))
+                runpy.run_path(str(ROOT / command), run_name="__main__")
+        except SystemExit as exit_:
+            return exit_.code if isinstance(exit_.code, int) else 1
+    return 0
+
+
+def test_every_command_line_is_listed():
+    scripts = {str(p.relative_to(ROOT)) for p in (ROOT / "benchmarks").glob("*.py")
+               if "__main__" in p.read_text()} | {str(p.relative_to(ROOT)) for p in (ROOT / "examples").glob("*.py")}
+    assert scripts <= set(COMMANDS), scripts - set(COMMANDS)
+    assert set(BAD_VALUES) == set(COMMANDS)
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_help_shows_every_default(command, monkeypatch, capsys):
+    assert run_command(command, ["--help"], monkeypatch) == 0
+    text = capsys.readouterr().out
+    usage, _, options = text.partition("\n\n")
+    required = set(re.findall(r"--[\w-]+", re.sub(r"\[[^\]]*\]", "", usage)))
+    # one block per option: its header line ("  --name METAVAR  help") and continuation lines
+    blocks = re.split(r"\n(?=  -)", options)
+    for block in blocks:
+        header = re.match(r"\s+(?:-\w, )?(--[\w-]+)( [A-Z_{][^ ]*)?", block)
+        if header is None or header.group(2) is None or header.group(1) in required:
+            continue  # a flag without a value, or a required option
+        assert "default" in block, f"{command}: {block.strip()}"
+
+
+@pytest.mark.parametrize("command, argv", [(c, a) for c, cases in BAD_VALUES.items() for a in cases],
+                         ids=lambda v: " ".join(v) if isinstance(v, list) else v)
+def test_bad_values_are_refused_with_one_line(command, argv, monkeypatch, capsys):
+    assert run_command(command, argv, monkeypatch) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    assert re.match(r"^\S.*: error: ", err.strip().splitlines()[-1]), err
+
+
+def test_rllib_example_without_ray_names_the_install_command(tmp_path):
+    # A 'ray' that cannot be imported, whether or not Ray is installed here.
+    (tmp_path / "ray").mkdir()
+    (tmp_path / "ray" / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'ray'\", name='ray')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    done = subprocess.run([sys.executable, str(ROOT / "examples" / "rllib_cluster.py"), "--iterations", "1"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode != 0
+    assert "Traceback" not in done.stderr
+    assert 'pip install -e ".[rllib]"' in done.stderr
