@@ -40,8 +40,9 @@ def test_installed_metadata_does_not_pin_torch():
     except metadata.PackageNotFoundError:
         pytest.skip("bicycle-env is not installed (only on PYTHONPATH)")
     for requirement in requires:
-        if re.match(r"torch\b", requirement):
-            assert "==" not in requirement, requirement
+        specifier = requirement.split(";")[0]  # the environment marker says 'extra == "train"'
+        if re.match(r"torch\b", specifier):
+            assert "==" not in specifier and "<" not in specifier, requirement
 
 
 def test_readme_pins_torch_here_and_says_what_to_use_elsewhere():
