@@ -1,7 +1,7 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run: about 2.5 minutes on 2 cores
+    python train.py                      # the default run: about 4 minutes on 2 cores
     python train.py --timesteps 50000    # a smoke run, well under a minute
     python train.py --tire nonlinear --out runs/ppo_nonlinear
     python train.py --resume runs/ppo_linear   # continue an interrupted run
@@ -329,12 +329,18 @@ def evaluate_run(args: argparse.Namespace, timing: dict) -> dict:
     plot_first_lap(results, args.out / "lap.png", agents=["ppo", "lqr"])
     report = to_json_dict(table, env_id=env_id, tire=args.tire, **timing, eval_seconds=eval_seconds)
     (args.out / "eval.json").write_text(json.dumps(report, indent=2, sort_keys=True))
-    ratio = results["ppo"]["summary"]["rms_lateral_error"] / results["lqr"]["summary"]["rms_lateral_error"]
-    print(f"\nPPO / LQR RMS lateral error: {ratio:.2f}   training {timing['train_seconds']:.0f} s "
-          f"({timing['steps_run']:,} steps, {timing['steps_per_second']:,.0f} steps/s), "
-          f"evaluation {eval_seconds:.0f} s")
+    print("\n" + summary_line(report))
     print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, eval.json, lap.png")
     return report
+
+
+def summary_line(report: dict) -> str:
+    """The closing line of a run, from its eval.json contents (the README quotes it)."""
+    agents = report["agents"]
+    ratio = agents["ppo"]["summary"]["rms_lateral_error"] / agents["lqr"]["summary"]["rms_lateral_error"]
+    return (f"PPO / LQR RMS lateral error: {ratio:.2f}   training {report['train_seconds']:.0f} s "
+            f"({report['steps_run']:,} steps, {report['steps_per_second']:,.0f} steps/s), "
+            f"evaluation {report['eval_seconds']:.0f} s")
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,7 @@ later processes load them in under a second. The first call in a fresh environme
 kernel's cache index is missing, or older than the kernel's source file, it prints
 once per process::
 
-    bicycle_env: compiling the single env's kernels once (about 20 s); later runs load them from numba's cache
+    bicycle_env: compiling the single env's kernels once (20-40 s); later runs load them from numba's cache
 
 The check reads only file names and times (numba's own cache locators say where the
 index lives), so it costs microseconds when the cache is warm. It is a forecast: an
@@ -24,9 +24,10 @@ from pathlib import Path
 
 from numba.core import caching
 
-#: About how long each kind of env compiles from cold on the project's 2-core
-#: machine [s]: the compile-time rows of ``benchmarks/vector_throughput.py``.
-COLD_COMPILE_SECONDS = {"single env": 20, "vector env": 30}
+#: How long each kind of env compiles from cold on the project's 2-core machine [s],
+#: idle and shared with other jobs (the compile-time rows of
+#: ``benchmarks/vector_throughput.py``; a cold NUMBA_CACHE_DIR under load 3.8).
+COLD_COMPILE_SECONDS = {"single env": (20, 40), "vector env": (30, 50)}
 
 _announced: set[str] = set()
 _LOCATORS = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
@@ -68,6 +69,7 @@ def announce_cold_compile(what: str, *kernels, stream=None) -> bool:
     if what in _announced or not any(is_cold(k) for k in kernels):
         return False
     _announced.add(what)
-    print(f"bicycle_env: compiling the {what}'s kernels once (about {COLD_COMPILE_SECONDS[what]} s); "
+    low, high = COLD_COMPILE_SECONDS[what]
+    print(f"bicycle_env: compiling the {what}'s kernels once ({low}-{high} s); "
           "later runs load them from numba's cache", file=stream or sys.stderr, flush=True)
     return True

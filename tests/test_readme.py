@@ -36,3 +36,38 @@ def test_readme_block_runs_alone(block, tmp_path):
 def test_ci_runs_the_readme_test_command():
     assert TEST_COMMAND in README.splitlines()
     assert TEST_COMMAND in (ROOT / ".ci" / "run").read_text().splitlines()
+
+
+def table_after(marker: str) -> list[str]:
+    """The lines of the first Markdown table after the README line containing ``marker``."""
+    lines = README.splitlines()
+    start = next(k for k, line in enumerate(lines) if marker in line)
+    table = []
+    for line in lines[start + 1:]:
+        if line.startswith("|"):
+            table.append(line)
+        elif table:
+            break
+    assert table, f"no table after {marker!r}"
+    return table
+
+
+@pytest.mark.parametrize("command, eval_json", [
+    ("Printed by `python train.py` (defaults", "docs/eval_linear.json"),
+    ("Printed by `python train.py --tire nonlinear`", "docs/eval_nonlinear.json"),
+])
+def test_training_tables_are_what_train_py_printed(command, eval_json):
+    pytest.importorskip("stable_baselines3")
+    import train
+    from agents.evaluate import format_table
+
+    report = json.loads((ROOT / eval_json).read_text())
+    assert report["status"] == "complete" and report["steps_run"] == report["num_timesteps"]
+    assert table_after(command) == format_table(report["agents"], markdown=True).splitlines()
+    assert f"    {train.summary_line(report)}" in README.splitlines()
+
+
+def test_train_docstring_and_readme_agree_on_the_run_time():
+    doc = (ROOT / "train.py").read_text()
+    quoted = re.search(r"python train\.py\s+# the default run: (about [^\n]+?) on 2 cores", doc).group(1)
+    assert f"`python train.py` takes {quoted}" in " ".join(README.split())

@@ -1,0 +1,55 @@
+"""The one line before a cold numba compile: printed once when a kernel's cache index
+is missing or older than its source, never when the cache is warm."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+
+import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env import compile_notice, lane_keeping
+
+ROOT = Path(__file__).resolve().parents[1]
+
+COLD_CACHE_SCRIPT = """
+import os, sys
+from bicycle_env import compile_notice as notice, lane_keeping as lk
+index = notice.cache_index_path(lk.step_record)
+assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
+print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
+print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
+index.parent.mkdir(parents=True, exist_ok=True)
+index.write_bytes(b"")
+os.utime(index, (0, 0))                     # older than the source: an edit since
+print(notice.is_cold(lk.step_record))
+source_mtime = os.stat(lk.__file__).st_mtime
+os.utime(index, (source_mtime + 10, source_mtime + 10))
+print(notice.is_cold(lk.step_record))
+"""
+
+
+def test_cold_cache_prints_one_line_once(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", COLD_CACHE_SCRIPT], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "False", "True", "False"]
+    lines = [line for line in done.stderr.splitlines() if line.startswith("bicycle_env: compiling")]
+    assert lines == ["bicycle_env: compiling the single env's kernels once (20-40 s); "
+                     "later runs load them from numba's cache"]
+
+
+def test_warm_cache_is_silent(capsys):
+    env = gym.make("BicyclePlanar-v0")
+    env.reset(seed=0)
+    env.step(env.action_space.sample())  # compiled or loaded: the index is written
+    env.close()
+    assert not compile_notice.is_cold(lane_keeping.step_record)
+    assert not compile_notice.is_cold(lane_keeping.reset_record)
+    capsys.readouterr()
+    gym.make("BicyclePlanar-v0").close()
+    assert "compiling" not in capsys.readouterr().err
