@@ -13,6 +13,9 @@ from pathlib import Path
 
 import pytest
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from readme_text import table_after  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
 PYTHON_BLOCKS = re.findall(r"^```python\n(.*?)^```", README, re.M | re.S)
@@ -36,20 +39,6 @@ def test_readme_block_runs_alone(block, tmp_path):
 def test_ci_runs_the_readme_test_command():
     assert TEST_COMMAND in README.splitlines()
     assert TEST_COMMAND in (ROOT / ".ci" / "run").read_text().splitlines()
-
-
-def table_after(marker: str) -> list[str]:
-    """The lines of the first Markdown table after the README line containing ``marker``."""
-    lines = README.splitlines()
-    start = next(k for k, line in enumerate(lines) if marker in line)
-    table = []
-    for line in lines[start + 1:]:
-        if line.startswith("|"):
-            table.append(line)
-        elif table:
-            break
-    assert table, f"no table after {marker!r}"
-    return table
 
 
 @pytest.mark.parametrize("command, eval_json", [

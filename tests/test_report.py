@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from readme_text import table_after  # noqa: E402
 #: The README line that names the command its report table comes from.
 README_TABLE_COMMAND = "as `python -m bicycle_env.report --out /tmp/report` prints it"
 
@@ -30,7 +31,7 @@ def test_report_cli_writes_figures_and_summary(tmp_path):
     assert out.returncode == 0, out.stderr
     # the README quotes the table this command prints, character for character
     printed = [line for line in out.stdout.splitlines() if line.startswith("|")]
-    assert printed == readme_table_after(README_TABLE_COMMAND)
+    assert printed == table_after(README_TABLE_COMMAND)
     for name in FIGURES:
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC, name
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -61,20 +62,6 @@ def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
     assert summary["kus_analytic"] == pytest.approx(params.understeer_gradient, rel=1e-12)
     assert summary["iso7401"]["speed"] == pytest.approx(25.0, rel=1e-3)
     assert summary["kus_steady_state"] == pytest.approx(params.understeer_gradient, rel=0.02)
-
-
-def readme_table_after(marker: str) -> list[str]:
-    """The lines of the first Markdown table after the README line containing ``marker``."""
-    lines = README.read_text().splitlines()
-    start = next(k for k, line in enumerate(lines) if marker in line)
-    table = []
-    for line in lines[start + 1:]:
-        if line.startswith("|"):
-            table.append(line)
-        elif table:
-            break
-    assert table, f"no table after {marker!r} in README.md"
-    return table
 
 
 def test_closed_form_lateral_modes_match_the_eigenvalues():
