@@ -236,7 +236,13 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
     resuming = args.resume is not None
     # A resumed run meets new roads: its envs are seeded past the steps already run.
     train_seed = args.seed + args.resumed_steps
-    venv = make_training_env(env_id, args.n_envs, train_seed, args.vector)
+    # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers
+    # started while SIGINT is ignored keep ignoring it, and this process stops them.
+    previous_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        venv = make_training_env(env_id, args.n_envs, train_seed, args.vector)
+    finally:
+        signal.signal(signal.SIGINT, previous_handler)
     if resuming:
         config = json.loads((out / "config.json").read_text())
         config.setdefault("resumed_at", []).append(args.resumed_steps)

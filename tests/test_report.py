@@ -12,6 +12,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from readme_text import table_after  # noqa: E402
+
 #: The README line that names the command its report table comes from.
 README_TABLE_COMMAND = "as `python -m bicycle_env.report --out /tmp/report` prints it"
 

@@ -34,8 +34,10 @@ def short_run_args(out: Path, timesteps: int, *extra: str) -> list[str]:
 
 def start_training(out: Path, timesteps: int, *extra: str) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+    # A session of its own, like a terminal's: Ctrl-C goes to its whole process group.
     return subprocess.Popen([sys.executable, str(ROOT / "train.py"), *short_run_args(out, timesteps, *extra)],
-                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
 
 
 def wait_for_checkpoint(process: subprocess.Popen, out: Path, min_steps: int) -> dict:
@@ -106,11 +108,12 @@ def test_short_training_run_end_to_end(tmp_path, capsys):
     assert train.parse_args(short_run_args(out, 10, "--force")).force
 
 
-def test_ctrl_c_saves_a_usable_model_and_exits_130(tmp_path):
+@pytest.mark.parametrize("vector", ["dummy", "subproc"])
+def test_ctrl_c_saves_a_usable_model_and_exits_130(tmp_path, vector):
     out = tmp_path / "run"
-    process = start_training(out, 1_000_000, "--checkpoint-every", "1")  # progress bar on
+    process = start_training(out, 1_000_000, "--checkpoint-every", "1", "--vector", vector)  # progress bar on
     wait_for_checkpoint(process, out, UPDATE_STEPS)
-    process.send_signal(signal.SIGINT)
+    os.killpg(process.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
     stdout, stderr = process.communicate(timeout=120)
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr and "Exception ignored" not in stderr, stderr
