@@ -279,7 +279,10 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
     callbacks += vehicle_metric_callbacks()
     callbacks.append(run_callbacks(state))
     if not args.no_progress:
-        callbacks.append(ProgressBarCallback())
+        try:
+            callbacks.append(ProgressBarCallback())
+        except ImportError:  # tqdm or rich missing: train without the bar
+            print("no progress bar: it needs tqdm and rich (pip install -e \".[train]\")", file=sys.stderr)
 
     def request_stop(signum, frame):
         state.stop_requested = True

@@ -230,3 +230,14 @@ def test_resume_refuses_settings_of_its_own(tmp_path, capsys):
     with pytest.raises(SystemExit):
         train.parse_args(["--resume", str(out)])
     assert "no saved model.zip" in capsys.readouterr().err
+
+
+def test_training_without_tqdm_or_rich_runs_without_the_bar(tmp_path, monkeypatch, capsys):
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    import train
+
+    monkeypatch.setattr(sb3_callbacks, "tqdm", None)  # what SB3 sets when tqdm or rich is missing
+    result = train.train(train.parse_args(short_run_args(tmp_path / "run", 10)))  # progress bar asked for
+    assert result["status"] == "complete"
+    assert "no progress bar: it needs tqdm and rich" in capsys.readouterr().err
