@@ -56,6 +56,9 @@ from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int, output
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
 PERIODIC_EVAL_SEED_OFFSET = 20_000
+#: Seed offset of the training envs per resume: a resumed run meets new roads, clear
+#: of the held-out (10000-10019) and periodic-evaluation seeds.
+RESUME_SEED_OFFSET = 1_000_000
 #: Files of a run; a folder holding any of them is not trained into without --force.
 RUN_FILES = ("config.json", "model.zip", "vecnormalize.pkl", "eval.json", "lap.png")
 TB_DIR = "tb"
@@ -124,7 +127,7 @@ def build_parser() -> argparse.ArgumentParser:
 def parse_args(argv=None) -> argparse.Namespace:
     parser = build_parser()
     args = parser.parse_args(argv)
-    args.resumed_steps = 0
+    args.resumed_steps = args.resume_count = 0
     if args.resume is not None:
         defaults = vars(parser.parse_args([]))
         given = [k for k in RUN_SETTINGS if getattr(args, k) != defaults[k]]
@@ -143,6 +146,7 @@ def parse_args(argv=None) -> argparse.Namespace:
             setattr(args, key, config["args"][key])
         args.out = args.resume
         args.resumed_steps = int(config["num_timesteps"])
+        args.resume_count = len(config.get("resumed_at", [])) + 1
         return args
     if args.out is None:
         args.out = Path("runs") / f"ppo_{args.tire}"
@@ -234,8 +238,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
     out: Path = args.out
     settings = settings or PPOSettings()
     resuming = args.resume is not None
-    # A resumed run meets new roads: its envs are seeded past the steps already run.
-    train_seed = args.seed + args.resumed_steps
+    train_seed = args.seed + RESUME_SEED_OFFSET * args.resume_count
     # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers
     # started while SIGINT is ignored keep ignoring it, and this process stops them.
     previous_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
