@@ -11,6 +11,7 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
+from .compile_notice import announce_cold_compile
 from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import random_start_state, reset_block, step_block
@@ -193,6 +194,7 @@ class BicyclePlanarEnv(gym.Env):
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         render_mode: str | None = None,
     ):
+        announce_cold_compile("single env", reset_record, step_record)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")

@@ -29,6 +29,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
+from .compile_notice import announce_cold_compile
 from .dynamics import N_STATE, N_STATE_ON_ROAD
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import random_start_state, reset_block, step_block
@@ -309,6 +310,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
+        announce_cold_compile("vector env", run_batch if self.parallel else run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
         self.single_action_space = task.action_space()
