@@ -64,6 +64,16 @@ class Road:
     start_heading: float = 0.0
     name: str = "custom"
     sample_spacing: float = DEFAULT_SAMPLE_SPACING
+    #: Lane boundaries as distances [m] from the centreline, piecewise linear in s
+    #: through the knots ``boundary_s`` [m] (a repeated knot is a step): to the left
+    #: edge ``boundary_left`` (+ left) and to the right edge ``boundary_right`` (+ right),
+    #: held beyond the last knot. All three None (the default): half of ``lane_width``
+    #: on either side everywhere. See :attr:`boundaries`.
+    boundary_s: np.ndarray | None = None
+    boundary_left: np.ndarray | None = None
+    boundary_right: np.ndarray | None = None
+    #: A circuit: the end pose is the start pose, and s wraps at :attr:`lap_length`.
+    closed: bool = False
 
     def __post_init__(self) -> None:
         knot_s = np.ascontiguousarray(self.knot_s, dtype=np.float64)
@@ -90,6 +100,41 @@ class Road:
         knot_k.setflags(write=False)
         object.__setattr__(self, "knot_s", knot_s)
         object.__setattr__(self, "knot_curvature", knot_k)
+        object.__setattr__(self, "closed", bool(self.closed))
+        given = [getattr(self, key) is not None for key in BOUNDARY_FIELDS]
+        if any(given):
+            if not all(given):
+                raise ValueError(f"give all of {BOUNDARY_FIELDS} or none, got {given}")
+            for key, row in zip(BOUNDARY_FIELDS, checked_boundaries(
+                    self.boundary_s, self.boundary_left, self.boundary_right)):
+                object.__setattr__(self, key, row)
+
+    @property
+    def lap_length(self) -> float:
+        """Arc length [m] at which s wraps: the length of a closed road, inf otherwise."""
+        return self.length if self.closed else math.inf
+
+    @cached_property
+    def boundaries(self) -> np.ndarray:
+        """float64 (3, n) read-only array: rows knot s [m], distance to the left edge
+        [m, + left] and to the right edge [m, + right], piecewise linear in s (a
+        repeated knot is a step), held beyond the ends. Without boundary knots: two
+        knots at 0 and the length, half of ``lane_width`` either side."""
+        if self.boundary_s is None:
+            half = 0.5 * self.lane_width
+            packed = np.array([[0.0, self.length], [half, half], [half, half]])
+        else:
+            packed = np.stack([self.boundary_s, self.boundary_left, self.boundary_right])
+        packed.setflags(write=False)
+        return packed
+
+    def left_width_at(self, s) -> np.ndarray:
+        """Distance [m] from the centreline to the left edge at arc length(s) s [m]."""
+        return _interp_boundary(self.boundaries, 1, s)
+
+    def right_width_at(self, s) -> np.ndarray:
+        """Distance [m] from the centreline to the right edge at arc length(s) s [m]."""
+        return _interp_boundary(self.boundaries, 2, s)
 
     @property
     def length(self) -> float:
@@ -213,6 +258,25 @@ class Road:
 
     # --- constructors -------------------------------------------------------
     @classmethod
+    def from_opendrive(cls, path, road_id: str | None = None, lane_id: int = -1, **kwargs) -> "Road":
+        """The centre of lane ``lane_id`` of an OpenDRIVE map, starting on road
+        ``road_id``: see :func:`bicycle_env.opendrive.read_opendrive`."""
+        from .opendrive import read_opendrive  # the reader imports this module
+        return read_opendrive(path, road_id, lane_id, **kwargs)
+
+    @classmethod
+    def from_track_csv(cls, path, **kwargs) -> "Road":
+        """A circuit from a racetrack-database CSV: see :func:`bicycle_env.tracks.read_track_csv`."""
+        from .tracks import read_track_csv  # the reader imports this module
+        return read_track_csv(path, **kwargs)
+
+    @classmethod
+    def from_track(cls, x, y, width_right, width_left, closed: bool = True, **kwargs) -> "Road":
+        """A smooth road through survey points: see :func:`bicycle_env.tracks.fit_track`."""
+        from .tracks import fit_track  # the reader imports this module
+        return fit_track(x, y, width_right, width_left, closed=closed, **kwargs)
+
+    @classmethod
     def straight(cls, length: float, **kwargs) -> "Road":
         """A straight road of ``length`` [m] along the start heading."""
         kwargs.setdefault("name", "straight")
@@ -320,6 +384,35 @@ class Road:
         knot_k = np.empty_like(knot_s)
         n = random_road_knots(stream, length, max_curvature, knot_s, knot_k)
         return cls(knot_s[:n], knot_k[:n], lane_width=lane_width, name="random")
+
+
+BOUNDARY_FIELDS = ("boundary_s", "boundary_left", "boundary_right")
+
+
+def checked_boundaries(boundary_s, left, right) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read-only float64 copies of boundary knots (see Road.boundary_s), or ValueError."""
+    rows = [np.array(row, dtype=np.float64) for row in (boundary_s, left, right)]
+    if rows[0].ndim != 1 or len(rows[0]) < 1 or any(row.shape != rows[0].shape for row in rows):
+        raise ValueError(f"boundary_s, boundary_left and boundary_right must be 1-D of the same "
+                         f"length >= 1, got shapes {[row.shape for row in rows]}")
+    bad = np.flatnonzero(~np.all(np.isfinite(np.stack(rows)), axis=0))
+    if len(bad):
+        raise ValueError(f"boundary knots must be finite, knot {bad[0]} is "
+                         f"{[float(row[bad[0]]) for row in rows]}")
+    if rows[0][0] != 0.0 or np.any(np.diff(rows[0]) < 0):
+        raise ValueError(f"boundary_s must start at 0 and not decrease, got {rows[0][:4].tolist()}...")
+    narrow = np.flatnonzero(rows[1] + rows[2] <= 0.0)
+    if len(narrow):
+        raise ValueError(f"the lane must have a positive width: at boundary knot {narrow[0]} "
+                         f"(s={rows[0][narrow[0]]!r} m) left + right = {rows[1][narrow[0]] + rows[2][narrow[0]]!r} m")
+    for row in rows:
+        row.setflags(write=False)
+    return rows[0], rows[1], rows[2]
+
+
+def _interp_boundary(boundaries: np.ndarray, row: int, s) -> np.ndarray:
+    # np.interp takes the right-hand value at a repeated knot: the step is at that s.
+    return np.interp(s, boundaries[0], boundaries[row])
 
 
 def random_road_max_curvature(design_speed: float, max_lateral_acceleration: float) -> float:
