@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .road import DEFAULT_SAMPLE_SPACING, Road
+from .road import DEFAULT_SAMPLE_SPACING, Road, knots_from_segments
 
 #: Sum over a smooth piece of the segments' position-error bounds [m].
 POSITION_TOLERANCE = 1e-4
@@ -560,8 +560,8 @@ def _segment_fit(geometry, offset, s0, s1):
     turn_estimate = half * float(np.sum(_GAUSS_WEIGHTS * dphi))
     turn = turn_estimate + float(_wrap(ends[0][1] - ends[0][0] - turn_estimate))
     moment = half * float(np.sum(_GAUSS_WEIGHTS * dphi * arc_nodes))
-    b = (moment - 0.5 * turn * h) * 12.0 / h**3
-    a = turn / h - 0.5 * b * h
+    _, (a, k_end) = knots_from_segments([h], [turn], [moment])
+    b = (k_end - a) / h
     kappa_nodes = dphi / speed
     error = float(np.max(np.abs(kappa_nodes - (a + b * arc_nodes))))
     half_interp = ends[4][0] + (ends[4][1] - ends[4][0]) * arc_nodes / h

@@ -415,6 +415,23 @@ def _interp_boundary(boundaries: np.ndarray, row: int, s) -> np.ndarray:
     return np.interp(s, boundaries[0], boundaries[row])
 
 
+def knots_from_segments(length, turn, moment) -> tuple[np.ndarray, np.ndarray]:
+    """Curvature knots (s [m], kappa [1/m]) of consecutive segments, each the linear
+    kappa(u) = a + b u whose integral over the segment is ``turn`` [rad] and whose first
+    moment (the integral of kappa u, u from the segment's start) is ``moment`` [rad m]:
+    the L2 projection of a smooth curvature onto linear functions. The heading is then
+    exact at every knot and each segment's first-order position error cancels; a knot
+    is repeated where neighbouring segments disagree (a small curvature step)."""
+    h = np.asarray(length, dtype=np.float64)
+    turn = np.asarray(turn, dtype=np.float64)
+    slope = (np.asarray(moment, dtype=np.float64) - 0.5 * turn * h) * 12.0 / h**3
+    start_k = turn / h - 0.5 * slope * h
+    ends = np.concatenate(([0.0], np.cumsum(h)))
+    knot_s = np.column_stack([ends[:-1], ends[1:]]).ravel()
+    knot_k = np.column_stack([start_k, start_k + slope * h]).ravel()
+    return knot_s, knot_k
+
+
 def random_road_max_curvature(design_speed: float, max_lateral_acceleration: float) -> float:
     """kappa_max [1/m] of random roads for a design speed [m/s] and lateral
     acceleration [m/s^2]."""
