@@ -232,6 +232,7 @@ class Lane:
     predecessor: int | None
     successor: int | None
     has_border: bool
+    lane_type: str = "driving"
 
 
 @dataclass(frozen=True)
@@ -398,7 +399,8 @@ def _parse_road(element) -> RoadRecord:
                     _lane_number(link.find("predecessor").get("id"), lane_where)
                 succ = None if link is None or link.find("successor") is None else \
                     _lane_number(link.find("successor").get("id"), lane_where)
-                by_id[lane_id] = Lane(lane_id, widths, pred, succ, lane.find("border") is not None)
+                by_id[lane_id] = Lane(lane_id, widths, pred, succ, lane.find("border") is not None,
+                                      lane.get("type", "none"))
         sections.append(LaneSection(s0, by_id))
     if not sections:
         raise ValueError(f"<lanes> of road {road_id!r}: no <laneSection>")
@@ -830,3 +832,43 @@ def read_opendrive(path, road_id: str | None = None, lane_id: int = -1, *,
                 name=name or f"{Path(path).stem}:{steps[0][0].road_id}:{steps[0][1]}",
                 sample_spacing=sample_spacing, boundary_s=np.concatenate(b_s), boundary_left=b_l,
                 boundary_right=b_r, closed=closed)
+
+
+def map_lane_borders(odr: OpenDriveMap, spacing: float = 0.5) -> list[tuple[np.ndarray, np.ndarray, str]]:
+    """Every lane border of every road, sampled about every ``spacing`` metres of
+    reference line: (x [m], y [m], type of the lane outside it) per border and lane
+    section, the centre lane (reference line plus laneOffset) with type ``"centre"``. For drawing a map;
+    lanes with ``border`` records instead of widths are left out."""
+    lines = []
+    for road in odr.roads.values():
+        ends = [section.s0 for section in road.sections[1:]] + [road.length]
+        for section, end in zip(road.sections, ends):
+            if end <= section.s0:
+                continue
+            s = np.linspace(section.s0, end, max(2, int(math.ceil((end - section.s0) / spacing)) + 1))
+            x, y, theta = np.empty_like(s), np.empty_like(s), np.empty_like(s)
+            starts = np.array([g.s0 for g in road.geometries])
+            which = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, len(starts) - 1)
+            for index in np.unique(which):
+                mask = which == index
+                geometry = road.geometries[index]
+                x[mask], y[mask] = geometry.position(s[mask])
+                theta[mask] = geometry.evaluate(s[mask])[0]
+            offset = np.zeros_like(s)
+            for i, record in enumerate(road.lane_offsets):
+                mask = s >= record.s0 if i else np.ones_like(s, dtype=bool)
+                offset = np.where(mask, record.eval(s)[0], offset)
+            lines.append((x - offset * np.sin(theta), y + offset * np.cos(theta), "centre"))
+            for step in (1, -1):
+                t = offset.copy()
+                lane_id = step
+                while lane_id in section.lanes and section.lanes[lane_id].widths:
+                    lane = section.lanes[lane_id]
+                    width = np.zeros_like(s)
+                    for i, record in enumerate(lane.widths):
+                        mask = s >= record.s0 if i else np.ones_like(s, dtype=bool)
+                        width = np.where(mask, record.eval(s)[0], width)
+                    t = t + step * width
+                    lines.append((x - t * np.sin(theta), y + t * np.cos(theta), lane.lane_type))
+                    lane_id += step
+    return lines

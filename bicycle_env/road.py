@@ -404,7 +404,8 @@ def checked_boundaries(boundary_s, left, right) -> tuple[np.ndarray, np.ndarray,
     narrow = np.flatnonzero(rows[1] + rows[2] <= 0.0)
     if len(narrow):
         raise ValueError(f"the lane must have a positive width: at boundary knot {narrow[0]} "
-                         f"(s={rows[0][narrow[0]]!r} m) left + right = {rows[1][narrow[0]] + rows[2][narrow[0]]!r} m")
+                         f"(s={float(rows[0][narrow[0]])!r} m) left + right = "
+                         f"{float(rows[1][narrow[0]] + rows[2][narrow[0]])!r} m")
     for row in rows:
         row.setflags(write=False)
     return rows[0], rows[1], rows[2]
