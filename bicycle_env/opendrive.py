@@ -31,13 +31,15 @@ the same integral and first moment as the true curvature (its L2 projection onto
 linear functions, from 8-point Gauss-Legendre quadrature). Matching the integral
 makes the heading exact at every knot, so errors do not accumulate along the road;
 matching the first moment cancels the first-order position error of each segment. With
-E the largest curvature error inside a segment of length h and K the largest
-curvature there, the position error the segment adds is at most
-h^3 E (K / 4 + E / 8) and the heading error inside it at most h E / 2. Each smooth
-piece (between geometry, lane-section, width and offset records) is split into 2^k
-equal segments until the sum of the first bound is below ``POSITION_TOLERANCE`` and
-the boundary offsets, interpolated linearly between knots, are within
-``WIDTH_TOLERANCE`` of their cubic. Lines and arcs at a constant offset, and spirals
+E the largest curvature error inside a segment of length h (sampled at its nodes) and
+K the largest curvature there, the position error the segment adds at its end is at
+most h^3 E (K / 4 + E / 8), the heading error inside it at most h E / 2, and the
+position error inside it at most h^2 E / 2 more than at its start. Each smooth piece
+(between geometry, lane-section, width and offset records) is split into 2^k equal
+segments until the sum of the first bound plus the largest third is below
+``POSITION_TOLERANCE`` and the boundary offsets, interpolated linearly between
+knots, are within ``WIDTH_TOLERANCE`` of their cubic; ``LanePiece.error_bound`` is
+the sum over the pieces plus the largest third bound. Lines and arcs at a constant offset, and spirals
 on the reference line, are a single exact segment. Consecutive geometries, roads
 and lane centres must join within ``JOIN_POSITION_TOLERANCE`` and
 ``JOIN_HEADING_TOLERANCE``: a heading kink cannot be a curvature profile.
@@ -190,22 +192,23 @@ class Geometry:
 
 def _spiral_position(hdg, k0, rate, u):
     # The clothoid's position has no elementary closed form (Fresnel integrals):
-    # composite 16-point Gauss-Legendre on the exact quadratic heading, at most 2 m
-    # or 0.05 rad of curvature change per panel, is exact to rounding.
-    u = np.atleast_1d(np.asarray(u, dtype=np.float64))
-    x = np.empty_like(u)
-    y = np.empty_like(u)
-    for i, end in enumerate(u.ravel()):
-        kmax = abs(k0) + abs(rate) * abs(end)
-        panels = max(1, int(math.ceil(abs(end) / 2.0)), int(math.ceil(abs(end) * kmax / 0.05)))
-        edges = np.linspace(0.0, end, panels + 1)
-        half = 0.5 * np.diff(edges)
-        t = (edges[:-1] + half)[:, None] + half[:, None] * _FINE_NODES[None, :]
-        theta = hdg + t * (k0 + 0.5 * rate * t)
-        w = half[:, None] * _FINE_WEIGHTS[None, :]
-        x.flat[i] = np.sum(w * np.cos(theta))
-        y.flat[i] = np.sum(w * np.sin(theta))
-    return x, y
+    # 16-point Gauss-Legendre on the exact quadratic heading over panels at most 2 m
+    # long and turning at most 0.05 rad, summed up to each u, is exact to rounding.
+    u = np.asarray(u, dtype=np.float64)
+    flat = u.ravel()
+    reach = float(np.max(np.abs(flat))) if flat.size else 0.0
+    kmax = abs(k0) + abs(rate) * reach
+    panels = max(1, int(math.ceil(reach / 2.0)), int(math.ceil(reach * kmax / 0.05)))
+    cuts = np.unique(np.concatenate((np.linspace(-reach, reach, 2 * panels + 1), flat, [0.0])))
+    half = 0.5 * np.diff(cuts)
+    t = (cuts[:-1] + half)[:, None] + half[:, None] * _FINE_NODES[None, :]
+    theta = hdg + t * (k0 + 0.5 * rate * t)
+    w = half[:, None] * _FINE_WEIGHTS[None, :]
+    x = np.concatenate(([0.0], np.cumsum(np.sum(w * np.cos(theta), axis=1))))
+    y = np.concatenate(([0.0], np.cumsum(np.sum(w * np.sin(theta), axis=1))))
+    zero = np.searchsorted(cuts, 0.0)
+    at = np.searchsorted(cuts, flat)
+    return (x[at] - x[zero]).reshape(u.shape), (y[at] - y[zero]).reshape(u.shape)
 
 
 def _poly3_u_of_arc_length(b, c, d, arc):
@@ -462,7 +465,7 @@ class LanePiece:
     boundary_right: np.ndarray
     start_pose: tuple  # x, y, heading
     end_pose: tuple
-    error_bound: float  # sum of the segments' position-error bounds [m]
+    error_bound: float  # bound on the centreline's position error [m] (module docstring)
 
     @property
     def length(self) -> float:
@@ -518,13 +521,18 @@ def _record_at(records, s):
     return active[-1] if active else None
 
 
+def _lane_positions(geometry: Geometry, offset: _LaneOffsetFunction, s):
+    """(x, y, heading) arrays of the lane centre at road s [m] (an array)."""
+    s = np.asarray(s, dtype=np.float64)
+    x, y = geometry.position(s)
+    theta = geometry.evaluate(s)[0]
+    t = offset.evaluate(s)[0]
+    return x - t * np.sin(theta), y + t * np.cos(theta), _lane_centre(geometry, offset, s)[0]
+
+
 def _lane_pose(geometry: Geometry, offset: _LaneOffsetFunction, s: float) -> tuple:
     """(x, y, heading) of the lane centre at road s [m]."""
-    x, y = geometry.position(np.array([s]))
-    theta = geometry.evaluate(np.array([s]))[0]
-    t = offset.evaluate(np.array([s]))[0]
-    phi = _lane_centre(geometry, offset, np.array([s]))[0]
-    return (float(x[0] - t[0] * np.sin(theta[0])), float(y[0] + t[0] * np.cos(theta[0])), float(phi[0]))
+    return tuple(float(value[0]) for value in _lane_positions(geometry, offset, np.array([s])))
 
 
 def _lane_centre(geometry: Geometry, offset: _LaneOffsetFunction, s):
@@ -571,33 +579,42 @@ def _segment_fit(geometry, offset, s0, s1):
     return h, a, b, error, float(np.max(np.abs(kappa_nodes))), ends[4], width_error
 
 
-def lane_piece(road: RoadRecord, lane_ids: list[int]) -> LanePiece:
-    """The centre of a lane along the whole of ``road`` (driven along s), its id in
-    each lane section given by ``lane_ids``."""
+def _smooth_pieces(road: RoadRecord, lane_ids: list[int]):
+    """(s_a, s_b, geometry, lane offset function, section index) of each interval of
+    road s on which the lane centre is smooth: between geometry, laneOffset,
+    lane-section and width records."""
     breaks = {0.0, road.length}
     breaks.update(g.s0 for g in road.geometries)
     breaks.update(o.s0 for o in road.lane_offsets)
     for section, lane_id in zip(road.sections, lane_ids):
         breaks.add(section.s0)
-        for other in range(1 if lane_id > 0 else -1, lane_id + (1 if lane_id > 0 else -1),
-                           1 if lane_id > 0 else -1):
+        step = 1 if lane_id > 0 else -1
+        for other in range(step, lane_id + step, step):
             lane = section.lanes.get(other)
             if lane is not None:
                 breaks.update(w.s0 for w in lane.widths)
     edges = np.array(sorted(b for b in breaks if 0.0 <= b <= road.length))
     edges = edges[np.concatenate(([True], np.diff(edges) > 1e-9))]
-    knot_s, knot_k, b_s, b_left = [], [], [], []
-    arc = 0.0
-    bound = 0.0
-    previous_end = None
     for s_a, s_b in zip(edges[:-1], edges[1:]):
         s_mid = 0.5 * (s_a + s_b)
         geometry = max((g for g in road.geometries if g.s0 <= s_mid), key=lambda g: g.s0)
         section_index = road.section_at(s_mid)
         offset = _LaneOffsetFunction(road, road.sections[section_index], lane_ids[section_index], s_mid)
+        yield float(s_a), float(s_b), geometry, offset, section_index
+
+
+def lane_piece(road: RoadRecord, lane_ids: list[int]) -> LanePiece:
+    """The centre of a lane along the whole of ``road`` (driven along s), its id in
+    each lane section given by ``lane_ids``."""
+    knot_s, knot_k, b_s, b_left = [], [], [], []
+    arc = 0.0
+    bound = 0.0
+    inside_bound = 0.0
+    previous_end = None
+    for s_a, s_b, geometry, offset, section_index in _smooth_pieces(road, lane_ids):
         start = _lane_pose(geometry, offset, s_a)
         if previous_end is not None:
-            _check_join(previous_end, start, f"road {road.road_id!r} at s={float(s_a)!r} ({geometry.where()}): "
+            _check_join(previous_end, start, f"road {road.road_id!r} at s={s_a!r} ({geometry.where()}): "
                                              f"the centre of lane {lane_ids[section_index]}")
         else:
             start_pose = start
@@ -608,8 +625,9 @@ def lane_piece(road: RoadRecord, lane_ids: list[int]) -> LanePiece:
             cuts = np.linspace(s_a, s_b, n + 1)
             fits = [_segment_fit(geometry, offset, c0, c1) for c0, c1 in zip(cuts[:-1], cuts[1:])]
             piece_bound = sum(h**3 * e * (k / 4.0 + e / 8.0) for h, _, _, e, k, _, _ in fits)
+            inside = max(0.5 * h * h * e for h, _, _, e, _, _, _ in fits)
             width_error = max(f[6] for f in fits)
-            if piece_bound <= POSITION_TOLERANCE and width_error <= WIDTH_TOLERANCE:
+            if piece_bound + inside <= POSITION_TOLERANCE and width_error <= WIDTH_TOLERANCE:
                 break
             n *= 2
         else:
@@ -617,6 +635,7 @@ def lane_piece(road: RoadRecord, lane_ids: list[int]) -> LanePiece:
                              f"could not be fitted within {POSITION_TOLERANCE} m "
                              f"(bound {piece_bound!r} m, width error {width_error!r} m)")
         bound += piece_bound
+        inside_bound = max(inside_bound, inside)
         for h, a, b, _, _, half_widths, _ in fits:
             knot_s += [arc, arc + h]
             knot_k += [a, a + b * h]
@@ -626,7 +645,8 @@ def lane_piece(road: RoadRecord, lane_ids: list[int]) -> LanePiece:
         previous_end = _lane_pose(geometry, offset, s_b)
     knot_s, knot_k = _drop_redundant_knots(np.array(knot_s), np.array(knot_k))
     b_s, b_left = _drop_redundant_knots(np.array(b_s), np.array(b_left))
-    return LanePiece(knot_s, knot_k, b_s, b_left, b_left.copy(), start_pose, previous_end, bound)
+    return LanePiece(knot_s, knot_k, b_s, b_left, b_left.copy(), start_pose, previous_end,
+                     bound + inside_bound)
 
 
 def _drop_redundant_knots(knot_s, values, tolerance=1e-12):
@@ -656,7 +676,7 @@ def _check_join(end_pose, start_pose, what: str) -> None:
 # Chaining roads.
 # ---------------------------------------------------------------------------
 
-def _lane_ids_along(road: RoadRecord, lane_id: int, forward: bool) -> list[int]:
+def lane_ids_along(road: RoadRecord, lane_id: int, forward: bool) -> list[int]:
     """The lane's id in each lane section of ``road``, entering with ``lane_id``
     (at s = 0 when ``forward``, else at the end), following the lane links."""
     order = range(len(road.sections)) if forward else range(len(road.sections) - 1, -1, -1)
@@ -788,7 +808,7 @@ def read_opendrive(path, road_id: str | None = None, lane_id: int = -1, *,
     visited = {(road.road_id, forward)}
     while follow_links or (route is not None and len(steps) < len(route)):
         road, entry_id, forward = steps[-1]
-        ids = _lane_ids_along(road, entry_id, forward)
+        ids = lane_ids_along(road, entry_id, forward)
         exit_id = ids[-1] if forward else ids[0]
         if route is not None:
             if len(steps) == len(route):
@@ -808,7 +828,7 @@ def read_opendrive(path, road_id: str | None = None, lane_id: int = -1, *,
         steps.append(step)
     pieces = []
     for road, entry_id, forward in steps:
-        ids = _lane_ids_along(road, entry_id, forward)
+        ids = lane_ids_along(road, entry_id, forward)
         piece = lane_piece(road, ids)
         pieces.append(piece if forward else piece.reversed())
     for (before, after), (road, entry_id, _) in zip(zip(pieces[:-1], pieces[1:]), steps[1:]):
@@ -872,3 +892,19 @@ def map_lane_borders(odr: OpenDriveMap, spacing: float = 0.5) -> list[tuple[np.n
                     lines.append((x - t * np.sin(theta), y + t * np.cos(theta), lane.lane_type))
                     lane_id += step
     return lines
+
+
+def lane_centre_points(odr: OpenDriveMap, road_id, lane_id: int, spacing: float = 0.1):
+    """(x [m], y [m]) of the centre of lane ``lane_id`` (its id in the first lane
+    section, followed by the lane links) of one road, every ``spacing`` metres or
+    less of road s, placed directly from the closed-form plan view and offsets
+    (not through a curvature profile): the reference a Road is measured against."""
+    road = odr.roads[str(road_id)]
+    ids = lane_ids_along(road, int(lane_id), True)
+    xs, ys = [], []
+    for s_a, s_b, geometry, offset, _ in _smooth_pieces(road, ids):
+        s = np.linspace(s_a, s_b, int(math.ceil((s_b - s_a) / spacing)) + 1)
+        x, y, _ = _lane_positions(geometry, offset, s)
+        xs.append(x if not xs else x[1:])
+        ys.append(y if not ys else y[1:])
+    return np.concatenate(xs), np.concatenate(ys)
