@@ -49,9 +49,9 @@ side, times cos(atan2(t', rho (1 - kappa t))) where the offset changes along s (
 width measured across the lane centre instead of across the reference line).
 
 Map files are untrusted input: the XML is parsed with ``defusedxml``, which refuses
-entity declarations (entity-expansion bombs) and external entities and DTDs. Every bad
-file raises one ``ValueError`` that names the element, with its road id and s where it
-has them.
+every entity declaration, so entity-expansion bombs and external entities never
+expand. Every bad file raises one ``ValueError`` that names the element, with its
+road id and s where it has them.
 """
 
 from __future__ import annotations
@@ -763,11 +763,14 @@ def read_opendrive(path, road_id: str | None = None, lane_id: int = -1, *,
         path: the ``.xodr`` file.
         road_id: the road to start on (the ``id`` attribute; ints are converted); the
             first road of the file when None.
-        lane_id: the lane on that road, as numbered in its lane sections (negative to
-            the right of the reference line, positive to the left, 0 the centre lane,
-            which has no width, refused). In right-hand traffic (the road's ``rule``,
-            RHT by default) right lanes are driven along s and left lanes against it,
-            from the road's end to its start; LHT the other way round.
+        lane_id: the lane on that road, as numbered in the lane section where the
+            drive starts (negative to the right of the reference line, positive to the
+            left; 0, the centre lane, has no width and is refused). In right-hand
+            traffic (the road's ``rule``, RHT by default) right lanes are driven along
+            s from the first lane section, left lanes against s from the end of the
+            last; LHT the other way round. Lane links carry the lane into the next
+            section and road (without them it keeps its id, negated where the next
+            road runs the other way).
         route: road ids to drive in order (the first must be ``road_id`` when both are
             given); needed to pass through a junction, whose connecting roads are
             listed like any other road. Without it the reader follows the links from
