@@ -833,6 +833,12 @@ def read_opendrive(path, road_id: str | None = None, lane_id: int = -1, *,
     for road, entry_id, forward in steps:
         ids = lane_ids_along(road, entry_id, forward)
         piece = lane_piece(road, ids)
+        narrow = np.flatnonzero(piece.boundary_left <= 0.0)
+        if len(narrow):
+            raise ValueError(f"lane {entry_id} of road {road.road_id!r} has no width at "
+                             f"{float(piece.boundary_s[narrow[0]]):.3f} m along its centre from the "
+                             f"road's start (a lane that opens or closes): pick a lane that is "
+                             f"open all along")
         pieces.append(piece if forward else piece.reversed())
     for (before, after), (road, entry_id, _) in zip(zip(pieces[:-1], pieces[1:]), steps[1:]):
         _check_join(before.end_pose, after.start_pose, f"lane {entry_id} of road {road.road_id!r}")

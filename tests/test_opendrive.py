@@ -433,6 +433,10 @@ def test_bad_files_raise_one_value_error_naming_the_element(tmp_path):
                         '<lane id="-1" type="driving"><border sOffset="0" a="3.5" b="0" c="0" d="0"/>')
     with pytest.raises(ValueError, match=r"<lane> -1 of road '1' at s=0.0: has <border> records"):
         read_opendrive(write(tmp_path, border, "border.xodr"), 1, -2)
+    closing = ok.replace('<lane id="-2" type="driving"><width sOffset="0" a="3.0" b="0" c="0" d="0"/>',
+                         '<lane id="-2" type="driving"><width sOffset="0" a="3.0" b="-0.03" c="0" d="0"/>')
+    with pytest.raises(ValueError, match="lane -2 of road '1' has no width at 100.000 m"):
+        read_opendrive(write(tmp_path, closing, "closing.xodr"), 1, -2)
     path = write(tmp_path, ok)
     with pytest.raises(ValueError, match="no road with id '2'"):
         read_opendrive(path, road_id=2)
