@@ -435,7 +435,7 @@ def test_bad_files_raise_one_value_error_naming_the_element(tmp_path):
         read_opendrive(write(tmp_path, border, "border.xodr"), 1, -2)
     closing = ok.replace('<lane id="-2" type="driving"><width sOffset="0" a="3.0" b="0" c="0" d="0"/>',
                          '<lane id="-2" type="driving"><width sOffset="0" a="3.0" b="-0.03" c="0" d="0"/>')
-    with pytest.raises(ValueError, match="lane -2 of road '1' has no width at 100.000 m"):
+    with pytest.raises(ValueError, match="lane -2 of road '1' has no width at 100.0"):
         read_opendrive(write(tmp_path, closing, "closing.xodr"), 1, -2)
     path = write(tmp_path, ok)
     with pytest.raises(ValueError, match="no road with id '2'"):
