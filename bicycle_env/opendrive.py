@@ -64,7 +64,7 @@ import numpy as np
 
 from .road import DEFAULT_SAMPLE_SPACING, Road, knots_from_segments
 
-#: Sum over a smooth piece of the segments' position-error bounds [m].
+#: Bound [m] on the position error each smooth piece adds (see the module docstring).
 POSITION_TOLERANCE = 1e-4
 #: Largest error [m] of a boundary offset interpolated linearly between knots.
 WIDTH_TOLERANCE = 1e-3
