@@ -446,6 +446,12 @@ def test_bad_files_raise_one_value_error_naming_the_element(tmp_path):
         read_opendrive(path, road_id=1, lane_id=0)
     with pytest.raises(ValueError, match="cannot read"):
         read_opendrive(tmp_path / "missing.xodr")
+    with pytest.raises(ValueError, match="route must name at least one road"):
+        read_opendrive(path, route=[])
+    with pytest.raises(ValueError, match="road_id 2 is not the first road of the route"):
+        read_opendrive(path, road_id=2, route=[1])
+    with pytest.raises(ValueError, match=r"road '7' \(after road '1'\) is not in the map"):
+        read_opendrive(path, route=[1, 7])
 
 
 def test_entity_bombs_and_external_entities_are_refused(tmp_path):

@@ -139,5 +139,7 @@ def test_bad_tracks_raise_value_errors_naming_the_row(tmp_path):
     eight = [[100 * math.sin(p), 50 * math.sin(2 * p), 4.0, 4.0] for p in phi]
     with pytest.raises(ValueError, match=r"crosses itself: the segment from track.csv line \d+ .* line \d+"):
         Road.from_track_csv(write_csv(tmp_path, eight))
+    with pytest.raises(ValueError, match="tolerance must be a positive finite number"):
+        Road.from_track_csv(write_csv(tmp_path, circle_rows()), tolerance=0.0)
     with pytest.raises(ValueError, match="1-D of the same length"):
         Road.from_track([0, 1, 2], [0, 1], [1, 1, 1], [1, 1, 1])
