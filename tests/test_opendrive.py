@@ -369,7 +369,8 @@ def test_a_junction_in_the_way_is_refused_unless_a_route_is_given(tmp_path):
     with pytest.raises(ValueError, match="junction '9'.*route"):
         read_opendrive(path, 1, -2)
     via = read_opendrive(path, 1, -2, route=[1, 2, 3])
-    plain = read_opendrive(_three_roads(tmp_path / "..", junction=False)[0], 1, -2)
+    (tmp_path / "plain").mkdir()
+    plain = read_opendrive(_three_roads(tmp_path / "plain", junction=False)[0], 1, -2)
     assert via.length == pytest.approx(plain.length, abs=1e-9)
     assert np.allclose(via.knot_curvature, plain.knot_curvature, atol=1e-12)
     with pytest.raises(ValueError, match="road '1'.*road '3'.*not linked"):
