@@ -130,6 +130,18 @@ def lateral_error_model(params: VehicleParams, vx: float) -> tuple[np.ndarray, n
     return A, B, E
 
 
+def lateral_error_state(info: Mapping[str, float], who: str = "lateral_error_state") -> np.ndarray:
+    """The state x = [e1 [m], e1' [m/s], e2 [rad], e2' [rad/s]] of
+    :func:`lateral_error_model` measured from the env's ``info`` (the formulas are in
+    :class:`LQRLaneKeeper`); ``who`` names the caller in the error for missing keys."""
+    _require_info(info, LQR_INFO_KEYS, who)
+    vx, vy, r = info["vx"], info["vy"], info["yaw_rate"]
+    e1, e2, kappa = info["lateral_error"], info["heading_error"], info["curvature"]
+    # The env's own road-coordinate rates (bicycle_env.road.frenet_rates).
+    s_dot, e1_dot = frenet_rates(vx, vy, e1, e2, kappa)
+    return np.array([e1, e1_dot, e2, r - kappa * s_dot])
+
+
 def steady_state_cornering(params: VehicleParams, vx: float, curvature: float) -> tuple[float, float]:
     """Steady-state front steer [rad] and heading error [rad] of the linear vehicle
     following a path of constant ``curvature`` [1/m, + left] at ``vx`` [m/s] with
@@ -238,6 +250,16 @@ def default_schedule_speeds() -> tuple[float, ...]:
     return tuple(float(v) for v in np.linspace(SCHEDULE_MIN_SPEED, SCHEDULE_MAX_SPEED, n))
 
 
+def schedule_speeds(speeds=None) -> tuple[float, ...]:
+    """A gain-schedule grid [m/s]: ``speeds`` checked (positive, increasing), or the
+    default grid when None."""
+    speeds = default_schedule_speeds() if speeds is None else tuple(float(v) for v in speeds)
+    if len(speeds) < 1 or not all(math.isfinite(v) and v > 0 for v in speeds) or any(
+            v1 <= v0 for v0, v1 in zip(speeds, speeds[1:])):
+        raise ValueError(f"speeds must be increasing positive speeds [m/s], got {speeds!r}")
+    return speeds
+
+
 # --- controllers -------------------------------------------------------------------
 
 class LQRLaneKeeper:
@@ -296,10 +318,7 @@ class LQRLaneKeeper:
             raise ValueError(f"preview_time must be a finite number >= 0 s, got {preview_time!r}")
         if preview_time > 0 and road is None:
             raise ValueError("preview_time > 0 needs the road (pass road=, or use from_env)")
-        speeds = default_schedule_speeds() if speeds is None else tuple(float(v) for v in speeds)
-        if len(speeds) < 1 or not all(math.isfinite(v) and v > 0 for v in speeds) or any(
-                v1 <= v0 for v0, v1 in zip(speeds, speeds[1:])):
-            raise ValueError(f"speeds must be increasing positive speeds [m/s], got {speeds!r}")
+        speeds = schedule_speeds(speeds)
         self.params = params
         self.dt = float(dt)
         self.max_steer = float(max_steer)
@@ -332,12 +351,7 @@ class LQRLaneKeeper:
 
     def error_state(self, info: Mapping[str, float]) -> np.ndarray:
         """x = [e1 [m], e1' [m/s], e2 [rad], e2' [rad/s]] from the env's ``info``."""
-        _require_info(info, LQR_INFO_KEYS, type(self).__name__)
-        vx, vy, r = info["vx"], info["vy"], info["yaw_rate"]
-        e1, e2, kappa = info["lateral_error"], info["heading_error"], info["curvature"]
-        # The env's own road-coordinate rates (bicycle_env.road.frenet_rates).
-        s_dot, e1_dot = frenet_rates(vx, vy, e1, e2, kappa)
-        return np.array([e1, e1_dot, e2, r - kappa * s_dot])
+        return lateral_error_state(info, type(self).__name__)
 
     def feedforward_curvature(self, info: Mapping[str, float]) -> float:
         """Road curvature [1/m] ``preview_time`` ahead of the vehicle."""

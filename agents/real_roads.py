@@ -1,0 +1,186 @@
+"""Lane keepers on real roads: the MPC, the LQR, pure pursuit (and a saved PPO agent)
+on shipped OpenDRIVE roads and race circuits, and on the generated held-out roads.
+
+    python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--markdown]
+
+Each real road is one episode from its start (``reset(seed=0)``: the env's small
+random offset, heading and speed), to its end or, on a circuit, to the end of one
+lap: the env does not wrap s yet, so a closed road ends at its lap as ``road_end``,
+which counts as completed. The time limit is twice the profile's lap time.
+
+**Speed.** The classical agents steer with their lateral controller and hold the
+road's speed profile (:mod:`bicycle_env.speed_profile`, limits :data:`SPEED_LIMITS`)
+with the PI speed controller (:class:`agents.road_speed.ProfileSpeedController`);
+the MPC also plans its horizon at the profile's speeds. The env's own
+``target_speed`` stays one number per env (its observation and reward use it) until
+the env previews a road speed: here it is the profile's speed at the road's start,
+which sets the start speed. A PPO agent sees only the observation, so it holds that
+constant target speed everywhere.
+
+**Steer.** A real circuit's hairpins (curvature to 0.13 1/m) need a steer of
+L kappa = 0.4 rad, beyond the env's default max_steer of 0.3 rad: on real roads the
+env is made with :data:`REAL_ROAD_MAX_STEER` (0.5 rad, a road car's road-wheel lock
+angle), except for a PPO agent, whose normalized command was trained to mean 0.3 rad.
+
+Columns: ``completed`` (the episode reached the road end, or the time limit on a
+generated road, as :mod:`agents.evaluate` counts it), RMS and max lateral error [m]
+over the steps driven, mean speed [m/s] (arc length driven / time), and the policy's
+wall time per step [ms] (for the MPC mostly OSQP's solve; measured on this machine).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from bicycle_env import GRAVITY, Road
+from bicycle_env.speed_profile import SpeedLimits, speed_profile
+
+from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit
+from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, TIRE_ENV_IDS, PPOPolicy, make_eval_env,
+                       run_episode)
+from .mpc import MPCLaneKeeper
+from .road_speed import ProfileSpeedController, RoadSpeed
+
+DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
+
+#: The target-speed limits of every agent's speed controller: 20 m/s (the speed the
+#: generated roads are designed for and PPO trained at), 0.3 g in a bend (the
+#: generated roads' design lateral acceleration, so their profile is 20 m/s
+#: throughout), and longitudinal limits inside the 2.5 m/s^2 that the front-wheel
+#: torque limit (2500 N m / 0.32 m / 3090 kg) gives, with margin for the PI loop.
+SPEED_LIMITS = SpeedLimits(max_speed=20.0, max_lateral_acceleration=0.3 * GRAVITY,
+                           max_acceleration=1.5, max_deceleration=2.0)
+#: Steer limit [rad] of the env on real roads (see the module docstring).
+REAL_ROAD_MAX_STEER = 0.5
+#: Time limit on a real road, as a multiple of the profile's lap time.
+TIME_LIMIT_FACTOR = 2.0
+#: The classical agents, in table order.
+AGENTS = ("mpc", "lqr", "pure_pursuit")
+LATERAL = {"mpc": MPCLaneKeeper, "lqr": LQRLaneKeeper, "pure_pursuit": PurePursuit}
+PPO = "ppo"
+
+
+def real_roads() -> list[tuple[str, Road]]:
+    """The shipped roads evaluated: OpenDRIVE lanes (name, Road) and the circuits."""
+    odr = DATA / "opendrive"
+    roads = [("curves.xodr road 1 lane -1", Road.from_opendrive(odr / "curves.xodr", 1, -1)),
+             ("e6mini.xodr road 0 lane -2", Road.from_opendrive(odr / "e6mini.xodr", 0, -2)),
+             ("circle_300m.xodr (closed)", Road.from_opendrive(odr / "circle_300m.xodr", 1, -1))]
+    roads += [(f"{name} (closed)", Road.from_track_csv(DATA / "tracks" / f"{name}.csv"))
+              for name in ("Monza", "Spa", "Norisring")]
+    return roads
+
+
+def lap_time(road: Road, limits: SpeedLimits = SPEED_LIMITS) -> float:
+    """Time [s] to drive ``road`` at its speed profile."""
+    profile = speed_profile(road, limits)
+    v = profile.speed
+    return float(np.sum(2.0 * np.diff(profile.s) / (v[1:] + v[:-1])))
+
+
+def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path | None = None):
+    """The named agent for ``env``: a classical lateral controller with the road-speed
+    PI controller, or the PPO agent saved in ``ppo_dir``."""
+    if name == PPO:
+        if ppo_dir is None:
+            raise ValueError("the PPO agent needs its run folder (--ppo DIR)")
+        return PPOPolicy.load(ppo_dir, env.spec.id if env.spec is not None else None)
+    if name not in LATERAL:
+        raise ValueError(f"unknown agent {name!r}; expected one of {list(AGENTS) + [PPO]}")
+    kwargs = {"road_speed": RoadSpeed.from_env(env, limits)} if name == "mpc" else {}
+    return BaselineDriver(LATERAL[name].from_env(env, **kwargs), ProfileSpeedController.from_env(env, limits))
+
+
+class TimedPolicy:
+    """A policy that sums the wall time of its calls."""
+
+    def __init__(self, policy: Callable[..., Any]):
+        self.policy = policy
+        self.seconds = 0.0
+        self.calls = 0
+
+    def reset(self) -> None:
+        if callable(getattr(self.policy, "reset", None)):
+            self.policy.reset()
+
+    def __call__(self, obs, info):
+        start = time.perf_counter()
+        action = self.policy(obs, info)
+        self.seconds += time.perf_counter() - start
+        self.calls += 1
+        return action
+
+
+def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any],
+          ppo_dir: Path | None = None) -> dict[str, Any]:
+    """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row."""
+    env = make_eval_env(TIRE_ENV_IDS[tire], None, env_kwargs)
+    try:
+        policy = TimedPolicy(make_agent(agent, env, ppo_dir=ppo_dir))
+        episodes = [run_episode(env, policy, seed, keep_trajectory=True) for seed in seeds]
+    finally:
+        env.close()
+    lateral_sq = sum(e["rms_lateral_error"] ** 2 * e["steps"] for e in episodes)
+    steps = sum(e["steps"] for e in episodes)
+    distance = sum(e["trajectory"]["s"][-1] - e["trajectory"]["s"][0] for e in episodes)
+    ended = [(e["termination_reason"], float(e["trajectory"]["s"][-1])) for e in episodes]
+    return {"completed": float(np.mean([e["completed"] for e in episodes])),
+            "failures": [(r, s) for r, s in ended if r not in COMPLETED_REASONS],
+            "rms_lateral_error": math.sqrt(lateral_sq / steps),
+            "max_lateral_error": max(e["max_lateral_error"] for e in episodes),
+            "mean_speed": distance / (steps * env.unwrapped.dt),
+            "ms_per_step": 1e3 * policy.seconds / policy.calls}
+
+
+def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None):
+    """(road, agent, result) for every real road and the generated held-out roads."""
+    for road_name, road in real_roads():
+        start_speed = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
+        steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
+        for agent in agents:
+            kwargs = {"road": road, "target_speed": start_speed, "max_episode_steps": steps,
+                      "max_steer": 0.3 if agent == PPO else REAL_ROAD_MAX_STEER}
+            yield road_name, agent, drive(agent, [0], tire, kwargs, ppo_dir)
+    held_out = f"generated, seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}"
+    for agent in agents:
+        yield held_out, agent, drive(agent, HELD_OUT_SEEDS, tire, {}, ppo_dir)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m agents.real_roads", description=__doc__.split("\n")[0])
+    parser.add_argument("--ppo", type=Path, default=None,
+                        help="a train.py run folder (model.zip, vecnormalize.pkl) to evaluate too")
+    parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear")
+    args = parser.parse_args(argv)
+    agents = list(AGENTS)
+    if args.ppo is not None:
+        agents.append(PPO)
+    else:
+        print("no --ppo DIR: the PPO agent is not evaluated", file=sys.stderr)
+    if args.ppo is not None:
+        import torch
+        torch.set_num_threads(1)  # one small MLP per step: more threads only contend
+    print(f"tire {args.tire}; speed profile: max {SPEED_LIMITS.max_speed:g} m/s, lateral "
+          f"{SPEED_LIMITS.max_lateral_acceleration:.2f} m/s^2, accel {SPEED_LIMITS.max_acceleration:g} m/s^2, "
+          f"braking {SPEED_LIMITS.max_deceleration:g} m/s^2")
+    print("| road | agent | completed | RMS lat [m] | max lat [m] | mean speed [m/s] | ms/step | ended |")
+    print("|---|---|---:|---:|---:|---:|---:|---|")
+    for road_name, agent, r in rows(agents, args.tire, args.ppo):
+        ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
+        if len(r["failures"]) > 3:
+            ended += f" (+{len(r['failures']) - 3})"
+        print(f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
+              f"{r['max_lateral_error']:.3f} | {r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |",
+              flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
