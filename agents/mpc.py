@@ -20,7 +20,7 @@ r_k = [0, 0, e2_ss(v_k, kappa_k), 0] and u_k = delta_ss(v_k, kappa_k),
 
     sum_{k<N} (x_k - r_k)' Q (x_k - r_k) + R (delta_k - u_k)^2 + (x_N - r_N)' P (x_N - r_N)
 
-with the LQR's Bryson weights Q, R (:class:`LQRWeights`) and P the solution of the
+with Bryson weights Q, R (:class:`LQRWeights`, :data:`DEFAULT_WEIGHTS`) and P the solution of the
 discrete algebraic Riccati equation of the band. With that terminal cost and no
 active constraint the first move is exactly the infinite-horizon LQR's: on a straight
 the keeper is the LQR; what it adds is the preview and the limits.
@@ -57,9 +57,19 @@ from .controllers import (
 )
 from .road_speed import RoadSpeed
 
-#: Default horizon [steps]: 1.5 s at the env's 0.05 s period, 30 m of road at
-#: 20 m/s; beyond that the terminal (LQR) cost stands in for the rest.
-DEFAULT_HORIZON = 30
+#: Default horizon [steps]: 1 s at the env's 0.05 s period, 20 m of road at
+#: 20 m/s; beyond it the terminal (LQR) cost stands in for the rest. A longer
+#: horizon tracked worse (settled RMS lateral error on Spa at the road's speed:
+#: 2.8 mm at 20 steps, 3.7 mm at 30): the model's matrices are those of the current
+#: speed, and its references (steady states) are not a trajectory of the model in a
+#: transient, so predictions far ahead are the least faithful.
+DEFAULT_HORIZON = 20
+#: Default cost: the LQR's Bryson weights with a steer deviation of 0.05 rad
+#: acceptable (the LQR's 0.01 rad is for the feedback on top of its feed-forward).
+#: The MPC's steer penalty is on the deviation from the steady-state steer of the
+#: curvature ahead, which on a clothoid is not the steer the path needs: a 0.01 rad
+#: scale held the steer back (settled RMS on curves.xodr 7.4 mm against 1.4 mm).
+DEFAULT_WEIGHTS = LQRWeights(steer=0.05)
 #: Default steer-rate limit [rad/s] at the road wheels: a driver's fast handwheel
 #: rate of about 900 deg/s through a 16:1 steering ratio.
 DEFAULT_MAX_STEER_RATE = 1.0
@@ -83,7 +93,7 @@ class MPCLaneKeeper:
         road_speed: the road's speed profile (:class:`agents.road_speed.RoadSpeed`)
             for the planned speed over the horizon; None plans at the current Vx.
         horizon: prediction steps N.
-        weights: Q and R (as the LQR's).
+        weights: Q and R (Bryson's rule, as the LQR's; :data:`DEFAULT_WEIGHTS`).
         max_steer_rate: steer-rate limit [rad/s].
         speeds: the speed bands [m/s] (one QP each, built when first needed).
         tolerance: OSQP's eps_abs and eps_rel.
@@ -96,7 +106,7 @@ class MPCLaneKeeper:
 
     def __init__(self, params: VehicleParams, dt: float, max_steer: float, road: Callable[[], Any], *,
                  road_speed: RoadSpeed | None = None, horizon: int = DEFAULT_HORIZON,
-                 weights: LQRWeights = LQRWeights(), max_steer_rate: float = DEFAULT_MAX_STEER_RATE,
+                 weights: LQRWeights = DEFAULT_WEIGHTS, max_steer_rate: float = DEFAULT_MAX_STEER_RATE,
                  speeds: tuple[float, ...] | None = None, tolerance: float = DEFAULT_TOLERANCE):
         if not isinstance(params, VehicleParams):
             raise ValueError(f"params must be a VehicleParams, got {type(params).__name__}")
@@ -284,7 +294,7 @@ class _BandQP:
         lower[self.row_steer] = max(-keeper.max_steer, last_steer - rate)
         upper[self.row_steer] = min(keeper.max_steer, last_steer + rate)
         self.solver.update(q=q, l=lower, u=upper)
-        result = self.solver.solve()
+        result = self.solver.solve(raise_error=False)
         if result.info.status_val != self.solved or result.x is None or not np.all(np.isfinite(result.x)):
             return None
         return result.x[self.n_x:], result.x[:self.n_x].reshape(N + 1, n)
