@@ -17,15 +17,17 @@ the env previews a road speed: here it is the profile's speed at the road's star
 which sets the start speed. A PPO agent sees only the observation, so it holds that
 constant target speed everywhere.
 
-**Steer.** A real circuit's hairpins (curvature to 0.13 1/m) need a steer of
-L kappa = 0.4 rad, beyond the env's default max_steer of 0.3 rad: on real roads the
-env is made with :data:`REAL_ROAD_MAX_STEER` (0.5 rad, a road car's road-wheel lock
-angle), except for a PPO agent, whose normalized command was trained to mean 0.3 rad.
+**Steer.** The env keeps its default max_steer of 0.3 rad, below the
+L kappa = 0.4 rad that the circuits' tightest hairpins (curvature to 0.13 1/m) need
+on their centreline: there the steer saturates and the car runs wide, inside the
+circuits' 7-9 m wide track (the env's lane there is twice the narrowest half width).
 
 Columns: ``completed`` (the episode reached the road end, or the time limit on a
 generated road, as :mod:`agents.evaluate` counts it), RMS and max lateral error [m]
-over the steps driven, mean speed [m/s] (arc length driven / time), and the policy's
-wall time per step [ms] (for the MPC mostly OSQP's solve; measured on this machine).
+over the steps driven, the max after the first 5 s (the start offset left out),
+mean speed [m/s] (arc length driven / time), the policy's wall time per step [ms]
+(for the MPC mostly building and solving its QP; measured on this machine), and how
+failed episodes ended.
 """
 
 from __future__ import annotations
@@ -57,10 +59,11 @@ DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 #: torque limit (2500 N m / 0.32 m / 3090 kg) gives, with margin for the PI loop.
 SPEED_LIMITS = SpeedLimits(max_speed=20.0, max_lateral_acceleration=0.3 * GRAVITY,
                            max_acceleration=1.5, max_deceleration=2.0)
-#: Steer limit [rad] of the env on real roads (see the module docstring).
-REAL_ROAD_MAX_STEER = 0.5
 #: Time limit on a real road, as a multiple of the profile's lap time.
 TIME_LIMIT_FACTOR = 2.0
+#: The start transient [s] (the env's random start offset of up to 0.3 m) that
+#: the "settled" maximum leaves out.
+SETTLE_TIME = 5.0
 #: The classical agents, in table order.
 AGENTS = ("mpc", "lqr", "pure_pursuit")
 LATERAL = {"mpc": MPCLaneKeeper, "lqr": LQRLaneKeeper, "pure_pursuit": PurePursuit}
@@ -131,10 +134,13 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
     steps = sum(e["steps"] for e in episodes)
     distance = sum(e["trajectory"]["s"][-1] - e["trajectory"]["s"][0] for e in episodes)
     ended = [(e["termination_reason"], float(e["trajectory"]["s"][-1])) for e in episodes]
+    settle = int(round(SETTLE_TIME / env.unwrapped.dt))
+    settled = [np.abs(e["trajectory"]["lateral_error"][1 + settle:]) for e in episodes]
     return {"completed": float(np.mean([e["completed"] for e in episodes])),
             "failures": [(r, s) for r, s in ended if r not in COMPLETED_REASONS],
             "rms_lateral_error": math.sqrt(lateral_sq / steps),
             "max_lateral_error": max(e["max_lateral_error"] for e in episodes),
+            "settled_max_lateral_error": max((float(a.max()) for a in settled if len(a)), default=math.nan),
             "mean_speed": distance / (steps * env.unwrapped.dt),
             "ms_per_step": 1e3 * policy.seconds / policy.calls}
 
@@ -145,8 +151,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None):
         start_speed = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
         steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
         for agent in agents:
-            kwargs = {"road": road, "target_speed": start_speed, "max_episode_steps": steps,
-                      "max_steer": 0.3 if agent == PPO else REAL_ROAD_MAX_STEER}
+            kwargs = {"road": road, "target_speed": start_speed, "max_episode_steps": steps}
             yield road_name, agent, drive(agent, [0], tire, kwargs, ppo_dir)
     held_out = f"generated, seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}"
     for agent in agents:
@@ -170,14 +175,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"tire {args.tire}; speed profile: max {SPEED_LIMITS.max_speed:g} m/s, lateral "
           f"{SPEED_LIMITS.max_lateral_acceleration:.2f} m/s^2, accel {SPEED_LIMITS.max_acceleration:g} m/s^2, "
           f"braking {SPEED_LIMITS.max_deceleration:g} m/s^2")
-    print("| road | agent | completed | RMS lat [m] | max lat [m] | mean speed [m/s] | ms/step | ended |")
-    print("|---|---|---:|---:|---:|---:|---:|---|")
+    print("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
+          "mean speed [m/s] | ms/step | ended |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     for road_name, agent, r in rows(agents, args.tire, args.ppo):
         ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
         if len(r["failures"]) > 3:
             ended += f" (+{len(r['failures']) - 3})"
         print(f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
-              f"{r['max_lateral_error']:.3f} | {r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |",
+              f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | {r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |",
               flush=True)
     return 0
 
