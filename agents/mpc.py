@@ -37,6 +37,7 @@ its iteration limit (``solve_failures`` counts it) the keeper holds the last ste
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from typing import Any, Callable, Mapping
@@ -48,6 +49,7 @@ import scipy.sparse as sparse
 from bicycle_env.params import VehicleParams
 
 from .controllers import (
+    MODEL_MIN_SPEED,
     LQRWeights,
     discretise_zoh,
     lateral_error_model,
@@ -78,6 +80,8 @@ DEFAULT_MAX_STEER_RATE = 1.0
 DEFAULT_TOLERANCE = 1e-6
 #: OSQP iteration limit per solve.
 MAX_ITERATIONS = 4000
+#: Convergence of the planned stations over the horizon [m].
+FIXED_POINT_TOLERANCE = 1e-6
 #: Error-state size of the lateral model.
 N_ERROR_STATE = 4
 
@@ -164,13 +168,20 @@ class MPCLaneKeeper:
         if road is None:
             raise ValueError("the env has no road (road=None): lane keeping needs one")
         n = self.horizon + 1
-        s = np.empty(n)
-        v = np.empty(n)
-        s[0] = info["s"]
-        v[0] = max(info["vx"], 0.0)
-        for k in range(1, n):
-            s[k] = s[k - 1] + v[k - 1] * self.dt
-            v[k] = v[0] if self.road_speed is None else float(self.road_speed.speed_at(s[k]))
+        v0 = max(info["vx"], 0.0)
+        s = info["s"] + v0 * self.dt * np.arange(n)
+        v = np.full(n, v0)
+        if self.road_speed is not None:
+            # s_k = s_{k-1} + v_{k-1} dt with v_k the profile's speed at s_k (k >= 1),
+            # solved by fixed-point sweeps: sweep j makes s_0..s_j exact, and the
+            # sweeps stop when nothing moves (after a few, not N: v varies slowly in s).
+            for _ in range(n):
+                v[1:] = self.road_speed.speed_at(s[1:])
+                moved = s.copy()
+                s[1:] = s[0] + self.dt * np.cumsum(v[:-1])
+                if np.max(np.abs(s - moved)) < FIXED_POINT_TOLERANCE:
+                    break
+            v[1:] = self.road_speed.speed_at(s[1:])
         middle = s + 0.5 * v * self.dt
         if road.closed:
             middle = np.mod(middle, road.lap_length)
@@ -218,6 +229,23 @@ class MPCLaneKeeper:
     __call__ = act
 
 
+@functools.lru_cache(maxsize=256)
+def band_model(params: VehicleParams, dt: float, weights: LQRWeights,
+               speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(Ad, Bd, Ed, P) of a speed band [m/s]: the lateral-error model discretised with
+    a zero-order hold over ``dt`` [s] for the steer (Bd) and the road's yaw rate (Ed),
+    and the solution P of its discrete algebraic Riccati equation with the weights'
+    Q and R. Cached (read-only arrays): every keeper of every evaluation env needs
+    the same few."""
+    A, B, E = lateral_error_model(params, speed)
+    Ad, BEd = discretise_zoh(A, np.column_stack([B, E]), dt)
+    Bd, Ed = BEd[:, 0].copy(), BEd[:, 1].copy()
+    P = scipy.linalg.solve_discrete_are(Ad, Bd.reshape(-1, 1), weights.Q, weights.R)
+    for array in (Ad, Bd, Ed, P):
+        array.setflags(write=False)
+    return Ad, Bd, Ed, P
+
+
 class _BandQP:
     """The QP of one speed band: matrices fixed, vectors updated per solve.
 
@@ -233,11 +261,8 @@ class _BandQP:
 
         n, N = N_ERROR_STATE, keeper.horizon
         self.keeper = keeper
-        A, B, E = lateral_error_model(keeper.params, speed)
-        Ad, BEd = discretise_zoh(A, np.column_stack([B, E]), keeper.dt)
-        Bd, self.Ed = BEd[:, 0], BEd[:, 1]
+        Ad, Bd, self.Ed, P = band_model(keeper.params, keeper.dt, keeper.weights, speed)
         Q, R = keeper.weights.Q, keeper.weights.R
-        P = scipy.linalg.solve_discrete_are(Ad, Bd.reshape(n, 1), Q, R)
         self.n_x = n * (N + 1)
         cost = sparse.block_diag([sparse.kron(sparse.eye(N), Q), P, R[0, 0] * sparse.eye(N)],
                                  format="csc")
@@ -268,17 +293,22 @@ class _BandQP:
                           eps_abs=keeper.tolerance, eps_rel=keeper.tolerance,
                           max_iter=MAX_ITERATIONS, warm_starting=True, polishing=False)
         self.solved = osqp.SolverStatus.OSQP_SOLVED
+        # The steady state per unit curvature is c0 + c2 v^2 (steer: L + K_us v^2 / g;
+        # heading: -b + a m v^2 / (C_r L)): two evaluations of steady_state_cornering
+        # give both coefficients exactly, so the formulas stay in one place.
+        (steer_1, heading_1), (steer_2, heading_2) = (
+            steady_state_cornering(keeper.params, v, 1.0) for v in (1.0, 2.0))
+        self.steer_per_curvature = (steer_1 - (steer_2 - steer_1) / 3.0, (steer_2 - steer_1) / 3.0)
+        self.heading_per_curvature = (heading_1 - (heading_2 - heading_1) / 3.0,
+                                      (heading_2 - heading_1) / 3.0)
 
     def solve(self, x0: np.ndarray, last_steer: float, v: np.ndarray, kappa: np.ndarray):
         keeper = self.keeper
         n, N = N_ERROR_STATE, keeper.horizon
-        # References: the steady state of the curvature at each step (linear in kappa).
-        steer_ref = np.empty(N + 1)
-        heading_ref = np.empty(N + 1)
-        for k in range(N + 1):
-            steer_ref[k], heading_ref[k] = steady_state_cornering(keeper.params, v[k], 1.0)
-        steer_ref *= kappa
-        heading_ref *= kappa
+        # References: the steady state of the curvature at each step.
+        v_sq = np.maximum(v, MODEL_MIN_SPEED) ** 2
+        steer_ref = (self.steer_per_curvature[0] + self.steer_per_curvature[1] * v_sq) * kappa
+        heading_ref = (self.heading_per_curvature[0] + self.heading_per_curvature[1] * v_sq) * kappa
         # q = -W r: only e2 (index 2 of each state) and the steers have references.
         q = self.q
         q[:] = 0.0

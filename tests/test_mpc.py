@@ -139,6 +139,24 @@ def test_road_speed_recomputes_per_road_and_leads_the_vehicle():
     assert controller.target_speed(info) == pytest.approx(float(road_speed.speed_at(105.0)))
 
 
+def test_the_horizon_looks_across_the_start_line_at_the_road_speed():
+    # A closed road: a 100 m arc, then 100 m straight back to the start (a flag only:
+    # the preview's wrapping is what is tested).
+    road = Road(np.array([0.0, 100.0, 100.0, 200.0]), np.array([0.02, 0.02, 0.0, 0.0]), closed=True)
+    road_speed = RoadSpeed(lambda: road, SPEED_LIMITS)
+    keeper = MPCLaneKeeper(PARAMS, DT, 0.3, lambda: road, road_speed=road_speed)
+    v, kappa = keeper.road_ahead({"s": 185.0, "vx": 18.0})
+    stations = 185.0 + DT * np.concatenate(([0.0], np.cumsum(v[:-1])))
+    assert v[0] == 18.0
+    # Each step advances at the planned speed, which is the profile's at each station.
+    np.testing.assert_allclose(v[1:], road_speed.speed_at(stations[1:]), rtol=1e-9)
+    # Braking for the arc past the start line, on the profile's ramp down to its speed.
+    assert v[-1] == pytest.approx(math.sqrt(0.3 * 9.81 / 0.02)) and v[1] > v[-1] + 1.0
+    middle = stations + 0.5 * DT * v
+    assert middle[-1] > 200.0
+    np.testing.assert_allclose(kappa, np.where(np.mod(middle, 200.0) < 100.0, 0.02, 0.0))
+
+
 def test_bad_arguments():
     road = Road.straight(100.0)
     with pytest.raises(ValueError, match="horizon"):
