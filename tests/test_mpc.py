@@ -144,7 +144,7 @@ def test_the_horizon_looks_across_the_start_line_at_the_road_speed():
     # the preview's wrapping is what is tested).
     road = Road(np.array([0.0, 100.0, 100.0, 200.0]), np.array([0.02, 0.02, 0.0, 0.0]), closed=True)
     road_speed = RoadSpeed(lambda: road, SPEED_LIMITS)
-    keeper = MPCLaneKeeper(PARAMS, DT, 0.3, lambda: road, road_speed=road_speed)
+    keeper = MPCLaneKeeper(PARAMS, DT, 0.3, lambda: road, road_speed=road_speed, horizon=30)
     v, kappa = keeper.road_ahead({"s": 185.0, "vx": 18.0})
     stations = 185.0 + DT * np.concatenate(([0.0], np.cumsum(v[:-1])))
     assert v[0] == 18.0
