@@ -1,7 +1,7 @@
 """Lane keepers on real roads: the MPC, the LQR, pure pursuit (and a saved PPO agent)
 on shipped OpenDRIVE roads and race circuits, and on the generated held-out roads.
 
-    python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--markdown]
+    python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--held-out N]
 
 Each real road is one episode from its start (``reset(seed=0)``: the env's small
 random offset, heading and speed), to its end or, on a circuit, to the end of one
@@ -145,7 +145,8 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
             "ms_per_step": 1e3 * policy.seconds / policy.calls}
 
 
-def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None):
+def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
+         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS):
     """(road, agent, result) for every real road and the generated held-out roads."""
     for road_name, road in real_roads():
         start_speed = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
@@ -153,9 +154,11 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None):
         for agent in agents:
             kwargs = {"road": road, "target_speed": start_speed, "max_episode_steps": steps}
             yield road_name, agent, drive(agent, [0], tire, kwargs, ppo_dir)
-    held_out = f"generated, seeds {HELD_OUT_SEEDS[0]}-{HELD_OUT_SEEDS[-1]}"
+    if not held_out_seeds:
+        return
+    held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
     for agent in agents:
-        yield held_out, agent, drive(agent, HELD_OUT_SEEDS, tire, {}, ppo_dir)
+        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -163,7 +166,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--ppo", type=Path, default=None,
                         help="a train.py run folder (model.zip, vecnormalize.pkl) to evaluate too")
     parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear")
+    parser.add_argument("--held-out", type=int, default=len(HELD_OUT_SEEDS),
+                        help="generated held-out roads, seeds %d.. (default: %%(default)s)"
+                             % HELD_OUT_SEEDS[0])
     args = parser.parse_args(argv)
+    if args.held_out < 0:
+        parser.error("--held-out must be >= 0")
     agents = list(AGENTS)
     if args.ppo is not None:
         agents.append(PPO)
@@ -178,7 +186,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
           "mean speed [m/s] | ms/step | ended |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")
-    for road_name, agent, r in rows(agents, args.tire, args.ppo):
+    seeds = list(range(HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + args.held_out))
+    for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds):
         ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
         if len(r["failures"]) > 3:
             ended += f" (+{len(r['failures']) - 3})"

@@ -184,3 +184,17 @@ def test_the_evaluation_drives_a_closed_map_one_lap():
     # One lap of 310 m at the profile's 12 m/s (0.3 g on a 49 m radius).
     assert row["mean_speed"] == pytest.approx(math.sqrt(0.3 * 9.81 / 0.0203), rel=0.03)
     assert row["rms_lateral_error"] < 0.05 and row["ms_per_step"] > 0.0
+
+
+def test_the_real_roads_command_prints_a_row_per_road_and_agent(monkeypatch, capsys):
+    import agents.real_roads as real_roads
+
+    road = Road.from_opendrive(DATA / "opendrive" / "circle_300m.xodr", 1, -1)
+    monkeypatch.setattr(real_roads, "real_roads", lambda: [("circle", road)])
+    assert real_roads.main(["--held-out", "1"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    table = [line for line in out if line.startswith("| ") and "---" not in line]
+    assert table[0].startswith("| road | agent | completed")
+    assert [row.split(" | ")[:3] for row in table[1:]] == (
+        [["| circle", agent, "100%"] for agent in real_roads.AGENTS]
+        + [["| generated, seeds 10000-10000", agent, "100%"] for agent in real_roads.AGENTS])
