@@ -20,10 +20,11 @@ r_k = [0, 0, e2_ss(v_k, kappa_k), 0] and u_k = delta_ss(v_k, kappa_k),
 
     sum_{k<N} (x_k - r_k)' Q (x_k - r_k) + R (delta_k - u_k)^2 + (x_N - r_N)' P (x_N - r_N)
 
-with Bryson weights Q, R (:class:`LQRWeights`, :data:`DEFAULT_WEIGHTS`) and P the solution of the
-discrete algebraic Riccati equation of the band. With that terminal cost and no
-active constraint the first move is exactly the infinite-horizon LQR's: on a straight
-the keeper is the LQR; what it adds is the preview and the limits.
+with Bryson weights Q, R (:class:`LQRWeights`, :data:`DEFAULT_WEIGHTS`) and P the
+solution of the discrete algebraic Riccati equation of the band. With that terminal
+cost and no active constraint the first move is exactly the infinite-horizon LQR's:
+on a straight the keeper is the LQR of the same weights; what it adds is the preview
+and the limits.
 
 **Constraints.** |delta_k| <= max_steer and |delta_k - delta_{k-1}| <= max_steer_rate dt,
 with delta_{-1} the steer the env applied last (``info["steer"]``).
@@ -104,7 +105,8 @@ class MPCLaneKeeper:
 
     Attributes:
         solve_failures: steps at which OSQP did not converge (the last steer held).
-        solve_seconds: wall time [s] spent in OSQP's solves, summed.
+        solve_seconds: wall time [s] spent building the QP's vectors and solving it,
+            summed over the solves.
         solves: solves so far.
     """
 
@@ -142,7 +144,6 @@ class MPCLaneKeeper:
         self.solve_failures = 0
         self.solve_seconds = 0.0
         self.solves = 0
-        self._last_steer = 0.0
 
     @classmethod
     def from_env(cls, env, **kwargs) -> "MPCLaneKeeper":
@@ -152,8 +153,7 @@ class MPCLaneKeeper:
         return cls(base.params, base.dt, base.max_steer, lambda: base.road, **kwargs)
 
     def reset(self) -> None:
-        """Start an episode (the QPs and their warm starts are kept)."""
-        self._last_steer = 0.0
+        """Start an episode (nothing to clear: the QPs and their warm starts are kept)."""
 
     def band(self, vx: float) -> int:
         """Index of the speed band [m/s] nearest |vx|."""
@@ -213,9 +213,7 @@ class MPCLaneKeeper:
         steer = float(solution[0][0])
         # OSQP meets the bounds to its tolerance; clip so the limits hold exactly.
         rate = self.max_steer_rate * self.dt
-        steer = min(max(steer, info["steer"] - rate, -self.max_steer), info["steer"] + rate, self.max_steer)
-        self._last_steer = steer
-        return steer
+        return min(max(steer, info["steer"] - rate, -self.max_steer), info["steer"] + rate, self.max_steer)
 
     def steer_command(self, obs, info: Mapping[str, float]) -> float:
         """Normalized steer command in [-1, 1]."""

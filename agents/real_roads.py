@@ -180,9 +180,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.ppo is not None:
         import torch
         torch.set_num_threads(1)  # one small MLP per step: more threads only contend
-    print(f"tire {args.tire}; speed profile: max {SPEED_LIMITS.max_speed:g} m/s, lateral "
-          f"{SPEED_LIMITS.max_lateral_acceleration:.2f} m/s^2, accel {SPEED_LIMITS.max_acceleration:g} m/s^2, "
-          f"braking {SPEED_LIMITS.max_deceleration:g} m/s^2")
+    limits = SPEED_LIMITS
+    print(f"tire {args.tire}; speed profile: max {limits.max_speed:g} m/s, lateral "
+          f"{limits.max_lateral_acceleration:.2f} m/s^2, accel {limits.max_acceleration:g} m/s^2, "
+          f"braking {limits.max_deceleration:g} m/s^2")
     print("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
           "mean speed [m/s] | ms/step | ended |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")
@@ -192,8 +193,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if len(r["failures"]) > 3:
             ended += f" (+{len(r['failures']) - 3})"
         print(f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
-              f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | {r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |",
-              flush=True)
+              f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | "
+              f"{r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |", flush=True)
     return 0
 
 
