@@ -1,5 +1,5 @@
 """The compiled building blocks of the batched kernels, each against an independent
-reference: trig.sincos/wrap_angle against libm, the compiled PCG64 against numpy's,
+reference: trig.sincos/atan/wrap_angle against libm, the compiled PCG64 against numpy's,
 the cone form of the sideslip test against atan2, and the lane kernels on many
 vehicles against the same kernels on one vehicle at a time."""
 
@@ -15,7 +15,7 @@ from numba import njit
 from bicycle_env import lane_keeping
 from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
 from bicycle_env.lane_keeping import sideslip_exceeds
-from bicycle_env.trig import sincos, wrap_angle
+from bicycle_env.trig import atan, sincos, wrap_angle
 from bicycle_env.vector_env import BicyclePlanarVectorEnv
 
 
@@ -29,11 +29,19 @@ def _sincos_array(x):
 
 
 @njit
-def _wrap_array(x):
+def _map_array(scalar_function, x):
     out = np.empty_like(x)
     for i in range(x.shape[0]):
-        out[i] = wrap_angle(x[i])
+        out[i] = scalar_function(x[i])
     return out
+
+
+def _atan_array(x):
+    return _map_array(atan, x)
+
+
+def _wrap_array(x):
+    return _map_array(wrap_angle, x)
 
 
 def test_sincos_is_within_an_ulp_of_libm():
@@ -58,6 +66,36 @@ def test_sincos_is_within_an_ulp_of_libm():
 def test_sincos_of_non_finite_is_nan():
     s, c = _sincos_array(np.array([np.nan, np.inf, -np.inf]))
     assert np.all(np.isnan(s)) and np.all(np.isnan(c))
+
+
+def _ulps_from_libm(x):
+    """|trig.atan - libm atan| in units of the last place of libm's result."""
+    reference = np.arctan(x)
+    return np.abs(_atan_array(x) - reference) / np.spacing(np.abs(reference))
+
+
+def test_atan_is_within_an_ulp_of_libm_over_the_whole_line():
+    rng = np.random.default_rng(1)
+    splits = np.array([7 / 16, 11 / 16, 19 / 16, 39 / 16])
+    x = np.concatenate([
+        np.linspace(-8.0, 8.0, 400_001),
+        rng.uniform(-3.0, 3.0, 200_000),
+        # every binade from subnormal to the largest double, both signs
+        np.sign(rng.uniform(-1, 1, 200_000)) * 10.0 ** rng.uniform(-310, 308, 200_000),
+        # both sides of each interval boundary of the reduction
+        np.concatenate([np.nextafter(splits, 0.0), splits, np.nextafter(splits, 10.0)]),
+        [5e-324, 1e-300, 1e-20, 1e-8, 0.5, 1.0, 1.5, 1e20, 1e300, np.finfo(np.float64).max],
+    ])
+    x = np.concatenate([x, -x])
+    assert np.max(_ulps_from_libm(x)) <= 1.0
+
+
+def test_atan_of_zeros_infinities_and_nan():
+    out = _atan_array(np.array([0.0, -0.0, np.inf, -np.inf, np.nan]))
+    assert out[0] == 0.0 and not np.signbit(out[0])
+    assert out[1] == 0.0 and np.signbit(out[1])
+    assert out[2] == np.arctan(np.inf) and out[3] == -np.arctan(np.inf)
+    assert np.isnan(out[4])
 
 
 def test_wrap_angle_matches_the_modulo_form():
