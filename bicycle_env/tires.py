@@ -11,7 +11,9 @@ Models (the seed report's section 1.1):
 * ``TIRE_SEED_NONLINEAR``: Fy = A sin(B atan(C_alpha alpha / (A B))), A = mu Fz
   (seed eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
   C alpha / (1 + (C alpha / (2 mu Fz))^2), peaking at mu Fz when
-  alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
+  alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau). Its sine and
+  arctangent are ``trig``'s, which LLVM can vectorise (libm's keep the batched
+  kernels' lane loops scalar).
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import math
 
 import numpy as np
 from numba import njit, vectorize
+
+from .trig import atan, sincos
 
 TIRE_LINEAR = 0
 TIRE_SEED_NONLINEAR = 1
@@ -34,15 +38,18 @@ def linear_tire_force(slip_angle, cornering_stiffness):
     return cornering_stiffness * slip_angle
 
 
-@njit(cache=True)
+# Inlined into the caller (whose lane loops use the numpy error model): called out of
+# line, with its error-status check, it keeps those loops scalar. Its own numpy error
+# model drops the ZeroDivisionError branch of direct calls; A = mu Fz and B are
+# validated positive, so the division never meets a zero.
+@njit(cache=True, inline="always", error_model="numpy")
 def seed_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force."""
-    return peak_force * math.sin(
-        shape_factor * math.atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
-    )
+    sin_phase, _ = sincos(shape_factor * atan(cornering_stiffness * slip_angle / (peak_force * shape_factor)))
+    return peak_force * sin_phase
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Dispatch on the ``TIRE_*`` model code."""
     if model == TIRE_LINEAR:
