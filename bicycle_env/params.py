@@ -53,7 +53,9 @@ class VehicleParams:
     """Physical parameters of the planar single-track vehicle (SI units).
 
     Defaults are the seed report's vehicle; ``mu`` is not given by the report and
-    is chosen here as 1.0 (dry asphalt).
+    is chosen here as 1.0 (dry asphalt), nor is ``steering_ratio``, chosen as 16.0 (a
+    passenger-car value; an assumption). ``bicycle_env.vehicles`` holds published
+    vehicles.
 
     Attributes:
         mass: vehicle mass m [kg].
@@ -71,6 +73,9 @@ class VehicleParams:
         slip_speed_floor: lower bound on |Vx| in the slip-angle denominator [m/s]. Below
             it the tires act as lateral dampers, which keeps the model finite at standstill
             and makes it converge to kinematic rolling; see ``dynamics`` for why.
+        steering_ratio: overall steering ratio i_s [-]: steering-wheel angle = i_s x
+            road-wheel angle. A presentation quantity (the ISO handling tests quote
+            steering-wheel angles); it does not enter the dynamics or the kernels' array.
     """
 
     mass: float = 3090.0
@@ -84,6 +89,7 @@ class VehicleParams:
     mu: float = 1.0
     shape_factor: float = 2.0
     slip_speed_floor: float = 1.0
+    steering_ratio: float = 16.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
