@@ -1,0 +1,311 @@
+"""Distributions over vehicles: what a context-randomised episode draws.
+
+A :class:`VehicleDistribution` is frozen, validated data. It draws, in this order:
+
+1. a vehicle from ``vehicles`` (``VehicleParams`` or preset names of
+   ``bicycle_env.vehicles``), uniformly or by ``weights``;
+2. for each ``VehicleParams`` field named in ``ranges``, a value from that
+   :class:`ParameterRange` (it replaces the vehicle's), and for each field named in
+   ``scales``, a factor from that range (it multiplies the vehicle's), in the
+   dataclass's field order;
+3. a payload (``load``, a :class:`PointLoad`): mass and position drawn, applied to
+   mass, yaw inertia and CG together (see :meth:`PointLoad.apply`);
+4. the friction coefficient from ``mu`` (a range; the road's, so not in ``ranges``).
+
+Each draw maps one uniform number in [0, 1) (:meth:`VehicleDistribution.from_uniforms`
+takes them, :attr:`VehicleDistribution.n_draws` says how many), so a seeded stream
+gives the same vehicles, and :meth:`VehicleDistribution.sample` is just
+``from_uniforms(rng.random(n_draws))``.
+
+Every distribution is checked when built: bounds finite, low <= high, inside each
+field's validity (all positive, ``shape_factor`` <= 2), unknown field names refused by
+name, and a payload's position range inside the wheelbase of every vehicle the ranges
+allow, so that every draw is a valid ``VehicleParams``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from .params import VehicleParams
+from .vehicles import preset
+
+#: ``VehicleParams`` field names, in their order.
+FIELD_NAMES = tuple(f.name for f in dataclasses.fields(VehicleParams))
+#: Upper limits of fields beyond positivity (the seed tire's B <= 2, see VehicleParams).
+_FIELD_MAXIMA = {"shape_factor": 2.0}
+SCALES = ("uniform", "log")
+
+
+def _number(label: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"{label} must be a real number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{label} must be finite, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    """A range [low, high] drawn uniformly (``scale="uniform"``) or log-uniformly
+    (``"log"``: uniform in log x; needs low > 0). low == high gives that value."""
+
+    low: float
+    high: float
+    scale: str = "uniform"
+
+    def __post_init__(self) -> None:
+        low = _number("ParameterRange.low", self.low)
+        high = _number("ParameterRange.high", self.high)
+        if low > high:
+            raise ValueError(f"ParameterRange low > high: {low!r} > {high!r}")
+        if self.scale not in SCALES:
+            raise ValueError(f"ParameterRange.scale must be one of {SCALES}, got {self.scale!r}")
+        if self.scale == "log" and not low > 0.0:
+            raise ValueError(f"a log-uniform ParameterRange needs low > 0, got {low!r}")
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+
+    def at(self, u: float) -> float:
+        """The value at quantile ``u`` in [0, 1): low + u (high - low), or its log form;
+        kept inside [low, high] against rounding."""
+        if self.scale == "log":
+            value = self.low * math.exp(u * math.log(self.high / self.low))
+        else:
+            value = self.low + u * (self.high - self.low)
+        return min(max(value, self.low), self.high)
+
+
+def _as_range(label: str, value) -> ParameterRange:
+    if isinstance(value, ParameterRange):
+        return value
+    try:
+        low, high = value
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be a ParameterRange or a (low, high) pair, got {value!r}") from None
+    try:
+        return ParameterRange(low, high)
+    except ValueError as err:
+        raise ValueError(f"{label}: {err}") from None
+
+
+@dataclass(frozen=True)
+class PointLoad:
+    """A payload: a point mass [kg] at a position [m] ahead of the CG (negative:
+    behind), on the vehicle's centreline, each drawn from its range.
+
+    :meth:`apply` adds it to a vehicle with the CG at x = 0, front axle at x = a and
+    rear axle at x = -b:
+
+    * mass:      M = m + m_p
+    * CG:        x_c = m_p x_p / M                      (moment balance about the old CG)
+    * axles:     a' = a - x_c, b' = b + x_c             (the wheelbase is unchanged)
+    * inertia:   Izz' = Izz + m x_c^2 + m_p (x_p - x_c)^2 = Izz + m m_p x_p^2 / M
+                 (parallel-axis theorem for the body and the point mass about the new CG)
+    * the static loads follow from a', b', M (``VehicleParams.static_load_*``): each
+      axle gains the payload's share, Fzf' - Fzf = m_p g (b + x_p) / L.
+
+    ``stiffness_follows_load``: also scale each axle's cornering stiffness by its new
+    static load over the old (a tire whose stiffness is proportional to its load, as
+    CommonRoad's); False keeps the tires' stiffness.
+    """
+
+    mass: ParameterRange
+    position: ParameterRange
+    stiffness_follows_load: bool = False
+
+    def __post_init__(self) -> None:
+        mass = _as_range("PointLoad.mass", self.mass)
+        position = _as_range("PointLoad.position", self.position)
+        if mass.low < 0.0:
+            raise ValueError(f"PointLoad.mass must be >= 0 kg, got low {mass.low!r}")
+        if position.scale == "log":
+            raise ValueError("PointLoad.position is a signed coordinate: a log-uniform range does not apply")
+        object.__setattr__(self, "mass", mass)
+        object.__setattr__(self, "position", position)
+        if not isinstance(self.stiffness_follows_load, bool):
+            raise ValueError(f"PointLoad.stiffness_follows_load must be a bool, got "
+                             f"{self.stiffness_follows_load!r}")
+
+    def apply(self, params: VehicleParams, payload_mass: float, position: float) -> VehicleParams:
+        """``params`` carrying ``payload_mass`` [kg] at ``position`` [m] ahead of its CG."""
+        total = params.mass + payload_mass
+        shift = payload_mass * position / total
+        changes = {
+            "mass": total,
+            "a": params.a - shift,
+            "b": params.b + shift,
+            "yaw_inertia": params.yaw_inertia + params.mass * payload_mass * position * position / total,
+        }
+        loaded = params.replace(**changes)
+        if self.stiffness_follows_load:
+            loaded = loaded.replace(
+                cornering_stiffness_front=params.cornering_stiffness_front
+                * loaded.static_load_front / params.static_load_front,
+                cornering_stiffness_rear=params.cornering_stiffness_rear
+                * loaded.static_load_rear / params.static_load_rear)
+        return loaded
+
+
+def _resolve_vehicle(k: int, vehicle) -> VehicleParams:
+    if isinstance(vehicle, VehicleParams):
+        return vehicle
+    if isinstance(vehicle, str):
+        return preset(vehicle)
+    raise ValueError(f"VehicleDistribution.vehicles[{k}] must be a VehicleParams or a preset name, "
+                     f"got {vehicle!r}")
+
+
+@dataclass(frozen=True)
+class VehicleDistribution:
+    """A distribution over vehicles (see the module docstring for the order of draws).
+
+    Attributes:
+        vehicles: the vehicles to choose among (``VehicleParams`` or preset names).
+        weights: their relative probabilities (non-negative, not all zero); ``None``:
+            equal.
+        ranges: ``VehicleParams`` field name -> ParameterRange (or (low, high)): the
+            field's value is drawn from it.
+        scales: field name -> ParameterRange of a factor on the chosen vehicle's value.
+        load: a :class:`PointLoad`, or None.
+        mu: the friction coefficient's range, or None (each vehicle keeps its own).
+    """
+
+    vehicles: tuple = (VehicleParams(),)
+    weights: tuple | None = None
+    ranges: Mapping[str, ParameterRange] = field(default_factory=dict)
+    scales: Mapping[str, ParameterRange] = field(default_factory=dict)
+    load: PointLoad | None = None
+    mu: ParameterRange | None = None
+
+    def __post_init__(self) -> None:
+        vehicles = tuple(self.vehicles) if not isinstance(self.vehicles, (VehicleParams, str)) \
+            else (self.vehicles,)
+        if not vehicles:
+            raise ValueError("VehicleDistribution.vehicles is empty")
+        object.__setattr__(self, "vehicles", tuple(_resolve_vehicle(k, v) for k, v in enumerate(vehicles)))
+        if self.weights is not None:
+            weights = tuple(_number("VehicleDistribution.weights", w) for w in self.weights)
+            if len(weights) != len(vehicles):
+                raise ValueError(f"VehicleDistribution.weights has {len(weights)} entries for "
+                                 f"{len(vehicles)} vehicles")
+            if any(w < 0.0 for w in weights) or not sum(weights) > 0.0:
+                raise ValueError(f"VehicleDistribution.weights must be >= 0 and not all zero, got {weights!r}")
+            object.__setattr__(self, "weights", weights)
+        for attr in ("ranges", "scales"):
+            given = dict(getattr(self, attr))
+            unknown = sorted(set(given) - set(FIELD_NAMES))
+            if unknown:
+                raise ValueError(f"VehicleDistribution.{attr} names unknown VehicleParams fields "
+                                 f"{unknown}; known: {list(FIELD_NAMES)}")
+            if "mu" in given:
+                raise ValueError(f"VehicleDistribution.{attr}: give the friction range as mu=..., "
+                                 "not as a vehicle field")
+            ordered = {name: _as_range(f"VehicleDistribution.{attr}[{name!r}]", given[name])
+                       for name in FIELD_NAMES if name in given}
+            object.__setattr__(self, attr, ordered)
+        both = sorted(set(self.ranges) & set(self.scales))
+        if both:
+            raise ValueError(f"VehicleDistribution: fields {both} are in both ranges and scales")
+        if self.mu is not None:
+            object.__setattr__(self, "mu", _as_range("VehicleDistribution.mu", self.mu))
+        if self.load is not None and not isinstance(self.load, PointLoad):
+            raise ValueError(f"VehicleDistribution.load must be a PointLoad or None, got {self.load!r}")
+        self._check_bounds()
+
+    def __hash__(self) -> int:
+        # The mappings are stored as plain dicts (they pickle); hash their items.
+        return hash((self.vehicles, self.weights, tuple(self.ranges.items()), tuple(self.scales.items()),
+                     self.load, self.mu))
+
+    # --- validation ---------------------------------------------------------
+    def field_bounds(self, name: str) -> tuple[float, float]:
+        """(lowest, highest) value field ``name`` can take before the payload and mu."""
+        if name in self.ranges:
+            r = self.ranges[name]
+            return r.low, r.high
+        values = [getattr(v, name) for v in self.vehicles]
+        if name in self.scales:
+            r = self.scales[name]
+            return min(values) * r.low, max(values) * r.high
+        return min(values), max(values)
+
+    def _check_bounds(self) -> None:
+        for name in FIELD_NAMES:
+            if name == "mu":
+                continue
+            low, high = self.field_bounds(name)
+            source = ("ranges" if name in self.ranges else "scales" if name in self.scales else "vehicles")
+            if not low > 0.0:
+                raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {low!r}; "
+                                 "it must stay > 0")
+            if name in _FIELD_MAXIMA and high > _FIELD_MAXIMA[name]:
+                raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {high!r}; "
+                                 f"it must stay <= {_FIELD_MAXIMA[name]}")
+        if self.mu is not None and not self.mu.low > 0.0:
+            raise ValueError(f"VehicleDistribution.mu allows mu = {self.mu.low!r}; it must stay > 0")
+        if self.load is not None:
+            # A payload between the axles moves the CG to a point between the old CG and
+            # the payload, so a' and b' stay > 0 for every vehicle and payload mass.
+            a_min = self.field_bounds("a")[0]
+            b_min = self.field_bounds("b")[0]
+            p = self.load.position
+            if not (-b_min < p.low and p.high < a_min):
+                raise ValueError(f"VehicleDistribution.load.position [{p.low!r}, {p.high!r}] m must lie "
+                                 f"strictly between the axles of every vehicle it can load: inside "
+                                 f"(-{b_min!r}, {a_min!r}) m of the CG")
+
+    # --- drawing ------------------------------------------------------------
+    @property
+    def n_draws(self) -> int:
+        """How many uniform numbers one vehicle takes (:meth:`from_uniforms`)."""
+        return (1 + len(self.ranges) + len(self.scales) + (2 if self.load is not None else 0)
+                + (1 if self.mu is not None else 0))
+
+    @property
+    def varies_friction(self) -> bool:
+        """Whether it has a friction range (low < high), which the linear tire ignores:
+        the envs are to refuse it there (``friction.require_grip_limited_tire``). The
+        vehicles' own mu, which comes with each vehicle, does not count."""
+        return self.mu is not None and self.mu.low < self.mu.high
+
+    def _choose(self, u: float) -> VehicleParams:
+        n = len(self.vehicles)
+        if self.weights is None:
+            return self.vehicles[min(int(u * n), n - 1)]
+        cumulative = np.cumsum(self.weights)
+        k = int(np.searchsorted(cumulative, u * cumulative[-1], side="right"))
+        return self.vehicles[min(k, n - 1)]
+
+    def from_uniforms(self, u) -> VehicleParams:
+        """The vehicle drawn by the uniform numbers ``u`` (``n_draws`` of them, each in
+        [0, 1)), in the order of the module docstring."""
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape != (self.n_draws,) or not np.all((u >= 0.0) & (u < 1.0)):
+            raise ValueError(f"need {self.n_draws} uniform numbers in [0, 1), got {u!r}")
+        draws = iter(u.tolist())
+        params = self._choose(next(draws))
+        changes = {}
+        for name in FIELD_NAMES:
+            if name in self.ranges:
+                changes[name] = self.ranges[name].at(next(draws))
+            elif name in self.scales:
+                changes[name] = getattr(params, name) * self.scales[name].at(next(draws))
+        if changes:
+            params = params.replace(**changes)
+        if self.load is not None:
+            params = self.load.apply(params, self.load.mass.at(next(draws)), self.load.position.at(next(draws)))
+        if self.mu is not None:
+            params = params.replace(mu=self.mu.at(next(draws)))
+        return params
+
+    def sample(self, rng: np.random.Generator) -> VehicleParams:
+        """One vehicle, drawn with ``rng`` (``n_draws`` calls' worth of ``rng.random``)."""
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng must be a numpy.random.Generator, got {rng!r}")
+        return self.from_uniforms(rng.random(self.n_draws))

@@ -1,0 +1,103 @@
+"""Vehicle presets against their published sources, the steering ratio as a
+presentation-only field, and the README's preset table against the command."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bicycle_env.dynamics import derivative
+from bicycle_env.params import GRAVITY, VehicleParams
+from bicycle_env.vehicles import PRESET_SOURCES, PRESETS, handling_summary, preset, preset_table
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+# CommonRoad "Vehicle Models" 2019b, Table "Vehicle Parameters for the single-track model"
+# (rounded there to three decimals): m [1e3 kg], I_z [1e3 kg m^2], l_f, l_r [m],
+# C_S,f = C_S,r [1/rad], mu.
+COMMONROAD_ST_TABLE = {
+    "ford_escort": (1.225, 1.538, 0.883, 1.508),
+    "bmw_320i": (1.093, 1.791, 1.156, 1.422),
+    "vw_vanagon": (1.478, 2.473, 1.150, 1.321),
+}
+COMMONROAD_C_S = 20.89
+COMMONROAD_MU = 1.048
+
+
+@pytest.mark.parametrize("name", sorted(COMMONROAD_ST_TABLE))
+def test_commonroad_presets_match_the_published_single_track_table(name):
+    p = preset(name)
+    m, iz, lf, lr = COMMONROAD_ST_TABLE[name]
+    # the table truncates to three decimals
+    assert 0.0 <= p.mass / 1e3 - m < 1e-3
+    assert 0.0 <= p.yaw_inertia / 1e3 - iz < 1e-3
+    assert 0.0 <= p.a - lf < 1e-3 and 0.0 <= p.b - lr < 1e-3
+    assert 0.0 <= p.mu - COMMONROAD_MU < 1e-3
+    assert p.wheel_radius_front == p.wheel_radius_rear == 0.344
+    # C_i = mu C_S Fz_i with the static axle loads
+    for stiffness, load in ((p.cornering_stiffness_front, p.static_load_front),
+                            (p.cornering_stiffness_rear, p.static_load_rear)):
+        assert stiffness / (p.mu * load) == pytest.approx(COMMONROAD_C_S, abs=0.01)
+    assert load == pytest.approx(p.a * p.mass * GRAVITY / p.wheelbase, rel=1e-15)
+    # equal stiffness per unit load: neutral steer, as the conversion says
+    assert abs(p.understeer_gradient) < 1e-15
+    assert handling_summary(p)["speed_kind"] == "neutral"
+
+
+def test_report_preset_is_the_default_vehicle_with_its_closed_form_kus():
+    assert preset("report") == VehicleParams()
+    summary = handling_summary(preset("report"))
+    assert summary["kus_rad_per_g"] == pytest.approx(0.0904673, abs=5e-8)  # docs/physics.md
+    assert summary["speed_kind"] == "characteristic"
+    assert summary["speed"] == pytest.approx(math.sqrt(GRAVITY * 3.02 / 0.0904673), rel=1e-6)
+    assert summary["kus_steering_wheel_deg_per_g"] == pytest.approx(16.0 * math.degrees(0.0904673), rel=1e-6)
+
+
+def test_bus_preset_is_understeering_with_its_published_numbers():
+    p = preset("bus_front_unit")
+    assert (p.mass, p.yaw_inertia, p.a, p.b) == (15873.0, 136000.0, 2.22, 3.68)
+    k = p.understeer_gradient
+    expected = (15873.0 * GRAVITY / 5.9) * (3.68 / 166000.0 - 2.22 / 120000.0)
+    assert k == pytest.approx(expected, rel=1e-14) and k > 0
+
+
+def test_every_preset_validates_and_has_a_source():
+    assert set(PRESETS) == set(PRESET_SOURCES)
+    for name, p in PRESETS.items():
+        assert isinstance(p, VehicleParams)
+        assert p.replace() == p  # revalidated
+        assert PRESET_SOURCES[name]
+
+
+def test_unknown_preset_is_refused_by_name():
+    with pytest.raises(ValueError, match="'lorry'"):
+        preset("lorry")
+
+
+def test_steering_ratio_is_validated_and_changes_no_dynamics():
+    for bad in (0.0, -16.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="steering_ratio"):
+            VehicleParams(steering_ratio=bad)
+    slow, quick = VehicleParams(steering_ratio=24.0), VehicleParams(steering_ratio=12.0)
+    assert np.array_equal(slow.to_array(), quick.to_array())
+    state, inputs = [20.0, 0.3, 0.1, 0.2, 0.0, 0.0], [0.05, 200.0, 0.0, 0.0]
+    for tire in ("linear", "nonlinear"):
+        assert np.array_equal(derivative(state, inputs, slow, tire=tire),
+                              derivative(state, inputs, quick, tire=tire))
+    assert "steering_ratio" in {f.name for f in dataclasses.fields(VehicleParams)}
+
+
+def test_readme_quotes_the_table_exactly_as_the_command_prints_it():
+    printed = subprocess.run([sys.executable, "-m", "bicycle_env.vehicles"], capture_output=True,
+                             text=True, check=True).stdout
+    table = preset_table()
+    assert printed.startswith(table + "\n")
+    readme = README.read_text()
+    assert "python -m bicycle_env.vehicles" in readme
+    assert "\n" + table + "\n" in readme
