@@ -474,6 +474,10 @@ def iso4138_metrics(traj, params: VehicleParams | None = None,
     ``yaw_rate_gain`` r / delta [1/s] (slope, with intercept, over ISO4138_LINEAR_RANGE),
     ``max_lateral_acceleration`` [g] reached, ``speed`` [m/s] (mean Vx), and the fit's
     ``fit_intercept`` c0 [rad] (the lag behind the ramp) and ``fit_cubic`` c3 [rad/g^3].
+    At the steering wheel, as ISO 4138 quotes them, with the vehicle's
+    ``VehicleParams.steering_ratio`` i_s: ``understeer_gradient_steering_wheel_deg``
+    i_s K [deg of steering-wheel angle per g], and ``steering_wheel_angle_gradient_deg``
+    d(delta_H)/d(ay/g) = i_s (K + g L / V^2) [deg per g] at the run's speed V.
     """
     p = _params_of(traj, params)
     t = _time_of(traj)
@@ -492,9 +496,13 @@ def iso4138_metrics(traj, params: VehicleParams | None = None,
     fit = KusFit()
     fit.add_samples(steer[sel], ay[sel], np.asarray(traj["vx"])[sel], p.wheelbase)
     k = fit.kus("regression")
+    speed = float(np.mean(np.asarray(traj["vx"])[sel]))
     out = {
         "understeer_gradient": k,
         "understeer_gradient_deg": math.degrees(k),
+        "understeer_gradient_steering_wheel_deg": p.steering_ratio * math.degrees(k),
+        "steering_wheel_angle_gradient_deg": p.steering_ratio * math.degrees(
+            k + GRAVITY * p.wheelbase / (speed * speed)),
         "characteristic_speed": math.sqrt(GRAVITY * p.wheelbase / k) if k > 0 else math.nan,
     }
     for level in ISO4138_REPORT_LEVELS:
@@ -506,7 +514,7 @@ def iso4138_metrics(traj, params: VehicleParams | None = None,
     out["yaw_rate_gain"] = (float(np.polyfit(steer[linear], np.asarray(traj["yaw_rate"])[linear], 1)[0])
                             if np.count_nonzero(linear) >= MIN_FIT_SAMPLES else math.nan)
     out["max_lateral_acceleration"] = float(np.max(np.abs(ay))) / GRAVITY
-    out["speed"] = float(np.mean(np.asarray(traj["vx"])[sel]))
+    out["speed"] = speed
     out["fit_samples"] = int(fit.n)
     return out
 

@@ -119,6 +119,21 @@ def test_steady_state_kus_within_1_percent_of_analytic(tire):
     assert iso["yaw_rate_gain"] == pytest.approx(v / (L + K_US * v * v / G), rel=0.01)
     if tire == "nonlinear":  # the saturating tire understeers more at 0.5 g
         assert iso["understeer_gradient_at_0_5g"] > 1.1 * K_US
+    # at the steering wheel: i_s K, and the constant-speed gradient i_s (K + g L / V^2)
+    ratio = VehicleParams().steering_ratio
+    assert iso["understeer_gradient_steering_wheel_deg"] == pytest.approx(ratio * math.degrees(K_US), rel=0.01)
+    assert iso["steering_wheel_angle_gradient_deg"] == pytest.approx(
+        ratio * math.degrees(K_US + G * L / iso["speed"] ** 2), rel=0.01)
+
+
+def test_steering_wheel_metrics_scale_with_the_steering_ratio_only():
+    slow, quick = VehicleParams(steering_ratio=24.0), VehicleParams(steering_ratio=12.0)
+    runs = {p.steering_ratio: M.iso4138_metrics(run_scenario(make_scenario("iso4138_constant_speed"), params=p),
+                                                params=p) for p in (slow, quick)}
+    for key in ("understeer_gradient", "yaw_rate_gain", "speed"):
+        assert runs[24.0][key] == runs[12.0][key]
+    for key in ("understeer_gradient_steering_wheel_deg", "steering_wheel_angle_gradient_deg"):
+        assert runs[24.0][key] == pytest.approx(2.0 * runs[12.0][key], rel=1e-14)
 
 
 def test_steady_state_kus_of_a_single_step_steer_vehicle():
