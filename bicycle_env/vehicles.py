@@ -22,7 +22,7 @@ give them in US units from Allen et al. 1992, Appendix A). Taken from the source
 * mu = p_Dy1 = 1.0489, the lateral friction of the source's PAC2002 tire;
 * the cornering stiffness. CommonRoad's single-track model gives it per unit load,
   C_S = p_Ky1 / p_Dy1 = 20.898 1/rad for both axles, with C_i = mu C_S Fz_i (its
-  section 7.1). Here C_alpha_i = mu C_S Fz_i = p_Ky1 Fz_i = 21.92 Fz_i [N/rad], with
+  single-track section and "Conversion of Parameters"). Here C_alpha_i = mu C_S Fz_i = p_Ky1 Fz_i = 21.92 Fz_i [N/rad], with
   Fz_i the static axle loads Fzf = b m g / L, Fzr = a m g / L (g = 9.81 m/s^2, as the
   source). Equal stiffness per unit load on both axles makes these vehicles exactly
   neutral steer: K_us = Fzf/Caf - Fzr/Car = 1/21.92 - 1/21.92 = 0 (the table says
