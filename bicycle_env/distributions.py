@@ -235,6 +235,52 @@ class VehicleDistribution:
             return min(values) * r.low, max(values) * r.high
         return min(values), max(values)
 
+    def bounds(self, name: str) -> tuple[float, float]:
+        """(low, high): bounds of field ``name`` over every vehicle this distribution
+        draws, payload and mu included (for normalising a context observation). Exact
+        for the fields the payload leaves alone; outer bounds for mass, a, b, yaw
+        inertia (and the stiffnesses when they follow the load), from the extremes of
+        the payload's closed forms over the corners of the ranges."""
+        if name not in FIELD_NAMES:
+            raise ValueError(f"unknown VehicleParams field {name!r}; known: {list(FIELD_NAMES)}")
+        if name == "mu" and self.mu is not None:
+            return self.mu.low, self.mu.high
+        low, high = self.field_bounds(name)
+        if self.load is None or name not in ("mass", "a", "b", "yaw_inertia", "cornering_stiffness_front",
+                                             "cornering_stiffness_rear"):
+            return low, high
+        if name == "mass":
+            return low + self.load.mass.low, high + self.load.mass.high
+        m_lo, m_hi = self.field_bounds("mass")
+        corners = [(m, mp, xp) for m in (m_lo, m_hi) for mp in (self.load.mass.low, self.load.mass.high)
+                   for xp in (self.load.position.low, self.load.position.high)]
+        # x_c = m_p x_p / (m + m_p) is monotonic in each of m, m_p, x_p on either side of
+        # x_p = 0, so its extremes lie at the corners (x_p = 0 gives 0, between them).
+        shifts = [mp * xp / (m + mp) for m, mp, xp in corners]
+        shift_lo, shift_hi = min(shifts), max(shifts)
+        if name == "a":
+            return low - shift_hi, high - shift_lo
+        if name == "b":
+            return low + shift_lo, high + shift_hi
+        if name == "yaw_inertia":
+            # m m_p x_p^2 / (m + m_p) grows with m, m_p and |x_p|
+            p = self.load.position
+            x2_lo = 0.0 if p.low <= 0.0 <= p.high else min(p.low * p.low, p.high * p.high)
+            x2_hi = max(p.low * p.low, p.high * p.high)
+            mp_lo, mp_hi = self.load.mass.low, self.load.mass.high
+            return (low + m_lo * mp_lo * x2_lo / (m_lo + mp_lo),
+                    high + m_hi * mp_hi * x2_hi / (m_hi + mp_hi))
+        if not self.load.stiffness_follows_load:
+            return low, high
+        # C' = C (1 +- x_c / lever) (1 + m_p / m), lever b (front) or a (rear); interval
+        # products of positive factors.
+        lever_lo, lever_hi = self.field_bounds("b" if name == "cornering_stiffness_front" else "a")
+        sign = 1.0 if name == "cornering_stiffness_front" else -1.0
+        lever_terms = [sign * x / lever for x in (shift_lo, shift_hi) for lever in (lever_lo, lever_hi)]
+        mass_lo = 1.0 + self.load.mass.low / m_hi
+        mass_hi = 1.0 + self.load.mass.high / m_lo
+        return low * (1.0 + min(lever_terms)) * mass_lo, high * (1.0 + max(lever_terms)) * mass_hi
+
     def _check_bounds(self) -> None:
         for name in FIELD_NAMES:
             if name == "mu":

@@ -69,6 +69,10 @@ def test_every_draw_is_a_valid_finite_vehicle_and_the_seed_repeats_it(dist, seed
                 assert r.low <= getattr(p, name) <= r.high
         if dist.mu is not None:
             assert dist.mu.low <= p.mu <= dist.mu.high
+        for name in FIELD_NAMES:
+            low, high = dist.bounds(name)
+            slack = 1e-12 * max(abs(low), abs(high))
+            assert low - slack <= getattr(p, name) <= high + slack, name
     assert pickle.loads(pickle.dumps(dist)) == dist and hash(dist) == hash(pickle.loads(pickle.dumps(dist)))
 
 
@@ -82,6 +86,19 @@ def test_log_uniform_draws_stay_in_bounds_with_the_geometric_median(low, ratio):
     # uniform in log x: P(x < sqrt(low high)) = 1/2; 4000 draws: 4 sigma = 0.032
     assert abs(np.mean(x < math.sqrt(r.low * r.high)) - 0.5) < 0.032 or ratio < 1.0 + 1e-9
     assert r.at(0.0) == r.low
+
+
+def test_bounds_are_reached_at_the_corners_of_a_payload():
+    dist = VehicleDistribution(("report",), load=PointLoad((0.0, 500.0), (-0.5, 1.0)))
+    p = PRESETS["report"]
+    front_heavy = PointLoad((0.0, 1.0), (0.0, 1.0)).apply(p, 500.0, 1.0)
+    rear_heavy = PointLoad((0.0, 1.0), (-1.0, 0.0)).apply(p, 500.0, -0.5)
+    assert dist.bounds("mass") == (p.mass, p.mass + 500.0)
+    assert dist.bounds("a") == pytest.approx((front_heavy.a, rear_heavy.a), rel=1e-15)
+    assert dist.bounds("yaw_inertia") == pytest.approx((p.yaw_inertia, front_heavy.yaw_inertia), rel=1e-15)
+    assert dist.bounds("cornering_stiffness_front") == (p.cornering_stiffness_front,) * 2
+    with pytest.raises(ValueError, match="'masss'"):
+        dist.bounds("masss")
 
 
 def test_uniform_quantiles_and_the_choice_among_vehicles():
