@@ -14,7 +14,7 @@ from .dynamics import simulate
 from .env import BicyclePlanarEnv
 from .params import GRAVITY, VehicleParams
 from .road import Road
-from .task import INFO_KEYS, LaneKeepingSpec, RewardWeights
+from .task import INFO_KEYS, TERMINATION_REASONS, LaneKeepingSpec, RewardWeights
 from .tires import lateral_force
 from .vector_env import BicyclePlanarVectorEnv
 
@@ -26,6 +26,7 @@ __all__ = [
     "LaneKeepingSpec",
     "Road",
     "RewardWeights",
+    "TERMINATION_REASONS",
     "VehicleParams",
     "lateral_force",
     "simulate",

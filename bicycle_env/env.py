@@ -27,6 +27,7 @@ from .task import (
     STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
     LaneKeepingSpec,
+    check_numeric_info,
     RewardWeights,
     I,
     T,
@@ -124,11 +125,15 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Info
 
-    After ``reset`` and every ``step``, floats in SI units: state ``vx, vy, yaw_rate,
-    yaw, x, y``; derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front,
-    fy_rear``; applied inputs ``steer, torque_front, torque_rear, steer_rear``; road
-    ``lateral_error, heading_error, curvature, target_speed, s`` (arc length) and
-    ``speed_along_road``; and the string ``termination_reason`` ("" while running).
+    After ``reset`` and every ``step``, numpy float64 scalars in SI units (numeric
+    readers such as TorchRL's take their dtype): state ``vx, vy, yaw_rate, yaw, x, y``;
+    derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front, fy_rear``; applied
+    inputs ``steer, torque_front, torque_rear, steer_rear``; road ``lateral_error,
+    heading_error, curvature, target_speed, s`` (arc length) and ``speed_along_road``;
+    the reward's terms ``reward_progress, reward_heading, reward_speed,
+    reward_steer_rate, reward_torque``; ``termination_code``, an int64 (0 while
+    running, else the index in ``TERMINATION_REASONS``); and, unless
+    ``numeric_info=True``, the string ``termination_reason`` ("" while running).
 
     ## Arguments
 
@@ -155,6 +160,7 @@ class BicyclePlanarEnv(gym.Env):
     | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
     | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
+    | ``numeric_info``    | False            | leave the string ``termination_reason`` out of info   |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
 
     ## Version History
@@ -185,6 +191,7 @@ class BicyclePlanarEnv(gym.Env):
         preview_distances=DEFAULT_PREVIEW_DISTANCES,
         reward_weights: RewardWeights | None = None,
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
+        numeric_info: bool = False,
         render_mode: str | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -198,6 +205,7 @@ class BicyclePlanarEnv(gym.Env):
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
             reward_weights=reward_weights, max_sideslip=max_sideslip)
+        self.numeric_info = check_numeric_info(numeric_info)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
@@ -291,9 +299,12 @@ class BicyclePlanarEnv(gym.Env):
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
 
     def _get_info(self, status: int) -> dict[str, Any]:
-        values = self._info_values.tolist()
-        values.append(TERMINATION_REASONS[status])
-        return dict(zip(_INFO_DICT_KEYS, values))
+        # Iterating the array gives numpy scalars (tolist() would give Python floats).
+        info = dict(zip(INFO_KEYS, self._info_values))
+        info["termination_code"] = np.int64(status)
+        if not self.numeric_info:
+            info["termination_reason"] = TERMINATION_REASONS[status]
+        return info
 
     @property
     def state(self) -> np.ndarray:
@@ -329,8 +340,6 @@ class BicyclePlanarEnv(gym.Env):
         self._info_values = self._scratch.info_values()
 
 
-#: The info dict's keys: INFO_KEYS, then the termination reason.
-_INFO_DICT_KEYS = INFO_KEYS + ("termination_reason",)
 
 _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 

@@ -14,7 +14,9 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import namedtuple
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -38,6 +40,29 @@ VehicleRow = namedtuple("VehicleRow", PARAM_NAMES)
 #: Column of each entry in a parameter array (``to_array()``, or the (n, N_PARAMS)
 #: array of a batch): ``P.mu``.
 P = index_of(PARAM_NAMES, "ParamIndex")
+
+
+_Config = TypeVar("_Config")
+
+
+def from_mapping(cls: type[_Config], value: Any, argument: str) -> _Config:
+    """``value`` as a ``cls`` (a frozen dataclass such as :class:`VehicleParams`):
+    ``None`` gives the defaults, an instance is returned as it is, and a mapping of
+    field names to values (what ``EnvSpec.to_json`` writes for a dataclass argument,
+    and all rl-zoo3's ``--env-kwargs`` can pass) is validated exactly as the
+    constructor validates; an unknown key is refused naming it. ``argument`` names
+    the argument in the messages."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        names = [field.name for field in dataclasses.fields(cls) if field.init]
+        unknown = [key for key in value if key not in names]
+        if unknown:
+            raise ValueError(f"{argument}: unknown {cls.__name__} field(s) {unknown}; the fields are {names}")
+        return cls(**value)
+    raise TypeError(f"{argument} must be a {cls.__name__} or a mapping of its fields, got {type(value).__name__}")
 
 
 def _require(name: str, value: float, *, positive: bool = True) -> None:

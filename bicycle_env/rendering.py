@@ -324,7 +324,10 @@ class TopDownRenderer:
                     self._text_bg = self._pygame.Surface((max(bw, tw + 12), max(bh, th + 8)),
                                                          self._pygame.SRCALPHA)
                     self._text_bg.fill(TEXT_BACKGROUND)
-            self._surf.blit(self._text_bg, (6, 6))
+            # Only the box this text needs, so that a frame does not depend on what
+            # was drawn before (a shared renderer draws many vehicles in turn).
+            tw, th = self._text_surf.get_size()
+            self._surf.blit(self._text_bg, (6, 6), area=(0, 0, tw + 12, th + 8))
             self._surf.blit(self._text_surf, (12, 10))
         except Exception:
             self._font_failed = True

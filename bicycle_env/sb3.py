@@ -52,7 +52,8 @@ class SB3VecEnvAdapter(VecEnv):
             :data:`bicycle_env.INFO_KEYS`) copied into each env's info dict; default
             all of them, which the handling-metrics callback needs (``ay``,
             ``yaw_rate``, ``steer``, ``vx``, ...). Fewer keys make each step cheaper;
-            ``termination_reason`` and ``TimeLimit.truncated`` are always there.
+            ``termination_code``, ``termination_reason`` (unless the env was made
+            with ``numeric_info=True``) and ``TimeLimit.truncated`` are always there.
         monitor: add Monitor's ``info["episode"] = {"r", "l", "t"}`` to finished envs
             (return rounded to 6 decimals, length in steps, seconds since the adapter
             was made), so that SB3's ``ep_rew_mean`` logging and ``evaluate_policy``
@@ -93,20 +94,24 @@ class SB3VecEnvAdapter(VecEnv):
 
     # --- info construction ----------------------------------------------------
     def _info_list(self, info: dict[str, Any], rows: np.ndarray | None = None) -> list[dict[str, Any]]:
-        """One dict per env (or per index in ``rows``) from a batched info dict.
+        """One dict per env (or per index in ``rows``) from a batched info dict, with
+        the single env's value types (numpy scalars, a string reason unless the env
+        has ``numeric_info``).
 
-        The values go to Python floats in one ``tolist`` of a (n, n_keys) array;
-        building the dicts is then the only per-env work.
+        The values are gathered in one (n, n_keys) array; building the dicts is then
+        the only per-env work.
         """
         keys = self.info_keys
-        if rows is None:
-            table = np.stack([info[k] for k in keys], axis=1) if keys else np.empty((self.num_envs, 0))
-            reasons = info["termination_reason"].tolist()
-        else:
-            table = np.stack([info[k][rows] for k in keys], axis=1) if keys else np.empty((len(rows), 0))
-            reasons = info["termination_reason"][rows].tolist()
-        return [dict(zip(keys, values), termination_reason=reason)
-                for values, reason in zip(table.tolist(), reasons)]
+        index = slice(None) if rows is None else rows
+        n = self.num_envs if rows is None else len(rows)
+        table = np.stack([info[k][index] for k in keys], axis=1) if keys else np.empty((n, 0))
+        infos = [dict(zip(keys, values)) for values in table]
+        for one, code in zip(infos, info["termination_code"][index]):
+            one["termination_code"] = code
+        if "termination_reason" in info:
+            for one, reason in zip(infos, info["termination_reason"][index].tolist()):
+                one["termination_reason"] = reason
+        return infos
 
     # --- VecEnv API -----------------------------------------------------------
     def reset(self) -> np.ndarray:
@@ -202,14 +207,11 @@ class SB3VecEnvAdapter(VecEnv):
         return [wrapped] * len(self._indices(indices))
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        """The frame of sub-env 0 (the vector env renders one vehicle)."""
-        return [self.venv.render()]
-
-    def render(self, mode: str | None = None) -> np.ndarray | None:
-        """The rgb_array frame of sub-env 0 (``render_mode="rgb_array"``), or None."""
-        if self.render_mode is None or (mode is not None and mode != self.render_mode):
-            return None
-        return self.venv.render()
+        """One frame per env (``render_mode="rgb_array"``), as ``DummyVecEnv`` gives
+        them; SB3's ``render()`` tiles them."""
+        if self.render_mode is None:
+            return [None] * self.num_envs
+        return list(self.venv.render())
 
 
 def _qualified(env_id: str) -> str:

@@ -34,7 +34,7 @@ from .dynamics import (
     slip_model_code,
 )
 from .layout import index_of
-from .params import GRAVITY, VehicleParams
+from .params import GRAVITY, VehicleParams, from_mapping
 from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
 from .tires import tire_model_code
 
@@ -73,6 +73,16 @@ STATUS_SPIN_OUT = 2
 STATUS_ROAD_END = 3
 #: ``info["termination_reason"]`` for each non-negative status.
 TERMINATION_REASONS = ("", "off_lane", "spin_out", "road_end")
+
+
+def check_numeric_info(numeric_info) -> bool:
+    """The envs' ``numeric_info`` argument: True leaves the string
+    ``termination_reason`` out of ``info`` (``termination_code`` says the same as a
+    number), for readers that take numbers only."""
+    if not isinstance(numeric_info, (bool, np.bool_)):
+        raise ValueError(f"numeric_info must be True or False, got {numeric_info!r}")
+    return bool(numeric_info)
+
 
 # --- observation ------------------------------------------------------------
 # Each entry is a physical quantity divided by its scale and clipped to [-1, 1].
@@ -202,14 +212,8 @@ class LaneKeepingSpec:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
-        if self.params is None:
-            set_(self, "params", VehicleParams())
-        if not isinstance(self.params, VehicleParams):
-            raise TypeError(f"params must be a VehicleParams, got {type(self.params).__name__}")
-        if self.reward_weights is None:
-            set_(self, "reward_weights", RewardWeights())
-        if not isinstance(self.reward_weights, RewardWeights):
-            raise TypeError(f"reward_weights must be a RewardWeights, got {type(self.reward_weights).__name__}")
+        set_(self, "params", from_mapping(VehicleParams, self.params, "params"))
+        set_(self, "reward_weights", from_mapping(RewardWeights, self.reward_weights, "reward_weights"))
         tire_model_code(self.tire)
         slip_model_code(self.slip)
         for name in ("target_speed", "dt", "max_steer", "max_torque", "max_torque_rear", "max_steer_rear",

@@ -19,6 +19,7 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
 
 import numpy as np
@@ -29,12 +30,23 @@ from gymnasium.vector.utils import batch_space
 from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
-from .dynamics import N_STATE, N_STATE_ON_ROAD
+from .dynamics import N_STATE, N_STATE_ON_ROAD, S
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import random_start_state, reset_block, step_block
-from .params import N_PARAMS, VehicleParams
+from .params import N_PARAMS, VehicleParams, from_mapping
+from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from .road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
-from .task import INFO_KEYS, N_INFO, RC, RECORD_SIZE, TERMINATION_REASONS, I, LaneKeepingSpec, T
+from .task import (
+    INFO_KEYS,
+    N_INFO,
+    RC,
+    RECORD_SIZE,
+    TERMINATION_REASONS,
+    I,
+    LaneKeepingSpec,
+    T,
+    check_numeric_info,
+)
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -244,8 +256,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
     |---------------------|-------------|--------------------------------------------------|
     | ``num_envs``        | 1           | vehicles in the batch                            |
     | ``max_episode_steps`` | 1000      | truncation, as the registered ids' TimeLimit     |
-    | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode.NEXT_STEP`` or ``SAME_STEP``     |
+    | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode`` NEXT_STEP, SAME_STEP, DISABLED |
     | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
+    | ``numeric_info``    | False       | leave the string ``termination_reason`` out      |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
@@ -257,12 +270,18 @@ class BicyclePlanarVectorEnv(VectorEnv):
     observation is the reset one, and ``info`` carries ``final_obs`` (an object array,
     None where not done) and ``final_info`` (a batched info dict of the final steps)
     for it, each masked by ``_final_obs``/``_final_info``: the layout of
-    :class:`gymnasium.vector.SyncVectorEnv`, so that the two give equal info dicts. The
-    mask arrays are shared and read-only. A non-finite action raises ``ValueError``
-    naming the row, and no sub-env changes.
+    :class:`gymnasium.vector.SyncVectorEnv`, so that the two give equal info dicts. In
+    DISABLED mode nothing resets by itself: ``reset(options={"reset_mask": mask})``
+    resets the flagged sub-envs (as in every mode), and stepping a sub-env that ended
+    without resetting it raises ``ValueError`` naming it. The mask arrays are shared
+    and read-only. A non-finite action raises ``ValueError`` naming the row, and no
+    sub-env changes.
 
     Sub-env ``i`` seeded with ``seed + i`` (or ``seed[i]`` for a list) draws the same
-    episodes as a single env reset with that seed.
+    episodes as a single env reset with that seed; ``np_random_seed`` is the tuple of
+    the sub-envs' seeds, as SyncVectorEnv gives it. ``render()`` returns one frame per
+    sub-env (a tuple of (H, W, 3) uint8 arrays, each the frame its single env draws,
+    trail included), all drawn by one shared renderer.
     """
 
     metadata = {
@@ -280,29 +299,39 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 or max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be an integer >= 1, got {max_episode_steps!r}")
         mode = _autoreset_mode(autoreset_mode)
-        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(f"autoreset_mode must be NEXT_STEP or SAME_STEP, got {autoreset_mode!r}")
+        if mode is None:
+            raise ValueError(f"autoreset_mode must be NEXT_STEP, SAME_STEP or DISABLED, got {autoreset_mode!r}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         if parallel is not None and not isinstance(parallel, bool):
             raise ValueError(f"parallel must be True, False or None, got {parallel!r}")
         # A sequence of vehicles gives each sub-env its own; the spec validates the
         # other arguments, and every vehicle against them.
+        # (Each vehicle may be a mapping of its fields, as spec JSON and rl-zoo3 give it.)
         vehicles = env_kwargs.pop("params", None)
-        if vehicles is None or isinstance(vehicles, VehicleParams):
+        self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", False))
+        if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None
         else:
-            vehicles = tuple(vehicles)
+            try:
+                vehicles = tuple(vehicles)
+            except TypeError:
+                raise TypeError(f"params must be a VehicleParams, a mapping of its fields, or a sequence "
+                                f"of them (one per sub-env), got {type(vehicles).__name__}") from None
             if len(vehicles) != num_envs:
                 raise ValueError(f"params must be one VehicleParams or one per sub-env ({num_envs}), "
                                  f"got {len(vehicles)}")
             self.task = LaneKeepingSpec(params=vehicles[0], **env_kwargs)
+            checked = []
             for i, vehicle in enumerate(vehicles):
                 try:
+                    vehicle = from_mapping(VehicleParams, vehicle, f"params[{i}]")
                     self.task.check_vehicle(vehicle)
                 except (TypeError, ValueError) as error:
                     raise type(error)(f"params[{i}]: {error}") from None
+                checked.append(vehicle)
+            vehicles = tuple(checked)
         task = self.task
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
@@ -335,8 +364,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
         params[:] = [vehicle.to_array() for vehicle in self.vehicles] if vehicles is not None \
             else task.params.to_array()
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
-        # that resets draw from it in compiled code (episode_rng.pcg64_next).
-        rng_words = np.stack([pcg64_words(seeding.np_random()[0]) for _ in range(self.num_envs)])
+        # that resets draw from it in compiled code (episode_rng.pcg64_next), and the
+        # seed it was made from.
+        generators = [seeding.np_random() for _ in range(self.num_envs)]
+        rng_words = np.stack([pcg64_words(rng) for rng, _ in generators])
+        self._seeds = [seed for _, seed in generators]
         self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, profiles=profiles,
                             n_knots=n_knots, status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
@@ -347,12 +379,27 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._obs = np.zeros((self.num_envs,) + self.single_observation_space.shape, dtype=np.float32)
         self._rewards = np.zeros(self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=np.bool_)
+        #: DISABLED mode: the sub-envs that ended and have not been reset since.
+        self._ended = np.zeros(self.num_envs, dtype=np.bool_)
         self._no_actions = np.zeros((self.num_envs, self._n_action))
         self._all_rows = np.ones(self.num_envs, dtype=np.bool_)
         self._mask = np.ones(self.num_envs, dtype=np.bool_)
         self._mask.setflags(write=False)
         self._renderer = None
+        # rgb_array: each sub-env's trail, as the single env keeps it (x, y after the
+        # reset and after every step), in a ring of the last TRACE points the renderer
+        # draws; and each sub-env's Road, built when first drawn.
+        self._trace = None
+        if render_mode is not None:
+            self._trace = np.zeros((self.num_envs, min(self.max_episode_steps + 1, MAX_TRACE_POINTS), 2))
+        self._render_roads: list[Road | None] = [None] * self.num_envs
         self._needs_reset = True
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:
+        """Each sub-env's seed (the one its last seeded reset was given, or the random
+        one its generator was made from), as ``SyncVectorEnv.np_random_seed``."""
+        return tuple(self._seeds)
 
     @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
@@ -366,19 +413,74 @@ class BicyclePlanarVectorEnv(VectorEnv):
             mode, mask, actions, self._batch, out, self._task, self._reset_config, self._nominal_state,
             self.max_episode_steps)
 
-    def _info_dict(self, values: np.ndarray, reasons: np.ndarray,
-                   mask: np.ndarray | None = None) -> dict[str, Any]:
-        """The batched info of ``values`` (N_INFO, num_envs) and termination
-        ``reasons``, each key masked by ``mask`` (default: every env), laid out as
-        :class:`gymnasium.vector.SyncVectorEnv` lays out the single envs' infos."""
-        mask = self._mask if mask is None else mask
+    def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
+        """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
+        ``status`` of the sub-envs flagged by ``rows`` (default: every one), laid out
+        as :class:`gymnasium.vector.SyncVectorEnv` lays out the single envs' infos: a
+        ``_key`` mask beside every key, and zeros (None for the string) where a sub-env
+        gave no info."""
+        if rows is None:
+            mask = self._mask
+            codes = status.copy()
+            reasons = None if self.numeric_info else _REASONS[status]
+        else:
+            mask = rows.copy()
+            mask.setflags(write=False)
+            values = np.where(rows, values, 0.0)
+            codes = np.where(rows, status, 0)
+            reasons = None
+            if not self.numeric_info:
+                reasons = np.full(self.num_envs, None, dtype=object)
+                reasons[rows] = _REASONS[status[rows]]
         infos: dict[str, Any] = {}
         for k, key in enumerate(INFO_KEYS):
             infos[key] = values[k]
             infos["_" + key] = mask
-        infos["termination_reason"] = reasons
-        infos["_termination_reason"] = mask
+        infos["termination_code"] = codes
+        infos["_termination_code"] = mask
+        if reasons is not None:
+            infos["termination_reason"] = reasons
+            infos["_termination_reason"] = mask
         return infos
+
+    def _reset_rows(self, options) -> np.ndarray | None:
+        """The rows ``reset(options=...)`` resets: None for all, else the validated
+        ``options["reset_mask"]`` (refused as SyncVectorEnv refuses it)."""
+        if options is None:
+            return None
+        if not isinstance(options, dict):
+            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+        unknown = sorted(set(options) - {"reset_mask"})
+        if unknown:
+            raise ValueError(f"unknown reset options {unknown}; the vector env takes only 'reset_mask' "
+                             f"(use the single env to start from a given state)")
+        if "reset_mask" not in options:
+            return None
+        mask = options["reset_mask"]
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(f"options['reset_mask'] must be a numpy array, got {type(mask).__name__}")
+        if mask.shape != (self.num_envs,):
+            raise ValueError(f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must have dtype bool, got {mask.dtype}")
+        if not mask.any():
+            raise ValueError("options['reset_mask'] must flag at least one sub-env")
+        return mask.copy()
+
+    def _after_run(self, reset_rows: np.ndarray | None) -> None:
+        """Bookkeeping of rendering after a kernel call that reset ``reset_rows`` (a
+        mask; None: every row): each trail gets its vehicle's position, and a reset
+        sub-env's road is built anew when next drawn."""
+        if self._trace is None:
+            return
+        rows = np.arange(self.num_envs)
+        positions = self._batch.records[:, [S.x, S.y]]
+        self._trace[rows, self._batch.elapsed % self._trace.shape[1]] = positions
+        if reset_rows is None:
+            self._render_roads = [None] * self.num_envs
+        else:
+            for i in np.flatnonzero(reset_rows):
+                self._render_roads[i] = None
 
     def _check_actions(self, actions) -> np.ndarray:
         try:
@@ -399,12 +501,15 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
     # --- VectorEnv API ------------------------------------------------------
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
-        """Reset every sub-env. ``seed``: None (each sub-env goes on with its own random
-        stream, as a single env reset without a seed does), an int (sub-env ``i`` is
-        seeded with ``seed + i``) or one int-or-None per sub-env."""
-        if options:
-            raise ValueError("the vector env takes no reset options; use the single env to "
-                             "start from a given state")
+        """Reset every sub-env, or with ``options={"reset_mask": mask}`` (a bool array,
+        one per sub-env) the flagged ones only; the others keep their state, and the
+        info holds the reset ones (masked as SyncVectorEnv masks it). ``seed``: None
+        (each sub-env goes on with its own random stream, as a single env reset without
+        a seed does), an int (sub-env ``i`` is seeded with ``seed + i``) or one
+        int-or-None per sub-env; a masked reset uses the seeds of the flagged rows."""
+        rows = self._reset_rows(options)
+        if rows is not None and self._needs_reset:
+            raise ResetNeeded("reset() every sub-env once before a masked reset")
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)):
@@ -414,17 +519,24 @@ class BicyclePlanarVectorEnv(VectorEnv):
             if len(seeds) != self.num_envs:
                 raise ValueError(f"got {len(seeds)} seeds for {self.num_envs} envs")
         for i, s in enumerate(seeds):
-            if s is not None:
-                self._batch.rng_words[i] = pcg64_words(seeding.np_random(s)[0])
-        values = np.empty((N_INFO, self.num_envs))
-        self._obs = np.empty_like(self._obs)
+            if s is not None and (rows is None or rows[i]):
+                rng, self._seeds[i] = seeding.np_random(s)
+                self._batch.rng_words[i] = pcg64_words(rng)
+        # A masked reset keeps the other rows' observations and info values.
+        values = np.empty((N_INFO, self.num_envs)) if rows is None else self._last_info.copy()
+        obs = np.empty_like(self._obs) if rows is None else self._obs.copy()
         no_flags = np.zeros(self.num_envs, dtype=np.bool_)
-        self._run(MODE_RESET, self._all_rows, self._no_actions,
-                  StepOutput(self._obs, self._rewards, values, no_flags, no_flags))
-        self._autoreset[:] = False
+        self._run(MODE_RESET, self._all_rows if rows is None else rows, self._no_actions,
+                  StepOutput(obs, self._rewards, values, no_flags, no_flags))
+        resetting = slice(None) if rows is None else rows
+        self._autoreset[resetting] = False
+        self._ended[resetting] = False
+        self._batch.status[resetting] = 0
+        self._after_run(rows)
         self._needs_reset = False
+        self._obs = obs
         self._last_info = values
-        return self._obs.copy(), self._info_dict(values, _REASONS[np.zeros(self.num_envs, dtype=np.int64)])
+        return obs.copy(), self._info_dict(values, self._batch.status, rows)
 
     def step(self, actions):
         """Step every sub-env (see the class docstring for the autoreset modes)."""
@@ -432,6 +544,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ResetNeeded("call reset() before step()")
         actions = self._check_actions(actions)
         next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        disabled = self.autoreset_mode == AutoresetMode.DISABLED
+        if disabled and self._ended.any():
+            raise ValueError(f"sub-env(s) {np.flatnonzero(self._ended).tolist()} ended and were not reset: "
+                             f"with AutoresetMode.DISABLED, reset them with "
+                             f"reset(options={{'reset_mask': mask}}) before the next step")
         n = self.num_envs
         # Fresh arrays each step, written by the kernel: what was handed out before is
         # never written again.
@@ -442,18 +559,23 @@ class BicyclePlanarVectorEnv(VectorEnv):
         truncated = np.empty(n, dtype=np.bool_)
         # NEXT_STEP: the rows that ended on the last step are reset in the same call, and
         # their actions ignored (so only the others must be finite).
+        autoresetting = self._autoreset.copy() if next_step and self._trace is not None else None
         bad = self._run(MODE_NEXT_STEP if next_step else MODE_STEP, self._autoreset, actions,
                         StepOutput(obs, rewards, values, terminated, truncated))
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
         self._obs = obs
         self._last_info = values
-        if next_step:
-            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._batch.status])
+        if next_step or disabled:
+            self._after_run(autoresetting if next_step else np.zeros(n, dtype=np.bool_))
+            if disabled:
+                self._ended = terminated | truncated
+            return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
-            return obs, rewards, terminated, truncated, self._info_dict(values, _REASONS[self._batch.status])
+            self._after_run(np.zeros(n, dtype=np.bool_))
+            return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
         done_mask = np.zeros(self.num_envs, dtype=np.bool_)
@@ -463,41 +585,54 @@ class BicyclePlanarVectorEnv(VectorEnv):
         rows = self._obs[done]
         for j, i in enumerate(done):
             final_obs[i] = rows[j]
-        final_values = np.zeros_like(values)
-        final_values[:, done] = values[:, done]
-        final_reasons = np.full(self.num_envs, None, dtype=object)
-        final_reasons[done] = _REASONS[self._batch.status[done]]
-        final_info = self._info_dict(final_values, final_reasons, done_mask)
+        final_info = self._info_dict(values, self._batch.status, done_mask)
 
         resetting = np.zeros(self.num_envs, dtype=np.bool_)
         resetting[done] = True
         self._run(MODE_RESET, resetting, self._no_actions, StepOutput(obs, rewards, values, terminated, truncated))
+        self._after_run(resetting)
         status = self._batch.status.copy()
         status[done] = 0
-        infos = self._info_dict(values, _REASONS[status])
+        infos = self._info_dict(values, status)
         infos["final_obs"] = final_obs
         infos["_final_obs"] = done_mask
         infos["final_info"] = final_info
         infos["_final_info"] = done_mask
         return obs, rewards, terminated, truncated, infos
 
-    def render(self):
-        """Frame of sub-env 0 (``render_mode="rgb_array"``)."""
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One frame per sub-env (``render_mode="rgb_array"``), as SyncVectorEnv gives
+        them: a tuple of (H, W, 3) uint8 arrays, sub-env ``i``'s equal to the frame its
+        single env would draw."""
         if self.render_mode is None:
             return None
         if self._needs_reset:
             raise ResetNeeded("call reset() before render()")
         if self._renderer is None:
-            from .rendering import TopDownRenderer
             self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"])
-        road = self.road
-        if self.task.random_road:
-            n = int(self._batch.n_knots[0])
-            profile = self._batch.profiles[0]
-            road = Road(profile[0, :n].copy(), profile[1, :n].copy(), lane_width=self.task.lane_width,
-                        name="random")
-        return self._renderer.render(road, self._batch.records[0, :N_STATE], self.vehicles[0],
-                                     float(self._last_info[I.steer, 0]), [])
+        return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], self.vehicles[i],
+                                           float(self._last_info[I.steer, i]), self._trail_of(i))
+                     for i in range(self.num_envs))
+
+    def _road_of(self, i: int) -> Road | None:
+        """Sub-env ``i``'s road this episode."""
+        if not self.task.random_road:
+            return self.road
+        if self._render_roads[i] is None:
+            n = int(self._batch.n_knots[i])
+            profile = self._batch.profiles[i]
+            self._render_roads[i] = Road(profile[0, :n].copy(), profile[1, :n].copy(),
+                                         lane_width=self.task.lane_width, name="random")
+        return self._render_roads[i]
+
+    def _trail_of(self, i: int) -> np.ndarray:
+        """Sub-env ``i``'s positions since its reset (the last ring-length of them)."""
+        ring = self._trace[i]
+        count = int(self._batch.elapsed[i]) + 1
+        if count <= len(ring):
+            return ring[:count]
+        start = count % len(ring)
+        return np.concatenate([ring[start:], ring[:start]])
 
     def __getstate__(self):
         # As the single env: the renderer's pygame objects cannot be pickled or copied;

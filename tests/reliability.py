@@ -100,10 +100,13 @@ def check_observation(env, obs) -> None:
 
 
 def check_info(info: dict) -> None:
+    # numpy scalars, as numeric readers (TorchRL) need them; float64 is also a float.
     for key in INFO_KEYS:
         value = info[key]
-        assert type(value) is float and math.isfinite(value), (key, value)
-    assert info["termination_reason"] in TERMINATION_REASONS
+        assert type(value) is np.float64 and math.isfinite(value), (key, value)
+    code = info["termination_code"]
+    assert type(code) is np.int64 and 0 <= code < len(TERMINATION_REASONS)
+    assert info["termination_reason"] == TERMINATION_REASONS[code]
 
 
 def check_transition(env, obs, reward, terminated, truncated, info) -> None:

@@ -10,6 +10,7 @@ seeded reset, and the rl-zoo3 hyperparameter file."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -80,6 +81,7 @@ def test_gymnasium_record_video_over_the_native_env(tmp_path):
 
 def test_gymnasium_human_rendering_over_the_native_env(monkeypatch):
     pytest.importorskip("pygame")
+    pytest.importorskip("cv2")  # the wrapper scales the frames with OpenCV
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     from gymnasium.wrappers.vector import HumanRendering
 
@@ -110,8 +112,9 @@ def test_disabled_autoreset_with_masked_resets_equals_sync(env_id, kwargs):
         done = out_sync[2] | out_sync[3]
         if done.any():
             resets += 1
-            options = {"reset_mask": done}
-            assert data_equivalence(sync.reset(options=options), native.reset(options=options),
+            # (SyncVectorEnv pops the mask out of the options it is given.)
+            assert data_equivalence(sync.reset(options={"reset_mask": done}),
+                                    native.reset(options={"reset_mask": done}),
                                     exact=True), f"masked reset at step {step} differs"
     assert resets >= 5, "the run should exercise masked resets"
 
@@ -176,14 +179,17 @@ def test_numeric_info_leaves_out_the_string(vectorization_mode):
 
 
 def test_torchrl_gym_env_passes_check_env_specs():
+    torch = pytest.importorskip("torch")
     torchrl_envs = pytest.importorskip("torchrl.envs")
     from torchrl.envs.utils import check_env_specs
 
-    env = torchrl_envs.GymEnv("BicyclePlanar-v0")
+    # TorchRL's info readers take numbers only: numeric_info leaves the string out.
+    env = torchrl_envs.GymEnv("BicyclePlanar-v0", numeric_info=True)
     env.auto_register_info_dict()
     check_env_specs(env, seed=0)
-    rollout = env.rollout(20)
-    assert rollout["next", "lateral_error"].shape == (20,)
+    rollout = env.rollout(100, break_when_any_done=False)
+    assert rollout["next", "lateral_error"].shape == (100,)
+    assert rollout["next", "termination_code"].dtype == torch.int64
     env.close()
 
 
@@ -216,7 +222,7 @@ def test_torchrl_gym_env_with_worker_processes():
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_spec_json_round_trip_with_a_custom_vehicle_and_weights(env_id):
-    params = VehicleParams(mass=1500.0, yaw_inertia=2400.0)
+    params = VehicleParams(mass=2500.0, yaw_inertia=4500.0)
     weights = RewardWeights(torque=0.002)
     env = gym.make(env_id, params=params, reward_weights=weights)
     spec = EnvSpec.from_json(env.spec.to_json())
@@ -277,13 +283,17 @@ def test_rl_zoo3_hyperparameters_are_train_py_settings():
         for name in ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
                      "vf_coef", "max_grad_norm"):
             assert entry[name] == getattr(settings, name), (env_id, name)
-        assert entry["learning_rate"] == f"lin_{settings.learning_rate:g}"
+        schedule, initial = entry["learning_rate"].split("_")
+        assert schedule == "lin" and float(initial) == settings.learning_rate
         assert entry["policy_kwargs"] == (f"dict(net_arch={settings.net_arch}, "
                                           f"log_std_init={settings.log_std_init})")
 
 
 def test_rl_zoo3_trains_and_enjoys_with_a_custom_vehicle(tmp_path):
-    pytest.importorskip("rl_zoo3")
+    # Not imported here: importing rl_zoo3 patches Gymnasium's TimeLimit for the
+    # whole process (rl_zoo3.gym_patches), which would change later tests.
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("rl_zoo3 is not installed")
     train = _run(["-m", "rl_zoo3.train", "--algo", "ppo", "--env", "BicyclePlanar-v0",
                   "--gym-packages", "bicycle_env", "--conf-file", str(REPO / "hyperparams" / "ppo.yml"),
                   "-n", "4096", "--log-folder", "logs", "--eval-freq", "-1", "--seed", "0",

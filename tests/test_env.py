@@ -173,7 +173,7 @@ def test_info_keys_after_reset_and_step(env_id):
     env = gym.make(env_id)
     _, info = env.reset(seed=0)
     assert set(REQUIRED_INFO) <= set(info)
-    assert all(type(info[k]) is float and math.isfinite(info[k]) for k in REQUIRED_INFO)
+    assert all(type(info[k]) is np.float64 and math.isfinite(info[k]) for k in REQUIRED_INFO)
     _, _, _, _, info = env.step(np.array([0.2, 0.3], np.float32))
     assert set(REQUIRED_INFO) <= set(info)
     assert info["termination_reason"] == ""
@@ -365,7 +365,12 @@ def test_bad_constructor_arguments():
     with pytest.raises(ValueError, match="render_mode"):
         BicyclePlanarEnv(render_mode="ascii")
     with pytest.raises(TypeError, match="params"):
-        BicyclePlanarEnv(params={"mass": 1000.0})
+        BicyclePlanarEnv(params=3090.0)
+    # A mapping is a vehicle's fields (tests/test_clients.py), checked as the fields are.
+    with pytest.raises(ValueError, match="masss"):
+        BicyclePlanarEnv(params={"masss": 1000.0})
+    with pytest.raises(TypeError, match="reward_weights"):
+        BicyclePlanarEnv(reward_weights=[0.1, 0.3])
 
 
 def test_params_argument_changes_the_vehicle():

@@ -296,7 +296,7 @@ def test_numpy_float32_speed_accepted_and_bool_speed_refused():
     made it 1 m/s, and "3" 3 m/s, before this was checked)."""
     env = BicyclePlanarEnv(road="straight")
     _, info = env.reset(options={"state": {"vx": np.float32(3)}})
-    assert info["vx"] == 3.0 and type(info["vx"]) is float
+    assert info["vx"] == 3.0 and type(info["vx"]) is np.float64
     for value in (True, False, np.True_, "3", b"3"):
         with pytest.raises(ValueError, match=r"options\['state'\]\['vx'\] must be a number"):
             env.reset(options={"state": {"vx": value}})

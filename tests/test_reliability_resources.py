@@ -73,7 +73,7 @@ def test_vector_env_close_is_idempotent(render_mode):
     envs.reset(seed=0)
     envs.step(np.zeros((2, 2), dtype=np.float32))
     if render_mode is not None:
-        assert envs.render().ndim == 3
+        assert [frame.ndim for frame in envs.render()] == [3, 3]
     envs.close()
     envs.close()
     assert envs.closed and envs._renderer is None

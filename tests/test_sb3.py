@@ -148,16 +148,22 @@ def test_adapter_arguments_and_attributes():
     lean = make_sb3_vec_env("BicyclePlanar-v0", 2, info_keys=("ay", "steer"))
     lean.reset()
     info = lean.step(np.zeros((2, 2), np.float32))[3][0]
-    assert set(info) == {"ay", "steer", "termination_reason", "TimeLimit.truncated"}
+    assert set(info) == {"ay", "steer", "termination_code", "termination_reason", "TimeLimit.truncated"}
 
 
-def test_render_frame_of_env_zero():
+def test_render_tiles_one_frame_per_env_as_dummy_vec_env():
     pytest.importorskip("pygame")
-    venv = make_sb3_vec_env("BicyclePlanar-v0", 2, seed=0, render_mode="rgb_array")
-    venv.reset()
-    frame = venv.render()
-    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
-    venv.close()
+    native = make_sb3_vec_env("BicyclePlanar-v0", 2, seed=0, render_mode="rgb_array")
+    dummy = make_sb3_vec_env("BicyclePlanar-v0", 2, seed=0, vector="dummy", render_mode="rgb_array")
+    native.reset()
+    dummy.reset()
+    frames = native.get_images()
+    assert len(frames) == 2 and all(f.ndim == 3 and f.shape[2] == 3 and f.dtype == np.uint8 for f in frames)
+    for frame, expected in zip(frames, dummy.get_images()):
+        np.testing.assert_array_equal(frame, expected)
+    np.testing.assert_array_equal(native.render(), dummy.render())
+    native.close()
+    dummy.close()
 
 
 def test_ppo_trains_on_native_adapter():

@@ -209,7 +209,8 @@ class _SubEnv(gym.Env):
 
     @staticmethod
     def _info(batched):
-        info = {key: float(batched[key][0]) for key in INFO_KEYS}
+        info = {key: batched[key][0] for key in INFO_KEYS}
+        info["termination_code"] = batched["termination_code"][0]
         info["termination_reason"] = str(batched["termination_reason"][0])
         return info
 
@@ -490,7 +491,7 @@ def test_step_before_reset_and_bad_arguments():
     with pytest.raises(ValueError, match="max_episode_steps"):
         BicyclePlanarVectorEnv(num_envs=1, max_episode_steps=0)
     with pytest.raises(ValueError, match="autoreset_mode"):
-        BicyclePlanarVectorEnv(num_envs=1, autoreset_mode="disabled")
+        BicyclePlanarVectorEnv(num_envs=1, autoreset_mode="sometimes")
     with pytest.raises(ValueError, match="substeps"):
         BicyclePlanarVectorEnv(num_envs=1, substeps=3)
     with pytest.raises(ValueError, match="parallel"):
@@ -504,13 +505,15 @@ def test_vector_env_pickles_after_rendering():
 
     envs = BicyclePlanarVectorEnv(num_envs=2, render_mode="rgb_array")
     envs.reset(seed=4)
-    assert envs.render().shape == (400, 600, 3)
+    assert [frame.shape for frame in envs.render()] == [(400, 600, 3)] * 2
     twin = pickle.loads(pickle.dumps(envs))
     actions = np.array([[0.1, 0.2], [-0.1, 0.0]])
     for _ in range(5):
         a, b = envs.step(actions), twin.step(actions)
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
-    assert twin.render().shape == (400, 600, 3)
+    # The copy carries the trails too: its frames are the original's.
+    for frame, twin_frame in zip(envs.render(), twin.render()):
+        np.testing.assert_array_equal(frame, twin_frame)
     envs.close()
     twin.close()
