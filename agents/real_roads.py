@@ -42,10 +42,11 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from bicycle_env import GRAVITY, Road
+from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int
 from bicycle_env.speed_profile import SpeedLimits, speed_profile
 
 from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit
-from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, TIRE_ENV_IDS, PPOPolicy, make_eval_env,
+from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_IDS, PPOPolicy, make_eval_env,
                        run_episode)
 from .mpc import MPCLaneKeeper
 from .road_speed import ProfileSpeedController, RoadSpeed
@@ -162,16 +163,16 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.real_roads", description=__doc__.split("\n")[0])
-    parser.add_argument("--ppo", type=Path, default=None,
+    parser = argparse.ArgumentParser(prog="python -m agents.real_roads", description=__doc__.split("\n\n")[0],
+                                     formatter_class=HelpFormatter)
+    parser.add_argument("--ppo", type=existing_dir, default=None, metavar="DIR",
                         help="a train.py run folder (model.zip, vecnormalize.pkl) to evaluate too")
-    parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear")
-    parser.add_argument("--held-out", type=int, default=len(HELD_OUT_SEEDS),
-                        help="generated held-out roads, seeds %d.. (default: %%(default)s)"
-                             % HELD_OUT_SEEDS[0])
+    parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear", help="tire model to drive on")
+    parser.add_argument("--held-out", type=nonnegative_int, default=len(HELD_OUT_SEEDS), metavar="N",
+                        help="generated held-out roads, seeds %d.." % HELD_OUT_SEEDS[0])
     args = parser.parse_args(argv)
-    if args.held_out < 0:
-        parser.error("--held-out must be >= 0")
+    if args.ppo is not None and not (args.ppo / MODEL_FILE).is_file():
+        parser.error(f"argument --ppo: no {MODEL_FILE} in {args.ppo}")
     agents = list(AGENTS)
     if args.ppo is not None:
         agents.append(PPO)

@@ -26,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env.cli import HelpFormatter, positive_int
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from vector_throughput import TARGET_ENV_STEPS, _calls_for, vector_steps_per_second  # noqa: E402
@@ -51,14 +52,26 @@ def cpu_steps_per_second(env: gym.vector.VectorEnv, calls: int, repeats: int) ->
     return best
 
 
+def native_env_id(text: str) -> str:
+    """A registered env id with a native vector env (``vector_entry_point``)."""
+    try:
+        spec = gym.spec(text)
+    except gym.error.Error as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    if spec.vector_entry_point is None:
+        raise argparse.ArgumentTypeError(f"{text} has no native vector env")
+    return text
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--ids", nargs="+", default=["BicyclePlanar-v0", "BicyclePlanarNonlinear-v0"])
-    parser.add_argument("--num-envs", nargs="+", type=int, default=[4096])
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--ids", nargs="+", type=native_env_id,
+                        default=["BicyclePlanar-v0", "BicyclePlanarNonlinear-v0"], help="env ids to measure")
+    parser.add_argument("--num-envs", nargs="+", type=positive_int, default=[4096], help="vector env sizes")
     parser.add_argument("--policies", nargs="+", default=["random", "lane-keeper"],
-                        choices=["random", "lane-keeper"])
-    parser.add_argument("--rounds", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=3, help="best of this many runs per round")
+                        choices=["random", "lane-keeper"], help="action sources")
+    parser.add_argument("--rounds", type=positive_int, default=3, help="sweeps over all rows")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="best of this many runs per round")
     parser.add_argument("--cpu-time", action="store_true", help="also env-steps per CPU-second")
     args = parser.parse_args()
     best: dict[tuple, float] = {}

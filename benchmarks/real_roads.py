@@ -14,6 +14,7 @@ how well the lap closes.
 
 from __future__ import annotations
 
+import argparse
 import math
 import tempfile
 import time
@@ -23,6 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bicycle_env import Road
+from bicycle_env.cli import HelpFormatter
 from bicycle_env.opendrive import lane_centre_points, lane_ids_along, lane_piece, parse_opendrive
 from bicycle_env.tracks import fit_errors
 
@@ -115,7 +117,8 @@ def track_rows():
                float(np.max(np.abs(road.knot_curvature))), seconds)
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter).parse_args(argv)
     print("OpenDRIVE lane centres: Road vs closed-form geometry")
     print(f"| {'geometry':<38} | {'lane':<34} | length [m] | knots | max distance [m] | a-priori bound [m] |")
     print(f"|{'-' * 40}|{'-' * 36}|-----------:|------:|-----------------:|-------------------:|")

@@ -1,5 +1,5 @@
 """Argument types and the help formatter shared by every command line of the project
-(``train.py``, ``python -m agents.evaluate``, ``python -m bicycle_env.report``,
+(``train.py``, the ``python -m`` modules of ``bicycle_env`` and ``agents``,
 ``benchmarks/*``, ``examples/*``).
 
 A bad value is refused by argparse itself: one ``error:`` line naming the option and
@@ -43,6 +43,14 @@ def nonnegative_int(text: str) -> int:
     value = _int(text)
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def nonzero_int(text: str) -> int:
+    """An integer other than 0 (e.g. an OpenDRIVE lane id: lane 0 is the centre line)."""
+    value = _int(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"must be a nonzero integer, got {text!r}")
     return value
 
 
@@ -102,6 +110,16 @@ def existing_dir(text: str) -> Path:
     path = Path(text)
     if not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is not a directory")
+    return path
+
+
+def existing_file(text: str) -> Path:
+    """A file that exists (not a directory)."""
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text!r} does not exist")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text!r} is not a file")
     return path
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cli import HelpFormatter, existing_file, nonzero_int, output_file
 from .road import Road
 
 #: Figure width and height of the profile panel [in].
@@ -53,14 +54,16 @@ def load(path, road_id=None, lane_id: int = -1, route=None) -> Road:
     raise ValueError(f"{path}: expected an OpenDRIVE map (.xodr) or a track (.csv), got {suffix!r}")
 
 
-def draw(path, out, road_id=None, lane_id: int = -1, route=None, dpi: int = 150) -> Road:
-    """Draw the file at ``path`` into the image ``out``; returns the Road drawn."""
+def draw(path, out, road_id=None, lane_id: int = -1, route=None, dpi: int = 150, road: Road | None = None) -> Road:
+    """Draw the file at ``path`` into the image ``out``; returns the Road drawn
+    (``road``: the one :func:`load` already read from ``path``, else read here)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    road = load(path, road_id, lane_id, route)
+    if road is None:
+        road = load(path, road_id, lane_id, route)
     # The plan view's height follows the map's shape (9 in wide, 2.5 to 9 in high).
     span_x, span_y = np.ptp(road.x) + 20.0, np.ptp(road.y) + 20.0
     plan_height = min(max(FIGURE_WIDTH * span_y / span_x, 2.5), 9.0)
@@ -107,16 +110,39 @@ def draw(path, out, road_id=None, lane_id: int = -1, route=None, dpi: int = 150)
     return road
 
 
+def image_file(text: str) -> Path:
+    """A file to write whose suffix names an image format matplotlib writes."""
+    path = output_file(text)
+    try:
+        from matplotlib.figure import Figure
+    except ImportError:
+        raise argparse.ArgumentTypeError("drawing needs matplotlib: pip install 'bicycle-env[plot]'") from None
+
+    formats = Figure().canvas.get_supported_filetypes()
+    if path.suffix[1:].lower() not in formats:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: the suffix must name an image format ({', '.join(sorted(formats))})")
+    return path
+
+
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m bicycle_env.roads", description=__doc__.splitlines()[0])
-    parser.add_argument("path", help="an OpenDRIVE map (.xodr) or a racetrack-database track (.csv)")
-    parser.add_argument("--out", required=True, help="image file to write (e.g. FIG.png)")
+    parser = argparse.ArgumentParser(prog="python -m bicycle_env.roads", description=__doc__.splitlines()[0],
+                                     formatter_class=HelpFormatter)
+    parser.add_argument("path", type=existing_file,
+                        help="an OpenDRIVE map (.xodr) or a racetrack-database track (.csv)")
+    parser.add_argument("--out", type=image_file, required=True, help="image file to write (e.g. FIG.png)")
     parser.add_argument("--road-id", default=None, help="OpenDRIVE: the road to start on (default: the first)")
-    parser.add_argument("--lane-id", type=int, default=-1, help="OpenDRIVE: the lane (default -1)")
+    parser.add_argument("--lane-id", type=nonzero_int, default=-1, help="OpenDRIVE: the lane")
     parser.add_argument("--route", default=None, help="OpenDRIVE: comma-separated road ids to drive in order")
     args = parser.parse_args(argv)
     route = args.route.split(",") if args.route else None
-    road = draw(args.path, args.out, args.road_id, args.lane_id, route)
+    try:
+        # load and the readers refuse another suffix, a malformed file, a missing road or
+        # lane with a ValueError naming it.
+        road = load(args.path, args.road_id, args.lane_id, route)
+    except ValueError as err:
+        parser.error(str(err))
+    draw(args.path, args.out, args.road_id, args.lane_id, route, road=road)
     print(f"{road.name}: {road.length:.1f} m, {'closed' if road.closed else 'open'}, "
           f"{len(road.knot_s)} knots, lane width {road.lane_width:.2f} m -> {args.out}")
 

@@ -46,9 +46,11 @@ tire), mu = 1.0, B = 2 (the seed's), steering ratio 20.
 
 from __future__ import annotations
 
+import argparse
 import math
 import types
 
+from .cli import HelpFormatter
 from .params import GRAVITY, VehicleParams
 
 # US customary units of the CommonRoad parameter files, as that source converts them.
@@ -161,7 +163,10 @@ def preset_table() -> str:
     return "\n".join(lines)
 
 
-def main() -> None:
+def main(argv=None) -> None:
+    argparse.ArgumentParser(prog="python -m bicycle_env.vehicles", formatter_class=HelpFormatter,
+                            description="Print the presets' table (as README quotes it) and their sources."
+                            ).parse_args(argv)
     print(preset_table())
     print()
     for name, source in PRESET_SOURCES.items():

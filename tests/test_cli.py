@@ -20,15 +20,24 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+DATA = str(ROOT / "bicycle_env" / "data")
+TRACK = str(ROOT / "bicycle_env" / "data" / "tracks" / "Norisring.csv")
+MAP = str(ROOT / "bicycle_env" / "data" / "opendrive" / "e6mini.xodr")
+
 #: command -> (how runpy runs it, needs)
 COMMANDS = {
     "train.py": ("path", "stable_baselines3"),
     "agents.evaluate": ("module", "stable_baselines3"),
     "bicycle_env.report": ("module", "matplotlib"),
+    "bicycle_env.roads": ("module", "matplotlib"),
+    "bicycle_env.vehicles": ("module", None),
+    "agents.real_roads": ("module", None),
     "benchmarks/step_throughput.py": ("path", None),
     "benchmarks/vector_throughput.py": ("path", None),
     "benchmarks/soak.py": ("path", None),
     "benchmarks/ppo_wall_time.py": ("path", "stable_baselines3"),
+    "benchmarks/native_throughput.py": ("path", None),
+    "benchmarks/real_roads.py": ("path", None),
     "examples/rllib_cluster.py": ("path", None),
 }
 
@@ -40,10 +49,23 @@ BAD_VALUES = {
     "bicycle_env.report": [["--out", "/tmp/x", "--speed", "-5"], ["--out", "/tmp/x", "--speed", "0"],
                            ["--out", "/tmp/x", "--speed", "nan"], ["--out", "/tmp/x", "--speed", "200"],
                            ["--out", "/dev/null/x"], ["--out", "/tmp/x", "--mass", "-1"], ["--speed", "20"]],
+    "bicycle_env.roads": [["/nonexistent/map.xodr", "--out", "/tmp/x.png"], [DATA, "--out", "/tmp/x.png"],
+                          [str(ROOT / "README.md"), "--out", "/tmp/x.png"],
+                          [TRACK], [TRACK, "--out", "/tmp/x.notanimage"], [TRACK, "--out", "/dev/null/x.png"],
+                          [MAP, "--out", "/tmp/x.png", "--lane-id", "0"],
+                          [MAP, "--out", "/tmp/x.png", "--lane-id", "70"],
+                          [MAP, "--out", "/tmp/x.png", "--road-id", "999"],
+                          [MAP, "--out", "/tmp/x.png", "--route", "0,999"]],
+    "bicycle_env.vehicles": [["--preset", "report"], ["extra"]],
+    "agents.real_roads": [["--held-out", "-1"], ["--held-out", "1.5"], ["--tire", "square"],
+                          ["--ppo", "/nonexistent/run"], ["--ppo", str(ROOT / "tests")]],
     "benchmarks/step_throughput.py": [["--steps", "0"], ["--repeats", "-1"], ["--json", "/dev/null/x.json"]],
     "benchmarks/vector_throughput.py": [["--repeats", "0"], ["--json", "/"]],
     "benchmarks/soak.py": [["--steps", "0"], ["--frames", "-1"], ["--max-growth-mb", "nan"]],
     "benchmarks/ppo_wall_time.py": [["--timesteps", "0"], ["--n-envs", "0"], ["--n-steps", "1.5"]],
+    "benchmarks/native_throughput.py": [["--num-envs", "0"], ["--num-envs", "4096", "-8"], ["--rounds", "0"],
+                                        ["--repeats", "-1"], ["--ids", "NoSuchEnv-v0"], ["--policies", "ppo"]],
+    "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],
     "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],
                                   ["--train-batch", "1024", "--minibatch", "2048"]],
 }
@@ -68,10 +90,37 @@ def run_command(command: str, argv: list[str], monkeypatch) -> int:
     return 0
 
 
+MAIN_GUARD = re.compile(r"""^if __name__ == ["']__main__["']:""", re.MULTILINE)
+
+
+def command_lines() -> set[str]:
+    """Every command line in the tree: the scripts at the top, in benchmarks/ and in
+    examples/ with a ``__main__`` guard (by path), and the modules of the packages
+    that ``python -m`` runs, a ``__main__`` guard or a ``__main__.py`` (by name)."""
+    found = set()
+    for pattern in ("*.py", "benchmarks/*.py", "examples/*.py"):
+        found |= {str(p.relative_to(ROOT)) for p in ROOT.glob(pattern) if MAIN_GUARD.search(p.read_text())}
+    for package in ("bicycle_env", "agents"):
+        for path in (ROOT / package).rglob("*.py"):
+            module = path.relative_to(ROOT).with_suffix("")
+            if path.name == "__main__.py":
+                found.add(".".join(module.parts[:-1]))
+            elif MAIN_GUARD.search(path.read_text()):
+                found.add(".".join(module.parts))
+    return found
+
+
+def test_the_finder_sees_each_kind_of_command_line():
+    found = command_lines()
+    assert {"train.py", "benchmarks/soak.py", "examples/rllib_cluster.py", "agents.evaluate",
+            "bicycle_env.report"} <= found
+    assert "bicycle_env.sb3" not in found  # says "__main__" in a docstring, has no guard
+
+
 def test_every_command_line_is_listed():
-    scripts = {str(p.relative_to(ROOT)) for p in (ROOT / "benchmarks").glob("*.py")
-               if "__main__" in p.read_text()} | {str(p.relative_to(ROOT)) for p in (ROOT / "examples").glob("*.py")}
-    assert scripts <= set(COMMANDS), scripts - set(COMMANDS)
+    found = command_lines()
+    assert found <= set(COMMANDS), sorted(found - set(COMMANDS))
+    assert set(COMMANDS) <= found, sorted(set(COMMANDS) - found)  # no stale entry
     assert set(BAD_VALUES) == set(COMMANDS)
 
 
