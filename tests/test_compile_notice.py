@@ -11,13 +11,14 @@ from pathlib import Path
 import gymnasium as gym
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env import compile_notice, lane_keeping
+from bicycle_env import compile_notice
+from bicycle_env import env as single_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
 COLD_CACHE_SCRIPT = """
 import os, sys
-from bicycle_env import compile_notice as notice, lane_keeping as lk
+from bicycle_env import compile_notice as notice, env as lk
 index = notice.cache_index_path(lk.step_record)
 assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
 print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
@@ -48,8 +49,8 @@ def test_warm_cache_is_silent(capsys):
     env.reset(seed=0)
     env.step(env.action_space.sample())  # compiled or loaded: the index is written
     env.close()
-    assert not compile_notice.is_cold(lane_keeping.step_record)
-    assert not compile_notice.is_cold(lane_keeping.reset_record)
+    assert not compile_notice.is_cold(single_env.step_record)
+    assert not compile_notice.is_cold(single_env.reset_record)
     capsys.readouterr()
     gym.make("BicyclePlanar-v0").close()
     assert "compiling" not in capsys.readouterr().err

@@ -128,7 +128,7 @@ def test_steady_state_kus_within_1_percent_of_analytic(tire):
 
 def test_steering_wheel_metrics_scale_with_the_steering_ratio_only():
     slow, quick = VehicleParams(steering_ratio=24.0), VehicleParams(steering_ratio=12.0)
-    runs = {p.steering_ratio: M.iso4138_metrics(run_scenario(make_scenario("iso4138_constant_speed"), params=p),
+    runs = {p.steering_ratio: metrics.iso4138_metrics(run_scenario(make_scenario("iso4138_constant_speed"), params=p),
                                                 params=p) for p in (slow, quick)}
     for key in ("understeer_gradient", "yaw_rate_gain", "speed"):
         assert runs[24.0][key] == runs[12.0][key]
