@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import OrderedDict
 import sys
 import warnings
 
@@ -111,9 +112,12 @@ class TopDownRenderer:
             ``"human"`` (``render`` shows a window, paced at ``fps``, and returns None).
         fps: frames per second of the ``"human"`` window.
         width, height: image size [px].
+        roads_kept: how many roads' drawing arrays (lane edges, dashes) are kept for
+            reuse; one renderer shared by many vehicles on roads of their own draws them
+            in turn, and recomputing a road's arrays costs more than drawing it.
     """
 
-    def __init__(self, render_mode: str, fps: int, width: int = 600, height: int = 400):
+    def __init__(self, render_mode: str, fps: int, width: int = 600, height: int = 400, roads_kept: int = 1):
         if render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {RENDER_MODES}, got {render_mode!r}")
         if int(width) < 1 or int(height) < 1:
@@ -131,8 +135,12 @@ class TopDownRenderer:
         self._half_w = 0.5 * self.width / self.scale
         self._half_h = 0.5 * self.height / self.scale
         # Per-road cache (keyed on the Road object).
-        self._road = None
-        self._road_cache = None
+        if int(roads_kept) < 1:
+            raise ValueError(f"roads_kept must be >= 1, got {roads_kept!r}")
+        self._roads_kept = int(roads_kept)
+        # id(road) -> (road, arrays), least recently drawn first; holding the road keeps
+        # its id from being reused while its entry is here.
+        self._road_arrays_cache: OrderedDict[int, tuple] = OrderedDict()
         # Text overlay (None where pygame.font is unusable).
         self._font = None
         self._font_failed = False
@@ -220,18 +228,23 @@ class TopDownRenderer:
         return pts.tolist()
 
     def _road_arrays(self, road):
-        if road is not self._road:
-            x = np.asarray(road.x, dtype=np.float64)
-            y = np.asarray(road.y, dtype=np.float64)
-            heading = np.asarray(road.heading, dtype=np.float64)
-            half = 0.5 * float(road.lane_width)
-            nx, ny = -np.sin(heading) * half, np.cos(heading) * half
-            n = len(x)
-            s_mid = (np.arange(n - 1) + 0.5) * float(road.ds)
-            dash_on = np.mod(s_mid, DASH_LENGTH + DASH_GAP) < DASH_LENGTH
-            self._road_cache = (x, y, x + nx, y + ny, x - nx, y - ny, dash_on, half)
-            self._road = road
-        return self._road_cache
+        cached = self._road_arrays_cache.get(id(road))
+        if cached is not None and cached[0] is road:
+            self._road_arrays_cache.move_to_end(id(road))
+            return cached[1]
+        x = np.asarray(road.x, dtype=np.float64)
+        y = np.asarray(road.y, dtype=np.float64)
+        heading = np.asarray(road.heading, dtype=np.float64)
+        half = 0.5 * float(road.lane_width)
+        nx, ny = -np.sin(heading) * half, np.cos(heading) * half
+        n = len(x)
+        s_mid = (np.arange(n - 1) + 0.5) * float(road.ds)
+        dash_on = np.mod(s_mid, DASH_LENGTH + DASH_GAP) < DASH_LENGTH
+        arrays = (x, y, x + nx, y + ny, x - nx, y - ny, dash_on, half)
+        self._road_arrays_cache[id(road)] = (road, arrays)
+        while len(self._road_arrays_cache) > self._roads_kept:
+            self._road_arrays_cache.popitem(last=False)
+        return arrays
 
     def _draw_road(self, road, x0, y0):
         pygame = self._pygame

@@ -63,6 +63,11 @@ _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 PARALLEL_MIN_ENVS = 2 * BLOCK_SIZE
 
 
+#: The shared renderer keeps the drawing arrays of this many sub-envs' roads (a few
+#: hundred kB each on a generated road).
+RENDER_ROADS_KEPT = 64
+
+
 #: run_batch modes: step every row except those flagged, which are reset (a NEXT_STEP
 #: autoreset step); step every row; reset the flagged rows only.
 MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
@@ -626,7 +631,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if self._needs_reset:
             raise ResetNeeded("call reset() before render()")
         if self._renderer is None:
-            self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"])
+            self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"],
+                                             roads_kept=min(self.num_envs, RENDER_ROADS_KEPT))
         return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], self.vehicles[i],
                                            float(self._last_info[I.steer, i]), self._trail_of(i))
                      for i in range(self.num_envs))

@@ -1,0 +1,79 @@
+"""Frames per second of ``render_mode="rgb_array"``: the single env, Gymnasium's
+SyncVectorEnv of single envs, and the native vector env, which draws one frame per
+sub-env with one shared renderer (the layout Gymnasium's vector wrappers need).
+
+    python benchmarks/render_throughput.py [--num-envs 16] [--renders 50] [--repeats 3] [--json out.json]
+
+Each row steps its env once (random actions) and renders, ``--renders`` times; the
+best of ``--repeats`` runs is reported as sub-env frames per second and as vector
+renders (one frame for every sub-env) per second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env.cli import HelpFormatter, output_file, positive_int
+
+ENV_ID = "BicyclePlanar-v0"
+
+
+def renders_per_second(make, num_envs: int, renders: int, repeats: int) -> float:
+    """Best rate of step-then-render cycles of the env ``make()`` builds."""
+    env = make()
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.2, 0.2, (renders,) + env.action_space.shape).astype(np.float32)
+    env.reset(seed=0)
+    env.render()  # warm-up: pygame, fonts, the compiled kernels
+    best = 0.0
+    for _ in range(repeats):
+        env.reset(seed=0)
+        start = time.perf_counter()
+        for k in range(renders):
+            env.step(actions[k])
+            frames = env.render()
+        best = max(best, renders / (time.perf_counter() - start))
+    count = len(frames) if isinstance(frames, (tuple, list)) else 1
+    assert count == num_envs, (count, num_envs)
+    env.close()
+    return best
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    parser.add_argument("--num-envs", type=positive_int, default=16, help="sub-envs of the vector envs")
+    parser.add_argument("--renders", type=positive_int, default=50, help="step-and-render cycles per timed run")
+    parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs per row (the best is reported)")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    n = args.num_envs
+    rows = [
+        ("single env, gym.make", 1,
+         lambda: gym.make(ENV_ID, render_mode="rgb_array")),
+        (f"SyncVectorEnv, {n} envs", n,
+         lambda: gym.make_vec(ENV_ID, n, vectorization_mode="sync", render_mode="rgb_array")),
+        (f"native vector env, {n} envs", n,
+         lambda: gym.make_vec(ENV_ID, n, vectorization_mode="vector_entry_point", render_mode="rgb_array")),
+    ]
+    results = []
+    print("| env | renders/s | sub-env frames/s |")
+    print("|---|---|---|")
+    for name, count, make in rows:
+        rate = renders_per_second(make, count, args.renders, args.repeats)
+        results.append({"env": name, "num_envs": count, "renders_per_s": rate, "frames_per_s": rate * count})
+        print(f"| {name} | {rate:,.1f} | {rate * count:,.0f} |")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": results, "renders": args.renders, "repeats": args.repeats}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
