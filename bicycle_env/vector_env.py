@@ -490,17 +490,15 @@ class BicyclePlanarVectorEnv(VectorEnv):
         return mask.copy()
 
     def _after_run(self, reset_rows: np.ndarray | None) -> None:
-        """Bookkeeping of rendering after a kernel call that reset ``reset_rows`` (a
-        mask; None: every row): each trail gets its vehicle's position, and a reset
-        sub-env's road is built anew when next drawn."""
+        """Bookkeeping of rendering after a kernel call that reset the rows flagged
+        by ``reset_rows`` (None: none): each trail gets its vehicle's position, and a
+        reset sub-env's road is built anew when next drawn."""
         if self._trace is None:
             return
         rows = np.arange(self.num_envs)
         positions = self._batch.records[:, [S.x, S.y]]
         self._trace[rows, self._batch.elapsed % self._trace.shape[1]] = positions
-        if reset_rows is None:
-            self._render_roads = [None] * self.num_envs
-        else:
+        if reset_rows is not None:
             for i in np.flatnonzero(reset_rows):
                 self._render_roads[i] = None
 
@@ -554,7 +552,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._autoreset[resetting] = False
         self._ended[resetting] = False
         self._batch.status[resetting] = 0
-        self._after_run(rows)
+        self._after_run(self._all_rows if rows is None else rows)
         self._needs_reset = False
         self._obs = obs
         self._last_info = values
@@ -589,14 +587,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._obs = obs
         self._last_info = values
         if next_step or disabled:
-            self._after_run(autoresetting if next_step else np.zeros(n, dtype=np.bool_))
+            self._after_run(autoresetting)
             if disabled:
                 self._ended = terminated | truncated
             return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
-            self._after_run(np.zeros(n, dtype=np.bool_))
+            self._after_run(None)
             return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
