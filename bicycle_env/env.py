@@ -315,7 +315,7 @@ class BicyclePlanarEnv(gym.Env):
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
         info = dict(zip(INFO_KEYS, self._info_values))
-        info["termination_code"] = np.int64(status)
+        info["termination_code"] = _TERMINATION_CODES[status]
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]
         return info
@@ -363,6 +363,10 @@ _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 _SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
 _SINGLE_INFO = BUFFER_SIZE + 1
 _SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+
+
+#: ``info["termination_code"]`` of each status, made once (numpy scalars are immutable).
+_TERMINATION_CODES = tuple(np.int64(status) for status in range(len(TERMINATION_REASONS)))
 
 
 class SingleScratch(NamedTuple):

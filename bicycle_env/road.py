@@ -84,14 +84,14 @@ class Road:
         if knot_s.ndim != 1 or knot_s.shape != knot_k.shape or len(knot_s) < 2:
             raise ValueError(f"knot_s and knot_curvature must be 1-D of the same length >= 2, "
                              f"got shapes {knot_s.shape} and {knot_k.shape}")
-        bad = np.flatnonzero(~(np.isfinite(knot_s) & np.isfinite(knot_k)))
-        if len(bad):
-            raise ValueError(f"road knots must be finite, knot {bad[0]} is "
-                             f"(s={knot_s[bad[0]]!r}, curvature={knot_k[bad[0]]!r})")
-        if knot_s[0] != 0.0 or np.any(np.diff(knot_s) < 0) or knot_s[-1] <= 0.0:
+        problem, bad = first_bad_knot(knot_s, knot_k)
+        if problem == KNOT_NOT_FINITE:
+            raise ValueError(f"road knots must be finite, knot {bad} is "
+                             f"(s={float(knot_s[bad])!r}, curvature={float(knot_k[bad])!r})")
+        if problem == KNOT_OUT_OF_ORDER:
             raise ValueError(f"knot_s must start at 0, not decrease (a repeated knot is a curvature "
                              f"step) and end beyond 0; got knot_s starting {knot_s[:4].tolist()} and "
-                             f"ending {knot_s[-1]!r}")
+                             f"ending {float(knot_s[-1])!r}")
         for key in ("lane_width", "sample_spacing"):
             value = getattr(self, key)
             if not (value > 0 and math.isfinite(value)):
@@ -390,6 +390,28 @@ class Road:
 
 
 BOUNDARY_FIELDS = ("boundary_s", "boundary_left", "boundary_right")
+
+
+KNOT_OK, KNOT_NOT_FINITE, KNOT_OUT_OF_ORDER = range(3)
+
+
+@njit(cache=True)
+def first_bad_knot(knot_s, knot_k):
+    """(problem, index) of the first knot that breaks a Road's rules: KNOT_NOT_FINITE
+    (a NaN or infinite s or curvature), else KNOT_OUT_OF_ORDER (s not starting at 0,
+    decreasing, or ending at or before 0), else (KNOT_OK, -1). One compiled pass, as
+    a random road is built at every reset."""
+    for k in range(knot_s.shape[0]):
+        if not (math.isfinite(knot_s[k]) and math.isfinite(knot_k[k])):
+            return KNOT_NOT_FINITE, k
+    if knot_s[0] != 0.0:
+        return KNOT_OUT_OF_ORDER, 0
+    for k in range(1, knot_s.shape[0]):
+        if knot_s[k] < knot_s[k - 1]:
+            return KNOT_OUT_OF_ORDER, k
+    if knot_s[-1] <= 0.0:
+        return KNOT_OUT_OF_ORDER, knot_s.shape[0] - 1
+    return KNOT_OK, -1
 
 
 def checked_boundaries(boundary_s, left, right) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

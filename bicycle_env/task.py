@@ -332,7 +332,17 @@ class LaneKeepingSpec:
 
     def task_array(self, road: Road | None) -> np.ndarray:
         """The task constants for the kernels (layout ``T``, then the preview), on
-        ``road`` (its lane width; the spec's without a road)."""
+        ``road`` (its lane width; the spec's without a road). Roads of the same lane
+        width share one array, which the kernels only read: the single env draws a
+        random road at every reset, and the array is not rebuilt each time."""
+        half_lane = 0.5 * (road.lane_width if road is not None else self.lane_width)
+        built = self.__dict__.setdefault("_task_arrays", {})
+        task = built.get(half_lane)
+        if task is None:
+            task = built[half_lane] = self._build_task_array(half_lane)
+        return task
+
+    def _build_task_array(self, half_lane: float) -> np.ndarray:
         reward = self.reward_weights
         max_sideslip = self.max_sideslip
         values = {
@@ -340,7 +350,7 @@ class LaneKeepingSpec:
             "max_steer": self.max_steer, "max_torque": self.max_torque,
             "max_torque_rear": self.max_torque_rear, "max_steer_rear": self.max_steer_rear,
             "target_speed": self.target_speed,
-            "half_lane": 0.5 * (road.lane_width if road is not None else self.lane_width),
+            "half_lane": half_lane,
             "max_sideslip": max_sideslip,
             # |vy| / |vx| at the sideslip limit, for sideslip_exceeds (the cone test).
             "sideslip_slope": math.tan(max_sideslip if max_sideslip < 0.5 * math.pi

@@ -73,3 +73,21 @@ def test_drawing_command_writes_a_figure(tmp_path, capsys):
     assert np.allclose(width, road.left_width_at(road.s) + road.right_width_at(road.s))
     with pytest.raises(ValueError, match="expected an OpenDRIVE map"):
         load(tmp_path / "map.txt")
+
+
+@pytest.mark.parametrize("knot_s, knot_k, message", [
+    ([0.0, np.nan, 20.0], [0.0, 0.0, 0.0], r"knot 1 is \(s=nan"),
+    ([0.0, 10.0, 20.0], [0.0, np.inf, 0.0], r"knot 1 is \(s=10.0, curvature=inf\)"),
+    ([1.0, 10.0], [0.0, 0.0], "must start at 0"),
+    ([0.0, 10.0, 5.0], [0.0, 0.0, 0.0], "not decrease"),
+    ([0.0, 0.0], [0.0, 0.01], "end beyond 0"),
+    ([0.0, 10.0], [0.0], "same length"),
+])
+def test_bad_knots_are_refused_naming_the_knot(knot_s, knot_k, message):
+    with pytest.raises(ValueError, match=message):
+        Road(np.array(knot_s), np.array(knot_k))
+
+
+def test_repeated_knot_is_a_curvature_step_not_an_error():
+    road = Road(np.array([0.0, 10.0, 10.0, 20.0]), np.array([0.0, 0.0, 0.01, 0.01]))
+    assert road.length == 20.0
