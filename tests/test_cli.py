@@ -39,6 +39,7 @@ COMMANDS = {
     "benchmarks/ppo_wall_time.py": ("path", "stable_baselines3"),
     "benchmarks/native_throughput.py": ("path", None),
     "benchmarks/real_roads.py": ("path", None),
+    "benchmarks/ab_commits.py": ("path", None),
     "examples/rllib_cluster.py": ("path", None),
 }
 
@@ -69,6 +70,8 @@ BAD_VALUES = {
     "benchmarks/native_throughput.py": [["--num-envs", "0"], ["--num-envs", "4096", "-8"], ["--rounds", "0"],
                                         ["--repeats", "-1"], ["--ids", "NoSuchEnv-v0"], ["--policies", "ppo"]],
     "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],
+    "benchmarks/ab_commits.py": [[], ["HEAD", "--rounds", "0"], ["no-such-revision-xyz"],
+                                 ["HEAD", "--json", "/dev/null/x.json"]],
     "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],
                                   ["--train-batch", "1024", "--minibatch", "2048"]],
 }

@@ -150,12 +150,10 @@ def test_bad_action_raises_and_changes_nothing(bad):
     env = BicyclePlanarEnv()
     env.reset(seed=5)
     env.step(np.array([0.1, 0.1], np.float32))
-    record_before = env._record.copy()
-    obs_before = env._obs.copy()
+    state_before = env.state
     with pytest.raises(ValueError, match="action"):
         env.step(bad)
-    np.testing.assert_array_equal(env._record, record_before)
-    np.testing.assert_array_equal(env._obs, obs_before)
+    np.testing.assert_array_equal(env.state, state_before)
     # and it continues exactly as an untouched twin would
     twin = BicyclePlanarEnv()
     twin.reset(seed=5)

@@ -475,29 +475,31 @@ def test_non_finite_action_row_refused_and_nothing_changes(mode, bad):
         a = random_actions(rng, 4, 2, 0.2)
         native.step(a)
         twin.step(a)
-    inner = native.unwrapped
-    records, obs, elapsed = inner._batch.records.copy(), inner._obs.copy(), inner._batch.elapsed.copy()
     actions = random_actions(rng, 4, 2, 0.2)
     poisoned = actions.copy()
     poisoned[2, 1] = bad
     with pytest.raises(ValueError, match=r"actions\[2\] must be finite"):
         native.step(poisoned)
-    assert np.array_equal(inner._batch.records, records) and np.array_equal(inner._obs, obs)
-    assert np.array_equal(inner._batch.elapsed, elapsed)
-    assert data_equivalence(native.step(actions), twin.step(actions), exact=True)
+    # Nothing changed: the env goes on as its untouched twin, step for step, through
+    # the episode ends and autoresets of the next 60 steps.
+    for _ in range(60):
+        assert data_equivalence(native.step(actions), twin.step(actions), exact=True)
+        actions = random_actions(rng, 4, 2, 0.2)
 
 
 @pytest.mark.parametrize("actions", [np.zeros((4, 3)), np.zeros((3, 2)), np.zeros(2), np.zeros((4, 2, 1)),
                                      [["a", "b"]] * 4, np.zeros((4, 2), dtype=object)])
 def test_wrong_action_shape_or_type_refused(actions):
-    native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point")
+    make = lambda: gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point")  # noqa: E731
+    native, twin = make(), make()
     native.reset(seed=0)
-    records = native.unwrapped._batch.records.copy()
+    twin.reset(seed=0)
     if isinstance(actions, np.ndarray) and actions.dtype == object:
         actions[0, 0] = "x"
     with pytest.raises(ValueError, match="actions"):
         native.step(actions)
-    assert np.array_equal(native.unwrapped._batch.records, records)
+    good = random_actions(np.random.default_rng(1), 4, 2, 0.2)
+    assert data_equivalence(native.step(good), twin.step(good), exact=True)
 
 
 def test_step_before_reset_and_bad_arguments():
