@@ -39,7 +39,9 @@ REPO = Path(__file__).resolve().parent.parent
 
 def measure() -> dict[str, float]:
     """The child: both rows, best of a few timed runs each (so one preempted run
-    does not decide a round)."""
+    does not decide a round). Self-contained on purpose (the loop repeats
+    step_throughput's): the child imports the other commit's package, which may
+    lack what the other benchmarks import."""
     import gymnasium as gym
     import numpy as np
 
