@@ -40,6 +40,7 @@ COMMANDS = {
     "benchmarks/native_throughput.py": ("path", None),
     "benchmarks/real_roads.py": ("path", None),
     "benchmarks/ab_commits.py": ("path", None),
+    "benchmarks/shared_machine.py": ("path", None),
     "examples/rllib_cluster.py": ("path", None),
 }
 
@@ -70,6 +71,7 @@ BAD_VALUES = {
     "benchmarks/native_throughput.py": [["--num-envs", "0"], ["--num-envs", "4096", "-8"], ["--rounds", "0"],
                                         ["--repeats", "-1"], ["--ids", "NoSuchEnv-v0"], ["--policies", "ppo"]],
     "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],
+    "benchmarks/shared_machine.py": [["--num-envs", "0"], ["--rounds", "-1"], ["--json", "/dev/null/x.json"]],
     "benchmarks/ab_commits.py": [[], ["HEAD", "--rounds", "0"], ["no-such-revision-xyz"],
                                  ["HEAD", "--json", "/dev/null/x.json"]],
     "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],
