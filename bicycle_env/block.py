@@ -52,6 +52,9 @@ BLOCK_ROWS = (
         "alpha_front", "alpha_rear", "fy_front", "fy_rear", "ay", "heading_error",
         "s_before", "s_dot", "reward_progress", "reward_heading", "reward_speed",
         "reward_steer_rate", "reward_torque",
+        # the lane at s: its left and right edges [m from the centreline] and the target
+        # speed [m/s]; the lane table's cursor and the laps completed (as floats)
+        "edge_left", "edge_right", "target_speed", "lane_cursor", "lap",
     )
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -14,9 +14,10 @@ from .block import BUFFER_SIZE
 from .compile_notice import announce_cold_compile
 from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
-from .lane_keeping import random_start_state, reset_block, step_block
+from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, Road
+from .speed_profile import SpeedLimits
 from .task import (
     DEFAULT_MAX_SIDESLIP,
     DEFAULT_PREVIEW_DISTANCES,
@@ -180,8 +181,8 @@ class BicyclePlanarEnv(gym.Env):
         params: VehicleParams | None = None,
         tire: str = "linear",
         slip: str = "small_angle",
-        road: str | Road | None = "random",
-        target_speed: float = 20.0,
+        road: str | Road | Sequence[Road] | None = "random",
+        target_speed: float | str = 20.0,
         dt: float = 0.05,
         substeps: int = 4,
         max_steer: float = 0.3,
@@ -198,6 +199,8 @@ class BicyclePlanarEnv(gym.Env):
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         numeric_info: bool = False,
         render_mode: str | None = None,
+        random_start: bool = False,
+        speed_limits: SpeedLimits | None = None,
     ):
         announce_cold_compile("single env", reset_record, step_record)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -210,7 +213,8 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
-            reward_weights=reward_weights, max_sideslip=max_sideslip)
+            reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
+            speed_limits=speed_limits)
         self.numeric_info = check_numeric_info(numeric_info)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
@@ -223,6 +227,8 @@ class BicyclePlanarEnv(gym.Env):
         self._info_values = self._scratch.info_values()
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         # A random road is drawn at each reset; until the first one, a straight stands in.
+        # A lane-table task (a given road or road set, ...) holds all its roads at once.
+        self._roads = self.task.road_stack(1) if self.task.lane_table else None
         self._set_road(self.task.fixed_road())
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
@@ -254,11 +260,15 @@ class BicyclePlanarEnv(gym.Env):
     preview_distances = property(lambda self: self.task.preview_distances)
     reward_weights = property(lambda self: self.task.reward_weights)
     max_sideslip = property(lambda self: self.task.max_sideslip)
+    random_start = property(lambda self: self.task.random_start)
+    speed_limits = property(lambda self: self.task.speed_limits)
 
     def _set_road(self, road: Road | None) -> None:
-        #: The road of the current episode (a fixed road, the last random one, or None).
+        #: The road of the current episode (a fixed road, the last random one, one of a
+        #: road set, or None).
         self.road = road
-        self._profile = _NO_ROAD if road is None else road.profile
+        if not self.task.lane_table:
+            self._roads = self.task.road_stack(1, road)
         self._task = self.task.task_array(road)
 
     # --- Gymnasium API ------------------------------------------------------
@@ -272,10 +282,14 @@ class BicyclePlanarEnv(gym.Env):
             self._set_road(Road.random_from_stream(stream, length=task.road_length,
                                                    max_curvature=task.random_road_max_curvature,
                                                    lane_width=task.lane_width))
+        if task.road_set:
+            self._set_road(task.road[draw_road(stream, self._roads, 0)])
         state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
         road = self.road
-        if given_state is None and road is not None:
-            random_start_state(stream, self._profile, road.start_x, road.start_y,
+        if given_state is None and task.lane_table:
+            start_on_road(stream, self._roads, 0, task.nominal_target_speed, task.road_speed, state)
+        elif given_state is None and road is not None:
+            random_start_state(stream, self._roads.profiles[0], road.start_x, road.start_y,
                                task.target_speed, state)
         else:
             start = task.nominal_start(road)
@@ -283,7 +297,7 @@ class BicyclePlanarEnv(gym.Env):
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
                 state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
+        reset_record(self._record, state, self._params, self._task, self._roads, self._obs,
                      self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
@@ -303,7 +317,7 @@ class BicyclePlanarEnv(gym.Env):
         # exact, and an array already in that layout is not copied.
         action = np.ascontiguousarray(action, dtype=np.float64)
         reward, status = step_record(self._record, action, self._params, self._task,
-                                     self._profile, self._obs, self._scratch.floats, self._scratch.ints)
+                                     self._roads, self._obs, self._scratch.floats, self._scratch.ints)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -355,21 +369,18 @@ class BicyclePlanarEnv(gym.Env):
 
 
 
-_NO_ROAD = np.zeros((3, 0), dtype=np.float64)
-
-
 # --- one vehicle: the block kernels on a block of one ------------------------------
 
 _SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
 _SINGLE_INFO = BUFFER_SIZE + 1
-_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_STATUS = range(3)   # int work array
 
 
 class SingleScratch(NamedTuple):
     """The work arrays of the block kernels for a block of one vehicle, kept by the
     single env so that a step allocates nothing: one float64 array (the block buffer,
-    the reward, the info values) and one int64 array (row, cursor, knot count,
-    status), two arguments for numba to unbox per call."""
+    the reward, the info values) and one int64 array (row, cursor, status), two
+    arguments for numba to unbox per call."""
 
     floats: np.ndarray
     ints: np.ndarray
@@ -381,26 +392,25 @@ class SingleScratch(NamedTuple):
 
 def single_scratch() -> SingleScratch:
     """Fresh work arrays for reset_record/step_record."""
-    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
+    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(3, dtype=np.int64))
 
 
 @njit(cache=True)
-def reset_record(record, state, params, task, profile, obs, floats, ints):
+def reset_record(record, state, params, task, roads, obs, floats, ints):
     """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
     the road part is ignored without a road) with zero inputs, driving the vehicle
-    ``params`` (float64[1, N_PARAMS]); fills ``obs`` and the info values of the
-    SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
+    ``params`` (float64[1, N_PARAMS]) on road ``roads.road_index[0]`` of the RoadStack
+    ``roads``; fills ``obs`` and the info values of the SingleScratch arrays
+    ``floats``/``ints``. The block kernels on a block of one."""
     ints[_SINGLE_ROW] = 0
-    ints[_SINGLE_N_KNOTS] = profile.shape[1]
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
     reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
-                state.reshape((1, state.shape[0])), task, profile.reshape((1,) + profile.shape),
-                ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1], ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+                state.reshape((1, state.shape[0])), task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                 obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
 
 
 @njit(cache=True)
-def step_record(record, action, params, task, profile, obs, floats, ints):
+def step_record(record, action, params, task, roads, obs, floats, ints):
     """One control period: validate and apply ``action``, integrate, observe, score.
 
     Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
@@ -412,11 +422,9 @@ def step_record(record, action, params, task, profile, obs, floats, ints):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
     ints[_SINGLE_ROW] = 0
-    ints[_SINGLE_N_KNOTS] = profile.shape[1]
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
     step_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
-               action.reshape((1, action.shape[0])), task, profile.reshape((1,) + profile.shape),
-               ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1], ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+               action.reshape((1, action.shape[0])), task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
                ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]

@@ -31,8 +31,17 @@ from .block import (
     vehicle_at,
 )
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
-from .episode_rng import next_uniform_in
-from .road import advance_road_block, curvature_in, lookup_centreline_block
+from .episode_rng import next_uniform, next_uniform_in
+from .road import (
+    RD,
+    advance_road_block,
+    centreline_in,
+    curvature_in,
+    curvature_on,
+    lane_in,
+    lap_position,
+    lookup_centreline_block,
+)
 from .task import (
     N_OBS_FIXED,
     OBS_CURVATURE_SCALE,
@@ -69,18 +78,56 @@ def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     s = 0 of a road whose centreline starts at (start_x, start_y) [m] with the heading
     in ``profile``: lateral offset, heading error and speed drawn from ``stream`` (in
     that order)."""
+    random_start_at(stream, 0.0, start_x, start_y, profile[2, 0], target_speed, state)
+
+
+@njit(cache=True)
+def random_start_at(stream, s, x, y, heading, target_speed, state):
+    """:func:`random_start_state` at arc length s [m], where the centreline is at
+    (x, y) [m] with ``heading`` [rad]."""
     offset = next_uniform_in(stream, -START_LATERAL_OFFSET, START_LATERAL_OFFSET)
     heading_error = next_uniform_in(stream, -START_HEADING_ERROR, START_HEADING_ERROR)
     speed_factor = 1.0 + next_uniform_in(stream, -START_SPEED_FRACTION, START_SPEED_FRACTION)
-    heading = profile[2, 0]
     state[S.vx] = target_speed * speed_factor
     state[S.vy] = 0.0
     state[S.yaw_rate] = 0.0
     state[S.yaw] = heading + heading_error
-    state[S.x] = start_x - offset * math.sin(heading)
-    state[S.y] = start_y + offset * math.cos(heading)
-    state[S.s] = 0.0
+    state[S.x] = x - offset * math.sin(heading)
+    state[S.y] = y + offset * math.cos(heading)
+    state[S.s] = s
     state[S.lateral_error] = offset
+
+
+@njit(cache=True)
+def draw_road(stream, roads, i):
+    """Vehicle ``i``'s road this episode: one of the RoadStack's roads, uniformly, from
+    ``stream`` (roads.road_index[i] is set; returned)."""
+    n_roads = roads.profiles.shape[0]
+    road_index = roads.road_index
+    road_index[i] = min(int(next_uniform(stream) * n_roads), n_roads - 1)
+    return road_index[i]
+
+
+@njit(cache=True)
+def start_on_road(stream, roads, i, target_speed, road_speed, state):
+    """Fill ``state`` with vehicle ``i``'s randomised start on its road of the RoadStack
+    ``roads``: at s = 0, or (where the road's RD.start_span > 0) at a sample of its
+    centreline drawn uniformly in [0, start_span) first; then as random_start_state,
+    at ``target_speed`` [m/s] or (``road_speed``) at the road's target speed there."""
+    r = roads.road_index[i]
+    table = roads.table
+    spacing = table[r, RD.sample_spacing]
+    k = 0
+    if table[r, RD.start_span] > 0.0:
+        k = min(int(next_uniform_in(stream, 0.0, table[r, RD.start_span]) / spacing),
+                int(table[r, RD.n_samples]) - 1)
+    s = k * spacing
+    heading = centreline_in(roads.profiles, r, roads.n_knots[r], s, 0)[1]
+    speed = target_speed
+    if road_speed:
+        speed = math.sqrt(lane_in(roads.lanes, r, int(table[r, RD.n_lane_knots]), s, 0,
+                                  table[r, RD.lap_length])[2])
+    random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
 
 
 @njit(cache=True, inline="always")
@@ -217,16 +264,24 @@ def _load_record(buf, j, record):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info):
+def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
-    under the held inputs in the buffer, the centreline at s, the observation
-    ``obs[rows[j]]`` and the info values, written to column ``rows[j]`` of ``info``
-    (N_INFO, num_envs), but for the reward terms (step_block, reset_block write them).
-    Writes the vehicle, road and command rows back to the records."""
+    under the held inputs in the buffer, the centreline and the lane at s (each slot on
+    its road of the RoadStack ``roads``), the observation ``obs[rows[j]]`` and the info
+    values, written to column ``rows[j]`` of ``info`` (N_INFO, num_envs), but for the
+    reward terms (step_block, reset_block write them). Writes the vehicle, road and
+    command rows back to the records."""
     _forces_phase(buf, m, int(task[T.tire]), int(task[T.slip]))
-    on_road = n_knots[rows[0]] > 0
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    table = roads.table
+    lanes = roads.lanes
+    lane_table = task[T.lane_table] != 0.0
+    road_speed = task[T.road_speed] != 0.0
+    on_road = n_knots[road_index[rows[0]]] > 0
     if on_road:
-        lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s)
+        lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s, lane_table)
         for j in range(m):
             buf[ROW.heading_error + j] = wrap_angle(buf[ROW.yaw + j] - buf[ROW.road_heading + j])
     else:
@@ -236,6 +291,21 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
     n_preview = int(task[T.n_preview])
+    if on_road and lane_table:
+        for j in range(m):
+            road = road_index[rows[j]]
+            left, right, speed_sq, cursor = lane_in(lanes, road, int(table[road, RD.n_lane_knots]),
+                                                    buf[ROW.s + j], int(buf[ROW.lane_cursor + j]),
+                                                    table[road, RD.lap_length])
+            buf[ROW.edge_left + j] = left
+            buf[ROW.edge_right + j] = right
+            buf[ROW.lane_cursor + j] = cursor
+            buf[ROW.target_speed + j] = math.sqrt(speed_sq) if road_speed else target
+    else:
+        for j in range(m):
+            buf[ROW.edge_left + j] = half_lane
+            buf[ROW.edge_right + j] = half_lane
+            buf[ROW.target_speed + j] = target
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -245,6 +315,7 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         s = buf[ROW.s + j]
         lateral = buf[ROW.e + j]
         heading_error = buf[ROW.heading_error + j]
+        target_j = buf[ROW.target_speed + j]
         for k in range(N_STATE):
             record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         record[REC.s] = s
@@ -254,6 +325,8 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         record[REC.prev_torque_rear] = buf[ROW.torque_rear_cmd + j]
         record[REC.prev_steer_rear] = buf[ROW.steer_rear_cmd + j]
         record[REC.cursor] = cursors[j]
+        record[REC.lane_cursor] = buf[ROW.lane_cursor + j]
+        record[REC.lap] = buf[ROW.lap + j]
         # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
         # each key is then a contiguous row, and no transposing copy is needed.
         for k in range(N_STATE):
@@ -270,36 +343,53 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         info[I.lateral_error, i] = lateral
         info[I.heading_error, i] = heading_error
         info[I.curvature, i] = buf[ROW.curvature + j]
-        info[I.target_speed, i] = target
+        info[I.target_speed, i] = target_j
         info[I.s, i] = s
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
+        info[I.lap, i] = buf[ROW.lap + j]
 
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
         o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-        o[3] = _clip_unit(lateral / half_lane)
+        # Scaled by the distance to the edge on the vehicle's side: +-1 at the edges.
+        o[3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
         o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
-        o[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
+        o[5] = _clip_unit((vx - target_j) / OBS_SPEED_ERROR_SCALE)
         o[6] = buf[ROW.steer_cmd + j]
         o[7] = buf[ROW.torque_cmd + j]
         if on_road:
             preview_cursor = cursors[j]
-            n = n_knots[i]
-            for k in range(n_preview):
-                kappa, preview_cursor = curvature_in(profiles, i, n, s + task[PREVIEW_START + k],
-                                                     preview_cursor)
-                o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+            road = road_index[i]
+            n = n_knots[road]
+            if lane_table:
+                lap_length = table[road, RD.lap_length]
+                for k in range(n_preview):
+                    kappa, preview_cursor = curvature_on(profiles, road, n, s + task[PREVIEW_START + k],
+                                                         preview_cursor, lap_length)
+                    o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+                if road_speed:
+                    lane_cursor = int(buf[ROW.lane_cursor + j])
+                    n_lane = int(table[road, RD.n_lane_knots])
+                    for k in range(n_preview):
+                        speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
+                                                        lane_cursor, lap_length)[2:]
+                        o[N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
+            else:
+                for k in range(n_preview):
+                    kappa, preview_cursor = curvature_in(profiles, road, n, s + task[PREVIEW_START + k],
+                                                         preview_cursor)
+                    o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
 
 
 @njit(cache=True, inline="always")
-def _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info):
+def _score_block(buf, m, rows, task, roads, rewards, status, info):
     # The reward's terms (RewardWeights; the penalties each in [-weight, 0]), their sum
-    # and the outcome, after observe_block (which finds the heading error).
-    target = task[T.target_speed]
+    # and the outcome, after observe_block (which finds the heading error, the lane
+    # edges and the target speed).
     w_heading = task[T.w_heading]
     w_speed = task[T.w_speed]
     w_steer_rate = task[T.w_steer_rate]
@@ -309,7 +399,7 @@ def _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info):
     inv_steer_rate_scale = 1.0 / task[T.steer_rate_scale]
     for j in range(m):
         heading = buf[ROW.heading_error + j] * inv_heading_scale
-        speed_error = (buf[ROW.vx + j] - target) * inv_speed_scale
+        speed_error = (buf[ROW.vx + j] - buf[ROW.target_speed + j]) * inv_speed_scale
         steer_rate = (buf[ROW.steer_cmd + j] - buf[ROW.prev_steer_cmd + j]) * inv_steer_rate_scale
         torque_cmd = buf[ROW.torque_cmd + j]
         buf[ROW.reward_heading + j] = -(w_heading * min(1.0, heading * heading))
@@ -317,14 +407,19 @@ def _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info):
         buf[ROW.reward_steer_rate + j] = -(w_steer_rate * min(1.0, steer_rate * steer_rate))
         buf[ROW.reward_torque + j] = -(w_torque * torque_cmd * torque_cmd)
     # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
-    half_lane = task[T.half_lane]
     lateral_scale = task[T.lateral_scale]
     max_sideslip = task[T.max_sideslip]
     slope = task[T.sideslip_slope]
+    lane_table = task[T.lane_table] != 0.0
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    table = roads.table
     for j in range(m):
         i = rows[j]
+        road = road_index[i]
         lateral = buf[ROW.e + j]
-        progress = min(max(buf[ROW.s_dot + j] / target, 0.0), 1.0)
+        progress = min(max(buf[ROW.s_dot + j] / buf[ROW.target_speed + j], 0.0), 1.0)
         buf[ROW.reward_progress + j] = progress * math.exp(-(lateral / lateral_scale) ** 2)
         rewards[i] = buf[ROW.reward_progress + j] + (
             buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
@@ -336,13 +431,15 @@ def _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info):
         info[I.reward_torque, i] = buf[ROW.reward_torque + j]
         vx = buf[ROW.vx + j]
         vy = buf[ROW.vy + j]
-        if abs(lateral) > half_lane:
+        # A closed road has no end: its episodes end by time.
+        closed = lane_table and table[road, RD.lap_length] > 0.0
+        if lateral > buf[ROW.edge_left + j] or -lateral > buf[ROW.edge_right + j]:
             status[i] = STATUS_OFF_LANE
         elif abs(buf[ROW.heading_error + j]) > 0.5 * math.pi or (
                 vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
                 and sideslip_exceeds(vx, vy, max_sideslip, slope)):
             status[i] = STATUS_SPIN_OUT
-        elif buf[ROW.s + j] >= profiles[i, 0, n_knots[i] - 1]:
+        elif not closed and buf[ROW.s + j] >= profiles[road, 0, n_knots[road] - 1]:
             status[i] = STATUS_ROAD_END
         else:
             status[i] = STATUS_RUNNING
@@ -360,13 +457,31 @@ def _no_reward(m, rows, info):
         info[I.reward_torque, i] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _wrap_laps(buf, m, rows, roads, cursors):
+    # s into [0, lap length) on closed roads, counting the laps (both ways: a vehicle
+    # that rolls back over the start line loses one).
+    road_index = roads.road_index
+    table = roads.table
+    for j in range(m):
+        lap_length = table[road_index[rows[j]], RD.lap_length]
+        if lap_length > 0.0:
+            s, turns = lap_position(buf[ROW.s + j], lap_length)
+            if turns != 0.0:
+                buf[ROW.s + j] = s
+                buf[ROW.lap + j] = buf[ROW.lap + j] + turns
+                cursors[j] = 0
+                buf[ROW.lane_cursor + j] = 0.0
+
+
 @njit(cache=True, error_model="numpy")
-def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, cursors, obs,
-               rewards, status, info):
+def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs, rewards, status, info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
     vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array; finite
-    actions: the caller checks): apply actions[rows[j]], integrate, observe, score;
-    their reward and STATUS_* code go to rewards[rows[j]] and status[rows[j]]."""
+    actions: the caller checks) on its road of the RoadStack ``roads``: apply
+    actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
+    rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
+    and the record's ``lap`` counts the laps."""
     n_action = int(task[T.n_action])
     max_steer = task[T.max_steer]
     max_torque = task[T.max_torque]
@@ -378,6 +493,8 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
         _load_record(buf, j, record)
         load_vehicle(buf, j, params[i])
         cursors[j] = int(record[REC.cursor])
+        buf[ROW.lane_cursor + j] = record[REC.lane_cursor]
+        buf[ROW.lap + j] = record[REC.lap]
         buf[ROW.s_before + j] = record[REC.s]
         buf[ROW.prev_steer_cmd + j] = record[REC.prev_steer]
         # Commands saturate at the box; an action of length 2 drives front steer and
@@ -400,14 +517,17 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
-    on_road = n_knots[rows[0]] > 0
+    lane_table = task[T.lane_table] != 0.0
+    on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     if on_road:
-        advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt)
+        advance_road_block(buf, m, rows, roads, cursors, dt, lane_table)
     for j in range(m):
         buf[ROW.s_dot + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
-    observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info)
+    if on_road and lane_table:
+        _wrap_laps(buf, m, rows, roads, cursors)
+    observe_block(buf, m, rows, records, task, roads, cursors, obs, info)
     if on_road:
-        _score_block(buf, m, rows, task, profiles, n_knots, rewards, status, info)
+        _score_block(buf, m, rows, task, roads, rewards, status, info)
         return
     _no_reward(m, rows, info)
     for j in range(m):
@@ -416,11 +536,12 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
 
 
 @njit(cache=True, error_model="numpy")
-def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, cursors, obs, info):
+def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
     state and road coordinates; the road part is ignored without a road) with zero
-    inputs, each driving the vehicle params[rows[j]], and observe them."""
-    on_road = n_knots[rows[0]] > 0
+    inputs and no laps, each driving the vehicle params[rows[j]] on its road of the
+    RoadStack ``roads``, and observe them."""
+    on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     for j in range(m):
         _load_record(buf, j, states[j])  # a start state has the record's first 8 entries
         load_vehicle(buf, j, params[rows[j]])
@@ -429,11 +550,11 @@ def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, 
             buf[ROW.e + j] = 0.0
         cursors[j] = 0
         for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.steer,
-                    ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot):
+                    ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot, ROW.lane_cursor, ROW.lap):
             buf[row + j] = 0.0
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)
     else:
         _inputs_nonlinear(buf, m)
-    observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, info)
+    observe_block(buf, m, rows, records, task, roads, cursors, obs, info)

@@ -20,11 +20,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from .block import ROW
+from .layout import index_of
 from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
 from .trig import sincos, wrap_angle  # noqa: F401  (wrap_angle is part of this module's API)
@@ -414,6 +416,66 @@ def checked_boundaries(boundary_s, left, right) -> tuple[np.ndarray, np.ndarray,
     return rows[0], rows[1], rows[2]
 
 
+#: Rows of a RoadStack's lane table: knot s [m], distance to the left edge [m, + left],
+#: to the right edge [m, + right], and the target speed squared [m^2/s^2], all piecewise
+#: linear in s (a repeated knot is a step).
+LANE_NAMES = ("s", "left", "right", "speed_sq")
+LANE = index_of(LANE_NAMES, "LaneRow")
+#: Per-road constants of a RoadStack, ``table[road, RD.<name>]``: the lap length [m]
+#: (0 on an open road), the centreline's heading gain over a lap [rad], the lane
+#: table's knot count, the spacing [m] and count of the sampled centreline, and the
+#: span [m] of arc length a random start is drawn from (0: the start at s = 0).
+ROAD_TABLE_NAMES = ("lap_length", "lap_heading", "n_lane_knots", "sample_spacing", "n_samples",
+                    "start_span")
+RD = index_of(ROAD_TABLE_NAMES, "RoadTableIndex")
+
+
+class RoadStack(NamedTuple):
+    """The roads the kernels drive, stacked: ``road_index`` (n_vehicles,) int64, each
+    vehicle's road this episode; per road, ``profiles`` (n_roads, 3, max knots, each a
+    Road.profile in its first ``n_knots[road]`` columns), ``lanes`` (n_roads, 4, max
+    lane knots; rows ``LANE``, the first ``table[road, RD.n_lane_knots]`` columns),
+    ``table`` (n_roads, len(ROAD_TABLE_NAMES)) and ``samples`` (n_roads, 2, max samples:
+    the sampled centreline x, y [m] every ``RD.sample_spacing``, for starts along it).
+    Generated roads use ``profiles``, ``n_knots`` and ``road_index`` only (the task's
+    ``lane_table`` flag is 0) and hold placeholders in the others."""
+
+    road_index: np.ndarray
+    profiles: np.ndarray
+    n_knots: np.ndarray
+    lanes: np.ndarray
+    table: np.ndarray
+    samples: np.ndarray
+
+
+def lane_knots(road: "Road", speed_s=None, speed_sq=None) -> np.ndarray:
+    """float64 (4, n) lane table of ``road`` (rows ``LANE``): its boundaries, and the
+    target speed squared given as knots (``speed_s`` [m], ``speed_sq`` [m^2/s^2]; zero
+    without), on the union of both knot sets. The boundaries keep their own knots (and
+    steps); at the speed knots they are interpolated, as is v^2 at theirs."""
+    b = road.boundaries
+    b_s = b[0]
+    if b_s[-1] < road.length:  # held beyond the last knot: make the hold a knot
+        b = np.concatenate([b, b[:, -1:]], axis=1)
+        b[0, -1] = road.length
+        b_s = b[0]
+    if len(b_s) < 2:
+        b = np.concatenate([b, b], axis=1)
+        b[0, -1] = max(road.length, b[0, 0])
+        b_s = b[0]
+    if speed_s is None:
+        return np.stack([b[0], b[1], b[2], np.zeros(len(b_s))])
+    speed_s = np.asarray(speed_s, dtype=np.float64)
+    speed_sq = np.asarray(speed_sq, dtype=np.float64)
+    extra = speed_s[~np.isin(speed_s, b_s)]
+    s = np.concatenate([b_s, extra])
+    left = np.concatenate([b[1], np.interp(extra, b_s, b[1])])
+    right = np.concatenate([b[2], np.interp(extra, b_s, b[2])])
+    order = np.argsort(s, kind="stable")
+    s = s[order]
+    return np.stack([s, left[order], right[order], np.interp(s, speed_s, speed_sq)])
+
+
 def _interp_boundary(boundaries: np.ndarray, row: int, s) -> np.ndarray:
     # np.interp takes the right-hand value at a repeated knot: the step is at that s.
     return np.interp(s, boundaries[0], boundaries[row])
@@ -552,6 +614,59 @@ def curvature_in(profiles, road, n_knots, s, cursor):
     return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
 
 
+@njit(cache=True, inline="always")
+def lap_position(s, lap_length):
+    """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
+    ``lap_length`` [m]; (s, 0) on an open one (lap_length 0)."""
+    if lap_length > 0.0:
+        turns = np.floor(s / lap_length)
+        return s - turns * lap_length, turns
+    return s, 0.0
+
+
+@njit(cache=True, inline="always")
+def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
+    """:func:`centreline_in` on a road that may be closed (``lap_length`` [m] > 0, the
+    heading gaining ``lap_heading`` [rad] a lap): s wraps at the lap, and the heading
+    goes on continuously across the start line (the lookups within a step, and the
+    preview, look beyond it before the vehicle's s wraps)."""
+    s_lap, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0  # wrapped: the interval is near the start, not near the cursor
+    kappa, heading, c = centreline_in(profiles, road, n_knots, s_lap, cursor)
+    return kappa, heading + turns * lap_heading, c
+
+
+@njit(cache=True, inline="always")
+def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
+    """:func:`curvature_in` with s wrapped at the lap of a closed road (centreline_on)."""
+    s_lap, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0
+    return curvature_in(profiles, road, n_knots, s_lap, cursor)
+
+
+@njit(cache=True, inline="always")
+def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
+    """(left edge [m], right edge [m], target speed squared [m^2/s^2], cursor) of lane
+    table ``lanes[road]`` (rows LANE) at s [m], wrapped at ``lap_length`` (0: open),
+    held beyond the ends; the cursor as centreline_in's."""
+    s, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0
+    last = n_lane_knots - 1
+    c = _knot_interval(lanes, road, last, s, cursor)
+    if s >= lanes[road, 0, last]:
+        return lanes[road, 1, last], lanes[road, 2, last], lanes[road, 3, last], c
+    span = lanes[road, 0, c + 1] - lanes[road, 0, c]
+    if s <= lanes[road, 0, 0] or span <= 0.0:
+        return lanes[road, 1, c], lanes[road, 2, c], lanes[road, 3, c], c
+    w = (s - lanes[road, 0, c]) / span
+    return (lanes[road, 1, c] + w * (lanes[road, 1, c + 1] - lanes[road, 1, c]),
+            lanes[road, 2, c] + w * (lanes[road, 2, c + 1] - lanes[road, 2, c]),
+            lanes[road, 3, c] + w * (lanes[road, 3, c + 1] - lanes[road, 3, c]), c)
+
+
 @njit(cache=True)
 def centreline_at(profile, s, cursor):
     """:func:`centreline_in` of one road's ``profile`` (Road.profile, C-contiguous)."""
@@ -575,13 +690,22 @@ def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
 # driven by the vehicle rows that advance_vehicle_block keeps.
 
 @njit(cache=True, inline="always")
-def lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, s_row):
+def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
-    ``s_row``, on the road ``profiles[rows[j], :, :n_knots[rows[j]]]`` of each
-    (road.centreline_in; a search, so a scalar loop)."""
+    ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
+    ``roads`` (road.centreline_in; a search, so a scalar loop); with ``lane_table``,
+    across the start line of a closed road (centreline_on)."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    table = roads.table
     for j in range(m):
-        i = rows[j]
-        kappa, heading, cursors[j] = centreline_in(profiles, i, n_knots[i], buf[s_row + j], cursors[j])
+        r = road_index[rows[j]]
+        if lane_table:
+            kappa, heading, cursors[j] = centreline_on(profiles, r, n_knots[r], buf[s_row + j], cursors[j],
+                                                       table[r, RD.lap_length], table[r, RD.lap_heading])
+        else:
+            kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
         buf[ROW.curvature + j] = kappa
         buf[ROW.road_heading + j] = heading
 
@@ -604,7 +728,7 @@ def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
 
 
 @njit(cache=True, inline="always")
-def advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt):
+def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after
     advance_vehicle_block, whose substeps must therefore be even).
@@ -612,18 +736,20 @@ def advance_road_block(buf, m, rows, profiles, n_knots, cursors, dt):
     The vehicle's motion does not depend on the road, and the road coordinates change
     on the time scale of the vehicle's path, not of its tire dynamics, so one classic
     RK4 step per control period follows them as closely as the vehicle's own
-    substeps (tests/test_env.py checks it against a projection onto the centreline)."""
+    substeps (tests/test_env.py checks it against a projection onto the centreline).
+    ``roads`` is a RoadStack; with ``lane_table`` (task.T.lane_table) the lookups
+    cross the start line of a closed road (the caller wraps s after the step)."""
     half = 0.5 * dt
     for j in range(m):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.e + j]
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt, dt)
-    lookup_centreline_block(buf, m, rows, profiles, n_knots, cursors, ROW.s_stage)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0, dt)
     for j in range(m):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order

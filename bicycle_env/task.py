@@ -35,7 +35,17 @@ from .dynamics import (
 )
 from .layout import index_of
 from .params import GRAVITY, VehicleParams, from_mapping
-from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
+from .road import (
+    DEFAULT_LANE_WIDTH,
+    LANE_NAMES,
+    RD,
+    ROAD_TABLE_NAMES,
+    Road,
+    RoadStack,
+    lane_knots,
+    random_road_max_curvature,
+)
+from .speed_profile import SpeedLimits, speed_profile
 from .tires import tire_model_code
 
 # --- the record -------------------------------------------------------------
@@ -44,7 +54,10 @@ from .tires import tire_model_code
 #: last lookup, as a float). The info values of the last step or reset are not kept
 #: here: the kernels write them to a separate info array.
 RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
-                + ("cursor",))
+                + ("cursor",)
+                # the lane table's cursor (as "cursor", for RoadStack.lanes) and the laps
+                # completed on a closed road (s wraps at the lap length)
+                + ("lane_cursor", "lap"))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 
@@ -53,14 +66,16 @@ RECORD_SIZE = len(RECORD_NAMES)
 REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_steer_rate",
                 "reward_torque")
 #: ``info`` keys, in the row order of the kernels' info array (N_INFO, n_vehicles),
-#: all float [SI]. ``s`` is the arc length along the centreline [m];
-#: ``speed_along_road`` its rate over the last step [m/s].
+#: all float [SI]. ``s`` is the arc length along the centreline [m] (in [0, lap
+#: length) on a closed road); ``speed_along_road`` its rate over the last step [m/s];
+#: ``lap`` the laps completed on a closed road (0 on an open one).
 INFO_KEYS = (
     STATE_NAMES
     + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear")
     + INPUT_NAMES
     + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
     + REWARD_TERMS
+    + ("lap",)
 )
 I = index_of(INFO_KEYS, "InfoIndex")  # noqa: E741  (the info layout, as S, U, P, T)
 N_INFO = len(INFO_KEYS)
@@ -111,6 +126,22 @@ DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0,
 #: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
 DEFAULT_ROAD_LENGTH = 2500.0
 ROAD_NAMES = ("random", "straight", "circle", "double_lane_change")
+#: ``target_speed="road"``: the target speed is the road's speed profile.
+ROAD_TARGET_SPEED = "road"
+#: A random start on an open road (``random_start=True``) is drawn from this fraction
+#: of its length from the start, so that the episode has the rest of the road ahead;
+#: on a closed road from the whole lap.
+RANDOM_START_FRACTION = 0.5
+
+
+def default_speed_limits(max_lateral_acceleration: float) -> SpeedLimits:
+    """The limits of ``target_speed="road"`` without ``speed_limits``: 20 m/s on
+    straights (the generated roads' design speed), ``max_lateral_acceleration`` in
+    bends, and accelerating at 1.5 and braking at 2 m/s^2, inside the 2.5 m/s^2 the
+    default front-wheel torque limit gives the default vehicle (2500 N m / 0.32 m /
+    3090 kg)."""
+    return SpeedLimits(max_speed=20.0, max_lateral_acceleration=max_lateral_acceleration,
+                       max_acceleration=1.5, max_deceleration=2.0)
 
 
 @dataclass(frozen=True)
@@ -166,6 +197,10 @@ TASK_NAMES = (
     "max_steer_rear", "target_speed", "half_lane", "max_sideslip", "sideslip_slope",
     "w_heading", "w_speed", "w_steer_rate", "w_torque", "lateral_scale", "heading_scale",
     "speed_scale", "steer_rate_scale", "n_action", "n_preview",
+    # 1 where the roads are a RoadStack's lane table and lap data (a given Road or road
+    # set, a road target speed, random starts), 0 for the generated and named roads
+    # (the half lane is then the boundary); 1 where the target speed is the road's
+    "lane_table", "road_speed",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
 PREVIEW_START = len(TASK_NAMES)
@@ -173,7 +208,9 @@ PREVIEW_START = len(TASK_NAMES)
 #: What a reset needs besides the task array: the road's start point [m], whether
 #: roads are random and whether there is one (0 or 1), the random roads' length [m]
 #: and their largest curvature [1/m]; ``reset_config[RC.<name>]``.
-RESET_NAMES = ("start_x", "start_y", "random_road", "on_road", "road_length", "max_curvature")
+RESET_NAMES = ("start_x", "start_y", "random_road", "on_road", "road_length", "max_curvature",
+               # 1: each reset draws the episode's road from the set (road=[...])
+               "road_set")
 RC = index_of(RESET_NAMES, "ResetIndex")
 
 
@@ -209,6 +246,8 @@ class LaneKeepingSpec:
     preview_distances: tuple[float, ...] = DEFAULT_PREVIEW_DISTANCES
     reward_weights: RewardWeights = RewardWeights()
     max_sideslip: float = DEFAULT_MAX_SIDESLIP
+    random_start: bool = False
+    speed_limits: SpeedLimits | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
@@ -220,9 +259,13 @@ class LaneKeepingSpec:
                      "lane_width", "road_length", "circle_radius", "road_max_lateral_acceleration",
                      "max_sideslip"):
             value = getattr(self, name)
+            if name == "target_speed" and isinstance(value, str) and value == ROAD_TARGET_SPEED:
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+                raise ValueError(f"{name} must be a positive finite number"
+                                 + (f" or {ROAD_TARGET_SPEED!r}" if name == "target_speed" else "")
+                                 + f", got {value!r}")
             set_(self, name, float(value))
         substeps = self.substeps
         if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
@@ -240,8 +283,28 @@ class LaneKeepingSpec:
                              f"{self.preview_distances!r}")
         set_(self, "preview_distances", tuple(float(d) for d in preview))
         road = self.road
-        if road is not None and not isinstance(road, Road) and road not in ROAD_NAMES:
-            raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, or None, got {road!r}")
+        if isinstance(road, (list, tuple)):
+            if not road:
+                raise ValueError("road: a road set must hold at least one Road, got an empty sequence")
+            for k, member in enumerate(road):
+                if not isinstance(member, Road):
+                    raise ValueError(f"road[{k}] must be a Road, got {type(member).__name__}")
+            set_(self, "road", tuple(road))
+        elif road is not None and not isinstance(road, Road) and (not isinstance(road, str)
+                                                                   or road not in ROAD_NAMES):
+            raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, a sequence of Roads, or None, "
+                             f"got {road!r}")
+        if not isinstance(self.random_start, (bool, np.bool_)):
+            raise ValueError(f"random_start must be True or False, got {self.random_start!r}")
+        set_(self, "random_start", bool(self.random_start))
+        for option, on in (("target_speed='road'", self.road_speed), ("random_start=True", self.random_start)):
+            if on and (self.road is None or self.random_road):
+                raise ValueError(f"{option} needs a fixed road or a road set, not road={self.road!r}")
+        if self.road_speed:
+            set_(self, "speed_limits", default_speed_limits(self.road_max_lateral_acceleration)
+                 if self.speed_limits is None else from_mapping(SpeedLimits, self.speed_limits, "speed_limits"))
+        elif self.speed_limits is not None:
+            raise ValueError(f"speed_limits are for target_speed='road', got target_speed={self.target_speed!r}")
         self.check_vehicle(self.params)
 
     def check_vehicle(self, params: VehicleParams) -> None:
@@ -283,6 +346,79 @@ class LaneKeepingSpec:
         return N_INPUT if self.full_inputs else 2
 
     @property
+    def road_speed(self) -> bool:
+        """Whether the target speed is the road's speed profile (``target_speed="road"``)."""
+        return isinstance(self.target_speed, str)
+
+    @property
+    def road_set(self) -> bool:
+        """Whether each reset draws the episode's road from a set (``road=[...]``)."""
+        return isinstance(self.road, tuple)
+
+    @property
+    def lane_table(self) -> bool:
+        """Whether the kernels read a RoadStack's lane table and lap data: for a given
+        Road or road set, a road target speed or random starts. The generated and
+        named roads otherwise keep the constant half lane and no laps."""
+        return isinstance(self.road, (Road, tuple)) or self.road_speed or self.random_start
+
+    @property
+    def nominal_target_speed(self) -> float:
+        """The target speed [m/s] as one number: ``target_speed``, or with
+        ``target_speed="road"`` the speed limits' ``max_speed``."""
+        return self.speed_limits.max_speed if self.road_speed else self.target_speed
+
+    def stack_roads(self) -> tuple[Road, ...]:
+        """The roads of a lane-table task (see :attr:`lane_table`), in RoadStack order."""
+        if self.road_set:
+            return self.road
+        return (self.fixed_road(),)
+
+    def speed_knots(self, road: Road) -> tuple[np.ndarray, np.ndarray] | None:
+        """(s [m], v^2 [m^2/s^2]) knots of the road's target speed with
+        ``target_speed="road"`` (speed_profile within ``speed_limits``), else None."""
+        if not self.road_speed:
+            return None
+        knots = speed_profile(road, self.speed_limits).as_array()
+        return knots[0], knots[1]
+
+    def road_stack(self, n_vehicles: int, road: Road | None = None) -> RoadStack:
+        """The RoadStack the kernels drive, for ``n_vehicles`` vehicles. Lane-table
+        tasks: every road of :meth:`stack_roads` with its lane table, lap data and
+        samples (each vehicle on road 0 until a reset draws one). Otherwise the one
+        ``road`` (the fixed road, or None for none) with placeholders."""
+        road_index = np.zeros(n_vehicles, dtype=np.int64)
+        if not self.lane_table:
+            profile = np.zeros((3, 0)) if road is None else road.profile
+            return RoadStack(road_index, np.array(profile)[None], np.array([profile.shape[1]], dtype=np.int64),
+                             np.zeros((1, len(LANE_NAMES), 2)), np.zeros((1, len(ROAD_TABLE_NAMES))),
+                             np.zeros((1, 2, 1)))
+        roads = self.stack_roads()
+        lanes = [lane_knots(r, *(self.speed_knots(r) or ())) for r in roads]
+        stack = RoadStack(
+            road_index,
+            np.zeros((len(roads), 3, max(len(r.knot_s) for r in roads))),
+            np.array([len(r.knot_s) for r in roads], dtype=np.int64),
+            np.zeros((len(roads), len(LANE_NAMES), max(lane.shape[1] for lane in lanes))),
+            np.zeros((len(roads), len(ROAD_TABLE_NAMES))),
+            np.zeros((len(roads), 2, max(len(r.s) for r in roads))))
+        for k, (r, lane) in enumerate(zip(roads, lanes)):
+            profile = r.profile
+            stack.profiles[k, :, :profile.shape[1]] = profile
+            stack.lanes[k, :, :lane.shape[1]] = lane
+            stack.samples[k, 0, :len(r.s)] = r.x
+            stack.samples[k, 1, :len(r.s)] = r.y
+            table = stack.table[k]
+            table[RD.lap_length] = r.length if r.closed else 0.0
+            table[RD.lap_heading] = profile[2, -1] - profile[2, 0] if r.closed else 0.0
+            table[RD.n_lane_knots] = lane.shape[1]
+            table[RD.sample_spacing] = r.sample_spacing
+            table[RD.n_samples] = len(r.s)
+            if self.random_start:
+                table[RD.start_span] = r.length if r.closed else RANDOM_START_FRACTION * r.length
+        return stack
+
+    @property
     def random_road(self) -> bool:
         """Whether every reset draws a new road."""
         return isinstance(self.road, str) and self.road == "random"
@@ -291,20 +427,23 @@ class LaneKeepingSpec:
     def random_road_max_curvature(self) -> float:
         """The largest curvature [1/m] of the random roads: the tightest bend needs
         ``road_max_lateral_acceleration`` at ``target_speed``."""
-        return random_road_max_curvature(self.target_speed, self.road_max_lateral_acceleration)
+        return random_road_max_curvature(self.nominal_target_speed, self.road_max_lateral_acceleration)
 
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (self.n_action,), dtype=np.float32)
 
     def observation_space(self) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, (N_OBS_FIXED + len(self.preview_distances),), dtype=np.float32)
+        n_preview = len(self.preview_distances) * (2 if self.road_speed else 1)
+        return spaces.Box(-1.0, 1.0, (N_OBS_FIXED + n_preview,), dtype=np.float32)
 
     def fixed_road(self) -> Road | None:
         """The road of a named or given road source; for ``"random"`` the straight that
-        stands in until the first reset draws one."""
+        stands in until the first reset draws one; for a road set its first road."""
         road = self.road
         if road is None or isinstance(road, Road):
             return road
+        if isinstance(road, tuple):
+            return road[0]
         if road in ("straight", "random"):
             return Road.straight(self.road_length, lane_width=self.lane_width)
         if road == "circle":
@@ -313,9 +452,11 @@ class LaneKeepingSpec:
 
     def nominal_start(self, road: Road | None) -> dict[str, float]:
         """The un-randomised start on ``road``: its start pose at the target speed (the
-        origin, yaw 0, without a road)."""
+        road's there with ``target_speed="road"``; the origin, yaw 0, without a road)."""
         start = dict.fromkeys(STATE_NAMES, 0.0)
-        start["vx"] = self.target_speed
+        start["vx"] = self.nominal_target_speed
+        if self.road_speed and road is not None:
+            start["vx"] = float(speed_profile(road, self.speed_limits).speed_at(0.0))
         if road is not None:
             start["x"] = road.start_x
             start["y"] = road.start_y
@@ -339,7 +480,7 @@ class LaneKeepingSpec:
             "dt": self.dt, "substeps": self.substeps, "tire": self.tire_model, "slip": self.slip_model,
             "max_steer": self.max_steer, "max_torque": self.max_torque,
             "max_torque_rear": self.max_torque_rear, "max_steer_rear": self.max_steer_rear,
-            "target_speed": self.target_speed,
+            "target_speed": self.nominal_target_speed,
             "half_lane": 0.5 * (road.lane_width if road is not None else self.lane_width),
             "max_sideslip": max_sideslip,
             # |vy| / |vx| at the sideslip limit, for sideslip_exceeds (the cone test).
@@ -350,6 +491,7 @@ class LaneKeepingSpec:
             "heading_scale": reward.heading_scale, "speed_scale": reward.speed_scale,
             "steer_rate_scale": reward.steer_rate_scale,
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
+            "lane_table": float(self.lane_table), "road_speed": float(self.road_speed),
         }
         task = np.empty(PREVIEW_START + len(self.preview_distances))
         task[:PREVIEW_START] = [values[name] for name in TASK_NAMES]
@@ -361,5 +503,6 @@ class LaneKeepingSpec:
         values = {"start_x": road.start_x if road is not None else 0.0,
                   "start_y": road.start_y if road is not None else 0.0,
                   "random_road": float(self.random_road), "on_road": float(self.road is not None),
-                  "road_length": self.road_length, "max_curvature": self.random_road_max_curvature}
+                  "road_length": self.road_length, "max_curvature": self.random_road_max_curvature,
+                  "road_set": float(self.road_set)}
         return np.array([values[name] for name in RESET_NAMES])

@@ -33,10 +33,10 @@ from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
 from .dynamics import N_STATE, N_STATE_ON_ROAD, S
 from .episode_rng import pcg64_episode_key, pcg64_words
-from .lane_keeping import random_start_state, reset_block, step_block
+from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import N_PARAMS, VehicleParams, from_mapping
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
-from .road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
+from .road import Road, RoadStack, fill_knot_headings, random_road_knots, random_road_max_knots
 from .task import (
     INFO_KEYS,
     N_INFO,
@@ -76,19 +76,17 @@ MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
 class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
     them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
-    vehicle), ``profiles`` (n, 3, max knots: each row's road; one read-only broadcast
-    view for a fixed road) with ``n_knots`` (n,), ``status`` (n,) STATUS_* codes,
-    ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states, and ``drawn_roads``
-    (the writable ``profiles`` with random roads; a placeholder otherwise)."""
+    vehicle), ``roads`` (a road.RoadStack: the roads, and each row's road in
+    ``roads.road_index``; with random roads one drawn road per row, written by the
+    resets), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps and ``rng_words``
+    (n, 4) PCG64 states."""
 
     records: np.ndarray
     params: np.ndarray
-    profiles: np.ndarray
-    n_knots: np.ndarray
+    roads: RoadStack
     status: np.ndarray
     elapsed: np.ndarray
     rng_words: np.ndarray
-    drawn_roads: np.ndarray
 
 
 class StepOutput(NamedTuple):
@@ -102,8 +100,6 @@ class StepOutput(NamedTuple):
     truncated: np.ndarray
 
 
-_NO_DRAWN_ROADS = np.zeros((1, 3, 2))
-_NO_ROAD = np.zeros((3, 0))
 
 
 @njit(cache=True)
@@ -149,15 +145,17 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
     status = batch.status
     elapsed = batch.elapsed
-    n_knots = batch.n_knots
+    roads = batch.roads
+    n_knots = roads.n_knots
+    profiles = roads.profiles
     # Each array is named once: numba's parfor lowering drops a setitem on an
     # attribute of a tuple argument (``out.rewards[i] = 0.0``) inside prange (numba 0.68).
     rewards = out.rewards
     terminated = out.terminated
     truncated = out.truncated
     if n_step > 0:
-        step_block(buf, n_step, step_rows, records, batch.params, actions, task, batch.profiles, n_knots,
-                   cursors, out.obs, rewards, status, out.info)
+        step_block(buf, n_step, step_rows, records, batch.params, actions, task, roads, cursors, out.obs,
+                   rewards, status, out.info)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -165,23 +163,29 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
             truncated[i] = elapsed[i] >= max_episode_steps
     if n_reset > 0:
         # One episode key per reset from the sub-env's own generator, as the single env
-        # draws it from np_random; the key seeds the episode's stream: the road first,
-        # then the start state (see episode_rng).
+        # draws it from np_random; the key seeds the episode's stream: the road first
+        # (a random road, or one of a road set), then the start state (see episode_rng).
         states = np.empty((BLOCK_SIZE, N_STATE_ON_ROAD))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
-        drawn_roads = batch.drawn_roads
+        lane_table = task[T.lane_table] != 0.0
+        road_speed = task[T.road_speed] != 0.0
         for j in range(n_reset):
             i = reset_rows[j]
             stream[0] = pcg64_episode_key(batch.rng_words[i])
             if reset_config[RC.random_road] != 0.0:
+                # Row i's own road (roads.road_index[i] == i).
                 n_knots[i] = random_road_knots(stream, reset_config[RC.road_length],
-                                               reset_config[RC.max_curvature], drawn_roads[i, 0],
-                                               drawn_roads[i, 1])
-                fill_knot_headings(drawn_roads[i], n_knots[i], 0.0)
+                                               reset_config[RC.max_curvature], profiles[i, 0], profiles[i, 1])
+                fill_knot_headings(profiles[i], n_knots[i], 0.0)
+            elif reset_config[RC.road_set] != 0.0:
+                draw_road(stream, roads, i)
             states[j] = nominal_state
-            if reset_config[RC.on_road] != 0.0:
-                random_start_state(stream, batch.profiles[i, :, :n_knots[i]], reset_config[RC.start_x],
+            if lane_table:
+                start_on_road(stream, roads, i, target_speed, road_speed, states[j])
+            elif reset_config[RC.on_road] != 0.0:
+                r = roads.road_index[i]
+                random_start_state(stream, profiles[r, :, :n_knots[r]], reset_config[RC.start_x],
                                    reset_config[RC.start_y], target_speed, states[j])
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
@@ -190,8 +194,8 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
                 status[i] = 0
                 terminated[i] = False
                 truncated[i] = False
-        reset_block(buf, n_reset, reset_rows, records, batch.params, states, task, batch.profiles, n_knots,
-                    cursors, out.obs, out.info)
+        reset_block(buf, n_reset, reset_rows, records, batch.params, states, task, roads, cursors, out.obs,
+                    out.info)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
@@ -209,8 +213,9 @@ def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state
     ``batch.elapsed``, and ``out.terminated[i]`` (status > 0) and ``out.truncated[i]``
     (elapsed >= ``max_episode_steps``). A reset draws its episode key from
     ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
-    ``batch.drawn_roads[i]``, on any road the randomised start (``reset_config``,
-    layout task.RC), otherwise starts at ``nominal_state``; its step count goes to 0.
+    row i of ``batch.roads``, with a road set the road's index, on any road the
+    randomised start (``reset_config``, layout task.RC), otherwise starts at
+    ``nominal_state``; its step count goes to 0.
     Every touched row gets its observation in ``out.obs`` and its info values in
     column ``i`` of ``out.info`` (N_INFO, num_envs).
 
@@ -357,18 +362,15 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
-        #: roads, the stand-in straight: each row's road is in its profile).
+        #: roads, the stand-in straight: each row's road is in its profile; with a road
+        #: set, the first road: each row's is ``road_of(i)``).
         self.road = task.fixed_road()
+        roads = task.road_stack(self.num_envs, self.road)
         if task.random_road:
-            profiles = np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length)))
-            n_knots = np.full(self.num_envs, 2, dtype=np.int64)
-            drawn_roads = profiles
-        else:
-            # One fixed road (or none) shared by every vehicle: a broadcast view.
-            profile = _NO_ROAD if self.road is None else self.road.profile
-            profiles = np.broadcast_to(profile, (self.num_envs,) + profile.shape)
-            n_knots = np.full(self.num_envs, profile.shape[1], dtype=np.int64)
-            drawn_roads = _NO_DRAWN_ROADS
+            # One drawn road per row.
+            roads = roads._replace(road_index=np.arange(self.num_envs, dtype=np.int64),
+                                   profiles=np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length))),
+                                   n_knots=np.full(self.num_envs, 2, dtype=np.int64))
         params = np.empty((self.num_envs, N_PARAMS))
         params[:] = [vehicle.to_array() for vehicle in self.vehicles] if vehicles is not None \
             else task.params.to_array()
@@ -378,10 +380,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         generators = [seeding.np_random() for _ in range(self.num_envs)]
         rng_words = np.stack([pcg64_words(rng) for rng, _ in generators])
         self._seeds = [seed for _, seed in generators]
-        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, profiles=profiles,
-                            n_knots=n_knots, status=np.zeros(self.num_envs, dtype=np.int64),
-                            elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
-                            drawn_roads=drawn_roads)
+        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, roads=roads,
+                            status=np.zeros(self.num_envs, dtype=np.int64),
+                            elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words)
         self._task = task.task_array(self.road)
         self._reset_config = task.reset_config(self.road)
         self._nominal_state = task.nominal_state(self.road)
@@ -637,14 +638,22 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
     def _road_of(self, i: int) -> Road | None:
         """Sub-env ``i``'s road this episode."""
+        if self.task.road_set:
+            return self.task.road[int(self._batch.roads.road_index[i])]
         if not self.task.random_road:
             return self.road
         if self._render_roads[i] is None:
-            n = int(self._batch.n_knots[i])
-            profile = self._batch.profiles[i]
+            n = int(self._batch.roads.n_knots[i])
+            profile = self._batch.roads.profiles[i]
             self._render_roads[i] = Road(profile[0, :n].copy(), profile[1, :n].copy(),
                                          lane_width=self.task.lane_width, name="random")
         return self._render_roads[i]
+
+    def road_of(self, i: int) -> Road | None:
+        """Sub-env ``i``'s road this episode (the one a road set drew for it, say)."""
+        if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < self.num_envs:
+            raise ValueError(f"i must be a sub-env index in [0, {self.num_envs}), got {i!r}")
+        return self._road_of(int(i))
 
     def _trail_of(self, i: int) -> np.ndarray:
         """Sub-env ``i``'s positions since its reset (the last ring-length of them)."""
