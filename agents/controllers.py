@@ -363,6 +363,8 @@ class LQRLaneKeeper:
         if road is None:
             raise ValueError("the env has no road (road=None): lane keeping needs one")
         ahead = info["s"] + max(info["vx"], 0.0) * self.preview_time
+        if road.closed:  # across the start line of a circuit
+            ahead = math.fmod(ahead, road.lap_length)
         return float(road.curvature_at(ahead))
 
     def steer_angle(self, obs, info: Mapping[str, float]) -> float:
@@ -463,6 +465,8 @@ class PurePursuit:
         rear_x = info["x"] - b * math.cos(yaw)
         rear_y = info["y"] - b * math.sin(yaw)
         target_s = info["s"] - b + self.lookahead(vx)
+        if road.closed:  # across the start line of a circuit
+            target_s = target_s % road.lap_length
         px = float(np.interp(target_s, road.s, road.x))
         py = float(np.interp(target_s, road.s, road.y))
         course = yaw
@@ -539,7 +543,7 @@ class SpeedController:
     def from_env(cls, env, **kwargs) -> "SpeedController":
         """A speed controller for ``env`` at its target speed."""
         _, task = _unwrap(env)
-        return cls(task.params, task.dt, task.max_torque, task.target_speed, **kwargs)
+        return cls(task.params, task.dt, task.max_torque, task.nominal_target_speed, **kwargs)
 
     def reset(self) -> None:
         """Start an episode: clear the integrator."""

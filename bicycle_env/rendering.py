@@ -4,7 +4,8 @@ The camera is centred on the vehicle's CG at a fixed scale of
 :data:`PIXELS_PER_METRE`, north-up: world +X points right on screen and world +Y
 (left of a vehicle heading along +X) points up, so the world's y axis is flipped
 into screen rows. Drawn, back to front: grass, the part of the road inside the
-view (asphalt band ``lane_width`` wide, solid edge lines, dashed centreline), or
+view (asphalt between the road's edges, ``Road.left_width_at``/``right_width_at``:
+``lane_width`` wide on generated roads; solid edge lines, dashed centreline), or
 with no road a 10 m grid; the trace of past CG positions; the vehicle as a
 rectangle with its two axle wheels (the front one turned by the steer angle);
 and a speed / steer text overlay when ``pygame.font`` is available.
@@ -235,12 +236,19 @@ class TopDownRenderer:
         x = np.asarray(road.x, dtype=np.float64)
         y = np.asarray(road.y, dtype=np.float64)
         heading = np.asarray(road.heading, dtype=np.float64)
-        half = 0.5 * float(road.lane_width)
-        nx, ny = -np.sin(heading) * half, np.cos(heading) * half
+        s = np.asarray(road.s, dtype=np.float64)
+        if road.closed:  # the last sample back to the first: the loop closes
+            x, y, heading = np.append(x, x[0]), np.append(y, y[0]), np.append(heading, heading[0])
+            s = np.append(s, road.length)
+        # The lane's edges at each sample (constant, half the lane width, on generated roads).
+        left = road.left_width_at(s)
+        right = road.right_width_at(s)
+        sin_h, cos_h = np.sin(heading), np.cos(heading)
+        half = float(max(left.max(), right.max()))
         n = len(x)
         s_mid = (np.arange(n - 1) + 0.5) * float(road.ds)
         dash_on = np.mod(s_mid, DASH_LENGTH + DASH_GAP) < DASH_LENGTH
-        arrays = (x, y, x + nx, y + ny, x - nx, y - ny, dash_on, half)
+        arrays = (x, y, x - sin_h * left, y + cos_h * left, x + sin_h * right, y - cos_h * right, dash_on, half)
         self._road_arrays_cache[id(road)] = (road, arrays)
         while len(self._road_arrays_cache) > self._roads_kept:
             self._road_arrays_cache.popitem(last=False)
