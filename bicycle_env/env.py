@@ -16,7 +16,7 @@ from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
-from .road import DEFAULT_LANE_WIDTH, Road
+from .road import DEFAULT_LANE_WIDTH, LANE_NAMES, ROAD_TABLE_NAMES, Road, RoadStack
 from .speed_profile import SpeedLimits
 from .task import (
     DEFAULT_MAX_SIDESLIP,
@@ -33,6 +33,9 @@ from .task import (
     I,
     T,
 )
+
+
+_NO_ROAD = np.zeros((3, 0), dtype=np.float64)
 
 
 class BicyclePlanarEnv(gym.Env):
@@ -202,7 +205,6 @@ class BicyclePlanarEnv(gym.Env):
         random_start: bool = False,
         speed_limits: SpeedLimits | None = None,
     ):
-        announce_cold_compile("single env", reset_record, step_record)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
                              f"got {render_mode!r}")
@@ -216,6 +218,8 @@ class BicyclePlanarEnv(gym.Env):
             reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
             speed_limits=speed_limits)
         self.numeric_info = check_numeric_info(numeric_info)
+        announce_cold_compile("single env", *((reset_record_on_roads, step_record_on_roads) if self.task.lane_table
+                                              else (reset_record, step_record)))
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
@@ -267,8 +271,8 @@ class BicyclePlanarEnv(gym.Env):
         #: The road of the current episode (a fixed road, the last random one, one of a
         #: road set, or None).
         self.road = road
-        if not self.task.lane_table:
-            self._roads = self.task.road_stack(1, road)
+        # A writable copy: the kernels take one array type (the RoadStack's).
+        self._profile = _NO_ROAD if road is None else np.array(road.profile)
         self._task = self.task.task_array(road)
 
     # --- Gymnasium API ------------------------------------------------------
@@ -289,7 +293,7 @@ class BicyclePlanarEnv(gym.Env):
         if given_state is None and task.lane_table:
             start_on_road(stream, self._roads, 0, task.nominal_target_speed, task.road_speed, state)
         elif given_state is None and road is not None:
-            random_start_state(stream, self._roads.profiles[0], road.start_x, road.start_y,
+            random_start_state(stream, self._profile, road.start_x, road.start_y,
                                task.target_speed, state)
         else:
             start = task.nominal_start(road)
@@ -297,8 +301,12 @@ class BicyclePlanarEnv(gym.Env):
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
                 state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        reset_record(self._record, state, self._params, self._task, self._roads, self._obs,
-                     self._scratch.floats, self._scratch.ints)
+        if task.lane_table:
+            reset_record_on_roads(self._record, state, self._params, self._task, *self._roads, self._obs,
+                                  self._scratch.floats, self._scratch.ints)
+        else:
+            reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
+                         self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
             self.render()
@@ -316,8 +324,12 @@ class BicyclePlanarEnv(gym.Env):
         # view would not reshape into a block of one); widening a float32 command is
         # exact, and an array already in that layout is not copied.
         action = np.ascontiguousarray(action, dtype=np.float64)
-        reward, status = step_record(self._record, action, self._params, self._task,
-                                     self._roads, self._obs, self._scratch.floats, self._scratch.ints)
+        if self._roads is None:
+            reward, status = step_record(self._record, action, self._params, self._task, self._profile,
+                                         self._obs, self._scratch.floats, self._scratch.ints)
+        else:
+            reward, status = step_record_on_roads(self._record, action, self._params, self._task, *self._roads,
+                                                  self._obs, self._scratch.floats, self._scratch.ints)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -371,16 +383,21 @@ class BicyclePlanarEnv(gym.Env):
 
 # --- one vehicle: the block kernels on a block of one ------------------------------
 
-_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
-_SINGLE_INFO = BUFFER_SIZE + 1
-_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_STATUS = range(3)   # int work array
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, placeholders, info
+_SINGLE_PLACEHOLDERS = BUFFER_SIZE + 1
+# The placeholder lane table, road table and samples of a generated road's RoadStack.
+_PLACEHOLDER_SHAPES = ((1, len(LANE_NAMES), 2), (1, len(ROAD_TABLE_NAMES)), (1, 2, 1))
+_PLACEHOLDER_SIZES = tuple(int(np.prod(shape)) for shape in _PLACEHOLDER_SHAPES)
+_SINGLE_INFO = _SINGLE_PLACEHOLDERS + sum(_PLACEHOLDER_SIZES)
+_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
 
 
 class SingleScratch(NamedTuple):
     """The work arrays of the block kernels for a block of one vehicle, kept by the
     single env so that a step allocates nothing: one float64 array (the block buffer,
-    the reward, the info values) and one int64 array (row, cursor, status), two
-    arguments for numba to unbox per call."""
+    the reward, the placeholder lane data of a generated road, the info values) and
+    one int64 array (row, cursor, knot count, status), two arguments for numba to
+    unbox per call."""
 
     floats: np.ndarray
     ints: np.ndarray
@@ -391,17 +408,29 @@ class SingleScratch(NamedTuple):
 
 
 def single_scratch() -> SingleScratch:
-    """Fresh work arrays for reset_record/step_record."""
-    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(3, dtype=np.int64))
+    """Fresh work arrays for the record kernels below."""
+    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
 
 
-@njit(cache=True)
-def reset_record(record, state, params, task, roads, obs, floats, ints):
-    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs, driving the vehicle
-    ``params`` (float64[1, N_PARAMS]) on road ``roads.road_index[0]`` of the RoadStack
-    ``roads``; fills ``obs`` and the info values of the SingleScratch arrays
-    ``floats``/``ints``. The block kernels on a block of one."""
+@njit(cache=True, inline="always")
+def _road_of_profile(profile, floats, ints):
+    # The RoadStack of one generated or named road (or none, profile (3, 0)): its
+    # profile, road 0, and placeholders in the scratch for what only a lane-table task
+    # reads. Views of the arguments, so that the single env passes as few arrays per
+    # call as it did before RoadStacks (each array argument costs numba an unboxing).
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    lanes_at = _SINGLE_PLACEHOLDERS
+    table_at = lanes_at + _PLACEHOLDER_SIZES[0]
+    samples_at = table_at + _PLACEHOLDER_SIZES[1]
+    return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profile.reshape((1,) + profile.shape),
+                     ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+                     floats[lanes_at:table_at].reshape(_PLACEHOLDER_SHAPES[0]),
+                     floats[table_at:samples_at].reshape(_PLACEHOLDER_SHAPES[1]),
+                     floats[samples_at:_SINGLE_INFO].reshape(_PLACEHOLDER_SHAPES[2]))
+
+
+@njit(cache=True, inline="always")
+def _reset_one(record, state, params, task, roads, obs, floats, ints):
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
     reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
@@ -409,15 +438,8 @@ def reset_record(record, state, params, task, roads, obs, floats, ints):
                 obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
 
 
-@njit(cache=True)
-def step_record(record, action, params, task, roads, obs, floats, ints):
-    """One control period: validate and apply ``action``, integrate, observe, score.
-
-    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
-    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The block kernels on a block of one; the info values go to the SingleScratch
-    arrays ``floats``/``ints``.
-    """
+@njit(cache=True, inline="always")
+def _step_one(record, action, params, task, roads, obs, floats, ints):
     for k in range(int(task[T.n_action])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
@@ -428,6 +450,46 @@ def step_record(record, action, params, task, roads, obs, floats, ints):
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
                ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
+
+
+@njit(cache=True)
+def reset_record(record, state, params, task, profile, obs, floats, ints):
+    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
+    the road part is ignored without a road) with zero inputs, driving the vehicle
+    ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
+    Road.profile; (3, 0) for none); fills ``obs`` and the info values of the
+    SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
+    _reset_one(record, state, params, task, _road_of_profile(profile, floats, ints), obs, floats, ints)
+
+
+@njit(cache=True)
+def step_record(record, action, params, task, profile, obs, floats, ints):
+    """One control period: validate and apply ``action``, integrate, observe, score.
+
+    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
+    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
+    The block kernels on a block of one, on the road of ``profile`` (as
+    reset_record); the info values go to the SingleScratch arrays ``floats``/``ints``.
+    """
+    return _step_one(record, action, params, task, _road_of_profile(profile, floats, ints), obs, floats, ints)
+
+
+@njit(cache=True)
+def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                          obs, floats, ints):
+    """:func:`reset_record` for a lane-table task, on road ``road_index[0]`` of the
+    RoadStack of the arrays ``road_index`` ... ``samples`` (one by one: numba unboxes
+    an array argument far faster than a tuple of them)."""
+    _reset_one(record, state, params, task, RoadStack(road_index, profiles, n_knots, lanes, table, samples),
+               obs, floats, ints)
+
+
+@njit(cache=True)
+def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                         obs, floats, ints):
+    """:func:`step_record` for a lane-table task (as reset_record_on_roads)."""
+    return _step_one(record, action, params, task, RoadStack(road_index, profiles, n_knots, lanes, table,
+                                                             samples), obs, floats, ints)
 
 
 def _validate_reset_options(options) -> dict[str, float] | None:

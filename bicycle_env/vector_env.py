@@ -76,14 +76,12 @@ MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
 class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
     them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
-    vehicle), ``roads`` (a road.RoadStack: the roads, and each row's road in
-    ``roads.road_index``; with random roads one drawn road per row, written by the
-    resets), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps and ``rng_words``
-    (n, 4) PCG64 states."""
+    vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps and
+    ``rng_words`` (n, 4) PCG64 states. The roads are a separate road.RoadStack (numba's
+    parallel loops take no tuple nested in a tuple)."""
 
     records: np.ndarray
     params: np.ndarray
-    roads: RoadStack
     status: np.ndarray
     elapsed: np.ndarray
     rng_words: np.ndarray
@@ -134,7 +132,7 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -145,7 +143,6 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
     status = batch.status
     elapsed = batch.elapsed
-    roads = batch.roads
     n_knots = roads.n_knots
     profiles = roads.profiles
     # Each array is named once: numba's parfor lowering drops a setitem on an
@@ -202,9 +199,10 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
-    """One batched step of the vehicles of ``batch`` (a Batch), a block of BLOCK_SIZE
-    vehicles per task on all numba threads, writing ``out`` (a StepOutput).
+def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
+    """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
+    ``roads`` (a RoadStack), a block of BLOCK_SIZE vehicles per task on all numba
+    threads, writing ``out`` (a StepOutput).
 
     ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
     in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
@@ -213,7 +211,7 @@ def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state
     ``batch.elapsed``, and ``out.terminated[i]`` (status > 0) and ``out.truncated[i]``
     (elapsed >= ``max_episode_steps``). A reset draws its episode key from
     ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
-    row i of ``batch.roads``, with a road set the road's index, on any road the
+    row i of ``roads``, with a road set the road's index, on any road the
     randomised start (``reset_config``, layout task.RC), otherwise starts at
     ``nominal_state``; its step count goes to 0.
     Every touched row gets its observation in ``out.obs`` and its info values in
@@ -226,19 +224,21 @@ def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state
     if bad >= 0:
         return bad
     for b in prange((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
+        _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
+                   max_episode_steps)
     return -1
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
     """:func:`run_batch` in the calling thread (small batches: a parallel region costs
     more to start than they take)."""
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
     for b in range((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
+        _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
+                   max_episode_steps)
     return -1
 
 
@@ -380,7 +380,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         generators = [seeding.np_random() for _ in range(self.num_envs)]
         rng_words = np.stack([pcg64_words(rng) for rng, _ in generators])
         self._seeds = [seed for _, seed in generators]
-        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, roads=roads,
+        #: The roads (a RoadStack; each sub-env's in ``road_index``).
+        self._roads = roads
+        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params,
                             status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words)
         self._task = task.task_array(self.road)
@@ -433,8 +435,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
         return (run_batch if self.parallel else run_batch_serial)(
-            mode, mask, actions, self._batch, out, self._task, self._reset_config, self._nominal_state,
-            self.max_episode_steps)
+            mode, mask, actions, self._batch, self._roads, out, self._task, self._reset_config,
+            self._nominal_state, self.max_episode_steps)
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
@@ -639,12 +641,12 @@ class BicyclePlanarVectorEnv(VectorEnv):
     def _road_of(self, i: int) -> Road | None:
         """Sub-env ``i``'s road this episode."""
         if self.task.road_set:
-            return self.task.road[int(self._batch.roads.road_index[i])]
+            return self.task.road[int(self._roads.road_index[i])]
         if not self.task.random_road:
             return self.road
         if self._render_roads[i] is None:
-            n = int(self._batch.roads.n_knots[i])
-            profile = self._batch.roads.profiles[i]
+            n = int(self._roads.n_knots[i])
+            profile = self._roads.profiles[i]
             self._render_roads[i] = Road(profile[0, :n].copy(), profile[1, :n].copy(),
                                          lane_width=self.task.lane_width, name="random")
         return self._render_roads[i]
