@@ -17,6 +17,12 @@ takes them, :attr:`VehicleDistribution.n_draws` says how many), so a seeded stre
 gives the same vehicles, and :meth:`VehicleDistribution.sample` is just
 ``from_uniforms(rng.random(n_draws))``.
 
+The envs draw a vehicle in compiled code (:func:`draw_vehicle`, from the episode's
+stream) from the flat form :meth:`VehicleDistribution.as_array` (layout
+:data:`DISTRIBUTION_NAMES`, then one rule per field, the vehicles' fields and their
+cumulative weights): the same arithmetic as :meth:`VehicleDistribution.from_uniforms`,
+so that both give the same vehicle bit for bit (``tests/test_distributions.py``).
+
 Every distribution is checked when built: bounds finite, low <= high, inside each
 field's validity (all positive, ``shape_factor`` <= 2), unknown field names refused by
 name, and a payload's position range inside the wheelbase of every vehicle the ranges
@@ -31,8 +37,11 @@ from dataclasses import dataclass, field
 from typing import Mapping
 
 import numpy as np
+from numba import njit
 
-from .params import VehicleParams
+from .episode_rng import next_uniform
+from .layout import index_of
+from .params import GRAVITY, P, VehicleParams
 from .vehicles import preset
 
 #: ``VehicleParams`` field names, in their order.
@@ -355,3 +364,141 @@ class VehicleDistribution:
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {rng!r}")
         return self.from_uniforms(rng.random(self.n_draws))
+
+    # --- the kernels' form --------------------------------------------------
+    def as_array(self) -> np.ndarray:
+        """The flat float64 form :func:`draw_vehicle` reads: the header (layout ``D``),
+        one rule (layout ``RULE``) per ``VehicleParams`` field, the vehicles' fields
+        (``FIELD_NAMES`` order, one row each) and their cumulative weights."""
+        n = len(self.vehicles)
+        header = dict.fromkeys(DISTRIBUTION_NAMES, 0.0)
+        header.update(n_vehicles=n, weighted=float(self.weights is not None))
+        if self.load is not None:
+            header.update(has_load=1.0, load_mass_low=self.load.mass.low, load_mass_high=self.load.mass.high,
+                          load_mass_log=float(self.load.mass.scale == "log"),
+                          load_position_low=self.load.position.low, load_position_high=self.load.position.high,
+                          stiffness_follows_load=float(self.load.stiffness_follows_load))
+        if self.mu is not None:
+            header.update(has_mu=1.0, mu_low=self.mu.low, mu_high=self.mu.high,
+                          mu_log=float(self.mu.scale == "log"))
+        rules = np.zeros((N_FIELDS, N_RULE))
+        for k, name in enumerate(FIELD_NAMES):
+            for mode, table in ((RULE_RANGE, self.ranges), (RULE_SCALE, self.scales)):
+                if name in table:
+                    r = table[name]
+                    rules[k] = [mode, r.low, r.high, float(r.scale == "log")]
+        table = np.array([[getattr(v, name) for name in FIELD_NAMES] for v in self.vehicles])
+        cumulative = np.cumsum(self.weights) if self.weights is not None else np.zeros(n)
+        return np.concatenate([[header[name] for name in DISTRIBUTION_NAMES], rules.ravel(), table.ravel(),
+                               cumulative])
+
+
+#: Number of ``VehicleParams`` fields (``FIELD_NAMES``).
+N_FIELDS = len(FIELD_NAMES)
+#: Column of each field in a fields row (FIELD_NAMES order): ``F.mass``.
+F = index_of(FIELD_NAMES, "FieldIndex")
+#: The header of :meth:`VehicleDistribution.as_array`: ``encoding[D.<name>]``.
+DISTRIBUTION_NAMES = (
+    "n_vehicles", "weighted",
+    "has_load", "load_mass_low", "load_mass_high", "load_mass_log", "load_position_low",
+    "load_position_high", "stiffness_follows_load",
+    "has_mu", "mu_low", "mu_high", "mu_log",
+)
+D = index_of(DISTRIBUTION_NAMES, "DistributionIndex")
+#: A field's rule: mode (RULE_*), the range's low and high, and 1.0 for log-uniform.
+RULE_NAMES = ("mode", "low", "high", "log")
+RULE = index_of(RULE_NAMES, "RuleIndex")
+N_RULE = len(RULE_NAMES)
+RULE_KEEP, RULE_RANGE, RULE_SCALE = range(3)
+_RULES_START = len(DISTRIBUTION_NAMES)
+_VEHICLES_START = _RULES_START + N_FIELDS * N_RULE
+
+
+@njit(cache=True, inline="always")
+def _range_at(u, low, high, log):
+    # ParameterRange.at
+    if log != 0.0:
+        value = low * math.exp(u * math.log(high / low))
+    else:
+        value = low + u * (high - low)
+    return min(max(value, low), high)
+
+
+@njit(cache=True, inline="always")
+def _static_loads(fields):
+    # VehicleParams.static_load_front, static_load_rear
+    wheelbase = fields[F.a] + fields[F.b]
+    return (fields[F.b] * fields[F.mass] * GRAVITY / wheelbase,
+            fields[F.a] * fields[F.mass] * GRAVITY / wheelbase)
+
+
+@njit(cache=True)
+def vehicle_row(fields, row):
+    """Fill ``row`` (float64[N_PARAMS], columns ``params.P``) from a fields row
+    (float64[N_FIELDS], ``FIELD_NAMES`` order): ``VehicleParams.to_array`` compiled."""
+    fz_front, fz_rear = _static_loads(fields)
+    row[P.mass] = fields[F.mass]
+    row[P.yaw_inertia] = fields[F.yaw_inertia]
+    row[P.a] = fields[F.a]
+    row[P.b] = fields[F.b]
+    row[P.c_front] = fields[F.cornering_stiffness_front]
+    row[P.c_rear] = fields[F.cornering_stiffness_rear]
+    row[P.radius_front] = fields[F.wheel_radius_front]
+    row[P.radius_rear] = fields[F.wheel_radius_rear]
+    row[P.mu] = fields[F.mu]
+    row[P.shape] = fields[F.shape_factor]
+    row[P.fz_front] = fz_front
+    row[P.fz_rear] = fz_rear
+    row[P.slip_speed_floor] = fields[F.slip_speed_floor]
+    row[P.inv_mass] = 1.0 / fields[F.mass]
+    row[P.inv_yaw_inertia] = 1.0 / fields[F.yaw_inertia]
+
+
+@njit(cache=True)
+def draw_vehicle(stream, encoding, fields, row):
+    """Draw a vehicle of the distribution ``encoding`` (:meth:`VehicleDistribution.as_array`)
+    from ``stream`` (episode_rng, advanced by ``n_draws`` uniforms): its fields go to
+    ``fields`` (float64[N_FIELDS]), its kernel row to ``row`` (float64[N_PARAMS]).
+    :meth:`VehicleDistribution.from_uniforms` of the same uniforms, compiled."""
+    n = int(encoding[D.n_vehicles])
+    u = next_uniform(stream)
+    if encoding[D.weighted] != 0.0:
+        cumulative = encoding[_VEHICLES_START + n * N_FIELDS:]
+        target = u * cumulative[n - 1]
+        k = 0
+        while k < n and cumulative[k] <= target:  # numpy.searchsorted(..., side="right")
+            k += 1
+    else:
+        k = int(u * n)
+    k = min(k, n - 1)
+    base = _VEHICLES_START + k * N_FIELDS
+    for f in range(N_FIELDS):
+        fields[f] = encoding[base + f]
+    for f in range(N_FIELDS):
+        rule = _RULES_START + f * N_RULE
+        mode = encoding[rule + RULE.mode]
+        if mode != RULE_KEEP:
+            value = _range_at(next_uniform(stream), encoding[rule + RULE.low], encoding[rule + RULE.high],
+                              encoding[rule + RULE.log])
+            fields[f] = value if mode == RULE_RANGE else fields[f] * value
+    if encoding[D.has_load] != 0.0:
+        # PointLoad.apply
+        payload = _range_at(next_uniform(stream), encoding[D.load_mass_low], encoding[D.load_mass_high],
+                            encoding[D.load_mass_log])
+        position = _range_at(next_uniform(stream), encoding[D.load_position_low],
+                             encoding[D.load_position_high], 0.0)
+        fz_front, fz_rear = _static_loads(fields)
+        mass = fields[F.mass]
+        total = mass + payload
+        shift = payload * position / total
+        fields[F.mass] = total
+        fields[F.a] = fields[F.a] - shift
+        fields[F.b] = fields[F.b] + shift
+        fields[F.yaw_inertia] = fields[F.yaw_inertia] + mass * payload * position * position / total
+        if encoding[D.stiffness_follows_load] != 0.0:
+            loaded_front, loaded_rear = _static_loads(fields)
+            fields[F.cornering_stiffness_front] = fields[F.cornering_stiffness_front] * loaded_front / fz_front
+            fields[F.cornering_stiffness_rear] = fields[F.cornering_stiffness_rear] * loaded_rear / fz_rear
+    if encoding[D.has_mu] != 0.0:
+        fields[F.mu] = _range_at(next_uniform(stream), encoding[D.mu_low], encoding[D.mu_high], encoding[D.mu_log])
+    vehicle_row(fields, row)

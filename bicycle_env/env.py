@@ -12,6 +12,7 @@ from numba import njit
 
 from .block import BUFFER_SIZE
 from .compile_notice import announce_cold_compile
+from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import random_start_state, reset_block, step_block
@@ -177,7 +178,7 @@ class BicyclePlanarEnv(gym.Env):
 
     def __init__(
         self,
-        params: VehicleParams | None = None,
+        params: VehicleParams | VehicleDistribution | None = None,
         tire: str = "linear",
         slip: str = "small_angle",
         road: str | Road | None = "random",
@@ -198,6 +199,7 @@ class BicyclePlanarEnv(gym.Env):
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         numeric_info: bool = False,
         render_mode: str | None = None,
+        context_obs: bool = False,
     ):
         announce_cold_compile("single env", reset_record, step_record)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -210,14 +212,19 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
-            reward_weights=reward_weights, max_sideslip=max_sideslip)
+            reward_weights=reward_weights, max_sideslip=max_sideslip, context_obs=context_obs)
         self.numeric_info = check_numeric_info(numeric_info)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
         self.observation_space = self.task.observation_space()
         self._action_shape = self.action_space.shape
-        self._params = self.task.params.to_array().reshape(1, -1)
+        distribution = self.task.distribution
+        #: The flat distribution draw_vehicle reads (empty: one fixed vehicle).
+        self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
+        self._vehicle = self.task.first_vehicle
+        self._fields = np.zeros(N_FIELDS)
+        self._params = self._vehicle.to_array().reshape(1, -1)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
         self._info_values = self._scratch.info_values()
@@ -236,7 +243,11 @@ class BicyclePlanarEnv(gym.Env):
         return cls(render_mode=render_mode, numeric_info=numeric_info, **task.as_kwargs())
 
     # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
-    params = property(lambda self: self.task.params)
+    @property
+    def params(self) -> VehicleParams:
+        """The current episode's vehicle (drawn at each reset from a distribution)."""
+        return self._vehicle
+
     tire = property(lambda self: self.task.tire)
     slip = property(lambda self: self.task.slip)
     target_speed = property(lambda self: self.task.target_speed)
@@ -264,14 +275,23 @@ class BicyclePlanarEnv(gym.Env):
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         given_state = _validate_reset_options(options)
+        given_params = self._validate_params_option(options)
         super().reset(seed=seed)
-        # Everything random about the episode comes from one key (see episode_rng).
+        # Everything random about the episode comes from one key (see episode_rng): the
+        # road, the vehicle, the start, in this order.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
         if task.random_road:
             self._set_road(Road.random_from_stream(stream, length=task.road_length,
                                                    max_curvature=task.random_road_max_curvature,
                                                    lane_width=task.lane_width))
+        if self._distribution.shape[0]:
+            # Drawn even when options give the vehicle, so that the start stays the same.
+            draw_vehicle(stream, self._distribution, self._fields, self._params[0])
+            self._vehicle = VehicleParams(*self._fields)
+        if given_params is not None:
+            self._vehicle = given_params
+            self._params[0] = given_params.to_array()
         state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
         road = self.road
         if given_state is None and road is not None:
@@ -311,6 +331,18 @@ class BicyclePlanarEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
+
+    def _validate_params_option(self, options) -> VehicleParams | None:
+        params = options.get("params") if isinstance(options, dict) else None
+        if params is None:
+            return None
+        if not isinstance(params, VehicleParams):
+            raise ValueError(f"options['params'] must be a VehicleParams, got {type(params).__name__}")
+        try:
+            self.task.check_vehicle(params)
+        except ValueError as error:
+            raise ValueError(f"options['params']: {error}") from None
+        return params
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
@@ -427,9 +459,9 @@ def _validate_reset_options(options) -> dict[str, float] | None:
         return None
     if not isinstance(options, dict):
         raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-    unknown = set(options) - {"state"}
+    unknown = set(options) - {"state", "params"}
     if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the only option is 'state'")
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are 'state' and 'params'")
     state = options.get("state")
     if state is None:
         return None

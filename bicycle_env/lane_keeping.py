@@ -22,6 +22,7 @@ from numba import njit
 from .block import (
     BLOCK_SIZE,
     ROW,
+    ROW_PARAMS,
     ROW_STATE,
     advance_vehicle_block,
     held_at,
@@ -34,6 +35,8 @@ from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_la
 from .episode_rng import next_uniform_in
 from .road import advance_road_block, curvature_in, lookup_centreline_block
 from .task import (
+    CONTEXT_COLUMNS,
+    N_CONTEXT,
     N_OBS_FIXED,
     OBS_CURVATURE_SCALE,
     OBS_HEADING_SCALE,
@@ -293,6 +296,23 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
+    if int(task[T.n_context]) > 0:
+        _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True, inline="always")
+def _observe_context(buf, m, rows, task, obs):
+    # The vehicle context after the preview: each entry's parameter row, centred and
+    # scaled (task.CONTEXT_RANGES; the centres and inverse half-widths follow the
+    # preview distances in the task array).
+    n_preview = int(task[T.n_preview])
+    centres = PREVIEW_START + n_preview
+    first = N_OBS_FIXED + n_preview
+    for j in range(m):
+        o = obs[rows[j]]
+        for k in range(N_CONTEXT):
+            value = buf[ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE + j]
+            o[first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
 @njit(cache=True, inline="always")

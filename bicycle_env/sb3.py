@@ -181,7 +181,8 @@ class SB3VecEnvAdapter(VecEnv):
         inner = self.venv.unwrapped
         rows = self._indices(indices)
         if attr_name == "params":
-            return [inner.vehicles[i] for i in rows]
+            vehicles = inner.vehicles
+            return [vehicles[i] for i in rows]
         if hasattr(inner, attr_name):
             value = getattr(inner, attr_name)
         elif hasattr(inner.task, attr_name):

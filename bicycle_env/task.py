@@ -17,6 +17,7 @@ The kernels' flat layouts are declared here as tuples of names
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, fields
 
@@ -33,8 +34,10 @@ from .dynamics import (
     low_speed_lateral_rate,
     slip_model_code,
 )
+from .distributions import FIELD_NAMES, VehicleDistribution
+from .friction import require_grip_limited_tire
 from .layout import index_of
-from .params import GRAVITY, VehicleParams, from_mapping
+from .params import GRAVITY, P, VehicleParams, from_mapping
 from .road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
 from .tires import tire_model_code
 
@@ -93,6 +96,33 @@ OBS_HEADING_SCALE = 0.5         # rad, for the heading error
 OBS_SPEED_ERROR_SCALE = 10.0    # m/s, for vx - target speed
 OBS_CURVATURE_SCALE = 0.02      # 1/m (a 50 m radius)
 N_OBS_FIXED = 8                 # entries before the curvature preview
+
+#: The vehicle context (``context_obs=True``): these ``VehicleParams`` fields, after the
+#: curvature preview, each mapped linearly from its reference range [low, high] here
+#: onto [-1, 1] (low -> -1, high -> +1) and clipped. The ranges are fixed, not the
+#: distribution's, so that an entry means the same value whatever the env draws (a
+#: policy trained on one distribution reads another's, or a fixed vehicle's,
+#: correctly); they hold every preset of ``bicycle_env.vehicles`` and the mu presets.
+CONTEXT_RANGES = {
+    "mass": (500.0, 20000.0),                           # kg
+    "yaw_inertia": (500.0, 200000.0),                   # kg m^2
+    "a": (0.5, 4.0),                                    # m
+    "b": (0.5, 4.0),                                    # m
+    "cornering_stiffness_front": (20000.0, 300000.0),   # N/rad
+    "cornering_stiffness_rear": (20000.0, 300000.0),    # N/rad
+    "wheel_radius_front": (0.2, 0.6),                   # m
+    "wheel_radius_rear": (0.2, 0.6),                    # m
+    "mu": (0.0, 1.5),                                   # -
+    "shape_factor": (0.0, 2.0),                         # -
+    "slip_speed_floor": (0.0, 5.0),                     # m/s
+}
+CONTEXT_NAMES = tuple(CONTEXT_RANGES)
+N_CONTEXT = len(CONTEXT_NAMES)
+#: The parameter-row column (``params.P``) of each context entry.
+_FIELD_COLUMNS = {"cornering_stiffness_front": "c_front", "cornering_stiffness_rear": "c_rear",
+                  "wheel_radius_front": "radius_front", "wheel_radius_rear": "radius_rear",
+                  "shape_factor": "shape"}
+CONTEXT_COLUMNS = tuple(getattr(P, _FIELD_COLUMNS.get(name, name)) for name in CONTEXT_NAMES)
 
 # Start-state randomisation on a road (uniform, half-widths).
 START_LATERAL_OFFSET = 0.3      # m
@@ -165,9 +195,11 @@ TASK_NAMES = (
     "dt", "substeps", "tire", "slip", "max_steer", "max_torque", "max_torque_rear",
     "max_steer_rear", "target_speed", "half_lane", "max_sideslip", "sideslip_slope",
     "w_heading", "w_speed", "w_steer_rate", "w_torque", "lateral_scale", "heading_scale",
-    "speed_scale", "steer_rate_scale", "n_action", "n_preview",
+    "speed_scale", "steer_rate_scale", "n_action", "n_preview", "n_context",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
+#: The preview distances follow the names; after them, per context entry (CONTEXT_NAMES)
+#: its centre and inverse half-width (2 N_CONTEXT values, centres first).
 PREVIEW_START = len(TASK_NAMES)
 
 #: What a reset needs besides the task array: the road's start point [m], whether
@@ -209,10 +241,12 @@ class LaneKeepingSpec:
     preview_distances: tuple[float, ...] = DEFAULT_PREVIEW_DISTANCES
     reward_weights: RewardWeights = RewardWeights()
     max_sideslip: float = DEFAULT_MAX_SIDESLIP
+    context_obs: bool = False
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
-        set_(self, "params", from_mapping(VehicleParams, self.params, "params"))
+        if not isinstance(self.params, VehicleDistribution):
+            set_(self, "params", from_mapping(VehicleParams, self.params, "params"))
         set_(self, "reward_weights", from_mapping(RewardWeights, self.reward_weights, "reward_weights"))
         tire_model_code(self.tire)
         slip_model_code(self.slip)
@@ -242,7 +276,52 @@ class LaneKeepingSpec:
         road = self.road
         if road is not None and not isinstance(road, Road) and road not in ROAD_NAMES:
             raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, or None, got {road!r}")
-        self.check_vehicle(self.params)
+        if not isinstance(self.context_obs, (bool, np.bool_)):
+            raise ValueError(f"context_obs must be True or False, got {self.context_obs!r}")
+        set_(self, "context_obs", bool(self.context_obs))
+        if isinstance(self.params, VehicleDistribution):
+            self.check_distribution(self.params)
+        else:
+            self.check_vehicle(self.params)
+
+    @property
+    def distribution(self) -> VehicleDistribution | None:
+        """The distribution each reset draws its vehicle from, or None (``params`` is
+        the one vehicle)."""
+        return self.params if isinstance(self.params, VehicleDistribution) else None
+
+    @property
+    def first_vehicle(self) -> VehicleParams:
+        """The vehicle before the first reset: ``params``, or the distribution's first."""
+        return self.params if self.distribution is None else self.params.vehicles[0]
+
+    def check_distribution(self, distribution: VehicleDistribution) -> None:
+        """Refuse a distribution that could draw a vehicle :meth:`check_vehicle` refuses,
+        or a friction range with the linear tire. The lateral rate grows with the
+        stiffnesses and falls with mass, yaw inertia and the slip speed floor, and it is
+        convex in (a, b) (the largest eigenvalue of a sum of rank-one terms linear in
+        them), so its largest value over the distribution's bounds is at a corner of
+        theirs: checking those four vehicles of each of its base vehicles covers every
+        draw."""
+        if distribution.varies_friction:
+            require_grip_limited_tire(self.tire, "a VehicleDistribution with a mu range")
+        for k, base in enumerate(distribution.vehicles):
+            one = dataclasses.replace(distribution, vehicles=(base,), weights=None)
+            low = {name: one.bounds(name)[0] for name in FIELD_NAMES}
+            high = {name: one.bounds(name)[1] for name in FIELD_NAMES}
+            worst = dict(low, cornering_stiffness_front=high["cornering_stiffness_front"],
+                         cornering_stiffness_rear=high["cornering_stiffness_rear"])
+            for a in (low["a"], high["a"]):
+                for b in (low["b"], high["b"]):
+                    try:
+                        self.check_vehicle(VehicleParams(**dict(worst, a=a, b=b)))
+                    except ValueError as error:
+                        raise ValueError(
+                            f"params: the VehicleDistribution can draw from its vehicles[{k}] a vehicle as "
+                            f"light and stiff as mass={worst['mass']:g} kg, yaw_inertia="
+                            f"{worst['yaw_inertia']:g} kg m^2, stiffnesses "
+                            f"{worst['cornering_stiffness_front']:g}, {worst['cornering_stiffness_rear']:g} "
+                            f"N/rad, slip_speed_floor={worst['slip_speed_floor']:g} m/s: {error}") from None
 
     def check_vehicle(self, params: VehicleParams) -> None:
         """Refuse a vehicle this task cannot integrate stably: a stiff, light vehicle's
@@ -296,8 +375,14 @@ class LaneKeepingSpec:
     def action_space(self) -> spaces.Box:
         return spaces.Box(-1.0, 1.0, (self.n_action,), dtype=np.float32)
 
+    @property
+    def n_context(self) -> int:
+        """Context entries at the end of the observation (N_CONTEXT, or 0)."""
+        return N_CONTEXT if self.context_obs else 0
+
     def observation_space(self) -> spaces.Box:
-        return spaces.Box(-1.0, 1.0, (N_OBS_FIXED + len(self.preview_distances),), dtype=np.float32)
+        return spaces.Box(-1.0, 1.0, (N_OBS_FIXED + len(self.preview_distances) + self.n_context,),
+                          dtype=np.float32)
 
     def fixed_road(self) -> Road | None:
         """The road of a named or given road source; for ``"random"`` the straight that
@@ -350,11 +435,11 @@ class LaneKeepingSpec:
             "heading_scale": reward.heading_scale, "speed_scale": reward.speed_scale,
             "steer_rate_scale": reward.steer_rate_scale,
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
+            "n_context": self.n_context,
         }
-        task = np.empty(PREVIEW_START + len(self.preview_distances))
-        task[:PREVIEW_START] = [values[name] for name in TASK_NAMES]
-        task[PREVIEW_START:] = self.preview_distances
-        return task
+        low, high = np.array([CONTEXT_RANGES[name] for name in CONTEXT_NAMES]).T
+        return np.concatenate([[values[name] for name in TASK_NAMES], self.preview_distances,
+                               0.5 * (low + high), 2.0 / (high - low)])
 
     def reset_config(self, road: Road | None) -> np.ndarray:
         """The reset configuration for the batched kernels (layout ``RC``)."""

@@ -31,6 +31,7 @@ from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
+from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import N_STATE, N_STATE_ON_ROAD, S
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import random_start_state, reset_block, step_block
@@ -78,8 +79,10 @@ class Batch(NamedTuple):
     them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
     vehicle), ``profiles`` (n, 3, max knots: each row's road; one read-only broadcast
     view for a fixed road) with ``n_knots`` (n,), ``status`` (n,) STATUS_* codes,
-    ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states, and ``drawn_roads``
-    (the writable ``profiles`` with random roads; a placeholder otherwise)."""
+    ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states, ``drawn_roads``
+    (the writable ``profiles`` with random roads; a placeholder otherwise), and
+    ``fields`` (n, N_FIELDS: each vehicle's ``VehicleParams`` fields, of which
+    ``params`` is the kernel row)."""
 
     records: np.ndarray
     params: np.ndarray
@@ -89,6 +92,7 @@ class Batch(NamedTuple):
     elapsed: np.ndarray
     rng_words: np.ndarray
     drawn_roads: np.ndarray
+    fields: np.ndarray
 
 
 class StepOutput(NamedTuple):
@@ -138,7 +142,8 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps,
+               distribution):
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -166,7 +171,8 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
     if n_reset > 0:
         # One episode key per reset from the sub-env's own generator, as the single env
         # draws it from np_random; the key seeds the episode's stream: the road first,
-        # then the start state (see episode_rng).
+        # then the vehicle (from ``distribution``, VehicleDistribution.as_array, unless
+        # empty), then the start state (see episode_rng).
         states = np.empty((BLOCK_SIZE, N_STATE_ON_ROAD))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
@@ -179,6 +185,8 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
                                                reset_config[RC.max_curvature], drawn_roads[i, 0],
                                                drawn_roads[i, 1])
                 fill_knot_headings(drawn_roads[i], n_knots[i], 0.0)
+            if distribution.shape[0] > 0:
+                draw_vehicle(stream, distribution, batch.fields[i], batch.params[i])
             states[j] = nominal_state
             if reset_config[RC.on_road] != 0.0:
                 random_start_state(stream, batch.profiles[i, :, :n_knots[i]], reset_config[RC.start_x],
@@ -198,7 +206,8 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps,
+              distribution):
     """One batched step of the vehicles of ``batch`` (a Batch), a block of BLOCK_SIZE
     vehicles per task on all numba threads, writing ``out`` (a StepOutput).
 
@@ -210,7 +219,9 @@ def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state
     (elapsed >= ``max_episode_steps``). A reset draws its episode key from
     ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
     ``batch.drawn_roads[i]``, on any road the randomised start (``reset_config``,
-    layout task.RC), otherwise starts at ``nominal_state``; its step count goes to 0.
+    layout task.RC), otherwise starts at ``nominal_state``; with a ``distribution``
+    (VehicleDistribution.as_array; empty: none) it draws its vehicle into
+    ``batch.fields[i]`` and ``batch.params[i]``; its step count goes to 0.
     Every touched row gets its observation in ``out.obs`` and its info values in
     column ``i`` of ``out.info`` (N_INFO, num_envs).
 
@@ -221,19 +232,22 @@ def run_batch(mode, mask, actions, batch, out, task, reset_config, nominal_state
     if bad >= 0:
         return bad
     for b in prange((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
+        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps,
+                   distribution)
     return -1
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps):
+def run_batch_serial(mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps,
+                     distribution):
     """:func:`run_batch` in the calling thread (small batches: a parallel region costs
     more to start than they take)."""
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
     for b in range((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps)
+        _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_state, max_episode_steps,
+                   distribution)
     return -1
 
 
@@ -317,7 +331,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # (Each vehicle may be a mapping of its fields, as spec JSON and rl-zoo3 give it.)
         vehicles = env_kwargs.pop("params", None)
         self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", False))
-        if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping)):
+        if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping, VehicleDistribution)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None
         else:
@@ -351,9 +365,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.single_observation_space = task.observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        #: Each sub-env's vehicle (one VehicleParams per sub-env).
-        self.vehicles = vehicles if vehicles is not None else (task.params,) * self.num_envs
-        self._one_vehicle = all(vehicle == self.vehicles[0] for vehicle in self.vehicles)
+        distribution = task.distribution
+        #: The flat distribution the resets draw from (empty: the vehicles are fixed).
+        self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
+        vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
+        self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -369,9 +385,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
             profiles = np.broadcast_to(profile, (self.num_envs,) + profile.shape)
             n_knots = np.full(self.num_envs, profile.shape[1], dtype=np.int64)
             drawn_roads = _NO_DRAWN_ROADS
-        params = np.empty((self.num_envs, N_PARAMS))
-        params[:] = [vehicle.to_array() for vehicle in self.vehicles] if vehicles is not None \
-            else task.params.to_array()
+        params = np.array([vehicle.to_array() for vehicle in vehicles]).reshape(self.num_envs, N_PARAMS)
+        fields = np.array([[getattr(vehicle, name) for name in FIELD_NAMES] for vehicle in vehicles])
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
         # that resets draw from it in compiled code (episode_rng.pcg64_next), and the
         # seed it was made from.
@@ -381,7 +396,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params, profiles=profiles,
                             n_knots=n_knots, status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
-                            drawn_roads=drawn_roads)
+                            drawn_roads=drawn_roads, fields=fields.reshape(self.num_envs, N_FIELDS))
         self._task = task.task_array(self.road)
         self._reset_config = task.reset_config(self.road)
         self._nominal_state = task.nominal_state(self.road)
@@ -424,16 +439,23 @@ class BicyclePlanarVectorEnv(VectorEnv):
         return tuple(self._seeds)
 
     @property
+    def vehicles(self) -> tuple[VehicleParams, ...]:
+        """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
+        return tuple(VehicleParams(*row) for row in self._batch.fields)
+
+    @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
-        """The vehicle: one VehicleParams when all sub-envs share it, else ``vehicles``."""
-        return self.vehicles[0] if self._one_vehicle else self.vehicles
+        """The vehicle: one VehicleParams when all sub-envs share it for good, else
+        ``vehicles`` (always with a distribution)."""
+        vehicles = self.vehicles
+        return vehicles[0] if self._one_vehicle else vehicles
 
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
         return (run_batch if self.parallel else run_batch_serial)(
             mode, mask, actions, self._batch, out, self._task, self._reset_config, self._nominal_state,
-            self.max_episode_steps)
+            self.max_episode_steps, self._distribution)
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
@@ -631,7 +653,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if self._renderer is None:
             self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"],
                                              roads_kept=min(self.num_envs, RENDER_ROADS_KEPT))
-        return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], self.vehicles[i],
+        vehicles = self.vehicles
+        return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], vehicles[i],
                                            float(self._last_info[I.steer, i]), self._trail_of(i))
                      for i in range(self.num_envs))
 

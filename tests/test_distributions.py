@@ -183,3 +183,25 @@ def test_friction_variation_is_flagged_and_draw_count_is_exact():
         dist.from_uniforms([0.5] * 4)
     with pytest.raises(ValueError, match="numpy.random.Generator"):
         dist.sample(0)
+
+
+# --- the compiled draw ------------------------------------------------------------
+
+@SETTINGS
+@given(distributions(), st.integers(0, 2**63 - 1))
+def test_the_compiled_draw_equals_from_uniforms_bit_for_bit(dist, key):
+    """draw_vehicle (what the envs run at a reset) gives from_uniforms' vehicle of the
+    same stream's uniforms, and vehicle_row its to_array(), exactly."""
+    from bicycle_env.distributions import N_FIELDS, draw_vehicle
+    from bicycle_env.episode_rng import new_stream, next_uniform
+    from bicycle_env.params import N_PARAMS
+
+    encoding = dist.as_array()
+    stream, copy = new_stream(key), new_stream(key)
+    fields, row = np.zeros(N_FIELDS), np.zeros(N_PARAMS)
+    for _ in range(3):
+        draw_vehicle(stream, encoding, fields, row)
+        expected = dist.from_uniforms([next_uniform(copy) for _ in range(dist.n_draws)])
+        assert VehicleParams(*fields) == expected
+        assert np.array_equal(row, expected.to_array())
+    assert stream[0] == copy[0]
