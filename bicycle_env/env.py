@@ -11,10 +11,11 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
+from .actuators import Actuators, ObservationNoise
 from .compile_notice import announce_cold_compile
 from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
-from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
-from .episode_rng import draw_episode_key, new_stream
+from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
+from .episode_rng import draw_episode_key, new_stream, next_counter_key
 from .lane_keeping import random_start_state, reset_block, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, Road
@@ -25,6 +26,8 @@ from .task import (
     INFO_KEYS,
     N_INFO,
     RECORD_SIZE,
+    START,
+    START_SIZE,
     STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
     LaneKeepingSpec,
@@ -200,6 +203,8 @@ class BicyclePlanarEnv(gym.Env):
         numeric_info: bool = False,
         render_mode: str | None = None,
         context_obs: bool = False,
+        actuators: Actuators | None = None,
+        observation_noise: ObservationNoise | None = None,
     ):
         announce_cold_compile("single env", reset_record, step_record)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -212,7 +217,8 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
-            reward_weights=reward_weights, max_sideslip=max_sideslip, context_obs=context_obs)
+            reward_weights=reward_weights, max_sideslip=max_sideslip, context_obs=context_obs,
+            actuators=actuators, observation_noise=observation_noise)
         self.numeric_info = check_numeric_info(numeric_info)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
@@ -275,6 +281,7 @@ class BicyclePlanarEnv(gym.Env):
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         given_state = _validate_reset_options(options)
+        self._check_applied_inputs(given_state)
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
         # Everything random about the episode comes from one key (see episode_rng): the
@@ -292,17 +299,20 @@ class BicyclePlanarEnv(gym.Env):
         if given_params is not None:
             self._vehicle = given_params
             self._params[0] = given_params.to_array()
-        state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
+        state = np.zeros(START_SIZE, dtype=np.float64)
         road = self.road
         if given_state is None and road is not None:
             random_start_state(stream, self._profile, road.start_x, road.start_y,
                                task.target_speed, state)
         else:
             start = task.nominal_start(road)
-            start.update(given_state or {})
+            start.update({k: v for k, v in (given_state or {}).items() if k in STATE_NAMES})
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
-                state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+                state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+        for k, name in enumerate(INPUT_NAMES):
+            state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
+        state[START.noise_key] = next_counter_key(stream)
         reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
                      self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
@@ -331,6 +341,15 @@ class BicyclePlanarEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
+
+    def _check_applied_inputs(self, given_state: dict[str, float] | None) -> None:
+        # The actuators' state: within the action's scaling (what a command can reach).
+        limits = dict(zip(INPUT_NAMES, (self.task.max_steer, self.task.max_torque, self.task.max_torque_rear,
+                                        self.task.max_steer_rear)))
+        for name, value in (given_state or {}).items():
+            if name in limits and abs(value) > limits[name]:
+                raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
+                                 f"+-{limits[name]!r}")
 
     def _validate_params_option(self, options) -> VehicleParams | None:
         params = options.get("params") if isinstance(options, dict) else None
@@ -467,9 +486,10 @@ def _validate_reset_options(options) -> dict[str, float] | None:
         return None
     if not isinstance(state, dict):
         raise ValueError(f"options['state'] must be a dict, got {type(state).__name__}")
-    unknown = set(state) - set(STATE_NAMES)
+    unknown = set(state) - set(STATE_NAMES) - set(INPUT_NAMES)
     if unknown:
-        raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of {list(STATE_NAMES)}")
+        raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of "
+                         f"{list(STATE_NAMES + INPUT_NAMES)}")
     out = {}
     for key, value in state.items():
         # float() would also take True (1.0) and "3" (3.0): neither is a speed or a position.

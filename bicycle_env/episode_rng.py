@@ -11,6 +11,8 @@ the single env and in any slot of the vector env.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -101,15 +103,48 @@ def new_stream(key: int) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def next_uniform(stream):
-    """The next draw in [0, 1) from ``stream`` (uint64[1], advanced in place).
-    SplitMix64 (Steele, Lea and Flood 2014), top 53 bits."""
-    stream[0] += _GOLDEN_GAMMA
-    z = stream[0]
+def _unit_of_state(z):
+    # SplitMix64's output function of the state z, top 53 bits as a float in [0, 1).
     z = (z ^ (z >> np.uint64(30))) * _MIX_1
     z = (z ^ (z >> np.uint64(27))) * _MIX_2
     z = z ^ (z >> np.uint64(31))
     return float(z >> np.uint64(11)) * _TO_UNIT
+
+
+@njit(cache=True, inline="always")
+def next_uniform(stream):
+    """The next draw in [0, 1) from ``stream`` (uint64[1], advanced in place).
+    SplitMix64 (Steele, Lea and Flood 2014), top 53 bits."""
+    stream[0] += _GOLDEN_GAMMA
+    return _unit_of_state(stream[0])
+
+
+#: A counter key (next_counter_key) is an integer below 2^53, exact as a float64.
+_KEY_SCALE = 9007199254740992.0  # 2^53
+
+
+@njit(cache=True, inline="always")
+def next_counter_key(stream):
+    """A key for counter_normal drawn from ``stream``: an integer in [0, 2^53) as a
+    float64 (exact), so that a float record can keep it."""
+    return next_uniform(stream) * _KEY_SCALE
+
+
+@njit(cache=True, inline="always")
+def counter_uniform(key, counter):
+    """Draw number ``counter`` (an integer >= 0, as a float) in [0, 1) of the stream
+    new_stream(key): SplitMix64's state is key + (counter + 1) gamma, so any draw is
+    found without the ones before it."""
+    return _unit_of_state(np.uint64(key) + (np.uint64(counter) + np.uint64(1)) * _GOLDEN_GAMMA)
+
+
+@njit(cache=True, inline="always")
+def counter_normal(key, counter):
+    """A standard normal draw from draws 2 counter and 2 counter + 1 of the stream of
+    ``key`` (Box and Muller 1958: sqrt(-2 ln(1 - u1)) cos(2 pi u2))."""
+    u1 = counter_uniform(key, 2.0 * counter)
+    u2 = counter_uniform(key, 2.0 * counter + 1.0)
+    return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
 @njit(cache=True, inline="always")

@@ -31,8 +31,9 @@ from .block import (
     load_vehicle,
     vehicle_at,
 )
+from .actuators import lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
-from .episode_rng import next_uniform_in
+from .episode_rng import counter_normal, next_uniform_in
 from .road import advance_road_block, curvature_in, lookup_centreline_block
 from .task import (
     CONTEXT_COLUMNS,
@@ -46,6 +47,7 @@ from .task import (
     OBS_YAW_RATE_SCALE,
     PREVIEW_START,
     REC,
+    START,
     SPIN_MIN_SPEED,
     START_HEADING_ERROR,
     START_LATERAL_OFFSET,
@@ -239,6 +241,7 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
     n_preview = int(task[T.n_preview])
+    noisy = task[T.noisy] != 0.0
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -248,6 +251,10 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         s = buf[ROW.s + j]
         lateral = buf[ROW.e + j]
         heading_error = buf[ROW.heading_error + j]
+        record[REC.applied_steer] = buf[ROW.steer + j]
+        record[REC.applied_torque_front] = buf[ROW.torque_front + j]
+        record[REC.applied_torque_rear] = buf[ROW.torque_rear + j]
+        record[REC.applied_steer_rear] = buf[ROW.steer_rear + j]
         for k in range(N_STATE):
             record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         record[REC.s] = s
@@ -277,6 +284,18 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         info[I.s, i] = s
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
 
+        if noisy:
+            # The sensors' readings (ObservationNoise): five draws per observation, the
+            # road's two only count on a road (without one the entries stay 0).
+            key = record[REC.noise_key]
+            count = record[REC.noise_count]
+            vx = vx + task[T.noise_vx] * counter_normal(key, count)
+            vy = vy + task[T.noise_vy] * counter_normal(key, count + 1.0)
+            r = r + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
+            if on_road:
+                lateral = lateral + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
+                heading_error = heading_error + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
+            record[REC.noise_count] = count + 5.0
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
@@ -380,6 +399,21 @@ def _no_reward(m, rows, info):
         info[I.reward_torque, i] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
+    # The commands given ``delay`` periods ago (Actuators.delay_steps); the record's
+    # queue shifts by one and takes these.
+    oldest = REC.delayed_0_steer + (delay - 1) * N_INPUT
+    out = (record[oldest], record[oldest + 1], record[oldest + 2], record[oldest + 3])
+    for k in range((delay - 1) * N_INPUT - 1, -1, -1):
+        record[REC.delayed_0_steer + N_INPUT + k] = record[REC.delayed_0_steer + k]
+    record[REC.delayed_0_steer] = steer_cmd
+    record[REC.delayed_0_steer + 1] = torque_cmd
+    record[REC.delayed_0_steer + 2] = torque_rear_cmd
+    record[REC.delayed_0_steer + 3] = steer_rear_cmd
+    return out
+
+
 @njit(cache=True, error_model="numpy")
 def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, cursors, obs,
                rewards, status, info):
@@ -392,6 +426,11 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
+    actuated = task[T.actuated] != 0.0
+    delay = int(task[T.delay_steps])
+    steer_retention = task[T.steer_retention]
+    torque_retention = task[T.torque_retention]
+    max_steer_change = task[T.max_steer_change]
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -413,10 +452,25 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
         buf[ROW.torque_cmd + j] = torque_cmd
         buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
         buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
-        buf[ROW.steer + j] = steer_cmd * max_steer
-        buf[ROW.torque_front + j] = torque_cmd * max_torque
-        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
-        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+        if not actuated:
+            buf[ROW.steer + j] = steer_cmd * max_steer
+            buf[ROW.torque_front + j] = torque_cmd * max_torque
+            buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+            buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+            continue
+        if delay > 0:
+            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
+                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = record[REC.applied_steer]
+        steer_rear = record[REC.applied_steer_rear]
+        buf[ROW.steer + j] = rate_limited(steer, lagged(steer, steer_cmd * max_steer, steer_retention),
+                                          max_steer_change)
+        buf[ROW.steer_rear + j] = rate_limited(
+            steer_rear, lagged(steer_rear, steer_rear_cmd * max_steer_rear, steer_retention), max_steer_change)
+        buf[ROW.torque_front + j] = lagged(record[REC.applied_torque_front], torque_cmd * max_torque,
+                                           torque_retention)
+        buf[ROW.torque_rear + j] = lagged(record[REC.applied_torque_rear], torque_rear_cmd * max_torque_rear,
+                                          torque_retention)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -437,20 +491,30 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
 
 @njit(cache=True, error_model="numpy")
 def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, cursors, obs, info):
-    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
-    state and road coordinates; the road part is ignored without a road) with zero
-    inputs, each driving the vehicle params[rows[j]], and observe them."""
+    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
+    layout task.START: vehicle state and road coordinates, the road part ignored
+    without a road; applied inputs; noise key) with zero commands (and an empty delay
+    queue), each driving the vehicle params[rows[j]], and observe them."""
     on_road = n_knots[rows[0]] > 0
     for j in range(m):
-        _load_record(buf, j, states[j])  # a start state has the record's first 8 entries
+        start = states[j]
+        record = records[rows[j]]
+        _load_record(buf, j, start)  # a start state has the record's first 8 entries
         load_vehicle(buf, j, params[rows[j]])
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.e + j] = 0.0
         cursors[j] = 0
-        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.steer,
-                    ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot):
+        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.s_dot):
             buf[row + j] = 0.0
+        buf[ROW.steer + j] = start[START.applied_steer]
+        buf[ROW.torque_front + j] = start[START.applied_torque_front]
+        buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
+        buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
+        for k in range(REC.delayed_0_steer, REC.noise_key):
+            record[k] = 0.0
+        record[REC.noise_key] = start[START.noise_key]
+        record[REC.noise_count] = 0.0
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

@@ -34,6 +34,7 @@ from .dynamics import (
     low_speed_lateral_rate,
     slip_model_code,
 )
+from .actuators import MAX_DELAY_STEPS, NOISY_QUANTITIES, Actuators, ObservationNoise
 from .distributions import FIELD_NAMES, VehicleDistribution
 from .friction import require_grip_limited_tire
 from .layout import index_of
@@ -46,10 +47,21 @@ from .tires import tire_model_code
 #: previous normalised command, and the road-profile cursor (the knot interval of the
 #: last lookup, as a float). The info values of the last step or reset are not kept
 #: here: the kernels write them to a separate info array.
+#: Then the actuators' state (bicycle_env.actuators): the applied inputs [rad, N m], the
+#: last MAX_DELAY_STEPS normalised commands (``delayed_0_*`` the latest), and the
+#: observation noise's key and draw count.
+APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
-                + ("cursor",))
+                + ("cursor",) + APPLIED_INPUT_NAMES
+                + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
+                + ("noise_key", "noise_count"))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
+#: A start state, what a reset starts a record from: the vehicle state and road
+#: coordinates, the actuators' applied inputs, and the observation noise's key.
+START_NAMES = STATE_NAMES + ROAD_COORDINATE_NAMES + APPLIED_INPUT_NAMES + ("noise_key",)
+START = index_of(START_NAMES, "StartIndex")
+START_SIZE = len(START_NAMES)
 
 #: The terms of the reward (RewardWeights), each as it enters the sum: the progress
 #: term (>= 0) and the four penalties (<= 0). They add up to the step's reward.
@@ -196,6 +208,11 @@ TASK_NAMES = (
     "max_steer_rear", "target_speed", "half_lane", "max_sideslip", "sideslip_slope",
     "w_heading", "w_speed", "w_steer_rate", "w_torque", "lateral_scale", "heading_scale",
     "speed_scale", "steer_rate_scale", "n_action", "n_preview", "n_context",
+    # the actuators (1.0 when any is on), their delay [periods], the lags' retention
+    # exp(-dt / tau) and the largest steer change per period [rad]
+    "actuated", "delay_steps", "steer_retention", "torque_retention", "max_steer_change",
+    # the observation noise (1.0 when on) and its deviations (ObservationNoise) [SI]
+    "noisy", "noise_vx", "noise_vy", "noise_yaw_rate", "noise_lateral_error", "noise_heading_error",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
 #: The preview distances follow the names; after them, per context entry (CONTEXT_NAMES)
@@ -242,6 +259,8 @@ class LaneKeepingSpec:
     reward_weights: RewardWeights = RewardWeights()
     max_sideslip: float = DEFAULT_MAX_SIDESLIP
     context_obs: bool = False
+    actuators: Actuators = Actuators()
+    observation_noise: ObservationNoise = ObservationNoise()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
@@ -279,6 +298,9 @@ class LaneKeepingSpec:
         if not isinstance(self.context_obs, (bool, np.bool_)):
             raise ValueError(f"context_obs must be True or False, got {self.context_obs!r}")
         set_(self, "context_obs", bool(self.context_obs))
+        set_(self, "actuators", from_mapping(Actuators, self.actuators, "actuators"))
+        set_(self, "observation_noise", from_mapping(ObservationNoise, self.observation_noise,
+                                                     "observation_noise"))
         if isinstance(self.params, VehicleDistribution):
             self.check_distribution(self.params)
         else:
@@ -408,9 +430,9 @@ class LaneKeepingSpec:
         return start
 
     def nominal_state(self, road: Road | None) -> np.ndarray:
-        """``nominal_start`` as a float64[N_STATE_ON_ROAD] start state (road
-        coordinates 0)."""
-        state = np.zeros(len(STATE_NAMES) + len(ROAD_COORDINATE_NAMES))
+        """``nominal_start`` as a float64[START_SIZE] start state (road coordinates,
+        applied inputs and noise key 0)."""
+        state = np.zeros(START_SIZE)
         start = self.nominal_start(road)
         state[:N_STATE] = [start[k] for k in STATE_NAMES]
         return state
@@ -436,6 +458,12 @@ class LaneKeepingSpec:
             "steer_rate_scale": reward.steer_rate_scale,
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
             "n_context": self.n_context,
+            "actuated": float(not self.actuators.ideal), "delay_steps": self.actuators.delay_steps,
+            "steer_retention": self.actuators.lag_retention(self.actuators.steer_lag, self.dt),
+            "torque_retention": self.actuators.lag_retention(self.actuators.torque_lag, self.dt),
+            "max_steer_change": self.actuators.steer_rate_limit * self.dt,
+            "noisy": float(self.observation_noise.any),
+            **{"noise_" + name: getattr(self.observation_noise, name) for name in NOISY_QUANTITIES},
         }
         low, high = np.array([CONTEXT_RANGES[name] for name in CONTEXT_NAMES]).T
         return np.concatenate([[values[name] for name in TASK_NAMES], self.preview_distances,
