@@ -131,5 +131,11 @@ def lagged(previous, target, retention):
 
 @njit(cache=True, inline="always")
 def rate_limited(previous, target, max_change):
-    """``target``, moved from ``previous`` by at most ``max_change`` (>= 0, or inf)."""
-    return previous + min(max(target - previous, -max_change), max_change)
+    """``target``, or ``previous`` moved towards it by ``max_change`` (> 0, or inf)
+    when it is further away (so that within reach the target is met exactly)."""
+    change = target - previous
+    if change > max_change:
+        return previous + max_change
+    if change < -max_change:
+        return previous - max_change
+    return target

@@ -1,0 +1,302 @@
+"""Vehicle contexts in the envs: a VehicleDistribution drawn at every reset (native
+equals sync step for step, the same seed the same vehicles), the context observation,
+the actuators against their closed forms (lag step response, rate-limit slope, delay
+exact to the step), the observation noise's mean and variance, and the checkers with
+every option on."""
+
+from __future__ import annotations
+
+import math
+import pickle
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import data_equivalence
+from gymnasium.vector import AutoresetMode
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import bicycle_env  # noqa: F401  (registers the ids)
+from bicycle_env import BicyclePlanarEnv, VehicleParams
+from bicycle_env.actuators import MAX_DELAY_STEPS, Actuators, ObservationNoise
+from bicycle_env.distributions import FIELD_NAMES, ParameterRange, PointLoad, VehicleDistribution
+from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED, OBS_SPEED_SCALE
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_vector_env import MODES, assert_same_run, make_pair  # noqa: E402
+
+#: Passenger cars at any load and grip (8 substeps: the light, stiff CommonRoad cars,
+#: loaded, need them at dt = 0.05 s).
+CARS = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), scales={"yaw_inertia": (0.9, 1.2)},
+                           load=PointLoad((0.0, 300.0), (-0.5, 0.5), stiffness_follows_load=True),
+                           mu=ParameterRange(0.3, 1.1))
+#: Every actuator and sensor option on.
+ACTUATORS = Actuators(steer_rate_limit=0.6, steer_lag=0.1, torque_lag=0.25, delay_steps=2)
+NOISE = ObservationNoise(vx=0.2, vy=0.05, yaw_rate=0.02, lateral_error=0.05, heading_error=0.01)
+EVERYTHING = {"params": CARS, "substeps": 8, "context_obs": True, "actuators": ACTUATORS,
+              "observation_noise": NOISE}
+
+
+# --- single = vector, step for step ---------------------------------------------------
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("env_id,kwargs", [
+    ("BicyclePlanarNonlinear-v0", EVERYTHING),
+    ("BicyclePlanarNonlinear-v0", dict(EVERYTHING, full_inputs=True, road="double_lane_change")),
+    # the linear tire takes a distribution without a mu range
+    ("BicyclePlanar-v0", dict(EVERYTHING, params=VehicleDistribution(("report", "bus_front_unit"),
+                                                                    ranges={"a": (1.2, 1.8)}))),
+], ids=["nonlinear", "nonlinear-full-inputs-dlc", "linear"])
+def test_native_matches_sync_with_contexts_actuators_and_noise(env_id, kwargs, mode):
+    sync, native = make_pair(env_id, 4, mode, max_episode_steps=60, **kwargs)
+    terminations, truncations = assert_same_run(sync, native, steps=200, seed=3, scale=1.0)
+    assert terminations + truncations >= 8, "the run should draw many vehicles"
+    # every sub-env's current vehicle, as its single env has it
+    assert native.unwrapped.vehicles == tuple(env.unwrapped.params for env in sync.envs)
+
+
+def test_same_seed_same_vehicles_and_every_reset_draws_anew():
+    env = gym.make("BicyclePlanarNonlinear-v0", **EVERYTHING)
+    again = gym.make("BicyclePlanarNonlinear-v0", **EVERYTHING)
+    env.reset(seed=7)
+    again.reset(seed=7)
+    drawn = [env.unwrapped.params]
+    assert again.unwrapped.params == drawn[0]
+    for _ in range(5):
+        env.reset()
+        drawn.append(env.unwrapped.params)
+    assert len(set(drawn)) == len(drawn)
+    assert all(CARS.mu.low <= p.mu <= CARS.mu.high for p in drawn)
+    env.reset(seed=7)
+    assert env.unwrapped.params == drawn[0]
+
+
+def test_the_vehicle_draw_leaves_road_and_start_alone_and_follows_the_stream():
+    """The episode stream draws the road, then the vehicle, then the start: the road
+    is the one a fixed vehicle's env draws, and the vehicle is from_uniforms of the
+    stream's next uniforms."""
+    from bicycle_env.episode_rng import draw_episode_key, new_stream, next_uniform
+    from bicycle_env.road import Road
+
+    env = BicyclePlanarEnv(tire="nonlinear", substeps=8, params=CARS)
+    fixed = BicyclePlanarEnv(tire="nonlinear", substeps=8, params=CARS.vehicles[0])
+    env.reset(seed=4)
+    fixed.reset(seed=4)
+    assert np.array_equal(env.road.profile, fixed.road.profile)
+    stream = new_stream(draw_episode_key(np.random.default_rng(np.random.SeedSequence(4))))
+    task = env.task
+    Road.random_from_stream(stream, length=task.road_length, max_curvature=task.random_road_max_curvature,
+                            lane_width=task.lane_width)
+    assert env.params == CARS.from_uniforms([next_uniform(stream) for _ in range(CARS.n_draws)])
+
+
+def test_explicit_params_option_and_its_refusals():
+    env = gym.make("BicyclePlanarNonlinear-v0", **EVERYTHING)
+    env.reset(seed=1)
+    drawn_start = env.unwrapped.state
+    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    obs, info = env.reset(seed=1, options={"params": bus})
+    assert env.unwrapped.params == bus
+    assert np.array_equal(env.unwrapped.state, drawn_start)  # the vehicle draw is still made
+    context = obs[-N_CONTEXT:]
+    low, high = CONTEXT_RANGES["mass"]
+    assert context[CONTEXT_NAMES.index("mass")] == np.float32(2 * (bus.mass - low) / (high - low) - 1)
+    with pytest.raises(ValueError, match="options\\['params'\\] must be a VehicleParams"):
+        env.reset(options={"params": {"mass": 1000.0}})
+    with pytest.raises(ValueError, match="options\\['params'\\].*substeps"):
+        env.reset(options={"params": VehicleParams(mass=200.0, yaw_inertia=300.0)})
+
+
+def test_invalid_distributions_and_options_are_refused_naming_them():
+    with pytest.raises(ValueError, match="linear tire"):
+        gym.make("BicyclePlanar-v0", params=VehicleDistribution(mu=(0.3, 1.0)))
+    with pytest.raises(ValueError, match="vehicles\\[1\\].*substeps"):
+        gym.make("BicyclePlanar-v0", params=VehicleDistribution(("report", "ford_escort")))
+    with pytest.raises(ValueError, match="linear tire"):
+        gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point",
+                     params=VehicleDistribution(mu=(0.3, 1.0)))
+    with pytest.raises(ValueError, match="context_obs"):
+        BicyclePlanarEnv(context_obs="yes")
+    for kwargs, match in [({"steer_lag": -0.1}, "steer_lag"), ({"torque_lag": math.nan}, "torque_lag"),
+                          ({"steer_rate_limit": 0.0}, "steer_rate_limit"),
+                          ({"delay_steps": MAX_DELAY_STEPS + 1}, "delay_steps"), ({"delay_steps": 1.5}, "delay_steps")]:
+        with pytest.raises(ValueError, match=match):
+            BicyclePlanarEnv(actuators=Actuators(**kwargs))
+    with pytest.raises(ValueError, match="ObservationNoise.vy"):
+        BicyclePlanarEnv(observation_noise={"vy": -1.0})
+    with pytest.raises(ValueError, match="unknown ObservationNoise field"):
+        BicyclePlanarEnv(observation_noise={"speed": 1.0})
+    env = BicyclePlanarEnv(actuators=ACTUATORS)
+    with pytest.raises(ValueError, match="'steer'.*beyond"):
+        env.reset(options={"state": {"steer": 0.5}})
+
+
+# --- the context observation -----------------------------------------------------------
+
+SETTINGS = settings(max_examples=30, deadline=None, derandomize=True, database=None)
+
+
+@SETTINGS
+@given(st.sampled_from(["ford_escort", "bmw_320i", "vw_vanagon", "report"]), st.floats(0.7, 1.3),
+       st.floats(0.05, 1.5), st.floats(0.0, 2000.0), st.integers(0, 2**31))
+def test_every_drawn_vehicle_is_finite_and_its_observation_inside_the_space(name, scale, mu_high, payload, seed):
+    dist = VehicleDistribution((name,), scales={"mass": (scale, 1.3)}, mu=(0.05, mu_high),
+                               load=PointLoad((0.0, payload), (-0.4, 0.4)))
+    env = BicyclePlanarEnv(tire="nonlinear", substeps=8, params=dist, context_obs=True,
+                           observation_noise=NOISE, actuators=ACTUATORS)
+    obs, _ = env.reset(seed=seed)
+    params = env.params
+    assert np.all(np.isfinite(params.to_array()))
+    for field in FIELD_NAMES:
+        low, high = dist.bounds(field)
+        assert low - 1e-9 * abs(low) <= getattr(params, field) <= high + 1e-9 * abs(high)
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        assert env.observation_space.contains(obs)
+        obs, *_ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+    expected = [np.clip(2 * (getattr(params, n) - CONTEXT_RANGES[n][0])
+                        / (CONTEXT_RANGES[n][1] - CONTEXT_RANGES[n][0]) - 1, -1, 1) for n in CONTEXT_NAMES]
+    assert np.allclose(obs[-N_CONTEXT:], expected, atol=1e-6)
+
+
+def test_context_observation_is_appended_and_off_by_default():
+    assert BicyclePlanarEnv().observation_space.shape == (N_OBS_FIXED + 10,)
+    env = BicyclePlanarEnv(context_obs=True)
+    assert env.observation_space.shape == (N_OBS_FIXED + 10 + N_CONTEXT,)
+    obs, _ = env.reset(seed=0)
+    plain = BicyclePlanarEnv()
+    plain_obs, _ = plain.reset(seed=0)
+    assert np.array_equal(obs[:-N_CONTEXT], plain_obs)
+    for _ in range(3):
+        obs = env.step(np.array([0.1, 0.2], np.float32))[0]
+        plain_obs = plain.step(np.array([0.1, 0.2], np.float32))[0]
+    assert np.array_equal(obs[:-N_CONTEXT], plain_obs)
+    # the report's vehicle on the reference ranges
+    p = VehicleParams()
+    for k, name in enumerate(CONTEXT_NAMES):
+        low, high = CONTEXT_RANGES[name]
+        assert obs[-N_CONTEXT + k] == np.float32(2 * (getattr(p, name) - low) / (high - low) - 1), name
+
+
+# --- actuators against closed forms ----------------------------------------------------
+
+def _steer_response(actuators, commands, dt=0.05, road=None):
+    """The applied steer (info['steer']) after each command of a steer sequence."""
+    env = BicyclePlanarEnv(road=road, actuators=actuators, dt=dt, max_steer=0.3)
+    env.reset(seed=0)
+    return np.array([env.step(np.array([c, 0.0]))[4]["steer"] for c in commands])
+
+
+def test_steer_lag_step_response_is_one_minus_exp():
+    tau, dt = 0.2, 0.05
+    applied = _steer_response(Actuators(steer_lag=tau), [1.0] * 30, dt)
+    t = dt * np.arange(1, 31)
+    assert np.allclose(applied / 0.3, 1.0 - np.exp(-t / tau), rtol=0, atol=1e-12)
+
+
+def test_torque_lag_step_response_is_one_minus_exp():
+    tau, dt = 0.5, 0.05
+    env = BicyclePlanarEnv(road=None, actuators=Actuators(torque_lag=tau), dt=dt)
+    env.reset(seed=0)
+    applied = np.array([env.step(np.array([0.0, 0.4]))[4]["torque_front"] for _ in range(40)])
+    t = dt * np.arange(1, 41)
+    assert np.allclose(applied, 0.4 * 2500.0 * (1.0 - np.exp(-t / tau)), rtol=1e-12, atol=0)
+
+
+def test_steer_rate_limit_ramps_at_its_slope_and_stops_at_the_target():
+    rate, dt = 0.5, 0.05
+    applied = _steer_response(Actuators(steer_rate_limit=rate), [1.0] * 20 + [-1.0] * 30, dt)
+    slope = np.diff(np.concatenate([[0.0], applied])) / dt
+    assert np.allclose(slope[:12], rate)                     # 0.3 rad takes 0.6 s = 12 periods
+    assert np.allclose(applied[11:20], 0.3)
+    assert np.allclose(slope[20:44], -rate)                  # 0.6 rad down: 24 periods
+    assert np.allclose(applied[43:], -0.3)
+
+
+def test_delay_is_exact_to_the_step():
+    rng = np.random.default_rng(0)
+    commands = rng.uniform(-1, 1, 30)
+    for k in (1, 3, MAX_DELAY_STEPS):
+        applied = _steer_response(Actuators(delay_steps=k), commands)
+        assert np.array_equal(applied[:k], np.zeros(k))
+        assert np.array_equal(applied[k:], commands[:-k] * 0.3)
+
+
+def test_actuator_state_is_in_the_state_option_info_and_pickles():
+    env = BicyclePlanarEnv(actuators=Actuators(steer_lag=0.3, delay_steps=2))
+    _, info = env.reset(seed=0, options={"state": {"steer": 0.1, "torque_front": -200.0}})
+    assert info["steer"] == 0.1 and info["torque_front"] == -200.0
+    # the lag starts from the given steer; the delay queue from zero commands
+    assert env.step(np.zeros(2))[4]["steer"] == pytest.approx(0.1 * math.exp(-0.05 / 0.3), abs=1e-15)
+    copy = pickle.loads(pickle.dumps(env))
+    actions = np.random.default_rng(1).uniform(-1, 1, (10, 2))
+    for a in actions:
+        assert data_equivalence(env.step(a), copy.step(a), exact=True)
+
+
+def test_ideal_actuators_by_default_equal_the_v0_behaviour():
+    """All options off (the default and explicitly) give identical runs."""
+    plain = gym.make("BicyclePlanarNonlinear-v0")
+    off = gym.make("BicyclePlanarNonlinear-v0", actuators=Actuators(), observation_noise=ObservationNoise(),
+                   context_obs=False, params=VehicleParams())
+    assert data_equivalence(plain.reset(seed=2), off.reset(seed=2), exact=True)
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = rng.uniform(-1, 1, 2).astype(np.float32)
+        assert data_equivalence(plain.step(a), off.step(a), exact=True)
+
+
+# --- observation noise -----------------------------------------------------------------
+
+def test_observation_noise_has_the_documented_mean_and_deviation():
+    sigma = 0.4  # m/s on vx: observation entry 0 is vx / 40
+    env = BicyclePlanarEnv(road=None, observation_noise=ObservationNoise(vx=sigma), target_speed=20.0)
+    samples = []
+    for seed in range(20):
+        env.reset(seed=seed)
+        for _ in range(100):
+            obs, _, _, _, info = env.step(np.zeros(2))
+            samples.append(obs[0] * OBS_SPEED_SCALE - info["vx"])
+    samples = np.array(samples)
+    n = len(samples)
+    # float32 rounding of the observation adds ~1e-6 m/s; 5-sigma bounds on mean and variance
+    assert abs(samples.mean()) < 5 * sigma / math.sqrt(n)
+    assert abs(samples.var() / sigma**2 - 1.0) < 5 * math.sqrt(2.0 / n)
+    # the same seed repeats the noise; another seed does not
+    env.reset(seed=0)
+    first = [env.step(np.zeros(2))[0][0] for _ in range(5)]
+    env.reset(seed=0)
+    assert [env.step(np.zeros(2))[0][0] for _ in range(5)] == first
+    env.reset(seed=1)
+    assert [env.step(np.zeros(2))[0][0] for _ in range(5)] != first
+
+
+# --- the checkers with every option on --------------------------------------------------
+
+@pytest.mark.parametrize("env_id", ["BicyclePlanarNonlinear-v0"])
+def test_both_checkers_pass_with_every_option_on(env_id):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    for checker, kwargs in ((check_env, {}), (sb3_check_env, {"warn": True})):
+        env = gym.make(env_id, **EVERYTHING).unwrapped
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            checker(env, **kwargs)
+        assert [str(w.message) for w in caught] == []
+
+
+def test_native_vector_env_spaces_and_vehicles_with_a_distribution():
+    envs = gym.make_vec("BicyclePlanarNonlinear-v0", 130, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.NEXT_STEP, **EVERYTHING)
+    obs, _ = envs.reset(seed=0)
+    assert envs.single_observation_space.shape == (N_OBS_FIXED + 10 + N_CONTEXT,)
+    assert envs.observation_space.contains(obs)
+    vehicles = envs.unwrapped.vehicles
+    assert len(set(vehicles)) == 130 and envs.unwrapped.params == vehicles
+    mu = obs[:, -N_CONTEXT + CONTEXT_NAMES.index("mu")]
+    assert np.allclose(mu, [2 * v.mu / 1.5 - 1 for v in vehicles], atol=1e-6)
