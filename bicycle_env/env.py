@@ -11,9 +11,11 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
+from .actuators import Actuators, ObservationNoise
 from .compile_notice import announce_cold_compile
-from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
-from .episode_rng import draw_episode_key, new_stream
+from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
+from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
+from .episode_rng import draw_episode_key, new_stream, next_counter_key
 from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, LANE_NAMES, ROAD_TABLE_NAMES, Road, RoadStack
@@ -25,6 +27,8 @@ from .task import (
     INFO_KEYS,
     N_INFO,
     RECORD_SIZE,
+    START,
+    START_SIZE,
     STATUS_INVALID_ACTION,
     TERMINATION_REASONS,
     LaneKeepingSpec,
@@ -181,7 +185,7 @@ class BicyclePlanarEnv(gym.Env):
 
     def __init__(
         self,
-        params: VehicleParams | None = None,
+        params: VehicleParams | VehicleDistribution | None = None,
         tire: str = "linear",
         slip: str = "small_angle",
         road: str | Road | Sequence[Road] | None = "random",
@@ -204,6 +208,9 @@ class BicyclePlanarEnv(gym.Env):
         render_mode: str | None = None,
         random_start: bool = False,
         speed_limits: SpeedLimits | None = None,
+        context_obs: bool = False,
+        actuators: Actuators | None = None,
+        observation_noise: ObservationNoise | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
@@ -216,7 +223,8 @@ class BicyclePlanarEnv(gym.Env):
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
             reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
-            speed_limits=speed_limits)
+            speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
+            observation_noise=observation_noise)
         self.numeric_info = check_numeric_info(numeric_info)
         announce_cold_compile("single env", *((reset_record_on_roads, step_record_on_roads) if self.task.lane_table
                                               else (reset_record, step_record)))
@@ -225,7 +233,12 @@ class BicyclePlanarEnv(gym.Env):
         self.action_space = self.task.action_space()
         self.observation_space = self.task.observation_space()
         self._action_shape = self.action_space.shape
-        self._params = self.task.params.to_array().reshape(1, -1)
+        distribution = self.task.distribution
+        #: The flat distribution draw_vehicle reads (empty: one fixed vehicle).
+        self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
+        self._vehicle = self.task.first_vehicle
+        self._fields = np.zeros(N_FIELDS)
+        self._params = self._vehicle.to_array().reshape(1, -1)
         self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
         self._info_values = self._scratch.info_values()
@@ -246,7 +259,11 @@ class BicyclePlanarEnv(gym.Env):
         return cls(render_mode=render_mode, numeric_info=numeric_info, **task.as_kwargs())
 
     # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
-    params = property(lambda self: self.task.params)
+    @property
+    def params(self) -> VehicleParams:
+        """The current episode's vehicle (drawn at each reset from a distribution)."""
+        return self._vehicle
+
     tire = property(lambda self: self.task.tire)
     slip = property(lambda self: self.task.slip)
     target_speed = property(lambda self: self.task.target_speed)
@@ -278,8 +295,11 @@ class BicyclePlanarEnv(gym.Env):
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         given_state = _validate_reset_options(options)
+        self._check_applied_inputs(given_state)
+        given_params = self._validate_params_option(options)
         super().reset(seed=seed)
-        # Everything random about the episode comes from one key (see episode_rng).
+        # Everything random about the episode comes from one key (see episode_rng): the
+        # road, the vehicle, the start, in this order.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
         if task.random_road:
@@ -288,7 +308,14 @@ class BicyclePlanarEnv(gym.Env):
                                                    lane_width=task.lane_width))
         if task.road_set:
             self._set_road(task.road[draw_road(stream, self._roads, 0)])
-        state = np.zeros(N_STATE_ON_ROAD, dtype=np.float64)
+        if self._distribution.shape[0]:
+            # Drawn even when options give the vehicle, so that the start stays the same.
+            draw_vehicle(stream, self._distribution, self._fields, self._params[0])
+            self._vehicle = VehicleParams(*self._fields)
+        if given_params is not None:
+            self._vehicle = given_params
+            self._params[0] = given_params.to_array()
+        state = np.zeros(START_SIZE, dtype=np.float64)
         road = self.road
         if given_state is None and task.lane_table:
             start_on_road(stream, self._roads, 0, task.nominal_target_speed, task.road_speed, state)
@@ -297,10 +324,13 @@ class BicyclePlanarEnv(gym.Env):
                                task.target_speed, state)
         else:
             start = task.nominal_start(road)
-            start.update(given_state or {})
+            start.update({k: v for k, v in (given_state or {}).items() if k in STATE_NAMES})
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
             if road is not None:
-                state[N_STATE:] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+                state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+        for k, name in enumerate(INPUT_NAMES):
+            state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
+        state[START.noise_key] = next_counter_key(stream)
         if task.lane_table:
             reset_record_on_roads(self._record, state, self._params, self._task, *self._roads, self._obs,
                                   self._scratch.floats, self._scratch.ints)
@@ -337,6 +367,27 @@ class BicyclePlanarEnv(gym.Env):
             if self.render_mode == "human":
                 self.render()
         return self._obs.copy(), reward, status > 0, False, self._get_info(status)
+
+    def _check_applied_inputs(self, given_state: dict[str, float] | None) -> None:
+        # The actuators' state: within the action's scaling (what a command can reach).
+        limits = dict(zip(INPUT_NAMES, (self.task.max_steer, self.task.max_torque, self.task.max_torque_rear,
+                                        self.task.max_steer_rear)))
+        for name, value in (given_state or {}).items():
+            if name in limits and abs(value) > limits[name]:
+                raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
+                                 f"+-{limits[name]!r}")
+
+    def _validate_params_option(self, options) -> VehicleParams | None:
+        params = options.get("params") if isinstance(options, dict) else None
+        if params is None:
+            return None
+        if not isinstance(params, VehicleParams):
+            raise ValueError(f"options['params'] must be a VehicleParams, got {type(params).__name__}")
+        try:
+            self.task.check_vehicle(params)
+        except ValueError as error:
+            raise ValueError(f"options['params']: {error}") from None
+        return params
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
@@ -501,17 +552,18 @@ def _validate_reset_options(options) -> dict[str, float] | None:
         return None
     if not isinstance(options, dict):
         raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-    unknown = set(options) - {"state"}
+    unknown = set(options) - {"state", "params"}
     if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the only option is 'state'")
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are 'state' and 'params'")
     state = options.get("state")
     if state is None:
         return None
     if not isinstance(state, dict):
         raise ValueError(f"options['state'] must be a dict, got {type(state).__name__}")
-    unknown = set(state) - set(STATE_NAMES)
+    unknown = set(state) - set(STATE_NAMES) - set(INPUT_NAMES)
     if unknown:
-        raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of {list(STATE_NAMES)}")
+        raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of "
+                         f"{list(STATE_NAMES + INPUT_NAMES)}")
     out = {}
     for key, value in state.items():
         # float() would also take True (1.0) and "3" (3.0): neither is a speed or a position.

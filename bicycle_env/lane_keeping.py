@@ -22,6 +22,7 @@ from numba import njit
 from .block import (
     BLOCK_SIZE,
     ROW,
+    ROW_PARAMS,
     ROW_STATE,
     advance_vehicle_block,
     held_at,
@@ -30,8 +31,9 @@ from .block import (
     load_vehicle,
     vehicle_at,
 )
+from .actuators import lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
-from .episode_rng import next_uniform, next_uniform_in
+from .episode_rng import counter_normal, next_uniform, next_uniform_in
 from .road import (
     RD,
     advance_road_block,
@@ -43,6 +45,8 @@ from .road import (
     lookup_centreline_block,
 )
 from .task import (
+    CONTEXT_COLUMNS,
+    N_CONTEXT,
     N_OBS_FIXED,
     OBS_CURVATURE_SCALE,
     OBS_HEADING_SCALE,
@@ -52,6 +56,7 @@ from .task import (
     OBS_YAW_RATE_SCALE,
     PREVIEW_START,
     REC,
+    START,
     SPIN_MIN_SPEED,
     START_HEADING_ERROR,
     START_LATERAL_OFFSET,
@@ -306,6 +311,7 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
             buf[ROW.edge_left + j] = half_lane
             buf[ROW.edge_right + j] = half_lane
             buf[ROW.target_speed + j] = target
+    noisy = task[T.noisy] != 0.0
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -316,6 +322,10 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         lateral = buf[ROW.e + j]
         heading_error = buf[ROW.heading_error + j]
         target_j = buf[ROW.target_speed + j]
+        record[REC.applied_steer] = buf[ROW.steer + j]
+        record[REC.applied_torque_front] = buf[ROW.torque_front + j]
+        record[REC.applied_torque_rear] = buf[ROW.torque_rear + j]
+        record[REC.applied_steer_rear] = buf[ROW.steer_rear + j]
         for k in range(N_STATE):
             record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         record[REC.s] = s
@@ -348,6 +358,18 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
         info[I.lap, i] = buf[ROW.lap + j]
 
+        if noisy:
+            # The sensors' readings (ObservationNoise): five draws per observation, the
+            # road's two only count on a road (without one the entries stay 0).
+            key = record[REC.noise_key]
+            count = record[REC.noise_count]
+            vx = vx + task[T.noise_vx] * counter_normal(key, count)
+            vy = vy + task[T.noise_vy] * counter_normal(key, count + 1.0)
+            r = r + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
+            if on_road:
+                lateral = lateral + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
+                heading_error = heading_error + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
+            record[REC.noise_count] = count + 5.0
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
@@ -383,6 +405,24 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
+    if int(task[T.n_context]) > 0:
+        _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True, inline="always")
+def _observe_context(buf, m, rows, task, obs):
+    # The vehicle context after the preview: each entry's parameter row, centred and
+    # scaled (task.CONTEXT_RANGES; the centres and inverse half-widths follow the
+    # preview distances in the task array).
+    n_preview = int(task[T.n_preview])
+    centres = PREVIEW_START + n_preview
+    # After the curvature preview, and the road speed's preview when there is one.
+    first = N_OBS_FIXED + n_preview * (2 if task[T.road_speed] != 0.0 else 1)
+    for j in range(m):
+        o = obs[rows[j]]
+        for k in range(N_CONTEXT):
+            value = buf[ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE + j]
+            o[first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
 @njit(cache=True, inline="always")
@@ -474,6 +514,21 @@ def _wrap_laps(buf, m, rows, roads, cursors):
                 buf[ROW.lane_cursor + j] = 0.0
 
 
+@njit(cache=True, inline="always")
+def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
+    # The commands given ``delay`` periods ago (Actuators.delay_steps); the record's
+    # queue shifts by one and takes these.
+    oldest = REC.delayed_0_steer + (delay - 1) * N_INPUT
+    out = (record[oldest], record[oldest + 1], record[oldest + 2], record[oldest + 3])
+    for k in range((delay - 1) * N_INPUT - 1, -1, -1):
+        record[REC.delayed_0_steer + N_INPUT + k] = record[REC.delayed_0_steer + k]
+    record[REC.delayed_0_steer] = steer_cmd
+    record[REC.delayed_0_steer + 1] = torque_cmd
+    record[REC.delayed_0_steer + 2] = torque_rear_cmd
+    record[REC.delayed_0_steer + 3] = steer_rear_cmd
+    return out
+
+
 @njit(cache=True, error_model="numpy")
 def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs, rewards, status, info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
@@ -487,6 +542,11 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
+    actuated = task[T.actuated] != 0.0
+    delay = int(task[T.delay_steps])
+    steer_retention = task[T.steer_retention]
+    torque_retention = task[T.torque_retention]
+    max_steer_change = task[T.max_steer_change]
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -510,10 +570,25 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
         buf[ROW.torque_cmd + j] = torque_cmd
         buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
         buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
-        buf[ROW.steer + j] = steer_cmd * max_steer
-        buf[ROW.torque_front + j] = torque_cmd * max_torque
-        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
-        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+        if not actuated:
+            buf[ROW.steer + j] = steer_cmd * max_steer
+            buf[ROW.torque_front + j] = torque_cmd * max_torque
+            buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+            buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+            continue
+        if delay > 0:
+            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
+                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = record[REC.applied_steer]
+        steer_rear = record[REC.applied_steer_rear]
+        buf[ROW.steer + j] = rate_limited(steer, lagged(steer, steer_cmd * max_steer, steer_retention),
+                                          max_steer_change)
+        buf[ROW.steer_rear + j] = rate_limited(
+            steer_rear, lagged(steer_rear, steer_rear_cmd * max_steer_rear, steer_retention), max_steer_change)
+        buf[ROW.torque_front + j] = lagged(record[REC.applied_torque_front], torque_cmd * max_torque,
+                                           torque_retention)
+        buf[ROW.torque_rear + j] = lagged(record[REC.applied_torque_rear], torque_rear_cmd * max_torque_rear,
+                                          torque_retention)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -537,21 +612,32 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
 
 @njit(cache=True, error_model="numpy")
 def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs, info):
-    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[8]: vehicle
-    state and road coordinates; the road part is ignored without a road) with zero
-    inputs and no laps, each driving the vehicle params[rows[j]] on its road of the
+    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
+    layout task.START: vehicle state and road coordinates, the road part ignored
+    without a road; applied inputs; noise key) with zero commands (and an empty delay
+    queue) and no laps, each driving the vehicle params[rows[j]] on its road of the
     RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     for j in range(m):
-        _load_record(buf, j, states[j])  # a start state has the record's first 8 entries
+        start = states[j]
+        record = records[rows[j]]
+        _load_record(buf, j, start)  # a start state has the record's first 8 entries
         load_vehicle(buf, j, params[rows[j]])
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.e + j] = 0.0
         cursors[j] = 0
-        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.steer,
-                    ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot, ROW.lane_cursor, ROW.lap):
+        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.s_dot,
+                    ROW.lane_cursor, ROW.lap):
             buf[row + j] = 0.0
+        buf[ROW.steer + j] = start[START.applied_steer]
+        buf[ROW.torque_front + j] = start[START.applied_torque_front]
+        buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
+        buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
+        for k in range(REC.delayed_0_steer, REC.noise_key):
+            record[k] = 0.0
+        record[REC.noise_key] = start[START.noise_key]
+        record[REC.noise_count] = 0.0
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

@@ -31,8 +31,9 @@ from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
-from .dynamics import N_STATE, N_STATE_ON_ROAD, S
-from .episode_rng import pcg64_episode_key, pcg64_words
+from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle
+from .dynamics import N_STATE, S
+from .episode_rng import next_counter_key, pcg64_episode_key, pcg64_words
 from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import N_PARAMS, VehicleParams, from_mapping
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
@@ -42,6 +43,8 @@ from .task import (
     N_INFO,
     RC,
     RECORD_SIZE,
+    START,
+    START_SIZE,
     TERMINATION_REASONS,
     I,
     LaneKeepingSpec,
@@ -76,15 +79,17 @@ MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
 class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
     them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
-    vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps and
-    ``rng_words`` (n, 4) PCG64 states. The roads are a separate road.RoadStack (numba's
-    parallel loops take no tuple nested in a tuple)."""
+    vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps,
+    ``rng_words`` (n, 4) PCG64 states and ``fields`` (n, N_FIELDS: each vehicle's
+    ``VehicleParams`` fields, of which ``params`` is the kernel row). The roads are a
+    separate road.RoadStack (numba's parallel loops take no tuple nested in a tuple)."""
 
     records: np.ndarray
     params: np.ndarray
     status: np.ndarray
     elapsed: np.ndarray
     rng_words: np.ndarray
+    fields: np.ndarray
 
 
 class StepOutput(NamedTuple):
@@ -132,7 +137,8 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
+def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
+               distribution):
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -161,8 +167,10 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     if n_reset > 0:
         # One episode key per reset from the sub-env's own generator, as the single env
         # draws it from np_random; the key seeds the episode's stream: the road first
-        # (a random road, or one of a road set), then the start state (see episode_rng).
-        states = np.empty((BLOCK_SIZE, N_STATE_ON_ROAD))
+        # (a random road, or one of a road set), then the vehicle (from ``distribution``,
+        # VehicleDistribution.as_array, unless empty), then the start state, then the
+        # observation noise's key (see episode_rng).
+        states = np.empty((BLOCK_SIZE, START_SIZE))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
         lane_table = task[T.lane_table] != 0.0
@@ -177,6 +185,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 fill_knot_headings(profiles[i], n_knots[i], 0.0)
             elif reset_config[RC.road_set] != 0.0:
                 draw_road(stream, roads, i)
+            if distribution.shape[0] > 0:
+                draw_vehicle(stream, distribution, batch.fields[i], batch.params[i])
             states[j] = nominal_state
             if lane_table:
                 start_on_road(stream, roads, i, target_speed, road_speed, states[j])
@@ -184,6 +194,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 r = roads.road_index[i]
                 random_start_state(stream, profiles[r, :, :n_knots[r]], reset_config[RC.start_x],
                                    reset_config[RC.start_y], target_speed, states[j])
+            states[j, START.noise_key] = next_counter_key(stream)
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
                 # An autoreset step: no reward, not ended.
@@ -199,7 +210,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
 
 
 @njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
+def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
+              distribution):
     """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
     ``roads`` (a RoadStack), a block of BLOCK_SIZE vehicles per task on all numba
     threads, writing ``out`` (a StepOutput).
@@ -213,7 +225,9 @@ def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nomina
     ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
     row i of ``roads``, with a road set the road's index, on any road the
     randomised start (``reset_config``, layout task.RC), otherwise starts at
-    ``nominal_state``; its step count goes to 0.
+    ``nominal_state``; with a ``distribution`` (VehicleDistribution.as_array; empty:
+    none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``; its
+    step count goes to 0.
     Every touched row gets its observation in ``out.obs`` and its info values in
     column ``i`` of ``out.info`` (N_INFO, num_envs).
 
@@ -225,12 +239,13 @@ def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nomina
         return bad
     for b in prange((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
         _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps)
+                   max_episode_steps, distribution)
     return -1
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps):
+def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
+                     distribution):
     """:func:`run_batch` in the calling thread (small batches: a parallel region costs
     more to start than they take)."""
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
@@ -238,7 +253,7 @@ def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config,
         return bad
     for b in range((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
         _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps)
+                   max_episode_steps, distribution)
     return -1
 
 
@@ -322,7 +337,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # (Each vehicle may be a mapping of its fields, as spec JSON and rl-zoo3 give it.)
         vehicles = env_kwargs.pop("params", None)
         self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", False))
-        if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping)):
+        if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping, VehicleDistribution)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None
         else:
@@ -356,9 +371,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.single_observation_space = task.observation_space()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        #: Each sub-env's vehicle (one VehicleParams per sub-env).
-        self.vehicles = vehicles if vehicles is not None else (task.params,) * self.num_envs
-        self._one_vehicle = all(vehicle == self.vehicles[0] for vehicle in self.vehicles)
+        distribution = task.distribution
+        #: The flat distribution the resets draw from (empty: the vehicles are fixed).
+        self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
+        vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
+        self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -371,9 +388,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
             roads = roads._replace(road_index=np.arange(self.num_envs, dtype=np.int64),
                                    profiles=np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length))),
                                    n_knots=np.full(self.num_envs, 2, dtype=np.int64))
-        params = np.empty((self.num_envs, N_PARAMS))
-        params[:] = [vehicle.to_array() for vehicle in self.vehicles] if vehicles is not None \
-            else task.params.to_array()
+        params = np.array([vehicle.to_array() for vehicle in vehicles]).reshape(self.num_envs, N_PARAMS)
+        fields = np.array([[getattr(vehicle, name) for name in FIELD_NAMES] for vehicle in vehicles])
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
         # that resets draw from it in compiled code (episode_rng.pcg64_next), and the
         # seed it was made from.
@@ -384,7 +400,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._roads = roads
         self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params,
                             status=np.zeros(self.num_envs, dtype=np.int64),
-                            elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words)
+                            elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
+                            fields=fields.reshape(self.num_envs, N_FIELDS))
         self._task = task.task_array(self.road)
         self._reset_config = task.reset_config(self.road)
         self._nominal_state = task.nominal_state(self.road)
@@ -427,16 +444,23 @@ class BicyclePlanarVectorEnv(VectorEnv):
         return tuple(self._seeds)
 
     @property
+    def vehicles(self) -> tuple[VehicleParams, ...]:
+        """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
+        return tuple(VehicleParams(*row) for row in self._batch.fields)
+
+    @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
-        """The vehicle: one VehicleParams when all sub-envs share it, else ``vehicles``."""
-        return self.vehicles[0] if self._one_vehicle else self.vehicles
+        """The vehicle: one VehicleParams when all sub-envs share it for good, else
+        ``vehicles`` (always with a distribution)."""
+        vehicles = self.vehicles
+        return vehicles[0] if self._one_vehicle else vehicles
 
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
         return (run_batch if self.parallel else run_batch_serial)(
             mode, mask, actions, self._batch, self._roads, out, self._task, self._reset_config,
-            self._nominal_state, self.max_episode_steps)
+            self._nominal_state, self.max_episode_steps, self._distribution)
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
@@ -634,7 +658,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if self._renderer is None:
             self._renderer = TopDownRenderer("rgb_array", self.metadata["render_fps"],
                                              roads_kept=min(self.num_envs, RENDER_ROADS_KEPT))
-        return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], self.vehicles[i],
+        vehicles = self.vehicles
+        return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], vehicles[i],
                                            float(self._last_info[I.steer, i]), self._trail_of(i))
                      for i in range(self.num_envs))
 

@@ -1,0 +1,65 @@
+"""Vehicle contexts (issue 13) on real roads (issue 14) together: the two features
+share the record, the start state, the episode stream and the observation."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import data_equivalence
+from gymnasium.vector import AutoresetMode
+
+from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
+from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_contexts import EVERYTHING  # noqa: E402
+
+DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
+
+
+@pytest.fixture(scope="module")
+def roads():
+    return [Road.from_track_csv(DATA / "tracks" / "Norisring.csv"),
+            Road.from_opendrive(DATA / "opendrive" / "curves.xodr", 1, -1)]
+
+
+@pytest.mark.parametrize("mode", (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP), ids=lambda m: m.name)
+def test_native_equals_sync_with_contexts_on_a_road_set_at_road_speed(mode, roads):
+    kwargs = dict(EVERYTHING, road=roads, random_start=True, target_speed="road", max_episode_steps=40)
+    sync = gym.make_vec("BicyclePlanarNonlinear-v0", 4, vectorization_mode="sync",
+                        vector_kwargs={"autoreset_mode": mode}, **kwargs)
+    native = gym.make_vec("BicyclePlanarNonlinear-v0", 4, vectorization_mode="vector_entry_point",
+                          autoreset_mode=mode, **kwargs)
+    assert data_equivalence(sync.reset(seed=11), native.reset(seed=11), exact=True)
+    rng = np.random.default_rng(11)
+    ends = 0
+    for step in range(150):
+        actions = rng.uniform(-0.5, 0.5, (4, 2)).astype(np.float32)
+        out_sync, out_native = sync.step(actions), native.step(actions)
+        assert data_equivalence(out_sync, out_native, exact=True), f"step {step} differs"
+        ends += int(out_sync[2].sum() + out_sync[3].sum())
+    assert ends >= 8, "the run should draw many roads, starts and vehicles"
+    assert native.unwrapped.vehicles == tuple(env.unwrapped.params for env in sync.envs)
+
+
+def test_context_follows_the_road_speed_preview(roads):
+    road = roads[1]
+    plain = BicyclePlanarEnv(road=road, target_speed="road")
+    informed = BicyclePlanarEnv(road=road, target_speed="road", context_obs=True)
+    n_preview = len(plain.task.preview_distances)
+    assert plain.observation_space.shape == (N_OBS_FIXED + 2 * n_preview,)
+    assert informed.observation_space.shape == (N_OBS_FIXED + 2 * n_preview + N_CONTEXT,)
+    obs, _ = informed.reset(seed=2)
+    plain_obs, _ = plain.reset(seed=2)
+    for _ in range(5):
+        assert np.array_equal(obs[:-N_CONTEXT], plain_obs)
+        obs = informed.step(np.array([0.0, 0.3], np.float32))[0]
+        plain_obs = plain.step(np.array([0.0, 0.3], np.float32))[0]
+    p = VehicleParams()
+    for k, name in enumerate(CONTEXT_NAMES):
+        low, high = CONTEXT_RANGES[name]
+        assert obs[-N_CONTEXT + k] == np.float32(2 * (getattr(p, name) - low) / (high - low) - 1), name
