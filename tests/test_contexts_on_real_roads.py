@@ -6,10 +6,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
 
 from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
@@ -17,6 +15,7 @@ from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIX
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_contexts import EVERYTHING  # noqa: E402
+from test_vector_env import assert_same_run, make_pair  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 
@@ -30,19 +29,9 @@ def roads():
 @pytest.mark.parametrize("mode", (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP), ids=lambda m: m.name)
 def test_native_equals_sync_with_contexts_on_a_road_set_at_road_speed(mode, roads):
     kwargs = dict(EVERYTHING, road=roads, random_start=True, target_speed="road", max_episode_steps=40)
-    sync = gym.make_vec("BicyclePlanarNonlinear-v0", 4, vectorization_mode="sync",
-                        vector_kwargs={"autoreset_mode": mode}, **kwargs)
-    native = gym.make_vec("BicyclePlanarNonlinear-v0", 4, vectorization_mode="vector_entry_point",
-                          autoreset_mode=mode, **kwargs)
-    assert data_equivalence(sync.reset(seed=11), native.reset(seed=11), exact=True)
-    rng = np.random.default_rng(11)
-    ends = 0
-    for step in range(150):
-        actions = rng.uniform(-0.5, 0.5, (4, 2)).astype(np.float32)
-        out_sync, out_native = sync.step(actions), native.step(actions)
-        assert data_equivalence(out_sync, out_native, exact=True), f"step {step} differs"
-        ends += int(out_sync[2].sum() + out_sync[3].sum())
-    assert ends >= 8, "the run should draw many roads, starts and vehicles"
+    sync, native = make_pair("BicyclePlanarNonlinear-v0", 4, mode, **kwargs)
+    terminations, truncations = assert_same_run(sync, native, steps=150, seed=11, scale=0.5)
+    assert terminations + truncations >= 8, "the run should draw many roads, starts and vehicles"
     assert native.unwrapped.vehicles == tuple(env.unwrapped.params for env in sync.envs)
 
 
