@@ -124,8 +124,10 @@ def first_invalid_row(actions, n_action, mode, mask):
 
 @njit(cache=True, inline="always")
 def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
-    n_step = 0
-    n_reset = 0
+    # Counters typed int64 from the start: a literal 0 would have numba compile the
+    # block kernels they are passed to once more, for the literal type.
+    n_step = np.int64(0)
+    n_reset = np.int64(0)
     for i in range(lo, hi):
         if mode != MODE_STEP and mask[i]:
             reset_rows[n_reset] = i
