@@ -200,19 +200,26 @@ import time
 t0 = time.perf_counter()
 import numpy as np, gymnasium as gym, bicycle_env
 t1 = time.perf_counter()
+cpu0 = time.process_time()
 env = gym.make("BicyclePlanar-v0"); env.reset(seed=0); env.step(np.zeros(2, np.float32))
 t2 = time.perf_counter()
 venv = gym.make_vec("BicyclePlanar-v0", 16, vectorization_mode="vector_entry_point")
 venv.reset(seed=0); venv.step(np.zeros((16, 2), np.float32))
 t3 = time.perf_counter()
-print(t1 - t0, t2 - t1, t3 - t2)
+for env_id in ("BicyclePlanarNonlinear-v0",):
+    env = gym.make(env_id); env.reset(seed=0); env.step(np.zeros(2, np.float32))
+    venv = gym.make_vec(env_id, 16, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0); venv.step(np.zeros((16, 2), np.float32))
+t4 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, time.process_time() - cpu0)
 """
 
 
 def compile_times() -> dict:
-    """Seconds for import, the single env's first reset+step, and the vector env's
-    first reset+step, in a fresh process with an empty numba cache and then with it
-    filled."""
+    """Seconds for import, the single env's first reset+step, the vector env's first
+    reset+step (BicyclePlanar-v0), then both first steps of BicyclePlanarNonlinear-v0,
+    and the CPU seconds of all of it but the import, in a fresh process with an empty
+    numba cache and then with it filled."""
     out = {}
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache}
@@ -221,9 +228,10 @@ def compile_times() -> dict:
             res = subprocess.run([sys.executable, "-c", _COMPILE_PROBE], env=env, capture_output=True,
                                  text=True, check=True)
             total = time.perf_counter() - start
-            imp, single, vector = (float(x) for x in res.stdout.split())
+            imp, single, vector, nonlinear, cpu = (float(x) for x in res.stdout.split())
             out[label] = {"process_s": total, "import_s": imp, "single_first_step_s": single,
-                          "vector_first_step_s": vector}
+                          "vector_first_step_s": vector, "nonlinear_first_steps_s": nonlinear,
+                          "cpu_s": cpu}
     return out
 
 
@@ -346,10 +354,12 @@ def main() -> None:
             per_env = (cost["adapter, all info keys"] - cost["native step (same_step)"]) / n
             print(f"  adapter overhead with all info keys at N={n}: {per_env:.2f} us per env-step")
     if compile_s:
-        print("\nnumba compile / warm-up (fresh process; first reset + step) [s]:")
+        print("\nnumba compile / warm-up (fresh process; first reset + step of the single and the vector "
+              "env of BicyclePlanar-v0, then of BicyclePlanarNonlinear-v0) [s]:")
         for label, t in compile_s.items():
             print(f"  {label:13s} process {t['process_s']:6.1f}  import {t['import_s']:5.2f}  "
-                  f"single env {t['single_first_step_s']:6.2f}  vector env {t['vector_first_step_s']:6.2f}")
+                  f"single env {t['single_first_step_s']:6.2f}  vector env {t['vector_first_step_s']:6.2f}  "
+                  f"nonlinear id {t['nonlinear_first_steps_s']:6.2f}  CPU {t['cpu_s']:6.1f}")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({"meta": meta, "results": rows, "sb3_adapter_us": sb3, "compile_s": compile_s},
