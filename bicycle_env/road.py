@@ -614,7 +614,7 @@ def curvature_in(profiles, road, n_knots, s, cursor):
     return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def lap_position(s, lap_length):
     """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
     ``lap_length`` [m]; (s, 0) on an open one (lap_length 0)."""
@@ -624,7 +624,7 @@ def lap_position(s, lap_length):
     return s, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     """:func:`centreline_in` on a road that may be closed (``lap_length`` [m] > 0, the
     heading gaining ``lap_heading`` [rad] a lap): s wraps at the lap, and the heading
@@ -637,7 +637,7 @@ def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     return kappa, heading + turns * lap_heading, c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     """:func:`curvature_in` with s wrapped at the lap of a closed road (centreline_on)."""
     s_lap, turns = lap_position(s, lap_length)
@@ -646,7 +646,7 @@ def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     return curvature_in(profiles, road, n_knots, s_lap, cursor)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
     """(left edge [m], right edge [m], target speed squared [m^2/s^2], cursor) of lane
     table ``lanes[road]`` (rows LANE) at s [m], wrapped at ``lap_length`` (0: open),
