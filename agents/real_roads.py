@@ -5,22 +5,24 @@ on shipped OpenDRIVE roads and race circuits, and on the generated held-out road
 
 Each real road is one episode from its start (``reset(seed=0)``: the env's small
 random offset, heading and speed), to its end or, on a circuit, to the end of one
-lap: the env does not wrap s yet, so a closed road ends at its lap as ``road_end``,
-which counts as completed. The time limit is twice the profile's lap time.
+lap: the env wraps s at the lap and counts ``info["lap"]``, and the episode stops
+when the first lap is complete, which counts as completed (:class:`LapLimit`). The
+time limit is twice the profile's lap time.
 
-**Speed.** The classical agents steer with their lateral controller and hold the
-road's speed profile (:mod:`bicycle_env.speed_profile`, limits :data:`SPEED_LIMITS`)
-with the PI speed controller (:class:`agents.road_speed.ProfileSpeedController`);
-the MPC also plans its horizon at the profile's speeds. The env's own
-``target_speed`` stays one number per env (its observation and reward use it) until
-the env previews a road speed: here it is the profile's speed at the road's start,
-which sets the start speed. A PPO agent sees only the observation, so it holds that
-constant target speed everywhere.
+**Speed.** The classical agents drive with ``target_speed="road"``: the env's
+target (its reward and ``info["target_speed"]``) is the road's speed profile
+(:mod:`bicycle_env.speed_profile`, limits :data:`SPEED_LIMITS`), which they hold
+with the PI speed controller aimed 1 s ahead
+(:class:`agents.road_speed.ProfileSpeedController`); the MPC also plans its horizon
+at the profile's speeds. A PPO agent trained on generated roads takes the
+observation it was trained on, without the road-speed preview, so it drives with
+the constant ``target_speed`` of the profile's speed at the road's start (which
+sets the start speed, as "road" does) and holds it everywhere.
 
 **Steer.** The env keeps its default max_steer of 0.3 rad, below the
 L kappa = 0.4 rad that the circuits' tightest hairpins (curvature to 0.13 1/m) need
 on their centreline: there the steer saturates and the car runs wide, inside the
-circuits' 7-9 m wide track (the env's lane there is twice the narrowest half width).
+circuits' 7-9 m wide track (the env's lane is the track's own edges).
 
 Columns: ``completed`` (the episode reached the road end, or the time limit on a
 generated road, as :mod:`agents.evaluate` counts it), RMS and max lateral error [m]
@@ -39,6 +41,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road
@@ -89,6 +92,18 @@ def lap_time(road: Road, limits: SpeedLimits = SPEED_LIMITS) -> float:
     return float(np.sum(2.0 * np.diff(profile.s) / (v[1:] + v[:-1])))
 
 
+class LapLimit(gym.Wrapper):
+    """Ends an episode on a closed road (truncated) when ``laps`` laps are complete."""
+
+    def __init__(self, env, laps: int = 1):
+        super().__init__(env)
+        self.laps = laps
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated or info["lap"] >= self.laps, info
+
+
 def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path | None = None):
     """The named agent for ``env``: a classical lateral controller with the road-speed
     PI controller, or the PPO agent saved in ``ppo_dir``."""
@@ -126,6 +141,9 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
           ppo_dir: Path | None = None) -> dict[str, Any]:
     """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row."""
     env = make_eval_env(TIRE_ENV_IDS[tire], None, env_kwargs)
+    road = env.unwrapped.road
+    if road is not None and road.closed:
+        env = LapLimit(env)
     try:
         policy = TimedPolicy(make_agent(agent, env, ppo_dir=ppo_dir))
         episodes = [run_episode(env, policy, seed, keep_trajectory=True) for seed in seeds]
@@ -133,7 +151,7 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
         env.close()
     lateral_sq = sum(e["rms_lateral_error"] ** 2 * e["steps"] for e in episodes)
     steps = sum(e["steps"] for e in episodes)
-    distance = sum(e["trajectory"]["s"][-1] - e["trajectory"]["s"][0] for e in episodes)
+    distance = sum(_distance(e["trajectory"]["s"], e["road"]) for e in episodes)
     ended = [(e["termination_reason"], float(e["trajectory"]["s"][-1])) for e in episodes]
     settle = int(round(SETTLE_TIME / env.unwrapped.dt))
     settled = [np.abs(e["trajectory"]["lateral_error"][1 + settle:]) for e in episodes]
@@ -146,6 +164,13 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
             "ms_per_step": 1e3 * policy.seconds / policy.calls}
 
 
+def _distance(s: np.ndarray, road: Road) -> float:
+    """Arc length [m] driven along ``s`` (wrapped at a closed road's lap)."""
+    if not road.closed:
+        return float(s[-1] - s[0])
+    return float(np.sum(np.mod(np.diff(s) + 0.5 * road.lap_length, road.lap_length) - 0.5 * road.lap_length))
+
+
 def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
          held_out_seeds: Sequence[int] = HELD_OUT_SEEDS):
     """(road, agent, result) for every real road and the generated held-out roads."""
@@ -153,7 +178,9 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         start_speed = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
         steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
         for agent in agents:
-            kwargs = {"road": road, "target_speed": start_speed, "max_episode_steps": steps}
+            kwargs = {"road": road, "max_episode_steps": steps}
+            kwargs.update({"target_speed": start_speed} if agent == PPO else
+                          {"target_speed": "road", "speed_limits": SPEED_LIMITS})
             yield road_name, agent, drive(agent, [0], tire, kwargs, ppo_dir)
     if not held_out_seeds:
         return

@@ -1,9 +1,10 @@
 """Target speed from the road, for controllers: the speed profile of the env's
 current road (:mod:`bicycle_env.speed_profile`), and a speed controller that tracks it.
 
-The env's own ``target_speed`` is one number per env (its observation and reward
-use it); until the env previews a road speed itself, a controller that should slow
-for the bends reads the profile of ``env.unwrapped.road`` through :class:`RoadSpeed`.
+With ``target_speed="road"`` the env itself follows the profile (its reward,
+``info["target_speed"]`` at the vehicle, a preview in the observation); a
+controller that plans ahead, or an env with a constant ``target_speed``, reads the
+profile of ``env.unwrapped.road`` through :class:`RoadSpeed`.
 """
 
 from __future__ import annotations

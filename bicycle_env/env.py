@@ -43,7 +43,8 @@ class BicyclePlanarEnv(gym.Env):
     ## Description
 
     A planar single-track ("bicycle") vehicle, driven by steer angle and wheel torque,
-    that has to keep its lane at a target speed on a generated road. The dynamics are
+    that has to keep its lane at a target speed on a generated road, or on a real one
+    (an OpenDRIVE lane or a race circuit, :class:`Road`). The dynamics are
     the report's (Vehicle Dynamics I, 2017) with its sign typo corrected: a rigid
     body with longitudinal, lateral and yaw degrees of freedom, axle forces from
     linear or the report's nonlinear tires, integrated with fixed-step RK4 (see
@@ -75,22 +76,29 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-1, 1, (8 + n_preview,), float32)``, computed from the state *after* the
-    step (no lag). Each entry is a quantity divided by a fixed scale and clipped.
+    ``Box(-1, 1, (8 + n_preview,), float32)`` (``8 + 2 n_preview`` with
+    ``target_speed="road"``), computed from the state *after* the step (no lag). Each
+    entry is a quantity divided by a scale and clipped.
 
     | Num   | Observation                                         | Scale      |
     |-------|-----------------------------------------------------|------------|
     | 0     | longitudinal speed Vx                               | 40 m/s     |
     | 1     | lateral speed Vy                                    | 5 m/s      |
     | 2     | yaw rate r                                          | 1 rad/s    |
-    | 3     | lateral error (+ left of the centreline)            | lane / 2   |
+    | 3     | lateral error (+ left of the centreline)            | edge (a)   |
     | 4     | heading error (yaw - road heading, wrapped)         | 0.5 rad    |
-    | 5     | speed error Vx - ``target_speed``                   | 10 m/s     |
+    | 5     | speed error Vx - target speed (b)                   | 10 m/s     |
     | 6     | previous steer command                              | 1          |
     | 7     | previous front torque command                       | 1          |
     | 8...  | road curvature at ``preview_distances`` ahead       | 0.02 1/m   |
+    | 8 + n_preview... | target speed at ``preview_distances`` ahead (c) | 40 m/s |
 
-    With ``road=None`` entries 3, 4 and 8... are 0.
+    (a) the distance from the centreline to the lane's edge at s on the vehicle's
+    side (left for e >= 0), so that +-1 is the edge: half the lane width on generated
+    roads, the road's own boundaries (``Road.left_width_at``/``right_width_at``) on a
+    real one. (b) ``target_speed``, or with ``target_speed="road"`` the road's speed at
+    s. (c) only with ``target_speed="road"``. On a closed road the previews look across
+    the start line. With ``road=None`` entries 3, 4 and 8... are 0.
 
     ## Rewards
 
@@ -101,7 +109,8 @@ class BicyclePlanarEnv(gym.Env):
         - 0.02 torque_cmd^2
 
     ``progress = clip((s' - s) / dt / v_t, 0, 1)`` is the speed along the centreline as
-    a fraction of the target, capped at 1, and e the lateral error. Speed beyond the
+    a fraction of the target, capped at 1, and e the lateral error; v_t is the target
+    speed at s (``target_speed``, or the road's with ``target_speed="road"``). Speed beyond the
     target earns nothing more; wiggling loses progress, centring and steer-rate reward;
     spinning makes no progress. Weights and scales: :class:`RewardWeights`. With
     ``road=None`` the reward is 0.
@@ -109,7 +118,12 @@ class BicyclePlanarEnv(gym.Env):
     ## Starting State
 
     At the start of the road, with lateral offset ~ U(-0.3, 0.3) m, heading error ~
-    U(-0.03, 0.03) rad, Vx ~ ``target_speed`` * U(0.9, 1.1), Vy = r = 0. With
+    U(-0.03, 0.03) rad, Vx ~ target speed * U(0.9, 1.1), Vy = r = 0. With
+    ``random_start=True`` the start is at a centreline sample (every
+    ``Road.sample_spacing``) drawn first, uniformly in the whole lap of a closed road or
+    the first half of an open one; with a road set (``road=[r0, r1, ...]``) each reset
+    first draws the episode's road, uniformly. All of it comes from the episode's
+    random stream (seeded by ``reset(seed=...)``), as the native vector env draws it. With
     ``road=None``: the origin, yaw 0, Vx = ``target_speed``, no randomisation.
     ``reset(options={"state": {"vx": 20.0, ...}})`` starts exactly at the given state
     (keys ``vx, vy, yaw_rate, yaw, x, y``, each a finite real number, Python or numpy,
@@ -119,10 +133,13 @@ class BicyclePlanarEnv(gym.Env):
 
     ``terminated`` (``info["termination_reason"]`` says which):
 
-    * ``"off_lane"``: the CG is further than half the lane width from the centreline;
+    * ``"off_lane"``: the CG is beyond the lane's edge at s (half the lane width either
+      side of the centreline on generated roads; a real road's own boundaries);
     * ``"spin_out"``: heading error beyond pi/2, or body sideslip |atan2(Vy, Vx)| beyond
       ``max_sideslip`` (0.35 rad) above 2 m/s (this includes reversing);
-    * ``"road_end"``: the vehicle has reached the end of the road.
+    * ``"road_end"``: the vehicle has reached the end of the road; never on a closed
+      road (``Road.closed``, a circuit), where s wraps at the lap length and
+      ``info["lap"]`` counts the laps: its episodes end by time.
 
     ``truncated`` after 1000 steps (50 s) when made with ``gymnasium.make``. With
     ``road=None`` the env never terminates.
@@ -133,7 +150,9 @@ class BicyclePlanarEnv(gym.Env):
     readers such as TorchRL's take their dtype): state ``vx, vy, yaw_rate, yaw, x, y``;
     derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front, fy_rear``; applied
     inputs ``steer, torque_front, torque_rear, steer_rear``; road ``lateral_error,
-    heading_error, curvature, target_speed, s`` (arc length) and ``speed_along_road``;
+    heading_error, curvature, target_speed, s`` (arc length, in [0, lap length) on a
+    closed road) and ``speed_along_road``; ``lap``, the laps completed on a closed road
+    (net: rolling back over the start line takes one off; 0 on an open road);
     the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
     reward_steer_rate, reward_torque`` (<= 0), which add up to the reward (all 0 after a
     reset); ``termination_code``, an int64 (0 while running, else the index in
@@ -148,8 +167,11 @@ class BicyclePlanarEnv(gym.Env):
     | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (report eq. 3a/3b)      |
     | ``slip``            | ``"small_angle"``| ``"small_angle"`` (seed) or ``"exact"`` slip angles   |
     | ``road``            | ``"random"``     | ``"random"``, ``"straight"``, ``"circle"``,           |
-    |                     |                  | ``"double_lane_change"``, a :class:`Road`, or None    |
-    | ``target_speed``    | 20.0             | m/s; also the design speed of generated roads         |
+    |                     |                  | ``"double_lane_change"``, a :class:`Road`, a sequence |
+    |                     |                  | of Roads (one drawn per episode), or None             |
+    | ``target_speed``    | 20.0             | m/s; also the design speed of generated roads; or     |
+    |                     |                  | ``"road"``: the road's speed profile (a fixed road or |
+    |                     |                  | a road set only)                                      |
     | ``dt``              | 0.05             | control period [s]                                    |
     | ``substeps``        | 4                | RK4 steps per control period (even); a vehicle whose  |
     |                     |                  | low-speed lateral modes need more is refused          |
@@ -167,6 +189,11 @@ class BicyclePlanarEnv(gym.Env):
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``numeric_info``    | False            | leave the string ``termination_reason`` out of info   |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
+    | ``random_start``    | False            | start anywhere along the road (a fixed road or a road |
+    |                     |                  | set only)                                             |
+    | ``speed_limits``    | None             | :class:`SpeedLimits` of ``target_speed="road"``; None: |
+    |                     |                  | 20 m/s, ``road_max_lateral_acceleration``, 1.5 m/s^2  |
+    |                     |                  | accelerating, 2 m/s^2 braking                         |
 
     The arguments (all but ``render_mode``) are validated into a frozen
     :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
@@ -174,7 +201,9 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release. Added since, with defaults that keep every v0 episode as it
+      was: real roads' own lane edges, closed circuits (``info["lap"]``), road sets,
+      ``random_start``, ``target_speed="road"`` and ``speed_limits``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}

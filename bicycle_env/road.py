@@ -57,7 +57,8 @@ class Road:
     """A centreline: curvature kappa [1/m] piecewise linear in arc length s [m]
     through the knots (a knot repeated at the same s is a step in curvature), starting at (start_x, start_y) [m] with heading
     start_heading [rad], with a lane of ``lane_width`` [m]. Beyond the last knot the
-    road ends (the env terminates there). Optional data for real roads: the edges as
+    road ends (the env terminates there; a closed road wraps instead). Optional data
+    for real roads: the edges as
     distances from the centreline along s (``boundary_*``, constant half lane widths
     when absent) and ``closed`` for a circuit."""
 

@@ -20,11 +20,10 @@ and longitudinal demand); the lateral limit holds at every grid point and every
 curvature knot, and between grid points to within the interpolation of v^2 against
 the convex a_lat / |kappa(s)| (grid spacing 1 m by default).
 
-For the env's kernels (to preview it like curvature): :meth:`SpeedProfile.as_array`
-is (s, v^2) knots, piecewise linear, the layout of a Road's curvature knots, so the
-curvature lookup walks it unchanged; they need it stacked per road beside the
-curvature profile (it has a knot every metre, far more than the curvature), its knot
-count, and s wrapped at the lap on a closed road before the lookup.
+For the env's kernels (``target_speed="road"``, previewed like curvature):
+:meth:`SpeedProfile.as_array` is (s, v^2) knots, piecewise linear, the layout of a
+Road's curvature knots; the envs stack them per road with the lane's edges
+(``road.lane_knots``, a RoadStack's lane table).
 """
 
 from __future__ import annotations

@@ -262,7 +262,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
     vehicle) and ``params``: one
     :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
     (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
-    env made with that vehicle would. Plus:
+    env made with that vehicle would. With a road set (``road=[r0, r1, ...]``) each
+    sub-env's reset draws its road, inside the compiled step as the single env draws
+    it; ``road_of(i)`` is sub-env ``i``'s road this episode. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
