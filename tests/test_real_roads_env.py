@@ -298,3 +298,39 @@ def test_env_checkers_pass_with_the_new_options(circuit, opendrive_road):
         assert [str(w.message) for w in caught] == []
         frame = env.render()
         assert frame.shape == (400, 600, 3)
+
+
+# --- rendering -----------------------------------------------------------------------------
+
+def test_native_frames_equal_sync_frames_on_a_road_set(circuit, opendrive_road):
+    kwargs = {"road": [opendrive_road, circuit], "random_start": True, "render_mode": "rgb_array",
+              "max_episode_steps": 30}
+    sync = gym.make_vec(ENV_ID, 3, vectorization_mode="sync", **kwargs)
+    native = gym.make_vec(ENV_ID, 3, vectorization_mode="vector_entry_point", **kwargs)
+    sync.reset(seed=5)
+    native.reset(seed=5)
+    actions = np.tile(np.array([[0.02, 0.1]], np.float32), (3, 1))
+    for _ in range(40):  # across an autoreset, which may draw another road
+        sync.step(actions)
+        native.step(actions)
+    for frame, sync_frame in zip(native.render(), sync.render()):
+        assert np.array_equal(frame, sync_frame)
+
+
+def test_the_renderer_draws_the_road_edges():
+    # A straight along +x, 1 m to its left edge and 4 m to its right: the asphalt
+    # column under the car spans exactly those distances.
+    from bicycle_env.rendering import PIXELS_PER_METRE, ROAD_COLOUR
+
+    road = Road(np.array([0.0, 300.0]), np.zeros(2), boundary_s=np.array([0.0]), boundary_left=np.array([1.0]),
+                boundary_right=np.array([4.0]))
+    env = gym.make(ENV_ID, road=road, render_mode="rgb_array")
+    env.reset(seed=0, options={"state": {"x": 100.0, "y": 0.0}})
+    frame = env.render()
+    column = frame[:, 40]  # left of the car and the text box
+    asphalt = np.flatnonzero(np.all(column == ROAD_COLOUR, axis=1))
+    centre_row = frame.shape[0] / 2
+    top_metres = (centre_row - asphalt.min()) / PIXELS_PER_METRE
+    bottom_metres = (asphalt.max() - centre_row) / PIXELS_PER_METRE
+    assert top_metres == pytest.approx(1.0, abs=0.3)
+    assert bottom_metres == pytest.approx(4.0, abs=0.3)
