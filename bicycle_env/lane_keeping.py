@@ -38,6 +38,7 @@ from .road import (
     centreline_in,
     curvature_in,
     curvature_on,
+    knot_interval_at,
     lane_in,
     lap_position,
     lookup_centreline_block,
@@ -122,10 +123,12 @@ def start_on_road(stream, roads, i, target_speed, road_speed, state):
         k = min(int(next_uniform_in(stream, 0.0, table[r, RD.start_span]) / spacing),
                 int(table[r, RD.n_samples]) - 1)
     s = k * spacing
-    heading = centreline_in(roads.profiles, r, roads.n_knots[r], s, 0)[1]
+    n_knots = roads.n_knots[r]
+    heading = centreline_in(roads.profiles, r, n_knots, s, knot_interval_at(roads.profiles, r, n_knots, s))[1]
     speed = target_speed
     if road_speed:
-        speed = math.sqrt(lane_in(roads.lanes, r, int(table[r, RD.n_lane_knots]), s, 0,
+        n_lane = int(table[r, RD.n_lane_knots])
+        speed = math.sqrt(lane_in(roads.lanes, r, n_lane, s, knot_interval_at(roads.lanes, r, n_lane, s),
                                   table[r, RD.lap_length])[2])
     random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
 
@@ -552,6 +555,13 @@ def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs
         for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.steer,
                     ROW.torque_front, ROW.torque_rear, ROW.steer_rear, ROW.s_dot, ROW.lane_cursor, ROW.lap):
             buf[row + j] = 0.0
+    if on_road and task[T.lane_table] != 0.0:
+        # A start along a long road: the cursors by bisection, not a walk from s = 0.
+        for j in range(m):
+            r = roads.road_index[rows[j]]
+            s = buf[ROW.s + j]
+            cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
+            buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

@@ -577,6 +577,25 @@ def _knot_interval(profiles, road, last, s, cursor):
     return c
 
 
+@njit(cache=True)
+def knot_interval_at(stack, road, n_knots, s):
+    """The knot interval (cursor) that a walk from any cursor finds for s [m] on road
+    ``road`` of a stack of knot tables (profiles or lane tables, knot s in row 0),
+    by bisection: the last interval whose start is <= s (0 below the first knot).
+    For a lookup far from the last one (a start along the road)."""
+    hi = n_knots - 2  # the last interval
+    if hi <= 0 or s < stack[road, 0, 1]:
+        return 0
+    lo = 1
+    while lo < hi:  # knot lo <= s, and the answer lies in [lo, hi]
+        mid = (lo + hi + 1) // 2
+        if stack[road, 0, mid] <= s:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
 @njit(cache=True, inline="always")
 def centreline_in(profiles, road, n_knots, s, cursor):
     """(kappa [1/m], heading [rad], knot cursor) of the centreline of road ``road`` of

@@ -334,3 +334,26 @@ def test_the_renderer_draws_the_road_edges():
     bottom_metres = (asphalt.max() - centre_row) / PIXELS_PER_METRE
     assert top_metres == pytest.approx(1.0, abs=0.3)
     assert bottom_metres == pytest.approx(4.0, abs=0.3)
+
+
+def test_the_bisected_start_cursor_is_the_walked_one():
+    # A start along the road finds its knot interval by bisection; it must be the one
+    # the kernels' walk finds from any cursor (repeated knots, steps, included).
+    from numba import njit
+
+    from bicycle_env.road import _knot_interval, knot_interval_at
+
+    @njit
+    def walk(stack, n, s, cursor):
+        return _knot_interval(stack, 0, n - 1, s, cursor)
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 30))
+        knots = np.sort(np.round(rng.uniform(0.0, 40.0, n)))  # rounded: repeats
+        knots[0] = 0.0
+        stack = np.zeros((1, 3, n))
+        stack[0, 0] = knots
+        for s in np.concatenate([rng.uniform(-5.0, 50.0, 10), knots]):
+            found = knot_interval_at(stack, 0, n, s)
+            assert all(walk(stack, n, s, cursor) == found for cursor in range(n))
