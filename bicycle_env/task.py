@@ -18,6 +18,7 @@ The kernels' flat layouts are declared here as tuples of names
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -220,7 +221,8 @@ class LaneKeepingSpec:
     :class:`bicycle_env.BicyclePlanarEnv` (whose docstring gives their units and
     defaults) less ``render_mode``; constructing one refuses a bad argument with a
     ``ValueError`` naming it. ``road`` is the road *source*: a name from
-    ``ROAD_NAMES``, a :class:`Road`, or None (the open-loop vehicle).
+    ``ROAD_NAMES``, a :class:`Road`, a sequence of Roads (a road set: one drawn per
+    episode; kept as a tuple), or None (the open-loop vehicle).
 
     Everything the envs derive from it is a method or property here: the spaces,
     the fixed road (:meth:`fixed_road`), the kernels' task array
@@ -230,8 +232,8 @@ class LaneKeepingSpec:
     params: VehicleParams = VehicleParams()
     tire: str = "linear"
     slip: str = "small_angle"
-    road: str | Road | None = "random"
-    target_speed: float = 20.0
+    road: str | Road | tuple[Road, ...] | None = "random"
+    target_speed: float | str = 20.0
     dt: float = 0.05
     substeps: int = 4
     max_steer: float = 0.3
@@ -301,8 +303,15 @@ class LaneKeepingSpec:
             if on and (self.road is None or self.random_road):
                 raise ValueError(f"{option} needs a fixed road or a road set, not road={self.road!r}")
         if self.road_speed:
-            set_(self, "speed_limits", default_speed_limits(self.road_max_lateral_acceleration)
-                 if self.speed_limits is None else from_mapping(SpeedLimits, self.speed_limits, "speed_limits"))
+            limits = self.speed_limits
+            try:
+                limits = default_speed_limits(self.road_max_lateral_acceleration) if limits is None \
+                    else from_mapping(SpeedLimits, limits, "speed_limits")
+            except TypeError as error:
+                if not isinstance(limits, Mapping):
+                    raise
+                raise ValueError(f"speed_limits: {error}") from None  # a mapping short of a field
+            set_(self, "speed_limits", limits)
         elif self.speed_limits is not None:
             raise ValueError(f"speed_limits are for target_speed='road', got target_speed={self.target_speed!r}")
         self.check_vehicle(self.params)

@@ -275,12 +275,16 @@ def test_road_target_speed_in_info_observation_and_reward(opendrive_road):
     ({"road": []}, "at least one Road"),
     ({"road": ["straight"]}, r"road\[0\] must be a Road"),
     ({"speed_limits": SpeedLimits(20.0, 3.0, 1.0, 1.0), "road": "straight"}, "speed_limits are for"),
-    ({"speed_limits": {"max_speed": 20.0}, "road": "straight", "target_speed": "road"}, "max_lateral"),
+    ({"speed_limits": {"max_speed": 20.0}, "road": "straight", "target_speed": "road"},
+     "speed_limits: .*max_lateral_acceleration"),
+    ({"speed_limits": {"max_speed": -1.0, "max_lateral_acceleration": 3.0, "max_acceleration": 1.0,
+                       "max_deceleration": 1.0}, "road": "straight", "target_speed": "road"},
+     "SpeedLimits.max_speed must be a positive number"),
 ])
 def test_bad_arguments_are_refused_with_one_clear_error(kwargs, match):
-    with pytest.raises((ValueError, TypeError), match=match):
+    with pytest.raises(ValueError, match=match):
         LaneKeepingSpec(**kwargs)
-    with pytest.raises((ValueError, TypeError), match=match):
+    with pytest.raises(ValueError, match=match):
         gym.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point", **kwargs)
 
 
