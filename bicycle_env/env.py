@@ -370,7 +370,7 @@ class BicyclePlanarEnv(gym.Env):
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
         info = dict(zip(INFO_KEYS, self._info_values))
-        info["termination_code"] = np.int64(status)
+        info["termination_code"] = _TERMINATION_CODES[status]
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]
         return info
@@ -419,6 +419,10 @@ _PLACEHOLDER_SHAPES = ((1, len(LANE_NAMES), 2), (1, len(ROAD_TABLE_NAMES)), (1, 
 _PLACEHOLDER_SIZES = tuple(int(np.prod(shape)) for shape in _PLACEHOLDER_SHAPES)
 _SINGLE_INFO = _SINGLE_PLACEHOLDERS + sum(_PLACEHOLDER_SIZES)
 _SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+
+
+#: ``info["termination_code"]`` of each status, made once (numpy scalars are immutable).
+_TERMINATION_CODES = tuple(np.int64(status) for status in range(len(TERMINATION_REASONS)))
 
 
 class SingleScratch(NamedTuple):
