@@ -57,7 +57,8 @@ class Road:
     """A centreline: curvature kappa [1/m] piecewise linear in arc length s [m]
     through the knots (a knot repeated at the same s is a step in curvature), starting at (start_x, start_y) [m] with heading
     start_heading [rad], with a lane of ``lane_width`` [m]. Beyond the last knot the
-    road ends (the env terminates there). Optional data for real roads: the edges as
+    road ends (the env terminates there; a closed road wraps instead). Optional data
+    for real roads: the edges as
     distances from the centreline along s (``boundary_*``, constant half lane widths
     when absent) and ``closed`` for a circuit."""
 
@@ -598,6 +599,25 @@ def _knot_interval(profiles, road, last, s, cursor):
     return c
 
 
+@njit(cache=True)
+def knot_interval_at(stack, road, n_knots, s):
+    """The knot interval (cursor) that a walk from any cursor finds for s [m] on road
+    ``road`` of a stack of knot tables (profiles or lane tables, knot s in row 0),
+    by bisection: the last interval whose start is <= s (0 below the first knot).
+    For a lookup far from the last one (a start along the road)."""
+    hi = n_knots - 2  # the last interval
+    if hi <= 0 or s < stack[road, 0, 1]:
+        return 0
+    lo = 1
+    while lo < hi:  # knot lo <= s, and the answer lies in [lo, hi]
+        mid = (lo + hi + 1) // 2
+        if stack[road, 0, mid] <= s:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
 @njit(cache=True, inline="always")
 def centreline_in(profiles, road, n_knots, s, cursor):
     """(kappa [1/m], heading [rad], knot cursor) of the centreline of road ``road`` of
@@ -636,7 +656,7 @@ def curvature_in(profiles, road, n_knots, s, cursor):
     return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def lap_position(s, lap_length):
     """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
     ``lap_length`` [m]; (s, 0) on an open one (lap_length 0)."""
@@ -646,7 +666,7 @@ def lap_position(s, lap_length):
     return s, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     """:func:`centreline_in` on a road that may be closed (``lap_length`` [m] > 0, the
     heading gaining ``lap_heading`` [rad] a lap): s wraps at the lap, and the heading
@@ -659,7 +679,7 @@ def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     return kappa, heading + turns * lap_heading, c
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     """:func:`curvature_in` with s wrapped at the lap of a closed road (centreline_on)."""
     s_lap, turns = lap_position(s, lap_length)
@@ -668,7 +688,7 @@ def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     return curvature_in(profiles, road, n_knots, s_lap, cursor)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
     """(left edge [m], right edge [m], target speed squared [m^2/s^2], cursor) of lane
     table ``lanes[road]`` (rows LANE) at s [m], wrapped at ``lap_length`` (0: open),

@@ -275,12 +275,16 @@ def test_road_target_speed_in_info_observation_and_reward(opendrive_road):
     ({"road": []}, "at least one Road"),
     ({"road": ["straight"]}, r"road\[0\] must be a Road"),
     ({"speed_limits": SpeedLimits(20.0, 3.0, 1.0, 1.0), "road": "straight"}, "speed_limits are for"),
-    ({"speed_limits": {"max_speed": 20.0}, "road": "straight", "target_speed": "road"}, "max_lateral"),
+    ({"speed_limits": {"max_speed": 20.0}, "road": "straight", "target_speed": "road"},
+     "speed_limits: .*max_lateral_acceleration"),
+    ({"speed_limits": {"max_speed": -1.0, "max_lateral_acceleration": 3.0, "max_acceleration": 1.0,
+                       "max_deceleration": 1.0}, "road": "straight", "target_speed": "road"},
+     "SpeedLimits.max_speed must be a positive number"),
 ])
 def test_bad_arguments_are_refused_with_one_clear_error(kwargs, match):
-    with pytest.raises((ValueError, TypeError), match=match):
+    with pytest.raises(ValueError, match=match):
         LaneKeepingSpec(**kwargs)
-    with pytest.raises((ValueError, TypeError), match=match):
+    with pytest.raises(ValueError, match=match):
         gym.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point", **kwargs)
 
 
@@ -298,3 +302,62 @@ def test_env_checkers_pass_with_the_new_options(circuit, opendrive_road):
         assert [str(w.message) for w in caught] == []
         frame = env.render()
         assert frame.shape == (400, 600, 3)
+
+
+# --- rendering -----------------------------------------------------------------------------
+
+def test_native_frames_equal_sync_frames_on_a_road_set(circuit, opendrive_road):
+    kwargs = {"road": [opendrive_road, circuit], "random_start": True, "render_mode": "rgb_array",
+              "max_episode_steps": 30}
+    sync = gym.make_vec(ENV_ID, 3, vectorization_mode="sync", **kwargs)
+    native = gym.make_vec(ENV_ID, 3, vectorization_mode="vector_entry_point", **kwargs)
+    sync.reset(seed=5)
+    native.reset(seed=5)
+    actions = np.tile(np.array([[0.02, 0.1]], np.float32), (3, 1))
+    for _ in range(40):  # across an autoreset, which may draw another road
+        sync.step(actions)
+        native.step(actions)
+    for frame, sync_frame in zip(native.render(), sync.render()):
+        assert np.array_equal(frame, sync_frame)
+
+
+def test_the_renderer_draws_the_road_edges():
+    # A straight along +x, 1 m to its left edge and 4 m to its right: the asphalt
+    # column under the car spans exactly those distances.
+    from bicycle_env.rendering import PIXELS_PER_METRE, ROAD_COLOUR
+
+    road = Road(np.array([0.0, 300.0]), np.zeros(2), boundary_s=np.array([0.0]), boundary_left=np.array([1.0]),
+                boundary_right=np.array([4.0]))
+    env = gym.make(ENV_ID, road=road, render_mode="rgb_array")
+    env.reset(seed=0, options={"state": {"x": 100.0, "y": 0.0}})
+    frame = env.render()
+    column = frame[:, 40]  # left of the car and the text box
+    asphalt = np.flatnonzero(np.all(column == ROAD_COLOUR, axis=1))
+    centre_row = frame.shape[0] / 2
+    top_metres = (centre_row - asphalt.min()) / PIXELS_PER_METRE
+    bottom_metres = (asphalt.max() - centre_row) / PIXELS_PER_METRE
+    assert top_metres == pytest.approx(1.0, abs=0.3)
+    assert bottom_metres == pytest.approx(4.0, abs=0.3)
+
+
+def test_the_bisected_start_cursor_is_the_walked_one():
+    # A start along the road finds its knot interval by bisection; it must be the one
+    # the kernels' walk finds from any cursor (repeated knots, steps, included).
+    from numba import njit
+
+    from bicycle_env.road import _knot_interval, knot_interval_at
+
+    @njit
+    def walk(stack, n, s, cursor):
+        return _knot_interval(stack, 0, n - 1, s, cursor)
+
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        n = int(rng.integers(2, 30))
+        knots = np.sort(np.round(rng.uniform(0.0, 40.0, n)))  # rounded: repeats
+        knots[0] = 0.0
+        stack = np.zeros((1, 3, n))
+        stack[0, 0] = knots
+        for s in np.concatenate([rng.uniform(-5.0, 50.0, 10), knots]):
+            found = knot_interval_at(stack, 0, n, s)
+            assert all(walk(stack, n, s, cursor) == found for cursor in range(n))
