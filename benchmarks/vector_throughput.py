@@ -27,6 +27,13 @@ Rows:
   VehicleParams) against every sub-env driving its own (``params=`` a list of 4,096
   different vehicles), and their ratio.
 
+* ``contexts`` (only with ``--only contexts``): ``BicyclePlanarNonlinear-v0`` at 4,096
+  envs with random actions: one vehicle shared by all rows; a
+  ``VehicleDistribution`` (mass and yaw inertia scaled by 0.8-1.3, CG moved by up to
+  +-10 cm, mu 0.3-1.1: a different vehicle and mu in every row, drawn again at every
+  reset); and that distribution with the context observation, every actuator
+  (delay, lags, rate limit) and observation noise on; and their ratios to the first.
+
 ``--only native-4096`` runs just the native row at 4,096 envs with random actions
 (for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
 
@@ -144,6 +151,28 @@ def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, fl
     return rates[0], rates[1]
 
 
+def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, float]]:
+    """Env-steps/s of the nonlinear-tire native env at ``n`` envs with random actions:
+    one shared vehicle, a vehicle and mu drawn per row, and that with every context,
+    actuator and sensor option on."""
+    from bicycle_env.actuators import Actuators, ObservationNoise
+    from bicycle_env.distributions import VehicleDistribution
+
+    distribution = VehicleDistribution(scales={"mass": (0.8, 1.3), "yaw_inertia": (0.8, 1.3), "a": (0.94, 1.06)},
+                                       mu=(0.3, 1.1))
+    everything = {"params": distribution, "context_obs": True,
+                  "actuators": Actuators(steer_rate_limit=0.6, steer_lag=0.1, torque_lag=0.2, delay_steps=2),
+                  "observation_noise": ObservationNoise(0.1, 0.05, 0.01, 0.05, 0.01)}
+    rows = []
+    for label, kwargs in (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
+                          ("per row, context, actuators, noise", everything)):
+        env = gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point", **kwargs)
+        rows.append((f"nonlinear, N={n}, random, {label}",
+                     vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]))
+        env.close()
+    return rows
+
+
 def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int,
                                  kernel=bare_rk4_batch) -> float:
     states = make_states(n)
@@ -242,7 +271,7 @@ def machine() -> dict:
             "load_average_start": os.getloadavg()}
 
 
-ONLY_ROWS = ("native-4096", "per-vehicle")
+ONLY_ROWS = ("native-4096", "per-vehicle", "contexts")
 
 
 def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: str | None) -> None:
@@ -259,10 +288,16 @@ def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: 
         rows.append({"row": "native, N=4096, random, one vehicle for all", "steps_per_s": shared})
         rows.append({"row": "native, N=4096, random, a vehicle per row", "steps_per_s": own,
                      "x one vehicle": own / shared})
-    print(f"\n{'row':46s} {'env-steps/s':>14s} {'x one vehicle':>14s}")
+    if "contexts" in names:
+        contexts = context_rows(calls, repeats)
+        shared = contexts[0][1]
+        rows.append({"row": contexts[0][0], "steps_per_s": shared})
+        rows.extend({"row": label, "steps_per_s": rate, "x one vehicle": rate / shared} for label, rate in contexts[1:])
+    width = max(46, *(len(r["row"]) for r in rows))
+    print(f"\n{'row':{width}s} {'env-steps/s':>14s} {'x one vehicle':>14s}")
     for r in rows:
         ratio = f"{r['x one vehicle']:14.3f}" if "x one vehicle" in r else f"{'':14s}"
-        print(f"{r['row']:46s} {r['steps_per_s']:14,.0f} {ratio}")
+        print(f"{r['row']:{width}s} {r['steps_per_s']:14,.0f} {ratio}")
     if json_path:
         with open(json_path, "w") as fh:
             json.dump({"meta": meta, "results": rows}, fh, indent=2)

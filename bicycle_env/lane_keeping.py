@@ -241,7 +241,6 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
     n_preview = int(task[T.n_preview])
-    noisy = task[T.noisy] != 0.0
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -251,10 +250,6 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         s = buf[ROW.s + j]
         lateral = buf[ROW.e + j]
         heading_error = buf[ROW.heading_error + j]
-        record[REC.applied_steer] = buf[ROW.steer + j]
-        record[REC.applied_torque_front] = buf[ROW.torque_front + j]
-        record[REC.applied_torque_rear] = buf[ROW.torque_rear + j]
-        record[REC.applied_steer_rear] = buf[ROW.steer_rear + j]
         for k in range(N_STATE):
             record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         record[REC.s] = s
@@ -284,18 +279,6 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         info[I.s, i] = s
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
 
-        if noisy:
-            # The sensors' readings (ObservationNoise): five draws per observation, the
-            # road's two only count on a road (without one the entries stay 0).
-            key = record[REC.noise_key]
-            count = record[REC.noise_count]
-            vx = vx + task[T.noise_vx] * counter_normal(key, count)
-            vy = vy + task[T.noise_vy] * counter_normal(key, count + 1.0)
-            r = r + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
-            if on_road:
-                lateral = lateral + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
-                heading_error = heading_error + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
-            record[REC.noise_count] = count + 5.0
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
@@ -315,8 +298,37 @@ def observe_block(buf, m, rows, records, task, profiles, n_knots, cursors, obs, 
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
+    if task[T.noisy] != 0.0:
+        _observe_with_noise(buf, m, rows, records, task, obs, on_road)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True)
+def _observe_with_noise(buf, m, rows, records, task, obs, on_road):
+    # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
+    # draws per observation; the road's two only count on a road (without one the
+    # entries stay 0). A pass of its own, so that the noiseless loop stays lean.
+    target = task[T.target_speed]
+    half_lane = task[T.half_lane]
+    for j in range(m):
+        record = records[rows[j]]
+        key = record[REC.noise_key]
+        count = record[REC.noise_count]
+        vx = buf[ROW.vx + j] + task[T.noise_vx] * counter_normal(key, count)
+        vy = buf[ROW.vy + j] + task[T.noise_vy] * counter_normal(key, count + 1.0)
+        r = buf[ROW.yaw_rate + j] + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
+        record[REC.noise_count] = count + 5.0
+        o = obs[rows[j]]
+        o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
+        o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+        o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+        o[5] = _clip_unit((vx - target) / OBS_SPEED_ERROR_SCALE)
+        if on_road:
+            lateral = buf[ROW.e + j] + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error = buf[ROW.heading_error + j] + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
+            o[3] = _clip_unit(lateral / half_lane)
+            o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
 
 
 @njit(cache=True, inline="always")
@@ -414,6 +426,44 @@ def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, ste
     return out
 
 
+@njit(cache=True)
+def _actuate_block(buf, m, rows, records, task):
+    # The actuators (bicycle_env.actuators) between the commands and the applied
+    # inputs: delay, then lag, then the steer rate limit, from the record's applied
+    # inputs, which take the new ones. A pass of its own, so that the ideal actuators'
+    # loop stays lean.
+    delay = int(task[T.delay_steps])
+    steer_retention = task[T.steer_retention]
+    torque_retention = task[T.torque_retention]
+    max_steer_change = task[T.max_steer_change]
+    for j in range(m):
+        record = records[rows[j]]
+        steer_cmd = buf[ROW.steer_cmd + j]
+        torque_cmd = buf[ROW.torque_cmd + j]
+        torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
+        steer_rear_cmd = buf[ROW.steer_rear_cmd + j]
+        if delay > 0:
+            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
+                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = record[REC.applied_steer]
+        steer_rear = record[REC.applied_steer_rear]
+        steer = rate_limited(steer, lagged(steer, steer_cmd * task[T.max_steer], steer_retention),
+                             max_steer_change)
+        steer_rear = rate_limited(steer_rear, lagged(steer_rear, steer_rear_cmd * task[T.max_steer_rear],
+                                                     steer_retention), max_steer_change)
+        torque_front = lagged(record[REC.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
+        torque_rear = lagged(record[REC.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
+                             torque_retention)
+        buf[ROW.steer + j] = steer
+        buf[ROW.steer_rear + j] = steer_rear
+        buf[ROW.torque_front + j] = torque_front
+        buf[ROW.torque_rear + j] = torque_rear
+        record[REC.applied_steer] = steer
+        record[REC.applied_torque_front] = torque_front
+        record[REC.applied_torque_rear] = torque_rear
+        record[REC.applied_steer_rear] = steer_rear
+
+
 @njit(cache=True, error_model="numpy")
 def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, cursors, obs,
                rewards, status, info):
@@ -426,11 +476,6 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
-    actuated = task[T.actuated] != 0.0
-    delay = int(task[T.delay_steps])
-    steer_retention = task[T.steer_retention]
-    torque_retention = task[T.torque_retention]
-    max_steer_change = task[T.max_steer_change]
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -452,25 +497,12 @@ def step_block(buf, m, rows, records, params, actions, task, profiles, n_knots, 
         buf[ROW.torque_cmd + j] = torque_cmd
         buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
         buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
-        if not actuated:
-            buf[ROW.steer + j] = steer_cmd * max_steer
-            buf[ROW.torque_front + j] = torque_cmd * max_torque
-            buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
-            buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
-            continue
-        if delay > 0:
-            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
-                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
-        steer = record[REC.applied_steer]
-        steer_rear = record[REC.applied_steer_rear]
-        buf[ROW.steer + j] = rate_limited(steer, lagged(steer, steer_cmd * max_steer, steer_retention),
-                                          max_steer_change)
-        buf[ROW.steer_rear + j] = rate_limited(
-            steer_rear, lagged(steer_rear, steer_rear_cmd * max_steer_rear, steer_retention), max_steer_change)
-        buf[ROW.torque_front + j] = lagged(record[REC.applied_torque_front], torque_cmd * max_torque,
-                                           torque_retention)
-        buf[ROW.torque_rear + j] = lagged(record[REC.applied_torque_rear], torque_rear_cmd * max_torque_rear,
-                                          torque_retention)
+        buf[ROW.steer + j] = steer_cmd * max_steer
+        buf[ROW.torque_front + j] = torque_cmd * max_torque
+        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+    if task[T.actuated] != 0.0:
+        _actuate_block(buf, m, rows, records, task)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -511,6 +543,10 @@ def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, 
         buf[ROW.torque_front + j] = start[START.applied_torque_front]
         buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
         buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
+        record[REC.applied_steer] = start[START.applied_steer]
+        record[REC.applied_torque_front] = start[START.applied_torque_front]
+        record[REC.applied_torque_rear] = start[START.applied_torque_rear]
+        record[REC.applied_steer_rear] = start[START.applied_steer_rear]
         for k in range(REC.delayed_0_steer, REC.noise_key):
             record[k] = 0.0
         record[REC.noise_key] = start[START.noise_key]
