@@ -90,7 +90,31 @@ class BicyclePlanarEnv(gym.Env):
     | 7     | previous front torque command                       | 1          |
     | 8...  | road curvature at ``preview_distances`` ahead       | 0.02 1/m   |
 
-    With ``road=None`` entries 3, 4 and 8... are 0.
+    With ``road=None`` entries 3, 4 and 8... are 0. With ``observation_noise``, entries
+    0-5 are computed from noisy readings of Vx, Vy, r, the lateral and the heading error
+    (zero-mean Gaussian, the standard deviations of :class:`ObservationNoise` in SI
+    units, drawn from the episode's stream; ``info`` keeps the true values).
+
+    With ``context_obs=True`` the vehicle's parameters follow (11 more entries): each
+    mapped linearly from a fixed reference range onto [-1, 1] (``2 (x - low) / (high -
+    low) - 1``, clipped; ``task.CONTEXT_RANGES``), the same ranges whatever
+    distribution the env draws from, so that an entry always means the same value:
+
+    | Num       | Context entry                  | low - high        | Unit     |
+    |-----------|--------------------------------|-------------------|----------|
+    | c + 0     | mass                           | 500 - 20000       | kg       |
+    | c + 1     | yaw_inertia                    | 500 - 200000      | kg m^2   |
+    | c + 2     | a (CG to front axle)           | 0.5 - 4.0         | m        |
+    | c + 3     | b (CG to rear axle)            | 0.5 - 4.0         | m        |
+    | c + 4     | cornering_stiffness_front      | 20000 - 300000    | N/rad    |
+    | c + 5     | cornering_stiffness_rear       | 20000 - 300000    | N/rad    |
+    | c + 6     | wheel_radius_front             | 0.2 - 0.6         | m        |
+    | c + 7     | wheel_radius_rear              | 0.2 - 0.6         | m        |
+    | c + 8     | mu                             | 0 - 1.5           | -        |
+    | c + 9     | shape_factor                   | 0 - 2             | -        |
+    | c + 10    | slip_speed_floor               | 0 - 5             | m/s      |
+
+    (c = 8 + ``len(preview_distances)``.)
 
     ## Rewards
 
@@ -112,8 +136,16 @@ class BicyclePlanarEnv(gym.Env):
     U(-0.03, 0.03) rad, Vx ~ ``target_speed`` * U(0.9, 1.1), Vy = r = 0. With
     ``road=None``: the origin, yaw 0, Vx = ``target_speed``, no randomisation.
     ``reset(options={"state": {"vx": 20.0, ...}})`` starts exactly at the given state
-    (keys ``vx, vy, yaw_rate, yaw, x, y``, each a finite real number, Python or numpy,
-    not a bool or a string); missing keys take the un-randomised start values above.
+    (keys ``vx, vy, yaw_rate, yaw, x, y``, and the actuators' applied inputs ``steer,
+    torque_front, torque_rear, steer_rear`` within +-their ``max_*``; each a finite real
+    number, Python or numpy, not a bool or a string); missing keys take the
+    un-randomised start values above (applied inputs 0).
+
+    With ``params`` a :class:`~bicycle_env.distributions.VehicleDistribution`, every
+    reset draws the episode's vehicle from the episode's random stream (after the road,
+    before the start), so the same seed gives the same vehicles; ``env.unwrapped.params``
+    is the current one. ``reset(options={"params": VehicleParams(...)})`` drives that
+    vehicle this episode instead (the draw is still made, so the start is unchanged).
 
     ## Episode End
 
@@ -132,7 +164,8 @@ class BicyclePlanarEnv(gym.Env):
     After ``reset`` and every ``step``, numpy float64 scalars in SI units (numeric
     readers such as TorchRL's take their dtype): state ``vx, vy, yaw_rate, yaw, x, y``;
     derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front, fy_rear``; applied
-    inputs ``steer, torque_front, torque_rear, steer_rear``; road ``lateral_error,
+    inputs ``steer, torque_front, torque_rear, steer_rear`` (after the actuators: their
+    state); road ``lateral_error,
     heading_error, curvature, target_speed, s`` (arc length) and ``speed_along_road``;
     the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
     reward_steer_rate, reward_torque`` (<= 0), which add up to the reward (all 0 after a
@@ -144,7 +177,10 @@ class BicyclePlanarEnv(gym.Env):
 
     | Argument            | Default          | Meaning                                               |
     |---------------------|------------------|-------------------------------------------------------|
-    | ``params``          | report's vehicle     | :class:`VehicleParams`                                |
+    | ``params``          | report's vehicle | :class:`VehicleParams`, or a                          |
+    |                     |                  | :class:`~bicycle_env.distributions.VehicleDistribution` |
+    |                     |                  | drawn at every reset (a mu range needs the nonlinear  |
+    |                     |                  | tire; every vehicle it can draw must integrate stably)|
     | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (report eq. 3a/3b)      |
     | ``slip``            | ``"small_angle"``| ``"small_angle"`` (seed) or ``"exact"`` slip angles   |
     | ``road``            | ``"random"``     | ``"random"``, ``"straight"``, ``"circle"``,           |
@@ -167,6 +203,12 @@ class BicyclePlanarEnv(gym.Env):
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``numeric_info``    | False            | leave the string ``termination_reason`` out of info   |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
+    | ``context_obs``     | False            | append the vehicle's parameters to the observation    |
+    | ``actuators``       | Actuators()      | :class:`~bicycle_env.actuators.Actuators`: delay      |
+    |                     | (ideal)          | [periods], steer and torque lags [s], steer rate      |
+    |                     |                  | limit [rad/s]                                         |
+    | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.actuators.ObservationNoise`: |
+    |                     | (none)           | sensor noise deviations [SI]                          |
 
     The arguments (all but ``render_mode``) are validated into a frozen
     :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
@@ -174,7 +216,9 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial release.
+    * v0: initial release. Later additions are keyword arguments whose defaults keep
+      v0's behaviour: ``params`` may be a VehicleDistribution; ``context_obs``,
+      ``actuators``, ``observation_noise``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}

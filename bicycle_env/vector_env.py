@@ -274,7 +274,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
     vehicle) and ``params``: one
     :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
     (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
-    env made with that vehicle would. Plus:
+    env made with that vehicle would, or a VehicleDistribution, from which every
+    sub-env draws its own vehicle at each reset (in the compiled reset, from its
+    episode stream: the single env's draw, so sub-env ``i`` drives the vehicles its
+    single env would; ``self.vehicles`` holds the current ones). ``context_obs``,
+    ``actuators`` and ``observation_noise`` are the single env's too. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
