@@ -377,6 +377,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
+        #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
+        self._fixed_vehicles = tuple(vehicles) if distribution is None else None
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -448,6 +450,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
     @property
     def vehicles(self) -> tuple[VehicleParams, ...]:
         """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
+        if self._fixed_vehicles is not None:
+            return self._fixed_vehicles
         return tuple(VehicleParams(*row) for row in self._batch.fields)
 
     @property
