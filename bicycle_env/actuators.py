@@ -15,6 +15,10 @@ observation: plain, validated data and the small compiled functions the kernels 
 * ``steer_rate_limit`` [rad/s]: the applied steer angles (front and rear) change by
   at most steer_rate_limit * dt per period, after the lag.
 
+Each may also be a range, (low, high) or a uniform ``ParameterRange`` (integers for
+``delay_steps``, each equally likely): every reset then draws the episode's value
+from the episode's stream, after the start state (:func:`draw_episode_actuators`).
+
 The applied inputs are the actuators' state: they are in the info (``steer``,
 ``torque_front``, ...), in the record (so they pickle and the vector env carries
 them), and ``reset(options={"state": {"steer": ...}})`` sets them. The observation's
@@ -35,6 +39,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
+
+from .episode_rng import next_uniform
 
 #: The largest ``Actuators.delay_steps`` (the record keeps this many past commands).
 MAX_DELAY_STEPS = 8
@@ -60,32 +66,83 @@ class Actuators:
             ``MAX_DELAY_STEPS``.
     """
 
-    steer_rate_limit: float = math.inf
-    steer_lag: float = 0.0
-    torque_lag: float = 0.0
-    delay_steps: int = 0
+    steer_rate_limit: float | tuple = math.inf
+    steer_lag: float | tuple = 0.0
+    torque_lag: float | tuple = 0.0
+    delay_steps: int | tuple = 0
 
     def __post_init__(self) -> None:
-        rate = _non_negative("Actuators.steer_rate_limit", self.steer_rate_limit, allow_inf=True)
-        if not rate > 0.0:
-            raise ValueError(f"Actuators.steer_rate_limit must be > 0 (inf: no limit), got {rate!r}")
-        object.__setattr__(self, "steer_rate_limit", rate)
-        for name in ("steer_lag", "torque_lag"):
-            object.__setattr__(self, name, _non_negative(f"Actuators.{name}", getattr(self, name)))
-        delay = self.delay_steps
-        if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) \
-                or not 0 <= delay <= MAX_DELAY_STEPS:
-            raise ValueError(f"Actuators.delay_steps must be an integer in [0, {MAX_DELAY_STEPS}], got {delay!r}")
-        object.__setattr__(self, "delay_steps", int(delay))
+        for name in ACTUATOR_NAMES:
+            value = getattr(self, name)
+            low, high = _pair(value)
+            if name == "delay_steps":
+                for end in (low, high):
+                    if isinstance(end, bool) or not isinstance(end, (int, np.integer)) \
+                            or not 0 <= end <= MAX_DELAY_STEPS:
+                        raise ValueError(f"Actuators.delay_steps must be an integer in [0, {MAX_DELAY_STEPS}] "
+                                         f"or a range of them, got {value!r}")
+                low, high = int(low), int(high)
+            else:
+                low, high = (_non_negative(f"Actuators.{name}", end, allow_inf=name == "steer_rate_limit")
+                             for end in (low, high))
+                if name == "steer_rate_limit" and not low > 0.0:
+                    raise ValueError(f"Actuators.steer_rate_limit must be > 0 (inf: no limit), got {value!r}")
+            if low > high:
+                raise ValueError(f"Actuators.{name}: low > high in {value!r}")
+            object.__setattr__(self, name, low if low == high else (low, high))
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        """(low, high) of field ``name`` (equal for a fixed value)."""
+        return _pair(getattr(self, name))
 
     @property
     def ideal(self) -> bool:
         """Whether every actuator is off (the command is applied as given)."""
         return self == Actuators()
 
-    def lag_retention(self, lag: float, dt: float) -> float:
-        """exp(-dt / lag): the share of the previous input a period keeps (0 without lag)."""
-        return math.exp(-dt / lag) if lag > 0.0 else 0.0
+
+#: Actuators' fields, in the order of their draws and of their task-array bounds.
+ACTUATOR_NAMES = ("steer_rate_limit", "steer_lag", "torque_lag", "delay_steps")
+
+
+def _pair(value) -> tuple:
+    if isinstance(value, tuple) or (hasattr(value, "low") and hasattr(value, "high")):
+        if getattr(value, "scale", "uniform") != "uniform":
+            raise ValueError(f"Actuators ranges are uniform, got {value!r}")
+        low, high = (value.low, value.high) if hasattr(value, "low") else value
+        return low, high
+    if isinstance(value, list):
+        raise ValueError(f"an Actuators range is a (low, high) tuple, got {value!r}")
+    return value, value
+
+
+@njit(cache=True, inline="always")
+def _draw_between(stream, low, high):
+    # A fixed value takes no draw, so that fixed actuators leave the stream alone.
+    if low == high:
+        return low
+    return low + (high - low) * next_uniform(stream)
+
+
+@njit(cache=True)
+def draw_episode_actuators(stream, bounds, out):
+    """The episode's actuators: ``bounds`` (float64[8], (low, high) of each of
+    ACTUATOR_NAMES) to ``out`` (float64[4], ACTUATOR_NAMES order), each ranged one
+    drawn from ``stream`` uniformly (the delay an integer, each equally likely)."""
+    for k in range(3):
+        out[k] = _draw_between(stream, bounds[2 * k], bounds[2 * k + 1])
+    low = bounds[6]
+    high = bounds[7]
+    if low == high:
+        out[3] = low
+    else:
+        out[3] = min(low + math.floor((high - low + 1.0) * next_uniform(stream)), high)
+
+
+@njit(cache=True, inline="always")
+def lag_retention(lag, dt):
+    """exp(-dt / lag): the share of the previous input a period keeps (0 without lag)."""
+    return math.exp(-dt / lag) if lag > 0.0 else 0.0
 
 
 #: The measured quantities ObservationNoise perturbs, in its field order.

@@ -11,12 +11,12 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
-from .actuators import Actuators, ObservationNoise
+from .actuators import ACTUATOR_NAMES, Actuators, ObservationNoise
 from .compile_notice import announce_cold_compile
 from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
-from .episode_rng import draw_episode_key, new_stream, next_counter_key
-from .lane_keeping import random_start_state, reset_block, step_block
+from .episode_rng import draw_episode_key, new_stream
+from .lane_keeping import random_start_state, reset_block, start_actuators_and_noise, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, Road
 from .task import (
@@ -26,6 +26,7 @@ from .task import (
     INFO_KEYS,
     N_INFO,
     RECORD_SIZE,
+    REC,
     START,
     START_SIZE,
     STATUS_INVALID_ACTION,
@@ -206,7 +207,8 @@ class BicyclePlanarEnv(gym.Env):
     | ``context_obs``     | False            | append the vehicle's parameters to the observation    |
     | ``actuators``       | Actuators()      | :class:`~bicycle_env.actuators.Actuators`: delay      |
     |                     | (ideal)          | [periods], steer and torque lags [s], steer rate      |
-    |                     |                  | limit [rad/s]                                         |
+    |                     |                  | limit [rad/s]; each fixed or a (low, high) range drawn |
+    |                     |                  | at every reset (``episode_actuators``)                |
     | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.actuators.ObservationNoise`: |
     |                     | (none)           | sensor noise deviations [SI]                          |
 
@@ -329,7 +331,7 @@ class BicyclePlanarEnv(gym.Env):
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
         # Everything random about the episode comes from one key (see episode_rng): the
-        # road, the vehicle, the start, in this order.
+        # road, the vehicle, the start, the actuators (when ranged), the noise key, in this order.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
         if task.random_road:
@@ -356,7 +358,7 @@ class BicyclePlanarEnv(gym.Env):
                 state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         for k, name in enumerate(INPUT_NAMES):
             state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
-        state[START.noise_key] = next_counter_key(stream)
+        start_actuators_and_noise(stream, self._task, state)
         reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
                      self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
@@ -414,6 +416,12 @@ class BicyclePlanarEnv(gym.Env):
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]
         return info
+
+    @property
+    def episode_actuators(self) -> Actuators:
+        """The current episode's actuators (each ranged one as drawn at the reset)."""
+        values = [self._record[getattr(REC, name)] for name in ACTUATOR_NAMES]
+        return Actuators(*values[:3], int(values[3]))
 
     @property
     def state(self) -> np.ndarray:

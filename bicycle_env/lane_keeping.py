@@ -31,9 +31,9 @@ from .block import (
     load_vehicle,
     vehicle_at,
 )
-from .actuators import lagged, rate_limited
+from .actuators import draw_episode_actuators, lag_retention, lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
-from .episode_rng import counter_normal, next_uniform_in
+from .episode_rng import counter_normal, next_counter_key, next_uniform_in
 from .road import advance_road_block, curvature_in, lookup_centreline_block
 from .task import (
     CONTEXT_COLUMNS,
@@ -86,6 +86,16 @@ def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     state[S.y] = start_y + offset * math.cos(heading)
     state[S.s] = 0.0
     state[S.lateral_error] = offset
+
+
+@njit(cache=True)
+def start_actuators_and_noise(stream, task, start):
+    """The last draws of a reset, into the start state ``start`` (layout task.START):
+    the episode's actuators (each ranged one of the task's bounds), then the
+    observation noise's key."""
+    draw_episode_actuators(stream, task[T.steer_rate_limit_low:T.delay_steps_high + 1],
+                           start[START.steer_rate_limit:START.delay_steps + 1])
+    start[START.noise_key] = next_counter_key(stream)
 
 
 @njit(cache=True, inline="always")
@@ -430,14 +440,15 @@ def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, ste
 def _actuate_block(buf, m, rows, records, task):
     # The actuators (bicycle_env.actuators) between the commands and the applied
     # inputs: delay, then lag, then the steer rate limit, from the record's applied
-    # inputs, which take the new ones. A pass of its own, so that the ideal actuators'
-    # loop stays lean.
-    delay = int(task[T.delay_steps])
-    steer_retention = task[T.steer_retention]
-    torque_retention = task[T.torque_retention]
-    max_steer_change = task[T.max_steer_change]
+    # inputs, which take the new ones; each vehicle's actuators are its episode's (the
+    # record's). A pass of its own, so that the ideal actuators' loop stays lean.
+    dt = task[T.dt]
     for j in range(m):
         record = records[rows[j]]
+        delay = int(record[REC.delay_steps])
+        steer_retention = lag_retention(record[REC.steer_lag], dt)
+        torque_retention = lag_retention(record[REC.torque_lag], dt)
+        max_steer_change = record[REC.steer_rate_limit] * dt
         steer_cmd = buf[ROW.steer_cmd + j]
         torque_cmd = buf[ROW.torque_cmd + j]
         torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
@@ -551,6 +562,10 @@ def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, 
             record[k] = 0.0
         record[REC.noise_key] = start[START.noise_key]
         record[REC.noise_count] = 0.0
+        record[REC.steer_rate_limit] = start[START.steer_rate_limit]
+        record[REC.steer_lag] = start[START.steer_lag]
+        record[REC.torque_lag] = start[START.torque_lag]
+        record[REC.delay_steps] = start[START.delay_steps]
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

@@ -34,7 +34,7 @@ from .dynamics import (
     low_speed_lateral_rate,
     slip_model_code,
 )
-from .actuators import MAX_DELAY_STEPS, NOISY_QUANTITIES, Actuators, ObservationNoise
+from .actuators import ACTUATOR_NAMES, MAX_DELAY_STEPS, NOISY_QUANTITIES, Actuators, ObservationNoise
 from .distributions import FIELD_NAMES, VehicleDistribution
 from .friction import require_grip_limited_tire
 from .layout import index_of
@@ -48,18 +48,20 @@ from .tires import tire_model_code
 #: last lookup, as a float). The info values of the last step or reset are not kept
 #: here: the kernels write them to a separate info array.
 #: Then the actuators' state (bicycle_env.actuators): the applied inputs [rad, N m], the
-#: last MAX_DELAY_STEPS normalised commands (``delayed_0_*`` the latest), and the
-#: observation noise's key and draw count.
+#: last MAX_DELAY_STEPS normalised commands (``delayed_0_*`` the latest), the
+#: observation noise's key and draw count, and the episode's actuators (ACTUATOR_NAMES:
+#: rate limit [rad/s], lags [s], delay [periods], drawn at the reset when ranged).
 APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
                 + ("cursor",) + APPLIED_INPUT_NAMES
                 + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
-                + ("noise_key", "noise_count"))
+                + ("noise_key", "noise_count") + ACTUATOR_NAMES)
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 #: A start state, what a reset starts a record from: the vehicle state and road
-#: coordinates, the actuators' applied inputs, and the observation noise's key.
-START_NAMES = STATE_NAMES + ROAD_COORDINATE_NAMES + APPLIED_INPUT_NAMES + ("noise_key",)
+#: coordinates, the actuators' applied inputs, the observation noise's key, and the
+#: episode's actuators.
+START_NAMES = STATE_NAMES + ROAD_COORDINATE_NAMES + APPLIED_INPUT_NAMES + ("noise_key",) + ACTUATOR_NAMES
 START = index_of(START_NAMES, "StartIndex")
 START_SIZE = len(START_NAMES)
 
@@ -208,9 +210,10 @@ TASK_NAMES = (
     "max_steer_rear", "target_speed", "half_lane", "max_sideslip", "sideslip_slope",
     "w_heading", "w_speed", "w_steer_rate", "w_torque", "lateral_scale", "heading_scale",
     "speed_scale", "steer_rate_scale", "n_action", "n_preview", "n_context",
-    # the actuators (1.0 when any is on), their delay [periods], the lags' retention
-    # exp(-dt / tau) and the largest steer change per period [rad]
-    "actuated", "delay_steps", "steer_retention", "torque_retention", "max_steer_change",
+    # the actuators (1.0 when any is on), then the (low, high) bounds of each of
+    # ACTUATOR_NAMES (equal when fixed)
+    "actuated",
+    *(f"{name}_{end}" for name in ACTUATOR_NAMES for end in ("low", "high")),
     # the observation noise (1.0 when on) and its deviations (ObservationNoise) [SI]
     "noisy", "noise_vx", "noise_vy", "noise_yaw_rate", "noise_lateral_error", "noise_heading_error",
 )
@@ -458,10 +461,9 @@ class LaneKeepingSpec:
             "steer_rate_scale": reward.steer_rate_scale,
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
             "n_context": self.n_context,
-            "actuated": float(not self.actuators.ideal), "delay_steps": self.actuators.delay_steps,
-            "steer_retention": self.actuators.lag_retention(self.actuators.steer_lag, self.dt),
-            "torque_retention": self.actuators.lag_retention(self.actuators.torque_lag, self.dt),
-            "max_steer_change": self.actuators.steer_rate_limit * self.dt,
+            "actuated": float(not self.actuators.ideal),
+            **{f"{name}_{end}": bound for name in ACTUATOR_NAMES
+               for end, bound in zip(("low", "high"), self.actuators.bounds(name))},
             "noisy": float(self.observation_noise.any),
             **{"noise_" + name: getattr(self.observation_noise, name) for name in NOISY_QUANTITIES},
         }

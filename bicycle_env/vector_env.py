@@ -33,8 +33,8 @@ from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
 from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import N_STATE, S
-from .episode_rng import next_counter_key, pcg64_episode_key, pcg64_words
-from .lane_keeping import random_start_state, reset_block, step_block
+from .episode_rng import pcg64_episode_key, pcg64_words
+from .lane_keeping import random_start_state, reset_block, start_actuators_and_noise, step_block
 from .params import N_PARAMS, VehicleParams, from_mapping
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from .road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
@@ -43,7 +43,6 @@ from .task import (
     N_INFO,
     RC,
     RECORD_SIZE,
-    START,
     START_SIZE,
     TERMINATION_REASONS,
     I,
@@ -174,7 +173,8 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
         # One episode key per reset from the sub-env's own generator, as the single env
         # draws it from np_random; the key seeds the episode's stream: the road first,
         # then the vehicle (from ``distribution``, VehicleDistribution.as_array, unless
-        # empty), then the start state, then the observation noise's key (see episode_rng).
+        # empty), then the start state, then the actuators and the observation noise's key
+        # (see episode_rng).
         states = np.empty((BLOCK_SIZE, START_SIZE))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
@@ -193,7 +193,7 @@ def _run_block(b, mode, mask, actions, batch, out, task, reset_config, nominal_s
             if reset_config[RC.on_road] != 0.0:
                 random_start_state(stream, batch.profiles[i, :, :n_knots[i]], reset_config[RC.start_x],
                                    reset_config[RC.start_y], target_speed, states[j])
-            states[j, START.noise_key] = next_counter_key(stream)
+            start_actuators_and_noise(stream, task, states[j])
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
                 # An autoreset step: no reward, not ended.

@@ -34,8 +34,8 @@ from test_vector_env import MODES, assert_same_run, make_pair  # noqa: E402
 CARS = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), scales={"yaw_inertia": (0.9, 1.2)},
                            load=PointLoad((0.0, 300.0), (-0.5, 0.5), stiffness_follows_load=True),
                            mu=ParameterRange(0.3, 1.1))
-#: Every actuator and sensor option on.
-ACTUATORS = Actuators(steer_rate_limit=0.6, steer_lag=0.1, torque_lag=0.25, delay_steps=2)
+#: Every actuator and sensor option on, some drawn per episode.
+ACTUATORS = Actuators(steer_rate_limit=(0.4, 1.0), steer_lag=(0.05, 0.2), torque_lag=0.25, delay_steps=(0, 3))
 NOISE = ObservationNoise(vx=0.2, vy=0.05, yaw_rate=0.02, lateral_error=0.05, heading_error=0.01)
 EVERYTHING = {"params": CARS, "substeps": 8, "context_obs": True, "actuators": ACTUATORS,
               "observation_noise": NOISE}
@@ -130,6 +130,11 @@ def test_invalid_distributions_and_options_are_refused_naming_them():
         BicyclePlanarEnv(observation_noise={"vy": -1.0})
     with pytest.raises(ValueError, match="unknown ObservationNoise field"):
         BicyclePlanarEnv(observation_noise={"speed": 1.0})
+    for value in [(0.3, 0.1), [0.1, 0.2], ParameterRange(0.1, 0.2, "log")]:
+        with pytest.raises(ValueError, match="steer_lag|Actuators"):
+            Actuators(steer_lag=value)
+    with pytest.raises(ValueError, match="delay_steps"):
+        Actuators(delay_steps=(0, MAX_DELAY_STEPS + 1))
     env = BicyclePlanarEnv(actuators=ACTUATORS)
     with pytest.raises(ValueError, match="'steer'.*beyond"):
         env.reset(options={"state": {"steer": 0.5}})
@@ -248,6 +253,31 @@ def test_ideal_actuators_by_default_equal_the_v0_behaviour():
     for _ in range(50):
         a = rng.uniform(-1, 1, 2).astype(np.float32)
         assert data_equivalence(plain.step(a), off.step(a), exact=True)
+
+
+def test_ranged_actuators_are_drawn_per_episode_inside_their_ranges():
+    env = BicyclePlanarEnv(actuators=ACTUATORS)
+    drawn = []
+    for seed in range(40):
+        env.reset(seed=seed)
+        drawn.append(env.episode_actuators)
+    again = BicyclePlanarEnv(actuators=ACTUATORS)
+    again.reset(seed=0)
+    assert again.episode_actuators == drawn[0]
+    for name in ("steer_rate_limit", "steer_lag"):
+        low, high = ACTUATORS.bounds(name)
+        values = [getattr(a, name) for a in drawn]
+        assert all(low <= v < high for v in values) and len(set(values)) == len(values)
+    assert {a.torque_lag for a in drawn} == {0.25}
+    assert {a.delay_steps for a in drawn} == {0, 1, 2, 3}
+    # the drawn delay is the one applied, exactly
+    commands = np.random.default_rng(0).uniform(-1, 1, 12)
+    for seed in range(4):
+        env = BicyclePlanarEnv(road=None, actuators=Actuators(delay_steps=(0, 3)))
+        env.reset(seed=seed)
+        k = env.episode_actuators.delay_steps
+        applied = np.array([env.step(np.array([c, 0.0]))[4]["steer"] for c in commands])
+        assert np.array_equal(applied[k:], commands[:len(commands) - k] * 0.3) and not applied[:k].any()
 
 
 # --- observation noise -----------------------------------------------------------------
