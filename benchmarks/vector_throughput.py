@@ -32,7 +32,8 @@ Rows:
   ``VehicleDistribution`` (mass and yaw inertia scaled by 0.8-1.3, CG moved by up to
   +-10 cm, mu 0.3-1.1: a different vehicle and mu in every row, drawn again at every
   reset); and that distribution with the context observation, every actuator
-  (delay, lags, rate limit) and observation noise on; and their ratios to the first.
+  (delay, lags, rate limit; some drawn per episode) and observation noise on; and
+  their ratios to the first.
 
 ``--only native-4096`` runs just the native row at 4,096 envs with random actions
 (for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
@@ -161,7 +162,8 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, flo
     distribution = VehicleDistribution(scales={"mass": (0.8, 1.3), "yaw_inertia": (0.8, 1.3), "a": (0.94, 1.06)},
                                        mu=(0.3, 1.1))
     everything = {"params": distribution, "context_obs": True,
-                  "actuators": Actuators(steer_rate_limit=0.6, steer_lag=0.1, torque_lag=0.2, delay_steps=2),
+                  "actuators": Actuators(steer_rate_limit=(0.4, 1.0), steer_lag=(0.05, 0.2), torque_lag=0.2,
+                                         delay_steps=(0, 3)),
                   "observation_noise": ObservationNoise(0.1, 0.05, 0.01, 0.05, 0.01)}
     rows = []
     for label, kwargs in (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),

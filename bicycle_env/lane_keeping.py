@@ -446,8 +446,8 @@ def _actuate_block(buf, m, rows, records, task):
     for j in range(m):
         record = records[rows[j]]
         delay = int(record[REC.delay_steps])
-        steer_retention = lag_retention(record[REC.steer_lag], dt)
-        torque_retention = lag_retention(record[REC.torque_lag], dt)
+        steer_retention = record[REC.steer_retention]
+        torque_retention = record[REC.torque_retention]
         max_steer_change = record[REC.steer_rate_limit] * dt
         steer_cmd = buf[ROW.steer_cmd + j]
         torque_cmd = buf[ROW.torque_cmd + j]
@@ -566,6 +566,8 @@ def reset_block(buf, m, rows, records, params, states, task, profiles, n_knots, 
         record[REC.steer_lag] = start[START.steer_lag]
         record[REC.torque_lag] = start[START.torque_lag]
         record[REC.delay_steps] = start[START.delay_steps]
+        record[REC.steer_retention] = lag_retention(start[START.steer_lag], task[T.dt])
+        record[REC.torque_retention] = lag_retention(start[START.torque_lag], task[T.dt])
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

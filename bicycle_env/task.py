@@ -50,12 +50,13 @@ from .tires import tire_model_code
 #: Then the actuators' state (bicycle_env.actuators): the applied inputs [rad, N m], the
 #: last MAX_DELAY_STEPS normalised commands (``delayed_0_*`` the latest), the
 #: observation noise's key and draw count, and the episode's actuators (ACTUATOR_NAMES:
-#: rate limit [rad/s], lags [s], delay [periods], drawn at the reset when ranged).
+#: rate limit [rad/s], lags [s], delay [periods], drawn at the reset when ranged) with
+#: their lags' retention per period, exp(-dt / lag).
 APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
                 + ("cursor",) + APPLIED_INPUT_NAMES
                 + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
-                + ("noise_key", "noise_count") + ACTUATOR_NAMES)
+                + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention"))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 #: A start state, what a reset starts a record from: the vehicle state and road
