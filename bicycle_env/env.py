@@ -11,12 +11,12 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
-from .actuators import Actuators, ObservationNoise
+from .actuators import ACTUATOR_NAMES, Actuators, ObservationNoise
 from .compile_notice import announce_cold_compile
 from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
-from .episode_rng import draw_episode_key, new_stream, next_counter_key
-from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
+from .episode_rng import draw_episode_key, new_stream
+from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, LANE_NAMES, ROAD_TABLE_NAMES, Road, RoadStack
 from .speed_profile import SpeedLimits
@@ -27,6 +27,7 @@ from .task import (
     INFO_KEYS,
     N_INFO,
     RECORD_SIZE,
+    REC,
     START,
     START_SIZE,
     STATUS_INVALID_ACTION,
@@ -103,6 +104,31 @@ class BicyclePlanarEnv(gym.Env):
     real one. (b) ``target_speed``, or with ``target_speed="road"`` the road's speed at
     s. (c) only with ``target_speed="road"``. On a closed road the previews look across
     the start line. With ``road=None`` entries 3, 4 and 8... are 0.
+    With ``observation_noise``, entries
+    0-5 are computed from noisy readings of Vx, Vy, r, the lateral and the heading error
+    (zero-mean Gaussian, the standard deviations of :class:`ObservationNoise` in SI
+    units, drawn from the episode's stream; ``info`` keeps the true values).
+
+    With ``context_obs=True`` the vehicle's parameters follow (11 more entries): each
+    mapped linearly from a fixed reference range onto [-1, 1] (``2 (x - low) / (high -
+    low) - 1``, clipped; ``task.CONTEXT_RANGES``), the same ranges whatever
+    distribution the env draws from, so that an entry always means the same value:
+
+    | Num       | Context entry                  | low - high        | Unit     |
+    |-----------|--------------------------------|-------------------|----------|
+    | c + 0     | mass                           | 500 - 20000       | kg       |
+    | c + 1     | yaw_inertia                    | 500 - 200000      | kg m^2   |
+    | c + 2     | a (CG to front axle)           | 0.5 - 4.0         | m        |
+    | c + 3     | b (CG to rear axle)            | 0.5 - 4.0         | m        |
+    | c + 4     | cornering_stiffness_front      | 20000 - 300000    | N/rad    |
+    | c + 5     | cornering_stiffness_rear       | 20000 - 300000    | N/rad    |
+    | c + 6     | wheel_radius_front             | 0.2 - 0.6         | m        |
+    | c + 7     | wheel_radius_rear              | 0.2 - 0.6         | m        |
+    | c + 8     | mu                             | 0 - 1.5           | -        |
+    | c + 9     | shape_factor                   | 0 - 2             | -        |
+    | c + 10    | slip_speed_floor               | 0 - 5             | m/s      |
+
+    (c = 8 + ``len(preview_distances)``, or 8 + twice that with ``target_speed="road"``.)
 
     ## Rewards
 
@@ -130,8 +156,16 @@ class BicyclePlanarEnv(gym.Env):
     random stream (seeded by ``reset(seed=...)``), as the native vector env draws it. With
     ``road=None``: the origin, yaw 0, Vx = ``target_speed``, no randomisation.
     ``reset(options={"state": {"vx": 20.0, ...}})`` starts exactly at the given state
-    (keys ``vx, vy, yaw_rate, yaw, x, y``, each a finite real number, Python or numpy,
-    not a bool or a string); missing keys take the un-randomised start values above.
+    (keys ``vx, vy, yaw_rate, yaw, x, y``, and the actuators' applied inputs ``steer,
+    torque_front, torque_rear, steer_rear`` within +-their ``max_*``; each a finite real
+    number, Python or numpy, not a bool or a string); missing keys take the
+    un-randomised start values above (applied inputs 0).
+
+    With ``params`` a :class:`~bicycle_env.distributions.VehicleDistribution`, every
+    reset draws the episode's vehicle from the episode's random stream (after the road,
+    before the start), so the same seed gives the same vehicles; ``env.unwrapped.params``
+    is the current one. ``reset(options={"params": VehicleParams(...)})`` drives that
+    vehicle this episode instead (the draw is still made, so the start is unchanged).
 
     ## Episode End
 
@@ -153,7 +187,8 @@ class BicyclePlanarEnv(gym.Env):
     After ``reset`` and every ``step``, numpy float64 scalars in SI units (numeric
     readers such as TorchRL's take their dtype): state ``vx, vy, yaw_rate, yaw, x, y``;
     derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front, fy_rear``; applied
-    inputs ``steer, torque_front, torque_rear, steer_rear``; road ``lateral_error,
+    inputs ``steer, torque_front, torque_rear, steer_rear`` (after the actuators: their
+    state); road ``lateral_error,
     heading_error, curvature, target_speed, s`` (arc length, in [0, lap length) on a
     closed road) and ``speed_along_road``; ``lap``, the laps completed on a closed road
     (net: rolling back over the start line takes one off; 0 on an open road);
@@ -167,7 +202,10 @@ class BicyclePlanarEnv(gym.Env):
 
     | Argument            | Default          | Meaning                                               |
     |---------------------|------------------|-------------------------------------------------------|
-    | ``params``          | report's vehicle     | :class:`VehicleParams`                                |
+    | ``params``          | report's vehicle | :class:`VehicleParams`, or a                          |
+    |                     |                  | :class:`~bicycle_env.distributions.VehicleDistribution` |
+    |                     |                  | drawn at every reset (a mu range needs the nonlinear  |
+    |                     |                  | tire; every vehicle it can draw must integrate stably)|
     | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (report eq. 3a/3b)      |
     | ``slip``            | ``"small_angle"``| ``"small_angle"`` (seed) or ``"exact"`` slip angles   |
     | ``road``            | ``"random"``     | ``"random"``, ``"straight"``, ``"circle"``,           |
@@ -198,6 +236,13 @@ class BicyclePlanarEnv(gym.Env):
     | ``speed_limits``    | None             | :class:`SpeedLimits` of ``target_speed="road"``; None: |
     |                     |                  | 20 m/s, ``road_max_lateral_acceleration``, 1.5 m/s^2  |
     |                     |                  | accelerating, 2 m/s^2 braking                         |
+    | ``context_obs``     | False            | append the vehicle's parameters to the observation    |
+    | ``actuators``       | Actuators()      | :class:`~bicycle_env.actuators.Actuators`: delay      |
+    |                     | (ideal)          | [periods], steer and torque lags [s], steer rate      |
+    |                     |                  | limit [rad/s]; each fixed or a (low, high) range drawn |
+    |                     |                  | at every reset (``episode_actuators``)                |
+    | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.actuators.ObservationNoise`: |
+    |                     | (none)           | sensor noise deviations [SI]                          |
 
     The arguments (all but ``render_mode``) are validated into a frozen
     :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
@@ -205,9 +250,11 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial release. Added since, with defaults that keep every v0 episode as it
-      was: real roads' own lane edges, closed circuits (``info["lap"]``), road sets,
-      ``random_start``, ``target_speed="road"`` and ``speed_limits``.
+    * v0: initial release. Added since, as keyword arguments whose defaults keep every
+      v0 episode as it was: real roads' own lane edges, closed circuits
+      (``info["lap"]``), road sets, ``random_start``, ``target_speed="road"`` and
+      ``speed_limits``; ``params`` may be a VehicleDistribution; ``context_obs``,
+      ``actuators``, ``observation_noise``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -328,7 +375,7 @@ class BicyclePlanarEnv(gym.Env):
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
         # Everything random about the episode comes from one key (see episode_rng): the
-        # road, the vehicle, the start, in this order.
+        # road, the vehicle, the start, the actuators (when ranged), the noise key, in this order.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
         if task.random_road:
@@ -359,7 +406,7 @@ class BicyclePlanarEnv(gym.Env):
                 state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         for k, name in enumerate(INPUT_NAMES):
             state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
-        state[START.noise_key] = next_counter_key(stream)
+        start_actuators_and_noise(stream, self._task, state)
         if task.lane_table:
             reset_record_on_roads(self._record, state, self._params, self._task, *self._roads, self._obs,
                                   self._scratch.floats, self._scratch.ints)
@@ -425,6 +472,12 @@ class BicyclePlanarEnv(gym.Env):
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]
         return info
+
+    @property
+    def episode_actuators(self) -> Actuators:
+        """The current episode's actuators (each ranged one as drawn at the reset)."""
+        values = [self._record[getattr(REC, name)] for name in ACTUATOR_NAMES]
+        return Actuators(*values[:3], int(values[3]))
 
     @property
     def state(self) -> np.ndarray:

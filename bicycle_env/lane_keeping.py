@@ -31,9 +31,9 @@ from .block import (
     load_vehicle,
     vehicle_at,
 )
-from .actuators import lagged, rate_limited
+from .actuators import draw_episode_actuators, lag_retention, lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
-from .episode_rng import counter_normal, next_uniform, next_uniform_in
+from .episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
 from .road import (
     RD,
     advance_road_block,
@@ -136,6 +136,16 @@ def start_on_road(stream, roads, i, target_speed, road_speed, state):
         speed = math.sqrt(lane_in(roads.lanes, r, n_lane, s, knot_interval_at(roads.lanes, r, n_lane, s),
                                   table[r, RD.lap_length])[2])
     random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
+
+
+@njit(cache=True)
+def start_actuators_and_noise(stream, task, start):
+    """The last draws of a reset, into the start state ``start`` (layout task.START):
+    the episode's actuators (each ranged one of the task's bounds), then the
+    observation noise's key."""
+    draw_episode_actuators(stream, task[T.steer_rate_limit_low:T.delay_steps_high + 1],
+                           start[START.steer_rate_limit:START.delay_steps + 1])
+    start[START.noise_key] = next_counter_key(stream)
 
 
 @njit(cache=True, inline="always")
@@ -314,7 +324,6 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
             buf[ROW.edge_left + j] = half_lane
             buf[ROW.edge_right + j] = half_lane
             buf[ROW.target_speed + j] = target
-    noisy = task[T.noisy] != 0.0
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -325,10 +334,6 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         lateral = buf[ROW.e + j]
         heading_error = buf[ROW.heading_error + j]
         target_j = buf[ROW.target_speed + j]
-        record[REC.applied_steer] = buf[ROW.steer + j]
-        record[REC.applied_torque_front] = buf[ROW.torque_front + j]
-        record[REC.applied_torque_rear] = buf[ROW.torque_rear + j]
-        record[REC.applied_steer_rear] = buf[ROW.steer_rear + j]
         for k in range(N_STATE):
             record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         record[REC.s] = s
@@ -361,18 +366,6 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
         info[I.lap, i] = buf[ROW.lap + j]
 
-        if noisy:
-            # The sensors' readings (ObservationNoise): five draws per observation, the
-            # road's two only count on a road (without one the entries stay 0).
-            key = record[REC.noise_key]
-            count = record[REC.noise_count]
-            vx = vx + task[T.noise_vx] * counter_normal(key, count)
-            vy = vy + task[T.noise_vy] * counter_normal(key, count + 1.0)
-            r = r + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
-            if on_road:
-                lateral = lateral + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
-                heading_error = heading_error + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
-            record[REC.noise_count] = count + 5.0
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
@@ -408,8 +401,36 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
         else:
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
+    if task[T.noisy] != 0.0:
+        _observe_with_noise(buf, m, rows, records, task, obs, on_road)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True)
+def _observe_with_noise(buf, m, rows, records, task, obs, on_road):
+    # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
+    # draws per observation; the road's two only count on a road (without one the
+    # entries stay 0). A pass of its own, so that the noiseless loop stays lean. The
+    # scales are observe_block's: the local lane edges and target speed in the buffer.
+    for j in range(m):
+        record = records[rows[j]]
+        key = record[REC.noise_key]
+        count = record[REC.noise_count]
+        vx = buf[ROW.vx + j] + task[T.noise_vx] * counter_normal(key, count)
+        vy = buf[ROW.vy + j] + task[T.noise_vy] * counter_normal(key, count + 1.0)
+        r = buf[ROW.yaw_rate + j] + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
+        record[REC.noise_count] = count + 5.0
+        o = obs[rows[j]]
+        o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
+        o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+        o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+        o[5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+        if on_road:
+            lateral = buf[ROW.e + j] + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error = buf[ROW.heading_error + j] + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
+            o[3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
+            o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
 
 
 @njit(cache=True, inline="always")
@@ -532,6 +553,45 @@ def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, ste
     return out
 
 
+@njit(cache=True)
+def _actuate_block(buf, m, rows, records, task):
+    # The actuators (bicycle_env.actuators) between the commands and the applied
+    # inputs: delay, then lag, then the steer rate limit, from the record's applied
+    # inputs, which take the new ones; each vehicle's actuators are its episode's (the
+    # record's). A pass of its own, so that the ideal actuators' loop stays lean.
+    dt = task[T.dt]
+    for j in range(m):
+        record = records[rows[j]]
+        delay = int(record[REC.delay_steps])
+        steer_retention = record[REC.steer_retention]
+        torque_retention = record[REC.torque_retention]
+        max_steer_change = record[REC.steer_rate_limit] * dt
+        steer_cmd = buf[ROW.steer_cmd + j]
+        torque_cmd = buf[ROW.torque_cmd + j]
+        torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
+        steer_rear_cmd = buf[ROW.steer_rear_cmd + j]
+        if delay > 0:
+            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
+                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = record[REC.applied_steer]
+        steer_rear = record[REC.applied_steer_rear]
+        steer = rate_limited(steer, lagged(steer, steer_cmd * task[T.max_steer], steer_retention),
+                             max_steer_change)
+        steer_rear = rate_limited(steer_rear, lagged(steer_rear, steer_rear_cmd * task[T.max_steer_rear],
+                                                     steer_retention), max_steer_change)
+        torque_front = lagged(record[REC.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
+        torque_rear = lagged(record[REC.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
+                             torque_retention)
+        buf[ROW.steer + j] = steer
+        buf[ROW.steer_rear + j] = steer_rear
+        buf[ROW.torque_front + j] = torque_front
+        buf[ROW.torque_rear + j] = torque_rear
+        record[REC.applied_steer] = steer
+        record[REC.applied_torque_front] = torque_front
+        record[REC.applied_torque_rear] = torque_rear
+        record[REC.applied_steer_rear] = steer_rear
+
+
 @njit(cache=True, error_model="numpy")
 def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs, rewards, status, info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
@@ -545,11 +605,6 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
-    actuated = task[T.actuated] != 0.0
-    delay = int(task[T.delay_steps])
-    steer_retention = task[T.steer_retention]
-    torque_retention = task[T.torque_retention]
-    max_steer_change = task[T.max_steer_change]
     for j in range(m):
         i = rows[j]
         record = records[i]
@@ -573,25 +628,12 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
         buf[ROW.torque_cmd + j] = torque_cmd
         buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
         buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
-        if not actuated:
-            buf[ROW.steer + j] = steer_cmd * max_steer
-            buf[ROW.torque_front + j] = torque_cmd * max_torque
-            buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
-            buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
-            continue
-        if delay > 0:
-            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
-                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
-        steer = record[REC.applied_steer]
-        steer_rear = record[REC.applied_steer_rear]
-        buf[ROW.steer + j] = rate_limited(steer, lagged(steer, steer_cmd * max_steer, steer_retention),
-                                          max_steer_change)
-        buf[ROW.steer_rear + j] = rate_limited(
-            steer_rear, lagged(steer_rear, steer_rear_cmd * max_steer_rear, steer_retention), max_steer_change)
-        buf[ROW.torque_front + j] = lagged(record[REC.applied_torque_front], torque_cmd * max_torque,
-                                           torque_retention)
-        buf[ROW.torque_rear + j] = lagged(record[REC.applied_torque_rear], torque_rear_cmd * max_torque_rear,
-                                          torque_retention)
+        buf[ROW.steer + j] = steer_cmd * max_steer
+        buf[ROW.torque_front + j] = torque_cmd * max_torque
+        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+    if task[T.actuated] != 0.0:
+        _actuate_block(buf, m, rows, records, task)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -637,10 +679,20 @@ def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs
         buf[ROW.torque_front + j] = start[START.applied_torque_front]
         buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
         buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
+        record[REC.applied_steer] = start[START.applied_steer]
+        record[REC.applied_torque_front] = start[START.applied_torque_front]
+        record[REC.applied_torque_rear] = start[START.applied_torque_rear]
+        record[REC.applied_steer_rear] = start[START.applied_steer_rear]
         for k in range(REC.delayed_0_steer, REC.noise_key):
             record[k] = 0.0
         record[REC.noise_key] = start[START.noise_key]
         record[REC.noise_count] = 0.0
+        record[REC.steer_rate_limit] = start[START.steer_rate_limit]
+        record[REC.steer_lag] = start[START.steer_lag]
+        record[REC.torque_lag] = start[START.torque_lag]
+        record[REC.delay_steps] = start[START.delay_steps]
+        record[REC.steer_retention] = lag_retention(start[START.steer_lag], task[T.dt])
+        record[REC.torque_retention] = lag_retention(start[START.torque_lag], task[T.dt])
     if on_road and task[T.lane_table] != 0.0:
         # A start along a long road: the cursors by bisection, not a walk from s = 0.
         for j in range(m):

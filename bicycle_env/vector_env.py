@@ -33,8 +33,8 @@ from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
 from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import N_STATE, S
-from .episode_rng import next_counter_key, pcg64_episode_key, pcg64_words
-from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
+from .episode_rng import pcg64_episode_key, pcg64_words
+from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
 from .params import N_PARAMS, VehicleParams, from_mapping
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from .road import Road, RoadStack, fill_knot_headings, random_road_knots, random_road_max_knots
@@ -43,7 +43,6 @@ from .task import (
     N_INFO,
     RC,
     RECORD_SIZE,
-    START,
     START_SIZE,
     TERMINATION_REASONS,
     I,
@@ -171,7 +170,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
         # draws it from np_random; the key seeds the episode's stream: the road first
         # (a random road, or one of a road set), then the vehicle (from ``distribution``,
         # VehicleDistribution.as_array, unless empty), then the start state, then the
-        # observation noise's key (see episode_rng).
+        # actuators and the observation noise's key (see episode_rng).
         states = np.empty((BLOCK_SIZE, START_SIZE))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
@@ -196,7 +195,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 r = roads.road_index[i]
                 random_start_state(stream, profiles[r, :, :n_knots[r]], reset_config[RC.start_x],
                                    reset_config[RC.start_y], target_speed, states[j])
-            states[j, START.noise_key] = next_counter_key(stream)
+            start_actuators_and_noise(stream, task, states[j])
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
                 # An autoreset step: no reward, not ended.
@@ -279,9 +278,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
     vehicle) and ``params``: one
     :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
     (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
-    env made with that vehicle would. With a road set (``road=[r0, r1, ...]``) each
-    sub-env's reset draws its road, inside the compiled step as the single env draws
-    it; ``road_of(i)`` is sub-env ``i``'s road this episode. Plus:
+    env made with that vehicle would, or a VehicleDistribution, from which every
+    sub-env draws its own vehicle at each reset (in the compiled reset, from its
+    episode stream: the single env's draw, so sub-env ``i`` drives the vehicles its
+    single env would; ``self.vehicles`` holds the current ones). With a road set
+    (``road=[r0, r1, ...]``) each sub-env's reset draws its road, inside the compiled
+    step as the single env draws it; ``road_of(i)`` is sub-env ``i``'s road this
+    episode. ``context_obs``, ``actuators`` and ``observation_noise`` are the single
+    env's too. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
@@ -380,6 +384,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
+        #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
+        self._fixed_vehicles = tuple(vehicles) if distribution is None else None
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -450,6 +456,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
     @property
     def vehicles(self) -> tuple[VehicleParams, ...]:
         """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
+        if self._fixed_vehicles is not None:
+            return self._fixed_vehicles
         return tuple(VehicleParams(*row) for row in self._batch.fields)
 
     @property

@@ -52,3 +52,27 @@ def test_context_follows_the_road_speed_preview(roads):
     for k, name in enumerate(CONTEXT_NAMES):
         low, high = CONTEXT_RANGES[name]
         assert obs[-N_CONTEXT + k] == np.float32(2 * (getattr(p, name) - low) / (high - low) - 1), name
+
+
+def test_noisy_observation_keeps_the_local_edges_and_the_road_speed(roads):
+    # Noise this small leaves every entry as the noiseless env has it, so the noisy
+    # pass must scale by the same local lane edges and road target speed.
+    from bicycle_env.actuators import ObservationNoise
+
+    road = roads[0]  # a circuit: its hairpins bring the road's speed below the cap
+    tiny = ObservationNoise(vx=1e-9, vy=1e-9, yaw_rate=1e-9, lateral_error=1e-9, heading_error=1e-9)
+    noisy = BicyclePlanarEnv(road=road, target_speed="road", random_start=True, observation_noise=tiny)
+    plain = BicyclePlanarEnv(road=road, target_speed="road", random_start=True)
+    cap = plain.task.speed_limits.max_speed
+    slow = 0
+    for seed in range(4):
+        obs, _ = noisy.reset(seed=seed)
+        plain_obs, info = plain.reset(seed=seed)
+        for _ in range(40):
+            np.testing.assert_allclose(obs, plain_obs, atol=1e-6)
+            slow += info["target_speed"] < 0.9 * cap
+            obs = noisy.step(np.array([0.0, 0.1], np.float32))[0]
+            plain_obs, _, terminated, _, info = plain.step(np.array([0.0, 0.1], np.float32))
+            if terminated:
+                break
+    assert slow > 0, "some steps should have a road speed below the cap"
