@@ -157,10 +157,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
-def make_training_env(env_id: str, n_envs: int, seed: int, vector: str):
+def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kwargs):
+    """The SB3 VecEnv PPO trains on: ``n_envs`` envs of ``env_id`` seeded ``seed + i``
+    (``env_kwargs`` go to each env)."""
     from bicycle_env.sb3 import make_sb3_vec_env
 
-    return make_sb3_vec_env(env_id, n_envs, seed, vector=vector)
+    return make_sb3_vec_env(env_id, n_envs, seed, vector=vector, **env_kwargs)
 
 
 def vehicle_metric_callbacks() -> list:
@@ -223,9 +225,15 @@ def run_callbacks(state: RunState):
     return CheckpointAndStop()
 
 
-def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict:
+def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_env=None,
+          env_config: dict | None = None) -> dict:
     """Train (or continue) the run in ``args.out``. Returns the timing and the status,
-    ``"complete"`` or ``"interrupted"``."""
+    ``"complete"`` or ``"interrupted"``.
+
+    ``make_env(n_envs, seed, vector)`` builds the training envs and the periodic-
+    evaluation env (default: :func:`make_training_env` of the ``args.tire`` id);
+    ``env_config``, a JSON-able description of them, goes into config.json as ``env``
+    (``agents.robustness`` trains on vehicle distributions this way)."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback, ProgressBarCallback
@@ -235,6 +243,9 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
 
     torch.set_num_threads(args.threads)
     env_id = ENV_IDS[args.tire]
+    if make_env is None:
+        def make_env(n_envs: int, seed: int, vector: str):
+            return make_training_env(env_id, n_envs, seed, vector)
     out: Path = args.out
     settings = settings or PPOSettings()
     resuming = args.resume is not None
@@ -243,7 +254,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
     # started while SIGINT is ignored keep ignoring it, and this process stops them.
     previous_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        venv = make_training_env(env_id, args.n_envs, train_seed, args.vector)
+        venv = make_env(args.n_envs, train_seed, args.vector)
     finally:
         signal.signal(signal.SIGINT, previous_handler)
     if resuming:
@@ -266,6 +277,8 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
                   "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
                   "python": platform.python_version(), "torch": torch.__version__,
                   "status": "running", "num_timesteps": 0}
+        if env_config is not None:
+            config["env"] = env_config
         write_config(out, config)
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=settings.gamma)
         ppo_kwargs = asdict(settings)
@@ -274,7 +287,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None) -> dict
         model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
                     tensorboard_log=str(out / TB_DIR), verbose=0, learning_rate=schedule, **ppo_kwargs)
     # Periodic evaluation on seeds clear of the held-out roads (10000-10019).
-    eval_venv = VecNormalize(make_training_env(env_id, 1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
+    eval_venv = VecNormalize(make_env(1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
                              norm_obs=True, norm_reward=False, training=False)
     state = RunState(out, config, model, venv, args.checkpoint_every)
     callbacks = [EvalCallback(eval_venv, n_eval_episodes=3, eval_freq=max(args.eval_every // args.n_envs, 1),

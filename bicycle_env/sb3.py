@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 from .task import INFO_KEYS
 from .vector_env import BicyclePlanarVectorEnv
 
-__all__ = ["SB3VecEnvAdapter", "make_sb3_vec_env", "VECTOR_KINDS"]
+__all__ = ["ConcatVecEnv", "SB3VecEnvAdapter", "make_sb3_vec_env", "VECTOR_KINDS"]
 
 #: The ``vector`` choices of :func:`make_sb3_vec_env`.
 VECTOR_KINDS = ("native", "dummy", "subproc")
@@ -213,6 +213,86 @@ class SB3VecEnvAdapter(VecEnv):
         if self.render_mode is None:
             return [None] * self.num_envs
         return list(self.venv.render())
+
+
+class ConcatVecEnv(VecEnv):
+    """Several SB3 ``VecEnv`` s with the same spaces as one: env ``i`` of the whole is
+    env ``i - offset`` of the part it falls in (parts in the given order).
+
+    For batches that differ in what is compiled into each (a native vector env
+    shares one configuration, e.g. its ``Actuators``, over its sub-envs): a
+    :func:`make_sb3_vec_env` per configuration, joined, trains one policy on all.
+    ``seed(s)`` seeds the whole's env ``i`` with ``s + i``, as a single ``VecEnv`` of
+    the same envs would; ``reset_infos`` are the parts' in order.
+    """
+
+    def __init__(self, parts: Sequence[VecEnv]):
+        parts = list(parts)
+        if not parts or not all(isinstance(p, VecEnv) for p in parts):
+            raise ValueError(f"parts must be a non-empty sequence of VecEnvs, got {parts!r}")
+        first = parts[0]
+        for k, part in enumerate(parts[1:], 1):
+            if part.observation_space != first.observation_space or part.action_space != first.action_space:
+                raise ValueError(f"parts[{k}] has other spaces than parts[0]: {part.observation_space}, "
+                                 f"{part.action_space} against {first.observation_space}, {first.action_space}")
+        self.parts = parts
+        self.offsets = np.cumsum([0] + [p.num_envs for p in parts])
+        super().__init__(int(self.offsets[-1]), first.observation_space, first.action_space)
+
+    def _split(self, indices) -> list[tuple[VecEnv, list[int]]]:
+        """(part, its local indices) for the whole's ``indices`` (default: all)."""
+        if indices is None:
+            indices = range(self.num_envs)
+        elif isinstance(indices, (int, np.integer)):
+            indices = [int(indices)]
+        chosen = []
+        for k, part in enumerate(self.parts):
+            local = [i - self.offsets[k] for i in indices if self.offsets[k] <= i < self.offsets[k + 1]]
+            if local:
+                chosen.append((part, [int(i) for i in local]))
+        return chosen
+
+    def seed(self, seed: int | None = None):
+        if seed is None:
+            return [s for part in self.parts for s in part.seed(None)]
+        return [s for k, part in enumerate(self.parts) for s in part.seed(seed + int(self.offsets[k]))]
+
+    def reset(self) -> np.ndarray:
+        obs = [part.reset() for part in self.parts]
+        self.reset_infos = [info for part in self.parts for info in part.reset_infos]
+        return np.concatenate(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        for k, part in enumerate(self.parts):
+            part.step_async(actions[self.offsets[k]:self.offsets[k + 1]])
+
+    def step_wait(self):
+        results = [part.step_wait() for part in self.parts]
+        self.reset_infos = [info for part in self.parts for info in part.reset_infos]
+        obs, rewards, dones, infos = zip(*results)
+        return (np.concatenate(obs), np.concatenate(rewards), np.concatenate(dones),
+                [info for part_infos in infos for info in part_infos])
+
+    def close(self) -> None:
+        for part in self.parts:
+            part.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [value for part, local in self._split(indices) for value in part.get_attr(attr_name, local)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        for part, local in self._split(indices):
+            part.set_attr(attr_name, value, local)
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        return [value for part, local in self._split(indices)
+                for value in part.env_method(method_name, *method_args, indices=local, **method_kwargs)]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
+        return [flag for part, local in self._split(indices) for flag in part.env_is_wrapped(wrapper_class, local)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [image for part in self.parts for image in part.get_images()]
 
 
 def _qualified(env_id: str) -> str:

@@ -17,7 +17,7 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
 from bicycle_env import INFO_KEYS  # noqa: E402
-from bicycle_env.sb3 import SB3VecEnvAdapter, make_sb3_vec_env  # noqa: E402
+from bicycle_env.sb3 import ConcatVecEnv, SB3VecEnvAdapter, make_sb3_vec_env  # noqa: E402
 
 
 def _without_wall_time(infos):
@@ -65,6 +65,21 @@ def test_native_adapter_equals_dummy_vec_env(env_id):
     assert dones > 10 and truncations > 0
     # A reset without new seeds goes on with each env's stream in both.
     assert np.array_equal(dummy.reset(), native.reset())
+
+
+def test_concatenated_vec_envs_equal_one_of_the_same_envs():
+    kwargs = {"max_episode_steps": 40}
+    whole = make_sb3_vec_env("BicyclePlanarNonlinear-v0", 5, seed=0, vector="native", **kwargs)
+    # Parts seeded otherwise: seed() of the whole reseeds env i with 7 + i.
+    parts = ConcatVecEnv([make_sb3_vec_env("BicyclePlanarNonlinear-v0", 3, seed=100, vector="native", **kwargs),
+                          make_sb3_vec_env("BicyclePlanarNonlinear-v0", 2, seed=200, vector="dummy", **kwargs)])
+    assert parts.num_envs == 5 and parts.seed(7) == whole.seed(7) == list(range(7, 12))
+    dones, truncations = assert_same_vec_envs(whole, parts, steps=120, scale=0.3)
+    assert dones > 5 and truncations > 0
+    assert parts.get_attr("target_speed", [1, 4]) == [20.0, 20.0]
+    assert parts.env_is_wrapped(Monitor) == [True] * 5
+    with pytest.raises(ValueError, match="other spaces"):
+        ConcatVecEnv([whole, make_sb3_vec_env("BicyclePlanar-v0", 1, vector="native", full_inputs=True)])
 
 
 def test_subproc_vec_env_equals_native():
