@@ -111,7 +111,7 @@ TRAINING_DISTRIBUTION = VehicleDistribution(
     vehicles=GRID_PRESETS, load=PointLoad(mass=(0.0, 300.0), position=(-0.8, 0.8)), mu=(0.25, 1.05))
 NOMINAL_VEHICLE = VehicleParams()
 N_TRAINING_ENVS = 8
-DEFAULT_TIMESTEPS = 1_200_000
+DEFAULT_TIMESTEPS = 1_000_000
 DEFAULT_ROADS = 10
 DEFAULT_OUT = Path("runs/robustness")
 #: The agents, in the table's order.
