@@ -1,7 +1,7 @@
 """The robustness study: does training on a distribution of vehicles, grips and
 actuators give a lane keeper that survives them? (issue 13, item 7)
 
-    python -m agents.robustness                         # the study: about 20 minutes on 2 cores
+    python -m agents.robustness                         # the study: about 10 minutes on 2 cores
     python -m agents.robustness --timesteps 2000 --roads 1 --out /tmp/rb   # a smoke run
 
 Run it from the repository root (it trains through ``train.py``'s PPO machinery:
@@ -433,6 +433,15 @@ def format_goal(result: Mapping[str, Any], summaries: Mapping[str, Mapping[str, 
     ])
 
 
+def timing_line(report: Mapping[str, Any]) -> str:
+    """The closing line of a run, from its JSON contents (the README quotes it)."""
+    training = report["training"]
+    seconds = {name: training["timings"][name]["train_seconds"] for name in training["timings"]}
+    return (f"wall time {report['wall_seconds']:.0f} s: training {seconds['nominal']:.0f} s + "
+            f"{seconds['distribution']:.0f} s ({training['timesteps']:,} steps each), "
+            f"evaluation {report['eval_seconds']:.0f} s")
+
+
 def plot_summaries(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], path: Path,
                    agents: Sequence[str] = AGENTS) -> Path:
     """Bars of completion rate (top) and RMS lateral error (bottom) per agent, for the
@@ -530,10 +539,6 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
     table = format_table(summaries)
     print(table)
     print("\n" + format_goal(result, summaries))
-    timing_line = (f"wall time {wall:.0f} s: training {timings['nominal']['train_seconds']:.0f} s + "
-                   f"{timings['distribution']['train_seconds']:.0f} s ({args.timesteps:,} steps each), "
-                   f"evaluation {eval_seconds:.0f} s")
-    print(timing_line)
     report = {
         "env_id": ENV_ID, "target_speed": TARGET_SPEED, "substeps": SUBSTEPS,
         "road_max_lateral_acceleration": road_max_lateral_acceleration(),
@@ -548,6 +553,7 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
         "table": table, "goal": result, "groups": summaries,
         "cells": [{**asdict(c), **{agent: episodes[agent][k] for agent in AGENTS}} for k, c in enumerate(cells)],
     }
+    print(timing_line(report))
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
     plot_summaries(summaries, args.plot)

@@ -20,6 +20,11 @@ from agents.evaluate import HELD_OUT_SEED_START, evaluate, run_episode, summaris
 from bicycle_env.params import GRAVITY, VehicleParams  # noqa: E402
 from bicycle_env.vehicles import PRESETS  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from readme_text import README_PATH, table_after  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
 METRICS = ("completed", "termination_reason", "steps", "return", "rms_lateral_error", "max_lateral_error",
            "rms_heading_error", "rms_speed_error", "rms_steer_change", "rms_steer_rate")
 
@@ -186,7 +191,7 @@ def test_the_command_runs_end_to_end(tmp_path, capsys):
     report = json.loads(json_path.read_text())
     assert plot_path.stat().st_size > 10_000 and plot_path.read_bytes()[:4] == b"\x89PNG"
     assert len(report["cells"]) == len(PRESETS) * 3 * 2
-    assert report["table"] in printed and "goal met: " in printed and "wall time" in printed
+    assert report["table"] in printed and "goal met: " in printed and rb.timing_line(report) in printed
     assert set(report["groups"]["all"]) == set(rb.AGENTS)
     assert report["training"]["timings"]["distribution"]["num_timesteps"] >= 2000
     assert (out / "nominal" / "model.zip").is_file() and (out / "distribution" / "model.zip").is_file()
@@ -202,3 +207,19 @@ def test_the_command_runs_end_to_end(tmp_path, capsys):
     with pytest.raises(SystemExit) as refused:
         rb.parse_args(["--out", str(out)])
     assert refused.value.code == 2 and "--force" in capsys.readouterr().err
+
+
+def test_readme_quotes_the_study_that_docs_holds():
+    report = json.loads((ROOT / "docs" / "robustness.json").read_text())
+    readme = README_PATH.read_text()
+    assert table_after("Printed by `python -m agents.robustness`") == report["table"].splitlines()
+    cells = [rb.Cell(c["preset"], c["mu"], c["actuators"], c["seed"]) for c in report["cells"]]
+    assert cells == rb.held_out_grid(10)
+    episodes = {agent: [c[agent] for c in report["cells"]] for agent in rb.AGENTS}
+    summaries = rb.group_summaries(cells, episodes)
+    assert rb.format_table(summaries) == report["table"]
+    lines = readme.splitlines()
+    for line in rb.format_goal(report["goal"], summaries).splitlines() + [rb.timing_line(report)]:
+        assert f"    {line}" in lines, line
+    assert report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
+    assert "![" in readme and "docs/robustness.png" in readme and (ROOT / "docs" / "robustness.png").is_file()
