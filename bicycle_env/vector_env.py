@@ -274,7 +274,11 @@ class BicyclePlanarVectorEnv(VectorEnv):
     vehicle) and ``params``: one
     :class:`VehicleParams` for every sub-env, or a sequence of them, one per sub-env
     (``self.vehicles``), each sub-env then driving its own vehicle exactly as a single
-    env made with that vehicle would. Plus:
+    env made with that vehicle would, or a VehicleDistribution, from which every
+    sub-env draws its own vehicle at each reset (in the compiled reset, from its
+    episode stream: the single env's draw, so sub-env ``i`` drives the vehicles its
+    single env would; ``self.vehicles`` holds the current ones). ``context_obs``,
+    ``actuators`` and ``observation_noise`` are the single env's too. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
@@ -373,6 +377,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
+        #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
+        self._fixed_vehicles = tuple(vehicles) if distribution is None else None
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -444,6 +450,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
     @property
     def vehicles(self) -> tuple[VehicleParams, ...]:
         """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
+        if self._fixed_vehicles is not None:
+            return self._fixed_vehicles
         return tuple(VehicleParams(*row) for row in self._batch.fields)
 
     @property
