@@ -16,7 +16,7 @@ from .dynamics import N_STATE, N_STATE_ON_ROAD, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
 from .lane_keeping import draw_road, random_start_state, reset_block, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
-from .road import DEFAULT_LANE_WIDTH, LANE_NAMES, ROAD_TABLE_NAMES, Road, RoadStack
+from .road import DEFAULT_LANE_WIDTH, Road, RoadStack
 from .speed_profile import SpeedLimits
 from .task import (
     DEFAULT_MAX_SIDESLIP,
@@ -412,12 +412,8 @@ class BicyclePlanarEnv(gym.Env):
 
 # --- one vehicle: the block kernels on a block of one ------------------------------
 
-_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, placeholders, info
-_SINGLE_PLACEHOLDERS = BUFFER_SIZE + 1
-# The placeholder lane table, road table and samples of a generated road's RoadStack.
-_PLACEHOLDER_SHAPES = ((1, len(LANE_NAMES), 2), (1, len(ROAD_TABLE_NAMES)), (1, 2, 1))
-_PLACEHOLDER_SIZES = tuple(int(np.prod(shape)) for shape in _PLACEHOLDER_SHAPES)
-_SINGLE_INFO = _SINGLE_PLACEHOLDERS + sum(_PLACEHOLDER_SIZES)
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
+_SINGLE_INFO = BUFFER_SIZE + 1
 _SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
 
 
@@ -428,9 +424,8 @@ _TERMINATION_CODES = tuple(np.int64(status) for status in range(len(TERMINATION_
 class SingleScratch(NamedTuple):
     """The work arrays of the block kernels for a block of one vehicle, kept by the
     single env so that a step allocates nothing: one float64 array (the block buffer,
-    the reward, the placeholder lane data of a generated road, the info values) and
-    one int64 array (row, cursor, knot count, status), two arguments for numba to
-    unbox per call."""
+    the reward, the info values) and one int64 array (row, cursor, knot count,
+    status), two arguments for numba to unbox per call."""
 
     floats: np.ndarray
     ints: np.ndarray
@@ -446,20 +441,17 @@ def single_scratch() -> SingleScratch:
 
 
 @njit(cache=True, inline="always")
-def _road_of_profile(profile, floats, ints):
+def _road_of_profile(profile, ints):
     # The RoadStack of one generated or named road (or none, profile (3, 0)): its
-    # profile, road 0, and placeholders in the scratch for what only a lane-table task
-    # reads. Views of the arguments, so that the single env passes as few arrays per
-    # call as it did before RoadStacks (each array argument costs numba an unboxing).
+    # profile as road 0. The lane table, road table and samples, which only a
+    # lane-table task reads (task.T.lane_table), are stand-ins of their types made of
+    # the same profile: views of the arguments, so that the single env passes as few
+    # arrays per call as before RoadStacks, and makes no reshaped view it need not
+    # (each costs tens of ns).
     ints[_SINGLE_N_KNOTS] = profile.shape[1]
-    lanes_at = _SINGLE_PLACEHOLDERS
-    table_at = lanes_at + _PLACEHOLDER_SIZES[0]
-    samples_at = table_at + _PLACEHOLDER_SIZES[1]
-    return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profile.reshape((1,) + profile.shape),
-                     ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
-                     floats[lanes_at:table_at].reshape(_PLACEHOLDER_SHAPES[0]),
-                     floats[table_at:samples_at].reshape(_PLACEHOLDER_SHAPES[1]),
-                     floats[samples_at:_SINGLE_INFO].reshape(_PLACEHOLDER_SHAPES[2]))
+    profiles = profile.reshape((1,) + profile.shape)
+    return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profiles, ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+                     profiles, profile, profiles)
 
 
 @njit(cache=True, inline="always")
@@ -492,7 +484,7 @@ def reset_record(record, state, params, task, profile, obs, floats, ints):
     ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
     Road.profile; (3, 0) for none); fills ``obs`` and the info values of the
     SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
-    _reset_one(record, state, params, task, _road_of_profile(profile, floats, ints), obs, floats, ints)
+    _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints)
 
 
 @njit(cache=True)
@@ -504,7 +496,7 @@ def step_record(record, action, params, task, profile, obs, floats, ints):
     The block kernels on a block of one, on the road of ``profile`` (as
     reset_record); the info values go to the SingleScratch arrays ``floats``/``ints``.
     """
-    return _step_one(record, action, params, task, _road_of_profile(profile, floats, ints), obs, floats, ints)
+    return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints)
 
 
 @njit(cache=True)
