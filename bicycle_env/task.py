@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from gymnasium import spaces
+from gymnasium import logger, spaces
 
 from .dynamics import (
     INPUT_NAMES,
@@ -307,8 +307,20 @@ class LaneKeepingSpec:
                                                      "observation_noise"))
         if isinstance(self.params, VehicleDistribution):
             self.check_distribution(self.params)
+            if self.context_obs:
+                self._warn_clipped_context(self.params)
         else:
             self.check_vehicle(self.params)
+
+    @staticmethod
+    def _warn_clipped_context(distribution: VehicleDistribution) -> None:
+        # Beyond CONTEXT_RANGES an entry clips: vehicles that differ would look alike.
+        for name in CONTEXT_NAMES:
+            low, high = distribution.bounds(name)
+            ref_low, ref_high = CONTEXT_RANGES[name]
+            if low < ref_low or high > ref_high:
+                logger.warn(f"context_obs: the distribution's {name} spans [{low:g}, {high:g}], beyond the "
+                            f"context's reference range [{ref_low:g}, {ref_high:g}]; the entry clips there")
 
     @property
     def distribution(self) -> VehicleDistribution | None:

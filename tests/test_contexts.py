@@ -168,6 +168,32 @@ def test_every_drawn_vehicle_is_finite_and_its_observation_inside_the_space(name
     assert np.allclose(obs[-N_CONTEXT:], expected, atol=1e-6)
 
 
+def test_a_distribution_beyond_the_context_ranges_is_warned_about():
+    wide = VehicleDistribution(("bus_front_unit",), scales={"mass": (1.0, 1.5)})
+    with pytest.warns(UserWarning, match="mass spans"):
+        BicyclePlanarEnv(params=wide, context_obs=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        BicyclePlanarEnv(params=wide)
+        BicyclePlanarEnv(params=CARS, context_obs=True, tire="nonlinear", substeps=8)
+
+
+def test_an_env_drawing_vehicles_pickles_mid_episode_and_goes_on_alike():
+    env = gym.make("BicyclePlanarNonlinear-v0", **EVERYTHING)
+    env.reset(seed=5)
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        env.step(rng.uniform(-0.3, 0.3, 2))
+    copy = pickle.loads(pickle.dumps(env))
+    assert copy.unwrapped.params == env.unwrapped.params
+    for _ in range(3):
+        for _ in range(30):
+            a = rng.uniform(-1, 1, 2)
+            assert data_equivalence(env.step(a), copy.step(a), exact=True)
+        assert data_equivalence(env.reset(), copy.reset(), exact=True)
+        assert copy.unwrapped.params == env.unwrapped.params
+
+
 def test_context_observation_is_appended_and_off_by_default():
     assert BicyclePlanarEnv().observation_space.shape == (N_OBS_FIXED + 10,)
     env = BicyclePlanarEnv(context_obs=True)
