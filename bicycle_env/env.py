@@ -26,8 +26,9 @@ from .task import (
     DEFAULT_ROAD_LENGTH,
     INFO_KEYS,
     N_INFO,
+    ACT,
+    ACTUATION_SIZE,
     RECORD_SIZE,
-    REC,
     START,
     START_SIZE,
     STATUS_INVALID_ACTION,
@@ -315,7 +316,8 @@ class BicyclePlanarEnv(gym.Env):
         self._vehicle = self.task.first_vehicle
         self._fields = np.zeros(N_FIELDS)
         self._params = self._vehicle.to_array().reshape(1, -1)
-        self._record = np.zeros(RECORD_SIZE, dtype=np.float64)
+        #: The vehicle's record (task.REC), then its actuation state (task.ACT).
+        self._record = np.zeros(RECORD_SIZE + ACTUATION_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
         self._info_values = self._scratch.info_values()
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
@@ -476,7 +478,7 @@ class BicyclePlanarEnv(gym.Env):
     @property
     def episode_actuators(self) -> Actuators:
         """The current episode's actuators (each ranged one as drawn at the reset)."""
-        values = [self._record[getattr(REC, name)] for name in ACTUATOR_NAMES]
+        values = [self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES]
         return Actuators(*values[:3], int(values[3]))
 
     @property
@@ -562,8 +564,9 @@ def _road_of_profile(profile, ints):
 def _reset_one(record, state, params, task, roads, obs, floats, ints):
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
-                state.reshape((1, state.shape[0])), task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
+                record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
+                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                 obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
 
 
@@ -574,8 +577,9 @@ def _step_one(record, action, params, task, roads, obs, floats, ints):
             return 0.0, STATUS_INVALID_ACTION
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
-    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record.reshape((1, record.shape[0])), params,
-               action.reshape((1, action.shape[0])), task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
+               record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, action.reshape((1, action.shape[0])),
+               task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
                ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
@@ -583,9 +587,9 @@ def _step_one(record, action, params, task, roads, obs, floats, ints):
 
 @njit(cache=True)
 def reset_record(record, state, params, task, profile, obs, floats, ints):
-    """Start a record at ``state`` (float64[8]: vehicle state and road coordinates;
-    the road part is ignored without a road) with zero inputs, driving the vehicle
-    ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
+    """Start a record (task.REC, then the actuation state, task.ACT) at ``state``
+    (float64[START_SIZE], layout task.START; the road part is ignored without a
+    road) with zero inputs, driving the vehicle ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
     Road.profile; (3, 0) for none); fills ``obs`` and the info values of the
     SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
     _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints)

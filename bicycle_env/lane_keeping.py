@@ -46,6 +46,7 @@ from .road import (
     lookup_centreline_block,
 )
 from .task import (
+    ACT,
     CONTEXT_COLUMNS,
     N_CONTEXT,
     N_OBS_FIXED,
@@ -282,7 +283,7 @@ def _load_record(buf, j, record):
 
 
 @njit(cache=True, error_model="numpy")
-def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
     its road of the RoadStack ``roads``), the observation ``obs[rows[j]]`` and the info
@@ -402,25 +403,25 @@ def observe_block(buf, m, rows, records, task, roads, cursors, obs, info):
             for k in range(n_preview):
                 o[N_OBS_FIXED + k] = 0.0
     if task[T.noisy] != 0.0:
-        _observe_with_noise(buf, m, rows, records, task, obs, on_road)
+        _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
 
 
 @njit(cache=True)
-def _observe_with_noise(buf, m, rows, records, task, obs, on_road):
+def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
     # entries stay 0). A pass of its own, so that the noiseless loop stays lean. The
     # scales are observe_block's: the local lane edges and target speed in the buffer.
     for j in range(m):
-        record = records[rows[j]]
-        key = record[REC.noise_key]
-        count = record[REC.noise_count]
+        actuation = actuations[rows[j]]
+        key = actuation[ACT.noise_key]
+        count = actuation[ACT.noise_count]
         vx = buf[ROW.vx + j] + task[T.noise_vx] * counter_normal(key, count)
         vy = buf[ROW.vy + j] + task[T.noise_vy] * counter_normal(key, count + 1.0)
         r = buf[ROW.yaw_rate + j] + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
-        record[REC.noise_count] = count + 5.0
+        actuation[ACT.noise_count] = count + 5.0
         o = obs[rows[j]]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
         o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
@@ -539,61 +540,62 @@ def _wrap_laps(buf, m, rows, roads, cursors):
 
 
 @njit(cache=True, inline="always")
-def _delayed_commands(record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
+def _delayed_commands(actuation, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
     # The commands given ``delay`` periods ago (Actuators.delay_steps); the record's
     # queue shifts by one and takes these.
-    oldest = REC.delayed_0_steer + (delay - 1) * N_INPUT
-    out = (record[oldest], record[oldest + 1], record[oldest + 2], record[oldest + 3])
+    oldest = ACT.delayed_0_steer + (delay - 1) * N_INPUT
+    out = (actuation[oldest], actuation[oldest + 1], actuation[oldest + 2], actuation[oldest + 3])
     for k in range((delay - 1) * N_INPUT - 1, -1, -1):
-        record[REC.delayed_0_steer + N_INPUT + k] = record[REC.delayed_0_steer + k]
-    record[REC.delayed_0_steer] = steer_cmd
-    record[REC.delayed_0_steer + 1] = torque_cmd
-    record[REC.delayed_0_steer + 2] = torque_rear_cmd
-    record[REC.delayed_0_steer + 3] = steer_rear_cmd
+        actuation[ACT.delayed_0_steer + N_INPUT + k] = actuation[ACT.delayed_0_steer + k]
+    actuation[ACT.delayed_0_steer] = steer_cmd
+    actuation[ACT.delayed_0_steer + 1] = torque_cmd
+    actuation[ACT.delayed_0_steer + 2] = torque_rear_cmd
+    actuation[ACT.delayed_0_steer + 3] = steer_rear_cmd
     return out
 
 
 @njit(cache=True)
-def _actuate_block(buf, m, rows, records, task):
+def _actuate_block(buf, m, rows, actuations, task):
     # The actuators (bicycle_env.actuators) between the commands and the applied
     # inputs: delay, then lag, then the steer rate limit, from the record's applied
     # inputs, which take the new ones; each vehicle's actuators are its episode's (the
     # record's). A pass of its own, so that the ideal actuators' loop stays lean.
     dt = task[T.dt]
     for j in range(m):
-        record = records[rows[j]]
-        delay = int(record[REC.delay_steps])
-        steer_retention = record[REC.steer_retention]
-        torque_retention = record[REC.torque_retention]
-        max_steer_change = record[REC.steer_rate_limit] * dt
+        actuation = actuations[rows[j]]
+        delay = int(actuation[ACT.delay_steps])
+        steer_retention = actuation[ACT.steer_retention]
+        torque_retention = actuation[ACT.torque_retention]
+        max_steer_change = actuation[ACT.steer_rate_limit] * dt
         steer_cmd = buf[ROW.steer_cmd + j]
         torque_cmd = buf[ROW.torque_cmd + j]
         torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
         steer_rear_cmd = buf[ROW.steer_rear_cmd + j]
         if delay > 0:
             steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
-                record, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
-        steer = record[REC.applied_steer]
-        steer_rear = record[REC.applied_steer_rear]
+                actuation, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = actuation[ACT.applied_steer]
+        steer_rear = actuation[ACT.applied_steer_rear]
         steer = rate_limited(steer, lagged(steer, steer_cmd * task[T.max_steer], steer_retention),
                              max_steer_change)
         steer_rear = rate_limited(steer_rear, lagged(steer_rear, steer_rear_cmd * task[T.max_steer_rear],
                                                      steer_retention), max_steer_change)
-        torque_front = lagged(record[REC.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
-        torque_rear = lagged(record[REC.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
+        torque_front = lagged(actuation[ACT.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
+        torque_rear = lagged(actuation[ACT.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
                              torque_retention)
         buf[ROW.steer + j] = steer
         buf[ROW.steer_rear + j] = steer_rear
         buf[ROW.torque_front + j] = torque_front
         buf[ROW.torque_rear + j] = torque_rear
-        record[REC.applied_steer] = steer
-        record[REC.applied_torque_front] = torque_front
-        record[REC.applied_torque_rear] = torque_rear
-        record[REC.applied_steer_rear] = steer_rear
+        actuation[ACT.applied_steer] = steer
+        actuation[ACT.applied_torque_front] = torque_front
+        actuation[ACT.applied_torque_rear] = torque_rear
+        actuation[ACT.applied_steer_rear] = steer_rear
 
 
 @njit(cache=True, error_model="numpy")
-def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs, rewards, status, info):
+def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
+               info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
     vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array; finite
     actions: the caller checks) on its road of the RoadStack ``roads``: apply
@@ -633,7 +635,7 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
         buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
         buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
     if task[T.actuated] != 0.0:
-        _actuate_block(buf, m, rows, records, task)
+        _actuate_block(buf, m, rows, actuations, task)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -645,7 +647,7 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
         buf[ROW.s_dot + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
     if on_road and lane_table:
         _wrap_laps(buf, m, rows, roads, cursors)
-    observe_block(buf, m, rows, records, task, roads, cursors, obs, info)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info)
     if on_road:
         _score_block(buf, m, rows, task, roads, rewards, status, info)
         return
@@ -656,7 +658,7 @@ def step_block(buf, m, rows, records, params, actions, task, roads, cursors, obs
 
 
 @njit(cache=True, error_model="numpy")
-def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs, info):
+def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout task.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key) with zero commands (and an empty delay
@@ -665,7 +667,7 @@ def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     for j in range(m):
         start = states[j]
-        record = records[rows[j]]
+        actuation = actuations[rows[j]]
         _load_record(buf, j, start)  # a start state has the record's first 8 entries
         load_vehicle(buf, j, params[rows[j]])
         if not on_road:
@@ -679,20 +681,20 @@ def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs
         buf[ROW.torque_front + j] = start[START.applied_torque_front]
         buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
         buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
-        record[REC.applied_steer] = start[START.applied_steer]
-        record[REC.applied_torque_front] = start[START.applied_torque_front]
-        record[REC.applied_torque_rear] = start[START.applied_torque_rear]
-        record[REC.applied_steer_rear] = start[START.applied_steer_rear]
-        for k in range(REC.delayed_0_steer, REC.noise_key):
-            record[k] = 0.0
-        record[REC.noise_key] = start[START.noise_key]
-        record[REC.noise_count] = 0.0
-        record[REC.steer_rate_limit] = start[START.steer_rate_limit]
-        record[REC.steer_lag] = start[START.steer_lag]
-        record[REC.torque_lag] = start[START.torque_lag]
-        record[REC.delay_steps] = start[START.delay_steps]
-        record[REC.steer_retention] = lag_retention(start[START.steer_lag], task[T.dt])
-        record[REC.torque_retention] = lag_retention(start[START.torque_lag], task[T.dt])
+        actuation[ACT.applied_steer] = start[START.applied_steer]
+        actuation[ACT.applied_torque_front] = start[START.applied_torque_front]
+        actuation[ACT.applied_torque_rear] = start[START.applied_torque_rear]
+        actuation[ACT.applied_steer_rear] = start[START.applied_steer_rear]
+        for k in range(ACT.delayed_0_steer, ACT.noise_key):
+            actuation[k] = 0.0
+        actuation[ACT.noise_key] = start[START.noise_key]
+        actuation[ACT.noise_count] = 0.0
+        actuation[ACT.steer_rate_limit] = start[START.steer_rate_limit]
+        actuation[ACT.steer_lag] = start[START.steer_lag]
+        actuation[ACT.torque_lag] = start[START.torque_lag]
+        actuation[ACT.delay_steps] = start[START.delay_steps]
+        actuation[ACT.steer_retention] = lag_retention(start[START.steer_lag], task[T.dt])
+        actuation[ACT.torque_retention] = lag_retention(start[START.torque_lag], task[T.dt])
     if on_road and task[T.lane_table] != 0.0:
         # A start along a long road: the cursors by bisection, not a walk from s = 0.
         for j in range(m):
@@ -705,4 +707,4 @@ def reset_block(buf, m, rows, records, params, states, task, roads, cursors, obs
         _inputs_linear(buf, m)
     else:
         _inputs_nonlinear(buf, m)
-    observe_block(buf, m, rows, records, task, roads, cursors, obs, info)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info)

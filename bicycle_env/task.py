@@ -58,22 +58,29 @@ from .tires import tire_model_code
 #: previous normalised command, and the road-profile cursor (the knot interval of the
 #: last lookup, as a float). The info values of the last step or reset are not kept
 #: here: the kernels write them to a separate info array.
-#: Then the actuators' state (bicycle_env.actuators): the applied inputs [rad, N m], the
-#: last MAX_DELAY_STEPS normalised commands (``delayed_0_*`` the latest), the
-#: observation noise's key and draw count, and the episode's actuators (ACTUATOR_NAMES:
-#: rate limit [rad/s], lags [s], delay [periods], drawn at the reset when ranged) with
-#: their lags' retention per period, exp(-dt / lag).
-APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
                 + ("cursor",)
                 # the lane table's cursor (as "cursor", for RoadStack.lanes) and the laps
                 # completed on a closed road (s wraps at the lap length)
-                + ("lane_cursor", "lap")
-                + APPLIED_INPUT_NAMES
-                + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
-                + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention"))
+                + ("lane_cursor", "lap"))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
+
+#: A vehicle's actuator and sensor state (bicycle_env.actuators), beside its record:
+#: the applied inputs [rad, N m], the last MAX_DELAY_STEPS normalised commands
+#: (``delayed_0_*`` the latest), the observation noise's key and draw count, and the
+#: episode's actuators (ACTUATOR_NAMES: rate limit [rad/s], lags [s], delay [periods],
+#: drawn at the reset when ranged) with their lags' retention per period,
+#: exp(-dt / lag). Kept out of the record, which every step reads and writes, because
+#: only a step with actuators or noise on reads it: a record four times as long made
+#: the 4,096-env step a quarter slower (the records of a batch then outgrow a core's
+#: L2 cache; benchmarks/ab_commits.py).
+APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
+ACTUATION_NAMES = (APPLIED_INPUT_NAMES
+                   + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
+                   + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention"))
+ACT = index_of(ACTUATION_NAMES, "ActuationIndex")
+ACTUATION_SIZE = len(ACTUATION_NAMES)
 #: A start state, what a reset starts a record from: the vehicle state and road
 #: coordinates, the actuators' applied inputs, the observation noise's key, and the
 #: episode's actuators.

@@ -42,6 +42,7 @@ from .task import (
     INFO_KEYS,
     N_INFO,
     RC,
+    ACTUATION_SIZE,
     RECORD_SIZE,
     START_SIZE,
     TERMINATION_REASONS,
@@ -77,13 +78,15 @@ MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
 
 class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
-    them: ``records`` (n, RECORD_SIZE), ``params`` (n, N_PARAMS: each sub-env's
+    them: ``records`` (n, RECORD_SIZE), ``actuations`` (n, ACTUATION_SIZE: the
+    actuator and sensor state, task.ACT), ``params`` (n, N_PARAMS: each sub-env's
     vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps,
     ``rng_words`` (n, 4) PCG64 states and ``fields`` (n, N_FIELDS: each vehicle's
     ``VehicleParams`` fields, of which ``params`` is the kernel row). The roads are a
     separate road.RoadStack (numba's parallel loops take no tuple nested in a tuple)."""
 
     records: np.ndarray
+    actuations: np.ndarray
     params: np.ndarray
     status: np.ndarray
     elapsed: np.ndarray
@@ -158,8 +161,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     terminated = out.terminated
     truncated = out.truncated
     if n_step > 0:
-        step_block(buf, n_step, step_rows, records, batch.params, actions, task, roads, cursors, out.obs,
-                   rewards, status, out.info)
+        step_block(buf, n_step, step_rows, records, batch.actuations, batch.params, actions, task, roads, cursors,
+                   out.obs, rewards, status, out.info)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -203,8 +206,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 status[i] = 0
                 terminated[i] = False
                 truncated[i] = False
-        reset_block(buf, n_reset, reset_rows, records, batch.params, states, task, roads, cursors, out.obs,
-                    out.info)
+        reset_block(buf, n_reset, reset_rows, records, batch.actuations, batch.params, states, task, roads, cursors,
+                    out.obs, out.info)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
@@ -408,7 +411,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._seeds = [seed for _, seed in generators]
         #: The roads (a RoadStack; each sub-env's in ``road_index``).
         self._roads = roads
-        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)), params=params,
+        self._batch = Batch(records=np.zeros((self.num_envs, RECORD_SIZE)),
+                            actuations=np.zeros((self.num_envs, ACTUATION_SIZE)), params=params,
                             status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
                             fields=fields.reshape(self.num_envs, N_FIELDS))
