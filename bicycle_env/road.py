@@ -741,13 +741,18 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     profiles = roads.profiles
     n_knots = roads.n_knots
     table = roads.table
-    for j in range(m):
-        r = road_index[rows[j]]
-        if lane_table:
+    # Two loops rather than a test in one: the generated roads' loop then holds no call.
+    if lane_table:
+        for j in range(m):
+            r = road_index[rows[j]]
             kappa, heading, cursors[j] = centreline_on(profiles, r, n_knots[r], buf[s_row + j], cursors[j],
                                                        table[r, RD.lap_length], table[r, RD.lap_heading])
-        else:
-            kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
+            buf[ROW.curvature + j] = kappa
+            buf[ROW.road_heading + j] = heading
+        return
+    for j in range(m):
+        r = road_index[rows[j]]
+        kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
         buf[ROW.curvature + j] = kappa
         buf[ROW.road_heading + j] = heading
 
