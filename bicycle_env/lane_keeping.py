@@ -441,8 +441,9 @@ def _observe_context(buf, m, rows, task, obs):
     # preview distances in the task array).
     n_preview = int(task[T.n_preview])
     centres = PREVIEW_START + n_preview
-    # After the curvature preview, and the road speed's preview when there is one.
-    first = N_OBS_FIXED + n_preview * (2 if task[T.road_speed] != 0.0 else 1)
+    # The context is the observation's last N_CONTEXT entries (LaneKeepingSpec's
+    # observation space lays it out), whatever previews come before it.
+    first = obs.shape[1] - N_CONTEXT
     for j in range(m):
         o = obs[rows[j]]
         for k in range(N_CONTEXT):
