@@ -37,7 +37,7 @@ from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
 from .params import N_PARAMS, VehicleParams, from_mapping
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
-from .road import Road, RoadStack, fill_knot_headings, random_road_knots, random_road_max_knots
+from .road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
 from .task import (
     INFO_KEYS,
     N_INFO,
