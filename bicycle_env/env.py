@@ -16,6 +16,7 @@ from .compile_notice import announce_cold_compile
 from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
 from .episode_rng import draw_episode_key, new_stream
+from .friction import FrictionProfile
 from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
 from .params import GRAVITY, VehicleParams
 from .road import DEFAULT_LANE_WIDTH, Road, RoadStack
@@ -168,6 +169,18 @@ class BicyclePlanarEnv(gym.Env):
     is the current one. ``reset(options={"params": VehicleParams(...)})`` drives that
     vehicle this episode instead (the draw is still made, so the start is unchanged).
 
+    ## Friction
+
+    The tires' friction coefficient is the vehicle's ``VehicleParams.mu``. With a
+    ``friction_profile`` it is the profile's mu at the vehicle's arc length s instead
+    (its base, or the vehicle's mu where the base is None), looked up at the start of
+    every control period and held through it: a patch edge is resolved to one period
+    (Vx dt, 1 m at 20 m/s). The same profile lies along every road of a road set and
+    every random road, from s = 0 (on a closed road, within the lap).
+    ``info["mu"]`` is the value the tires had. The linear tire has no grip limit, so a
+    profile given with it is refused. The context observation's mu entry is the
+    vehicle's own.
+
     ## Episode End
 
     ``terminated`` (``info["termination_reason"]`` says which):
@@ -193,7 +206,7 @@ class BicyclePlanarEnv(gym.Env):
     heading_error, curvature, target_speed, s`` (arc length, in [0, lap length) on a
     closed road) and ``speed_along_road``; ``lap``, the laps completed on a closed road
     (net: rolling back over the start line takes one off; 0 on an open road);
-    the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
+    ``mu``, the friction coefficient under the tires (see Friction); the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
     reward_steer_rate, reward_torque`` (<= 0), which add up to the reward (all 0 after a
     reset); ``termination_code``, an int64 (0 while running, else the index in
     ``TERMINATION_REASONS``); and, unless ``numeric_info=True``, the string
@@ -244,6 +257,9 @@ class BicyclePlanarEnv(gym.Env):
     |                     |                  | at every reset (``episode_actuators``)                |
     | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.actuators.ObservationNoise`: |
     |                     | (none)           | sensor noise deviations [SI]                          |
+    | ``friction_profile`` | None            | :class:`~bicycle_env.friction.FrictionProfile`: grip  |
+    |                     |                  | patches along every road's arc length (the nonlinear  |
+    |                     |                  | tire and a road only; see Friction below)             |
 
     The arguments (all but ``render_mode``) are validated into a frozen
     :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
@@ -255,7 +271,7 @@ class BicyclePlanarEnv(gym.Env):
       v0 episode as it was: real roads' own lane edges, closed circuits
       (``info["lap"]``), road sets, ``random_start``, ``target_speed="road"`` and
       ``speed_limits``; ``params`` may be a VehicleDistribution; ``context_obs``,
-      ``actuators``, ``observation_noise``.
+      ``actuators``, ``observation_noise``; ``friction_profile`` and ``info["mu"]``.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -288,6 +304,7 @@ class BicyclePlanarEnv(gym.Env):
         context_obs: bool = False,
         actuators: Actuators | None = None,
         observation_noise: ObservationNoise | None = None,
+        friction_profile: FrictionProfile | None = None,
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
@@ -301,7 +318,7 @@ class BicyclePlanarEnv(gym.Env):
             circle_radius=circle_radius, preview_distances=preview_distances,
             reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
             speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
-            observation_noise=observation_noise)
+            observation_noise=observation_noise, friction_profile=friction_profile)
         self.numeric_info = check_numeric_info(numeric_info)
         announce_cold_compile("single env", *((reset_record_on_roads, step_record_on_roads) if self.task.lane_table
                                               else (reset_record, step_record)))

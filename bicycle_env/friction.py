@@ -144,13 +144,17 @@ class FrictionProfile:
         return cls(tuple((start, end, mu_preset(name).nominal) for start, end, name in patches),
                    None if base is None else mu_preset(base).nominal)
 
-    def as_arrays(self, vehicle_mu: float) -> tuple[np.ndarray, np.ndarray]:
+    def as_arrays(self, vehicle_mu: float | None) -> tuple[np.ndarray, np.ndarray]:
         """(edges, mu): float64 arrays, edges sorted (len n), mu of each interval
         (len n + 1): mu[k] holds for edges[k-1] <= s < edges[k] (mu[0] below edges[0],
         mu[n] from edges[n-1] on). Touching patches share an edge; ``vehicle_mu`` [-]
-        fills the base when ``base_mu`` is None."""
+        fills the base when ``base_mu`` is None (``vehicle_mu=None``: NaN there, for a
+        kernel that puts each vehicle's own mu in its place)."""
         base = self.base_mu if self.base_mu is not None else vehicle_mu
-        _require_mu("vehicle_mu", base)
+        if base is None:
+            base = math.nan
+        else:
+            _require_mu("vehicle_mu", base)
         edges: list[float] = []
         values: list[float] = [float(base)]
         for patch in self.patches:

@@ -366,6 +366,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         info[I.s, i] = s
         info[I.speed_along_road, i] = buf[ROW.s_dot + j]
         info[I.lap, i] = buf[ROW.lap + j]
+        info[I.mu, i] = buf[ROW.mu + j]
 
         o = obs[i]
         o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
@@ -556,6 +557,25 @@ def _delayed_commands(actuation, delay, steer_cmd, torque_cmd, torque_rear_cmd, 
 
 
 @njit(cache=True)
+def _road_grip_block(buf, m, task):
+    # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
+    # interval keeps the vehicle's), held for the period: the block's rows are
+    # gathered afresh from the parameter array every step, which keeps the vehicle's
+    # own. A pass of its own, so that the loops without a profile stay lean.
+    n_edges = int(task[T.n_friction_edges])
+    edges = int(task[T.friction_start])
+    values = edges + n_edges
+    for j in range(m):
+        s = buf[ROW.s + j]
+        k = 0
+        while k < n_edges and task[edges + k] <= s:  # the interval: edges[k-1] <= s < edges[k]
+            k += 1
+        mu = task[values + k]
+        if not math.isnan(mu):
+            buf[ROW.mu + j] = mu
+
+
+@njit(cache=True)
 def _actuate_block(buf, m, rows, actuations, task):
     # The actuators (bicycle_env.actuators) between the commands and the applied
     # inputs: delay, then lag, then the steer rate limit, from the record's applied
@@ -637,6 +657,8 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
     if task[T.actuated] != 0.0:
         _actuate_block(buf, m, rows, actuations, task)
+    if task[T.friction_start] != 0.0:
+        _road_grip_block(buf, m, task)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
@@ -703,6 +725,8 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
             s = buf[ROW.s + j]
             cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
             buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
+    if task[T.friction_start] != 0.0:
+        _road_grip_block(buf, m, task)
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
         _inputs_linear(buf, m)

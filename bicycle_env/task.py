@@ -37,7 +37,7 @@ from .dynamics import (
 )
 from .actuators import ACTUATOR_NAMES, MAX_DELAY_STEPS, NOISY_QUANTITIES, Actuators, ObservationNoise
 from .distributions import FIELD_NAMES, VehicleDistribution
-from .friction import require_grip_limited_tire
+from .friction import FrictionProfile, require_grip_limited_tire
 from .layout import index_of
 from .params import GRAVITY, P, VehicleParams, from_mapping
 from .road import (
@@ -95,14 +95,15 @@ REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_ste
 #: ``info`` keys, in the row order of the kernels' info array (N_INFO, n_vehicles),
 #: all float [SI]. ``s`` is the arc length along the centreline [m] (in [0, lap
 #: length) on a closed road); ``speed_along_road`` its rate over the last step [m/s];
-#: ``lap`` the laps completed on a closed road (0 on an open one).
+#: ``lap`` the laps completed on a closed road (0 on an open one); ``mu`` the friction
+#: coefficient the tires had this step (the vehicle's, or a friction profile's at s).
 INFO_KEYS = (
     STATE_NAMES
     + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear")
     + INPUT_NAMES
     + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
     + REWARD_TERMS
-    + ("lap",)
+    + ("lap", "mu")
 )
 I = index_of(INFO_KEYS, "InfoIndex")  # noqa: E741  (the info layout, as S, U, P, T)
 N_INFO = len(INFO_KEYS)
@@ -262,10 +263,15 @@ TASK_NAMES = (
     *(f"{name}_{end}" for name in ACTUATOR_NAMES for end in ("low", "high")),
     # the observation noise (1.0 when on) and its deviations (ObservationNoise) [SI]
     "noisy", "noise_vx", "noise_vy", "noise_yaw_rate", "noise_lateral_error", "noise_heading_error",
+    # the friction profile (FrictionProfile.as_arrays): its edge count n, and where in
+    # the task array its n edges [m], then its n + 1 mu values, start (0: no profile;
+    # a NaN mu: the vehicle's own there)
+    "n_friction_edges", "friction_start",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
 #: The preview distances follow the names; after them, per context entry (CONTEXT_NAMES)
-#: its centre and inverse half-width (2 N_CONTEXT values, centres first).
+#: its centre and inverse half-width (2 N_CONTEXT values, centres first); then the
+#: friction profile's edges and mu values (at ``T.friction_start``).
 PREVIEW_START = len(TASK_NAMES)
 
 #: What a reset needs besides the task array: the road's start point [m], whether
@@ -315,6 +321,7 @@ class LaneKeepingSpec:
     context_obs: bool = False
     actuators: Actuators = Actuators()
     observation_noise: ObservationNoise = ObservationNoise()
+    friction_profile: FrictionProfile | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen: normalise the fields once, here
@@ -386,6 +393,14 @@ class LaneKeepingSpec:
         set_(self, "actuators", from_mapping(Actuators, self.actuators, "actuators"))
         set_(self, "observation_noise", from_mapping(ObservationNoise, self.observation_noise,
                                                      "observation_noise"))
+        if self.friction_profile is not None:
+            if not isinstance(self.friction_profile, FrictionProfile):
+                raise ValueError(f"friction_profile must be a FrictionProfile or None, got "
+                                 f"{type(self.friction_profile).__name__}")
+            require_grip_limited_tire(self.tire, "a friction profile")
+            if self.road is None:
+                raise ValueError("a friction profile lies along a road's arc length: it needs a road, "
+                                 "not road=None")
         if isinstance(self.params, VehicleDistribution):
             self.check_distribution(self.params)
             if self.context_obs:
@@ -650,9 +665,15 @@ class LaneKeepingSpec:
             "noisy": float(self.observation_noise.any),
             **{"noise_" + name: getattr(self.observation_noise, name) for name in NOISY_QUANTITIES},
         }
+        # NaN stands for the vehicle's mu, which a distribution draws at each reset.
+        edges, mu = (np.zeros(0), np.zeros(0)) if self.friction_profile is None \
+            else self.friction_profile.as_arrays(None)
+        values["n_friction_edges"] = len(edges)
+        values["friction_start"] = 0.0 if self.friction_profile is None \
+            else len(TASK_NAMES) + len(self.preview_distances) + 2 * N_CONTEXT
         low, high = np.array([CONTEXT_RANGES[name] for name in CONTEXT_NAMES]).T
         return np.concatenate([[values[name] for name in TASK_NAMES], self.preview_distances,
-                               0.5 * (low + high), 2.0 / (high - low)])
+                               0.5 * (low + high), 2.0 / (high - low), edges, mu])
 
     def reset_config(self, road: Road | None) -> np.ndarray:
         """The reset configuration for the batched kernels (layout ``RC``)."""

@@ -27,6 +27,7 @@ from bicycle_env.distributions import FIELD_NAMES, ParameterRange, PointLoad, Ve
 from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED, OBS_SPEED_SCALE
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from checker_warnings import checker_warnings  # noqa: E402
 from test_vector_env import MODES, assert_same_run, make_pair  # noqa: E402
 
 #: Passenger cars at any load and grip (8 substeps: the light, stiff CommonRoad cars,
@@ -343,7 +344,7 @@ def test_both_checkers_pass_with_every_option_on(env_id):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             checker(env, **kwargs)
-        assert [str(w.message) for w in caught] == []
+        assert checker_warnings(caught) == []
 
 
 def test_native_vector_env_spaces_and_vehicles_with_a_distribution():

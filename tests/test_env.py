@@ -13,6 +13,7 @@ import pytest
 
 import bicycle_env
 from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
+from checker_warnings import checker_warnings
 
 ENV_IDS = ["BicyclePlanar-v0", "BicyclePlanarNonlinear-v0"]
 STATE_KEYS = ["vx", "vy", "yaw_rate", "yaw", "x", "y"]
@@ -74,7 +75,7 @@ def test_gymnasium_check_env_passes_without_warnings(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env)
-    assert [str(w.message) for w in caught] == []
+    assert checker_warnings(caught) == []
     env.close()
 
 
@@ -86,7 +87,7 @@ def test_sb3_check_env_passes_without_warnings(env_id):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env, warn=True)
-    assert [str(w.message) for w in caught] == []
+    assert checker_warnings(caught) == []
 
 
 # --- spaces and types -------------------------------------------------------------

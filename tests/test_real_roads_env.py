@@ -15,6 +15,7 @@ from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
 
 from bicycle_env import Road
+from checker_warnings import checker_warnings
 from bicycle_env.speed_profile import SpeedLimits, speed_profile
 from bicycle_env.task import OBS_CURVATURE_SCALE, OBS_SPEED_SCALE, RANDOM_START_FRACTION, LaneKeepingSpec
 
@@ -299,7 +300,7 @@ def test_env_checkers_pass_with_the_new_options(circuit, opendrive_road):
             warnings.simplefilter("always")
             check_env(env)
             sb3_check_env(gym.make(ENV_ID, **kwargs).unwrapped, warn=True)
-        assert [str(w.message) for w in caught] == []
+        assert checker_warnings(caught) == []
         frame = env.render()
         assert frame.shape == (400, 600, 3)
 
