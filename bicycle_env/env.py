@@ -407,6 +407,10 @@ class BicyclePlanarEnv(gym.Env):
             # Drawn even when options give the vehicle, so that the start stays the same.
             draw_vehicle(stream, self._distribution, self._fields, self._params[0])
             self._vehicle = VehicleParams(*self._fields)
+        elif self._vehicle is not task.params:
+            # The vehicle an options["params"] gave lasted one episode: back to the task's.
+            self._vehicle = task.params
+            self._params[0] = task.params.to_array()
         if given_params is not None:
             self._vehicle = given_params
             self._params[0] = given_params.to_array()
@@ -474,15 +478,7 @@ class BicyclePlanarEnv(gym.Env):
 
     def _validate_params_option(self, options) -> VehicleParams | None:
         params = options.get("params") if isinstance(options, dict) else None
-        if params is None:
-            return None
-        if not isinstance(params, VehicleParams):
-            raise ValueError(f"options['params'] must be a VehicleParams, got {type(params).__name__}")
-        try:
-            self.task.check_vehicle(params)
-        except ValueError as error:
-            raise ValueError(f"options['params']: {error}") from None
-        return params
+        return None if params is None else self.task.reset_vehicle(params)
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).

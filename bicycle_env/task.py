@@ -472,6 +472,17 @@ class LaneKeepingSpec:
                 f"integrates stably with a {1e3 * self.dt / self.substeps:.1f} ms step; use substeps >= "
                 f"{needed} (or a larger VehicleParams.slip_speed_floor)")
 
+    def reset_vehicle(self, value, label: str = "options['params']") -> VehicleParams:
+        """``value`` of a ``reset(options={"params": ...})``, checked: a VehicleParams
+        this task can integrate (a ValueError naming ``label`` otherwise)."""
+        if not isinstance(value, VehicleParams):
+            raise ValueError(f"{label} must be a VehicleParams, got {type(value).__name__}")
+        try:
+            self.check_vehicle(value)
+        except ValueError as error:
+            raise ValueError(f"{label}: {error}") from None
+        return value
+
     def as_kwargs(self) -> dict:
         """The fields by name: the env arguments that make this task."""
         return {f.name: getattr(self, f.name) for f in fields(self)}

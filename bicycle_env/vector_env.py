@@ -19,6 +19,7 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
 
@@ -31,7 +32,7 @@ from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
-from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle
+from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle, vehicle_row
 from .dynamics import N_STATE, S
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
@@ -82,8 +83,11 @@ class Batch(NamedTuple):
     actuator and sensor state, task.ACT), ``params`` (n, N_PARAMS: each sub-env's
     vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps,
     ``rng_words`` (n, 4) PCG64 states and ``fields`` (n, N_FIELDS: each vehicle's
-    ``VehicleParams`` fields, of which ``params`` is the kernel row). The roads are a
-    separate road.RoadStack (numba's parallel loops take no tuple nested in a tuple)."""
+    ``VehicleParams`` fields, of which ``params`` is the kernel row) and
+    ``given_fields`` (n, N_FIELDS: the fields of a vehicle the row's next reset drives
+    instead of its own or its drawn one, NaN in column 0 for none; that reset clears
+    it). The roads are a separate road.RoadStack (numba's parallel loops take no tuple
+    nested in a tuple)."""
 
     records: np.ndarray
     actuations: np.ndarray
@@ -92,6 +96,7 @@ class Batch(NamedTuple):
     elapsed: np.ndarray
     rng_words: np.ndarray
     fields: np.ndarray
+    given_fields: np.ndarray
 
 
 class StepOutput(NamedTuple):
@@ -191,6 +196,14 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 draw_road(stream, roads, i)
             if distribution.shape[0] > 0:
                 draw_vehicle(stream, distribution, batch.fields[i], batch.params[i])
+            given = batch.given_fields[i]
+            if not math.isnan(given[0]):
+                # After the draw, which is made all the same: the start stays the same.
+                fields = batch.fields[i]
+                for k in range(N_FIELDS):
+                    fields[k] = given[k]
+                vehicle_row(fields, batch.params[i])
+                given[0] = math.nan
             states[j] = nominal_state
             if lane_table:
                 start_on_road(stream, roads, i, target_speed, road_speed, states[j])
@@ -230,8 +243,9 @@ def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nomina
     row i of ``roads``, with a road set the road's index, on any road the
     randomised start (``reset_config``, layout task.RC), otherwise starts at
     ``nominal_state``; with a ``distribution`` (VehicleDistribution.as_array; empty:
-    none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``; its
-    step count goes to 0.
+    none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``, which
+    ``batch.given_fields[i]`` then replaces where it holds a vehicle; its step count
+    goes to 0.
     Every touched row gets its observation in ``out.obs`` and its info values in
     column ``i`` of ``out.info`` (N_INFO, num_envs).
 
@@ -287,8 +301,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
     single env would; ``self.vehicles`` holds the current ones). With a road set
     (``road=[r0, r1, ...]``) each sub-env's reset draws its road, inside the compiled
     step as the single env draws it; ``road_of(i)`` is sub-env ``i``'s road this
-    episode. ``context_obs``, ``actuators`` and ``observation_noise`` are the single
-    env's too. Plus:
+    episode. ``context_obs``, ``actuators``, ``observation_noise`` and
+    ``friction_profile`` are the single env's too. Plus:
 
     | Argument            | Default     | Meaning                                          |
     |---------------------|-------------|--------------------------------------------------|
@@ -389,6 +403,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
         #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
         self._fixed_vehicles = tuple(vehicles) if distribution is None else None
+        #: Whether a reset option has given a vehicle (batch.fields then says which
+        #: vehicle each sub-env drives, and ``params`` is per sub-env).
+        self._given_vehicles = False
         self.dt = task.dt
         self._n_action = task.n_action
         #: The fixed road shared by every sub-env (None without a road; with random
@@ -415,7 +432,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
                             actuations=np.zeros((self.num_envs, ACTUATION_SIZE)), params=params,
                             status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
-                            fields=fields.reshape(self.num_envs, N_FIELDS))
+                            fields=fields.reshape(self.num_envs, N_FIELDS),
+                            given_fields=np.full((self.num_envs, N_FIELDS), math.nan))
         self._task = task.task_array(self.road)
         self._reset_config = task.reset_config(self.road)
         self._nominal_state = task.nominal_state(self.road)
@@ -459,17 +477,18 @@ class BicyclePlanarVectorEnv(VectorEnv):
 
     @property
     def vehicles(self) -> tuple[VehicleParams, ...]:
-        """Each sub-env's vehicle this episode (drawn at each reset from a distribution)."""
-        if self._fixed_vehicles is not None:
+        """Each sub-env's vehicle this episode (drawn at each reset from a distribution,
+        or given by ``reset(options={"params": ...})``)."""
+        if self._fixed_vehicles is not None and not self._given_vehicles:
             return self._fixed_vehicles
         return tuple(VehicleParams(*row) for row in self._batch.fields)
 
     @property
     def params(self) -> VehicleParams | tuple[VehicleParams, ...]:
         """The vehicle: one VehicleParams when all sub-envs share it for good, else
-        ``vehicles`` (always with a distribution)."""
+        ``vehicles`` (always with a distribution, and once a reset option gave one)."""
         vehicles = self.vehicles
-        return vehicles[0] if self._one_vehicle else vehicles
+        return vehicles[0] if self._one_vehicle and not self._given_vehicles else vehicles
 
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
@@ -515,10 +534,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
             return None
         if not isinstance(options, dict):
             raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-        unknown = sorted(set(options) - {"reset_mask"})
+        unknown = sorted(set(options) - {"reset_mask", "params"})
         if unknown:
-            raise ValueError(f"unknown reset options {unknown}; the vector env takes only 'reset_mask' "
-                             f"(use the single env to start from a given state)")
+            raise ValueError(f"unknown reset options {unknown}; the vector env takes 'reset_mask' and "
+                             f"'params' (use the single env to start from a given state)")
         if "reset_mask" not in options:
             return None
         mask = options["reset_mask"]
@@ -531,6 +550,23 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if not mask.any():
             raise ValueError("options['reset_mask'] must flag at least one sub-env")
         return mask.copy()
+
+    def _given_vehicles_option(self, options) -> tuple[VehicleParams, ...] | None:
+        """The vehicles ``options["params"]`` gives, one per sub-env (None: none): one
+        VehicleParams for every reset sub-env, as SyncVectorEnv passes it to each, or a
+        sequence of num_envs of them; each checked as the single env checks it."""
+        given = options.get("params") if isinstance(options, dict) else None
+        if given is None:
+            return None
+        if isinstance(given, VehicleParams):
+            return (self.task.reset_vehicle(given),) * self.num_envs
+        if isinstance(given, (str, bytes, Mapping)) or not isinstance(given, Sequence):
+            raise ValueError(f"options['params'] must be a VehicleParams or a sequence of {self.num_envs} "
+                             f"(one per sub-env), got {type(given).__name__}")
+        if len(given) != self.num_envs:
+            raise ValueError(f"options['params'] must be one VehicleParams or one per sub-env "
+                             f"({self.num_envs}), got {len(given)}")
+        return tuple(self.task.reset_vehicle(vehicle, f"options['params'][{i}]") for i, vehicle in enumerate(given))
 
     def _after_run(self, reset_rows: np.ndarray | None) -> None:
         """Bookkeeping of rendering after a kernel call that reset the rows flagged
@@ -569,8 +605,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
         info holds the reset ones (masked as SyncVectorEnv masks it). ``seed``: None
         (each sub-env goes on with its own random stream, as a single env reset without
         a seed does), an int (sub-env ``i`` is seeded with ``seed + i``) or one
-        int-or-None per sub-env; a masked reset uses the seeds of the flagged rows."""
+        int-or-None per sub-env; a masked reset uses the seeds of the flagged rows.
+        ``options={"params": VehicleParams(...)}`` drives that vehicle in every reset
+        sub-env this episode, as the single env's option (its vehicle draw is still
+        made, and a fixed sub-env's own vehicle comes back at its next reset); a
+        sequence of num_envs VehicleParams gives each sub-env its own."""
         rows = self._reset_rows(options)
+        given = self._given_vehicles_option(options)
         if rows is not None and self._needs_reset:
             raise ResetNeeded("reset() every sub-env once before a masked reset")
         if seed is None:
@@ -589,6 +630,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         values = np.empty((N_INFO, self.num_envs)) if rows is None else self._last_info.copy()
         obs = np.empty_like(self._obs) if rows is None else self._obs.copy()
         no_flags = np.zeros(self.num_envs, dtype=np.bool_)
+        if given is not None:
+            self._give_vehicles(given, self._all_rows if rows is None else rows)
         self._run(MODE_RESET, self._all_rows if rows is None else rows, self._no_actions,
                   StepOutput(obs, self._rewards, values, no_flags, no_flags))
         resetting = slice(None) if rows is None else rows
@@ -597,9 +640,19 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._batch.status[resetting] = 0
         self._after_run(self._all_rows if rows is None else rows)
         self._needs_reset = False
+        if given is not None and self._fixed_vehicles is not None:
+            # A given vehicle lasts one episode: each fixed sub-env's next reset (an
+            # autoreset included) brings its own back, as the single env's does.
+            self._give_vehicles(self._fixed_vehicles, self._all_rows if rows is None else rows)
         self._obs = obs
         self._last_info = values
         return obs.copy(), self._info_dict(values, self._batch.status, rows)
+
+    def _give_vehicles(self, vehicles: Sequence[VehicleParams], rows: np.ndarray) -> None:
+        # The next reset of each flagged row drives its vehicle of ``vehicles``.
+        self._given_vehicles = True
+        for i in np.flatnonzero(rows):
+            self._batch.given_fields[i] = [getattr(vehicles[i], name) for name in FIELD_NAMES]
 
     def step(self, actions):
         """Step every sub-env (see the class docstring for the autoreset modes)."""

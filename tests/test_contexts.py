@@ -112,6 +112,79 @@ def test_explicit_params_option_and_its_refusals():
         env.reset(options={"params": VehicleParams(mass=200.0, yaw_inertia=300.0)})
 
 
+def test_a_given_vehicle_lasts_one_episode():
+    env = gym.make("BicyclePlanarNonlinear-v0")
+    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    env.reset(seed=0, options={"params": bus})
+    assert env.unwrapped.params == bus
+    env.reset(seed=0)
+    assert env.unwrapped.params == VehicleParams()
+    fresh = gym.make("BicyclePlanarNonlinear-v0")
+    assert data_equivalence(env.reset(seed=3), fresh.reset(seed=3), exact=True)
+    assert data_equivalence(env.step(np.array([0.2, 0.1])), fresh.step(np.array([0.2, 0.1])), exact=True)
+
+
+def _given_vehicle_run(sync, native, options_by_reset, steps=90):
+    """Reset both with each options of ``options_by_reset`` in turn (None: no reset),
+    stepping random actions between; every item must be identical."""
+    rng = np.random.default_rng(1)
+    n_action = native.single_action_space.shape[0]
+    for k, options in enumerate(options_by_reset):
+        if options is not None or k == 0:
+            seed = 11 if k == 0 else None
+            # a copy each: SyncVectorEnv takes the reset mask out of the dict it is given
+            assert data_equivalence(sync.reset(seed=seed, options=dict(options or {})),
+                                    native.reset(seed=seed, options=dict(options or {})), exact=True), f"reset {k}"
+        for step in range(steps):
+            actions = rng.uniform(-1.0, 1.0, (native.num_envs, n_action)).astype(np.float32)
+            assert data_equivalence(sync.step(actions), native.step(actions), exact=True), f"reset {k} step {step}"
+        assert native.unwrapped.vehicles == tuple(env.unwrapped.params for env in sync.envs)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.name)
+@pytest.mark.parametrize("vehicles", ["shared", "per-sub-env", "distribution"])
+def test_vector_reset_params_option_matches_sync(vehicles, mode):
+    """``reset(options={"params": ...})`` on the native env equals SyncVectorEnv's
+    passing it to each single env: the given vehicle for that episode (autoresets
+    bring back the sub-env's own vehicle, or draw a new one), after the vehicle draw,
+    so the starts are the same; with a reset mask only the flagged sub-envs take it."""
+    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    van = bicycle_env.vehicles.preset("vw_vanagon")
+    kwargs = {"max_episode_steps": 40, "substeps": 8}
+    if vehicles == "per-sub-env":
+        own = (VehicleParams(), van, VehicleParams(mass=2500.0))
+        sync = gym.vector.SyncVectorEnv([lambda p=p: gym.make("BicyclePlanarNonlinear-v0", params=p, **kwargs)
+                                         for p in own], autoreset_mode=mode)
+        native = gym.make_vec("BicyclePlanarNonlinear-v0", 3, vectorization_mode="vector_entry_point",
+                              autoreset_mode=mode, params=list(own), **kwargs)
+    else:
+        params = CARS if vehicles == "distribution" else VehicleParams()
+        sync, native = make_pair("BicyclePlanarNonlinear-v0", 3, mode, params=params, **kwargs)
+    _given_vehicle_run(sync, native, [{"params": bus}, None,
+                                      {"params": van, "reset_mask": np.array([False, True, True])}])
+    # the sequence form is the native env's own: sub-env i's vehicle is the i-th
+    given = (van, bus, van)
+    native.reset(seed=2, options={"params": given})
+    assert native.unwrapped.vehicles == given
+    assert native.unwrapped.params == given
+
+
+def test_vector_reset_params_option_is_refused_naming_the_problem():
+    native = gym.make_vec("BicyclePlanarNonlinear-v0", 2, vectorization_mode="vector_entry_point")
+    native.reset(seed=0)
+    before = native.unwrapped.vehicles
+    for options, match in [({"params": {"mass": 1000.0}}, "options\\['params'\\] must be a VehicleParams or a "
+                                                          "sequence of 2"),
+                           ({"params": [VehicleParams()]}, "one per sub-env \\(2\\), got 1"),
+                           ({"params": [VehicleParams(), "bus"]}, "options\\['params'\\]\\[1\\] must be a "
+                                                                  "VehicleParams"),
+                           ({"params": VehicleParams(mass=200.0, yaw_inertia=300.0)}, "substeps"),
+                           ({"state": {}}, "unknown reset options \\['state'\\]")]:
+        with pytest.raises(ValueError, match=match):
+            native.reset(options=options)
+    assert native.unwrapped.vehicles == before
+
+
 def test_invalid_distributions_and_options_are_refused_naming_them():
     with pytest.raises(ValueError, match="linear tire"):
         gym.make("BicyclePlanar-v0", params=VehicleDistribution(mu=(0.3, 1.0)))
