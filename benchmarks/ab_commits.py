@@ -1,7 +1,7 @@
 """A/B of two commits on this machine: the single env through ``gymnasium.make`` and
 the native vector env at 4,096 envs, old and new alternating round by round.
 
-    python benchmarks/ab_commits.py OLD [NEW] [--rounds 10] [--json out.json]
+    python benchmarks/ab_commits.py OLD [NEW] [--rounds 10] [--env-id ID] [--json out.json]
 
 Each commit is checked out into a temporary git worktree (NEW defaults to the
 working tree itself, uncommitted changes included) and measured by this same
@@ -13,11 +13,13 @@ ratios (new / old), which is the number to quote on a noisy machine.
 
 Rows:
 
-* ``single``: env-steps/s of ``gym.make("BicyclePlanar-v0")`` under uniformly
+* ``single``: env-steps/s of ``gym.make(ID)`` under uniformly
   random actions, resetting on termination (as benchmarks/step_throughput.py);
-* ``native-4096``: env-steps/s of ``gym.make_vec("BicyclePlanar-v0", 4096,
+* ``native-4096``: env-steps/s of ``gym.make_vec(ID, 4096,
   vectorization_mode="vector_entry_point")`` under random actions (the vehicles
   crash within a few dozen steps, so resets happen inside most steps).
+
+``ID`` is ``--env-id``, ``BicyclePlanar-v0`` by default.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ ROWS = ("single", "native-4096")
 REPO = Path(__file__).resolve().parent.parent
 
 
-def measure() -> dict[str, float]:
+def measure(env_id: str) -> dict[str, float]:
     """The child: both rows, best of a few timed runs each (so one preempted run
     does not decide a round). Self-contained on purpose (the loop repeats
     step_throughput's): the child imports the other commit's package, which may
@@ -48,7 +50,7 @@ def measure() -> dict[str, float]:
     import bicycle_env  # noqa: F401  (registers the ids)
 
     rng = np.random.default_rng(0)
-    env = gym.make("BicyclePlanar-v0")
+    env = gym.make(env_id)
     actions = rng.uniform(-1.0, 1.0, size=(1024, 2)).astype(np.float32)
     single = 0.0
     steps = 30_000
@@ -63,7 +65,7 @@ def measure() -> dict[str, float]:
     env.close()
 
     n = 4096
-    vec = gym.make_vec("BicyclePlanar-v0", n, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec(env_id, n, vectorization_mode="vector_entry_point")
     vec.reset(seed=0)
     batch = rng.uniform(-1.0, 1.0, size=(64, n, 2)).astype(np.float32)
     for k in range(50):
@@ -78,25 +80,27 @@ def measure() -> dict[str, float]:
     return {"single": single, "native-4096": native}
 
 
-def run_side(tree: Path) -> dict[str, float]:
+def run_side(tree: Path, env_id: str) -> dict[str, float]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
-    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child"], cwd=tree, env=env,
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--child", env_id], cwd=tree, env=env,
                          check=True, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
 def main() -> None:
-    if sys.argv[1:] == ["--child"]:
+    if sys.argv[1:2] == ["--child"]:
         # The child runs against the other commit's package, which may predate cli.py.
-        print(json.dumps(measure()))
+        print(json.dumps(measure(sys.argv[2])))
         return
-    from bicycle_env.cli import HelpFormatter, output_file, positive_int
+    from bicycle_env.cli import HelpFormatter, native_env_id, output_file, positive_int
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("old", nargs="?", default=None, help="the baseline commit (any git revision)")
     parser.add_argument("new", nargs="?", default=None,
                         help="the commit to compare (default: this working tree as it is)")
     parser.add_argument("--rounds", type=positive_int, default=10, help="counted rounds per side")
+    parser.add_argument("--env-id", type=native_env_id, default="BicyclePlanar-v0",
+                        help="the registered id both rows make")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
     if args.old is None:
@@ -117,10 +121,10 @@ def main() -> None:
         try:
             results: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
             for side in ("old", "new"):  # fill each side's numba cache
-                run_side(trees[side])
+                run_side(trees[side], args.env_id)
             for r in range(args.rounds):
                 for side in ("old", "new"):
-                    results[side].append(run_side(trees[side]))
+                    results[side].append(run_side(trees[side], args.env_id))
                 print(f"round {r + 1}/{args.rounds}: " + ", ".join(
                     f"{side} {row} {results[side][-1][row]:,.0f}" for side in ("old", "new") for row in ROWS),
                     flush=True)
@@ -130,7 +134,7 @@ def main() -> None:
                     subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force", str(trees[side])],
                                    capture_output=True)
 
-    print(f"\nold = {args.old}, new = {args.new or 'working tree'}, {args.rounds} alternating rounds, "
+    print(f"\n{args.env_id}: old = {args.old}, new = {args.new or 'working tree'}, {args.rounds} alternating rounds, "
           f"load {os.getloadavg()[0]:.2f}")
     print(f"{'row':14s} {'old median':>12s} {'new median':>12s} {'new/old':>8s} {'median of ratios':>17s}")
     summary = {}
@@ -143,7 +147,7 @@ def main() -> None:
               f"{statistics.median(new) / statistics.median(old):8.3f} {statistics.median(ratios):17.3f}")
     if args.json:
         meta = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(), "old": args.old,
-                "new": args.new or "working tree", "rounds": args.rounds}
+                "new": args.new or "working tree", "rounds": args.rounds, "env_id": args.env_id}
         Path(args.json).write_text(json.dumps({"meta": meta, "rows": summary}, indent=2) + "\n")
 
 

@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env.cli import HelpFormatter, positive_int
+from bicycle_env.cli import HelpFormatter, native_env_id, positive_int
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from vector_throughput import TARGET_ENV_STEPS, _calls_for, vector_steps_per_second  # noqa: E402
@@ -50,17 +50,6 @@ def cpu_steps_per_second(env: gym.vector.VectorEnv, calls: int, repeats: int) ->
             pending = terminated | truncated
         best = max(best, simulated / (time.process_time() - start))
     return best
-
-
-def native_env_id(text: str) -> str:
-    """A registered env id with a native vector env (``vector_entry_point``)."""
-    try:
-        spec = gym.spec(text)
-    except gym.error.Error as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
-    if spec.vector_entry_point is None:
-        raise argparse.ArgumentTypeError(f"{text} has no native vector env")
-    return text
 
 
 def main() -> None:

@@ -128,3 +128,18 @@ def _int(text: str) -> int:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+
+
+def native_env_id(text: str) -> str:
+    """A registered env id with a native vector env (``vector_entry_point``)."""
+    import gymnasium as gym
+
+    import bicycle_env  # noqa: F401  (registers the ids)
+
+    try:
+        spec = gym.spec(text)
+    except gym.error.Error as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    if spec.vector_entry_point is None:
+        raise argparse.ArgumentTypeError(f"{text} has no native vector env")
+    return text

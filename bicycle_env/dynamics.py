@@ -50,7 +50,7 @@ from numba import njit
 from .layout import index_of
 from .params import VehicleParams
 from .tires import TIRE_REPORT_NONLINEAR, tire_force, tire_model_code
-from .trig import sincos
+from .trig import atan, sincos
 
 #: The vehicle state [SI]: longitudinal and lateral body velocity [m/s], yaw rate
 #: [rad/s], yaw [rad], world position [m].
@@ -123,7 +123,7 @@ def slip_model_code(slip: str | int) -> int:
     raise ValueError(f"unknown slip-angle model code {slip!r}")
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
     """Slip angle [rad] of an axle whose contact point moves at (vx, lateral_velocity)
     [m/s] in the body frame, steered by ``steer`` [rad] (its sine and cosine given
@@ -132,7 +132,9 @@ def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_flo
         return (vx * steer - lateral_velocity) / max(abs(vx), speed_floor)
     u_wheel = vx * cos_steer + lateral_velocity * sin_steer
     v_wheel = -vx * sin_steer + lateral_velocity * cos_steer
-    return math.atan2(-v_wheel, max(abs(u_wheel), speed_floor))
+    # atan2(-v_w, d) with d = max(|u_w|, v_floor) > 0 is atan(-v_w / d); trig.atan
+    # keeps the block loops vectorised, as libm's atan2 would not.
+    return atan(-v_wheel / max(abs(u_wheel), speed_floor))
 
 
 @njit(cache=True)

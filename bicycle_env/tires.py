@@ -12,6 +12,13 @@ Models (the report's section 1.1):
   (report eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
   C alpha / (1 + (C alpha / (2 mu Fz))^2), peaking at mu Fz when
   alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
+
+The nonlinear tire takes its arctangent and sine from :mod:`bicycle_env.trig`
+(each within 1 ulp of libm's), not from ``math``: the block kernels evaluate it
+32 times per vehicle and control period, and libm's calls would leave those loops
+four scalar calls per SIMD lane group. The tire functions are inlined (numba's
+``inline="always"``) into their callers for the same reason: a call the vectoriser
+cannot see through keeps the whole loop scalar.
 """
 
 from __future__ import annotations
@@ -20,6 +27,8 @@ import math
 
 import numpy as np
 from numba import njit, vectorize
+
+from .trig import atan, sincos
 
 TIRE_LINEAR = 0
 TIRE_REPORT_NONLINEAR = 1
@@ -34,15 +43,15 @@ def linear_tire_force(slip_angle, cornering_stiffness):
     return cornering_stiffness * slip_angle
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always", error_model="numpy")
 def report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force."""
-    return peak_force * math.sin(
-        shape_factor * math.atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
-    )
+    return peak_force * sincos(
+        shape_factor * atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
+    )[0]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Dispatch on the ``TIRE_*`` model code."""
     if model == TIRE_LINEAR:

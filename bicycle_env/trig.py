@@ -17,7 +17,7 @@ of pi/2 is left out): harmless for a yaw angle, whose sine and cosine enter sums
 order one; a yaw angle stays far inside it (a vehicle
 spinning at 10 rad/s for an hour reaches 3.6e4 rad). NaN and inf give NaN.
 
-:func:`atan` is the arctangent the nonlinear tire needs, in the same style: the
+:func:`atan` is the arctangent the nonlinear tire (``tires``) uses, in the same style: the
 argument is reduced by the addition formula atan x = atan c + atan((x - c)/(1 + c x))
 about one of c = 0, 1/2, 1, 3/2 or infinity (where atan x = pi/2 - atan(1/x)), chosen
 by comparisons that compile to selects, so that a single division serves every

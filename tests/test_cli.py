@@ -77,7 +77,7 @@ BAD_VALUES = {
     "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],
     "benchmarks/shared_machine.py": [["--num-envs", "0"], ["--rounds", "-1"], ["--json", "/dev/null/x.json"]],
     "benchmarks/ab_commits.py": [[], ["HEAD", "--rounds", "0"], ["no-such-revision-xyz"],
-                                 ["HEAD", "--json", "/dev/null/x.json"]],
+                                 ["HEAD", "--json", "/dev/null/x.json"], ["HEAD", "--env-id", "NoSuchEnv-v0"]],
     "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],
                                   ["--train-batch", "1024", "--minibatch", "2048"]],
 }
