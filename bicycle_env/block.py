@@ -92,18 +92,25 @@ def vehicle_at(buf, j):
         inv_mass=buf[ROW.inv_mass + j], inv_yaw_inertia=buf[ROW.inv_yaw_inertia + j])
 
 
+# The loaders take the 2-D array and the row index, not the row: a row view costs an
+# atomic increment and decrement of the array's reference count in the per-vehicle
+# loops (perf sampled them at a quarter of the step; removing them changed the step's
+# time by under 1%, as the stores they waited on still have to drain).
+
 @njit(cache=True, inline="always")
-def load_vehicle(buf, j, params_row):
-    """A vehicle's parameter row (float64[N_PARAMS], columns params.P) into slot j."""
+def load_vehicle(buf, j, params, i):
+    """Vehicle ``params[i]`` (a row of an (n, N_PARAMS) array, columns params.P) into
+    slot j."""
     for k in range(N_PARAMS):
-        buf[ROW_PARAMS + k * BLOCK_SIZE + j] = params_row[k]
+        buf[ROW_PARAMS + k * BLOCK_SIZE + j] = params[i, k]
 
 
 @njit(cache=True, inline="always")
-def load_state(buf, j, state):
-    """A vehicle state (its first N_STATE entries, dynamics.S order) into slot j."""
+def load_state(buf, j, states, i):
+    """The vehicle state in ``states[i]`` (its first N_STATE entries, dynamics.S
+    order) into slot j."""
     for k in range(N_STATE):
-        buf[ROW_STATE + k * BLOCK_SIZE + j] = state[k]
+        buf[ROW_STATE + k * BLOCK_SIZE + j] = states[i, k]
 
 
 # --- the vehicle over a block ------------------------------------------------

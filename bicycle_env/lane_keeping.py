@@ -275,11 +275,11 @@ def _forces_phase(buf, m, tire_model, slip_model):
 
 
 @njit(cache=True, inline="always")
-def _load_record(buf, j, record):
-    # The vehicle state and road coordinates of a record (or a start state) into slot j.
-    load_state(buf, j, record)
-    buf[ROW.s + j] = record[S.s]
-    buf[ROW.e + j] = record[S.lateral_error]
+def _load_record(buf, j, records, i):
+    # The vehicle state and road coordinates of records[i] (or of a start state) into slot j.
+    load_state(buf, j, records, i)
+    buf[ROW.s + j] = records[i, S.s]
+    buf[ROW.e + j] = records[i, S.lateral_error]
 
 
 @njit(cache=True, error_model="numpy")
@@ -327,7 +327,6 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
             buf[ROW.target_speed + j] = target
     for j in range(m):
         i = rows[j]
-        record = records[i]
         vx = buf[ROW.vx + j]
         vy = buf[ROW.vy + j]
         r = buf[ROW.yaw_rate + j]
@@ -336,16 +335,16 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         heading_error = buf[ROW.heading_error + j]
         target_j = buf[ROW.target_speed + j]
         for k in range(N_STATE):
-            record[REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
-        record[REC.s] = s
-        record[REC.lateral_error] = lateral
-        record[REC.prev_steer] = buf[ROW.steer_cmd + j]
-        record[REC.prev_torque_front] = buf[ROW.torque_cmd + j]
-        record[REC.prev_torque_rear] = buf[ROW.torque_rear_cmd + j]
-        record[REC.prev_steer_rear] = buf[ROW.steer_rear_cmd + j]
-        record[REC.cursor] = cursors[j]
-        record[REC.lane_cursor] = buf[ROW.lane_cursor + j]
-        record[REC.lap] = buf[ROW.lap + j]
+            records[i, REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
+        records[i, REC.s] = s
+        records[i, REC.lateral_error] = lateral
+        records[i, REC.prev_steer] = buf[ROW.steer_cmd + j]
+        records[i, REC.prev_torque_front] = buf[ROW.torque_cmd + j]
+        records[i, REC.prev_torque_rear] = buf[ROW.torque_rear_cmd + j]
+        records[i, REC.prev_steer_rear] = buf[ROW.steer_rear_cmd + j]
+        records[i, REC.cursor] = cursors[j]
+        records[i, REC.lane_cursor] = buf[ROW.lane_cursor + j]
+        records[i, REC.lap] = buf[ROW.lap + j]
         # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
         # each key is then a contiguous row, and no transposing copy is needed.
         for k in range(N_STATE):
@@ -368,16 +367,15 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         info[I.lap, i] = buf[ROW.lap + j]
         info[I.mu, i] = buf[ROW.mu + j]
 
-        o = obs[i]
-        o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
-        o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-        o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+        obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
+        obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+        obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
         # Scaled by the distance to the edge on the vehicle's side: +-1 at the edges.
-        o[3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
-        o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
-        o[5] = _clip_unit((vx - target_j) / OBS_SPEED_ERROR_SCALE)
-        o[6] = buf[ROW.steer_cmd + j]
-        o[7] = buf[ROW.torque_cmd + j]
+        obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
+        obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+        obs[i, 5] = _clip_unit((vx - target_j) / OBS_SPEED_ERROR_SCALE)
+        obs[i, 6] = buf[ROW.steer_cmd + j]
+        obs[i, 7] = buf[ROW.torque_cmd + j]
         if on_road:
             preview_cursor = cursors[j]
             road = road_index[i]
@@ -387,22 +385,22 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
                 for k in range(n_preview):
                     kappa, preview_cursor = curvature_on(profiles, road, n, s + task[PREVIEW_START + k],
                                                          preview_cursor, lap_length)
-                    o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+                    obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
                 if road_speed:
                     lane_cursor = int(buf[ROW.lane_cursor + j])
                     n_lane = int(table[road, RD.n_lane_knots])
                     for k in range(n_preview):
                         speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
                                                         lane_cursor, lap_length)[2:]
-                        o[N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
+                        obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
             else:
                 for k in range(n_preview):
                     kappa, preview_cursor = curvature_in(profiles, road, n, s + task[PREVIEW_START + k],
                                                          preview_cursor)
-                    o[N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+                    obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
         else:
             for k in range(n_preview):
-                o[N_OBS_FIXED + k] = 0.0
+                obs[i, N_OBS_FIXED + k] = 0.0
     if task[T.noisy] != 0.0:
         _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
     if int(task[T.n_context]) > 0:
@@ -416,23 +414,22 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
     # entries stay 0). A pass of its own, so that the noiseless loop stays lean. The
     # scales are observe_block's: the local lane edges and target speed in the buffer.
     for j in range(m):
-        actuation = actuations[rows[j]]
-        key = actuation[ACT.noise_key]
-        count = actuation[ACT.noise_count]
+        i = rows[j]
+        key = actuations[i, ACT.noise_key]
+        count = actuations[i, ACT.noise_count]
         vx = buf[ROW.vx + j] + task[T.noise_vx] * counter_normal(key, count)
         vy = buf[ROW.vy + j] + task[T.noise_vy] * counter_normal(key, count + 1.0)
         r = buf[ROW.yaw_rate + j] + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
-        actuation[ACT.noise_count] = count + 5.0
-        o = obs[rows[j]]
-        o[0] = _clip_unit(vx / OBS_SPEED_SCALE)
-        o[1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-        o[2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-        o[5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+        actuations[i, ACT.noise_count] = count + 5.0
+        obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
+        obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+        obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+        obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
         if on_road:
             lateral = buf[ROW.e + j] + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
             heading_error = buf[ROW.heading_error + j] + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
-            o[3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
-            o[4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+            obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
+            obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
 
 
 @njit(cache=True, inline="always")
@@ -446,10 +443,10 @@ def _observe_context(buf, m, rows, task, obs):
     # observation space lays it out), whatever previews come before it.
     first = obs.shape[1] - N_CONTEXT
     for j in range(m):
-        o = obs[rows[j]]
+        i = rows[j]
         for k in range(N_CONTEXT):
             value = buf[ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE + j]
-            o[first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
+            obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
 @njit(cache=True, inline="always")
@@ -542,17 +539,17 @@ def _wrap_laps(buf, m, rows, roads, cursors):
 
 
 @njit(cache=True, inline="always")
-def _delayed_commands(actuation, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
-    # The commands given ``delay`` periods ago (Actuators.delay_steps); the record's
+def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
+    # The commands given ``delay`` periods ago (Actuators.delay_steps); vehicle i's
     # queue shifts by one and takes these.
     oldest = ACT.delayed_0_steer + (delay - 1) * N_INPUT
-    out = (actuation[oldest], actuation[oldest + 1], actuation[oldest + 2], actuation[oldest + 3])
+    out = (actuations[i, oldest], actuations[i, oldest + 1], actuations[i, oldest + 2], actuations[i, oldest + 3])
     for k in range((delay - 1) * N_INPUT - 1, -1, -1):
-        actuation[ACT.delayed_0_steer + N_INPUT + k] = actuation[ACT.delayed_0_steer + k]
-    actuation[ACT.delayed_0_steer] = steer_cmd
-    actuation[ACT.delayed_0_steer + 1] = torque_cmd
-    actuation[ACT.delayed_0_steer + 2] = torque_rear_cmd
-    actuation[ACT.delayed_0_steer + 3] = steer_rear_cmd
+        actuations[i, ACT.delayed_0_steer + N_INPUT + k] = actuations[i, ACT.delayed_0_steer + k]
+    actuations[i, ACT.delayed_0_steer] = steer_cmd
+    actuations[i, ACT.delayed_0_steer + 1] = torque_cmd
+    actuations[i, ACT.delayed_0_steer + 2] = torque_rear_cmd
+    actuations[i, ACT.delayed_0_steer + 3] = steer_rear_cmd
     return out
 
 
@@ -583,35 +580,35 @@ def _actuate_block(buf, m, rows, actuations, task):
     # record's). A pass of its own, so that the ideal actuators' loop stays lean.
     dt = task[T.dt]
     for j in range(m):
-        actuation = actuations[rows[j]]
-        delay = int(actuation[ACT.delay_steps])
-        steer_retention = actuation[ACT.steer_retention]
-        torque_retention = actuation[ACT.torque_retention]
-        max_steer_change = actuation[ACT.steer_rate_limit] * dt
+        i = rows[j]
+        delay = int(actuations[i, ACT.delay_steps])
+        steer_retention = actuations[i, ACT.steer_retention]
+        torque_retention = actuations[i, ACT.torque_retention]
+        max_steer_change = actuations[i, ACT.steer_rate_limit] * dt
         steer_cmd = buf[ROW.steer_cmd + j]
         torque_cmd = buf[ROW.torque_cmd + j]
         torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
         steer_rear_cmd = buf[ROW.steer_rear_cmd + j]
         if delay > 0:
             steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
-                actuation, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
-        steer = actuation[ACT.applied_steer]
-        steer_rear = actuation[ACT.applied_steer_rear]
+                actuations, i, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = actuations[i, ACT.applied_steer]
+        steer_rear = actuations[i, ACT.applied_steer_rear]
         steer = rate_limited(steer, lagged(steer, steer_cmd * task[T.max_steer], steer_retention),
                              max_steer_change)
         steer_rear = rate_limited(steer_rear, lagged(steer_rear, steer_rear_cmd * task[T.max_steer_rear],
                                                      steer_retention), max_steer_change)
-        torque_front = lagged(actuation[ACT.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
-        torque_rear = lagged(actuation[ACT.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
+        torque_front = lagged(actuations[i, ACT.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
+        torque_rear = lagged(actuations[i, ACT.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
                              torque_retention)
         buf[ROW.steer + j] = steer
         buf[ROW.steer_rear + j] = steer_rear
         buf[ROW.torque_front + j] = torque_front
         buf[ROW.torque_rear + j] = torque_rear
-        actuation[ACT.applied_steer] = steer
-        actuation[ACT.applied_torque_front] = torque_front
-        actuation[ACT.applied_torque_rear] = torque_rear
-        actuation[ACT.applied_steer_rear] = steer_rear
+        actuations[i, ACT.applied_steer] = steer
+        actuations[i, ACT.applied_torque_front] = torque_front
+        actuations[i, ACT.applied_torque_rear] = torque_rear
+        actuations[i, ACT.applied_steer_rear] = steer_rear
 
 
 @njit(cache=True, error_model="numpy")
@@ -630,14 +627,13 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     max_steer_rear = task[T.max_steer_rear]
     for j in range(m):
         i = rows[j]
-        record = records[i]
-        _load_record(buf, j, record)
-        load_vehicle(buf, j, params[i])
-        cursors[j] = int(record[REC.cursor])
-        buf[ROW.lane_cursor + j] = record[REC.lane_cursor]
-        buf[ROW.lap + j] = record[REC.lap]
-        buf[ROW.s_before + j] = record[REC.s]
-        buf[ROW.prev_steer_cmd + j] = record[REC.prev_steer]
+        _load_record(buf, j, records, i)
+        load_vehicle(buf, j, params, i)
+        cursors[j] = int(records[i, REC.cursor])
+        buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
+        buf[ROW.lap + j] = records[i, REC.lap]
+        buf[ROW.s_before + j] = records[i, REC.s]
+        buf[ROW.prev_steer_cmd + j] = records[i, REC.prev_steer]
         # Commands saturate at the box; an action of length 2 drives front steer and
         # front torque only.
         steer_cmd = _clip_unit(actions[i, 0])
@@ -689,10 +685,9 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     for j in range(m):
-        start = states[j]
-        actuation = actuations[rows[j]]
-        _load_record(buf, j, start)  # a start state has the record's first 8 entries
-        load_vehicle(buf, j, params[rows[j]])
+        i = rows[j]
+        _load_record(buf, j, states, j)  # a start state has the record's first 8 entries
+        load_vehicle(buf, j, params, i)
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.e + j] = 0.0
@@ -700,24 +695,24 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.s_dot,
                     ROW.lane_cursor, ROW.lap):
             buf[row + j] = 0.0
-        buf[ROW.steer + j] = start[START.applied_steer]
-        buf[ROW.torque_front + j] = start[START.applied_torque_front]
-        buf[ROW.torque_rear + j] = start[START.applied_torque_rear]
-        buf[ROW.steer_rear + j] = start[START.applied_steer_rear]
-        actuation[ACT.applied_steer] = start[START.applied_steer]
-        actuation[ACT.applied_torque_front] = start[START.applied_torque_front]
-        actuation[ACT.applied_torque_rear] = start[START.applied_torque_rear]
-        actuation[ACT.applied_steer_rear] = start[START.applied_steer_rear]
+        buf[ROW.steer + j] = states[j, START.applied_steer]
+        buf[ROW.torque_front + j] = states[j, START.applied_torque_front]
+        buf[ROW.torque_rear + j] = states[j, START.applied_torque_rear]
+        buf[ROW.steer_rear + j] = states[j, START.applied_steer_rear]
+        actuations[i, ACT.applied_steer] = states[j, START.applied_steer]
+        actuations[i, ACT.applied_torque_front] = states[j, START.applied_torque_front]
+        actuations[i, ACT.applied_torque_rear] = states[j, START.applied_torque_rear]
+        actuations[i, ACT.applied_steer_rear] = states[j, START.applied_steer_rear]
         for k in range(ACT.delayed_0_steer, ACT.noise_key):
-            actuation[k] = 0.0
-        actuation[ACT.noise_key] = start[START.noise_key]
-        actuation[ACT.noise_count] = 0.0
-        actuation[ACT.steer_rate_limit] = start[START.steer_rate_limit]
-        actuation[ACT.steer_lag] = start[START.steer_lag]
-        actuation[ACT.torque_lag] = start[START.torque_lag]
-        actuation[ACT.delay_steps] = start[START.delay_steps]
-        actuation[ACT.steer_retention] = lag_retention(start[START.steer_lag], task[T.dt])
-        actuation[ACT.torque_retention] = lag_retention(start[START.torque_lag], task[T.dt])
+            actuations[i, k] = 0.0
+        actuations[i, ACT.noise_key] = states[j, START.noise_key]
+        actuations[i, ACT.noise_count] = 0.0
+        actuations[i, ACT.steer_rate_limit] = states[j, START.steer_rate_limit]
+        actuations[i, ACT.steer_lag] = states[j, START.steer_lag]
+        actuations[i, ACT.torque_lag] = states[j, START.torque_lag]
+        actuations[i, ACT.delay_steps] = states[j, START.delay_steps]
+        actuations[i, ACT.steer_retention] = lag_retention(states[j, START.steer_lag], task[T.dt])
+        actuations[i, ACT.torque_retention] = lag_retention(states[j, START.torque_lag], task[T.dt])
     if on_road and task[T.lane_table] != 0.0:
         # A start along a long road: the cursors by bisection, not a walk from s = 0.
         for j in range(m):
