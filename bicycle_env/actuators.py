@@ -105,14 +105,16 @@ class Actuators:
 ACTUATOR_NAMES = ("steer_rate_limit", "steer_lag", "torque_lag", "delay_steps")
 
 
-def _pair(value) -> tuple:
+def _pair(value, owner: str = "Actuators") -> tuple:
     if isinstance(value, tuple) or (hasattr(value, "low") and hasattr(value, "high")):
         if getattr(value, "scale", "uniform") != "uniform":
-            raise ValueError(f"Actuators ranges are uniform, got {value!r}")
+            raise ValueError(f"{owner} ranges are uniform, got {value!r}")
+        if isinstance(value, tuple) and len(value) != 2:
+            raise ValueError(f"an {owner} range is a (low, high) tuple, got {value!r}")
         low, high = (value.low, value.high) if hasattr(value, "low") else value
         return low, high
     if isinstance(value, list):
-        raise ValueError(f"an Actuators range is a (low, high) tuple, got {value!r}")
+        raise ValueError(f"an {owner} range is a (low, high) tuple, got {value!r}")
     return value, value
 
 
@@ -147,13 +149,17 @@ def lag_retention(lag, dt):
 
 #: The measured quantities ObservationNoise perturbs, in its field order.
 NOISY_QUANTITIES = ("vx", "vy", "yaw_rate", "lateral_error", "heading_error")
+N_NOISY = len(NOISY_QUANTITIES)
 
 
 @dataclass(frozen=True)
 class ObservationNoise:
     """Standard deviations of zero-mean Gaussian sensor noise, each finite and >= 0
     (0: exact). ``vx`` enters observation entries 0 and 5 (the speed and the speed
-    error come from one speed sensor), the others entries 1 to 4.
+    error come from one speed sensor), the others entries 1 to 4. Each may also be a
+    range, (low, high) or a uniform ``ParameterRange``: every reset then draws the
+    episode's deviation from the episode's stream, after the noise's key
+    (:func:`draw_episode_noise`), so that a fixed deviation leaves the stream as it was.
 
     Attributes:
         vx: longitudinal speed [m/s].
@@ -171,13 +177,30 @@ class ObservationNoise:
 
     def __post_init__(self) -> None:
         for field in fields(self):
-            object.__setattr__(self, field.name, _non_negative(f"ObservationNoise.{field.name}",
-                                                               getattr(self, field.name)))
+            value = getattr(self, field.name)
+            low, high = (_non_negative(f"ObservationNoise.{field.name}", end)
+                         for end in _pair(value, "ObservationNoise"))
+            if low > high:
+                raise ValueError(f"ObservationNoise.{field.name}: low > high in {value!r}")
+            object.__setattr__(self, field.name, low if low == high else (low, high))
+
+    def bounds(self, name: str) -> tuple[float, float]:
+        """(low, high) of the deviation ``name`` (equal for a fixed one)."""
+        return _pair(getattr(self, name))
 
     @property
     def any(self) -> bool:
-        """Whether any deviation is above 0."""
-        return any(getattr(self, name) > 0.0 for name in NOISY_QUANTITIES)
+        """Whether any deviation can be above 0."""
+        return any(self.bounds(name)[1] > 0.0 for name in NOISY_QUANTITIES)
+
+
+@njit(cache=True)
+def draw_episode_noise(stream, bounds, out):
+    """The episode's sensor noise: ``bounds`` (float64[10], (low, high) of each of
+    NOISY_QUANTITIES) to ``out`` (float64[5]), each ranged one drawn from ``stream``
+    uniformly."""
+    for k in range(N_NOISY):
+        out[k] = _draw_between(stream, bounds[2 * k], bounds[2 * k + 1])
 
 
 @njit(cache=True, inline="always")

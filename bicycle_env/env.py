@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from .block import BUFFER_SIZE
-from .actuators import ACTUATOR_NAMES, Actuators, ObservationNoise
+from .actuators import ACTUATOR_NAMES, NOISY_QUANTITIES, Actuators, ObservationNoise
 from .compile_notice import announce_cold_compile
 from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle
 from .dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
@@ -256,7 +256,9 @@ class BicyclePlanarEnv(gym.Env):
     |                     |                  | limit [rad/s]; each fixed or a (low, high) range drawn |
     |                     |                  | at every reset (``episode_actuators``)                |
     | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.actuators.ObservationNoise`: |
-    |                     | (none)           | sensor noise deviations [SI]                          |
+    |                     | (none)           | sensor noise deviations [SI]; each fixed or a (low,   |
+    |                     |                  | high) range drawn at every reset                      |
+    |                     |                  | (``episode_observation_noise``)                       |
     | ``friction_profile`` | None            | :class:`~bicycle_env.friction.FrictionProfile`: grip  |
     |                     |                  | patches along every road's arc length (the nonlinear  |
     |                     |                  | tire and a road only; see Friction below)             |
@@ -493,6 +495,13 @@ class BicyclePlanarEnv(gym.Env):
         """The current episode's actuators (each ranged one as drawn at the reset)."""
         values = [self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES]
         return Actuators(*values[:3], int(values[3]))
+
+    @property
+    def episode_observation_noise(self) -> ObservationNoise:
+        """The current episode's sensor noise (each ranged deviation as drawn at the
+        reset)."""
+        return ObservationNoise(*(float(self._record[RECORD_SIZE + getattr(ACT, "noise_" + name)])
+                                  for name in NOISY_QUANTITIES))
 
     @property
     def state(self) -> np.ndarray:

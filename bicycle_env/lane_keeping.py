@@ -31,7 +31,7 @@ from .block import (
     load_vehicle,
     vehicle_at,
 )
-from .actuators import draw_episode_actuators, lag_retention, lagged, rate_limited
+from .actuators import N_NOISY, draw_episode_actuators, draw_episode_noise, lag_retention, lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
 from .episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
 from .road import (
@@ -143,10 +143,12 @@ def start_on_road(stream, roads, i, target_speed, road_speed, state):
 def start_actuators_and_noise(stream, task, start):
     """The last draws of a reset, into the start state ``start`` (layout task.START):
     the episode's actuators (each ranged one of the task's bounds), then the
-    observation noise's key."""
+    observation noise's key, then its ranged deviations."""
     draw_episode_actuators(stream, task[T.steer_rate_limit_low:T.delay_steps_high + 1],
                            start[START.steer_rate_limit:START.delay_steps + 1])
     start[START.noise_key] = next_counter_key(stream)
+    draw_episode_noise(stream, task[T.noise_vx_low:T.noise_heading_error_high + 1],
+                       start[START.noise_vx:START.noise_heading_error + 1])
 
 
 @njit(cache=True, inline="always")
@@ -417,17 +419,18 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
         i = rows[j]
         key = actuations[i, ACT.noise_key]
         count = actuations[i, ACT.noise_count]
-        vx = buf[ROW.vx + j] + task[T.noise_vx] * counter_normal(key, count)
-        vy = buf[ROW.vy + j] + task[T.noise_vy] * counter_normal(key, count + 1.0)
-        r = buf[ROW.yaw_rate + j] + task[T.noise_yaw_rate] * counter_normal(key, count + 2.0)
+        vx = buf[ROW.vx + j] + actuations[i, ACT.noise_vx] * counter_normal(key, count)
+        vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
+        r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
         actuations[i, ACT.noise_count] = count + 5.0
         obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
         obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
         obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
         obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
         if on_road:
-            lateral = buf[ROW.e + j] + task[T.noise_lateral_error] * counter_normal(key, count + 3.0)
-            heading_error = buf[ROW.heading_error + j] + task[T.noise_heading_error] * counter_normal(key, count + 4.0)
+            lateral = buf[ROW.e + j] + actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error = (buf[ROW.heading_error + j]
+                             + actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0))
             obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
             obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
 
@@ -713,6 +716,8 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         actuations[i, ACT.delay_steps] = states[j, START.delay_steps]
         actuations[i, ACT.steer_retention] = lag_retention(states[j, START.steer_lag], task[T.dt])
         actuations[i, ACT.torque_retention] = lag_retention(states[j, START.torque_lag], task[T.dt])
+        for k in range(N_NOISY):
+            actuations[i, ACT.noise_vx + k] = states[j, START.noise_vx + k]
     if on_road and task[T.lane_table] != 0.0:
         # A start along a long road: the cursors by bisection, not a walk from s = 0.
         for j in range(m):

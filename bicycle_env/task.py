@@ -71,20 +71,24 @@ RECORD_SIZE = len(RECORD_NAMES)
 #: (``delayed_0_*`` the latest), the observation noise's key and draw count, and the
 #: episode's actuators (ACTUATOR_NAMES: rate limit [rad/s], lags [s], delay [periods],
 #: drawn at the reset when ranged) with their lags' retention per period,
-#: exp(-dt / lag). Kept out of the record, which every step reads and writes, because
+#: exp(-dt / lag), and the episode's sensor noise deviations (NOISE_DEVIATION_NAMES,
+#: SI; drawn at the reset when ranged). Kept out of the record, which every step reads and writes, because
 #: only a step with actuators or noise on reads it: a record four times as long made
 #: the 4,096-env step a quarter slower (the records of a batch then outgrow a core's
 #: L2 cache; benchmarks/ab_commits.py).
 APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
+NOISE_DEVIATION_NAMES = tuple("noise_" + name for name in NOISY_QUANTITIES)
 ACTUATION_NAMES = (APPLIED_INPUT_NAMES
                    + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
-                   + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention"))
+                   + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention")
+                   + NOISE_DEVIATION_NAMES)
 ACT = index_of(ACTUATION_NAMES, "ActuationIndex")
 ACTUATION_SIZE = len(ACTUATION_NAMES)
 #: A start state, what a reset starts a record from: the vehicle state and road
-#: coordinates, the actuators' applied inputs, the observation noise's key, and the
-#: episode's actuators.
-START_NAMES = STATE_NAMES + ROAD_COORDINATE_NAMES + APPLIED_INPUT_NAMES + ("noise_key",) + ACTUATOR_NAMES
+#: coordinates, the actuators' applied inputs, the observation noise's key, the
+#: episode's actuators and its sensor noise deviations.
+START_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + APPLIED_INPUT_NAMES + ("noise_key",) + ACTUATOR_NAMES
+               + NOISE_DEVIATION_NAMES)
 START = index_of(START_NAMES, "StartIndex")
 START_SIZE = len(START_NAMES)
 
@@ -261,8 +265,9 @@ TASK_NAMES = (
     # ACTUATOR_NAMES (equal when fixed)
     "actuated",
     *(f"{name}_{end}" for name in ACTUATOR_NAMES for end in ("low", "high")),
-    # the observation noise (1.0 when on) and its deviations (ObservationNoise) [SI]
-    "noisy", "noise_vx", "noise_vy", "noise_yaw_rate", "noise_lateral_error", "noise_heading_error",
+    # the observation noise (1.0 when on) and the (low, high) bounds of each of its
+    # deviations (ObservationNoise, NOISE_DEVIATION_NAMES) [SI]
+    "noisy", *(f"{name}_{end}" for name in NOISE_DEVIATION_NAMES for end in ("low", "high")),
     # the friction profile (FrictionProfile.as_arrays): its edge count n, and where in
     # the task array its n edges [m], then its n + 1 mu values, start (0: no profile;
     # a NaN mu: the vehicle's own there)
@@ -674,7 +679,8 @@ class LaneKeepingSpec:
             **{f"{name}_{end}": bound for name in ACTUATOR_NAMES
                for end, bound in zip(("low", "high"), self.actuators.bounds(name))},
             "noisy": float(self.observation_noise.any),
-            **{"noise_" + name: getattr(self.observation_noise, name) for name in NOISY_QUANTITIES},
+            **{f"noise_{name}_{end}": bound for name in NOISY_QUANTITIES
+               for end, bound in zip(("low", "high"), self.observation_noise.bounds(name))},
         }
         # NaN stands for the vehicle's mu, which a distribution draws at each reset.
         edges, mu = (np.zeros(0), np.zeros(0)) if self.friction_profile is None \

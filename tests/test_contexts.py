@@ -37,7 +37,8 @@ CARS = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), s
                            mu=ParameterRange(0.3, 1.1))
 #: Every actuator and sensor option on, some drawn per episode.
 ACTUATORS = Actuators(steer_rate_limit=(0.4, 1.0), steer_lag=(0.05, 0.2), torque_lag=0.25, delay_steps=(0, 3))
-NOISE = ObservationNoise(vx=0.2, vy=0.05, yaw_rate=0.02, lateral_error=0.05, heading_error=0.01)
+#: Sensor noise, two deviations drawn per episode.
+NOISE = ObservationNoise(vx=(0.1, 0.3), vy=0.05, yaw_rate=0.02, lateral_error=(0.02, 0.08), heading_error=0.01)
 EVERYTHING = {"params": CARS, "substeps": 8, "context_obs": True, "actuators": ACTUATORS,
               "observation_noise": NOISE}
 
@@ -403,6 +404,51 @@ def test_observation_noise_has_the_documented_mean_and_deviation():
     assert [env.step(np.zeros(2))[0][0] for _ in range(5)] == first
     env.reset(seed=1)
     assert [env.step(np.zeros(2))[0][0] for _ in range(5)] != first
+
+
+
+def test_ranged_noise_is_drawn_per_episode_after_everything_else():
+    """Each reset draws a ranged deviation uniformly within its range (a fixed one
+    stays), the same seed the same one; the draws come last, so the road, vehicle,
+    start and actuators are those of the env with fixed noise; and the observation's
+    noise has the episode's deviation."""
+    ranged = ObservationNoise(vx=(0.1, 0.6), yaw_rate=0.02)
+    env = BicyclePlanarEnv(road=None, observation_noise=ranged, actuators=ACTUATORS, target_speed=20.0)
+    fixed = BicyclePlanarEnv(road=None, observation_noise=ObservationNoise(vx=0.1, yaw_rate=0.02),
+                             actuators=ACTUATORS, target_speed=20.0)
+    drawn = []
+    for seed in range(40):
+        _, info = env.reset(seed=seed)
+        _, fixed_info = fixed.reset(seed=seed)
+        assert info == fixed_info and env.unwrapped.episode_actuators == fixed.episode_actuators
+        noise = env.episode_observation_noise
+        assert 0.1 <= noise.vx <= 0.6 and noise.yaw_rate == 0.02 and noise.vy == 0.0
+        drawn.append(noise.vx)
+    # uniform on [0.1, 0.6]: 40 draws, mean 0.35 within 4 standard errors (0.144 / sqrt 40)
+    assert abs(np.mean(drawn) - 0.35) < 4 * 0.5 / math.sqrt(12 * 40)
+    env.reset(seed=3)
+    again = env.episode_observation_noise
+    env.reset(seed=3)
+    assert env.episode_observation_noise == again
+    # one long episode: the vx reading's spread is its episode's deviation
+    env.reset(seed=11)
+    sigma = env.episode_observation_noise.vx
+    errors = []
+    for _ in range(2000):
+        obs, _, _, _, info = env.step(np.zeros(2))
+        errors.append(obs[0] * OBS_SPEED_SCALE - info["vx"])
+    assert abs(np.std(errors) / sigma - 1.0) < 5 * math.sqrt(0.5 / len(errors))
+
+
+def test_ranged_noise_bounds_are_refused_naming_them():
+    for value, match in [((0.3, 0.1), "ObservationNoise.vx: low > high"), ((-0.1, 0.2), "ObservationNoise.vx"),
+                         ([0.1, 0.2], "ObservationNoise range is a \\(low, high\\) tuple"),
+                         ((0.1, 0.2, 0.3), "ObservationNoise range is a \\(low, high\\) tuple"),
+                         (ParameterRange(0.1, 0.2, "log"), "ObservationNoise ranges are uniform")]:
+        with pytest.raises(ValueError, match=match):
+            ObservationNoise(vx=value)
+    assert ObservationNoise(vx=(0.2, 0.2)) == ObservationNoise(vx=0.2)
+    assert ObservationNoise(heading_error=(0.0, 0.01)).any and not ObservationNoise().any
 
 
 # --- the checkers with every option on --------------------------------------------------
