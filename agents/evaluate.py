@@ -394,10 +394,12 @@ class PPOPolicy:
         self._low, self._high = space.low, space.high
 
     @classmethod
-    def load(cls, directory, env_id: str | None = None, deterministic: bool = True) -> "PPOPolicy":
+    def load(cls, directory, env_id: str | None = None, deterministic: bool = True,
+             env_kwargs: dict | None = None) -> "PPOPolicy":
         """Load ``directory/model.zip`` and, when present, ``directory/vecnormalize.pkl``
-        (its statistics are attached to a one-env DummyVecEnv of ``env_id``, which
-        only fixes the observation space)."""
+        (its statistics are attached to a one-env DummyVecEnv of ``env_id`` made with
+        ``env_kwargs``, which only fixes the observation space: give those that change
+        it, such as ``context_obs=True``)."""
         from stable_baselines3 import PPO
         from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
@@ -410,7 +412,7 @@ class PPOPolicy:
         stats_path = directory / VECNORMALIZE_FILE
         if stats_path.is_file():
             env_id = resolve_env_id(env_id, None)
-            venv = DummyVecEnv([lambda: gym.make(env_id)])
+            venv = DummyVecEnv([lambda: gym.make(env_id, **(env_kwargs or {}))])
             vecnormalize = VecNormalize.load(str(stats_path), venv)
             vecnormalize.training = False
             vecnormalize.norm_reward = False

@@ -7,9 +7,8 @@ actuators give a lane keeper that survives them? (issue 13, item 7)
 Run it from the repository root (it trains through ``train.py``'s PPO machinery:
 ``PPOSettings``, ``train.train``, ``make_training_env``). It
 
-1. trains two PPO agents with the same budget (``--timesteps`` each), the same
-   settings (``train.PPOSettings``, 8 native envs) and the same observation (no
-   context entries: both are blind to the vehicle):
+1. trains three PPO agents with the same budget (``--timesteps`` each) and the same
+   settings (``train.PPOSettings``, 8 native envs):
 
    * **nominal**: the report's vehicle (``VehicleParams()``, mu 1.0), ideal actuators;
    * **distribution**: :data:`TRAINING_DISTRIBUTION`, a vehicle drawn at every reset
@@ -19,8 +18,11 @@ Run it from the repository root (it trains through ``train.py``'s PPO machinery:
      fixed per sub-env: the 8 training envs are 4 native batches of 2, one per
      setting of :data:`TRAINING_ACTUATORS` (ideal, and three lags and rate limits
      around the held-out one), joined by ``bicycle_env.sb3.ConcatVecEnv``;
+   * **context**: the distribution agent's envs with ``context_obs=True``: the
+     informed agent, which sees the drawn vehicle's parameters (mu included) in its
+     observation. The other two are blind to the vehicle;
 
-2. evaluates both, the LQR driver tuned for the nominal vehicle and the LQR driver
+2. evaluates all three, the LQR driver tuned for the nominal vehicle and the LQR driver
    given each vehicle's true parameters (``agents.controllers.BaselineDriver``: LQR
    steering and PI speed control), on the held-out grid :func:`held_out_grid`: every
    preset x mu {1.0, 0.6, 0.3} x actuators {ideal, lagged} (:data:`GRID_ACTUATORS`)
@@ -49,7 +51,9 @@ for 4 (the env refuses them), and one integrator for every cell keeps them alike
 **Goal** (the issue's): PPO on the distribution completes at least 95% of the cells
 that the true-parameter LQR completes, and beats nominal PPO on the low-grip (mu 0.3)
 and on the lagged cells ("beats": a higher completion rate, or the same and a lower
-RMS lateral error). The command prints whether it holds, and by how much.
+RMS lateral error). The command prints whether it holds, and by how much, for each
+agent trained on the distribution (blind and informed); it is met when one meets all
+three.
 
 RMS lateral error of a group is pooled over every step of its episodes, completed or
 not (``agents.evaluate.summarise``), so an agent that leaves the lane early is
@@ -115,8 +119,12 @@ DEFAULT_TIMESTEPS = 1_000_000
 DEFAULT_ROADS = 10
 DEFAULT_OUT = Path("runs/robustness")
 #: The agents, in the table's order.
-AGENTS = ("ppo_nominal", "ppo_distribution", "lqr_nominal", "lqr_true")
-PPO_RUNS = {"ppo_nominal": "nominal", "ppo_distribution": "distribution"}
+AGENTS = ("ppo_nominal", "ppo_distribution", "ppo_context", "lqr_nominal", "lqr_true")
+PPO_RUNS = {"ppo_nominal": "nominal", "ppo_distribution": "distribution", "ppo_context": "context"}
+#: The agents trained on the distribution, whose goal the study measures.
+DISTRIBUTION_AGENTS = ("ppo_distribution", "ppo_context")
+#: The runs whose agents see the vehicle's parameters (context_obs=True).
+CONTEXT_RUNS = ("context",)
 #: The group kinds of the table, in order, and the cell field each groups by.
 GROUP_FIELDS = (("preset", "preset"), ("mu", "mu"), ("actuators", "actuators"))
 LOW_GRIP_MU = 0.3
@@ -124,10 +132,11 @@ LAGGED = "lagged"
 GOAL_SHARE = 0.95
 
 
-def study_env_kwargs(params: VehicleParams | VehicleDistribution, actuators: Actuators) -> dict[str, Any]:
+def study_env_kwargs(params: VehicleParams | VehicleDistribution, actuators: Actuators,
+                     context_obs: bool = False) -> dict[str, Any]:
     """``gymnasium.make(ENV_ID, **kwargs)`` arguments of the study's envs."""
     return {"params": params, "actuators": actuators, "target_speed": TARGET_SPEED, "substeps": SUBSTEPS,
-            "road_max_lateral_acceleration": road_max_lateral_acceleration()}
+            "road_max_lateral_acceleration": road_max_lateral_acceleration(), "context_obs": context_obs}
 
 
 def road_max_lateral_acceleration() -> float:
@@ -195,8 +204,8 @@ def split_envs(n_envs: int, n_settings: int) -> list[int]:
     return [c for c in counts if c > 0]
 
 
-def training_env_factory(params: VehicleParams | VehicleDistribution, actuators: Sequence[Actuators]
-                         ) -> Callable[[int, int, str], Any]:
+def training_env_factory(params: VehicleParams | VehicleDistribution, actuators: Sequence[Actuators],
+                         context_obs: bool = False) -> Callable[[int, int, str], Any]:
     """``make_env(n_envs, seed, vector)`` for ``train.train``: the envs shared among
     the ``actuators`` settings (:func:`split_envs`), one VecEnv per setting (env ``i``
     of the whole seeded ``seed + i``), joined by ConcatVecEnv when more than one."""
@@ -207,25 +216,27 @@ def training_env_factory(params: VehicleParams | VehicleDistribution, actuators:
         parts, offset = [], 0
         for setting, count in zip(actuators, split_envs(n_envs, len(actuators))):
             parts.append(make_training_env(ENV_ID, count, seed + offset, vector,
-                                           **study_env_kwargs(params, setting)))
+                                           **study_env_kwargs(params, setting, context_obs)))
             offset += count
         return parts[0] if len(parts) == 1 else ConcatVecEnv(parts)
 
     return make_env
 
 
-def training_setups() -> dict[str, tuple[VehicleParams | VehicleDistribution, tuple[Actuators, ...]]]:
-    """Run name -> (vehicle or distribution, actuator settings of its envs)."""
-    return {"nominal": (NOMINAL_VEHICLE, (GRID_ACTUATORS["ideal"],)),
-            "distribution": (TRAINING_DISTRIBUTION, TRAINING_ACTUATORS)}
+def training_setups() -> dict[str, tuple[VehicleParams | VehicleDistribution, tuple[Actuators, ...], bool]]:
+    """Run name -> (vehicle or distribution, actuator settings of its envs, whether
+    its observation holds the vehicle's context)."""
+    return {"nominal": (NOMINAL_VEHICLE, (GRID_ACTUATORS["ideal"],), False),
+            "distribution": (TRAINING_DISTRIBUTION, TRAINING_ACTUATORS, False),
+            "context": (TRAINING_DISTRIBUTION, TRAINING_ACTUATORS, True)}
 
 
 def train_agents(out: Path, timesteps: int, seed: int, threads: int) -> dict[str, dict]:
-    """Train both PPO agents into ``out/<run>``; returns run name -> train.train's timing."""
+    """Train the PPO agents into ``out/<run>``; returns run name -> train.train's timing."""
     import train
 
     timings = {}
-    for name, (params, actuators) in training_setups().items():
+    for name, (params, actuators, context_obs) in training_setups().items():
         args = train.parse_args([
             "--timesteps", str(timesteps), "--tire", "nonlinear", "--seed", str(seed),
             "--n-envs", str(N_TRAINING_ENVS), "--vector", "native", "--out", str(out / name), "--force",
@@ -233,10 +244,11 @@ def train_agents(out: Path, timesteps: int, seed: int, threads: int) -> dict[str
             "--eval-every", str(timesteps + 1), "--checkpoint-every", str(timesteps + 1),
             "--threads", str(threads), "--no-progress"])
         config = {"id": ENV_ID, "params": repr(params), "actuators": [asdict(a) for a in actuators],
-                  **{k: v for k, v in study_env_kwargs(params, actuators[0]).items()
+                  **{k: v for k, v in study_env_kwargs(params, actuators[0], context_obs).items()
                      if k not in ("params", "actuators")}}
         print(f"training ppo_{name}: {timesteps:,} steps", flush=True)
-        timings[name] = train.train(args, make_env=training_env_factory(params, actuators), env_config=config)
+        timings[name] = train.train(args, make_env=training_env_factory(params, actuators, context_obs),
+                                    env_config=config)
         print(f"  {timings[name]['train_seconds']:.0f} s ({timings[name]['steps_per_second']:,.0f} steps/s)",
               flush=True)
     return timings
@@ -261,15 +273,16 @@ def _rms(values: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(values))))
 
 
-def evaluate_batched(policy: BatchPolicy, cells: Sequence[Cell]) -> list[dict[str, Any]]:
-    """One episode per cell of a policy of the observation, all cells of an actuator
-    setting in one native vector env (a vehicle and a seed per sub-env); the metrics
-    of ``agents.evaluate.run_episode``, in the order of ``cells``."""
+def evaluate_batched(policy: BatchPolicy, cells: Sequence[Cell], context_obs: bool = False) -> list[dict[str, Any]]:
+    """One episode per cell of a policy of the observation (with the vehicle's context
+    appended if ``context_obs``), all cells of an actuator setting in one native vector
+    env (a vehicle and a seed per sub-env); the metrics of
+    ``agents.evaluate.run_episode``, in the order of ``cells``."""
     results: dict[int, dict[str, Any]] = {}
     for setting in dict.fromkeys(c.actuators for c in cells):
         rows = [k for k, c in enumerate(cells) if c.actuators == setting]
         group = [cells[k] for k in rows]
-        kwargs = study_env_kwargs([c.params for c in group], GRID_ACTUATORS[setting])
+        kwargs = study_env_kwargs([c.params for c in group], GRID_ACTUATORS[setting], context_obs)
         venv = gym.make_vec(ENV_ID, num_envs=len(group), vectorization_mode="vector_entry_point",
                             numeric_info=True, **kwargs)
         try:
@@ -382,20 +395,30 @@ def beats(summary: Mapping[str, float], other: Mapping[str, float]) -> bool:
     return summary["rms_lateral_error"] < other["rms_lateral_error"]
 
 
-def goal(cells: Sequence[Cell], episodes: Mapping[str, Sequence[Mapping]],
-         summaries: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[str, Any]:
-    """The issue's goal, measured (see the module docstring)."""
+def agent_goal(cells: Sequence[Cell], episodes: Mapping[str, Sequence[Mapping]],
+               summaries: Mapping[str, Mapping[str, Mapping[str, float]]], agent: str) -> dict[str, Any]:
+    """The issue's goal for one agent trained on the distribution (module docstring)."""
     lqr_done = [k for k in range(len(cells)) if episodes["lqr_true"][k]["completed"]]
-    both = [k for k in lqr_done if episodes["ppo_distribution"][k]["completed"]]
+    both = [k for k in lqr_done if episodes[agent][k]["completed"]]
     share = len(both) / len(lqr_done) if lqr_done else float("nan")
     low, lagged = summaries[f"mu={LOW_GRIP_MU:g}"], summaries[f"actuators={LAGGED}"]
     result = {
-        "lqr_true_completed": len(lqr_done), "ppo_distribution_completed_of_those": len(both),
+        "lqr_true_completed": len(lqr_done), "completed_of_those": len(both),
         "share": share, "share_met": bool(share >= GOAL_SHARE),
-        "beats_nominal_low_grip": beats(low["ppo_distribution"], low["ppo_nominal"]),
-        "beats_nominal_lagged": beats(lagged["ppo_distribution"], lagged["ppo_nominal"]),
+        "beats_nominal_low_grip": beats(low[agent], low["ppo_nominal"]),
+        "beats_nominal_lagged": beats(lagged[agent], lagged["ppo_nominal"]),
     }
     result["met"] = result["share_met"] and result["beats_nominal_low_grip"] and result["beats_nominal_lagged"]
+    return result
+
+
+def goal(cells: Sequence[Cell], episodes: Mapping[str, Sequence[Mapping]],
+         summaries: Mapping[str, Mapping[str, Mapping[str, float]]]) -> dict[str, Any]:
+    """The goal per distribution agent (:func:`agent_goal`, those of
+    DISTRIBUTION_AGENTS that were evaluated), and ``met``: whether one meets it."""
+    result: dict[str, Any] = {agent: agent_goal(cells, episodes, summaries, agent)
+                              for agent in DISTRIBUTION_AGENTS if agent in episodes}
+    result["met"] = any(r["met"] for r in result.values())
     return result
 
 
@@ -415,30 +438,34 @@ def format_goal(result: Mapping[str, Any], summaries: Mapping[str, Mapping[str, 
     """The goal's lines under the table."""
     low, lagged = summaries[f"mu={LOW_GRIP_MU:g}"], summaries[f"actuators={LAGGED}"]
 
-    def versus(group) -> str:
-        d, n = group["ppo_distribution"], group["ppo_nominal"]
+    def versus(group, agent) -> str:
+        d, n = group[agent], group["ppo_nominal"]
         return (f"{d['completion_rate']:.0%} / {d['rms_lateral_error']:.3f} m against "
                 f"{n['completion_rate']:.0%} / {n['rms_lateral_error']:.3f} m")
 
     yes = {True: "yes", False: "NO"}
-    return "\n".join([
-        f"goal: ppo_distribution completes {result['ppo_distribution_completed_of_those']} of the "
-        f"{result['lqr_true_completed']} cells lqr_true completes ({result['share']:.1%}; needs "
-        f"{GOAL_SHARE:.0%}): {yes[result['share_met']]}",
-        f"goal: ppo_distribution beats ppo_nominal at mu {LOW_GRIP_MU:g}: {versus(low)}: "
-        f"{yes[result['beats_nominal_low_grip']]}",
-        f"goal: ppo_distribution beats ppo_nominal with {LAGGED} actuators: {versus(lagged)}: "
-        f"{yes[result['beats_nominal_lagged']]}",
-        f"goal met: {yes[result['met']]}",
-    ])
+    lines = []
+    for agent in DISTRIBUTION_AGENTS:
+        if agent not in result:
+            continue
+        r = result[agent]
+        lines += [
+            f"goal: {agent} completes {r['completed_of_those']} of the {r['lqr_true_completed']} cells "
+            f"lqr_true completes ({r['share']:.1%}; needs {GOAL_SHARE:.0%}): {yes[r['share_met']]}",
+            f"goal: {agent} beats ppo_nominal at mu {LOW_GRIP_MU:g}: {versus(low, agent)}: "
+            f"{yes[r['beats_nominal_low_grip']]}",
+            f"goal: {agent} beats ppo_nominal with {LAGGED} actuators: {versus(lagged, agent)}: "
+            f"{yes[r['beats_nominal_lagged']]}",
+        ]
+    return "\n".join(lines + [f"goal met: {yes[result['met']]}"])
 
 
 def timing_line(report: Mapping[str, Any]) -> str:
     """The closing line of a run, from its JSON contents (the README quotes it)."""
     training = report["training"]
-    seconds = {name: training["timings"][name]["train_seconds"] for name in training["timings"]}
-    return (f"wall time {report['wall_seconds']:.0f} s: training {seconds['nominal']:.0f} s + "
-            f"{seconds['distribution']:.0f} s ({training['timesteps']:,} steps each), "
+    seconds = [training["timings"][name]["train_seconds"] for name in training["timings"]]
+    return (f"wall time {report['wall_seconds']:.0f} s: training "
+            f"{' + '.join(f'{s:.0f} s' for s in seconds)} ({training['timesteps']:,} steps each), "
             f"evaluation {report['eval_seconds']:.0f} s")
 
 
@@ -492,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--roads", type=positive_int, default=DEFAULT_ROADS, help="held-out roads per grid cell")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
     parser.add_argument("--out", type=output_dir, default=DEFAULT_OUT,
-                        help="folder of the two trained agents (out/nominal, out/distribution)")
+                        help="folder of the trained agents (out/nominal, out/distribution, out/context)")
     parser.add_argument("--force", action="store_true", help="replace agents already trained in --out")
     parser.add_argument("--json", type=output_file, default=None, help="results file (default: OUT/robustness.json)")
     parser.add_argument("--plot", type=output_file, default=None, help="figure (default: OUT/robustness.png)")
@@ -526,7 +553,9 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"held-out road seeds {sorted(overlap)} are training reset seeds; use another --seed")
     episodes = {}
     for agent, run in PPO_RUNS.items():
-        episodes[agent] = evaluate_batched(ppo_batch_policy(PPOPolicy.load(args.out / run, ENV_ID)), cells)
+        context_obs = run in CONTEXT_RUNS
+        policy = PPOPolicy.load(args.out / run, ENV_ID, env_kwargs={"context_obs": context_obs})
+        episodes[agent] = evaluate_batched(ppo_batch_policy(policy), cells, context_obs=context_obs)
     episodes["lqr_nominal"] = evaluate_driver(nominal_lqr, cells)
     episodes["lqr_true"] = evaluate_driver(true_lqr, cells)
     eval_seconds = time.perf_counter() - eval_start
@@ -548,6 +577,7 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
         "training": {"timesteps": args.timesteps, "seed": args.seed, "n_envs": N_TRAINING_ENVS,
                      "nominal_vehicle": asdict(NOMINAL_VEHICLE), "distribution": repr(TRAINING_DISTRIBUTION),
                      "distribution_actuators": [asdict(a) for a in TRAINING_ACTUATORS],
+                     "context_runs": list(CONTEXT_RUNS),
                      "reset_seeds": sorted(training_reset_seeds(args.seed)), "timings": timings},
         "eval_seconds": eval_seconds, "wall_seconds": wall,
         "table": table, "goal": result, "groups": summaries,

@@ -150,26 +150,44 @@ def test_goal_counts_cells_the_true_lqr_completes():
     episodes = {"lqr_true": [_episode(c) for c in lqr], "lqr_nominal": [_episode(c) for c in lqr],
                 "ppo_distribution": [_episode(c, 0.1) for c in ppo],
                 "ppo_nominal": [_episode(True, 0.2) for _ in ppo]}
+    # the informed agent completes every cell the LQR does, more than nominal PPO at mu 0.3
+    # and as many with lagged actuators, closer to the centreline
+    episodes["ppo_context"] = [_episode(c, 0.05) for c in lqr]
     summaries = rb.group_summaries(cells, episodes)
     result = rb.goal(cells, episodes, summaries)
-    assert result["lqr_true_completed"] == 6 and result["ppo_distribution_completed_of_those"] == 5
-    assert result["share"] == pytest.approx(5 / 6) and not result["share_met"] and not result["met"]
+    blind = result["ppo_distribution"]
+    assert blind["lqr_true_completed"] == 6 and blind["completed_of_those"] == 5
+    assert blind["share"] == pytest.approx(5 / 6) and not blind["share_met"] and not blind["met"]
     # mu 0.3 cells (indices 2, 3, 6, 7): ppo_distribution completes 2 of 4, nominal all.
-    assert not result["beats_nominal_low_grip"]
+    assert not blind["beats_nominal_low_grip"]
     # lagged cells (1, 3, 5, 7): 3 of 4 against 4 of 4.
-    assert not result["beats_nominal_lagged"]
+    assert not blind["beats_nominal_lagged"]
+    informed = result["ppo_context"]
+    assert informed["share"] == 1.0 and informed["share_met"]
+    # mu 0.3: 2 of 4 (the LQR's) against nominal's 4 of 4: not beaten
+    assert not informed["beats_nominal_low_grip"] and not informed["met"] and not result["met"]
+    episodes["ppo_context"] = [_episode(True, 0.05) for _ in lqr]
+    summaries = rb.group_summaries(cells, episodes)
+    result = rb.goal(cells, episodes, summaries)
+    assert result["ppo_context"]["met"] and result["met"] and not result["ppo_distribution"]["met"]
     assert rb.beats({"completion_rate": 0.5, "rms_lateral_error": 0.1},
                     {"completion_rate": 0.5, "rms_lateral_error": 0.2})
     assert not rb.beats({"completion_rate": 0.5, "rms_lateral_error": 0.1},
                         {"completion_rate": 0.6, "rms_lateral_error": 0.2})
     table = rb.format_table(summaries).splitlines()
-    assert table[2] == "| all | 8 | 100% / 0.200 | 75% / 0.100 | 75% / 0.100 | 75% / 0.100 |"
-    assert "NO" in rb.format_goal(result, summaries).splitlines()[0]
+    assert table[2] == "| all | 8 | 100% / 0.200 | 75% / 0.100 | 100% / 0.050 | 75% / 0.100 | 75% / 0.100 |"
+    lines = rb.format_goal(result, summaries).splitlines()
+    assert lines[0].startswith("goal: ppo_distribution completes 5 of the 6") and lines[0].endswith("NO")
+    assert lines[3].startswith("goal: ppo_context completes 6 of the 6") and lines[3].endswith("yes")
+    assert lines[-1] == "goal met: yes"
 
 
 def test_distribution_training_envs_split_the_actuators():
     assert rb.split_envs(8, 4) == [2, 2, 2, 2] and rb.split_envs(1, 4) == [1] and rb.split_envs(5, 2) == [3, 2]
-    params, actuators = rb.training_setups()["distribution"]
+    setups = rb.training_setups()
+    assert setups["context"][:2] == setups["distribution"][:2] and setups["context"][2]
+    assert not setups["distribution"][2] and not setups["nominal"][2]
+    params, actuators, _ = setups["distribution"]
     venv = rb.training_env_factory(params, actuators)(8, 0, "native")
     try:
         assert venv.num_envs == 8 and [p.num_envs for p in venv.parts] == [2, 2, 2, 2]
@@ -194,7 +212,8 @@ def test_the_command_runs_end_to_end(tmp_path, capsys):
     assert report["table"] in printed and "goal met: " in printed and rb.timing_line(report) in printed
     assert set(report["groups"]["all"]) == set(rb.AGENTS)
     assert report["training"]["timings"]["distribution"]["num_timesteps"] >= 2000
-    assert (out / "nominal" / "model.zip").is_file() and (out / "distribution" / "model.zip").is_file()
+    assert all((out / run / "model.zip").is_file() for run in ("nominal", "distribution", "context"))
+    assert json.loads((out / "context" / "config.json").read_text())["env"]["context_obs"] is True
     config = json.loads((out / "distribution" / "config.json").read_text())
     assert "VehicleDistribution" in config["env"]["params"] and len(config["env"]["actuators"]) == 4
     # The table and the goal follow from the cells written beside them.
