@@ -288,6 +288,21 @@ RESET_NAMES = ("start_x", "start_y", "random_road", "on_road", "road_length", "m
 RC = index_of(RESET_NAMES, "ResetIndex")
 
 
+def _require_centreline_in_lane(road: Road, label: str) -> None:
+    # The task measures the lateral error from the centreline, which a start puts the
+    # vehicle on, and scales it by the distance to the edge on its side: a centreline
+    # outside the lane would start every episode off it and flip that scale's sign.
+    # The edges are piecewise linear in s, so their knots decide.
+    b = road.boundaries
+    for row, side in ((1, "left"), (2, "right")):
+        outside = np.flatnonzero(b[row] <= 0.0)
+        if len(outside):
+            k = outside[0]
+            raise ValueError(f"{label} ({road.name!r}): its centreline leaves the lane, at s = {b[0, k]:g} m the "
+                             f"{side} edge is {b[row, k]:g} m from it (it must be > 0 on both sides); give "
+                             f"the lane's own centre as the centreline")
+
+
 @dataclass(frozen=True)
 class LaneKeepingSpec:
     """The lane-keeping task, validated and frozen. Its fields are the arguments of
@@ -374,6 +389,9 @@ class LaneKeepingSpec:
                                                                    or road not in ROAD_NAMES):
             raise ValueError(f"road must be one of {ROAD_NAMES}, a Road, a sequence of Roads, or None, "
                              f"got {road!r}")
+        for k, member in enumerate(self.road if isinstance(self.road, tuple) else (self.road,)):
+            if isinstance(member, Road):
+                _require_centreline_in_lane(member, "road" if not isinstance(self.road, tuple) else f"road[{k}]")
         if not isinstance(self.random_start, (bool, np.bool_)):
             raise ValueError(f"random_start must be True or False, got {self.random_start!r}")
         set_(self, "random_start", bool(self.random_start))

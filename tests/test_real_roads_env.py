@@ -289,6 +289,23 @@ def test_bad_arguments_are_refused_with_one_clear_error(kwargs, match):
         gym.make_vec(ENV_ID, 2, vectorization_mode="vector_entry_point", **kwargs)
 
 
+def test_a_road_whose_centreline_leaves_its_lane_is_refused():
+    """Edges at or beyond the centreline on one side (a lane 3 m wide whose edges lie
+    0.5 and 2.5 m to the centreline's left from s = 100 m on): every start would be
+    off the lane, and the lateral-error observation's scale would change sign."""
+    outside = Road.straight(300.0, boundary_s=[0.0, 100.0, 300.0], boundary_left=[1.8, 2.5, 2.5],
+                            boundary_right=[1.8, -0.5, -0.5], name="offset")
+    for road, label in ((outside, "road"), ([Road.straight(300.0), outside], r"road\[1\]")):
+        with pytest.raises(ValueError, match=label + r" \('offset'\): its centreline leaves the lane, at "
+                                                     r"s = 100 m the right edge is -0.5 m"):
+            LaneKeepingSpec(road=road)
+    touching = Road.straight(300.0, boundary_s=[0.0, 300.0], boundary_left=[3.0, 3.0], boundary_right=[0.0, 0.0])
+    with pytest.raises(ValueError, match="right edge is 0 m"):
+        gym.make(ENV_ID, road=touching)
+    LaneKeepingSpec(road=Road.straight(300.0, boundary_s=[0.0, 300.0], boundary_left=[3.0, 0.1],
+                                       boundary_right=[0.1, 3.0]))  # inside everywhere: accepted
+
+
 def test_env_checkers_pass_with_the_new_options(circuit, opendrive_road):
     from gymnasium.utils.env_checker import check_env
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
