@@ -242,3 +242,17 @@ def test_readme_quotes_the_study_that_docs_holds():
         assert f"    {line}" in lines, line
     assert report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
     assert "![" in readme and "docs/robustness.png" in readme and (ROOT / "docs" / "robustness.png").is_file()
+
+
+def test_readme_quotes_the_second_seed_that_docs_holds():
+    report = json.loads((ROOT / "docs" / "robustness_seed1.json").read_text())
+    assert report["training"]["seed"] == 1 and report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
+    cells = [rb.Cell(c["preset"], c["mu"], c["actuators"], c["seed"]) for c in report["cells"]]
+    assert cells == rb.held_out_grid(10)
+    episodes = {agent: [c[agent] for c in report["cells"]] for agent in rb.AGENTS}
+    summaries = rb.group_summaries(cells, episodes)
+    assert rb.goal(cells, episodes, summaries) == report["goal"]
+    lines = README_PATH.read_text().splitlines()
+    quoted = [line for line in rb.format_goal(report["goal"], summaries).splitlines() if "completes" in line]
+    assert len(quoted) == 2 and all(f"    {line}" in lines for line in quoted)
+    assert f"wall time {report['wall_seconds']:.0f} s" in README_PATH.read_text()
