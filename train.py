@@ -1,7 +1,7 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run: about 3 minutes on 2 cores
+    python train.py                      # the default run: about 2.5 minutes on 2 cores
     python train.py --timesteps 50000    # a smoke run, well under a minute
     python train.py --tire nonlinear --out runs/ppo_nonlinear
     python train.py --resume runs/ppo_linear   # continue an interrupted run

@@ -1,7 +1,7 @@
 """The robustness study: does training on a distribution of vehicles, grips and
 actuators give a lane keeper that survives them? (issue 13, item 7)
 
-    python -m agents.robustness                         # the study: about 10 minutes on 2 cores
+    python -m agents.robustness                         # the study: about 7 minutes on 2 cores
     python -m agents.robustness --timesteps 2000 --roads 1 --out /tmp/rb   # a smoke run
 
 Run it from the repository root (it trains through ``train.py``'s PPO machinery:
