@@ -7,7 +7,7 @@ later processes load them in under a second. The first call in a fresh environme
 kernel's cache index is missing, or older than the kernel's source file, it prints
 once per process::
 
-    bicycle_env: compiling the single env's kernels once (20-40 s); later runs load them from numba's cache
+    bicycle_env: compiling the single env's kernels once (30-60 s); later runs load them from numba's cache
 
 The check reads only file names and times (numba's own cache locators say where the
 index lives), so it costs microseconds when the cache is warm. It is a forecast: an
@@ -27,7 +27,7 @@ from numba.core import caching
 #: How long each kind of env compiles from cold on the project's 2-core machine [s],
 #: idle and shared with other jobs (the compile-time rows of
 #: ``benchmarks/vector_throughput.py``; a cold NUMBA_CACHE_DIR under load 3.8).
-COLD_COMPILE_SECONDS = {"single env": (20, 40), "vector env": (30, 50)}
+COLD_COMPILE_SECONDS = {"single env": (30, 60), "vector env": (30, 60)}
 
 _announced: set[str] = set()
 _LOCATORS = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
