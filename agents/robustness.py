@@ -123,8 +123,6 @@ AGENTS = ("ppo_nominal", "ppo_distribution", "ppo_context", "lqr_nominal", "lqr_
 PPO_RUNS = {"ppo_nominal": "nominal", "ppo_distribution": "distribution", "ppo_context": "context"}
 #: The agents trained on the distribution, whose goal the study measures.
 DISTRIBUTION_AGENTS = ("ppo_distribution", "ppo_context")
-#: The runs whose agents see the vehicle's parameters (context_obs=True).
-CONTEXT_RUNS = ("context",)
 #: The group kinds of the table, in order, and the cell field each groups by.
 GROUP_FIELDS = (("preset", "preset"), ("mu", "mu"), ("actuators", "actuators"))
 LOW_GRIP_MU = 0.3
@@ -515,7 +513,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m agents.robustness", description=__doc__,
                                      formatter_class=HelpFormatter)
     parser.add_argument("--timesteps", type=positive_int, default=DEFAULT_TIMESTEPS,
-                        help="PPO environment steps per agent (both get the same)")
+                        help="PPO environment steps per agent (each gets the same)")
     parser.add_argument("--roads", type=positive_int, default=DEFAULT_ROADS, help="held-out roads per grid cell")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
     parser.add_argument("--out", type=output_dir, default=DEFAULT_OUT,
@@ -553,7 +551,7 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"held-out road seeds {sorted(overlap)} are training reset seeds; use another --seed")
     episodes = {}
     for agent, run in PPO_RUNS.items():
-        context_obs = run in CONTEXT_RUNS
+        context_obs = training_setups()[run][2]
         policy = PPOPolicy.load(args.out / run, ENV_ID, env_kwargs={"context_obs": context_obs})
         episodes[agent] = evaluate_batched(ppo_batch_policy(policy), cells, context_obs=context_obs)
     episodes["lqr_nominal"] = evaluate_driver(nominal_lqr, cells)
@@ -577,7 +575,7 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
         "training": {"timesteps": args.timesteps, "seed": args.seed, "n_envs": N_TRAINING_ENVS,
                      "nominal_vehicle": asdict(NOMINAL_VEHICLE), "distribution": repr(TRAINING_DISTRIBUTION),
                      "distribution_actuators": [asdict(a) for a in TRAINING_ACTUATORS],
-                     "context_runs": list(CONTEXT_RUNS),
+                     "context_runs": [run for run, setup in training_setups().items() if setup[2]],
                      "reset_seeds": sorted(training_reset_seeds(args.seed)), "timings": timings},
         "eval_seconds": eval_seconds, "wall_seconds": wall,
         "table": table, "goal": result, "groups": summaries,

@@ -169,11 +169,11 @@ class ObservationNoise:
         heading_error: heading relative to the road [rad].
     """
 
-    vx: float = 0.0
-    vy: float = 0.0
-    yaw_rate: float = 0.0
-    lateral_error: float = 0.0
-    heading_error: float = 0.0
+    vx: float | tuple = 0.0
+    vy: float | tuple = 0.0
+    yaw_rate: float | tuple = 0.0
+    lateral_error: float | tuple = 0.0
+    heading_error: float | tuple = 0.0
 
     def __post_init__(self) -> None:
         for field in fields(self):
@@ -196,8 +196,8 @@ class ObservationNoise:
 
 @njit(cache=True)
 def draw_episode_noise(stream, bounds, out):
-    """The episode's sensor noise: ``bounds`` (float64[10], (low, high) of each of
-    NOISY_QUANTITIES) to ``out`` (float64[5]), each ranged one drawn from ``stream``
+    """The episode's sensor noise: ``bounds`` (float64[2 N_NOISY], (low, high) of each
+    of NOISY_QUANTITIES) to ``out`` (float64[N_NOISY]), each ranged one drawn from ``stream``
     uniformly."""
     for k in range(N_NOISY):
         out[k] = _draw_between(stream, bounds[2 * k], bounds[2 * k + 1])

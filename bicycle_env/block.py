@@ -55,6 +55,9 @@ BLOCK_ROWS = (
         # the lane at s: its left and right edges [m from the centreline] and the target
         # speed [m/s]; the lane table's cursor and the laps completed (as floats)
         "edge_left", "edge_right", "target_speed", "lane_cursor", "lap",
+        # the vehicle's own mu [-] where a friction profile has put the road's in its
+        # parameter row (lane_keeping._road_grip_block), for the context observation
+        "vehicle_mu",
     )
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES
@@ -94,8 +97,9 @@ def vehicle_at(buf, j):
 
 # The loaders take the 2-D array and the row index, not the row: a row view costs an
 # atomic increment and decrement of the array's reference count in the per-vehicle
-# loops (perf sampled them at a quarter of the step; removing them changed the step's
-# time by under 1%, as the stores they waited on still have to drain).
+# loops (perf sampled them at a quarter of the step; removing them did not change the
+# step's time measurably, benchmarks/ab_commits.py: the stores they waited on still
+# have to drain).
 
 @njit(cache=True, inline="always")
 def load_vehicle(buf, j, params, i):

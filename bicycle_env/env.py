@@ -396,7 +396,8 @@ class BicyclePlanarEnv(gym.Env):
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
         # Everything random about the episode comes from one key (see episode_rng): the
-        # road, the vehicle, the start, the actuators (when ranged), the noise key, in this order.
+        # road, the vehicle, the start, the actuators (when ranged), the noise key and the
+        # noise deviations (when ranged), in this order.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
         if task.random_road:
@@ -480,7 +481,7 @@ class BicyclePlanarEnv(gym.Env):
 
     def _validate_params_option(self, options) -> VehicleParams | None:
         params = options.get("params") if isinstance(options, dict) else None
-        return None if params is None else self.task.reset_vehicle(params)
+        return None if params is None else self.task.checked_params_option(params)
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).

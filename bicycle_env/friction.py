@@ -29,7 +29,7 @@ above these averages, as is the PAC2002 tire's 1.0489 of the CommonRoad vehicles
 of arc length [s_start, s_end) [m] with its mu, over a base mu (``None``: the
 vehicle's own ``VehicleParams.mu``). :meth:`FrictionProfile.as_arrays` is the flat
 form a kernel reads: sorted edges and one mu per interval between them, found by a
-binary search of s (``numpy.searchsorted(edges, s, side="right")``).
+count of the edges at or below s (``numpy.searchsorted(edges, s, side="right")``).
 """
 
 from __future__ import annotations

@@ -34,6 +34,7 @@ from .block import (
 from .actuators import N_NOISY, draw_episode_actuators, draw_episode_noise, lag_retention, lagged, rate_limited
 from .dynamics import N_INPUT, N_STATE, S, SLIP_EXACT, SLIP_SMALL_ANGLE, axle_lateral_forces, body_accelerations
 from .episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
+from .params import P
 from .road import (
     RD,
     advance_road_block,
@@ -422,7 +423,7 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
         vx = buf[ROW.vx + j] + actuations[i, ACT.noise_vx] * counter_normal(key, count)
         vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
         r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
-        actuations[i, ACT.noise_count] = count + 5.0
+        actuations[i, ACT.noise_count] = count + N_NOISY
         obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
         obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
         obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
@@ -445,10 +446,13 @@ def _observe_context(buf, m, rows, task, obs):
     # The context is the observation's last N_CONTEXT entries (LaneKeepingSpec's
     # observation space lays it out), whatever previews come before it.
     first = obs.shape[1] - N_CONTEXT
+    # The vehicle's mu, not the road's: a friction profile replaces the parameter row's.
+    mu_row = ROW.vehicle_mu if task[T.friction_start] != 0.0 else ROW.mu
     for j in range(m):
         i = rows[j]
         for k in range(N_CONTEXT):
-            value = buf[ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE + j]
+            row = mu_row if CONTEXT_COLUMNS[k] == P.mu else ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE
+            value = buf[row + j]
             obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
@@ -566,6 +570,7 @@ def _road_grip_block(buf, m, task):
     edges = int(task[T.friction_start])
     values = edges + n_edges
     for j in range(m):
+        buf[ROW.vehicle_mu + j] = buf[ROW.mu + j]
         s = buf[ROW.s + j]
         k = 0
         while k < n_edges and task[edges + k] <= s:  # the interval: edges[k-1] <= s < edges[k]
@@ -683,7 +688,8 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout task.START: vehicle state and road coordinates, the road part ignored
-    without a road; applied inputs; noise key) with zero commands (and an empty delay
+    without a road; applied inputs; noise key; the episode's actuators and noise
+    deviations) with zero commands (and an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] on its road of the
     RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0

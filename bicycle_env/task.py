@@ -417,9 +417,12 @@ class LaneKeepingSpec:
         set_(self, "observation_noise", from_mapping(ObservationNoise, self.observation_noise,
                                                      "observation_noise"))
         if self.friction_profile is not None:
+            if isinstance(self.friction_profile, Mapping):  # as EnvSpec.to_json writes it
+                set_(self, "friction_profile", from_mapping(FrictionProfile, self.friction_profile,
+                                                            "friction_profile"))
             if not isinstance(self.friction_profile, FrictionProfile):
-                raise ValueError(f"friction_profile must be a FrictionProfile or None, got "
-                                 f"{type(self.friction_profile).__name__}")
+                raise ValueError(f"friction_profile must be a FrictionProfile, a mapping of its fields, or "
+                                 f"None, got {type(self.friction_profile).__name__}")
             require_grip_limited_tire(self.tire, "a friction profile")
             if self.road is None:
                 raise ValueError("a friction profile lies along a road's arc length: it needs a road, "
@@ -495,7 +498,7 @@ class LaneKeepingSpec:
                 f"integrates stably with a {1e3 * self.dt / self.substeps:.1f} ms step; use substeps >= "
                 f"{needed} (or a larger VehicleParams.slip_speed_floor)")
 
-    def reset_vehicle(self, value, label: str = "options['params']") -> VehicleParams:
+    def checked_params_option(self, value, label: str = "options['params']") -> VehicleParams:
         """``value`` of a ``reset(options={"params": ...})``, checked: a VehicleParams
         this task can integrate (a ValueError naming ``label`` otherwise)."""
         if not isinstance(value, VehicleParams):
@@ -704,8 +707,9 @@ class LaneKeepingSpec:
         edges, mu = (np.zeros(0), np.zeros(0)) if self.friction_profile is None \
             else self.friction_profile.as_arrays(None)
         values["n_friction_edges"] = len(edges)
+        # After the preview distances and the context's centres and inverse half-widths.
         values["friction_start"] = 0.0 if self.friction_profile is None \
-            else len(TASK_NAMES) + len(self.preview_distances) + 2 * N_CONTEXT
+            else PREVIEW_START + len(self.preview_distances) + 2 * N_CONTEXT
         low, high = np.array([CONTEXT_RANGES[name] for name in CONTEXT_NAMES]).T
         return np.concatenate([[values[name] for name in TASK_NAMES], self.preview_distances,
                                0.5 * (low + high), 2.0 / (high - low), edges, mu])

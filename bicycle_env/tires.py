@@ -14,8 +14,9 @@ Models (the report's section 1.1):
   alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
 
 The nonlinear tire takes its arctangent and sine from :mod:`bicycle_env.trig`
-(each within 1 ulp of libm's), not from ``math``: the block kernels evaluate it
-32 times per vehicle and control period, and libm's calls would leave those loops
+(each within an ulp or so of libm's: see its docstring), not from ``math``: the block
+kernels evaluate it 8 times per vehicle and RK4 substep (two axles, four stages: 32
+times a control period at the default 4 substeps), and libm's calls would leave those loops
 four scalar calls per SIMD lane group. The tire functions are inlined (numba's
 ``inline="always"``) into their callers for the same reason: a call the vectoriser
 cannot see through keeps the whole loop scalar.

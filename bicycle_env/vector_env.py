@@ -178,7 +178,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
         # draws it from np_random; the key seeds the episode's stream: the road first
         # (a random road, or one of a road set), then the vehicle (from ``distribution``,
         # VehicleDistribution.as_array, unless empty), then the start state, then the
-        # actuators and the observation noise's key (see episode_rng).
+        # actuators, the observation noise's key and its deviations (see episode_rng).
         states = np.empty((BLOCK_SIZE, START_SIZE))
         stream = np.empty(1, dtype=np.uint64)
         target_speed = task[T.target_speed]
@@ -559,14 +559,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if given is None:
             return None
         if isinstance(given, VehicleParams):
-            return (self.task.reset_vehicle(given),) * self.num_envs
+            return (self.task.checked_params_option(given),) * self.num_envs
         if isinstance(given, (str, bytes, Mapping)) or not isinstance(given, Sequence):
             raise ValueError(f"options['params'] must be a VehicleParams or a sequence of {self.num_envs} "
                              f"(one per sub-env), got {type(given).__name__}")
         if len(given) != self.num_envs:
             raise ValueError(f"options['params'] must be one VehicleParams or one per sub-env "
                              f"({self.num_envs}), got {len(given)}")
-        return tuple(self.task.reset_vehicle(vehicle, f"options['params'][{i}]") for i, vehicle in enumerate(given))
+        return tuple(self.task.checked_params_option(vehicle, f"options['params'][{i}]") for i, vehicle in enumerate(given))
 
     def _after_run(self, reset_rows: np.ndarray | None) -> None:
         """Bookkeeping of rendering after a kernel call that reset the rows flagged

@@ -413,14 +413,15 @@ def test_ranged_noise_is_drawn_per_episode_after_everything_else():
     start and actuators are those of the env with fixed noise; and the observation's
     noise has the episode's deviation."""
     ranged = ObservationNoise(vx=(0.1, 0.6), yaw_rate=0.02)
-    env = BicyclePlanarEnv(road=None, observation_noise=ranged, actuators=ACTUATORS, target_speed=20.0)
-    fixed = BicyclePlanarEnv(road=None, observation_noise=ObservationNoise(vx=0.1, yaw_rate=0.02),
-                             actuators=ACTUATORS, target_speed=20.0)
+    drawing = dict(params=CARS, substeps=8, actuators=ACTUATORS, tire="nonlinear")  # a random road each reset
+    env = BicyclePlanarEnv(observation_noise=ranged, **drawing)
+    fixed = BicyclePlanarEnv(observation_noise=ObservationNoise(vx=0.1, yaw_rate=0.02), **drawing)
     drawn = []
     for seed in range(40):
         _, info = env.reset(seed=seed)
         _, fixed_info = fixed.reset(seed=seed)
-        assert info == fixed_info and env.unwrapped.episode_actuators == fixed.episode_actuators
+        assert info == fixed_info and env.episode_actuators == fixed.episode_actuators
+        assert env.params == fixed.params and np.array_equal(env.road.profile, fixed.road.profile)
         noise = env.episode_observation_noise
         assert 0.1 <= noise.vx <= 0.6 and noise.yaw_rate == 0.02 and noise.vy == 0.0
         drawn.append(noise.vx)
@@ -431,6 +432,7 @@ def test_ranged_noise_is_drawn_per_episode_after_everything_else():
     env.reset(seed=3)
     assert env.episode_observation_noise == again
     # one long episode: the vx reading's spread is its episode's deviation
+    env = BicyclePlanarEnv(road=None, observation_noise=ranged, target_speed=20.0)
     env.reset(seed=11)
     sigma = env.episode_observation_noise.vx
     errors = []
@@ -476,3 +478,32 @@ def test_native_vector_env_spaces_and_vehicles_with_a_distribution():
     assert len(set(vehicles)) == 130 and envs.unwrapped.params == vehicles
     mu = obs[:, -N_CONTEXT + CONTEXT_NAMES.index("mu")]
     assert np.allclose(mu, [2 * v.mu / 1.5 - 1 for v in vehicles], atol=1e-6)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.name)
+def test_parallel_kernel_equals_serial_with_every_option_and_given_vehicles(mode):
+    """The options' paths through the parallel kernel (numba's parfor lowering has
+    dropped writes there before): enough envs for it, vehicles drawn and given by a
+    reset option, a friction profile, ranged noise and actuators, autoresets."""
+    from bicycle_env import vector_env
+    from bicycle_env.friction import FrictionProfile
+
+    n = vector_env.PARALLEL_MIN_ENVS + 3
+    options = dict(EVERYTHING, friction_profile=FrictionProfile(((20.0, 60.0, 0.2),)))
+    make = lambda parallel: gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point",  # noqa: E731
+                                         autoreset_mode=mode, parallel=parallel, max_episode_steps=40, **options)
+    parallel, serial = make(True), make(False)
+    assert parallel.unwrapped.parallel and not serial.unwrapped.parallel
+    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    rng = np.random.default_rng(2)
+    for k, reset_options in enumerate([None, {"params": bus}]):
+        assert data_equivalence(parallel.reset(seed=5 + k, options=reset_options),
+                                serial.reset(seed=5 + k, options=reset_options), exact=True)
+        if reset_options:
+            assert parallel.unwrapped.vehicles == (bus,) * n
+        for step in range(60):
+            actions = rng.uniform(-1.0, 1.0, (n, 2)).astype(np.float32)
+            assert data_equivalence(parallel.step(actions), serial.step(actions), exact=True), (k, step)
+        # after the autoresets (40-step episodes) every sub-env drew its own vehicle again
+        assert parallel.unwrapped.vehicles == serial.unwrapped.vehicles
+        assert bus not in parallel.unwrapped.vehicles

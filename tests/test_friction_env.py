@@ -63,12 +63,12 @@ def test_the_tires_take_the_profiles_mu_at_the_start_of_each_period():
 
 def test_without_a_profile_the_tires_have_the_vehicles_mu():
     env = gym.make(NONLINEAR, params=GRIP_RANGE)
+    empty = gym.make(NONLINEAR, road="straight", params=GRIP_RANGE, friction_profile=FrictionProfile())
     for seed in range(3):
-        infos, _ = _drive(gym.make(NONLINEAR, road="straight", params=GRIP_RANGE,
-                                   friction_profile=FrictionProfile()), 5, seed=seed)
         _, info = env.reset(seed=seed)
         assert info["mu"] == env.unwrapped.params.mu
-        assert all(i["mu"] == infos[0]["mu"] for i in infos)  # an empty profile: the vehicle's
+        infos, _ = _drive(empty, 5, seed=seed)
+        assert all(i["mu"] == empty.unwrapped.params.mu for i in infos)  # an empty profile: the vehicle's
 
 
 def test_lateral_force_is_bounded_by_mu_fz_on_a_patch_and_not_beyond_it():
@@ -139,7 +139,7 @@ def test_a_profile_is_refused_where_it_cannot_work():
         gym.make("BicyclePlanar-v0", friction_profile=PATCHES)
     with pytest.raises(ValueError, match="needs a road, not road=None"):
         gym.make(NONLINEAR, road=None, friction_profile=PATCHES)
-    with pytest.raises(ValueError, match="friction_profile must be a FrictionProfile or None, got tuple"):
+    with pytest.raises(ValueError, match="friction_profile must be a FrictionProfile, a mapping of its fields, or None, got tuple"):
         gym.make(NONLINEAR, friction_profile=((0.0, 10.0, 0.3),))
     with pytest.raises(ValueError, match="friction_profile must be a FrictionProfile"):
         gym.make_vec(NONLINEAR, 2, vectorization_mode="vector_entry_point", friction_profile="ice")
@@ -154,10 +154,40 @@ def test_a_profile_survives_pickling_and_the_task_spec():
         env.step(np.array([0.0, 0.3]))
     twin = pickle.loads(pickle.dumps(env))
     again = bicycle_env.BicyclePlanarEnv.from_task(env.unwrapped.task)
-    assert again.task.friction_profile == PATCHES
+    again.reset(seed=2)
+    for _ in range(60):
+        again.step(np.array([0.0, 0.3]))
     seen = set()
     for _ in range(60):
-        a, b = env.step(np.array([0.0, 0.3])), twin.step(np.array([0.0, 0.3]))
-        assert a[4] == b[4]
+        a, b, c = (e.step(np.array([0.0, 0.3])) for e in (env, twin, again))
+        assert a[4] == b[4] == c[4]
         seen.add(a[4]["mu"])
     assert 0.6 in seen  # the wet stretch was driven on
+
+
+def test_a_profile_survives_the_spec_json_round_trip():
+    from gymnasium.envs.registration import EnvSpec
+
+    env = gym.make(NONLINEAR, road="straight", friction_profile=PATCHES)
+    again = gym.make(EnvSpec.from_json(env.spec.to_json()))
+    assert again.unwrapped.task.friction_profile == PATCHES
+    with pytest.raises(ValueError, match="unknown FrictionProfile field"):
+        gym.make(NONLINEAR, friction_profile={"patches": [], "mu": 0.3})
+
+
+def test_the_context_shows_the_vehicles_mu_on_a_patch():
+    """With context_obs, the mu entry is the vehicle's own (the table's), also on the
+    ice, while the tires have the ice's."""
+    from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT
+
+    env = gym.make(NONLINEAR, road="straight", params=GRIP_RANGE, friction_profile=PATCHES, context_obs=True)
+    obs, info = env.reset(seed=4, options={"state": {"vx": 20.0}})
+    low, high = CONTEXT_RANGES["mu"]
+    k = CONTEXT_NAMES.index("mu") - N_CONTEXT
+    expected = np.float32(2 * (env.unwrapped.params.mu - low) / (high - low) - 1)
+    seen = set()
+    for _ in range(200):
+        obs, _, terminated, _, info = env.step(np.array([0.0, 0.2]))
+        assert obs[k] == expected and not terminated
+        seen.add(info["mu"])
+    assert {0.6, 0.1, 0.2} <= seen

@@ -150,8 +150,8 @@ def test_goal_counts_cells_the_true_lqr_completes():
     episodes = {"lqr_true": [_episode(c) for c in lqr], "lqr_nominal": [_episode(c) for c in lqr],
                 "ppo_distribution": [_episode(c, 0.1) for c in ppo],
                 "ppo_nominal": [_episode(True, 0.2) for _ in ppo]}
-    # the informed agent completes every cell the LQR does, more than nominal PPO at mu 0.3
-    # and as many with lagged actuators, closer to the centreline
+    # the informed agent completes exactly the LQR's cells, closer to the centreline: all
+    # it should, but at mu 0.3 (cells 2, 3, 6, 7) 3 of 4 against nominal PPO's 4 of 4
     episodes["ppo_context"] = [_episode(c, 0.05) for c in lqr]
     summaries = rb.group_summaries(cells, episodes)
     result = rb.goal(cells, episodes, summaries)
@@ -164,7 +164,7 @@ def test_goal_counts_cells_the_true_lqr_completes():
     assert not blind["beats_nominal_lagged"]
     informed = result["ppo_context"]
     assert informed["share"] == 1.0 and informed["share_met"]
-    # mu 0.3: 2 of 4 (the LQR's) against nominal's 4 of 4: not beaten
+    # mu 0.3: 3 of 4 (the LQR's) against nominal's 4 of 4: not beaten
     assert not informed["beats_nominal_low_grip"] and not informed["met"] and not result["met"]
     episodes["ppo_context"] = [_episode(True, 0.05) for _ in lqr]
     summaries = rb.group_summaries(cells, episodes)
