@@ -106,15 +106,17 @@ ACTUATOR_NAMES = ("steer_rate_limit", "steer_lag", "torque_lag", "delay_steps")
 
 
 def _pair(value, owner: str = "Actuators") -> tuple:
+    if isinstance(value, list) and len(value) == 2:
+        value = tuple(value)  # a (low, high) tuple as JSON gives it back (EnvSpec.to_json)
     if isinstance(value, tuple) or (hasattr(value, "low") and hasattr(value, "high")):
         if getattr(value, "scale", "uniform") != "uniform":
             raise ValueError(f"{owner} ranges are uniform, got {value!r}")
         if isinstance(value, tuple) and len(value) != 2:
-            raise ValueError(f"an {owner} range is a (low, high) tuple, got {value!r}")
+            raise ValueError(f"an {owner} range is a (low, high) pair, got {value!r}")
         low, high = (value.low, value.high) if hasattr(value, "low") else value
         return low, high
     if isinstance(value, list):
-        raise ValueError(f"an {owner} range is a (low, high) tuple, got {value!r}")
+        raise ValueError(f"an {owner} range is a (low, high) pair, got {value!r}")
     return value, value
 
 

@@ -205,7 +205,7 @@ def test_invalid_distributions_and_options_are_refused_naming_them():
         BicyclePlanarEnv(observation_noise={"vy": -1.0})
     with pytest.raises(ValueError, match="unknown ObservationNoise field"):
         BicyclePlanarEnv(observation_noise={"speed": 1.0})
-    for value in [(0.3, 0.1), [0.1, 0.2], ParameterRange(0.1, 0.2, "log")]:
+    for value in [(0.3, 0.1), [0.1], (0.1, 0.2, 0.3), ParameterRange(0.1, 0.2, "log")]:
         with pytest.raises(ValueError, match="steer_lag|Actuators"):
             Actuators(steer_lag=value)
     with pytest.raises(ValueError, match="delay_steps"):
@@ -444,12 +444,13 @@ def test_ranged_noise_is_drawn_per_episode_after_everything_else():
 
 def test_ranged_noise_bounds_are_refused_naming_them():
     for value, match in [((0.3, 0.1), "ObservationNoise.vx: low > high"), ((-0.1, 0.2), "ObservationNoise.vx"),
-                         ([0.1, 0.2], "ObservationNoise range is a \\(low, high\\) tuple"),
-                         ((0.1, 0.2, 0.3), "ObservationNoise range is a \\(low, high\\) tuple"),
+                         ([0.1], "ObservationNoise range is a \\(low, high\\) pair"),
+                         ((0.1, 0.2, 0.3), "ObservationNoise range is a \\(low, high\\) pair"),
                          (ParameterRange(0.1, 0.2, "log"), "ObservationNoise ranges are uniform")]:
         with pytest.raises(ValueError, match=match):
             ObservationNoise(vx=value)
     assert ObservationNoise(vx=(0.2, 0.2)) == ObservationNoise(vx=0.2)
+    assert ObservationNoise(vx=[0.1, 0.2]) == ObservationNoise(vx=(0.1, 0.2))  # as JSON gives a pair back
     assert ObservationNoise(heading_error=(0.0, 0.01)).any and not ObservationNoise().any
 
 
@@ -507,3 +508,12 @@ def test_parallel_kernel_equals_serial_with_every_option_and_given_vehicles(mode
         # after the autoresets (40-step episodes) every sub-env drew its own vehicle again
         assert parallel.unwrapped.vehicles == serial.unwrapped.vehicles
         assert bus not in parallel.unwrapped.vehicles
+
+
+def test_ranged_actuators_and_noise_survive_the_spec_json_round_trip():
+    from gymnasium.envs.registration import EnvSpec
+
+    env = gym.make("BicyclePlanarNonlinear-v0", actuators=ACTUATORS, observation_noise=NOISE)
+    again = gym.make(EnvSpec.from_json(env.spec.to_json()))
+    assert again.unwrapped.task.actuators == ACTUATORS and again.unwrapped.task.observation_noise == NOISE
+    assert data_equivalence(env.reset(seed=3), again.reset(seed=3), exact=True)
