@@ -244,9 +244,10 @@ def test_readme_quotes_the_study_that_docs_holds():
     assert "![" in readme and "docs/robustness.png" in readme and (ROOT / "docs" / "robustness.png").is_file()
 
 
-def test_readme_quotes_the_second_seed_that_docs_holds():
-    report = json.loads((ROOT / "docs" / "robustness_seed1.json").read_text())
-    assert report["training"]["seed"] == 1 and report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
+@pytest.mark.parametrize("seed", [1, 2])
+def test_readme_quotes_the_other_seeds_that_docs_holds(seed):
+    report = json.loads((ROOT / "docs" / f"robustness_seed{seed}.json").read_text())
+    assert report["training"]["seed"] == seed and report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
     cells = [rb.Cell(c["preset"], c["mu"], c["actuators"], c["seed"]) for c in report["cells"]]
     assert cells == rb.held_out_grid(10)
     episodes = {agent: [c[agent] for c in report["cells"]] for agent in rb.AGENTS}
@@ -255,4 +256,6 @@ def test_readme_quotes_the_second_seed_that_docs_holds():
     lines = README_PATH.read_text().splitlines()
     quoted = [line for line in rb.format_goal(report["goal"], summaries).splitlines() if "completes" in line]
     assert len(quoted) == 2 and all(f"    {line}" in lines for line in quoted)
-    assert f"wall time {report['wall_seconds']:.0f} s" in README_PATH.read_text()
+    text = " ".join(README_PATH.read_text().split())
+    quoted_times = text[text.index("--seed 1 --out"):].split(") gave:")[0]
+    assert f"{report['wall_seconds']:.0f} s" in quoted_times
