@@ -461,7 +461,8 @@ def format_goal(result: Mapping[str, Any], summaries: Mapping[str, Mapping[str, 
 def timing_line(report: Mapping[str, Any]) -> str:
     """The closing line of a run, from its JSON contents (the README quotes it)."""
     training = report["training"]
-    seconds = [training["timings"][name]["train_seconds"] for name in training["timings"]]
+    # In training order (the JSON's keys are sorted).
+    seconds = [training["timings"][name]["train_seconds"] for name in training_setups() if name in training["timings"]]
     return (f"wall time {report['wall_seconds']:.0f} s: training "
             f"{' + '.join(f'{s:.0f} s' for s in seconds)} ({training['timesteps']:,} steps each), "
             f"evaluation {report['eval_seconds']:.0f} s")

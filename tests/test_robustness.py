@@ -259,3 +259,12 @@ def test_readme_quotes_the_other_seeds_that_docs_holds(seed):
     text = " ".join(README_PATH.read_text().split())
     quoted_times = text[text.index("--seed 1 --out"):].split(") gave:")[0]
     assert f"{report['wall_seconds']:.0f} s" in quoted_times
+
+
+def test_the_timing_line_lists_the_runs_in_training_order_whatever_the_json_order():
+    # json.dumps(sort_keys=True) puts "context" before "nominal"; the line must not follow it
+    timings = {name: {"train_seconds": seconds} for name, seconds in
+               sorted({"nominal": 99.4, "distribution": 135.0, "context": 125.2}.items())}
+    report = {"training": {"timings": timings, "timesteps": 1_000_000}, "wall_seconds": 378.0, "eval_seconds": 18.0}
+    assert rb.timing_line(report) == ("wall time 378 s: training 99 s + 135 s + 125 s (1,000,000 steps each), "
+                                      "evaluation 18 s")
