@@ -370,13 +370,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         info[I.lap, i] = buf[ROW.lap + j]
         info[I.mu, i] = buf[ROW.mu + j]
 
-        obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
-        obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-        obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-        # Scaled by the distance to the edge on the vehicle's side: +-1 at the edges.
-        obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
-        obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
-        obs[i, 5] = _clip_unit((vx - target_j) / OBS_SPEED_ERROR_SCALE)
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
         obs[i, 6] = buf[ROW.steer_cmd + j]
         obs[i, 7] = buf[ROW.torque_cmd + j]
         if on_road:
@@ -410,12 +404,26 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         _observe_context(buf, m, rows, task, obs)
 
 
+@njit(cache=True, inline="always")
+def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error):
+    # Observation entries 0-5 of slot j's readings (true, or the sensors' noisy ones),
+    # scaled as the env's observation table says: the lateral error by the distance to
+    # the lane's edge on the vehicle's side (+-1 at the edges), the speed error from the
+    # target speed at s (observe_block puts both in the buffer).
+    obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
+    obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+    obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+    obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
+    obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+    obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+
+
 @njit(cache=True)
 def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
-    # entries stay 0). A pass of its own, so that the noiseless loop stays lean. The
-    # scales are observe_block's: the local lane edges and target speed in the buffer.
+    # lateral and heading errors stay 0). A pass of its own, so that the noiseless loop
+    # stays lean.
     for j in range(m):
         i = rows[j]
         key = actuations[i, ACT.noise_key]
@@ -424,16 +432,12 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
         vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
         r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
         actuations[i, ACT.noise_count] = count + N_NOISY
-        obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
-        obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-        obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-        obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+        lateral = buf[ROW.e + j]
+        heading_error = buf[ROW.heading_error + j]
         if on_road:
-            lateral = buf[ROW.e + j] + actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
-            heading_error = (buf[ROW.heading_error + j]
-                             + actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0))
-            obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
-            obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+            lateral += actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error += actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0)
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
 
 
 @njit(cache=True, inline="always")
