@@ -34,7 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Mapping, Sequence
 
 import numpy as np
 from numba import njit
@@ -387,7 +387,7 @@ class VehicleDistribution:
                 if name in table:
                     r = table[name]
                     rules[k] = [mode, r.low, r.high, float(r.scale == "log")]
-        table = np.array([[getattr(v, name) for name in FIELD_NAMES] for v in self.vehicles])
+        table = fields_rows(self.vehicles)
         cumulative = np.cumsum(self.weights) if self.weights is not None else np.zeros(n)
         return np.concatenate([[header[name] for name in DISTRIBUTION_NAMES], rules.ravel(), table.ravel(),
                                cumulative])
@@ -395,6 +395,15 @@ class VehicleDistribution:
 
 #: Number of ``VehicleParams`` fields (``FIELD_NAMES``).
 N_FIELDS = len(FIELD_NAMES)
+
+
+def fields_rows(vehicles: Sequence[VehicleParams]) -> np.ndarray:
+    """float64 (len(vehicles), N_FIELDS): each vehicle's fields in FIELD_NAMES order,
+    the rows draw_vehicle fills and vehicle_row reads (``VehicleParams(*row)`` is the
+    vehicle again)."""
+    return np.array([[getattr(v, name) for name in FIELD_NAMES] for v in vehicles],
+                    dtype=np.float64).reshape(len(vehicles), N_FIELDS)
+
 #: Column of each field in a fields row (FIELD_NAMES order): ``F.mass``.
 F = index_of(FIELD_NAMES, "FieldIndex")
 #: The header of :meth:`VehicleDistribution.as_array`: ``encoding[D.<name>]``.

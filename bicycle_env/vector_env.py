@@ -32,7 +32,7 @@ from numba import njit, prange
 
 from .block import BLOCK_SIZE, BUFFER_SIZE
 from .compile_notice import announce_cold_compile
-from .distributions import FIELD_NAMES, N_FIELDS, VehicleDistribution, draw_vehicle, vehicle_row
+from .distributions import N_FIELDS, VehicleDistribution, draw_vehicle, fields_rows, vehicle_row
 from .dynamics import N_STATE, S
 from .episode_rng import pcg64_episode_key, pcg64_words
 from .lane_keeping import draw_road, random_start_state, reset_block, start_actuators_and_noise, start_on_road, step_block
@@ -419,7 +419,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
                                    profiles=np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length))),
                                    n_knots=np.full(self.num_envs, 2, dtype=np.int64))
         params = np.array([vehicle.to_array() for vehicle in vehicles]).reshape(self.num_envs, N_PARAMS)
-        fields = np.array([[getattr(vehicle, name) for name in FIELD_NAMES] for vehicle in vehicles])
+        fields = fields_rows(vehicles)
+        #: The fixed vehicles' fields, which a reset after a given vehicle puts back
+        #: (None with a distribution).
+        self._fixed_fields = fields.copy() if distribution is None else None
         # Each sub-env's Gymnasium generator (seeding.np_random), held as PCG64 words so
         # that resets draw from it in compiled code (episode_rng.pcg64_next), and the
         # seed it was made from.
@@ -551,22 +554,25 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ValueError("options['reset_mask'] must flag at least one sub-env")
         return mask.copy()
 
-    def _given_vehicles_option(self, options) -> tuple[VehicleParams, ...] | None:
-        """The vehicles ``options["params"]`` gives, one per sub-env (None: none): one
-        VehicleParams for every reset sub-env, as SyncVectorEnv passes it to each, or a
-        sequence of num_envs of them; each checked as the single env checks it."""
+    def _given_vehicles_option(self, options) -> np.ndarray | None:
+        """The fields rows (num_envs, N_FIELDS) of the vehicles ``options["params"]``
+        gives, one per sub-env (None: none): one VehicleParams for every reset sub-env,
+        as SyncVectorEnv passes it to each, or a sequence of num_envs of them; each
+        checked as the single env checks it."""
         given = options.get("params") if isinstance(options, dict) else None
         if given is None:
             return None
         if isinstance(given, VehicleParams):
-            return (self.task.checked_params_option(given),) * self.num_envs
+            row = fields_rows((self.task.checked_params_option(given),))
+            return np.broadcast_to(row, (self.num_envs, N_FIELDS))
         if isinstance(given, (str, bytes, Mapping)) or not isinstance(given, Sequence):
             raise ValueError(f"options['params'] must be a VehicleParams or a sequence of {self.num_envs} "
                              f"(one per sub-env), got {type(given).__name__}")
         if len(given) != self.num_envs:
             raise ValueError(f"options['params'] must be one VehicleParams or one per sub-env "
                              f"({self.num_envs}), got {len(given)}")
-        return tuple(self.task.checked_params_option(vehicle, f"options['params'][{i}]") for i, vehicle in enumerate(given))
+        return fields_rows([self.task.checked_params_option(vehicle, f"options['params'][{i}]")
+                            for i, vehicle in enumerate(given)])
 
     def _after_run(self, reset_rows: np.ndarray | None) -> None:
         """Bookkeeping of rendering after a kernel call that reset the rows flagged
@@ -640,19 +646,19 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._batch.status[resetting] = 0
         self._after_run(self._all_rows if rows is None else rows)
         self._needs_reset = False
-        if given is not None and self._fixed_vehicles is not None:
+        if given is not None and self._fixed_fields is not None:
             # A given vehicle lasts one episode: each fixed sub-env's next reset (an
             # autoreset included) brings its own back, as the single env's does.
-            self._give_vehicles(self._fixed_vehicles, self._all_rows if rows is None else rows)
+            self._give_vehicles(self._fixed_fields, self._all_rows if rows is None else rows)
         self._obs = obs
         self._last_info = values
         return obs.copy(), self._info_dict(values, self._batch.status, rows)
 
-    def _give_vehicles(self, vehicles: Sequence[VehicleParams], rows: np.ndarray) -> None:
-        # The next reset of each flagged row drives its vehicle of ``vehicles``.
+    def _give_vehicles(self, fields: np.ndarray, rows: np.ndarray) -> None:
+        # The next reset of each flagged row drives the vehicle of its row of ``fields``
+        # (num_envs, N_FIELDS).
         self._given_vehicles = True
-        for i in np.flatnonzero(rows):
-            self._batch.given_fields[i] = [getattr(vehicles[i], name) for name in FIELD_NAMES]
+        self._batch.given_fields[rows] = fields[rows]
 
     def step(self, actions):
         """Step every sub-env (see the class docstring for the autoreset modes)."""
