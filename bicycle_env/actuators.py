@@ -87,9 +87,7 @@ class Actuators:
                              for end in (low, high))
                 if name == "steer_rate_limit" and not low > 0.0:
                     raise ValueError(f"Actuators.steer_rate_limit must be > 0 (inf: no limit), got {value!r}")
-            if low > high:
-                raise ValueError(f"Actuators.{name}: low > high in {value!r}")
-            object.__setattr__(self, name, low if low == high else (low, high))
+            _store_range(self, name, value, low, high)
 
     def bounds(self, name: str) -> tuple[float, float]:
         """(low, high) of field ``name`` (equal for a fixed value)."""
@@ -118,6 +116,14 @@ def _pair(value, owner: str = "Actuators") -> tuple:
     if isinstance(value, list):
         raise ValueError(f"an {owner} range is a (low, high) pair, got {value!r}")
     return value, value
+
+
+def _store_range(config, name: str, given, low, high) -> None:
+    # A checked (low, high) of field ``name`` of the frozen ``config``, as the field
+    # keeps it: one value when the ends are equal (a fixed setting), else the pair.
+    if low > high:
+        raise ValueError(f"{type(config).__name__}.{name}: low > high in {given!r}")
+    object.__setattr__(config, name, low if low == high else (low, high))
 
 
 @njit(cache=True, inline="always")
@@ -182,9 +188,7 @@ class ObservationNoise:
             value = getattr(self, field.name)
             low, high = (_non_negative(f"ObservationNoise.{field.name}", end)
                          for end in _pair(value, "ObservationNoise"))
-            if low > high:
-                raise ValueError(f"ObservationNoise.{field.name}: low > high in {value!r}")
-            object.__setattr__(self, field.name, low if low == high else (low, high))
+            _store_range(self, field.name, value, low, high)
 
     def bounds(self, name: str) -> tuple[float, float]:
         """(low, high) of the deviation ``name`` (equal for a fixed one)."""
