@@ -33,7 +33,10 @@ Rows:
   +-10 cm, mu 0.3-1.1: a different vehicle and mu in every row, drawn again at every
   reset); and that distribution with the context observation, every actuator
   (delay, lags, rate limit; some drawn per episode) and observation noise on; and
-  their ratios to the first.
+  their ratios to the first. Then the same for vehicles whose tire shape factor is
+  not the report's B = 2 (which the tire evaluates in closed form): the BMW 320i
+  preset for all rows, and a choice of the three CommonRoad cars and a mu per row,
+  the last as a ratio to the BMW row.
 
 ``--only native-4096`` runs just the native row at 4,096 envs with random actions
 (for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
@@ -158,6 +161,7 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, flo
     actuator and sensor option on."""
     from bicycle_env.actuators import Actuators, ObservationNoise
     from bicycle_env.distributions import VehicleDistribution
+    from bicycle_env.vehicles import preset
 
     distribution = VehicleDistribution(scales={"mass": (0.8, 1.3), "yaw_inertia": (0.8, 1.3), "a": (0.94, 1.06)},
                                        mu=(0.3, 1.1))
@@ -165,9 +169,14 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, flo
                   "actuators": Actuators(steer_rate_limit=(0.4, 1.0), steer_lag=(0.05, 0.2), torque_lag=0.2,
                                          delay_steps=(0, 3)),
                   "observation_noise": ObservationNoise(0.1, 0.05, 0.01, 0.05, 0.01)}
+    # The CommonRoad cars' tire has B = 1.35, which takes the tire's trigonometric form
+    # (the report's B = 2 has a closed form: bicycle_env.tires).
+    cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
     rows = []
     for label, kwargs in (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
-                          ("per row, context, actuators, noise", everything)):
+                          ("per row, context, actuators, noise", everything),
+                          ("one CommonRoad car (B = 1.35) for all", {"params": preset("bmw_320i")}),
+                          ("CommonRoad cars and mu per row", {"params": cars})):
         env = gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point", **kwargs)
         rows.append((f"nonlinear, N={n}, random, {label}",
                      vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]))
@@ -300,9 +309,13 @@ def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: 
                      "x one vehicle": own / shared})
     if "contexts" in names:
         contexts = context_rows(calls, repeats)
-        shared = contexts[0][1]
-        rows.append({"row": contexts[0][0], "steps_per_s": shared})
-        rows.extend({"row": label, "steps_per_s": rate, "x one vehicle": rate / shared} for label, rate in contexts[1:])
+        # Rows 0-2 are the report's vehicle (B = 2) and its distribution, rows 3-4 the
+        # CommonRoad cars (B = 1.35): each group's ratios are to its own first row.
+        for group in (contexts[:3], contexts[3:]):
+            shared = group[0][1]
+            rows.append({"row": group[0][0], "steps_per_s": shared})
+            rows.extend({"row": label, "steps_per_s": rate, "x one vehicle": rate / shared}
+                        for label, rate in group[1:])
     width = max(46, *(len(r["row"]) for r in rows))
     print(f"\n{'row':{width}s} {'env-steps/s':>14s} {'x one vehicle':>14s}")
     for r in rows:

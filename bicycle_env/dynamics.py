@@ -45,11 +45,12 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from .layout import index_of
 from .params import VehicleParams
-from .tires import TIRE_REPORT_NONLINEAR, tire_force, tire_model_code
+from .tires import TIRE_LINEAR, tire_force, tire_model_code
 from .trig import atan, sincos
 
 #: The vehicle state [SI]: longitudinal and lateral body velocity [m/s], yaw rate
@@ -123,18 +124,43 @@ def slip_model_code(slip: str | int) -> int:
     raise ValueError(f"unknown slip-angle model code {slip!r}")
 
 
-@njit(cache=True, inline="always", error_model="numpy")
 def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
     """Slip angle [rad] of an axle whose contact point moves at (vx, lateral_velocity)
     [m/s] in the body frame, steered by ``steer`` [rad] (its sine and cosine given
-    too, as they are computed once per held input). See the module docstring."""
-    if slip_model == SLIP_SMALL_ANGLE:
+    too, as they are computed once per held input), by the ``SLIP_*`` model
+    ``slip_model``. See the module docstring. Compiled code only."""
+    raise TypeError("axle_slip_angle is for compiled code")
+
+
+# An overload inlined while its caller is typed, as tires.tire_force is (see there):
+# a constant slip_model selects one of the two forms, and only that one is compiled.
+@overload(axle_slip_angle, inline="always", prefer_literal=True, jit_options={"error_model": "numpy"})
+def _axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
+    def small_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
         return (vx * steer - lateral_velocity) / max(abs(vx), speed_floor)
-    u_wheel = vx * cos_steer + lateral_velocity * sin_steer
-    v_wheel = -vx * sin_steer + lateral_velocity * cos_steer
-    # atan2(-v_w, d) with d = max(|u_w|, v_floor) > 0 is atan(-v_w / d); trig.atan
-    # keeps the block loops vectorised, as libm's atan2 would not.
-    return atan(-v_wheel / max(abs(u_wheel), speed_floor))
+
+    def exact(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
+        u_wheel = vx * cos_steer + lateral_velocity * sin_steer
+        v_wheel = -vx * sin_steer + lateral_velocity * cos_steer
+        # atan2(-v_w, d) with d = max(|u_w|, v_floor) > 0 is atan(-v_w / d); trig.atan
+        # keeps the block loops vectorised, as libm's atan2 would not.
+        return atan(-v_wheel / max(abs(u_wheel), speed_floor))
+
+    if isinstance(slip_model, types.IntegerLiteral):
+        if slip_model.literal_value == SLIP_SMALL_ANGLE:
+            return small_angle
+        if slip_model.literal_value == SLIP_EXACT:
+            return exact
+        raise TypeError(f"unknown slip-angle model code {slip_model.literal_value}")
+    if not isinstance(slip_model, types.Integer):
+        return None
+
+    def dispatch(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, slip_model):
+        if slip_model == SLIP_SMALL_ANGLE:
+            return axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor,
+                                   SLIP_SMALL_ANGLE)
+        return axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_floor, SLIP_EXACT)
+    return dispatch
 
 
 @njit(cache=True)
@@ -147,7 +173,7 @@ def drive_force(torque, radius, peak_force, tire_model):
     side force falls off with slip while the drive force keeps turning it). The
     linear tire has no grip limit by construction, so it keeps the report's Q / R_e."""
     force = torque / radius
-    if tire_model == TIRE_REPORT_NONLINEAR:
+    if tire_model != TIRE_LINEAR:
         return min(max(force, -peak_force), peak_force)
     return force
 

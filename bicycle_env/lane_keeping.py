@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
+from numba import literally, njit
 
 from .block import (
     BLOCK_SIZE,
@@ -71,7 +71,7 @@ from .task import (
     I,
     T,
 )
-from .tires import TIRE_LINEAR, TIRE_REPORT_NONLINEAR
+from .tires import TIRE_LINEAR, TIRE_REPORT_NONLINEAR, TIRE_REPORT_NONLINEAR_SHAPE_TWO
 from .trig import wrap_angle
 
 
@@ -189,92 +189,82 @@ def _forces_block(buf, m, tire_model, slip_model):
         buf[ROW.fy_rear + j] = fy_r
 
 
-# One compiled copy of each arithmetic phase per model pair, with the model codes as
-# constants so that the branches on them fold away and the loops vectorise. They take
-# only the buffer and scalars, so each compiles once, whatever arrays the env passes.
+# One compiled copy of each arithmetic phase per model pair: numba.literally makes the
+# model codes compile-time constants, so that only their tire and slip-angle forms are
+# compiled in (bicycle_env.tires.tire_force) and the loops vectorise. They take only the
+# buffer and scalars, so each copy compiles once, whatever arrays the env passes.
 # Not one advance_vehicle_block(buf, m, tire_fn, slip_fn, ...): numba 0.68 vectorises it, but
 # keys its cache on the functions' addresses, so every new process would compile it again.
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_linear_small_angle(buf, m, dt, substeps):
-    held_inputs_block(buf, m, TIRE_LINEAR)
-    advance_vehicle_block(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps):
+    literally(tire_model)
+    literally(slip_model)
+    held_inputs_block(buf, m, tire_model)
+    advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
 
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_linear_exact(buf, m, dt, substeps):
-    held_inputs_block(buf, m, TIRE_LINEAR)
-    advance_vehicle_block(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+def _forces_block_of_models(buf, m, tire_model, slip_model):
+    literally(tire_model)
+    literally(slip_model)
+    _forces_block(buf, m, tire_model, slip_model)
 
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_nonlinear_small_angle(buf, m, dt, substeps):
-    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
-    advance_vehicle_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+def _held_inputs_block_of_model(buf, m, tire_model):
+    literally(tire_model)
+    held_inputs_block(buf, m, tire_model)
 
 
-@njit(cache=True, error_model="numpy")
-def _vehicle_nonlinear_exact(buf, m, dt, substeps):
-    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
-    advance_vehicle_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
-
-
-@njit(cache=True, error_model="numpy")
-def _forces_linear_small_angle(buf, m):
-    _forces_block(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
-
-
-@njit(cache=True, error_model="numpy")
-def _forces_linear_exact(buf, m):
-    _forces_block(buf, m, TIRE_LINEAR, SLIP_EXACT)
-
-
-@njit(cache=True, error_model="numpy")
-def _forces_nonlinear_small_angle(buf, m):
-    _forces_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
-
-
-@njit(cache=True, error_model="numpy")
-def _forces_nonlinear_exact(buf, m):
-    _forces_block(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
-
-
-@njit(cache=True, error_model="numpy")
-def _inputs_linear(buf, m):
-    held_inputs_block(buf, m, TIRE_LINEAR)
-
-
-@njit(cache=True, error_model="numpy")
-def _inputs_nonlinear(buf, m):
-    held_inputs_block(buf, m, TIRE_REPORT_NONLINEAR)
+@njit(cache=True, inline="always")
+def _shape_factors_all_two(buf, m):
+    """Whether every vehicle in slots 0..m-1 has the tire shape factor B = 2."""
+    for j in range(m):
+        if buf[ROW.shape + j] != 2.0:
+            return False
+    return True
 
 
 @njit(cache=True, inline="always")
 def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
-    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps."""
+    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps. A block
+    of nonlinear-tire vehicles that all have B = 2 takes the loops of the tire's closed
+    form (tires module docstring); their results are the same bits."""
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
-            _vehicle_linear_small_angle(buf, m, dt, substeps)
+            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
         else:
-            _vehicle_linear_exact(buf, m, dt, substeps)
+            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+    elif _shape_factors_all_two(buf, m):
+        if slip_model == SLIP_SMALL_ANGLE:
+            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE, dt, substeps)
+        else:
+            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT, dt, substeps)
     elif slip_model == SLIP_SMALL_ANGLE:
-        _vehicle_nonlinear_small_angle(buf, m, dt, substeps)
+        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
     else:
-        _vehicle_nonlinear_exact(buf, m, dt, substeps)
+        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
 
 
 @njit(cache=True, inline="always")
 def _forces_phase(buf, m, tire_model, slip_model):
-    """Slip angles, lateral forces and ay of the vehicle rows."""
+    """Slip angles, lateral forces and ay of the vehicle rows (B = 2 as in
+    _vehicle_phase)."""
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
-            _forces_linear_small_angle(buf, m)
+            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
         else:
-            _forces_linear_exact(buf, m)
+            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT)
+    elif _shape_factors_all_two(buf, m):
+        if slip_model == SLIP_SMALL_ANGLE:
+            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE)
+        else:
+            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT)
     elif slip_model == SLIP_SMALL_ANGLE:
-        _forces_nonlinear_small_angle(buf, m)
+        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
     else:
-        _forces_nonlinear_exact(buf, m)
+        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
 
 
 @njit(cache=True, inline="always")
@@ -739,7 +729,7 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         _road_grip_block(buf, m, task)
     _no_reward(m, rows, info)
     if int(task[T.tire]) == TIRE_LINEAR:
-        _inputs_linear(buf, m)
+        _held_inputs_block_of_model(buf, m, TIRE_LINEAR)
     else:
-        _inputs_nonlinear(buf, m)
+        _held_inputs_block_of_model(buf, m, TIRE_REPORT_NONLINEAR)
     observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info)

@@ -150,6 +150,31 @@ def test_per_vehicle_params_in_blocks_of_64_match_one_vehicle_at_a_time():
             assert all(inf[k][0] == info[k][i] for k in INFO_KEYS)
 
 
+def test_shape_factor_two_gives_the_same_bits_in_every_block():
+    """The nonlinear tire at B = 2 has its own loops for blocks whose vehicles all have
+    B = 2 (tires module docstring). The report's vehicle in such a block (alone, or
+    beside another B = 2 vehicle) and in a block mixed with a B = 1.35 preset must
+    give the same bits, for every info value, with both slip models."""
+    report, bmw = bicycle_env.VehicleParams(), bicycle_env.vehicles.preset("bmw_320i")
+    assert report.shape_factor == 2.0 and bmw.shape_factor != 2.0
+    for slip in ("small_angle", "exact"):
+        runs = []
+        for vehicles in ((report, report.replace(mass=1.2 * report.mass)), (report, bmw), (report,)):
+            env = BicyclePlanarVectorEnv(num_envs=len(vehicles), params=list(vehicles), tire="nonlinear",
+                                         slip=slip, road="circle")
+            env.reset(seed=4)
+            steps = []
+            for action in np.random.default_rng(0).uniform(-1.0, 1.0, (60, 2)).astype(np.float32):
+                obs, reward, _, _, info = env.step(np.tile(action, (len(vehicles), 1)))
+                steps.append((obs[0].copy(), reward[0], {k: info[k][0] for k in INFO_KEYS}))
+            runs.append(steps)
+        for other in runs[1:]:
+            for (obs, reward, info), (obs_o, reward_o, info_o) in zip(runs[0], other):
+                assert np.array_equal(obs, obs_o) and reward == reward_o
+                assert all(info[k] == info_o[k] or (info[k] != info[k] and info_o[k] != info_o[k])
+                           for k in INFO_KEYS)
+
+
 def test_per_vehicle_params_are_checked_and_reported():
     with pytest.raises(ValueError, match="one per sub-env"):
         BicyclePlanarVectorEnv(num_envs=3, params=VEHICLES[:2])
