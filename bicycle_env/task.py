@@ -433,6 +433,21 @@ class LaneKeepingSpec:
                 self._warn_clipped_context(self.params)
         else:
             self.check_vehicle(self.params)
+        if self.friction_profile is not None:
+            self._require_patches_on_the_road()
+
+    def _require_patches_on_the_road(self) -> None:
+        # A patch that starts at or beyond the end of every road (an open road's end, a
+        # circuit's lap, where s wraps) would never be driven on: most likely a typo in
+        # its arc length, or a profile meant for another road.
+        if isinstance(self.road, (Road, tuple)):
+            longest = max(road.length for road in self.stack_roads())
+        else:
+            longest = self.road_length
+        for k, patch in enumerate(self.friction_profile.patches):
+            if patch.start >= longest:
+                raise ValueError(f"friction_profile patch {k} starts at s = {patch.start:g} m, at or beyond the "
+                                 f"end of the longest road ({longest:g} m): it would never be driven on")
 
     @staticmethod
     def _warn_clipped_context(distribution: VehicleDistribution) -> None:

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-import bicycle_env  # noqa: F401  (registers the ids)
+import bicycle_env
 from bicycle_env import Road, VehicleParams
 from bicycle_env.distributions import ParameterRange, VehicleDistribution
 from bicycle_env.friction import FrictionProfile, mu_preset
@@ -143,6 +143,28 @@ def test_a_profile_is_refused_where_it_cannot_work():
         gym.make(NONLINEAR, friction_profile=((0.0, 10.0, 0.3),))
     with pytest.raises(ValueError, match="friction_profile must be a FrictionProfile"):
         gym.make_vec(NONLINEAR, 2, vectorization_mode="vector_entry_point", friction_profile="ice")
+
+
+def test_a_patch_beyond_every_road_is_refused():
+    """A patch that starts at or past the end of the longest road (an open road's end,
+    a circuit's lap) is never driven on: refused, naming it. One that reaches past the
+    end is accepted."""
+    beyond = FrictionProfile(((10.0, 20.0, 0.3), (150.0, 400.0, 0.2)))
+    straddling = FrictionProfile(((90.0, 400.0, 0.2),))
+    short, long_ = Road.straight(100.0), Road.straight(160.0)
+    with pytest.raises(ValueError, match=r"patch 1 starts at s = 150 m, .* longest road \(100 m\)"):
+        gym.make(NONLINEAR, road=short, friction_profile=beyond)
+    gym.make(NONLINEAR, road=short, friction_profile=straddling)
+    gym.make(NONLINEAR, road=[short, long_], friction_profile=beyond)  # the long road reaches it
+    with pytest.raises(ValueError, match=r"patch 1 starts at s = 150 m, .* longest road \(120 m\)"):
+        gym.make_vec(NONLINEAR, 2, vectorization_mode="vector_entry_point", road="random", road_length=120.0,
+                     friction_profile=beyond)
+    norisring = Road.from_track_csv(Path(bicycle_env.__file__).parent / "data" / "tracks" / "Norisring.csv")
+    assert norisring.closed
+    lap = norisring.length
+    gym.make(NONLINEAR, road=norisring, friction_profile=FrictionProfile(((lap - 5.0, lap + 5.0, 0.2),)))
+    with pytest.raises(ValueError, match="never be driven on"):
+        gym.make(NONLINEAR, road=norisring, friction_profile=FrictionProfile(((lap, lap + 10.0, 0.2),)))
 
 
 def test_a_profile_survives_pickling_and_the_task_spec():
