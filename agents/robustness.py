@@ -1,7 +1,7 @@
 """The robustness study: does training on a distribution of vehicles, grips and
 actuators give a lane keeper that survives them? (issue 13, item 7)
 
-    python -m agents.robustness                         # the study: about 7 minutes on 2 cores
+    python -m agents.robustness                         # the study: about 13 minutes on 2 cores
     python -m agents.robustness --timesteps 2000 --roads 1 --out /tmp/rb   # a smoke run
 
 Run it from the repository root (it trains through ``train.py``'s PPO machinery:
@@ -115,7 +115,7 @@ TRAINING_DISTRIBUTION = VehicleDistribution(
     vehicles=GRID_PRESETS, load=PointLoad(mass=(0.0, 300.0), position=(-0.8, 0.8)), mu=(0.25, 1.05))
 NOMINAL_VEHICLE = VehicleParams()
 N_TRAINING_ENVS = 8
-DEFAULT_TIMESTEPS = 1_000_000
+DEFAULT_TIMESTEPS = 2_000_000
 DEFAULT_ROADS = 10
 DEFAULT_OUT = Path("runs/robustness")
 #: The agents, in the table's order.
