@@ -36,7 +36,8 @@ Rows:
   their ratios to the first. Then the same for vehicles whose tire shape factor is
   not the report's B = 2 (which the tire evaluates in closed form): the BMW 320i
   preset for all rows, and a choice of the three CommonRoad cars and a mu per row,
-  the last as a ratio to the BMW row.
+  the last as a ratio to the BMW row; both at 6 RK4 substeps, which the lightest of
+  the cars needs (the default 4 for the rows before).
 
 ``--only native-4096`` runs just the native row at 4,096 envs with random actions
 (for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
@@ -170,13 +171,14 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, flo
                                          delay_steps=(0, 3)),
                   "observation_noise": ObservationNoise(0.1, 0.05, 0.01, 0.05, 0.01)}
     # The CommonRoad cars' tire has B = 1.35, which takes the tire's trigonometric form
-    # (the report's B = 2 has a closed form: bicycle_env.tires).
+    # (the report's B = 2 has a closed form: bicycle_env.tires). The lightest of them
+    # needs 6 RK4 substeps (the env's stiffness check), so both of their rows take 6.
     cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
     rows = []
     for label, kwargs in (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
                           ("per row, context, actuators, noise", everything),
-                          ("one CommonRoad car (B = 1.35) for all", {"params": preset("bmw_320i")}),
-                          ("CommonRoad cars and mu per row", {"params": cars})):
+                          ("BMW 320i (B = 1.35, 6 substeps) for all", {"params": preset("bmw_320i"), "substeps": 6}),
+                          ("CommonRoad cars and mu per row, 6 substeps", {"params": cars, "substeps": 6})):
         env = gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point", **kwargs)
         rows.append((f"nonlinear, N={n}, random, {label}",
                      vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]))
