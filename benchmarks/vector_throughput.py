@@ -159,7 +159,8 @@ def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, fl
 def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, float]]:
     """Env-steps/s of the nonlinear-tire native env at ``n`` envs with random actions:
     one shared vehicle, a vehicle and mu drawn per row, and that with every context,
-    actuator and sensor option on."""
+    actuator and sensor option on; then the BMW 320i preset (B = 1.35) shared, and
+    the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps."""
     from bicycle_env.actuators import Actuators, ObservationNoise
     from bicycle_env.distributions import VehicleDistribution
     from bicycle_env.vehicles import preset

@@ -129,7 +129,7 @@ def axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_flo
     [m/s] in the body frame, steered by ``steer`` [rad] (its sine and cosine given
     too, as they are computed once per held input), by the ``SLIP_*`` model
     ``slip_model``. See the module docstring. Compiled code only."""
-    raise TypeError("axle_slip_angle is for compiled code")
+    raise TypeError("axle_slip_angle is for compiled code; call derivative or simulate")
 
 
 # An overload inlined while its caller is typed, as tires.tire_force is (see there):

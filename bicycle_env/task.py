@@ -440,14 +440,16 @@ class LaneKeepingSpec:
         # A patch that starts at or beyond the end of every road (an open road's end, a
         # circuit's lap, where s wraps) would never be driven on: most likely a typo in
         # its arc length, or a profile meant for another road.
+        # A random road is at least road_length long and may run on by a bend: a patch
+        # must start within road_length.
         if isinstance(self.road, (Road, tuple)):
-            longest = max(road.length for road in self.stack_roads())
+            longest, what = max(road.length for road in self.stack_roads()), "the longest road"
         else:
-            longest = self.road_length
+            longest, what = self.road_length, "road_length"
         for k, patch in enumerate(self.friction_profile.patches):
             if patch.start >= longest:
                 raise ValueError(f"friction_profile patch {k} starts at s = {patch.start:g} m, at or beyond the "
-                                 f"end of the longest road ({longest:g} m): it would never be driven on")
+                                 f"end of {what} ({longest:g} m): it would never be driven on")
 
     @staticmethod
     def _warn_clipped_context(distribution: VehicleDistribution) -> None:

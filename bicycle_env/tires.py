@@ -1,7 +1,8 @@
 """Lateral tire models: axle force Fy [N] from slip angle alpha [rad].
 
-Each model is one small compiled function of scalars, so the dynamics kernel, the
-vector env, the scenarios and the metrics all evaluate the same expression. From
+Each model is one small function of scalars for compiled code (the nonlinear one a
+numba overload), so the dynamics kernel, the vector env, the scenarios and the
+metrics all evaluate the same expression. From
 Python, :func:`lateral_force` evaluates them on floats or numpy arrays, which is what
 the tire-curve figures use.
 
@@ -62,7 +63,9 @@ def linear_tire_force(slip_angle, cornering_stiffness):
 def report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force):
     """The report's tire at B = 2 [N]: A sin(2 atan u) = 2 A u / (1 + u^2) with
     u = C alpha / (2 A), that is C alpha (2 A)^2 / ((2 A)^2 + (C alpha)^2), written
-    with one division."""
+    with one division. An infinite slip angle gives NaN (the trigonometric form gave
+    about 0), and |C alpha| beyond about 1e154 gives 0: only a state that has already
+    diverged gets there."""
     lateral = cornering_stiffness * slip_angle
     two_peak = 2.0 * peak_force
     two_peak_squared = two_peak * two_peak

@@ -156,7 +156,7 @@ def test_a_patch_beyond_every_road_is_refused():
         gym.make(NONLINEAR, road=short, friction_profile=beyond)
     gym.make(NONLINEAR, road=short, friction_profile=straddling)
     gym.make(NONLINEAR, road=[short, long_], friction_profile=beyond)  # the long road reaches it
-    with pytest.raises(ValueError, match=r"patch 1 starts at s = 150 m, .* longest road \(120 m\)"):
+    with pytest.raises(ValueError, match=r"patch 1 starts at s = 150 m, .* road_length \(120 m\)"):
         gym.make_vec(NONLINEAR, 2, vectorization_mode="vector_entry_point", road="random", road_length=120.0,
                      friction_profile=beyond)
     norisring = Road.from_track_csv(Path(bicycle_env.__file__).parent / "data" / "tracks" / "Norisring.csv")

@@ -154,8 +154,10 @@ def test_shape_factor_two_gives_the_same_bits_in_every_block():
     """The nonlinear tire at B = 2 has its own loops for blocks whose vehicles all have
     B = 2 (tires module docstring). The report's vehicle in such a block (alone, or
     beside another B = 2 vehicle) and in a block mixed with a B = 1.35 preset must
-    give the same bits, for every info value, with both slip models."""
-    report, bmw = bicycle_env.VehicleParams(), bicycle_env.vehicles.preset("bmw_320i")
+    give the same bits, for every info value, with both slip models. At mu 0.3 full
+    torque exceeds mu Fz, so the drive force's grip limit is exercised too."""
+    report = bicycle_env.VehicleParams(mu=0.3)
+    bmw = bicycle_env.vehicles.preset("bmw_320i").replace(mu=0.3)
     assert report.shape_factor == 2.0 and bmw.shape_factor != 2.0
     for slip in ("small_angle", "exact"):
         runs = []
