@@ -156,11 +156,12 @@ def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, fl
     return rates[0], rates[1]
 
 
-def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, float]]:
+def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str, float]]]:
     """Env-steps/s of the nonlinear-tire native env at ``n`` envs with random actions:
     one shared vehicle, a vehicle and mu drawn per row, and that with every context,
     actuator and sensor option on; then the BMW 320i preset (B = 1.35) shared, and
-    the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps."""
+    the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps. Two
+    groups of (label, env-steps/s) rows, each to be compared with its first row."""
     from bicycle_env.actuators import Actuators, ObservationNoise
     from bicycle_env.distributions import VehicleDistribution
     from bicycle_env.vehicles import preset
@@ -175,16 +176,22 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[tuple[str, flo
     # (the report's B = 2 has a closed form: bicycle_env.tires). The lightest of them
     # needs 6 RK4 substeps (the env's stiffness check), so both of their rows take 6.
     cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
-    rows = []
-    for label, kwargs in (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
-                          ("per row, context, actuators, noise", everything),
-                          ("BMW 320i (B = 1.35, 6 substeps) for all", {"params": preset("bmw_320i"), "substeps": 6}),
-                          ("CommonRoad cars and mu per row, 6 substeps", {"params": cars, "substeps": 6})):
-        env = gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point", **kwargs)
-        rows.append((f"nonlinear, N={n}, random, {label}",
-                     vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]))
-        env.close()
-    return rows
+    groups = (
+        (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
+         ("per row, context, actuators, noise", everything)),
+        (("BMW 320i (B = 1.35, 6 substeps) for all", {"params": preset("bmw_320i"), "substeps": 6}),
+         ("CommonRoad cars and mu per row, 6 substeps", {"params": cars, "substeps": 6})),
+    )
+    measured = []
+    for group in groups:
+        rows = []
+        for label, kwargs in group:
+            env = gym.make_vec("BicyclePlanarNonlinear-v0", n, vectorization_mode="vector_entry_point", **kwargs)
+            rows.append((f"nonlinear, N={n}, random, {label}",
+                         vector_steps_per_second(env, "random", calls, repeats)["steps_per_s"]))
+            env.close()
+        measured.append(rows)
+    return measured
 
 
 def bare_kernel_steps_per_second(n: int, substeps: int, calls: int, repeats: int,
@@ -311,10 +318,9 @@ def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: 
         rows.append({"row": "native, N=4096, random, a vehicle per row", "steps_per_s": own,
                      "x one vehicle": own / shared})
     if "contexts" in names:
-        contexts = context_rows(calls, repeats)
-        # Rows 0-2 are the report's vehicle (B = 2) and its distribution, rows 3-4 the
-        # CommonRoad cars (B = 1.35): each group's ratios are to its own first row.
-        for group in (contexts[:3], contexts[3:]):
+        # The report's vehicle (B = 2) and its distribution, then the CommonRoad cars
+        # (B = 1.35): each group's ratios are to its own first row.
+        for group in context_rows(calls, repeats):
             shared = group[0][1]
             rows.append({"row": group[0][0], "steps_per_s": shared})
             rows.extend({"row": label, "steps_per_s": rate, "x one vehicle": rate / shared}

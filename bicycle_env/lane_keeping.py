@@ -71,7 +71,7 @@ from .task import (
     I,
     T,
 )
-from .tires import TIRE_LINEAR, TIRE_REPORT_NONLINEAR, TIRE_REPORT_NONLINEAR_SHAPE_TWO
+from .tires import CLOSED_FORM_SHAPE_FACTOR, TIRE_LINEAR, TIRE_REPORT_NONLINEAR, TIRE_REPORT_NONLINEAR_SHAPE_TWO
 from .trig import wrap_angle
 
 
@@ -218,25 +218,30 @@ def _held_inputs_block_of_model(buf, m, tire_model):
 
 
 @njit(cache=True, inline="always")
-def _shape_factors_all_two(buf, m):
-    """Whether every vehicle in slots 0..m-1 has the tire shape factor B = 2."""
+def _block_tire_model(buf, m, tire_model):
+    """The tire code whose loops slots 0..m-1 take: the task's, except that a block of
+    nonlinear-tire vehicles that all have B = 2 takes the loops of the tire's closed
+    form (TIRE_REPORT_NONLINEAR_SHAPE_TWO, tires module docstring), which give the
+    same bits."""
+    if tire_model == TIRE_LINEAR:
+        return TIRE_LINEAR
     for j in range(m):
-        if buf[ROW.shape + j] != 2.0:
-            return False
-    return True
+        if buf[ROW.shape + j] != CLOSED_FORM_SHAPE_FACTOR:
+            return TIRE_REPORT_NONLINEAR
+    return TIRE_REPORT_NONLINEAR_SHAPE_TWO
 
 
 @njit(cache=True, inline="always")
 def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
-    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps. A block
-    of nonlinear-tire vehicles that all have B = 2 takes the loops of the tire's closed
-    form (tires module docstring); their results are the same bits."""
+    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps, in the
+    loops of _block_tire_model's tire code."""
+    tire_model = _block_tire_model(buf, m, tire_model)
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
             _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
         else:
             _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
-    elif _shape_factors_all_two(buf, m):
+    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
         if slip_model == SLIP_SMALL_ANGLE:
             _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE, dt, substeps)
         else:
@@ -249,14 +254,15 @@ def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
 
 @njit(cache=True, inline="always")
 def _forces_phase(buf, m, tire_model, slip_model):
-    """Slip angles, lateral forces and ay of the vehicle rows (B = 2 as in
-    _vehicle_phase)."""
+    """Slip angles, lateral forces and ay of the vehicle rows, in the loops of
+    _block_tire_model's tire code."""
+    tire_model = _block_tire_model(buf, m, tire_model)
     if tire_model == TIRE_LINEAR:
         if slip_model == SLIP_SMALL_ANGLE:
             _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
         else:
             _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT)
-    elif _shape_factors_all_two(buf, m):
+    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
         if slip_model == SLIP_SMALL_ANGLE:
             _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE)
         else:

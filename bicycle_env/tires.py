@@ -48,6 +48,8 @@ TIRE_REPORT_NONLINEAR = 1
 #: The kernels' code for the nonlinear tire on vehicles that all have B = 2 (module
 #: docstring). Not a user's choice: it is never in a task array.
 TIRE_REPORT_NONLINEAR_SHAPE_TWO = 2
+#: The shape factor B at which the nonlinear tire has its closed form.
+CLOSED_FORM_SHAPE_FACTOR = 2.0
 
 #: Names accepted wherever a tire model is chosen by the user.
 TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_REPORT_NONLINEAR}
@@ -87,7 +89,7 @@ def report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, sha
 @overload(report_nonlinear_tire_force, inline="always", jit_options={"error_model": "numpy"})
 def _report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
     def force(slip_angle, cornering_stiffness, peak_force, shape_factor):
-        if shape_factor == 2.0:
+        if shape_factor == CLOSED_FORM_SHAPE_FACTOR:
             return report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force)
         return peak_force * sincos(
             shape_factor * atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
