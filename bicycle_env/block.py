@@ -45,12 +45,12 @@ BLOCK_ROWS = (
         # vehicle (vx, vy, yaw) at the start and middle of the period, for the road coordinates
         "vx_start", "vy_start", "yaw_start", "vx_mid", "vy_mid", "yaw_mid",
         # road coordinates, the RK4 stage values and sums, and the centreline lookup
-        "s", "e", "s_stage", "e_stage", "s_sum", "e_sum", "curvature", "road_heading",
+        "s", "lateral_error", "s_stage", "e_stage", "s_sum", "e_sum", "curvature", "road_heading",
         # normalised commands
         "steer_cmd", "torque_cmd", "torque_rear_cmd", "steer_rear_cmd", "prev_steer_cmd",
         # observed and scored
         "alpha_front", "alpha_rear", "fy_front", "fy_rear", "ay", "heading_error",
-        "s_before", "s_dot", "reward_progress", "reward_heading", "reward_speed",
+        "s_before", "speed_along_road", "reward_progress", "reward_heading", "reward_speed",
         "reward_steer_rate", "reward_torque",
         # the lane at s: its left and right edges [m from the centreline] and the target
         # speed [m/s]; the lane table's cursor and the laps completed (as floats)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import literally, njit
 
 from .block import (
@@ -39,8 +40,8 @@ from .road import (
     RD,
     advance_road_block,
     centreline_in,
-    curvature_in,
     curvature_on,
+    curvatures_ahead_in,
     knot_interval_at,
     lane_in,
     lap_position,
@@ -49,6 +50,7 @@ from .road import (
 from .task import (
     ACT,
     CONTEXT_COLUMNS,
+    INFO_KEYS,
     N_CONTEXT,
     N_OBS_FIXED,
     OBS_CURVATURE_SCALE,
@@ -68,7 +70,6 @@ from .task import (
     STATUS_ROAD_END,
     STATUS_RUNNING,
     STATUS_SPIN_OUT,
-    I,
     T,
 )
 from .tires import CLOSED_FORM_SHAPE_FACTOR, TIRE_LINEAR, TIRE_REPORT_NONLINEAR, TIRE_REPORT_NONLINEAR_SHAPE_TWO
@@ -278,20 +279,18 @@ def _load_record(buf, j, records, i):
     # The vehicle state and road coordinates of records[i] (or of a start state) into slot j.
     load_state(buf, j, records, i)
     buf[ROW.s + j] = records[i, S.s]
-    buf[ROW.e + j] = records[i, S.lateral_error]
+    buf[ROW.lateral_error + j] = records[i, S.lateral_error]
 
 
 @njit(cache=True, error_model="numpy")
-def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info):
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
-    its road of the RoadStack ``roads``), the observation ``obs[rows[j]]`` and the info
-    values, written to column ``rows[j]`` of ``info`` (N_INFO, num_envs), but for the
-    reward terms (step_block, reset_block write them). Writes the vehicle, road and
-    command rows back to the records."""
+    its road of the RoadStack ``roads``) into their rows, and the observation
+    ``obs[rows[j]]``. Writes the vehicle, road and command rows back to the records.
+    The info values are the buffer's rows of the same names (write_info)."""
     _forces_phase(buf, m, int(task[T.tire]), int(task[T.slip]))
     road_index = roads.road_index
-    profiles = roads.profiles
     n_knots = roads.n_knots
     table = roads.table
     lanes = roads.lanes
@@ -308,7 +307,6 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
             buf[ROW.heading_error + j] = 0.0
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
-    n_preview = int(task[T.n_preview])
     if on_road and lane_table:
         for j in range(m):
             road = road_index[rows[j]]
@@ -330,9 +328,8 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         vy = buf[ROW.vy + j]
         r = buf[ROW.yaw_rate + j]
         s = buf[ROW.s + j]
-        lateral = buf[ROW.e + j]
+        lateral = buf[ROW.lateral_error + j]
         heading_error = buf[ROW.heading_error + j]
-        target_j = buf[ROW.target_speed + j]
         for k in range(N_STATE):
             records[i, REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
         records[i, REC.s] = s
@@ -344,60 +341,58 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         records[i, REC.cursor] = cursors[j]
         records[i, REC.lane_cursor] = buf[ROW.lane_cursor + j]
         records[i, REC.lap] = buf[ROW.lap + j]
-        # The info values leave as one (N_INFO, num_envs) array, a column per vehicle:
-        # each key is then a contiguous row, and no transposing copy is needed.
-        for k in range(N_STATE):
-            info[I.vx + k, i] = buf[ROW_STATE + k * BLOCK_SIZE + j]
-        info[I.ay, i] = buf[ROW.ay + j]
-        info[I.alpha_front, i] = buf[ROW.alpha_front + j]
-        info[I.alpha_rear, i] = buf[ROW.alpha_rear + j]
-        info[I.fy_front, i] = buf[ROW.fy_front + j]
-        info[I.fy_rear, i] = buf[ROW.fy_rear + j]
-        info[I.steer, i] = buf[ROW.steer + j]
-        info[I.torque_front, i] = buf[ROW.torque_front + j]
-        info[I.torque_rear, i] = buf[ROW.torque_rear + j]
-        info[I.steer_rear, i] = buf[ROW.steer_rear + j]
-        info[I.lateral_error, i] = lateral
-        info[I.heading_error, i] = heading_error
-        info[I.curvature, i] = buf[ROW.curvature + j]
-        info[I.target_speed, i] = target_j
-        info[I.s, i] = s
-        info[I.speed_along_road, i] = buf[ROW.s_dot + j]
-        info[I.lap, i] = buf[ROW.lap + j]
-        info[I.mu, i] = buf[ROW.mu + j]
 
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
         obs[i, 6] = buf[ROW.steer_cmd + j]
         obs[i, 7] = buf[ROW.torque_cmd + j]
-        if on_road:
-            preview_cursor = cursors[j]
-            road = road_index[i]
-            n = n_knots[road]
-            if lane_table:
-                lap_length = table[road, RD.lap_length]
-                for k in range(n_preview):
-                    kappa, preview_cursor = curvature_on(profiles, road, n, s + task[PREVIEW_START + k],
-                                                         preview_cursor, lap_length)
-                    obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
-                if road_speed:
-                    lane_cursor = int(buf[ROW.lane_cursor + j])
-                    n_lane = int(table[road, RD.n_lane_knots])
-                    for k in range(n_preview):
-                        speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
-                                                        lane_cursor, lap_length)[2:]
-                        obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
-            else:
-                for k in range(n_preview):
-                    kappa, preview_cursor = curvature_in(profiles, road, n, s + task[PREVIEW_START + k],
-                                                         preview_cursor)
-                    obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
-        else:
-            for k in range(n_preview):
-                obs[i, N_OBS_FIXED + k] = 0.0
+    _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
     if task[T.noisy] != 0.0:
         _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True, inline="always")
+def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed):
+    # The preview entries: the road's curvature (and with road speeds its target speed)
+    # at the preview distances ahead of s. A distance of 0 takes the curvature that
+    # observe_block looked up at s (the same lookup from the same cursor, so the same
+    # bits). A loop of its own, so that the walks along the road stay lean.
+    n_preview = int(task[T.n_preview])
+    if not on_road:
+        for j in range(m):
+            for k in range(n_preview):
+                obs[rows[j], N_OBS_FIXED + k] = 0.0
+        return
+    # The stack's arrays named once, outside the loop: each read of a field is a new
+    # reference to count.
+    road_index, profiles, n_knots = roads.road_index, roads.profiles, roads.n_knots
+    lanes, table = roads.lanes, roads.table
+    for j in range(m):
+        i = rows[j]
+        s = buf[ROW.s + j]
+        preview_cursor = cursors[j]
+        road = road_index[i]
+        n = n_knots[road]
+        if lane_table:
+            lap_length = table[road, RD.lap_length]
+            for k in range(n_preview):
+                distance = task[PREVIEW_START + k]
+                if distance == 0.0:
+                    kappa = buf[ROW.curvature + j]
+                else:
+                    kappa, preview_cursor = curvature_on(profiles, road, n, s + distance, preview_cursor, lap_length)
+                obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+            if road_speed:
+                lane_cursor = int(buf[ROW.lane_cursor + j])
+                n_lane = int(table[road, RD.n_lane_knots])
+                for k in range(n_preview):
+                    speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
+                                                    lane_cursor, lap_length)[2:]
+                    obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
+        else:
+            curvatures_ahead_in(profiles, road, n, s, preview_cursor, buf[ROW.curvature + j], task, PREVIEW_START,
+                                n_preview, OBS_CURVATURE_SCALE, obs, i, N_OBS_FIXED)
 
 
 @njit(cache=True, inline="always")
@@ -428,7 +423,7 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
         vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
         r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
         actuations[i, ACT.noise_count] = count + N_NOISY
-        lateral = buf[ROW.e + j]
+        lateral = buf[ROW.lateral_error + j]
         heading_error = buf[ROW.heading_error + j]
         if on_road:
             lateral += actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
@@ -457,10 +452,10 @@ def _observe_context(buf, m, rows, task, obs):
 
 
 @njit(cache=True, inline="always")
-def _score_block(buf, m, rows, task, roads, rewards, status, info):
-    # The reward's terms (RewardWeights; the penalties each in [-weight, 0]), their sum
-    # and the outcome, after observe_block (which finds the heading error, the lane
-    # edges and the target speed).
+def _score_block(buf, m, rows, task, roads, rewards, status):
+    # The reward's terms (RewardWeights; the penalties each in [-weight, 0]) into their
+    # rows, their sum and the outcome, after observe_block (which finds the heading
+    # error, the lane edges and the target speed).
     w_heading = task[T.w_heading]
     w_speed = task[T.w_speed]
     w_steer_rate = task[T.w_steer_rate]
@@ -489,17 +484,12 @@ def _score_block(buf, m, rows, task, roads, rewards, status, info):
     for j in range(m):
         i = rows[j]
         road = road_index[i]
-        lateral = buf[ROW.e + j]
-        progress = min(max(buf[ROW.s_dot + j] / buf[ROW.target_speed + j], 0.0), 1.0)
+        lateral = buf[ROW.lateral_error + j]
+        progress = min(max(buf[ROW.speed_along_road + j] / buf[ROW.target_speed + j], 0.0), 1.0)
         buf[ROW.reward_progress + j] = progress * math.exp(-(lateral / lateral_scale) ** 2)
         rewards[i] = buf[ROW.reward_progress + j] + (
             buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
             + buf[ROW.reward_torque + j])
-        info[I.reward_progress, i] = buf[ROW.reward_progress + j]
-        info[I.reward_heading, i] = buf[ROW.reward_heading + j]
-        info[I.reward_speed, i] = buf[ROW.reward_speed + j]
-        info[I.reward_steer_rate, i] = buf[ROW.reward_steer_rate + j]
-        info[I.reward_torque, i] = buf[ROW.reward_torque + j]
         vx = buf[ROW.vx + j]
         vy = buf[ROW.vy + j]
         # A closed road has no end: its episodes end by time.
@@ -517,15 +507,31 @@ def _score_block(buf, m, rows, task, roads, rewards, status, info):
 
 
 @njit(cache=True, inline="always")
-def _no_reward(m, rows, info):
+def _no_reward(buf, m):
     # The reward terms of a reset, or of a step without a road: all zero.
     for j in range(m):
-        i = rows[j]
-        info[I.reward_progress, i] = 0.0
-        info[I.reward_heading, i] = 0.0
-        info[I.reward_speed, i] = 0.0
-        info[I.reward_steer_rate, i] = 0.0
-        info[I.reward_torque, i] = 0.0
+        buf[ROW.reward_progress + j] = 0.0
+        buf[ROW.reward_heading + j] = 0.0
+        buf[ROW.reward_speed + j] = 0.0
+        buf[ROW.reward_steer_rate + j] = 0.0
+        buf[ROW.reward_torque + j] = 0.0
+
+
+#: The block row of each info value (task.INFO_KEYS order): every info key names the
+#: row that holds its value.
+INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
+
+
+@njit(cache=True, inline="always")
+def write_info(buf, m, rows, info):
+    """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
+    num_envs), a key at a time: a vehicle's values lie a whole row of the info array
+    apart, so writing them a vehicle at a time would touch N_INFO pages per vehicle
+    (more than the data TLB keeps), a key at a time one page per key and block."""
+    for k in range(INFO_ROWS.shape[0]):
+        row = INFO_ROWS[k]
+        for j in range(m):
+            info[k, rows[j]] = buf[row + j]
 
 
 @njit(cache=True, inline="always")
@@ -671,17 +677,18 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     if on_road:
         advance_road_block(buf, m, rows, roads, cursors, dt, lane_table)
     for j in range(m):
-        buf[ROW.s_dot + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
+        buf[ROW.speed_along_road + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
     if on_road and lane_table:
         _wrap_laps(buf, m, rows, roads, cursors)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
     if on_road:
-        _score_block(buf, m, rows, task, roads, rewards, status, info)
-        return
-    _no_reward(m, rows, info)
-    for j in range(m):
-        rewards[rows[j]] = 0.0
-        status[rows[j]] = STATUS_RUNNING
+        _score_block(buf, m, rows, task, roads, rewards, status)
+    else:
+        _no_reward(buf, m)
+        for j in range(m):
+            rewards[rows[j]] = 0.0
+            status[rows[j]] = STATUS_RUNNING
+    write_info(buf, m, rows, info)
 
 
 @njit(cache=True, error_model="numpy")
@@ -699,9 +706,9 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         load_vehicle(buf, j, params, i)
         if not on_road:
             buf[ROW.s + j] = 0.0
-            buf[ROW.e + j] = 0.0
+            buf[ROW.lateral_error + j] = 0.0
         cursors[j] = 0
-        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.s_dot,
+        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.speed_along_road,
                     ROW.lane_cursor, ROW.lap):
             buf[row + j] = 0.0
         buf[ROW.steer + j] = states[j, START.applied_steer]
@@ -733,9 +740,10 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
             buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
-    _no_reward(m, rows, info)
+    _no_reward(buf, m)
     if int(task[T.tire]) == TIRE_LINEAR:
         _held_inputs_block_of_model(buf, m, TIRE_LINEAR)
     else:
         _held_inputs_block_of_model(buf, m, TIRE_REPORT_NONLINEAR)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, info)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
+    write_info(buf, m, rows, info)

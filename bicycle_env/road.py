@@ -656,6 +656,50 @@ def curvature_in(profiles, road, n_knots, s, cursor):
     return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
 
 
+@njit(cache=True, inline="always")
+def curvatures_ahead_in(profiles, road, n_knots, s, cursor, kappa_at_s, distances, first, count, scale, out, row,
+                        column):
+    """:func:`curvature_in` at s + distances[first + k] [m] for k < count, divided by
+    ``scale`` [1/m] and clipped to [-1, 1], into ``out[row, column + k]`` (the
+    observation's preview). ``cursor`` is the knot interval holding s, whose curvature
+    is ``kappa_at_s`` (a distance of 0 takes it). The interval's knots are kept while
+    the points stay inside it, and the road's first and last knots are read only
+    through it (they are its own knots when a point lies before or beyond the road), so
+    a point costs a few comparisons and one product; a point outside it walks on from
+    it, as curvature_in does, and the curvature is curvature_in's."""
+    last = n_knots - 1
+    c = -1  # no interval kept yet
+    s_c = 0.0
+    s_next = 0.0
+    k_c = 0.0
+    k_next = 0.0
+    slope = 0.0
+    flat = True
+    for k in range(count):
+        distance = distances[first + k]
+        x = s + distance
+        if distance == 0.0:
+            kappa = kappa_at_s
+        else:
+            if not (c >= 0 and s_c <= x and (x < s_next or c == last - 1)):
+                c = _knot_interval(profiles, road, last, x, cursor if c < 0 else c)
+                s_c = profiles[road, 0, c]
+                s_next = profiles[road, 0, c + 1]
+                k_c = profiles[road, 1, c]
+                k_next = profiles[road, 1, c + 1]
+                span = s_next - s_c
+                flat = span <= 0.0
+                if not flat:
+                    slope = (k_next - k_c) / span
+            if x >= s_next:  # beyond the last knot (c is the last interval): held
+                kappa = k_next
+            elif flat or (c == 0 and x <= s_c):  # before the first knot: held
+                kappa = k_c
+            else:
+                kappa = k_c + slope * (x - s_c)
+        out[row, column + k] = min(max(kappa / scale, -1.0), 1.0)
+
+
 @njit(cache=True)
 def lap_position(s, lap_length):
     """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
@@ -771,7 +815,7 @@ def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
             buf[ROW.s_sum + j] = buf[ROW.s_sum + j] + weight * ds
             buf[ROW.e_sum + j] = buf[ROW.e_sum + j] + weight * de
         buf[ROW.s_stage + j] = buf[ROW.s + j] + next_step * ds
-        buf[ROW.e_stage + j] = buf[ROW.e + j] + next_step * de
+        buf[ROW.e_stage + j] = buf[ROW.lateral_error + j] + next_step * de
 
 
 @njit(cache=True, inline="always")
@@ -789,7 +833,7 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     half = 0.5 * dt
     for j in range(m):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
-        buf[ROW.e_stage + j] = buf[ROW.e + j]
+        buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
@@ -801,7 +845,7 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     for j in range(m):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
         buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
-        buf[ROW.e + j] = buf[ROW.e + j] + dt / 6.0 * buf[ROW.e_sum + j]
+        buf[ROW.lateral_error + j] = buf[ROW.lateral_error + j] + dt / 6.0 * buf[ROW.e_sum + j]
 
 
 @njit(cache=True)

@@ -14,6 +14,7 @@ from numba import njit
 
 from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
 from bicycle_env.lane_keeping import sideslip_exceeds
+from bicycle_env.road import Road, curvature_in, curvatures_ahead_in
 from bicycle_env.task import LaneKeepingSpec, T
 from bicycle_env.trig import atan, sincos, wrap_angle
 from bicycle_env.vector_env import BicyclePlanarVectorEnv
@@ -170,6 +171,43 @@ def test_sideslip_cone_test_matches_atan2(limit):
         return out
 
     assert np.array_equal(cone(vx, vy, limit, task_slope), np.abs(np.arctan2(vy, vx)) > limit)
+
+
+def _preview_by_curvature_in(profiles, road, n_knots, s, cursor, distances, scale):
+    # The preview a point at a time: curvature_in from the cursor the last point left.
+    out = np.empty(len(distances))
+    for k, distance in enumerate(distances):
+        kappa, cursor = curvature_in(profiles, road, n_knots, s + distance, cursor)
+        out[k] = min(max(kappa / scale, -1.0), 1.0)
+    return out
+
+
+def test_preview_walk_gives_curvature_in_bits_at_every_point():
+    # The preview's kept-interval walk against curvature_in at every point: on a
+    # generated road, on a profile with a curvature step (two knots at one s), before
+    # the road's start and beyond its end (on sloped end intervals), with distances out
+    # of order and repeated.
+    generated = Road.random(np.random.default_rng(3), length=1500.0, design_speed=20.0).profile
+    step = np.array([[0.0, 40.0, 40.0, 90.0, 140.0], [0.0, 0.0, 0.02, 0.02, -0.01], [0.0] * 5])
+    # sloped first and last intervals: the curvature is held, not extrapolated, beyond the ends
+    clothoids = np.array([[0.0, 50.0, 100.0], [0.01, -0.01, 0.015], [0.0] * 3])
+    distances = np.array([0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0, 2.0, 2.0, 300.0, 0.5])
+    scale = 0.02
+    rng = np.random.default_rng(0)
+    checked = 0
+    for profile in (generated, step, clothoids):
+        n = profile.shape[1]
+        profiles = np.ascontiguousarray(profile).reshape((1, 3, n))
+        for s in np.concatenate([rng.uniform(-30.0, profile[0, -1] + 30.0, 400), profile[0], [-5.0, profile[0, -1]]]):
+            cursor = curvature_in(profiles, 0, n, s, int(rng.integers(0, n)))[1]
+            expected = _preview_by_curvature_in(profiles, 0, n, s, cursor, distances, scale)
+            got = np.full((2, len(distances) + 3), np.nan)
+            curvatures_ahead_in(profiles, 0, n, s, cursor, curvature_in(profiles, 0, n, s, cursor)[0], distances, 0,
+                                len(distances), scale, got, 1, 3)
+            np.testing.assert_array_equal(got[1, 3:], expected)
+            assert np.isnan(got[0]).all() and np.isnan(got[1, :3]).all()
+            checked += 1
+    assert checked > 1200
 
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
