@@ -608,7 +608,7 @@ def _step_one(record, action, params, task, roads, obs, floats, ints):
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def reset_record(record, state, params, task, profile, obs, floats, ints):
     """Start a record (task.REC, then the actuation state, task.ACT) at ``state``
     (float64[START_SIZE], layout task.START; the road part is ignored without a
@@ -618,7 +618,7 @@ def reset_record(record, state, params, task, profile, obs, floats, ints):
     _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def step_record(record, action, params, task, profile, obs, floats, ints):
     """One control period: validate and apply ``action``, integrate, observe, score.
 
@@ -630,7 +630,7 @@ def step_record(record, action, params, task, profile, obs, floats, ints):
     return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
                           obs, floats, ints):
     """:func:`reset_record` for a lane-table task, on road ``road_index[0]`` of the
@@ -640,7 +640,7 @@ def reset_record_on_roads(record, state, params, task, road_index, profiles, n_k
                obs, floats, ints)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
                          obs, floats, ints):
     """:func:`step_record` for a lane-table task (as reset_record_on_roads)."""

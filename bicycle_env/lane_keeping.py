@@ -168,6 +168,10 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 
 
 # --- the block kernels ---------------------------------------------------------
+# step_block, observe_block and reset_block are compiled without numba's reference
+# counting (_nrt=False): they only borrow the arrays their caller holds, and every
+# count they would take is an atomic operation on an array's shared header, which the
+# threads of a parallel batch would contend for block after block.
 # A block of up to BLOCK_SIZE vehicles, records[rows[j]] for slots j < m, is stepped
 # (or observed after a reset) phase by phase in a block buffer (see bicycle_env.block).
 # Scalar work per slot (the record, the road searches, exp) sits in plain loops; the
@@ -282,7 +286,7 @@ def _load_record(buf, j, records, i):
     buf[ROW.lateral_error + j] = records[i, S.lateral_error]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
@@ -304,6 +308,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
     else:
         for j in range(m):
             buf[ROW.curvature + j] = 0.0
+            buf[ROW.road_heading + j] = 0.0
             buf[ROW.heading_error + j] = 0.0
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
@@ -341,6 +346,8 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
         records[i, REC.cursor] = cursors[j]
         records[i, REC.lane_cursor] = buf[ROW.lane_cursor + j]
         records[i, REC.lap] = buf[ROW.lap + j]
+        records[i, REC.curvature] = buf[ROW.curvature + j]
+        records[i, REC.road_heading] = buf[ROW.road_heading + j]
 
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
         obs[i, 6] = buf[ROW.steer_cmd + j]
@@ -625,7 +632,7 @@ def _actuate_block(buf, m, rows, actuations, task):
         actuations[i, ACT.applied_steer_rear] = steer_rear
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
                info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
@@ -646,6 +653,8 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         cursors[j] = int(records[i, REC.cursor])
         buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
         buf[ROW.lap + j] = records[i, REC.lap]
+        buf[ROW.curvature + j] = records[i, REC.curvature]
+        buf[ROW.road_heading + j] = records[i, REC.road_heading]
         buf[ROW.s_before + j] = records[i, REC.s]
         buf[ROW.prev_steer_cmd + j] = records[i, REC.prev_steer]
         # Commands saturate at the box; an action of length 2 drives front steer and
@@ -691,7 +700,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     write_info(buf, m, rows, info)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout task.START: vehicle state and road coordinates, the road part ignored

@@ -829,12 +829,14 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     RK4 step per control period follows them as closely as the vehicle's own
     substeps (tests/test_env.py checks it against a projection onto the centreline).
     ``roads`` is a RoadStack; with ``lane_table`` (task.T.lane_table) the lookups
-    cross the start line of a closed road (the caller wraps s after the step)."""
+    cross the start line of a closed road (the caller wraps s after the step). The
+    curvature and road-heading rows must hold the centreline at s, and ``cursors``
+    its knot interval (the lane-keeping kernels keep the last observation's lookup at
+    s in the record): the first stage starts from them, without a lookup of its own."""
     half = 0.5 * dt
     for j in range(m):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
-    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half, dt)

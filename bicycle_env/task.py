@@ -62,7 +62,11 @@ RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for n
                 + ("cursor",)
                 # the lane table's cursor (as "cursor", for RoadStack.lanes) and the laps
                 # completed on a closed road (s wraps at the lap length)
-                + ("lane_cursor", "lap"))
+                + ("lane_cursor", "lap")
+                # the centreline's curvature [1/m] and heading [rad] at s, as the last
+                # observation looked them up: the first stage of the next step's road
+                # RK4 (road.advance_road_block) starts from them
+                + ("curvature", "road_heading"))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 
