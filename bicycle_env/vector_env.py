@@ -23,6 +23,7 @@ import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
 
+import numba
 import numpy as np
 from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
@@ -145,16 +146,49 @@ def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
     return n_step, n_reset
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+#: The scratch of one block at a time, which a task of run_batch allocates once for
+#: its blocks: floats, the block buffer and the start states; ints, the cursors and the
+#: rows that step and that reset; and the episode stream's one word.
+SCRATCH_FLOATS = BUFFER_SIZE + BLOCK_SIZE * START_SIZE
+SCRATCH_INTS = 3 * BLOCK_SIZE
+#: Tasks per numba thread in a parallel batch: enough for the threads to even out
+#: blocks that take longer (more resets), few enough that each allocates its
+#: scratch once for several blocks.
+TASKS_PER_THREAD = 4
+
+
+def blocks_per_task(num_envs: int) -> int:
+    """How many blocks each task of a parallel run_batch steps, on the numba threads
+    there are now."""
+    n_blocks = (num_envs + BLOCK_SIZE - 1) // BLOCK_SIZE
+    return max(1, n_blocks // (TASKS_PER_THREAD * numba.get_num_threads()))
+
+
+@njit(cache=True, inline="always")
+def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
+                max_episode_steps, distribution):
+    # Blocks first..last-1, in one scratch.
+    floats = np.empty(SCRATCH_FLOATS)
+    ints = np.empty(SCRATCH_INTS, dtype=np.int64)
+    stream = np.empty(1, dtype=np.uint64)
+    for b in range(first, last):
+        _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
+                   max_episode_steps, distribution, floats, ints, stream)
+
+
+# Compiled without reference counting, as the block kernels are (lane_keeping): a block
+# only borrows the batch's arrays and its task's scratch, and the threads would
+# otherwise contend for the arrays' shared counts block after block.
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-               distribution):
+               distribution, floats, ints, stream):
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
-    buf = np.empty(BUFFER_SIZE)
-    cursors = np.empty(BLOCK_SIZE, dtype=np.int64)
-    step_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
-    reset_rows = np.empty(BLOCK_SIZE, dtype=np.int64)
+    buf = floats[:BUFFER_SIZE]
+    cursors = ints[:BLOCK_SIZE]
+    step_rows = ints[BLOCK_SIZE:2 * BLOCK_SIZE]
+    reset_rows = ints[2 * BLOCK_SIZE:]
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
     status = batch.status
     elapsed = batch.elapsed
@@ -179,8 +213,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
         # (a random road, or one of a road set), then the vehicle (from ``distribution``,
         # VehicleDistribution.as_array, unless empty), then the start state, then the
         # actuators, the observation noise's key and its deviations (see episode_rng).
-        states = np.empty((BLOCK_SIZE, START_SIZE))
-        stream = np.empty(1, dtype=np.uint64)
+        states = floats[BUFFER_SIZE:].reshape((BLOCK_SIZE, START_SIZE))
         target_speed = task[T.target_speed]
         lane_table = task[T.lane_table] != 0.0
         road_speed = task[T.road_speed] != 0.0
@@ -204,7 +237,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                     fields[k] = given[k]
                 vehicle_row(fields, batch.params[i])
                 given[0] = math.nan
-            states[j] = nominal_state
+            for k in range(START_SIZE):
+                states[j, k] = nominal_state[k]
             if lane_table:
                 start_on_road(stream, roads, i, target_speed, road_speed, states[j])
             elif reset_config[RC.on_road] != 0.0:
@@ -228,7 +262,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-              distribution):
+              distribution, blocks_per_task):
     """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
     ``roads`` (a RoadStack), a block of BLOCK_SIZE vehicles per task on all numba
     threads, writing ``out`` (a StepOutput).
@@ -255,9 +289,10 @@ def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nomina
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    for b in prange((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps, distribution)
+    n_blocks = (batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE
+    for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
+        _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
+                    roads, out, task, reset_config, nominal_state, max_episode_steps, distribution)
     return -1
 
 
@@ -269,9 +304,8 @@ def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config,
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    for b in range((batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE):
-        _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps, distribution)
+    _run_blocks(0, (batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE, mode, mask, actions, batch, roads, out,
+                task, reset_config, nominal_state, max_episode_steps, distribution)
     return -1
 
 
@@ -496,9 +530,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
-        return (run_batch if self.parallel else run_batch_serial)(
-            mode, mask, actions, self._batch, self._roads, out, self._task, self._reset_config,
-            self._nominal_state, self.max_episode_steps, self._distribution)
+        if not self.parallel:
+            return run_batch_serial(mode, mask, actions, self._batch, self._roads, out, self._task,
+                                    self._reset_config, self._nominal_state, self.max_episode_steps,
+                                    self._distribution)
+        return run_batch(mode, mask, actions, self._batch, self._roads, out, self._task, self._reset_config,
+                         self._nominal_state, self.max_episode_steps, self._distribution,
+                         blocks_per_task(self.num_envs))
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
