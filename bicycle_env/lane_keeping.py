@@ -636,8 +636,9 @@ def _actuate_block(buf, m, rows, actuations, task):
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
                info):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
-    vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array; finite
-    actions: the caller checks) on its road of the RoadStack ``roads``: apply
+    vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array, or its only
+    row: a batch whose vehicles are all one passes that one; finite actions: the
+    caller checks) on its road of the RoadStack ``roads``: apply
     actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
     rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
     and the record's ``lap`` counts the laps."""
@@ -646,10 +647,11 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
+    shared_vehicle = params.shape[0] == 1
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, records, i)
-        load_vehicle(buf, j, params, i)
+        load_vehicle(buf, j, params, 0 if shared_vehicle else i)
         cursors[j] = int(records[i, REC.cursor])
         buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
         buf[ROW.lap + j] = records[i, REC.lap]
@@ -706,13 +708,14 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     layout task.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
     deviations) with zero commands (and an empty delay
-    queue) and no laps, each driving the vehicle params[rows[j]] on its road of the
-    RoadStack ``roads``, and observe them."""
+    queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
+    as step_block) on its road of the RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
+    shared_vehicle = params.shape[0] == 1
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, states, j)  # a start state has the record's first 8 entries
-        load_vehicle(buf, j, params, i)
+        load_vehicle(buf, j, params, 0 if shared_vehicle else i)
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.lateral_error + j] = 0.0

@@ -530,11 +530,17 @@ class BicyclePlanarVectorEnv(VectorEnv):
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
+        batch = self._batch
+        if self._one_vehicle and not self._given_vehicles and self.num_envs > 1:
+            # Every row's parameters are the first's: the kernels read that row alone
+            # (no draws or given vehicles write params in this call), which keeps the
+            # other rows out of the caches.
+            batch = batch._replace(params=batch.params[:1])
         if not self.parallel:
-            return run_batch_serial(mode, mask, actions, self._batch, self._roads, out, self._task,
+            return run_batch_serial(mode, mask, actions, batch, self._roads, out, self._task,
                                     self._reset_config, self._nominal_state, self.max_episode_steps,
                                     self._distribution)
-        return run_batch(mode, mask, actions, self._batch, self._roads, out, self._task, self._reset_config,
+        return run_batch(mode, mask, actions, batch, self._roads, out, self._task, self._reset_config,
                          self._nominal_state, self.max_episode_steps, self._distribution,
                          blocks_per_task(self.num_envs))
 
