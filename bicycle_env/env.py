@@ -533,6 +533,10 @@ class BicyclePlanarEnv(gym.Env):
         return state
 
     def __setstate__(self, state):
+        if state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE:
+            raise ValueError(f"this env was pickled by a bicycle_env whose vehicle record has "
+                             f"{state['_record'].shape[0]} entries; this version's has "
+                             f"{RECORD_SIZE + ACTUATION_SIZE}: make the env anew")
         # The info values are a view of the work array, which a copy must share.
         self.__dict__.update(state)
         self._info_values = self._scratch.info_values()

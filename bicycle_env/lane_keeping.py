@@ -371,8 +371,7 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
             for k in range(n_preview):
                 obs[rows[j], N_OBS_FIXED + k] = 0.0
         return
-    # The stack's arrays named once, outside the loop: each read of a field is a new
-    # reference to count.
+    # The stack's arrays named once, outside the loop.
     road_index, profiles, n_knots = roads.road_index, roads.profiles, roads.n_knots
     lanes, table = roads.lanes, roads.table
     for j in range(m):

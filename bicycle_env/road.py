@@ -693,7 +693,8 @@ def curvatures_ahead_in(profiles, road, n_knots, s, cursor, kappa_at_s, distance
                     slope = (k_next - k_c) / span
             if x >= s_next:  # beyond the last knot (c is the last interval): held
                 kappa = k_next
-            elif flat or (c == 0 and x <= s_c):  # before the first knot: held
+            elif flat or (x <= s_c and (c == 0 or x <= profiles[road, 0, 0])):
+                # before (or on) the first knot: held (c > 0 only past repeated first knots)
                 kappa = k_c
             else:
                 kappa = k_c + slope * (x - s_c)

@@ -82,8 +82,9 @@ class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
     them: ``records`` (n, RECORD_SIZE), ``actuations`` (n, ACTUATION_SIZE: the
     actuator and sensor state, task.ACT), ``params`` (n, N_PARAMS: each sub-env's
-    vehicle), ``status`` (n,) STATUS_* codes, ``elapsed`` (n,) steps,
-    ``rng_words`` (n, 4) PCG64 states and ``fields`` (n, N_FIELDS: each vehicle's
+    vehicle; run_batch may get its first row alone, see there), ``status`` (n,)
+    STATUS_* codes, ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states and
+    ``fields`` (n, N_FIELDS: each vehicle's
     ``VehicleParams`` fields, of which ``params`` is the kernel row) and
     ``given_fields`` (n, N_FIELDS: the fields of a vehicle the row's next reset drives
     instead of its own or its drawn one, NaN in column 0 for none; that reset clears
@@ -194,8 +195,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     elapsed = batch.elapsed
     n_knots = roads.n_knots
     profiles = roads.profiles
-    # Each array is named once: numba's parfor lowering drops a setitem on an
-    # attribute of a tuple argument (``out.rewards[i] = 0.0``) inside prange (numba 0.68).
+    # Each array is named once (before this ran as a prange body, numba's parfor
+    # lowering dropped a setitem on an attribute of a tuple argument, numba 0.68).
     rewards = out.rewards
     terminated = out.terminated
     truncated = out.truncated
@@ -264,8 +265,11 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
 def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
               distribution, blocks_per_task):
     """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
-    ``roads`` (a RoadStack), a block of BLOCK_SIZE vehicles per task on all numba
-    threads, writing ``out`` (a StepOutput).
+    ``roads`` (a RoadStack), in blocks of BLOCK_SIZE vehicles, ``blocks_per_task``
+    blocks per task on all numba threads (blocks_per_task()), writing ``out`` (a
+    StepOutput). ``batch.params`` may be the one row that every row drives (the
+    kernels then read it for all; it must not be with a distribution or given
+    vehicles, which write a row's own).
 
     ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
     in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
@@ -816,6 +820,16 @@ class BicyclePlanarVectorEnv(VectorEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         return state
+
+    def __setstate__(self, state):
+        # The kernels index the records and actuation rows without bounds checks: rows
+        # of another version's layout would be read past their ends.
+        batch = state["_batch"]
+        if batch.records.shape[1] != RECORD_SIZE or batch.actuations.shape[1] != ACTUATION_SIZE:
+            raise ValueError(f"this env was pickled by a bicycle_env whose vehicle records have "
+                             f"{batch.records.shape[1]} + {batch.actuations.shape[1]} entries; this version's "
+                             f"have {RECORD_SIZE} + {ACTUATION_SIZE}: make the env anew")
+        self.__dict__.update(state)
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its

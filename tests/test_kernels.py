@@ -191,11 +191,13 @@ def test_preview_walk_gives_curvature_in_bits_at_every_point():
     step = np.array([[0.0, 40.0, 40.0, 90.0, 140.0], [0.0, 0.0, 0.02, 0.02, -0.01], [0.0] * 5])
     # sloped first and last intervals: the curvature is held, not extrapolated, beyond the ends
     clothoids = np.array([[0.0, 50.0, 100.0], [0.01, -0.01, 0.015], [0.0] * 3])
+    # a repeated first knot, whose second curvature is -0.0: the hold keeps its sign
+    repeated_start = np.array([[0.0, 0.0, 50.0, 100.0], [0.01, -0.0, 0.02, 0.0], [0.0] * 4])
     distances = np.array([0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0, 2.0, 2.0, 300.0, 0.5])
     scale = 0.02
     rng = np.random.default_rng(0)
     checked = 0
-    for profile in (generated, step, clothoids):
+    for profile in (generated, step, clothoids, repeated_start):
         n = profile.shape[1]
         profiles = np.ascontiguousarray(profile).reshape((1, 3, n))
         for s in np.concatenate([rng.uniform(-30.0, profile[0, -1] + 30.0, 400), profile[0], [-5.0, profile[0, -1]]]):
@@ -204,7 +206,7 @@ def test_preview_walk_gives_curvature_in_bits_at_every_point():
             got = np.full((2, len(distances) + 3), np.nan)
             curvatures_ahead_in(profiles, 0, n, s, cursor, curvature_in(profiles, 0, n, s, cursor)[0], distances, 0,
                                 len(distances), scale, got, 1, 3)
-            np.testing.assert_array_equal(got[1, 3:], expected)
+            np.testing.assert_array_equal(got[1, 3:].view(np.int64), expected.view(np.int64))  # to the bit
             assert np.isnan(got[0]).all() and np.isnan(got[1, :3]).all()
             checked += 1
     assert checked > 1200

@@ -566,3 +566,25 @@ def test_vector_env_pickles_after_rendering():
         np.testing.assert_array_equal(frame, twin_frame)
     envs.close()
     twin.close()
+
+
+def test_a_pickle_of_another_record_layout_is_refused():
+    """The kernels index records without bounds checks, so an env pickled by a
+    version whose vehicle records were shorter (or longer) is refused on loading, not
+    stepped past its rows' ends."""
+    import pickle
+
+    envs = BicyclePlanarVectorEnv(num_envs=3)
+    envs.reset(seed=0)
+    state = envs.__getstate__()
+    state["_batch"] = state["_batch"]._replace(records=state["_batch"].records[:, :-2].copy())
+    with pytest.raises(ValueError, match="make the env anew"):
+        pickle.loads(pickle.dumps(envs)).__setstate__(state)
+    single = BicyclePlanarEnv()
+    single.reset(seed=0)
+    state = single.__getstate__()
+    state["_record"] = state["_record"][:-2].copy()
+    with pytest.raises(ValueError, match="make the env anew"):
+        pickle.loads(pickle.dumps(single)).__setstate__(state)
+    # the env's own pickles load
+    assert pickle.loads(pickle.dumps(envs)).num_envs == 3
