@@ -531,9 +531,9 @@ INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 @njit(cache=True, inline="always")
 def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
-    num_envs), a key at a time: a vehicle's values lie a whole row of the info array
-    apart, so writing them a vehicle at a time would touch N_INFO pages per vehicle
-    (more than the data TLB keeps), a key at a time one page per key and block."""
+    num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
+    copy), a key at a time: a vehicle's values lie a whole row of the info array apart,
+    and a key at a time writes each row's part of the block in one run."""
     for k in range(INFO_ROWS.shape[0]):
         row = INFO_ROWS[k]
         for j in range(m):

@@ -529,16 +529,21 @@ class BicyclePlanarVectorEnv(VectorEnv):
         """The vehicle: one VehicleParams when all sub-envs share it for good, else
         ``vehicles`` (always with a distribution, and once a reset option gave one)."""
         vehicles = self.vehicles
-        return vehicles[0] if self._one_vehicle and not self._given_vehicles else vehicles
+        return vehicles[0] if self._shares_one_vehicle else vehicles
+
+    @property
+    def _shares_one_vehicle(self) -> bool:
+        # Every sub-env drives the first one's vehicle, for good: no distribution draws
+        # and no reset option has given one (either makes params per sub-env).
+        return self._one_vehicle and not self._given_vehicles
 
     # --- helpers ------------------------------------------------------------
     def _run(self, mode: int, mask: np.ndarray, actions: np.ndarray, out: StepOutput) -> int:
         """One compiled batched call (run_batch); returns its invalid-row index."""
         batch = self._batch
-        if self._one_vehicle and not self._given_vehicles and self.num_envs > 1:
-            # Every row's parameters are the first's: the kernels read that row alone
-            # (no draws or given vehicles write params in this call), which keeps the
-            # other rows out of the caches.
+        if self._shares_one_vehicle and self.num_envs > 1:
+            # The kernels read the first row alone (no draws or given vehicles write
+            # params in this call), which keeps the other rows out of the caches.
             batch = batch._replace(params=batch.params[:1])
         if not self.parallel:
             return run_batch_serial(mode, mask, actions, batch, self._roads, out, self._task,
