@@ -110,6 +110,16 @@ def load_vehicle(buf, j, params, i):
 
 
 @njit(cache=True, inline="always")
+def load_one_vehicle(buf, m, params):
+    """Vehicle ``params[0]`` into slots 0..m-1 (a parameter row at a time, which
+    vectorises; load_vehicle's slot at a time does not)."""
+    for k in range(N_PARAMS):
+        value = params[0, k]
+        for j in range(m):
+            buf[ROW_PARAMS + k * BLOCK_SIZE + j] = value
+
+
+@njit(cache=True, inline="always")
 def load_state(buf, j, states, i):
     """The vehicle state in ``states[i]`` (its first N_STATE entries, dynamics.S
     order) into slot j."""

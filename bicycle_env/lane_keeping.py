@@ -29,6 +29,7 @@ from .block import (
     held_at,
     held_inputs_block,
     load_state,
+    load_one_vehicle,
     load_vehicle,
     vehicle_at,
 )
@@ -340,9 +341,6 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
         records[i, REC.s] = s
         records[i, REC.lateral_error] = lateral
         records[i, REC.prev_steer] = buf[ROW.steer_cmd + j]
-        records[i, REC.prev_torque_front] = buf[ROW.torque_cmd + j]
-        records[i, REC.prev_torque_rear] = buf[ROW.torque_rear_cmd + j]
-        records[i, REC.prev_steer_rear] = buf[ROW.steer_rear_cmd + j]
         records[i, REC.cursor] = cursors[j]
         records[i, REC.lane_cursor] = buf[ROW.lane_cursor + j]
         records[i, REC.lap] = buf[ROW.lap + j]
@@ -647,10 +645,13 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
     shared_vehicle = params.shape[0] == 1
+    if shared_vehicle:
+        load_one_vehicle(buf, m, params)
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, records, i)
-        load_vehicle(buf, j, params, 0 if shared_vehicle else i)
+        if not shared_vehicle:
+            load_vehicle(buf, j, params, i)
         cursors[j] = int(records[i, REC.cursor])
         buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
         buf[ROW.lap + j] = records[i, REC.lap]
@@ -711,10 +712,13 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     as step_block) on its road of the RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     shared_vehicle = params.shape[0] == 1
+    if shared_vehicle:
+        load_one_vehicle(buf, m, params)
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, states, j)  # a start state has the record's first 8 entries
-        load_vehicle(buf, j, params, 0 if shared_vehicle else i)
+        if not shared_vehicle:
+            load_vehicle(buf, j, params, i)
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.lateral_error + j] = 0.0

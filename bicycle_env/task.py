@@ -55,11 +55,13 @@ from .tires import tire_model_code
 
 # --- the record -------------------------------------------------------------
 #: One vehicle's mutable data between steps: its state and road coordinates, the
-#: previous normalised command, the road-profile cursor (the knot interval of the
-#: last lookup, as a float), the lane table's cursor, the laps, and the centreline at
-#: s. The info values of the last step or reset are not kept here: the kernels write
-#: them to a separate info array.
-RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + tuple("prev_" + name for name in INPUT_NAMES)
+#: previous normalised steer command (the steer-rate penalty's; no term reads the
+#: other commands' previous values, so the record, which every step reads and writes,
+#: does not keep them), the road-profile cursor (the knot interval of the last
+#: lookup, as a float), the lane table's cursor, the laps, and the centreline at s.
+#: The info values of the last step or reset are not kept here: the kernels write them
+#: to a separate info array.
+RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + ("prev_steer",)
                 + ("cursor",)
                 # the lane table's cursor (as "cursor", for RoadStack.lanes) and the laps
                 # completed on a closed road (s wraps at the lap length)

@@ -159,10 +159,13 @@ TASKS_PER_THREAD = 4
 
 
 def blocks_per_task(num_envs: int) -> int:
-    """How many blocks each task of a parallel run_batch steps, on the numba threads
-    there are now."""
+    """How many blocks each task of a parallel run_batch of ``num_envs`` vehicles
+    steps: TASKS_PER_THREAD tasks for each of the most threads numba may run
+    (``numba.config.NUMBA_NUM_THREADS``; fewer set by ``numba.set_num_threads`` take
+    more tasks each). Not from ``numba.get_num_threads()``, which takes a lock on each
+    call, nor inside run_batch, which numba then could not cache."""
     n_blocks = (num_envs + BLOCK_SIZE - 1) // BLOCK_SIZE
-    return max(1, n_blocks // (TASKS_PER_THREAD * numba.get_num_threads()))
+    return max(1, n_blocks // (TASKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS))
 
 
 @njit(cache=True, inline="always")
@@ -311,6 +314,12 @@ def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config,
     _run_blocks(0, (batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE, mode, mask, actions, batch, roads, out,
                 task, reset_config, nominal_state, max_episode_steps, distribution)
     return -1
+
+
+def _one_vehicle_batch(batch: Batch) -> Batch:
+    """``batch`` with its first parameter row alone, which run_batch then reads for
+    every row (a view: the other arrays are batch's own)."""
+    return batch._replace(params=batch.params[:1])
 
 
 def _autoreset_mode(mode) -> AutoresetMode | None:
@@ -475,6 +484,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
                             fields=fields.reshape(self.num_envs, N_FIELDS),
                             given_fields=np.full((self.num_envs, N_FIELDS), math.nan))
+        self._one_vehicle_batch = _one_vehicle_batch(self._batch)
+        self._blocks_per_task = blocks_per_task(self.num_envs)
         self._task = task.task_array(self.road)
         self._reset_config = task.reset_config(self.road)
         self._nominal_state = task.nominal_state(self.road)
@@ -544,14 +555,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if self._shares_one_vehicle and self.num_envs > 1:
             # The kernels read the first row alone (no draws or given vehicles write
             # params in this call), which keeps the other rows out of the caches.
-            batch = batch._replace(params=batch.params[:1])
+            batch = self._one_vehicle_batch
         if not self.parallel:
             return run_batch_serial(mode, mask, actions, batch, self._roads, out, self._task,
                                     self._reset_config, self._nominal_state, self.max_episode_steps,
                                     self._distribution)
         return run_batch(mode, mask, actions, batch, self._roads, out, self._task, self._reset_config,
-                         self._nominal_state, self.max_episode_steps, self._distribution,
-                         blocks_per_task(self.num_envs))
+                         self._nominal_state, self.max_episode_steps, self._distribution, self._blocks_per_task)
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
@@ -824,6 +834,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # a copy rebuilds its own at its first render().
         state = self.__dict__.copy()
         state["_renderer"] = None
+        del state["_one_vehicle_batch"]  # a view of _batch's arrays, made anew on loading
         return state
 
     def __setstate__(self, state):
@@ -835,6 +846,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
                              f"{batch.records.shape[1]} + {batch.actuations.shape[1]} entries; this version's "
                              f"have {RECORD_SIZE} + {ACTUATION_SIZE}: make the env anew")
         self.__dict__.update(state)
+        self._one_vehicle_batch = _one_vehicle_batch(batch)
+        self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
