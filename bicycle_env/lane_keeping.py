@@ -53,6 +53,7 @@ from .task import (
     CONTEXT_COLUMNS,
     INFO_KEYS,
     N_CONTEXT,
+    N_DELAYED,
     N_OBS_FIXED,
     OBS_CURVATURE_SCALE,
     OBS_HEADING_SCALE,
@@ -711,6 +712,7 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
     as step_block) on its road of the RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
+    actuated = task[T.actuated] != 0.0
     shared_vehicle = params.shape[0] == 1
     if shared_vehicle:
         load_one_vehicle(buf, m, params)
@@ -734,8 +736,9 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         actuations[i, ACT.applied_torque_front] = states[j, START.applied_torque_front]
         actuations[i, ACT.applied_torque_rear] = states[j, START.applied_torque_rear]
         actuations[i, ACT.applied_steer_rear] = states[j, START.applied_steer_rear]
-        for k in range(ACT.delayed_0_steer, ACT.noise_key):
-            actuations[i, k] = 0.0
+        if actuated:  # the queue is read only with actuators (_actuate_block)
+            for k in range(ACT.delayed_0_steer, ACT.delayed_0_steer + N_DELAYED):
+                actuations[i, k] = 0.0
         actuations[i, ACT.noise_key] = states[j, START.noise_key]
         actuations[i, ACT.noise_count] = 0.0
         actuations[i, ACT.steer_rate_limit] = states[j, START.steer_rate_limit]

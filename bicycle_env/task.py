@@ -74,22 +74,24 @@ REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 
 #: A vehicle's actuator and sensor state (bicycle_env.actuators), beside its record:
-#: the applied inputs [rad, N m], the last MAX_DELAY_STEPS normalised commands
-#: (``delayed_0_*`` the latest), the observation noise's key and draw count, and the
+#: the applied inputs [rad, N m], the observation noise's key and draw count, the
 #: episode's actuators (ACTUATOR_NAMES: rate limit [rad/s], lags [s], delay [periods],
 #: drawn at the reset when ranged) with their lags' retention per period,
-#: exp(-dt / lag), and the episode's sensor noise deviations (NOISE_DEVIATION_NAMES,
-#: SI; drawn at the reset when ranged). Kept out of the record, which every step reads and writes, because
-#: only a step with actuators or noise on reads it: a record four times as long made
-#: the 4,096-env step a quarter slower (the records of a batch then outgrow a core's
-#: L2 cache; benchmarks/ab_commits.py).
+#: exp(-dt / lag), the episode's sensor noise deviations (NOISE_DEVIATION_NAMES, SI;
+#: drawn at the reset when ranged), and last the MAX_DELAY_STEPS normalised commands
+#: of the delay queue (``delayed_0_*`` the latest), which only a task with actuators
+#: reads, so that a reset without them writes the first lines of the row alone. Kept
+#: out of the record, which every step reads and writes, because only a step with
+#: actuators or noise on reads it: a record four times as long made the 4,096-env
+#: step a quarter slower (the records of a batch then outgrow a core's L2 cache;
+#: benchmarks/ab_commits.py).
 APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 NOISE_DEVIATION_NAMES = tuple("noise_" + name for name in NOISY_QUANTITIES)
-ACTUATION_NAMES = (APPLIED_INPUT_NAMES
-                   + tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
-                   + ("noise_key", "noise_count") + ACTUATOR_NAMES + ("steer_retention", "torque_retention")
-                   + NOISE_DEVIATION_NAMES)
+DELAY_QUEUE_NAMES = tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)
+ACTUATION_NAMES = (APPLIED_INPUT_NAMES + ("noise_key", "noise_count") + ACTUATOR_NAMES
+                   + ("steer_retention", "torque_retention") + NOISE_DEVIATION_NAMES + DELAY_QUEUE_NAMES)
 ACT = index_of(ACTUATION_NAMES, "ActuationIndex")
+N_DELAYED = len(DELAY_QUEUE_NAMES)
 ACTUATION_SIZE = len(ACTUATION_NAMES)
 #: A start state, what a reset starts a record from: the vehicle state and road
 #: coordinates, the actuators' applied inputs, the observation noise's key, the
