@@ -505,6 +505,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._trace = None
         if render_mode is not None:
             self._trace = np.zeros((self.num_envs, min(self.max_episode_steps + 1, MAX_TRACE_POINTS), 2))
+        #: rgb_array: each sub-env's applied steer angle [rad] after its last step or reset.
+        self._drawn_steer = np.zeros(self.num_envs)
         self._render_roads: list[Road | None] = [None] * self.num_envs
         self._needs_reset = True
 
@@ -637,12 +639,19 @@ class BicyclePlanarVectorEnv(VectorEnv):
         return fields_rows([self.task.checked_params_option(vehicle, f"options['params'][{i}]")
                             for i, vehicle in enumerate(given)])
 
-    def _after_run(self, reset_rows: np.ndarray | None) -> None:
-        """Bookkeeping of rendering after a kernel call that reset the rows flagged
-        by ``reset_rows`` (None: none): each trail gets its vehicle's position, and a
-        reset sub-env's road is built anew when next drawn."""
+    def _after_run(self, reset_rows: np.ndarray | None, values: np.ndarray,
+                   touched: np.ndarray | None = None) -> None:
+        """Bookkeeping of rendering after a kernel call that wrote the info ``values``
+        of the rows flagged by ``touched`` (None: all) and reset those flagged by
+        ``reset_rows`` (None: none): each trail gets its vehicle's position, each
+        touched sub-env's drawn steer angle its info's, and a reset sub-env's road is
+        built anew when next drawn."""
         if self._trace is None:
             return
+        if touched is None:
+            self._drawn_steer = values[I.steer].copy()
+        else:
+            self._drawn_steer[touched] = values[I.steer, touched]
         rows = np.arange(self.num_envs)
         positions = self._batch.records[:, [S.x, S.y]]
         self._trace[rows, self._batch.elapsed % self._trace.shape[1]] = positions
@@ -696,7 +705,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 rng, self._seeds[i] = seeding.np_random(s)
                 self._batch.rng_words[i] = pcg64_words(rng)
         # A masked reset keeps the other rows' observations and info values.
-        values = np.empty((N_INFO, self.num_envs)) if rows is None else self._last_info.copy()
+        # A masked reset's info holds the reset rows' values alone (_info_dict).
+        values = np.empty((N_INFO, self.num_envs))
         obs = np.empty_like(self._obs) if rows is None else self._obs.copy()
         no_flags = np.zeros(self.num_envs, dtype=np.bool_)
         if given is not None:
@@ -707,14 +717,13 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self._autoreset[resetting] = False
         self._ended[resetting] = False
         self._batch.status[resetting] = 0
-        self._after_run(self._all_rows if rows is None else rows)
+        self._after_run(self._all_rows if rows is None else rows, values, rows)
         self._needs_reset = False
         if given is not None and self._fixed_fields is not None:
             # A given vehicle lasts one episode: each fixed sub-env's next reset (an
             # autoreset included) brings its own back, as the single env's does.
             self._give_vehicles(self._fixed_fields, self._all_rows if rows is None else rows)
         self._obs = obs
-        self._last_info = values
         return obs.copy(), self._info_dict(values, self._batch.status, rows)
 
     def _give_vehicles(self, fields: np.ndarray, rows: np.ndarray) -> None:
@@ -749,17 +758,19 @@ class BicyclePlanarVectorEnv(VectorEnv):
                         StepOutput(obs, rewards, values, terminated, truncated))
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
+        # The info array is not kept: once the caller drops it, the next step's comes
+        # from the same memory, still in the cache (a kept one made the next step write
+        # the one before, and the step slower).
         self._obs = obs
-        self._last_info = values
         if next_step or disabled:
-            self._after_run(autoresetting)
+            self._after_run(autoresetting, values)
             if disabled:
                 self._ended = terminated | truncated
             return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
 
         done = np.flatnonzero(terminated | truncated)
         if not len(done):
-            self._after_run(None)
+            self._after_run(None, values)
             return obs, rewards, terminated, truncated, self._info_dict(values, self._batch.status)
         # As SyncVectorEnv: final_obs an object array (None where not done), final_info
         # the batched info of the final steps (zeros and None where not done), both masked.
@@ -775,7 +786,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         resetting = np.zeros(self.num_envs, dtype=np.bool_)
         resetting[done] = True
         self._run(MODE_RESET, resetting, self._no_actions, StepOutput(obs, rewards, values, terminated, truncated))
-        self._after_run(resetting)
+        self._after_run(resetting, values)
         status = self._batch.status.copy()
         status[done] = 0
         infos = self._info_dict(values, status)
@@ -798,7 +809,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
                                              roads_kept=min(self.num_envs, RENDER_ROADS_KEPT))
         vehicles = self.vehicles
         return tuple(self._renderer.render(self._road_of(i), self._batch.records[i, :N_STATE], vehicles[i],
-                                           float(self._last_info[I.steer, i]), self._trail_of(i))
+                                           float(self._drawn_steer[i]), self._trail_of(i))
                      for i in range(self.num_envs))
 
     def _road_of(self, i: int) -> Road | None:
