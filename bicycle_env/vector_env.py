@@ -704,8 +704,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
             if s is not None and (rows is None or rows[i]):
                 rng, self._seeds[i] = seeding.np_random(s)
                 self._batch.rng_words[i] = pcg64_words(rng)
-        # A masked reset keeps the other rows' observations and info values.
-        # A masked reset's info holds the reset rows' values alone (_info_dict).
+        # A masked reset keeps the other rows' observations; its info holds the reset
+        # rows' values alone (_info_dict zeroes the others).
         values = np.empty((N_INFO, self.num_envs))
         obs = np.empty_like(self._obs) if rows is None else self._obs.copy()
         no_flags = np.zeros(self.num_envs, dtype=np.bool_)
@@ -845,7 +845,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # a copy rebuilds its own at its first render().
         state = self.__dict__.copy()
         state["_renderer"] = None
-        del state["_one_vehicle_batch"]  # a view of _batch's arrays, made anew on loading
+        state.pop("_one_vehicle_batch", None)  # a view of _batch's arrays, made anew on loading
         return state
 
     def __setstate__(self, state):
