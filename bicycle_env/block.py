@@ -110,13 +110,19 @@ def load_vehicle(buf, j, params, i):
 
 
 @njit(cache=True, inline="always")
-def load_one_vehicle(buf, m, params):
-    """Vehicle ``params[0]`` into slots 0..m-1 (a parameter row at a time, which
-    vectorises; load_vehicle's slot at a time does not)."""
-    for k in range(N_PARAMS):
-        value = params[0, k]
-        for j in range(m):
-            buf[ROW_PARAMS + k * BLOCK_SIZE + j] = value
+def load_vehicles(buf, m, rows, params):
+    """The vehicles of slots 0..m-1: ``params[rows[j]]`` into slot j, or, when
+    ``params`` has one row (a batch whose vehicles are all one passes that one), that
+    row into every slot, a parameter row at a time (which vectorises; load_vehicle's
+    slot at a time does not)."""
+    if params.shape[0] == 1:
+        for k in range(N_PARAMS):
+            value = params[0, k]
+            for j in range(m):
+                buf[ROW_PARAMS + k * BLOCK_SIZE + j] = value
+        return
+    for j in range(m):
+        load_vehicle(buf, j, params, rows[j])
 
 
 @njit(cache=True, inline="always")

@@ -29,8 +29,7 @@ from .block import (
     held_at,
     held_inputs_block,
     load_state,
-    load_one_vehicle,
-    load_vehicle,
+    load_vehicles,
     vehicle_at,
 )
 from .actuators import N_NOISY, draw_episode_actuators, draw_episode_noise, lag_retention, lagged, rate_limited
@@ -645,14 +644,10 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     max_torque = task[T.max_torque]
     max_torque_rear = task[T.max_torque_rear]
     max_steer_rear = task[T.max_steer_rear]
-    shared_vehicle = params.shape[0] == 1
-    if shared_vehicle:
-        load_one_vehicle(buf, m, params)
+    load_vehicles(buf, m, rows, params)
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, records, i)
-        if not shared_vehicle:
-            load_vehicle(buf, j, params, i)
         cursors[j] = int(records[i, REC.cursor])
         buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
         buf[ROW.lap + j] = records[i, REC.lap]
@@ -708,19 +703,15 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout task.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
-    deviations) with zero commands (and an empty delay
+    deviations) with zero commands (and, with actuators, an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
     as step_block) on its road of the RoadStack ``roads``, and observe them."""
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     actuated = task[T.actuated] != 0.0
-    shared_vehicle = params.shape[0] == 1
-    if shared_vehicle:
-        load_one_vehicle(buf, m, params)
+    load_vehicles(buf, m, rows, params)
     for j in range(m):
         i = rows[j]
         _load_record(buf, j, states, j)  # a start state has the record's first 8 entries
-        if not shared_vehicle:
-            load_vehicle(buf, j, params, i)
         if not on_road:
             buf[ROW.s + j] = 0.0
             buf[ROW.lateral_error + j] = 0.0
