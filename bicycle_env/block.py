@@ -29,9 +29,15 @@ from .dynamics import HELD_INPUT_NAMES, N_STATE, STATE_NAMES, HeldInputs, held_i
 from .layout import index_of
 from .params import N_PARAMS, PARAM_NAMES, VehicleRow
 
-#: Vehicles per block. A block's buffer (``N_BLOCK_ROWS * BLOCK_SIZE`` floats, about
-#: 31 KB) stays in a core's L1 cache; 64-vehicle blocks also split 4096 vehicles into
-#: 64 tasks for the threads.
+#: The knot intervals the curvature preview's vectorised form covers (the one
+#: holding s and those after it; road.preview_curvatures_block). A generated road's
+#: 80 m preview crosses three knots or fewer (four take an S-bend of the shortest
+#: sections); one that reaches further is taken point by point.
+PREVIEW_INTERVALS = 4
+
+#: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
+#: 44 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
+#: 64-vehicle blocks also split 4096 vehicles into 64 blocks for the threads' tasks.
 BLOCK_SIZE = 64
 
 #: The rows of the block buffer. The vehicle's state rows and its parameter rows each
@@ -59,6 +65,16 @@ BLOCK_ROWS = (
         # parameter row (lane_keeping._road_grip_block), for the context observation
         "vehicle_mu",
     )
+    # the curvature preview (road.preview_curvatures_block): the arc length [m] and
+    # curvature [1/m] of PREVIEW_INTERVALS + 1 knots from the start of the interval
+    # holding s, the intervals' slopes [1/m^2] (NaN for a step), the road's end [m]
+    # if the preview's knots reach it (else inf), its first
+    # knot [m], whether every point lies within the intervals (1.0) and one point's
+    # observation entry
+    + tuple(f"preview_knot_s_{t}" for t in range(PREVIEW_INTERVALS + 1))
+    + tuple(f"preview_knot_curvature_{t}" for t in range(PREVIEW_INTERVALS + 1))
+    + tuple(f"preview_slope_{t}" for t in range(PREVIEW_INTERVALS))
+    + ("preview_road_end", "preview_road_start", "preview_within", "preview_entry")
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES
 )

@@ -41,11 +41,11 @@ from .road import (
     advance_road_block,
     centreline_in,
     curvature_on,
-    curvatures_ahead_in,
     knot_interval_at,
     lane_in,
     lap_position,
     lookup_centreline_block,
+    preview_curvatures_block,
 )
 from .task import (
     ACT,
@@ -369,6 +369,11 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
             for k in range(n_preview):
                 obs[rows[j], N_OBS_FIXED + k] = 0.0
         return
+    if not lane_table:
+        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, n_preview, OBS_CURVATURE_SCALE,
+                                 obs, N_OBS_FIXED)
+        return
+    # A road with a lane table (a closed one wraps): point by point.
     # The stack's arrays named once, outside the loop.
     road_index, profiles, n_knots = roads.road_index, roads.profiles, roads.n_knots
     lanes, table = roads.lanes, roads.table
@@ -378,25 +383,21 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
         preview_cursor = cursors[j]
         road = road_index[i]
         n = n_knots[road]
-        if lane_table:
-            lap_length = table[road, RD.lap_length]
+        lap_length = table[road, RD.lap_length]
+        for k in range(n_preview):
+            distance = task[PREVIEW_START + k]
+            if distance == 0.0:
+                kappa = buf[ROW.curvature + j]
+            else:
+                kappa, preview_cursor = curvature_on(profiles, road, n, s + distance, preview_cursor, lap_length)
+            obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+        if road_speed:
+            lane_cursor = int(buf[ROW.lane_cursor + j])
+            n_lane = int(table[road, RD.n_lane_knots])
             for k in range(n_preview):
-                distance = task[PREVIEW_START + k]
-                if distance == 0.0:
-                    kappa = buf[ROW.curvature + j]
-                else:
-                    kappa, preview_cursor = curvature_on(profiles, road, n, s + distance, preview_cursor, lap_length)
-                obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
-            if road_speed:
-                lane_cursor = int(buf[ROW.lane_cursor + j])
-                n_lane = int(table[road, RD.n_lane_knots])
-                for k in range(n_preview):
-                    speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
-                                                    lane_cursor, lap_length)[2:]
-                    obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
-        else:
-            curvatures_ahead_in(profiles, road, n, s, preview_cursor, buf[ROW.curvature + j], task, PREVIEW_START,
-                                n_preview, OBS_CURVATURE_SCALE, obs, i, N_OBS_FIXED)
+                speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
+                                                lane_cursor, lap_length)[2:]
+                obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
 
 
 @njit(cache=True, inline="always")

@@ -23,9 +23,9 @@ from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import literal_unroll, njit
 
-from .block import ROW
+from .block import BLOCK_SIZE, PREVIEW_INTERVALS, ROW
 from .layout import index_of
 from .episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from .params import GRAVITY
@@ -849,6 +849,106 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
         buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
         buf[ROW.lateral_error + j] = buf[ROW.lateral_error + j] + dt / 6.0 * buf[ROW.e_sum + j]
+
+
+# The preview rows of slot j: knot t's arc length and curvature, interval t's slope.
+_KNOT_S = ROW.preview_knot_s_0
+_KNOT_CURVATURE = ROW.preview_knot_curvature_0
+_SLOPE = ROW.preview_slope_0
+# The intervals, and those after the first, for literal_unroll: a loop over them
+# inside the loop over the slots (or around it, offsetting its rows) keeps LLVM from
+# vectorising that loop; unrolled, each row offset is a constant.
+_INTERVALS = tuple(range(PREVIEW_INTERVALS))
+_LATER_INTERVALS = _INTERVALS[1:]
+
+
+@njit(cache=True, inline="always")
+def _interval_slopes(buf, m, t):
+    # Row t of the preview slopes: interval t's (k_t+1 - k_t) / span, as
+    # curvature_in divides it, or NaN for a step.
+    for j in range(m):
+        span = buf[_KNOT_S + (t + 1) * BLOCK_SIZE + j] - buf[_KNOT_S + t * BLOCK_SIZE + j]
+        slope = (buf[_KNOT_CURVATURE + (t + 1) * BLOCK_SIZE + j] - buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j]) / span
+        buf[_SLOPE + t * BLOCK_SIZE + j] = slope if span > 0.0 else math.nan
+
+
+@njit(cache=True, inline="always")
+def _interval_reached(buf, j, x, t, s_c, k_c, slope):
+    # (start, curvature, slope) of preview interval t if x lies at or past its start,
+    # else the ones given; loaded either way, so that the choice is a select.
+    s_t = buf[_KNOT_S + t * BLOCK_SIZE + j]
+    k_t = buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j]
+    slope_t = buf[_SLOPE + t * BLOCK_SIZE + j]
+    reached = x >= s_t
+    return s_t if reached else s_c, k_t if reached else k_c, slope_t if reached else slope
+
+
+@njit(cache=True, inline="always")
+def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, count, scale, obs, column):
+    """:func:`curvatures_ahead_in` for slots 0..m-1 of a block buffer, each on its road
+    ``roads.road_index[rows[j]]`` of the RoadStack ``roads``, at the arc length in its
+    s row, with ``cursors[j]`` the knot interval holding it and its curvature row the
+    curvature there, into ``obs[rows[j], column + k]``; the distances must be >= 0
+    (and the caller's error model numpy's: a step's slope divides by zero).
+
+    A slot whose points all lie within PREVIEW_INTERVALS knot intervals from that one
+    (a generated road's do) is previewed by selects among those intervals, which the
+    block's preview rows hold: the loop over the slots then vectorises, the slopes'
+    divisions included. The others are previewed point by point, by
+    curvatures_ahead_in. Both give curvature_in's bits: each point's interval is the
+    last one starting at or below it, and its curvature the same expression."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    farthest = 0.0
+    for k in range(count):
+        farthest = max(farthest, distances[first + k])
+    n_within = 0
+    for j in range(m):
+        r = road_index[rows[j]]
+        c = cursors[j]
+        last = n_knots[r] - 1
+        for t in range(PREVIEW_INTERVALS + 1):
+            knot = min(c + t, last)
+            buf[_KNOT_S + t * BLOCK_SIZE + j] = profiles[r, 0, knot]
+            buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j] = profiles[r, 1, knot]
+        # The knot after the intervals, or the road's last. Knots past it are read as
+        # the last (a point reaching them is beyond the end, which holds its curvature).
+        end = min(c + PREVIEW_INTERVALS, last)
+        buf[ROW.preview_road_start + j] = profiles[r, 0, 0]
+        buf[ROW.preview_road_end + j] = profiles[r, 0, last] if end == last else math.inf
+        # s + farthest bounds every s + distance (rounding is monotonic).
+        within = end == last or buf[ROW.s + j] + farthest < profiles[r, 0, end]
+        buf[ROW.preview_within + j] = 1.0 if within else 0.0
+        n_within += 1 if within else 0
+    if n_within > 0:
+        for t in literal_unroll(_INTERVALS):
+            _interval_slopes(buf, m, t)
+        for k in range(count):
+            distance = distances[first + k]
+            for j in range(m):
+                x = buf[ROW.s + j] + distance
+                s_c, k_c, slope = buf[_KNOT_S + j], buf[_KNOT_CURVATURE + j], buf[_SLOPE + j]
+                for t in literal_unroll(_LATER_INTERVALS):
+                    s_c, k_c, slope = _interval_reached(buf, j, x, t, s_c, k_c, slope)
+                kappa = k_c + slope * (x - s_c)
+                # Held on a step and before the first knot, and beyond the last; each
+                # value loaded before the choice, which is then a select.
+                road_start = buf[ROW.preview_road_start + j]
+                kappa = k_c if math.isnan(slope) or x <= road_start else kappa
+                k_last = buf[_KNOT_CURVATURE + PREVIEW_INTERVALS * BLOCK_SIZE + j]
+                kappa = k_last if x >= buf[ROW.preview_road_end + j] else kappa
+                kappa_at_s = buf[ROW.curvature + j]
+                kappa = kappa_at_s if distance == 0.0 else kappa
+                buf[ROW.preview_entry + j] = min(max(kappa / scale, -1.0), 1.0)
+            for j in range(m):
+                obs[rows[j], column + k] = buf[ROW.preview_entry + j]
+    if n_within < m:
+        for j in range(m):
+            if buf[ROW.preview_within + j] == 0.0:
+                r = road_index[rows[j]]
+                curvatures_ahead_in(profiles, r, n_knots[r], buf[ROW.s + j], cursors[j], buf[ROW.curvature + j],
+                                    distances, first, count, scale, obs, rows[j], column)
 
 
 @njit(cache=True)

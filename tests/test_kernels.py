@@ -14,7 +14,8 @@ from numba import njit
 
 from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
 from bicycle_env.lane_keeping import sideslip_exceeds
-from bicycle_env.road import Road, curvature_in, curvatures_ahead_in
+from bicycle_env.block import BLOCK_SIZE, BUFFER_SIZE, ROW
+from bicycle_env.road import Road, RoadStack, curvature_in, curvatures_ahead_in, preview_curvatures_block
 from bicycle_env.task import LaneKeepingSpec, T
 from bicycle_env.trig import atan, sincos, wrap_angle
 from bicycle_env.vector_env import BicyclePlanarVectorEnv
@@ -210,6 +211,73 @@ def test_preview_walk_gives_curvature_in_bits_at_every_point():
             assert np.isnan(got[0]).all() and np.isnan(got[1, :3]).all()
             checked += 1
     assert checked > 1200
+
+
+@njit(error_model="numpy")  # as the block kernels: a step's slope divides by zero
+def _preview_blocks(roads, s, kappa_at_s, cursors, distances, scale, obs, within):
+    # preview_curvatures_block over the vehicles in blocks of BLOCK_SIZE (the last one
+    # partial); ``within`` gets each vehicle's preview_within row.
+    buf = np.zeros(BUFFER_SIZE)
+    rows = np.empty(BLOCK_SIZE, dtype=np.int64)
+    block_cursors = np.empty(BLOCK_SIZE, dtype=np.int64)
+    n = s.shape[0]
+    for lo in range(0, n, BLOCK_SIZE):
+        m = min(BLOCK_SIZE, n - lo)
+        for j in range(m):
+            rows[j] = lo + j
+            block_cursors[j] = cursors[lo + j]
+            buf[ROW.s + j] = s[lo + j]
+            buf[ROW.curvature + j] = kappa_at_s[lo + j]
+        preview_curvatures_block(buf, m, rows, roads, block_cursors, distances, 0, distances.shape[0], scale, obs, 3)
+        for j in range(m):
+            within[lo + j] = buf[ROW.preview_within + j]
+
+
+def test_block_preview_gives_curvature_in_bits_at_every_point():
+    # The block preview (selects among the intervals ahead, vectorised over the slots;
+    # point by point where the points reach further) against curvature_in at every
+    # point, on a stack of roads mixed in each block: generated roads, a curvature step,
+    # sloped end intervals, a repeated first knot whose second curvature is -0.0, and
+    # knots every metre (every preview reaches past its intervals); before the start,
+    # beyond the end, and with distances out of order, repeated and past the intervals.
+    rng = np.random.default_rng(5)
+    shapes = [Road.random(np.random.default_rng(k), length=1500.0, design_speed=20.0).profile for k in range(4)]
+    shapes.append(np.array([[0.0, 40.0, 40.0, 90.0, 140.0], [0.0, 0.0, 0.02, 0.02, -0.01], [0.0] * 5]))
+    shapes.append(np.array([[0.0, 50.0, 100.0], [0.01, -0.01, 0.015], [0.0] * 3]))
+    shapes.append(np.array([[0.0, 0.0, 50.0, 100.0], [0.01, -0.0, 0.02, 0.0], [0.0] * 4]))
+    dense_s = np.arange(0.0, 301.0)
+    shapes.append(np.array([dense_s, 0.01 * np.sin(dense_s / 7.0), np.zeros_like(dense_s)]))
+    n_knots = np.array([p.shape[1] for p in shapes], dtype=np.int64)
+    profiles = np.zeros((len(shapes), 3, n_knots.max()))
+    for r, p in enumerate(shapes):
+        profiles[r, :, :p.shape[1]] = p
+    scale = 0.02
+    for distances in (np.array([0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0]),
+                      np.array([80.0, 2.0, 0.0, 2.0, 0.5, 40.0, 300.0, 0.0])):
+        n = 1500
+        road_index = rng.integers(0, len(shapes), n)
+        ends = profiles[road_index, 0, n_knots[road_index] - 1]
+        s = rng.uniform(-30.0, ends + 30.0)
+        s[:40] = profiles[road_index[:40], 0, rng.integers(0, 3, 40)]  # on knots, the first ones too
+        cursors = np.empty(n, dtype=np.int64)
+        kappa_at_s = np.empty(n)
+        expected = np.empty((n, len(distances)))
+        for i in range(n):
+            r = road_index[i]
+            kappa_at_s[i], cursors[i] = curvature_in(profiles, r, n_knots[r], s[i], int(rng.integers(0, n_knots[r])))
+            expected[i] = _preview_by_curvature_in(profiles, r, n_knots[r], s[i], cursors[i], distances, scale)
+        roads = RoadStack(road_index, profiles, n_knots, np.zeros((1, 4, 2)), np.zeros((1, 6)), np.zeros((1, 2, 2)))
+        obs = np.full((n, len(distances) + 5), np.nan)
+        within = np.empty(n)
+        _preview_blocks(roads, s, kappa_at_s, cursors, distances, scale, obs, within)
+        np.testing.assert_array_equal(obs[:, 3:3 + len(distances)].view(np.int64), expected.view(np.int64))
+        assert np.isnan(obs[:, :3]).all() and np.isnan(obs[:, 3 + len(distances):]).all()
+        # Both forms ran: a generated road's points lie within the intervals, and on the
+        # dense road they reach past them (but near its end, where they are the last ones).
+        generated = (road_index < 4) & (s >= 0.0) & (s + distances.max() < ends)
+        dense = (road_index == len(shapes) - 1) & (s < ends - 100.0)
+        assert within[generated].all() == (distances.max() < 100.0) and generated.sum() > 100
+        assert not within[dense].any() and dense.sum() > 50
 
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
