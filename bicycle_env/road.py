@@ -23,7 +23,7 @@ from functools import cached_property
 from typing import NamedTuple
 
 import numpy as np
-from numba import literal_unroll, njit
+from numba import njit
 
 from .block import BLOCK_SIZE, PREVIEW_INTERVALS, ROW
 from .layout import index_of
@@ -855,11 +855,11 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
 _KNOT_S = ROW.preview_knot_s_0
 _KNOT_CURVATURE = ROW.preview_knot_curvature_0
 _SLOPE = ROW.preview_slope_0
-# The intervals, and those after the first, for literal_unroll: a loop over them
-# inside the loop over the slots (or around it, offsetting its rows) keeps LLVM from
-# vectorising that loop; unrolled, each row offset is a constant.
-_INTERVALS = tuple(range(PREVIEW_INTERVALS))
-_LATER_INTERVALS = _INTERVALS[1:]
+# preview_curvatures_block writes out one call per interval: a loop over them inside
+# the loop over the slots (or around it, offsetting its rows) keeps LLVM from
+# vectorising that loop, and numba's literal_unroll added seconds to the cold compile.
+if PREVIEW_INTERVALS != 4:
+    raise ImportError("road.preview_curvatures_block is written out for 4 preview intervals")
 
 
 @njit(cache=True, inline="always")
@@ -883,13 +883,14 @@ def _interval_reached(buf, j, x, t, s_c, k_c, slope):
     return s_t if reached else s_c, k_t if reached else k_c, slope_t if reached else slope
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, count, scale, obs, column):
     """:func:`curvatures_ahead_in` for slots 0..m-1 of a block buffer, each on its road
     ``roads.road_index[rows[j]]`` of the RoadStack ``roads``, at the arc length in its
     s row, with ``cursors[j]`` the knot interval holding it and its curvature row the
-    curvature there, into ``obs[rows[j], column + k]``; the distances must be >= 0
-    (and the caller's error model numpy's: a step's slope divides by zero).
+    curvature there, into ``obs[rows[j], column + k]``; the distances must be >= 0.
+    Compiled on its own (not inlined into each caller, for the cold compile's sake),
+    with numpy's error model: a step's slope divides by zero.
 
     A slot whose points all lie within PREVIEW_INTERVALS knot intervals from that one
     (a generated road's do) is previewed by selects among those intervals, which the
@@ -922,15 +923,18 @@ def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, cou
         buf[ROW.preview_within + j] = 1.0 if within else 0.0
         n_within += 1 if within else 0
     if n_within > 0:
-        for t in literal_unroll(_INTERVALS):
-            _interval_slopes(buf, m, t)
+        _interval_slopes(buf, m, 0)
+        _interval_slopes(buf, m, 1)
+        _interval_slopes(buf, m, 2)
+        _interval_slopes(buf, m, 3)
         for k in range(count):
             distance = distances[first + k]
             for j in range(m):
                 x = buf[ROW.s + j] + distance
                 s_c, k_c, slope = buf[_KNOT_S + j], buf[_KNOT_CURVATURE + j], buf[_SLOPE + j]
-                for t in literal_unroll(_LATER_INTERVALS):
-                    s_c, k_c, slope = _interval_reached(buf, j, x, t, s_c, k_c, slope)
+                s_c, k_c, slope = _interval_reached(buf, j, x, 1, s_c, k_c, slope)
+                s_c, k_c, slope = _interval_reached(buf, j, x, 2, s_c, k_c, slope)
+                s_c, k_c, slope = _interval_reached(buf, j, x, 3, s_c, k_c, slope)
                 kappa = k_c + slope * (x - s_c)
                 # Held on a step and before the first knot, and beyond the last; each
                 # value loaded before the choice, which is then a select.

@@ -213,7 +213,7 @@ def test_preview_walk_gives_curvature_in_bits_at_every_point():
     assert checked > 1200
 
 
-@njit(error_model="numpy")  # as the block kernels: a step's slope divides by zero
+@njit
 def _preview_blocks(roads, s, kappa_at_s, cursors, distances, scale, obs, within):
     # preview_curvatures_block over the vehicles in blocks of BLOCK_SIZE (the last one
     # partial); ``within`` gets each vehicle's preview_within row.
