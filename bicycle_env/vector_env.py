@@ -62,6 +62,8 @@ from .task import (
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
 # two give equal info dicts.
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
+#: The mask key beside each info key (SyncVectorEnv's ``_key``), made once.
+_MASK_KEYS = tuple("_" + key for key in INFO_KEYS)
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
 #: default; smaller ones in the calling thread, where a parallel region would cost
 #: more to start than a block or two take (benchmarks/vector_throughput.py).
@@ -585,9 +587,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 reasons = np.full(self.num_envs, None, dtype=object)
                 reasons[rows] = _REASONS[status[rows]]
         infos: dict[str, Any] = {}
-        for k, key in enumerate(INFO_KEYS):
-            infos[key] = values[k]
-            infos["_" + key] = mask
+        for key, mask_key, row in zip(INFO_KEYS, _MASK_KEYS, values):
+            infos[key] = row
+            infos[mask_key] = mask
         infos["termination_code"] = codes
         infos["_termination_code"] = mask
         if reasons is not None:
