@@ -30,9 +30,10 @@ from .layout import index_of
 from .params import N_PARAMS, PARAM_NAMES, VehicleRow
 
 #: The knot intervals the curvature preview's vectorised form covers (the one
-#: holding s and those after it; road.preview_curvatures_block). A generated road's
-#: 80 m preview crosses three knots or fewer (four take an S-bend of the shortest
-#: sections); one that reaches further is taken point by point.
+#: holding s and those after it; road.preview_curvatures_block, whose loops are
+#: written out for this many, so it stays 4). A generated road's 80 m preview
+#: crosses three knots or fewer (four take an S-bend of the shortest sections); one
+#: that reaches further is taken point by point.
 PREVIEW_INTERVALS = 4
 
 #: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
@@ -67,10 +68,10 @@ BLOCK_ROWS = (
     )
     # the curvature preview (road.preview_curvatures_block): the arc length [m] and
     # curvature [1/m] of PREVIEW_INTERVALS + 1 knots from the start of the interval
-    # holding s, the intervals' slopes [1/m^2] (NaN for a step), the road's end [m]
-    # if the preview's knots reach it (else inf), its first
-    # knot [m], whether every point lies within the intervals (1.0) and one point's
-    # observation entry
+    # holding s (those past the road's last knot read as the last), the intervals'
+    # slopes [1/m^2] (NaN for a step), the road's end [m] if those knots reach it
+    # (else inf), its first knot [m], whether every point lies within the intervals
+    # (1.0) and one point's observation entry
     + tuple(f"preview_knot_s_{t}" for t in range(PREVIEW_INTERVALS + 1))
     + tuple(f"preview_knot_curvature_{t}" for t in range(PREVIEW_INTERVALS + 1))
     + tuple(f"preview_slope_{t}" for t in range(PREVIEW_INTERVALS))

@@ -362,7 +362,7 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
     # The preview entries: the road's curvature (and with road speeds its target speed)
     # at the preview distances ahead of s. A distance of 0 takes the curvature that
     # observe_block looked up at s (the same lookup from the same cursor, so the same
-    # bits). A loop of its own, so that the walks along the road stay lean.
+    # bits). A pass of its own, after the observation's other entries.
     n_preview = int(task[T.n_preview])
     if not on_road:
         for j in range(m):

@@ -587,7 +587,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 reasons = np.full(self.num_envs, None, dtype=object)
                 reasons[rows] = _REASONS[status[rows]]
         infos: dict[str, Any] = {}
-        for key, mask_key, row in zip(INFO_KEYS, _MASK_KEYS, values):
+        for key, mask_key, row in zip(INFO_KEYS, _MASK_KEYS, values, strict=True):
             infos[key] = row
             infos[mask_key] = mask
         infos["termination_code"] = codes

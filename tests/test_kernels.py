@@ -237,14 +237,15 @@ def test_block_preview_gives_curvature_in_bits_at_every_point():
     # The block preview (selects among the intervals ahead, vectorised over the slots;
     # point by point where the points reach further) against curvature_in at every
     # point, on a stack of roads mixed in each block: generated roads, a curvature step,
-    # sloped end intervals, a repeated first knot whose second curvature is -0.0, and
-    # knots every metre (every preview reaches past its intervals); before the start,
+    # sloped end intervals, a repeated first knot whose second curvature is -0.0, a
+    # repeated last knot, and knots every metre (every preview reaches past its intervals); before the start,
     # beyond the end, and with distances out of order, repeated and past the intervals.
     rng = np.random.default_rng(5)
     shapes = [Road.random(np.random.default_rng(k), length=1500.0, design_speed=20.0).profile for k in range(4)]
     shapes.append(np.array([[0.0, 40.0, 40.0, 90.0, 140.0], [0.0, 0.0, 0.02, 0.02, -0.01], [0.0] * 5]))
     shapes.append(np.array([[0.0, 50.0, 100.0], [0.01, -0.01, 0.015], [0.0] * 3]))
     shapes.append(np.array([[0.0, 0.0, 50.0, 100.0], [0.01, -0.0, 0.02, 0.0], [0.0] * 4]))
+    shapes.append(np.array([[0.0, 50.0, 100.0, 100.0], [0.0, 0.01, 0.02, -0.005], [0.0] * 4]))  # a step at the end
     dense_s = np.arange(0.0, 301.0)
     shapes.append(np.array([dense_s, 0.01 * np.sin(dense_s / 7.0), np.zeros_like(dense_s)]))
     n_knots = np.array([p.shape[1] for p in shapes], dtype=np.int64)
