@@ -160,14 +160,20 @@ SCRATCH_INTS = 3 * BLOCK_SIZE
 TASKS_PER_THREAD = 4
 
 
+@njit(cache=True, inline="always")
+def block_count(num_vehicles):
+    """How many blocks of BLOCK_SIZE vehicles ``num_vehicles`` make (the last one
+    partly filled)."""
+    return (num_vehicles + BLOCK_SIZE - 1) // BLOCK_SIZE
+
+
 def blocks_per_task(num_envs: int) -> int:
     """How many blocks each task of a parallel run_batch of ``num_envs`` vehicles
     steps: TASKS_PER_THREAD tasks for each of the most threads numba may run
     (``numba.config.NUMBA_NUM_THREADS``; fewer set by ``numba.set_num_threads`` take
     more tasks each). Not from ``numba.get_num_threads()``, which takes a lock on each
     call, nor inside run_batch, which numba then could not cache."""
-    n_blocks = (num_envs + BLOCK_SIZE - 1) // BLOCK_SIZE
-    return max(1, n_blocks // (TASKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS))
+    return max(1, block_count(num_envs) // (TASKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS))
 
 
 @njit(cache=True, inline="always")
@@ -298,7 +304,7 @@ def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nomina
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    n_blocks = (batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE
+    n_blocks = block_count(batch.records.shape[0])
     for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
         _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
                     roads, out, task, reset_config, nominal_state, max_episode_steps, distribution)
@@ -313,7 +319,7 @@ def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config,
     bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
     if bad >= 0:
         return bad
-    _run_blocks(0, (batch.records.shape[0] + BLOCK_SIZE - 1) // BLOCK_SIZE, mode, mask, actions, batch, roads, out,
+    _run_blocks(0, block_count(batch.records.shape[0]), mode, mask, actions, batch, roads, out,
                 task, reset_config, nominal_state, max_episode_steps, distribution)
     return -1
 
