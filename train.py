@@ -51,7 +51,13 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from agents.evaluate import TIRE_ENV_IDS as ENV_IDS
-from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int, output_dir, positive_int
+from bicycle_env.common.cli import (
+    HelpFormatter,
+    existing_dir,
+    nonnegative_int,
+    output_dir,
+    positive_int,
+)
 
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
@@ -107,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-envs", type=positive_int, default=8, help="parallel training envs")
     parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="dummy",
                         help="how the training envs are vectorised (native: the batched "
-                             "BicyclePlanarVectorEnv through bicycle_env.sb3)")
+                             "BicyclePlanarVectorEnv through bicycle_env.envs.sb3)")
     parser.add_argument("--out", type=output_dir, default=None,
                         help="output directory (default: runs/ppo_<tire>)")
     parser.add_argument("--force", action="store_true",
@@ -160,14 +166,14 @@ def parse_args(argv=None) -> argparse.Namespace:
 def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kwargs):
     """The SB3 VecEnv PPO trains on: ``n_envs`` envs of ``env_id`` seeded ``seed + i``
     (``env_kwargs`` go to each env)."""
-    from bicycle_env.sb3 import make_sb3_vec_env
+    from bicycle_env.envs.sb3 import make_sb3_vec_env
 
     return make_sb3_vec_env(env_id, n_envs, seed, vector=vector, **env_kwargs)
 
 
 def vehicle_metric_callbacks() -> list:
     """The online Gacc and K_us callback (logs ``vehicle/gacc``, ``vehicle/kus``)."""
-    from bicycle_env.callbacks import HandlingMetricsCallback
+    from bicycle_env.studies.callbacks import HandlingMetricsCallback
 
     return [HandlingMetricsCallback()]
 

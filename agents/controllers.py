@@ -49,10 +49,10 @@ from typing import Any, Callable, Mapping
 import numpy as np
 import scipy.linalg
 
-from bicycle_env.dynamics import front_torque_for
-from bicycle_env.params import GRAVITY, VehicleParams
-from bicycle_env.road import frenet_rates
-from bicycle_env.task import LaneKeepingSpec
+from bicycle_env.vehicle.dynamics import front_torque_for
+from bicycle_env.vehicle.params import GRAVITY, VehicleParams
+from bicycle_env.roads.road import frenet_rates
+from bicycle_env.envs.spec import LaneKeepingSpec
 
 # --- gain schedule -------------------------------------------------------------
 #: Speeds [m/s] at which LQR gains are computed; gains are interpolated linearly in
@@ -104,7 +104,7 @@ def lateral_error_model(params: VehicleParams, vx: float) -> tuple[np.ndarray, n
     """Continuous-time lateral-error dynamics at longitudinal speed ``vx`` [m/s].
 
     Rajamani eq. 2.45 with axle cornering stiffnesses (Rajamani's 2 C_alpha is our
-    C_alpha) and the corrected bicycle equations of ``bicycle_env.dynamics``::
+    C_alpha) and the corrected bicycle equations of ``bicycle_env.vehicle.dynamics``::
 
         d/dt x = A x + B delta + E psi_dot_des,   x = [e1, e1', e2, e2']
 
@@ -139,7 +139,7 @@ def lateral_error_state(info: Mapping[str, float], who: str = "lateral_error_sta
     _require_info(info, LQR_INFO_KEYS, who)
     vx, vy, r = info["vx"], info["vy"], info["yaw_rate"]
     e1, e2, kappa = info["lateral_error"], info["heading_error"], info["curvature"]
-    # The env's own road-coordinate rates (bicycle_env.road.frenet_rates).
+    # The env's own road-coordinate rates (bicycle_env.roads.road.frenet_rates).
     s_dot, e1_dot = frenet_rates(vx, vy, e1, e2, kappa)
     return np.array([e1, e1_dot, e2, r - kappa * s_dot])
 

@@ -54,7 +54,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the env ids)
-from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int, positive_int
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, positive_int
 
 from .controllers import LATERAL_CONTROLLERS, BaselineDriver
 from .plotting import plot_lap, save_frame_strip

@@ -47,7 +47,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sparse
 
-from bicycle_env.params import VehicleParams
+from bicycle_env.vehicle.params import VehicleParams
 
 from .controllers import (
     MODEL_MIN_SPEED,

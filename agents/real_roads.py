@@ -11,7 +11,7 @@ time limit is twice the profile's lap time.
 
 **Speed.** The classical agents drive with ``target_speed="road"``: the env's
 target (its reward and ``info["target_speed"]``) is the road's speed profile
-(:mod:`bicycle_env.speed_profile`, limits :data:`SPEED_LIMITS`), which they hold
+(:mod:`bicycle_env.roads.speed_profile`, limits :data:`SPEED_LIMITS`), which they hold
 with the PI speed controller aimed 1 s ahead
 (:class:`agents.road_speed.ProfileSpeedController`); the MPC also plans its horizon
 at the profile's speeds. A PPO agent trained on generated roads takes the
@@ -45,8 +45,8 @@ import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road
-from bicycle_env.cli import HelpFormatter, existing_dir, nonnegative_int
-from bicycle_env.speed_profile import SpeedLimits, speed_profile
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int
+from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
 
 from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit
 from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_IDS, PPOPolicy, make_eval_env,

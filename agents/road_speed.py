@@ -1,5 +1,5 @@
 """Target speed from the road, for controllers: the speed profile of the env's
-current road (:mod:`bicycle_env.speed_profile`), and a speed controller that tracks it.
+current road (:mod:`bicycle_env.roads.speed_profile`), and a speed controller that tracks it.
 
 With ``target_speed="road"`` the env itself follows the profile (its reward,
 ``info["target_speed"]`` at the vehicle, a preview in the observation); a
@@ -14,7 +14,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
-from bicycle_env.speed_profile import SpeedLimits, SpeedProfile, speed_profile
+from bicycle_env.roads.speed_profile import SpeedLimits, SpeedProfile, speed_profile
 
 from .controllers import SpeedController
 

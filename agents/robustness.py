@@ -12,12 +12,12 @@ Run it from the repository root (it trains through ``train.py``'s PPO machinery:
 
    * **nominal**: the report's vehicle (``VehicleParams()``, mu 1.0), ideal actuators;
    * **distribution**: :data:`TRAINING_DISTRIBUTION`, a vehicle drawn at every reset
-     (one of the five presets of ``bicycle_env.vehicles``, a payload of 0-300 kg
+     (one of the five presets of ``bicycle_env.vehicle.presets``, a payload of 0-300 kg
      0.8 m either side of the CG, mu uniform in [0.25, 1.05]). A distribution does
      not draw actuators (``Actuators`` is one setting per env), so the actuators are
      fixed per sub-env: the 8 training envs are 4 native batches of 2, one per
      setting of :data:`TRAINING_ACTUATORS` (ideal, and three lags and rate limits
-     around the held-out one), joined by ``bicycle_env.sb3.ConcatVecEnv``;
+     around the held-out one), joined by ``bicycle_env.envs.sb3.ConcatVecEnv``;
    * **context**: the distribution agent's envs with ``context_obs=True``: the
      informed agent, which sees the drawn vehicle's parameters (mu included) in its
      observation. The other two are blind to the vehicle;
@@ -74,12 +74,18 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the env ids)
-from bicycle_env.actuators import Actuators
-from bicycle_env.cli import HelpFormatter, nonnegative_int, output_dir, output_file, positive_int
-from bicycle_env.distributions import PointLoad, VehicleDistribution
-from bicycle_env.params import GRAVITY, VehicleParams
-from bicycle_env.task import TERMINATION_REASONS
-from bicycle_env.vehicles import PRESETS, preset
+from bicycle_env.vehicle.actuators import Actuators
+from bicycle_env.common.cli import (
+    HelpFormatter,
+    nonnegative_int,
+    output_dir,
+    output_file,
+    positive_int,
+)
+from bicycle_env.vehicle.distributions import PointLoad, VehicleDistribution
+from bicycle_env.vehicle.params import GRAVITY, VehicleParams
+from bicycle_env.core.layouts import TERMINATION_REASONS
+from bicycle_env.vehicle.presets import PRESETS, preset
 
 from .controllers import BaselineDriver, LQRLaneKeeper, SpeedController
 from .evaluate import COMPLETED_REASONS, HELD_OUT_SEED_START, TIME_LIMIT, PPOPolicy, run_episode, summarise
@@ -207,7 +213,7 @@ def training_env_factory(params: VehicleParams | VehicleDistribution, actuators:
     """``make_env(n_envs, seed, vector)`` for ``train.train``: the envs shared among
     the ``actuators`` settings (:func:`split_envs`), one VecEnv per setting (env ``i``
     of the whole seeded ``seed + i``), joined by ConcatVecEnv when more than one."""
-    from bicycle_env.sb3 import ConcatVecEnv
+    from bicycle_env.envs.sb3 import ConcatVecEnv
     from train import make_training_env
 
     def make_env(n_envs: int, seed: int, vector: str):

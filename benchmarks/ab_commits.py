@@ -92,7 +92,8 @@ def main() -> None:
         # The child runs against the other commit's package, which may predate cli.py.
         print(json.dumps(measure(sys.argv[2])))
         return
-    from bicycle_env.cli import HelpFormatter, native_env_id, output_file, positive_int
+    from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
+    from bicycle_env.envs.registration import native_env_id
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("old", nargs="?", default=None, help="the baseline commit (any git revision)")

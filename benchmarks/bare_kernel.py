@@ -21,8 +21,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from bicycle_env.params import VehicleParams
-from bicycle_env.trig import sincos
+from bicycle_env.vehicle.params import VehicleParams
+from bicycle_env.common.trig import sincos
 
 
 @njit(cache=True, inline="always")

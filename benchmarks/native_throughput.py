@@ -26,7 +26,8 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env.cli import HelpFormatter, native_env_id, positive_int
+from bicycle_env.common.cli import HelpFormatter, positive_int
+from bicycle_env.envs.registration import native_env_id
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from vector_throughput import TARGET_ENV_STEPS, _calls_for, vector_steps_per_second  # noqa: E402

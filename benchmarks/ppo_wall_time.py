@@ -1,6 +1,6 @@
 """Does the native vector env shorten PPO's wall time? stable-baselines3 PPO for the
 same number of env steps on SB3's ``DummyVecEnv`` of single envs and on the native
-vector env through :class:`bicycle_env.sb3.SB3VecEnvAdapter`.
+vector env through :class:`bicycle_env.envs.sb3.SB3VecEnvAdapter`.
 
     python benchmarks/ppo_wall_time.py [--timesteps 50000] [--n-envs 16] [--n-steps 512] [--json out.json]
 
@@ -26,8 +26,8 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from bicycle_env.cli import HelpFormatter, nonnegative_int, output_file, positive_int
-from bicycle_env.sb3 import make_sb3_vec_env
+from bicycle_env.common.cli import HelpFormatter, nonnegative_int, output_file, positive_int
+from bicycle_env.envs.sb3 import make_sb3_vec_env
 
 ENV_ID = "BicyclePlanar-v0"
 #: train.py's PPO settings (512 steps per env per update, 5 epochs of 512-sample

@@ -24,9 +24,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from bicycle_env import Road
-from bicycle_env.cli import HelpFormatter
-from bicycle_env.opendrive import lane_centre_points, lane_ids_along, lane_piece, parse_opendrive
-from bicycle_env.tracks import fit_errors
+from bicycle_env.common.cli import HelpFormatter
+from bicycle_env.roads.readers.opendrive import (
+    lane_centre_points,
+    lane_ids_along,
+    lane_piece,
+    parse_opendrive,
+)
+from bicycle_env.roads.readers.tracks import fit_errors
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 

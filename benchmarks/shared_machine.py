@@ -78,7 +78,7 @@ def main() -> None:
     if len(sys.argv) == 3 and sys.argv[1] == "--child":
         print(child(int(sys.argv[2])))
         return
-    from bicycle_env.cli import HelpFormatter, output_file, positive_int
+    from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--num-envs", nargs="+", type=positive_int, default=[256, 4096], help="vector env sizes")

@@ -39,7 +39,13 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import bicycle_env  # noqa: E402,F401  (registers the ids)
-from bicycle_env.cli import HelpFormatter, nonnegative_int, output_file, positive_float, positive_int
+from bicycle_env.common.cli import (
+    HelpFormatter,
+    nonnegative_int,
+    output_file,
+    positive_float,
+    positive_int,
+)
 
 ENV_ID = "BicyclePlanar-v0"
 STEP_SAMPLE_EVERY = 100_000

@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env.cli import HelpFormatter, output_file, positive_int
+from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
 
 def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:

@@ -18,7 +18,7 @@ Rows:
 * ``bare kernel``: benchmarks/bare_kernel.py, 4,096 vehicles, 4 substeps (the env's
   default) and 2, in its scalar form (one vehicle per loop iteration) and its SIMD
   form (blocks of 64 in a structure-of-arrays buffer, as the env's block kernels);
-* ``sb3 adapter``: bicycle_env.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
+* ``sb3 adapter``: bicycle_env.envs.sb3.SB3VecEnvAdapter's step at 16 and 256 envs, with
   every info key and with none, beside the native step it wraps (the price of
   SB3's list of info dicts);
 * ``highway-env lane-keeping-v0`` through ``gym.make`` when it is installed;
@@ -68,7 +68,7 @@ import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
 from bicycle_env import VehicleParams
-from bicycle_env.cli import HelpFormatter, output_file, positive_int
+from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states  # noqa: E402
@@ -162,9 +162,9 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
     actuator and sensor option on; then the BMW 320i preset (B = 1.35) shared, and
     the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps. Two
     groups of (label, env-steps/s) rows, each to be compared with its first row."""
-    from bicycle_env.actuators import Actuators, ObservationNoise
-    from bicycle_env.distributions import VehicleDistribution
-    from bicycle_env.vehicles import preset
+    from bicycle_env.vehicle.actuators import Actuators, ObservationNoise
+    from bicycle_env.vehicle.distributions import VehicleDistribution
+    from bicycle_env.vehicle.presets import preset
 
     distribution = VehicleDistribution(scales={"mass": (0.8, 1.3), "yaw_inertia": (0.8, 1.3), "a": (0.94, 1.06)},
                                        mu=(0.3, 1.1))
@@ -173,7 +173,7 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
                                          delay_steps=(0, 3)),
                   "observation_noise": ObservationNoise(0.1, 0.05, 0.01, 0.05, 0.01)}
     # The CommonRoad cars' tire has B = 1.35, which takes the tire's trigonometric form
-    # (the report's B = 2 has a closed form: bicycle_env.tires). The lightest of them
+    # (the report's B = 2 has a closed form: bicycle_env.vehicle.tires). The lightest of them
     # needs 6 RK4 substeps (the env's stiffness check), so both of their rows take 6.
     cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
     groups = (
@@ -216,7 +216,7 @@ def sb3_adapter_cost(num_envs: int, calls: int, repeats: int) -> dict | None:
     """Microseconds per step call: the native SAME_STEP step, and the adapter's with all
     info keys and with none."""
     try:
-        from bicycle_env.sb3 import make_sb3_vec_env
+        from bicycle_env.envs.sb3 import make_sb3_vec_env
     except ImportError:
         return None
     out = {}

@@ -34,7 +34,13 @@ import argparse
 import os
 import time
 
-from bicycle_env.cli import HelpFormatter, nonnegative_int, output_dir, positive_float, positive_int
+from bicycle_env.common.cli import (
+    HelpFormatter,
+    nonnegative_int,
+    output_dir,
+    positive_float,
+    positive_int,
+)
 
 #: Registered ids with a native vector env.
 ENV_IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")

@@ -8,7 +8,7 @@ machine, not about the env, and is left out here; every other warning counts."""
 
 from __future__ import annotations
 
-from bicycle_env.rendering import NO_DISPLAY_WARNING
+from bicycle_env.envs.rendering import NO_DISPLAY_WARNING
 
 
 def checker_warnings(caught) -> list[str]:

@@ -26,7 +26,7 @@ from hypothesis import HealthCheck, settings
 
 import bicycle_env
 from bicycle_env import BicyclePlanarEnv
-from bicycle_env.task import INFO_KEYS, SPIN_MIN_SPEED, TERMINATION_REASONS
+from bicycle_env.core.layouts import INFO_KEYS, SPIN_MIN_SPEED, TERMINATION_REASONS
 
 
 # --- example counts (all the reliability tests run in 30-45 s on 2 shared cores) ----

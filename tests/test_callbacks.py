@@ -18,7 +18,7 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.logger import KVWriter, Logger  # noqa: E402
 
 from bicycle_env import BicyclePlanarEnv  # noqa: E402
-from bicycle_env.callbacks import HandlingMetricsCallback  # noqa: E402
+from bicycle_env.studies.callbacks import HandlingMetricsCallback  # noqa: E402
 
 K_US = 0.0904673  # rad/g, physics.md
 HOLD_STEPS = 40      # the agent's command is held 2 s (at 0.05 s), long enough to settle
@@ -88,7 +88,7 @@ def test_ppo_run_logs_finite_gacc_and_kus():
 def test_online_kus_ignores_transients():
     # Feed the callback's estimator a run whose steer changes every step (all transient):
     # it must not produce an estimate at all rather than a biased one.
-    from bicycle_env.metrics import HandlingEstimator
+    from bicycle_env.studies.metrics import HandlingEstimator
 
     env = BicyclePlanarEnv(road=None, max_steer=0.05)
     _, info = env.reset(seed=0)
@@ -102,7 +102,7 @@ def test_online_kus_ignores_transients():
 
 
 def test_core_package_imports_without_sb3_or_matplotlib():
-    code = ("import sys, bicycle_env, bicycle_env.scenarios, bicycle_env.metrics, bicycle_env.wrappers\n"
+    code = ("import sys, bicycle_env, bicycle_env.studies.catalogue, bicycle_env.studies.metrics, bicycle_env.studies.wrappers\n"
             "print('stable_baselines3' in sys.modules, 'matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

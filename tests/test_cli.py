@@ -28,9 +28,9 @@ MAP = str(ROOT / "bicycle_env" / "data" / "opendrive" / "e6mini.xodr")
 COMMANDS = {
     "train.py": ("path", "stable_baselines3"),
     "agents.evaluate": ("module", "stable_baselines3"),
-    "bicycle_env.report": ("module", "matplotlib"),
+    "bicycle_env.studies.report": ("module", "matplotlib"),
     "bicycle_env.roads": ("module", "matplotlib"),
-    "bicycle_env.vehicles": ("module", None),
+    "bicycle_env.vehicle": ("module", None),
     "agents.real_roads": ("module", None),
     "agents.robustness": ("module", "stable_baselines3"),
     "benchmarks/step_throughput.py": ("path", None),
@@ -50,7 +50,7 @@ BAD_VALUES = {
                  ["--n-envs", "-2"], ["--seed", "x"]],
     "agents.evaluate": [["/nonexistent/run"], [".", "--episodes", "0"], [".", "--seed-start", "-1"],
                         [".", "--tire", "square"]],
-    "bicycle_env.report": [["--out", "/tmp/x", "--speed", "-5"], ["--out", "/tmp/x", "--speed", "0"],
+    "bicycle_env.studies.report": [["--out", "/tmp/x", "--speed", "-5"], ["--out", "/tmp/x", "--speed", "0"],
                            ["--out", "/tmp/x", "--speed", "nan"], ["--out", "/tmp/x", "--speed", "200"],
                            ["--out", "/dev/null/x"], ["--out", "/tmp/x", "--mass", "-1"], ["--speed", "20"]],
     "bicycle_env.roads": [["/nonexistent/map.xodr", "--out", "/tmp/x.png"], [DATA, "--out", "/tmp/x.png"],
@@ -60,7 +60,7 @@ BAD_VALUES = {
                           [MAP, "--out", "/tmp/x.png", "--lane-id", "70"],
                           [MAP, "--out", "/tmp/x.png", "--road-id", "999"],
                           [MAP, "--out", "/tmp/x.png", "--route", "0,999"]],
-    "bicycle_env.vehicles": [["--preset", "report"], ["extra"]],
+    "bicycle_env.vehicle": [["--preset", "report"], ["extra"]],
     "agents.real_roads": [["--held-out", "-1"], ["--held-out", "1.5"], ["--tire", "square"],
                           ["--ppo", "/nonexistent/run"], ["--ppo", str(ROOT / "tests")]],
     "agents.robustness": [["--timesteps", "0"], ["--roads", "0"], ["--roads", "x"], ["--seed", "-1"],
@@ -125,8 +125,8 @@ def command_lines() -> set[str]:
 def test_the_finder_sees_each_kind_of_command_line():
     found = command_lines()
     assert {"train.py", "benchmarks/soak.py", "examples/rllib_cluster.py", "agents.evaluate",
-            "bicycle_env.report"} <= found
-    assert "bicycle_env.sb3" not in found  # says "__main__" in a docstring, has no guard
+            "bicycle_env.studies.report"} <= found
+    assert "bicycle_env.envs.sb3" not in found  # says "__main__" in a docstring, has no guard
 
 
 def test_every_command_line_is_listed():

@@ -11,14 +11,15 @@ from pathlib import Path
 import gymnasium as gym
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env import compile_notice
-from bicycle_env import env as single_env
+from bicycle_env.common import compile_notice
+from bicycle_env.envs import single_env
 
 ROOT = Path(__file__).resolve().parents[1]
 
 COLD_CACHE_SCRIPT = """
 import os, sys
-from bicycle_env import compile_notice as notice, env as lk
+from bicycle_env.common import compile_notice as notice
+from bicycle_env.envs import single_env as lk
 index = notice.cache_index_path(lk.step_record)
 assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
 print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))

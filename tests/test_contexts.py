@@ -22,9 +22,20 @@ from hypothesis import strategies as st
 
 import bicycle_env  # noqa: F401  (registers the ids)
 from bicycle_env import BicyclePlanarEnv, VehicleParams
-from bicycle_env.actuators import MAX_DELAY_STEPS, Actuators, ObservationNoise
-from bicycle_env.distributions import FIELD_NAMES, ParameterRange, PointLoad, VehicleDistribution
-from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED, OBS_SPEED_SCALE
+from bicycle_env.vehicle.actuators import MAX_DELAY_STEPS, Actuators, ObservationNoise
+from bicycle_env.vehicle.distributions import (
+    FIELD_NAMES,
+    ParameterRange,
+    PointLoad,
+    VehicleDistribution,
+)
+from bicycle_env.core.layouts import (
+    CONTEXT_NAMES,
+    CONTEXT_RANGES,
+    N_CONTEXT,
+    N_OBS_FIXED,
+    OBS_SPEED_SCALE,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from checker_warnings import checker_warnings  # noqa: E402
@@ -81,8 +92,8 @@ def test_the_vehicle_draw_leaves_road_and_start_alone_and_follows_the_stream():
     """The episode stream draws the road, then the vehicle, then the start: the road
     is the one a fixed vehicle's env draws, and the vehicle is from_uniforms of the
     stream's next uniforms."""
-    from bicycle_env.episode_rng import draw_episode_key, new_stream, next_uniform
-    from bicycle_env.road import Road
+    from bicycle_env.common.episode_rng import draw_episode_key, new_stream, next_uniform
+    from bicycle_env.roads.road import Road
 
     env = BicyclePlanarEnv(tire="nonlinear", substeps=8, params=CARS)
     fixed = BicyclePlanarEnv(tire="nonlinear", substeps=8, params=CARS.vehicles[0])
@@ -100,7 +111,7 @@ def test_explicit_params_option_and_its_refusals():
     env = gym.make("BicyclePlanarNonlinear-v0", **EVERYTHING)
     env.reset(seed=1)
     drawn_start = env.unwrapped.state
-    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    bus = bicycle_env.vehicle.presets.preset("bus_front_unit")
     obs, info = env.reset(seed=1, options={"params": bus})
     assert env.unwrapped.params == bus
     assert np.array_equal(env.unwrapped.state, drawn_start)  # the vehicle draw is still made
@@ -115,7 +126,7 @@ def test_explicit_params_option_and_its_refusals():
 
 def test_a_given_vehicle_lasts_one_episode():
     env = gym.make("BicyclePlanarNonlinear-v0")
-    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    bus = bicycle_env.vehicle.presets.preset("bus_front_unit")
     env.reset(seed=0, options={"params": bus})
     assert env.unwrapped.params == bus
     env.reset(seed=0)
@@ -149,8 +160,8 @@ def test_vector_reset_params_option_matches_sync(vehicles, mode):
     passing it to each single env: the given vehicle for that episode (autoresets
     bring back the sub-env's own vehicle, or draw a new one), after the vehicle draw,
     so the starts are the same; with a reset mask only the flagged sub-envs take it."""
-    bus = bicycle_env.vehicles.preset("bus_front_unit")
-    van = bicycle_env.vehicles.preset("vw_vanagon")
+    bus = bicycle_env.vehicle.presets.preset("bus_front_unit")
+    van = bicycle_env.vehicle.presets.preset("vw_vanagon")
     kwargs = {"max_episode_steps": 40, "substeps": 8}
     if vehicles == "per-sub-env":
         own = (VehicleParams(), van, VehicleParams(mass=2500.0))
@@ -486,8 +497,8 @@ def test_parallel_kernel_equals_serial_with_every_option_and_given_vehicles(mode
     """The options' paths through the parallel kernel (numba's parfor lowering has
     dropped writes there before): enough envs for it, vehicles drawn and given by a
     reset option, a friction profile, ranged noise and actuators, autoresets."""
-    from bicycle_env import vector_env
-    from bicycle_env.friction import FrictionProfile
+    from bicycle_env.envs import vector_env
+    from bicycle_env.vehicle.friction import FrictionProfile
 
     n = vector_env.PARALLEL_MIN_ENVS + 3
     options = dict(EVERYTHING, friction_profile=FrictionProfile(((20.0, 60.0, 0.2),)))
@@ -495,7 +506,7 @@ def test_parallel_kernel_equals_serial_with_every_option_and_given_vehicles(mode
                                          autoreset_mode=mode, parallel=parallel, max_episode_steps=40, **options)
     parallel, serial = make(True), make(False)
     assert parallel.unwrapped.parallel and not serial.unwrapped.parallel
-    bus = bicycle_env.vehicles.preset("bus_front_unit")
+    bus = bicycle_env.vehicle.presets.preset("bus_front_unit")
     rng = np.random.default_rng(2)
     for k, reset_options in enumerate([None, {"params": bus}]):
         assert data_equivalence(parallel.reset(seed=5 + k, options=reset_options),

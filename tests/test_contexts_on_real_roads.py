@@ -11,7 +11,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
-from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED
+from bicycle_env.core.layouts import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT, N_OBS_FIXED
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_contexts import EVERYTHING  # noqa: E402
@@ -57,7 +57,7 @@ def test_context_follows_the_road_speed_preview(roads):
 def test_noisy_observation_keeps_the_local_edges_and_the_road_speed(roads):
     # Noise this small leaves every entry as the noiseless env has it, so the noisy
     # pass must scale by the same local lane edges and road target speed.
-    from bicycle_env.actuators import ObservationNoise
+    from bicycle_env.vehicle.actuators import ObservationNoise
 
     road = roads[0]  # a circuit: its hairpins bring the road's speed below the cap
     tiny = ObservationNoise(vx=1e-9, vy=1e-9, yaw_rate=1e-9, lateral_error=1e-9, heading_error=1e-9)

@@ -14,9 +14,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bicycle_env.distributions import FIELD_NAMES, ParameterRange, PointLoad, VehicleDistribution
-from bicycle_env.params import GRAVITY, VehicleParams
-from bicycle_env.vehicles import PRESETS
+from bicycle_env.vehicle.distributions import (
+    FIELD_NAMES,
+    ParameterRange,
+    PointLoad,
+    VehicleDistribution,
+)
+from bicycle_env.vehicle.params import GRAVITY, VehicleParams
+from bicycle_env.vehicle.presets import PRESETS
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None)
 RANGED_FIELDS = [f for f in FIELD_NAMES if f not in ("mu", "shape_factor")]
@@ -192,9 +197,9 @@ def test_friction_variation_is_flagged_and_draw_count_is_exact():
 def test_the_compiled_draw_equals_from_uniforms_bit_for_bit(dist, key):
     """draw_vehicle (what the envs run at a reset) gives from_uniforms' vehicle of the
     same stream's uniforms, and vehicle_row its to_array(), exactly."""
-    from bicycle_env.distributions import N_FIELDS, draw_vehicle
-    from bicycle_env.episode_rng import new_stream, next_uniform
-    from bicycle_env.params import N_PARAMS
+    from bicycle_env.vehicle.distributions import N_FIELDS, draw_vehicle
+    from bicycle_env.common.episode_rng import new_stream, next_uniform
+    from bicycle_env.vehicle.params import N_PARAMS
 
     encoding = dist.as_array()
     stream, copy = new_stream(key), new_stream(key)

@@ -22,9 +22,9 @@ for _p in (str(_HERE), str(_HERE.parent)):
 
 import reference_model as ref  # noqa: E402
 
-from bicycle_env.dynamics import derivative, simulate  # noqa: E402
-from bicycle_env.params import VehicleParams  # noqa: E402
-from bicycle_env.tires import lateral_force  # noqa: E402
+from bicycle_env.vehicle.dynamics import derivative, simulate  # noqa: E402
+from bicycle_env.vehicle.params import VehicleParams  # noqa: E402
+from bicycle_env.vehicle.tires import lateral_force  # noqa: E402
 
 G = 9.81
 TIRES = ("linear", "nonlinear")
@@ -118,7 +118,7 @@ def test_critical_speed_is_the_lateral_stability_boundary():
 
 def test_params_to_array_holds_fields_and_static_loads():
     """to_array carries the raw fields and b m g / L, a m g / L at the documented indices."""
-    from bicycle_env import params
+    from bicycle_env.vehicle import params
 
     arr = REPORT_PARAMS.to_array()
     assert arr.dtype == np.float64 and arr.shape == (params.N_PARAMS,)

@@ -41,7 +41,7 @@ def test_registration_is_idempotent_without_warnings():
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        bicycle_env._register()
+        bicycle_env.register_envs()
         importlib.reload(bicycle_env)
     assert all(env_id in gym.registry for env_id in ENV_IDS)
 
@@ -180,7 +180,7 @@ def test_info_keys_after_reset_and_step(env_id):
 
 def test_info_is_consistent_with_the_state_and_model():
     """ay equals dVy/dt + r Vx from the dynamics; slip and forces match the tire model."""
-    from bicycle_env.dynamics import derivative
+    from bicycle_env.vehicle.dynamics import derivative
 
     params = VehicleParams()
     env = BicyclePlanarEnv(road=None)
@@ -516,7 +516,7 @@ def test_road_coordinates_agree_with_the_geometry_after_driving(road, s_tol, lat
 def test_road_heading_agrees_with_the_kernel_beyond_both_ends():
     """Road.heading_at (plots, rendering, from_frenet) and the kernels' centreline_at
     (the env) give the same heading, also before the start and after the end."""
-    from bicycle_env.road import centreline_at
+    from bicycle_env.core.road_kernels import centreline_at
 
     road = Road(np.array([0.0, 50.0, 100.0]), np.array([0.002, 0.01, 0.01]))
     cursor = 0

@@ -10,7 +10,7 @@ pytest.importorskip("matplotlib")
 
 import agents.evaluate as ev  # noqa: E402
 import agents.plotting as plotting  # noqa: E402
-import bicycle_env.report as report  # noqa: E402
+import bicycle_env.studies.report as report  # noqa: E402
 
 
 class AxesSnapshot:

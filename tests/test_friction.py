@@ -10,8 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bicycle_env.friction import (MU_PRESETS, FrictionPatch, FrictionProfile, mu_preset,
-                                  require_grip_limited_tire)
+from bicycle_env.vehicle.friction import (
+    MU_PRESETS,
+    FrictionPatch,
+    FrictionProfile,
+    mu_preset,
+    require_grip_limited_tire,
+)
 
 # Wong, Theory of Ground Vehicles, Table 1.3, peak values (a range or one value).
 WONG_PEAK = {"dry_asphalt": (0.8, 0.9), "wet_asphalt": (0.5, 0.7), "snow": (0.2, 0.2), "ice": (0.1, 0.1)}

@@ -17,8 +17,8 @@ from gymnasium.vector import AutoresetMode
 
 import bicycle_env
 from bicycle_env import Road, VehicleParams
-from bicycle_env.distributions import ParameterRange, VehicleDistribution
-from bicycle_env.friction import FrictionProfile, mu_preset
+from bicycle_env.vehicle.distributions import ParameterRange, VehicleDistribution
+from bicycle_env.vehicle.friction import FrictionProfile, mu_preset
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from checker_warnings import checker_warnings  # noqa: E402
@@ -200,7 +200,7 @@ def test_a_profile_survives_the_spec_json_round_trip():
 def test_the_context_shows_the_vehicles_mu_on_a_patch():
     """With context_obs, the mu entry is the vehicle's own (the table's), also on the
     ice, while the tires have the ice's."""
-    from bicycle_env.task import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT
+    from bicycle_env.core.layouts import CONTEXT_NAMES, CONTEXT_RANGES, N_CONTEXT
 
     env = gym.make(NONLINEAR, road="straight", params=GRIP_RANGE, friction_profile=PATCHES, context_obs=True)
     obs, info = env.reset(seed=4, options={"state": {"vx": 20.0}})

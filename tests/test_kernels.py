@@ -12,13 +12,26 @@ import pytest
 from gymnasium.utils import seeding
 from numba import njit
 
-from bicycle_env.episode_rng import KEY_RANGE, draw_episode_key, pcg64_episode_key, pcg64_next, pcg64_words
-from bicycle_env.lane_keeping import sideslip_exceeds
-from bicycle_env.block import BLOCK_SIZE, BUFFER_SIZE, ROW
-from bicycle_env.road import Road, RoadStack, curvature_in, curvatures_ahead_in, preview_curvatures_block
-from bicycle_env.task import LaneKeepingSpec, T
-from bicycle_env.trig import atan, sincos, wrap_angle
-from bicycle_env.vector_env import BicyclePlanarVectorEnv
+from bicycle_env.common.episode_rng import (
+    KEY_RANGE,
+    draw_episode_key,
+    pcg64_episode_key,
+    pcg64_next,
+    pcg64_words,
+)
+from bicycle_env.core.lane_keeping import sideslip_exceeds
+from bicycle_env.core.block import BLOCK_SIZE, BUFFER_SIZE, ROW
+from bicycle_env.roads.road import Road
+from bicycle_env.core.road_kernels import (
+    RoadStack,
+    curvature_in,
+    curvatures_ahead_in,
+    preview_curvatures_block,
+)
+from bicycle_env.envs.spec import LaneKeepingSpec
+from bicycle_env.core.layouts import T
+from bicycle_env.common.trig import atan, sincos, wrap_angle
+from bicycle_env.envs.vector_env import BicyclePlanarVectorEnv
 
 
 @njit

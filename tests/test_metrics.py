@@ -15,9 +15,9 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from bicycle_env import VehicleParams
-from bicycle_env import metrics
-from bicycle_env.scenarios import Trajectory, make_scenario, run_scenario
-from bicycle_env.wrappers import HandlingMonitor, ScenarioReplay
+from bicycle_env.studies import metrics
+from bicycle_env.studies.catalogue import Trajectory, make_scenario, run_scenario
+from bicycle_env.studies.wrappers import HandlingMonitor, ScenarioReplay
 
 G = 9.81
 M_, IZ, A, B, CF, CR = 3090.0, 5980.0, 1.65, 1.37, 76666.0, 186300.0
@@ -268,7 +268,7 @@ def test_double_lane_change_metrics_judge_cones_from_the_lateral_error():
 # --- online / Gymnasium-side ------------------------------------------------------------
 
 def test_handling_from_recorded_infos_and_the_monitor_wrapper():
-    from bicycle_env.scenarios import make_scenario_env
+    from bicycle_env.studies.catalogue import make_scenario_env
 
     sc = make_scenario("lateral_acceleration_gain")
     env = HandlingMonitor(ScenarioReplay(make_scenario_env(sc), sc))

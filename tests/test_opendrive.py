@@ -1,6 +1,6 @@
 """The OpenDRIVE reader against the file's geometry evaluated here in closed form.
 
-The reference evaluation below is written independently of bicycle_env.opendrive: it
+The reference evaluation below is written independently of bicycle_env.roads.readers.opendrive: it
 parses the (trusted, test-written) files with the standard library and computes
 positions, not curvature: lines and arcs directly, spirals with Fresnel integrals,
 poly3 and paramPoly3 from their polynomials, lane centres and edges as offsets along
@@ -20,7 +20,7 @@ from scipy.integrate import cumulative_trapezoid
 from scipy.special import fresnel
 
 from bicycle_env import Road
-from bicycle_env.opendrive import read_opendrive
+from bicycle_env.roads.readers.opendrive import read_opendrive
 
 ACCURACY = 0.01  # m: the issue's bar for the lane centre
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data" / "opendrive"

@@ -16,8 +16,9 @@ from gymnasium.vector import AutoresetMode
 
 from bicycle_env import Road
 from checker_warnings import checker_warnings
-from bicycle_env.speed_profile import SpeedLimits, speed_profile
-from bicycle_env.task import OBS_CURVATURE_SCALE, OBS_SPEED_SCALE, RANDOM_START_FRACTION, LaneKeepingSpec
+from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
+from bicycle_env.core.layouts import OBS_CURVATURE_SCALE, OBS_SPEED_SCALE
+from bicycle_env.envs.spec import RANDOM_START_FRACTION, LaneKeepingSpec
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 ENV_ID = "BicyclePlanar-v0"
@@ -342,7 +343,7 @@ def test_native_frames_equal_sync_frames_on_a_road_set(circuit, opendrive_road):
 def test_the_renderer_draws_the_road_edges():
     # A straight along +x, 1 m to its left edge and 4 m to its right: the asphalt
     # column under the car spans exactly those distances.
-    from bicycle_env.rendering import PIXELS_PER_METRE, ROAD_COLOUR
+    from bicycle_env.envs.rendering import PIXELS_PER_METRE, ROAD_COLOUR
 
     road = Road(np.array([0.0, 300.0]), np.zeros(2), boundary_s=np.array([0.0]), boundary_left=np.array([1.0]),
                 boundary_right=np.array([4.0]))
@@ -363,7 +364,7 @@ def test_the_bisected_start_cursor_is_the_walked_one():
     # the kernels' walk finds from any cursor (repeated knots, steps, included).
     from numba import njit
 
-    from bicycle_env.road import _knot_interval, knot_interval_at
+    from bicycle_env.core.road_kernels import _knot_interval, knot_interval_at
 
     @njit
     def walk(stack, n, s, cursor):

@@ -13,7 +13,7 @@ from hypothesis import given, target
 from hypothesis import strategies as st
 
 from bicycle_env import BicyclePlanarEnv, BicyclePlanarVectorEnv
-from bicycle_env.task import INFO_KEYS
+from bicycle_env.core.layouts import INFO_KEYS
 
 from reliability import (  # the shared checks and settings
     ACTION_EXAMPLES,

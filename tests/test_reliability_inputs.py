@@ -15,8 +15,12 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from bicycle_env import BicyclePlanarEnv, VehicleParams
-from bicycle_env.dynamics import RK4_REAL_STABILITY_LIMIT, STATE_NAMES, low_speed_lateral_rate
-from bicycle_env.params import GRAVITY
+from bicycle_env.vehicle.dynamics import (
+    RK4_REAL_STABILITY_LIMIT,
+    STATE_NAMES,
+    low_speed_lateral_rate,
+)
+from bicycle_env.vehicle.params import GRAVITY
 
 from reliability import (  # the shared checks and settings
     BAD_OPTIONS_EXAMPLES,

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from bicycle_env import BicyclePlanarVectorEnv
-from bicycle_env.task import INFO_KEYS
+from bicycle_env.core.layouts import INFO_KEYS
 
 from reliability import (  # the shared checks and settings
     N_WORKERS,

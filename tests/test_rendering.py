@@ -19,8 +19,8 @@ from bicycle_env import Road, VehicleParams
 
 pytest.importorskip("pygame")
 
-from bicycle_env import rendering  # noqa: E402
-from bicycle_env.rendering import (  # noqa: E402
+from bicycle_env.envs import rendering  # noqa: E402
+from bicycle_env.envs.rendering import (
     CAR_COLOUR,
     GRASS_COLOUR,
     PIXELS_PER_METRE,
@@ -41,7 +41,7 @@ def _make(road="straight", **kwargs):
 
 
 def test_import_bicycle_env_does_not_import_pygame():
-    code = ("import sys, bicycle_env, bicycle_env.rendering; "
+    code = ("import sys, bicycle_env, bicycle_env.envs.rendering; "
             "assert 'pygame' not in sys.modules, 'pygame imported eagerly'")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [
         os.path.dirname(os.path.dirname(os.path.abspath(bicycle_env.__file__))),

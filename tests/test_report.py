@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from readme_text import table_after  # noqa: E402
 
 #: The README line that names the command its report table comes from.
-README_TABLE_COMMAND = "as `python -m bicycle_env.report --out /tmp/report` prints it"
+README_TABLE_COMMAND = "as `python -m bicycle_env.studies.report --out /tmp/report` prints it"
 
 pytest.importorskip("matplotlib")
 
@@ -26,7 +26,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 def test_report_cli_writes_figures_and_summary(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "bicycle_env.report", "--out", str(tmp_path), "--quiet"],
+    out = subprocess.run([sys.executable, "-m", "bicycle_env.studies.report", "--out", str(tmp_path), "--quiet"],
                          capture_output=True, text=True, timeout=300,
                          env={"MPLBACKEND": "Agg", **__import__("os").environ})
     assert out.returncode == 0, out.stderr
@@ -50,7 +50,7 @@ def test_report_cli_writes_figures_and_summary(tmp_path):
 
 
 def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
-    from bicycle_env.report import generate, parse_args
+    from bicycle_env.studies.report import generate, parse_args
 
     args = parse_args(["--out", str(tmp_path), "--tire", "nonlinear", "--speed", "25",
                        "--mass", "2000", "--cornering-stiffness-rear", "120000"])
@@ -67,7 +67,7 @@ def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
 
 def test_closed_form_lateral_modes_match_the_eigenvalues():
     from bicycle_env import VehicleParams
-    from bicycle_env.report import closed_form_lateral_mode
+    from bicycle_env.studies.report import closed_form_lateral_mode
 
     # physics.md: lateral eigenvalues of the seed vehicle at 20 m/s, -4.462 +- 4.387j
     mode = closed_form_lateral_mode(VehicleParams(), 20.0)
@@ -78,10 +78,10 @@ def test_closed_form_lateral_modes_match_the_eigenvalues():
 @pytest.mark.parametrize("argv", [["--speed", "-5"], ["--speed", "0"], ["--speed", "nan"], ["--speed", "200"],
                                   ["--mass", "-1"], ["--mass", "inf"], ["--tire", "square"]])
 def test_report_rejects_bad_values(tmp_path, argv, capsys):
-    from bicycle_env.report import main
+    from bicycle_env.studies.report import main
 
     with pytest.raises(SystemExit) as refused:
         main(["--out", str(tmp_path), "--quiet", *argv])
     assert refused.value.code == 2
-    assert capsys.readouterr().err.splitlines()[-1].startswith("python -m bicycle_env.report: error: ")
+    assert capsys.readouterr().err.splitlines()[-1].startswith("python -m bicycle_env.studies.report: error: ")
     assert not (tmp_path / "summary.json").exists()

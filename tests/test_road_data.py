@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from bicycle_env import Road
-from bicycle_env.roads import edge_lines, load, main
-from bicycle_env.road import knots_from_segments
+from bicycle_env.roads.drawing import edge_lines, load, main
+from bicycle_env.roads.road import knots_from_segments
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 

@@ -17,8 +17,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py
 
 from agents import robustness as rb  # noqa: E402
 from agents.evaluate import HELD_OUT_SEED_START, evaluate, run_episode, summarise  # noqa: E402
-from bicycle_env.params import GRAVITY, VehicleParams  # noqa: E402
-from bicycle_env.vehicles import PRESETS  # noqa: E402
+from bicycle_env.vehicle.params import GRAVITY, VehicleParams  # noqa: E402
+from bicycle_env.vehicle.presets import PRESETS  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from readme_text import README_PATH, table_after  # noqa: E402

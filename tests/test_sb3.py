@@ -1,4 +1,4 @@
-"""The stable-baselines3 adapter of the native vector env (bicycle_env.sb3): the same
+"""The stable-baselines3 adapter of the native vector env (bicycle_env.envs.sb3): the same
 steps as SB3's own DummyVecEnv of Monitor-wrapped single envs, VecEnv sanity, the
 attribute API, and a short PPO run."""
 
@@ -17,7 +17,7 @@ from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
 from bicycle_env import INFO_KEYS  # noqa: E402
-from bicycle_env.sb3 import ConcatVecEnv, SB3VecEnvAdapter, make_sb3_vec_env  # noqa: E402
+from bicycle_env.envs.sb3 import ConcatVecEnv, SB3VecEnvAdapter, make_sb3_vec_env  # noqa: E402
 
 
 def _without_wall_time(infos):

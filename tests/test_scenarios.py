@@ -16,8 +16,8 @@ import pytest
 
 import bicycle_env  # noqa: F401  (registers the ids)
 from bicycle_env import BicyclePlanarEnv, VehicleParams
-from bicycle_env.driver import PathFollower, SpeedHold
-from bicycle_env.scenarios import (
+from bicycle_env.studies.driver import PathFollower, SpeedHold
+from bicycle_env.studies.catalogue import (
     SCENARIOS,
     TIRE_CURVES_3_1,
     Scenario,
@@ -29,7 +29,7 @@ from bicycle_env.scenarios import (
     run_scenario,
     sine_with_dwell_steer,
 )
-from bicycle_env.wrappers import ScenarioReplay
+from bicycle_env.studies.wrappers import ScenarioReplay
 
 G = 9.81
 REPORT_VEHICLE = VehicleParams()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from bicycle_env import Road
-from bicycle_env.speed_profile import SpeedLimits, SpeedProfile, speed_profile
+from bicycle_env.roads.speed_profile import SpeedLimits, SpeedProfile, speed_profile
 
 LIMITS = SpeedLimits(max_speed=25.0, max_lateral_acceleration=3.0, max_acceleration=1.5,
                      max_deceleration=2.5)

@@ -11,7 +11,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from bicycle_env import Road
-from bicycle_env.tracks import TRACK_TOLERANCE
+from bicycle_env.roads.readers.tracks import TRACK_TOLERANCE
 
 TRACKS = Path(__file__).resolve().parents[1] / "bicycle_env" / "data" / "tracks"
 

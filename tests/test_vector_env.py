@@ -1,4 +1,4 @@
-"""The native vector env (bicycle_env.vector_env) against Gymnasium's SyncVectorEnv of
+"""The native vector env (bicycle_env.envs.vector_env) against Gymnasium's SyncVectorEnv of
 single envs: exact equivalence (autoresets included), autoreset semantics in both
 modes, truncation, spaces, seeding, and refusal of bad actions."""
 
@@ -14,7 +14,8 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 import bicycle_env
-from bicycle_env import INFO_KEYS, BicyclePlanarEnv, BicyclePlanarVectorEnv, vector_env
+from bicycle_env import INFO_KEYS, BicyclePlanarEnv, BicyclePlanarVectorEnv
+from bicycle_env.envs import vector_env
 
 IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 MODES = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
@@ -157,7 +158,7 @@ def test_shape_factor_two_gives_the_same_bits_in_every_block():
     give the same bits, for every info value, with both slip models. At mu 0.3 full
     torque exceeds mu Fz, so the drive force's grip limit is exercised too."""
     report = bicycle_env.VehicleParams(mu=0.3)
-    bmw = bicycle_env.vehicles.preset("bmw_320i").replace(mu=0.3)
+    bmw = bicycle_env.vehicle.presets.preset("bmw_320i").replace(mu=0.3)
     assert report.shape_factor == 2.0 and bmw.shape_factor != 2.0
     for slip in ("small_angle", "exact"):
         runs = []
@@ -218,12 +219,12 @@ def test_reward_terms_in_info_add_up_to_the_reward():
     single env and the vector env alike (the vector env's equality with sync is above)."""
     env = gym.make("BicyclePlanar-v0")
     _, info = env.reset(seed=3)
-    assert all(info[k] == 0.0 for k in bicycle_env.task.REWARD_TERMS)
+    assert all(info[k] == 0.0 for k in bicycle_env.core.layouts.REWARD_TERMS)
     rng = np.random.default_rng(0)
     weights = env.unwrapped.task.reward_weights
     for _ in range(50):
         _, reward, terminated, truncated, info = env.step(rng.uniform(-0.2, 0.2, 2).astype(np.float32))
-        terms = [info[k] for k in bicycle_env.task.REWARD_TERMS]
+        terms = [info[k] for k in bicycle_env.core.layouts.REWARD_TERMS]
         assert reward == pytest.approx(sum(terms), abs=1e-15)
         assert 0.0 <= terms[0] <= 1.0
         assert all(-w <= t <= 0.0 for t, w in zip(terms[1:], (weights.heading, weights.speed,

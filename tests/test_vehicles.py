@@ -12,9 +12,15 @@ import sys
 import numpy as np
 import pytest
 
-from bicycle_env.dynamics import derivative
-from bicycle_env.params import GRAVITY, VehicleParams
-from bicycle_env.vehicles import PRESET_SOURCES, PRESETS, handling_summary, preset, preset_table
+from bicycle_env.vehicle.dynamics import derivative
+from bicycle_env.vehicle.params import GRAVITY, VehicleParams
+from bicycle_env.vehicle.presets import (
+    PRESET_SOURCES,
+    PRESETS,
+    handling_summary,
+    preset,
+    preset_table,
+)
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
@@ -94,10 +100,10 @@ def test_steering_ratio_is_validated_and_changes_no_dynamics():
 
 
 def test_readme_quotes_the_table_exactly_as_the_command_prints_it():
-    printed = subprocess.run([sys.executable, "-m", "bicycle_env.vehicles"], capture_output=True,
+    printed = subprocess.run([sys.executable, "-m", "bicycle_env.vehicle"], capture_output=True,
                              text=True, check=True).stdout
     table = preset_table()
     assert printed.startswith(table + "\n")
     readme = README.read_text()
-    assert "python -m bicycle_env.vehicles" in readme
+    assert "python -m bicycle_env.vehicle" in readme
     assert "\n" + table + "\n" in readme

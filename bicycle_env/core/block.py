@@ -1,0 +1,208 @@
+"""The block buffer: the structure-of-arrays scratch of the batched kernels.
+
+The env kernels step vehicles a block at a time. Each block gathers up to
+``BLOCK_SIZE`` vehicles (their records and their parameter rows) into one flat
+float64 buffer, one row of ``BLOCK_SIZE`` entries per quantity (``buf[ROW.vx + j]``
+is slot ``j``'s Vx), runs every phase of the step as a loop over the slots, and
+scatters the results back. The arithmetic phases are loops of the same scalar
+functions the single-vehicle code calls (``dynamics.rk4_substep``,
+``road.frenet_rates``, ...), and LLVM vectorises them: four vehicles per AVX2
+instruction. That needs, in each such loop:
+
+* no call that LLVM cannot vectorise (``math.sin`` and friends: see ``trig``);
+* no refcounted object (so a slot's vehicle and held inputs enter the scalar
+  functions as named tuples of floats, ``vehicle_at`` and ``held_at``);
+* the numpy error model (no ZeroDivisionError branch in a division);
+* and a single buffer addressed at constant row offsets, so that LLVM can see
+  that the rows do not overlap (separate arrays would need a runtime alias check
+  per pair, beyond its limit).
+
+Every vehicle in a block has its own parameter rows, so a batch can mix vehicles
+at no cost to the loops. The single env runs the same kernels on a block of one.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from ..vehicle.dynamics import (
+    HELD_INPUT_NAMES,
+    N_STATE,
+    STATE_NAMES,
+    HeldInputs,
+    held_inputs,
+    rk4_substep,
+)
+from ..common.layout import index_of
+from ..vehicle.params import N_PARAMS, PARAM_NAMES, VehicleRow
+
+#: The knot intervals the curvature preview's vectorised form covers (the one
+#: holding s and those after it; road.preview_curvatures_block, whose loops are
+#: written out for this many, so it stays 4). A generated road's 80 m preview
+#: crosses three knots or fewer (four take an S-bend of the shortest sections); one
+#: that reaches further is taken point by point.
+PREVIEW_INTERVALS = 4
+
+#: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
+#: 44 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
+#: 64-vehicle blocks also split 4096 vehicles into 64 blocks for the threads' tasks.
+BLOCK_SIZE = 64
+
+#: The rows of the block buffer. The vehicle's state rows and its parameter rows each
+#: follow the order of their own layout (dynamics.S, params.P), so a record or a
+#: parameter row is gathered with one loop.
+BLOCK_ROWS = (
+    STATE_NAMES
+    # held inputs (dynamics.HeldInputs), then the wheel torques [N m]
+    + HELD_INPUT_NAMES + ("torque_front", "torque_rear")
+    + (
+        # vehicle (vx, vy, yaw) at the start and middle of the period, for the road coordinates
+        "vx_start", "vy_start", "yaw_start", "vx_mid", "vy_mid", "yaw_mid",
+        # road coordinates, the RK4 stage values and sums, and the centreline lookup
+        "s", "lateral_error", "s_stage", "e_stage", "s_sum", "e_sum", "curvature", "road_heading",
+        # normalised commands
+        "steer_cmd", "torque_cmd", "torque_rear_cmd", "steer_rear_cmd", "prev_steer_cmd",
+        # observed and scored
+        "alpha_front", "alpha_rear", "fy_front", "fy_rear", "ay", "heading_error",
+        "s_before", "speed_along_road", "reward_progress", "reward_heading", "reward_speed",
+        "reward_steer_rate", "reward_torque",
+        # the lane at s: its left and right edges [m from the centreline] and the target
+        # speed [m/s]; the lane table's cursor and the laps completed (as floats)
+        "edge_left", "edge_right", "target_speed", "lane_cursor", "lap",
+        # the vehicle's own mu [-] where a friction profile has put the road's in its
+        # parameter row (lane_keeping._road_grip_block), for the context observation
+        "vehicle_mu",
+    )
+    # the curvature preview (road.preview_curvatures_block): the arc length [m] and
+    # curvature [1/m] of PREVIEW_INTERVALS + 1 knots from the start of the interval
+    # holding s (those past the road's last knot read as the last), the intervals'
+    # slopes [1/m^2] (NaN for a step), the road's end [m] if those knots reach it
+    # (else inf), its first knot [m], whether every point lies within the intervals
+    # (1.0) and one point's observation entry
+    + tuple(f"preview_knot_s_{t}" for t in range(PREVIEW_INTERVALS + 1))
+    + tuple(f"preview_knot_curvature_{t}" for t in range(PREVIEW_INTERVALS + 1))
+    + tuple(f"preview_slope_{t}" for t in range(PREVIEW_INTERVALS))
+    + ("preview_road_end", "preview_road_start", "preview_within", "preview_entry")
+    # the vehicle (params.PARAM_NAMES)
+    + PARAM_NAMES
+)
+N_BLOCK_ROWS = len(BLOCK_ROWS)
+#: Row offsets: ``buf[ROW.<name> + j]`` is slot j's value of row <name>.
+ROW = index_of(BLOCK_ROWS, "BlockRow", stride=BLOCK_SIZE)
+BUFFER_SIZE = N_BLOCK_ROWS * BLOCK_SIZE
+#: The state rows start at ROW.vx (one per dynamics.S entry), the parameter rows at
+#: ROW_PARAMS (one per params.P column).
+ROW_STATE = ROW.vx
+ROW_PARAMS = getattr(ROW, PARAM_NAMES[0])
+
+
+@njit(cache=True, inline="always")
+def held_at(buf, j):
+    """Slot j's ``dynamics.HeldInputs``."""
+    return HeldInputs(steer=buf[ROW.steer + j], sin_steer=buf[ROW.sin_steer + j],
+                      cos_steer=buf[ROW.cos_steer + j], steer_rear=buf[ROW.steer_rear + j],
+                      sin_steer_rear=buf[ROW.sin_steer_rear + j],
+                      cos_steer_rear=buf[ROW.cos_steer_rear + j], fx_front=buf[ROW.fx_front + j],
+                      fx_rear=buf[ROW.fx_rear + j])
+
+
+@njit(cache=True, inline="always")
+def vehicle_at(buf, j):
+    """Slot j's ``params.VehicleRow``, from its parameter rows. The constructor takes
+    every field by name, so a field added to PARAM_NAMES and not here fails to compile."""
+    return VehicleRow(
+        mass=buf[ROW.mass + j], yaw_inertia=buf[ROW.yaw_inertia + j], a=buf[ROW.a + j],
+        b=buf[ROW.b + j], c_front=buf[ROW.c_front + j], c_rear=buf[ROW.c_rear + j],
+        radius_front=buf[ROW.radius_front + j], radius_rear=buf[ROW.radius_rear + j],
+        mu=buf[ROW.mu + j], shape=buf[ROW.shape + j], fz_front=buf[ROW.fz_front + j],
+        fz_rear=buf[ROW.fz_rear + j], slip_speed_floor=buf[ROW.slip_speed_floor + j],
+        inv_mass=buf[ROW.inv_mass + j], inv_yaw_inertia=buf[ROW.inv_yaw_inertia + j])
+
+
+# The loaders take the 2-D array and the row index, not the row: a row view costs an
+# atomic increment and decrement of the array's reference count in the per-vehicle
+# loops (perf sampled them at a quarter of the step; removing them did not change the
+# step's time measurably, benchmarks/ab_commits.py: the stores they waited on still
+# have to drain).
+
+@njit(cache=True, inline="always")
+def load_vehicle(buf, j, params, i):
+    """Vehicle ``params[i]`` (a row of an (n, N_PARAMS) array, columns params.P) into
+    slot j."""
+    for k in range(N_PARAMS):
+        buf[ROW_PARAMS + k * BLOCK_SIZE + j] = params[i, k]
+
+
+@njit(cache=True, inline="always")
+def load_vehicles(buf, m, rows, params):
+    """The vehicles of slots 0..m-1: ``params[rows[j]]`` into slot j, or, when
+    ``params`` has one row (a batch whose vehicles are all one passes that one), that
+    row into every slot, a parameter row at a time (which vectorises; load_vehicle's
+    slot at a time does not)."""
+    if params.shape[0] == 1:
+        for k in range(N_PARAMS):
+            value = params[0, k]
+            for j in range(m):
+                buf[ROW_PARAMS + k * BLOCK_SIZE + j] = value
+        return
+    for j in range(m):
+        load_vehicle(buf, j, params, rows[j])
+
+
+@njit(cache=True, inline="always")
+def load_state(buf, j, states, i):
+    """The vehicle state in ``states[i]`` (its first N_STATE entries, dynamics.S
+    order) into slot j."""
+    for k in range(N_STATE):
+        buf[ROW_STATE + k * BLOCK_SIZE + j] = states[i, k]
+
+
+# --- the vehicle over a block ------------------------------------------------
+# The equations of bicycle_env.vehicle.dynamics over slots 0..m-1 of a block buffer, each
+# slot with its own vehicle. tire_model and slip_model must be compile-time
+# constants for the loops to vectorise (the callers dispatch on them).
+
+@njit(cache=True, inline="always")
+def held_inputs_block(buf, m, tire_model):
+    """Fill the held-input rows of slots 0..m-1 from their steer and torque rows."""
+    for j in range(m):
+        held = held_inputs(buf[ROW.steer + j], buf[ROW.torque_front + j], buf[ROW.torque_rear + j],
+                           buf[ROW.steer_rear + j], vehicle_at(buf, j), tire_model)
+        buf[ROW.sin_steer + j] = held.sin_steer
+        buf[ROW.cos_steer + j] = held.cos_steer
+        buf[ROW.sin_steer_rear + j] = held.sin_steer_rear
+        buf[ROW.cos_steer_rear + j] = held.cos_steer_rear
+        buf[ROW.fx_front + j] = held.fx_front
+        buf[ROW.fx_rear + j] = held.fx_rear
+
+
+@njit(cache=True, inline="always")
+def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
+    for j in range(m):
+        buf[vx_row + j] = buf[ROW.vx + j]
+        buf[vy_row + j] = buf[ROW.vy + j]
+        buf[yaw_row + j] = buf[ROW.yaw + j]
+
+
+@njit(cache=True, inline="always")
+def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
+    """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of slots
+    0..m-1 under their held inputs (the substeps of dynamics.rk4_advance); the (vx,
+    vy, yaw) rows at the start and middle of the period are kept for
+    road.advance_road_block."""
+    h = dt / substeps
+    _copy_road_drive_rows(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
+    for i in range(substeps):
+        for j in range(m):
+            vx, vy, r, yaw, x, y = rk4_substep(
+                buf[ROW.vx + j], buf[ROW.vy + j], buf[ROW.yaw_rate + j], buf[ROW.yaw + j],
+                buf[ROW.x + j], buf[ROW.y + j], h, held_at(buf, j), vehicle_at(buf, j), tire_model,
+                slip_model)
+            buf[ROW.vx + j] = vx
+            buf[ROW.vy + j] = vy
+            buf[ROW.yaw_rate + j] = r
+            buf[ROW.yaw + j] = yaw
+            buf[ROW.x + j] = x
+            buf[ROW.y + j] = y
+        if 2 * (i + 1) == substeps:
+            _copy_road_drive_rows(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid)

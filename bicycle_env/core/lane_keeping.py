@@ -1,0 +1,779 @@
+"""The lane-keeping task's block kernels: inputs, observation, reward and
+termination on top of :mod:`bicycle_env.vehicle.dynamics`.
+
+One vehicle's mutable data lives in a flat float64 *record* (layout
+``task.REC``), its vehicle in a parameter row (``params.P``), and the task's
+constants in the task array (``task.T``, from :meth:`LaneKeepingSpec.task_array`).
+The kernels (``step_block``, ``reset_block``, ``observe_block``) take a block of
+up to ``block.BLOCK_SIZE`` vehicles at once through a block buffer (see
+:mod:`bicycle_env.core.block`), gathering each vehicle's record and parameter row, and
+write each vehicle's observation, reward, status and info values (an (N_INFO, n)
+array) out. The vector env runs them on blocks of 64
+(``vector_env.run_batch``); the single env on a block of one (``env.step_record``),
+so there is one implementation of the task.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import literally, njit
+
+from .block import (
+    BLOCK_SIZE,
+    ROW,
+    ROW_PARAMS,
+    ROW_STATE,
+    advance_vehicle_block,
+    held_at,
+    held_inputs_block,
+    load_state,
+    load_vehicles,
+    vehicle_at,
+)
+from ..vehicle.actuators import (
+    N_NOISY,
+    draw_episode_actuators,
+    draw_episode_noise,
+    lag_retention,
+    lagged,
+    rate_limited,
+)
+from ..vehicle.dynamics import (
+    N_INPUT,
+    N_STATE,
+    S,
+    SLIP_EXACT,
+    SLIP_SMALL_ANGLE,
+    axle_lateral_forces,
+    body_accelerations,
+)
+from ..common.episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
+from ..vehicle.params import P
+from .road_kernels import (
+    RD,
+    advance_road_block,
+    centreline_in,
+    curvature_on,
+    knot_interval_at,
+    lane_in,
+    lap_position,
+    lookup_centreline_block,
+    preview_curvatures_block,
+)
+from .layouts import (
+    ACT,
+    CONTEXT_COLUMNS,
+    INFO_KEYS,
+    N_CONTEXT,
+    N_DELAYED,
+    N_OBS_FIXED,
+    OBS_CURVATURE_SCALE,
+    OBS_HEADING_SCALE,
+    OBS_LATERAL_SPEED_SCALE,
+    OBS_SPEED_ERROR_SCALE,
+    OBS_SPEED_SCALE,
+    OBS_YAW_RATE_SCALE,
+    PREVIEW_START,
+    REC,
+    START,
+    SPIN_MIN_SPEED,
+    START_HEADING_ERROR,
+    START_LATERAL_OFFSET,
+    START_SPEED_FRACTION,
+    STATUS_OFF_LANE,
+    STATUS_ROAD_END,
+    STATUS_RUNNING,
+    STATUS_SPIN_OUT,
+    T,
+)
+from ..vehicle.tires import (
+    CLOSED_FORM_SHAPE_FACTOR,
+    TIRE_LINEAR,
+    TIRE_REPORT_NONLINEAR,
+    TIRE_REPORT_NONLINEAR_SHAPE_TWO,
+)
+from ..common.trig import wrap_angle
+
+
+@njit(cache=True, inline="always")
+def _clip_unit(value):
+    return min(max(value, -1.0), 1.0)
+
+
+@njit(cache=True)
+def random_start_state(stream, profile, start_x, start_y, target_speed, state):
+    """Fill ``state`` (float64[8], layout dynamics.S) with the randomised start at
+    s = 0 of a road whose centreline starts at (start_x, start_y) [m] with the heading
+    in ``profile``: lateral offset, heading error and speed drawn from ``stream`` (in
+    that order)."""
+    random_start_at(stream, 0.0, start_x, start_y, profile[2, 0], target_speed, state)
+
+
+@njit(cache=True)
+def random_start_at(stream, s, x, y, heading, target_speed, state):
+    """:func:`random_start_state` at arc length s [m], where the centreline is at
+    (x, y) [m] with ``heading`` [rad]."""
+    offset = next_uniform_in(stream, -START_LATERAL_OFFSET, START_LATERAL_OFFSET)
+    heading_error = next_uniform_in(stream, -START_HEADING_ERROR, START_HEADING_ERROR)
+    speed_factor = 1.0 + next_uniform_in(stream, -START_SPEED_FRACTION, START_SPEED_FRACTION)
+    state[S.vx] = target_speed * speed_factor
+    state[S.vy] = 0.0
+    state[S.yaw_rate] = 0.0
+    state[S.yaw] = heading + heading_error
+    state[S.x] = x - offset * math.sin(heading)
+    state[S.y] = y + offset * math.cos(heading)
+    state[S.s] = s
+    state[S.lateral_error] = offset
+
+
+@njit(cache=True)
+def draw_road(stream, roads, i):
+    """Vehicle ``i``'s road this episode: one of the RoadStack's roads, uniformly, from
+    ``stream`` (roads.road_index[i] is set; returned)."""
+    n_roads = roads.profiles.shape[0]
+    road_index = roads.road_index
+    road_index[i] = min(int(next_uniform(stream) * n_roads), n_roads - 1)
+    return road_index[i]
+
+
+@njit(cache=True)
+def start_on_road(stream, roads, i, target_speed, road_speed, state):
+    """Fill ``state`` with vehicle ``i``'s randomised start on its road of the RoadStack
+    ``roads``: at s = 0, or (where the road's RD.start_span > 0) at a sample of its
+    centreline drawn uniformly in [0, start_span) first; then as random_start_state,
+    at ``target_speed`` [m/s] or (``road_speed``) at the road's target speed there."""
+    r = roads.road_index[i]
+    table = roads.table
+    spacing = table[r, RD.sample_spacing]
+    k = 0
+    if table[r, RD.start_span] > 0.0:
+        k = min(int(next_uniform_in(stream, 0.0, table[r, RD.start_span]) / spacing),
+                int(table[r, RD.n_samples]) - 1)
+    s = k * spacing
+    n_knots = roads.n_knots[r]
+    heading = centreline_in(roads.profiles, r, n_knots, s, knot_interval_at(roads.profiles, r, n_knots, s))[1]
+    speed = target_speed
+    if road_speed:
+        n_lane = int(table[r, RD.n_lane_knots])
+        speed = math.sqrt(lane_in(roads.lanes, r, n_lane, s, knot_interval_at(roads.lanes, r, n_lane, s),
+                                  table[r, RD.lap_length])[2])
+    random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
+
+
+@njit(cache=True)
+def start_actuators_and_noise(stream, task, start):
+    """The last draws of a reset, into the start state ``start`` (layout task.START):
+    the episode's actuators (each ranged one of the task's bounds), then the
+    observation noise's key, then its ranged deviations."""
+    draw_episode_actuators(stream, task[T.steer_rate_limit_low:T.delay_steps_high + 1],
+                           start[START.steer_rate_limit:START.delay_steps + 1])
+    start[START.noise_key] = next_counter_key(stream)
+    draw_episode_noise(stream, task[T.noise_vx_low:T.noise_heading_error_high + 1],
+                       start[START.noise_vx:START.noise_heading_error + 1])
+
+
+@njit(cache=True, inline="always")
+def sideslip_exceeds(vx, vy, max_sideslip, slope):
+    """|atan2(vy, vx)| > max_sideslip [rad] without the arctangent: the body velocity
+    lies outside the cone |vy| <= slope vx about +x (limit below pi/2, slope its
+    tangent) or inside the cone about -x (limit in [pi/2, pi), slope tan(pi - limit)).
+    A comparison of products, so that the scoring loop vectorises. For finite
+    velocities (the kernels test the speed first, which is False for NaN)."""
+    if max_sideslip < 0.5 * math.pi:
+        return not (vx > 0.0 and abs(vy) <= slope * vx)
+    if max_sideslip < math.pi:
+        return vx < 0.0 and abs(vy) < -slope * vx
+    return False
+
+
+# --- the block kernels ---------------------------------------------------------
+# step_block, observe_block and reset_block are compiled without numba's reference
+# counting (_nrt=False): they only borrow the arrays their caller holds, and every
+# count they would take is an atomic operation on an array's shared header, which the
+# threads of a parallel batch would contend for block after block.
+# A block of up to BLOCK_SIZE vehicles, records[rows[j]] for slots j < m, is stepped
+# (or observed after a reset) phase by phase in a block buffer (see bicycle_env.core.block).
+# Scalar work per slot (the record, the road searches, exp) sits in plain loops; the
+# arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
+# slip models by _vehicle_phase/_forces_phase.
+
+@njit(cache=True, inline="always")
+def _forces_block(buf, m, tire_model, slip_model):
+    for j in range(m):
+        held = held_at(buf, j)
+        p = vehicle_at(buf, j)
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        r = buf[ROW.yaw_rate + j]
+        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
+        buf[ROW.ay + j] = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)[3]
+        buf[ROW.alpha_front + j] = alpha_f
+        buf[ROW.alpha_rear + j] = alpha_r
+        buf[ROW.fy_front + j] = fy_f
+        buf[ROW.fy_rear + j] = fy_r
+
+
+# One compiled copy of each arithmetic phase per model pair: numba.literally makes the
+# model codes compile-time constants, so that only their tire and slip-angle forms are
+# compiled in (bicycle_env.vehicle.tires.tire_force) and the loops vectorise. They take only the
+# buffer and scalars, so each copy compiles once, whatever arrays the env passes.
+# Not one advance_vehicle_block(buf, m, tire_fn, slip_fn, ...): numba 0.68 vectorises it, but
+# keys its cache on the functions' addresses, so every new process would compile it again.
+
+@njit(cache=True, error_model="numpy")
+def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps):
+    literally(tire_model)
+    literally(slip_model)
+    held_inputs_block(buf, m, tire_model)
+    advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
+
+
+@njit(cache=True, error_model="numpy")
+def _forces_block_of_models(buf, m, tire_model, slip_model):
+    literally(tire_model)
+    literally(slip_model)
+    _forces_block(buf, m, tire_model, slip_model)
+
+
+@njit(cache=True, error_model="numpy")
+def _held_inputs_block_of_model(buf, m, tire_model):
+    literally(tire_model)
+    held_inputs_block(buf, m, tire_model)
+
+
+@njit(cache=True, inline="always")
+def _block_tire_model(buf, m, tire_model):
+    """The tire code whose loops slots 0..m-1 take: the task's, except that a block of
+    nonlinear-tire vehicles that all have B = 2 takes the loops of the tire's closed
+    form (TIRE_REPORT_NONLINEAR_SHAPE_TWO, tires module docstring), which give the
+    same bits."""
+    if tire_model == TIRE_LINEAR:
+        return TIRE_LINEAR
+    for j in range(m):
+        if buf[ROW.shape + j] != CLOSED_FORM_SHAPE_FACTOR:
+            return TIRE_REPORT_NONLINEAR
+    return TIRE_REPORT_NONLINEAR_SHAPE_TWO
+
+
+@njit(cache=True, inline="always")
+def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
+    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps, in the
+    loops of _block_tire_model's tire code."""
+    tire_model = _block_tire_model(buf, m, tire_model)
+    if tire_model == TIRE_LINEAR:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+        else:
+            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
+    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE, dt, substeps)
+        else:
+            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT, dt, substeps)
+    elif slip_model == SLIP_SMALL_ANGLE:
+        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
+    else:
+        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
+
+
+@njit(cache=True, inline="always")
+def _forces_phase(buf, m, tire_model, slip_model):
+    """Slip angles, lateral forces and ay of the vehicle rows, in the loops of
+    _block_tire_model's tire code."""
+    tire_model = _block_tire_model(buf, m, tire_model)
+    if tire_model == TIRE_LINEAR:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
+        else:
+            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT)
+    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
+        if slip_model == SLIP_SMALL_ANGLE:
+            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE)
+        else:
+            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT)
+    elif slip_model == SLIP_SMALL_ANGLE:
+        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
+    else:
+        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
+
+
+@njit(cache=True, inline="always")
+def _load_record(buf, j, records, i):
+    # The vehicle state and road coordinates of records[i] (or of a start state) into slot j.
+    load_state(buf, j, records, i)
+    buf[ROW.s + j] = records[i, S.s]
+    buf[ROW.lateral_error + j] = records[i, S.lateral_error]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
+    """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
+    under the held inputs in the buffer, the centreline and the lane at s (each slot on
+    its road of the RoadStack ``roads``) into their rows, and the observation
+    ``obs[rows[j]]``. Writes the vehicle, road and command rows back to the records.
+    The info values are the buffer's rows of the same names (write_info)."""
+    _forces_phase(buf, m, int(task[T.tire]), int(task[T.slip]))
+    road_index = roads.road_index
+    n_knots = roads.n_knots
+    table = roads.table
+    lanes = roads.lanes
+    lane_table = task[T.lane_table] != 0.0
+    road_speed = task[T.road_speed] != 0.0
+    on_road = n_knots[road_index[rows[0]]] > 0
+    if on_road:
+        lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s, lane_table)
+        for j in range(m):
+            buf[ROW.heading_error + j] = wrap_angle(buf[ROW.yaw + j] - buf[ROW.road_heading + j])
+    else:
+        for j in range(m):
+            buf[ROW.curvature + j] = 0.0
+            buf[ROW.road_heading + j] = 0.0
+            buf[ROW.heading_error + j] = 0.0
+    target = task[T.target_speed]
+    half_lane = task[T.half_lane]
+    if on_road and lane_table:
+        for j in range(m):
+            road = road_index[rows[j]]
+            left, right, speed_sq, cursor = lane_in(lanes, road, int(table[road, RD.n_lane_knots]),
+                                                    buf[ROW.s + j], int(buf[ROW.lane_cursor + j]),
+                                                    table[road, RD.lap_length])
+            buf[ROW.edge_left + j] = left
+            buf[ROW.edge_right + j] = right
+            buf[ROW.lane_cursor + j] = cursor
+            buf[ROW.target_speed + j] = math.sqrt(speed_sq) if road_speed else target
+    else:
+        for j in range(m):
+            buf[ROW.edge_left + j] = half_lane
+            buf[ROW.edge_right + j] = half_lane
+            buf[ROW.target_speed + j] = target
+    for j in range(m):
+        i = rows[j]
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        r = buf[ROW.yaw_rate + j]
+        s = buf[ROW.s + j]
+        lateral = buf[ROW.lateral_error + j]
+        heading_error = buf[ROW.heading_error + j]
+        for k in range(N_STATE):
+            records[i, REC.vx + k] = buf[ROW_STATE + k * BLOCK_SIZE + j]
+        records[i, REC.s] = s
+        records[i, REC.lateral_error] = lateral
+        records[i, REC.prev_steer] = buf[ROW.steer_cmd + j]
+        records[i, REC.cursor] = cursors[j]
+        records[i, REC.lane_cursor] = buf[ROW.lane_cursor + j]
+        records[i, REC.lap] = buf[ROW.lap + j]
+        records[i, REC.curvature] = buf[ROW.curvature + j]
+        records[i, REC.road_heading] = buf[ROW.road_heading + j]
+
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
+        obs[i, 6] = buf[ROW.steer_cmd + j]
+        obs[i, 7] = buf[ROW.torque_cmd + j]
+    _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
+    if task[T.noisy] != 0.0:
+        _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
+    if int(task[T.n_context]) > 0:
+        _observe_context(buf, m, rows, task, obs)
+
+
+@njit(cache=True, inline="always")
+def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed):
+    # The preview entries: the road's curvature (and with road speeds its target speed)
+    # at the preview distances ahead of s. A distance of 0 takes the curvature that
+    # observe_block looked up at s (the same lookup from the same cursor, so the same
+    # bits). A pass of its own, after the observation's other entries.
+    n_preview = int(task[T.n_preview])
+    if not on_road:
+        for j in range(m):
+            for k in range(n_preview):
+                obs[rows[j], N_OBS_FIXED + k] = 0.0
+        return
+    if not lane_table:
+        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, n_preview, OBS_CURVATURE_SCALE,
+                                 obs, N_OBS_FIXED)
+        return
+    # A road with a lane table (a closed one wraps): point by point.
+    # The stack's arrays named once, outside the loop.
+    road_index, profiles, n_knots = roads.road_index, roads.profiles, roads.n_knots
+    lanes, table = roads.lanes, roads.table
+    for j in range(m):
+        i = rows[j]
+        s = buf[ROW.s + j]
+        preview_cursor = cursors[j]
+        road = road_index[i]
+        n = n_knots[road]
+        lap_length = table[road, RD.lap_length]
+        for k in range(n_preview):
+            distance = task[PREVIEW_START + k]
+            if distance == 0.0:
+                kappa = buf[ROW.curvature + j]
+            else:
+                kappa, preview_cursor = curvature_on(profiles, road, n, s + distance, preview_cursor, lap_length)
+            obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+        if road_speed:
+            lane_cursor = int(buf[ROW.lane_cursor + j])
+            n_lane = int(table[road, RD.n_lane_knots])
+            for k in range(n_preview):
+                speed_sq, lane_cursor = lane_in(lanes, road, n_lane, s + task[PREVIEW_START + k],
+                                                lane_cursor, lap_length)[2:]
+                obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
+
+
+@njit(cache=True, inline="always")
+def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error):
+    # Observation entries 0-5 of slot j's readings (true, or the sensors' noisy ones),
+    # scaled as the env's observation table says: the lateral error by the distance to
+    # the lane's edge on the vehicle's side (+-1 at the edges), the speed error from the
+    # target speed at s (observe_block puts both in the buffer).
+    obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
+    obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+    obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+    obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
+    obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+    obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+
+
+@njit(cache=True)
+def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
+    # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
+    # draws per observation; the road's two only count on a road (without one the
+    # lateral and heading errors stay 0). A pass of its own, so that the noiseless loop
+    # stays lean.
+    for j in range(m):
+        i = rows[j]
+        key = actuations[i, ACT.noise_key]
+        count = actuations[i, ACT.noise_count]
+        vx = buf[ROW.vx + j] + actuations[i, ACT.noise_vx] * counter_normal(key, count)
+        vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
+        r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
+        actuations[i, ACT.noise_count] = count + N_NOISY
+        lateral = buf[ROW.lateral_error + j]
+        heading_error = buf[ROW.heading_error + j]
+        if on_road:
+            lateral += actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error += actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0)
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
+
+
+@njit(cache=True, inline="always")
+def _observe_context(buf, m, rows, task, obs):
+    # The vehicle context after the preview: each entry's parameter row, centred and
+    # scaled (task.CONTEXT_RANGES; the centres and inverse half-widths follow the
+    # preview distances in the task array).
+    n_preview = int(task[T.n_preview])
+    centres = PREVIEW_START + n_preview
+    # The context is the observation's last N_CONTEXT entries (LaneKeepingSpec's
+    # observation space lays it out), whatever previews come before it.
+    first = obs.shape[1] - N_CONTEXT
+    # The vehicle's mu, not the road's: a friction profile replaces the parameter row's.
+    mu_row = ROW.vehicle_mu if task[T.friction_start] != 0.0 else ROW.mu
+    for j in range(m):
+        i = rows[j]
+        for k in range(N_CONTEXT):
+            row = mu_row if CONTEXT_COLUMNS[k] == P.mu else ROW_PARAMS + CONTEXT_COLUMNS[k] * BLOCK_SIZE
+            value = buf[row + j]
+            obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
+
+
+@njit(cache=True, inline="always")
+def _score_block(buf, m, rows, task, roads, rewards, status):
+    # The reward's terms (RewardWeights; the penalties each in [-weight, 0]) into their
+    # rows, their sum and the outcome, after observe_block (which finds the heading
+    # error, the lane edges and the target speed).
+    w_heading = task[T.w_heading]
+    w_speed = task[T.w_speed]
+    w_steer_rate = task[T.w_steer_rate]
+    w_torque = task[T.w_torque]
+    inv_heading_scale = 1.0 / task[T.heading_scale]
+    inv_speed_scale = 1.0 / task[T.speed_scale]
+    inv_steer_rate_scale = 1.0 / task[T.steer_rate_scale]
+    for j in range(m):
+        heading = buf[ROW.heading_error + j] * inv_heading_scale
+        speed_error = (buf[ROW.vx + j] - buf[ROW.target_speed + j]) * inv_speed_scale
+        steer_rate = (buf[ROW.steer_cmd + j] - buf[ROW.prev_steer_cmd + j]) * inv_steer_rate_scale
+        torque_cmd = buf[ROW.torque_cmd + j]
+        buf[ROW.reward_heading + j] = -(w_heading * min(1.0, heading * heading))
+        buf[ROW.reward_speed + j] = -(w_speed * min(1.0, speed_error * speed_error))
+        buf[ROW.reward_steer_rate + j] = -(w_steer_rate * min(1.0, steer_rate * steer_rate))
+        buf[ROW.reward_torque + j] = -(w_torque * torque_cmd * torque_cmd)
+    # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
+    lateral_scale = task[T.lateral_scale]
+    max_sideslip = task[T.max_sideslip]
+    slope = task[T.sideslip_slope]
+    lane_table = task[T.lane_table] != 0.0
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    table = roads.table
+    for j in range(m):
+        i = rows[j]
+        road = road_index[i]
+        lateral = buf[ROW.lateral_error + j]
+        progress = min(max(buf[ROW.speed_along_road + j] / buf[ROW.target_speed + j], 0.0), 1.0)
+        buf[ROW.reward_progress + j] = progress * math.exp(-(lateral / lateral_scale) ** 2)
+        rewards[i] = buf[ROW.reward_progress + j] + (
+            buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
+            + buf[ROW.reward_torque + j])
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        # A closed road has no end: its episodes end by time.
+        closed = lane_table and table[road, RD.lap_length] > 0.0
+        if lateral > buf[ROW.edge_left + j] or -lateral > buf[ROW.edge_right + j]:
+            status[i] = STATUS_OFF_LANE
+        elif abs(buf[ROW.heading_error + j]) > 0.5 * math.pi or (
+                vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
+                and sideslip_exceeds(vx, vy, max_sideslip, slope)):
+            status[i] = STATUS_SPIN_OUT
+        elif not closed and buf[ROW.s + j] >= profiles[road, 0, n_knots[road] - 1]:
+            status[i] = STATUS_ROAD_END
+        else:
+            status[i] = STATUS_RUNNING
+
+
+@njit(cache=True, inline="always")
+def _no_reward(buf, m):
+    # The reward terms of a reset, or of a step without a road: all zero.
+    for j in range(m):
+        buf[ROW.reward_progress + j] = 0.0
+        buf[ROW.reward_heading + j] = 0.0
+        buf[ROW.reward_speed + j] = 0.0
+        buf[ROW.reward_steer_rate + j] = 0.0
+        buf[ROW.reward_torque + j] = 0.0
+
+
+#: The block row of each info value (task.INFO_KEYS order): every info key names the
+#: row that holds its value.
+INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
+
+
+@njit(cache=True, inline="always")
+def write_info(buf, m, rows, info):
+    """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
+    num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
+    copy), a key at a time: a vehicle's values lie a whole row of the info array apart,
+    and a key at a time writes each row's part of the block in one run."""
+    for k in range(INFO_ROWS.shape[0]):
+        row = INFO_ROWS[k]
+        for j in range(m):
+            info[k, rows[j]] = buf[row + j]
+
+
+@njit(cache=True, inline="always")
+def _wrap_laps(buf, m, rows, roads, cursors):
+    # s into [0, lap length) on closed roads, counting the laps (both ways: a vehicle
+    # that rolls back over the start line loses one).
+    road_index = roads.road_index
+    table = roads.table
+    for j in range(m):
+        lap_length = table[road_index[rows[j]], RD.lap_length]
+        if lap_length > 0.0:
+            s, turns = lap_position(buf[ROW.s + j], lap_length)
+            if turns != 0.0:
+                buf[ROW.s + j] = s
+                buf[ROW.lap + j] = buf[ROW.lap + j] + turns
+                cursors[j] = 0
+                buf[ROW.lane_cursor + j] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
+    # The commands given ``delay`` periods ago (Actuators.delay_steps); vehicle i's
+    # queue shifts by one and takes these.
+    oldest = ACT.delayed_0_steer + (delay - 1) * N_INPUT
+    out = (actuations[i, oldest], actuations[i, oldest + 1], actuations[i, oldest + 2], actuations[i, oldest + 3])
+    for k in range((delay - 1) * N_INPUT - 1, -1, -1):
+        actuations[i, ACT.delayed_0_steer + N_INPUT + k] = actuations[i, ACT.delayed_0_steer + k]
+    actuations[i, ACT.delayed_0_steer] = steer_cmd
+    actuations[i, ACT.delayed_0_steer + 1] = torque_cmd
+    actuations[i, ACT.delayed_0_steer + 2] = torque_rear_cmd
+    actuations[i, ACT.delayed_0_steer + 3] = steer_rear_cmd
+    return out
+
+
+@njit(cache=True)
+def _road_grip_block(buf, m, task):
+    # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
+    # interval keeps the vehicle's), held for the period: the block's rows are
+    # gathered afresh from the parameter array every step, which keeps the vehicle's
+    # own. A pass of its own, so that the loops without a profile stay lean.
+    n_edges = int(task[T.n_friction_edges])
+    edges = int(task[T.friction_start])
+    values = edges + n_edges
+    for j in range(m):
+        buf[ROW.vehicle_mu + j] = buf[ROW.mu + j]
+        s = buf[ROW.s + j]
+        k = 0
+        while k < n_edges and task[edges + k] <= s:  # the interval: edges[k-1] <= s < edges[k]
+            k += 1
+        mu = task[values + k]
+        if not math.isnan(mu):
+            buf[ROW.mu + j] = mu
+
+
+@njit(cache=True)
+def _actuate_block(buf, m, rows, actuations, task):
+    # The actuators (bicycle_env.vehicle.actuators) between the commands and the applied
+    # inputs: delay, then lag, then the steer rate limit, from the record's applied
+    # inputs, which take the new ones; each vehicle's actuators are its episode's (the
+    # record's). A pass of its own, so that the ideal actuators' loop stays lean.
+    dt = task[T.dt]
+    for j in range(m):
+        i = rows[j]
+        delay = int(actuations[i, ACT.delay_steps])
+        steer_retention = actuations[i, ACT.steer_retention]
+        torque_retention = actuations[i, ACT.torque_retention]
+        max_steer_change = actuations[i, ACT.steer_rate_limit] * dt
+        steer_cmd = buf[ROW.steer_cmd + j]
+        torque_cmd = buf[ROW.torque_cmd + j]
+        torque_rear_cmd = buf[ROW.torque_rear_cmd + j]
+        steer_rear_cmd = buf[ROW.steer_rear_cmd + j]
+        if delay > 0:
+            steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd = _delayed_commands(
+                actuations, i, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd)
+        steer = actuations[i, ACT.applied_steer]
+        steer_rear = actuations[i, ACT.applied_steer_rear]
+        steer = rate_limited(steer, lagged(steer, steer_cmd * task[T.max_steer], steer_retention),
+                             max_steer_change)
+        steer_rear = rate_limited(steer_rear, lagged(steer_rear, steer_rear_cmd * task[T.max_steer_rear],
+                                                     steer_retention), max_steer_change)
+        torque_front = lagged(actuations[i, ACT.applied_torque_front], torque_cmd * task[T.max_torque], torque_retention)
+        torque_rear = lagged(actuations[i, ACT.applied_torque_rear], torque_rear_cmd * task[T.max_torque_rear],
+                             torque_retention)
+        buf[ROW.steer + j] = steer
+        buf[ROW.steer_rear + j] = steer_rear
+        buf[ROW.torque_front + j] = torque_front
+        buf[ROW.torque_rear + j] = torque_rear
+        actuations[i, ACT.applied_steer] = steer
+        actuations[i, ACT.applied_torque_front] = torque_front
+        actuations[i, ACT.applied_torque_rear] = torque_rear
+        actuations[i, ACT.applied_steer_rear] = steer_rear
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
+               info):
+    """One control period for the vehicles records[rows[j]], j < m, each driving the
+    vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array, or its only
+    row: a batch whose vehicles are all one passes that one; finite actions: the
+    caller checks) on its road of the RoadStack ``roads``: apply
+    actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
+    rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
+    and the record's ``lap`` counts the laps."""
+    n_action = int(task[T.n_action])
+    max_steer = task[T.max_steer]
+    max_torque = task[T.max_torque]
+    max_torque_rear = task[T.max_torque_rear]
+    max_steer_rear = task[T.max_steer_rear]
+    load_vehicles(buf, m, rows, params)
+    for j in range(m):
+        i = rows[j]
+        _load_record(buf, j, records, i)
+        cursors[j] = int(records[i, REC.cursor])
+        buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]
+        buf[ROW.lap + j] = records[i, REC.lap]
+        buf[ROW.curvature + j] = records[i, REC.curvature]
+        buf[ROW.road_heading + j] = records[i, REC.road_heading]
+        buf[ROW.s_before + j] = records[i, REC.s]
+        buf[ROW.prev_steer_cmd + j] = records[i, REC.prev_steer]
+        # Commands saturate at the box; an action of length 2 drives front steer and
+        # front torque only.
+        steer_cmd = _clip_unit(actions[i, 0])
+        torque_cmd = _clip_unit(actions[i, 1])
+        torque_rear_cmd = 0.0
+        steer_rear_cmd = 0.0
+        if n_action == N_INPUT:
+            torque_rear_cmd = _clip_unit(actions[i, 2])
+            steer_rear_cmd = _clip_unit(actions[i, 3])
+        buf[ROW.steer_cmd + j] = steer_cmd
+        buf[ROW.torque_cmd + j] = torque_cmd
+        buf[ROW.torque_rear_cmd + j] = torque_rear_cmd
+        buf[ROW.steer_rear_cmd + j] = steer_rear_cmd
+        buf[ROW.steer + j] = steer_cmd * max_steer
+        buf[ROW.torque_front + j] = torque_cmd * max_torque
+        buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
+        buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
+    if task[T.actuated] != 0.0:
+        _actuate_block(buf, m, rows, actuations, task)
+    if task[T.friction_start] != 0.0:
+        _road_grip_block(buf, m, task)
+
+    dt = task[T.dt]
+    _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
+    lane_table = task[T.lane_table] != 0.0
+    on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
+    if on_road:
+        advance_road_block(buf, m, rows, roads, cursors, dt, lane_table)
+    for j in range(m):
+        buf[ROW.speed_along_road + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
+    if on_road and lane_table:
+        _wrap_laps(buf, m, rows, roads, cursors)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
+    if on_road:
+        _score_block(buf, m, rows, task, roads, rewards, status)
+    else:
+        _no_reward(buf, m)
+        for j in range(m):
+            rewards[rows[j]] = 0.0
+            status[rows[j]] = STATUS_RUNNING
+    write_info(buf, m, rows, info)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info):
+    """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
+    layout task.START: vehicle state and road coordinates, the road part ignored
+    without a road; applied inputs; noise key; the episode's actuators and noise
+    deviations) with zero commands (and, with actuators, an empty delay
+    queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
+    as step_block) on its road of the RoadStack ``roads``, and observe them."""
+    on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
+    actuated = task[T.actuated] != 0.0
+    load_vehicles(buf, m, rows, params)
+    for j in range(m):
+        i = rows[j]
+        _load_record(buf, j, states, j)  # a start state has the record's first 8 entries
+        if not on_road:
+            buf[ROW.s + j] = 0.0
+            buf[ROW.lateral_error + j] = 0.0
+        cursors[j] = 0
+        for row in (ROW.steer_cmd, ROW.torque_cmd, ROW.torque_rear_cmd, ROW.steer_rear_cmd, ROW.speed_along_road,
+                    ROW.lane_cursor, ROW.lap):
+            buf[row + j] = 0.0
+        buf[ROW.steer + j] = states[j, START.applied_steer]
+        buf[ROW.torque_front + j] = states[j, START.applied_torque_front]
+        buf[ROW.torque_rear + j] = states[j, START.applied_torque_rear]
+        buf[ROW.steer_rear + j] = states[j, START.applied_steer_rear]
+        actuations[i, ACT.applied_steer] = states[j, START.applied_steer]
+        actuations[i, ACT.applied_torque_front] = states[j, START.applied_torque_front]
+        actuations[i, ACT.applied_torque_rear] = states[j, START.applied_torque_rear]
+        actuations[i, ACT.applied_steer_rear] = states[j, START.applied_steer_rear]
+        if actuated:  # the queue is read only with actuators (_actuate_block)
+            for k in range(ACT.delayed_0_steer, ACT.delayed_0_steer + N_DELAYED):
+                actuations[i, k] = 0.0
+        actuations[i, ACT.noise_key] = states[j, START.noise_key]
+        actuations[i, ACT.noise_count] = 0.0
+        actuations[i, ACT.steer_rate_limit] = states[j, START.steer_rate_limit]
+        actuations[i, ACT.steer_lag] = states[j, START.steer_lag]
+        actuations[i, ACT.torque_lag] = states[j, START.torque_lag]
+        actuations[i, ACT.delay_steps] = states[j, START.delay_steps]
+        actuations[i, ACT.steer_retention] = lag_retention(states[j, START.steer_lag], task[T.dt])
+        actuations[i, ACT.torque_retention] = lag_retention(states[j, START.torque_lag], task[T.dt])
+        for k in range(N_NOISY):
+            actuations[i, ACT.noise_vx + k] = states[j, START.noise_vx + k]
+    if on_road and task[T.lane_table] != 0.0:
+        # A start along a long road: the cursors by bisection, not a walk from s = 0.
+        for j in range(m):
+            r = roads.road_index[rows[j]]
+            s = buf[ROW.s + j]
+            cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
+            buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
+    if task[T.friction_start] != 0.0:
+        _road_grip_block(buf, m, task)
+    _no_reward(buf, m)
+    if int(task[T.tire]) == TIRE_LINEAR:
+        _held_inputs_block_of_model(buf, m, TIRE_LINEAR)
+    else:
+        _held_inputs_block_of_model(buf, m, TIRE_REPORT_NONLINEAR)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
+    write_info(buf, m, rows, info)

@@ -1,0 +1,436 @@
+"""The roads as the compiled core reads them: the stacked road tables
+(:class:`RoadStack`, its lane table ``LANE`` and per-road constants ``RD``), the
+per-vehicle lookups of the centreline and lane at an arc length, and the block
+kernels that advance a block's road coordinates and fill its curvature preview.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ..roads.road import Road, frenet_rates
+from .block import BLOCK_SIZE, PREVIEW_INTERVALS, ROW
+from ..common.layout import index_of
+
+#: Rows of a RoadStack's lane table: knot s [m], distance to the left edge [m, + left],
+#: to the right edge [m, + right], and the target speed squared [m^2/s^2], all piecewise
+#: linear in s (a repeated knot is a step).
+LANE_NAMES = ("s", "left", "right", "speed_sq")
+LANE = index_of(LANE_NAMES, "LaneRow")
+#: Per-road constants of a RoadStack, ``table[road, RD.<name>]``: the lap length [m]
+#: (0 on an open road), the centreline's heading gain over a lap [rad], the lane
+#: table's knot count, the spacing [m] and count of the sampled centreline, and the
+#: span [m] of arc length a random start is drawn from (0: the start at s = 0).
+ROAD_TABLE_NAMES = ("lap_length", "lap_heading", "n_lane_knots", "sample_spacing", "n_samples",
+                    "start_span")
+RD = index_of(ROAD_TABLE_NAMES, "RoadTableIndex")
+
+
+class RoadStack(NamedTuple):
+    """The roads the kernels drive, stacked: ``road_index`` (n_vehicles,) int64, each
+    vehicle's road this episode; per road, ``profiles`` (n_roads, 3, max knots, each a
+    Road.profile in its first ``n_knots[road]`` columns), ``lanes`` (n_roads, 4, max
+    lane knots; rows ``LANE``, the first ``table[road, RD.n_lane_knots]`` columns),
+    ``table`` (n_roads, len(ROAD_TABLE_NAMES)) and ``samples`` (n_roads, 2, max samples:
+    the sampled centreline x, y [m] every ``RD.sample_spacing``, for starts along it).
+    Generated roads use ``profiles``, ``n_knots`` and ``road_index`` only (the task's
+    ``lane_table`` flag is 0) and hold placeholders in the others."""
+
+    road_index: np.ndarray
+    profiles: np.ndarray
+    n_knots: np.ndarray
+    lanes: np.ndarray
+    table: np.ndarray
+    samples: np.ndarray
+
+
+def lane_knots(road: "Road", speed_s=None, speed_sq=None) -> np.ndarray:
+    """float64 (4, n) lane table of ``road`` (rows ``LANE``): its boundaries, and the
+    target speed squared given as knots (``speed_s`` [m], ``speed_sq`` [m^2/s^2]; zero
+    without), on the union of both knot sets. The boundaries keep their own knots (and
+    steps); at the speed knots they are interpolated, as is v^2 at theirs."""
+    b = road.boundaries
+    b_s = b[0]
+    if b_s[-1] < road.length:  # held beyond the last knot: make the hold a knot
+        b = np.concatenate([b, b[:, -1:]], axis=1)
+        b[0, -1] = road.length
+        b_s = b[0]
+    if len(b_s) < 2:
+        b = np.concatenate([b, b], axis=1)
+        b[0, -1] = max(road.length, b[0, 0])
+        b_s = b[0]
+    if speed_s is None:
+        return np.stack([b[0], b[1], b[2], np.zeros(len(b_s))])
+    speed_s = np.asarray(speed_s, dtype=np.float64)
+    speed_sq = np.asarray(speed_sq, dtype=np.float64)
+    extra = speed_s[~np.isin(speed_s, b_s)]
+    s = np.concatenate([b_s, extra])
+    left = np.concatenate([b[1], np.interp(extra, b_s, b[1])])
+    right = np.concatenate([b[2], np.interp(extra, b_s, b[2])])
+    order = np.argsort(s, kind="stable")
+    s = s[order]
+    return np.stack([s, left[order], right[order], np.interp(s, speed_s, speed_sq)])
+
+# ---------------------------------------------------------------------------
+# Compiled kernels.
+# ---------------------------------------------------------------------------
+
+@njit(cache=True, inline="always")
+def _knot_interval(profiles, road, last, s, cursor):
+    # The knot interval [s_c, s_c+1) holding s (clamped to the first and last), found
+    # by walking from ``cursor``: sequential queries cost O(1).
+    c = min(max(cursor, 0), last - 1)
+    while c < last - 1 and s >= profiles[road, 0, c + 1]:
+        c += 1
+    while c > 0 and s < profiles[road, 0, c]:
+        c -= 1
+    return c
+
+
+@njit(cache=True)
+def knot_interval_at(stack, road, n_knots, s):
+    """The knot interval (cursor) that a walk from any cursor finds for s [m] on road
+    ``road`` of a stack of knot tables (profiles or lane tables, knot s in row 0),
+    by bisection: the last interval whose start is <= s (0 below the first knot).
+    For a lookup far from the last one (a start along the road)."""
+    hi = n_knots - 2  # the last interval
+    if hi <= 0 or s < stack[road, 0, 1]:
+        return 0
+    lo = 1
+    while lo < hi:  # knot lo <= s, and the answer lies in [lo, hi]
+        mid = (lo + hi + 1) // 2
+        if stack[road, 0, mid] <= s:
+            lo = mid
+        else:
+            hi = mid - 1
+    return lo
+
+
+@njit(cache=True, inline="always")
+def centreline_in(profiles, road, n_knots, s, cursor):
+    """(kappa [1/m], heading [rad], knot cursor) of the centreline of road ``road`` of
+    a stack of profiles (n_roads, 3, max_knots; each a Road.profile in its first
+    ``n_knots`` columns) at arc length s [m]. ``cursor`` is the knot interval last
+    used: the search walks from it, so sequential queries cost O(1). Beyond the ends
+    the curvature is held and the heading extrapolated with it. The stack is read in
+    place, so a batched env looks up thousands of roads without making views."""
+    last = n_knots - 1
+    c = _knot_interval(profiles, road, last, s, cursor)
+    knot_s = profiles[road, 0, c]
+    k0 = profiles[road, 1, c]
+    if s >= profiles[road, 0, last]:
+        k_last = profiles[road, 1, last]
+        return k_last, profiles[road, 2, last] + k_last * (s - profiles[road, 0, last]), c
+    span = profiles[road, 0, c + 1] - knot_s
+    u = s - knot_s
+    if s <= profiles[road, 0, 0] or span <= 0.0:
+        return k0, profiles[road, 2, c] + k0 * u, c
+    slope = (profiles[road, 1, c + 1] - k0) / span
+    return k0 + slope * u, profiles[road, 2, c] + (k0 + 0.5 * slope * u) * u, c
+
+
+@njit(cache=True, inline="always")
+def curvature_in(profiles, road, n_knots, s, cursor):
+    """(kappa [1/m], knot cursor): the curvature of :func:`centreline_in` alone, for
+    the observation's preview."""
+    last = n_knots - 1
+    c = _knot_interval(profiles, road, last, s, cursor)
+    if s >= profiles[road, 0, last]:
+        return profiles[road, 1, last], c
+    k0 = profiles[road, 1, c]
+    span = profiles[road, 0, c + 1] - profiles[road, 0, c]
+    if s <= profiles[road, 0, 0] or span <= 0.0:
+        return k0, c
+    return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
+
+
+@njit(cache=True, inline="always")
+def curvatures_ahead_in(profiles, road, n_knots, s, cursor, kappa_at_s, distances, first, count, scale, out, row,
+                        column):
+    """:func:`curvature_in` at s + distances[first + k] [m] for k < count, divided by
+    ``scale`` [1/m] and clipped to [-1, 1], into ``out[row, column + k]`` (the
+    observation's preview). ``cursor`` is the knot interval holding s, whose curvature
+    is ``kappa_at_s`` (a distance of 0 takes it). The interval's knots are kept while
+    the points stay inside it, and the road's first and last knots are read only
+    through it (they are its own knots when a point lies before or beyond the road), so
+    a point costs a few comparisons and one product; a point outside it walks on from
+    it, as curvature_in does, and the curvature is curvature_in's."""
+    last = n_knots - 1
+    c = -1  # no interval kept yet
+    s_c = 0.0
+    s_next = 0.0
+    k_c = 0.0
+    k_next = 0.0
+    slope = 0.0
+    flat = True
+    for k in range(count):
+        distance = distances[first + k]
+        x = s + distance
+        if distance == 0.0:
+            kappa = kappa_at_s
+        else:
+            if not (c >= 0 and s_c <= x and (x < s_next or c == last - 1)):
+                c = _knot_interval(profiles, road, last, x, cursor if c < 0 else c)
+                s_c = profiles[road, 0, c]
+                s_next = profiles[road, 0, c + 1]
+                k_c = profiles[road, 1, c]
+                k_next = profiles[road, 1, c + 1]
+                span = s_next - s_c
+                flat = span <= 0.0
+                if not flat:
+                    slope = (k_next - k_c) / span
+            if x >= s_next:  # beyond the last knot (c is the last interval): held
+                kappa = k_next
+            elif flat or (x <= s_c and (c == 0 or x <= profiles[road, 0, 0])):
+                # before (or on) the first knot: held (c > 0 only past repeated first knots)
+                kappa = k_c
+            else:
+                kappa = k_c + slope * (x - s_c)
+        out[row, column + k] = min(max(kappa / scale, -1.0), 1.0)
+
+
+@njit(cache=True)
+def lap_position(s, lap_length):
+    """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
+    ``lap_length`` [m]; (s, 0) on an open one (lap_length 0)."""
+    if lap_length > 0.0:
+        turns = np.floor(s / lap_length)
+        return s - turns * lap_length, turns
+    return s, 0.0
+
+
+@njit(cache=True)
+def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
+    """:func:`centreline_in` on a road that may be closed (``lap_length`` [m] > 0, the
+    heading gaining ``lap_heading`` [rad] a lap): s wraps at the lap, and the heading
+    goes on continuously across the start line (the lookups within a step, and the
+    preview, look beyond it before the vehicle's s wraps)."""
+    s_lap, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0  # wrapped: the interval is near the start, not near the cursor
+    kappa, heading, c = centreline_in(profiles, road, n_knots, s_lap, cursor)
+    return kappa, heading + turns * lap_heading, c
+
+
+@njit(cache=True)
+def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
+    """:func:`curvature_in` with s wrapped at the lap of a closed road (centreline_on)."""
+    s_lap, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0
+    return curvature_in(profiles, road, n_knots, s_lap, cursor)
+
+
+@njit(cache=True)
+def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
+    """(left edge [m], right edge [m], target speed squared [m^2/s^2], cursor) of lane
+    table ``lanes[road]`` (rows LANE) at s [m], wrapped at ``lap_length`` (0: open),
+    held beyond the ends; the cursor as centreline_in's."""
+    s, turns = lap_position(s, lap_length)
+    if turns != 0.0:
+        cursor = 0
+    last = n_lane_knots - 1
+    c = _knot_interval(lanes, road, last, s, cursor)
+    if s >= lanes[road, 0, last]:
+        return lanes[road, 1, last], lanes[road, 2, last], lanes[road, 3, last], c
+    span = lanes[road, 0, c + 1] - lanes[road, 0, c]
+    if s <= lanes[road, 0, 0] or span <= 0.0:
+        return lanes[road, 1, c], lanes[road, 2, c], lanes[road, 3, c], c
+    w = (s - lanes[road, 0, c]) / span
+    return (lanes[road, 1, c] + w * (lanes[road, 1, c + 1] - lanes[road, 1, c]),
+            lanes[road, 2, c] + w * (lanes[road, 2, c + 1] - lanes[road, 2, c]),
+            lanes[road, 3, c] + w * (lanes[road, 3, c + 1] - lanes[road, 3, c]), c)
+
+
+@njit(cache=True)
+def centreline_at(profile, s, cursor):
+    """:func:`centreline_in` of one road's ``profile`` (Road.profile, C-contiguous)."""
+    return centreline_in(profile.reshape((1, 3, profile.shape[1])), 0, profile.shape[1], s, cursor)
+
+
+# --- road coordinates over a block -------------------------------------------
+# The RK4 step of (s, e) for slots 0..m-1 of a block buffer (bicycle_env.block),
+# driven by the vehicle rows that advance_vehicle_block keeps.
+
+@njit(cache=True, inline="always")
+def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
+    """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
+    ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
+    ``roads`` (road.centreline_in; a search, so a scalar loop); with ``lane_table``,
+    across the start line of a closed road (centreline_on)."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    table = roads.table
+    # Two loops rather than a test in one: the generated roads' loop then holds no call.
+    if lane_table:
+        for j in range(m):
+            r = road_index[rows[j]]
+            kappa, heading, cursors[j] = centreline_on(profiles, r, n_knots[r], buf[s_row + j], cursors[j],
+                                                       table[r, RD.lap_length], table[r, RD.lap_heading])
+            buf[ROW.curvature + j] = kappa
+            buf[ROW.road_heading + j] = heading
+        return
+    for j in range(m):
+        r = road_index[rows[j]]
+        kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
+        buf[ROW.curvature + j] = kappa
+        buf[ROW.road_heading + j] = heading
+
+
+@njit(cache=True, inline="always")
+def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
+    # One RK4 stage of (s, e): rates at the stage point, added to the sums with
+    # ``weight`` (the first stage sets them), and the next stage point.
+    for j in range(m):
+        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[ROW.e_stage + j],
+                              buf[yaw_row + j] - buf[ROW.road_heading + j], buf[ROW.curvature + j])
+        if weight == 0.0:
+            buf[ROW.s_sum + j] = ds
+            buf[ROW.e_sum + j] = de
+        else:
+            buf[ROW.s_sum + j] = buf[ROW.s_sum + j] + weight * ds
+            buf[ROW.e_sum + j] = buf[ROW.e_sum + j] + weight * de
+        buf[ROW.s_stage + j] = buf[ROW.s + j] + next_step * ds
+        buf[ROW.e_stage + j] = buf[ROW.lateral_error + j] + next_step * de
+
+
+@njit(cache=True, inline="always")
+def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
+    """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
+    the vehicle rows at the start, middle and end of the period (after
+    advance_vehicle_block, whose substeps must therefore be even).
+
+    The vehicle's motion does not depend on the road, and the road coordinates change
+    on the time scale of the vehicle's path, not of its tire dynamics, so one classic
+    RK4 step per control period follows them as closely as the vehicle's own
+    substeps (tests/test_env.py checks it against a projection onto the centreline).
+    ``roads`` is a RoadStack; with ``lane_table`` (task.T.lane_table) the lookups
+    cross the start line of a closed road (the caller wraps s after the step). The
+    curvature and road-heading rows must hold the centreline at s, and ``cursors``
+    its knot interval (the lane-keeping kernels keep the last observation's lookup at
+    s in the record): the first stage starts from them, without a lookup of its own."""
+    half = 0.5 * dt
+    for j in range(m):
+        buf[ROW.s_stage + j] = buf[ROW.s + j]
+        buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
+    _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half, dt)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt, dt)
+    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0, dt)
+    for j in range(m):
+        # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
+        buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
+        buf[ROW.lateral_error + j] = buf[ROW.lateral_error + j] + dt / 6.0 * buf[ROW.e_sum + j]
+
+
+# The preview rows of slot j: knot t's arc length and curvature, interval t's slope.
+_KNOT_S = ROW.preview_knot_s_0
+_KNOT_CURVATURE = ROW.preview_knot_curvature_0
+_SLOPE = ROW.preview_slope_0
+# preview_curvatures_block writes out one call per interval: a loop over them inside
+# the loop over the slots (or around it, offsetting its rows) keeps LLVM from
+# vectorising that loop, and numba's literal_unroll added seconds to the cold compile.
+if PREVIEW_INTERVALS != 4:
+    raise ImportError("road.preview_curvatures_block is written out for 4 preview intervals")
+
+
+@njit(cache=True, inline="always")
+def _interval_slopes(buf, m, t):
+    # Row t of the preview slopes: interval t's (k_t+1 - k_t) / span, as
+    # curvature_in divides it, or NaN for a step.
+    for j in range(m):
+        span = buf[_KNOT_S + (t + 1) * BLOCK_SIZE + j] - buf[_KNOT_S + t * BLOCK_SIZE + j]
+        slope = (buf[_KNOT_CURVATURE + (t + 1) * BLOCK_SIZE + j] - buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j]) / span
+        buf[_SLOPE + t * BLOCK_SIZE + j] = slope if span > 0.0 else math.nan
+
+
+@njit(cache=True, inline="always")
+def _interval_reached(buf, j, x, t, s_c, k_c, slope):
+    # (start, curvature, slope) of preview interval t if x lies at or past its start,
+    # else the ones given; loaded either way, so that the choice is a select.
+    s_t = buf[_KNOT_S + t * BLOCK_SIZE + j]
+    k_t = buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j]
+    slope_t = buf[_SLOPE + t * BLOCK_SIZE + j]
+    reached = x >= s_t
+    return s_t if reached else s_c, k_t if reached else k_c, slope_t if reached else slope
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, count, scale, obs, column):
+    """:func:`curvatures_ahead_in` for slots 0..m-1 of a block buffer, each on its road
+    ``roads.road_index[rows[j]]`` of the RoadStack ``roads``, at the arc length in its
+    s row, with ``cursors[j]`` the knot interval holding it and its curvature row the
+    curvature there, into ``obs[rows[j], column + k]``; the distances must be >= 0.
+    Compiled on its own (not inlined into each caller, for the cold compile's sake),
+    with numpy's error model: a step's slope divides by zero.
+
+    A slot whose points all lie within PREVIEW_INTERVALS knot intervals from that one
+    (a generated road's do) is previewed by selects among those intervals, which the
+    block's preview rows hold: the loop over the slots then vectorises, the slopes'
+    divisions included. The others are previewed point by point, by
+    curvatures_ahead_in. Both give curvature_in's bits: each point's interval is the
+    last one starting at or below it, and its curvature the same expression."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    farthest = 0.0
+    for k in range(count):
+        farthest = max(farthest, distances[first + k])
+    n_within = 0
+    for j in range(m):
+        r = road_index[rows[j]]
+        c = cursors[j]
+        last = n_knots[r] - 1
+        for t in range(PREVIEW_INTERVALS + 1):
+            knot = min(c + t, last)
+            buf[_KNOT_S + t * BLOCK_SIZE + j] = profiles[r, 0, knot]
+            buf[_KNOT_CURVATURE + t * BLOCK_SIZE + j] = profiles[r, 1, knot]
+        # The knot after the intervals, or the road's last. Knots past it are read as
+        # the last (a point reaching them is beyond the end, which holds its curvature).
+        end = min(c + PREVIEW_INTERVALS, last)
+        buf[ROW.preview_road_start + j] = profiles[r, 0, 0]
+        buf[ROW.preview_road_end + j] = profiles[r, 0, last] if end == last else math.inf
+        # s + farthest bounds every s + distance (rounding is monotonic).
+        within = end == last or buf[ROW.s + j] + farthest < profiles[r, 0, end]
+        buf[ROW.preview_within + j] = 1.0 if within else 0.0
+        n_within += 1 if within else 0
+    if n_within > 0:
+        _interval_slopes(buf, m, 0)
+        _interval_slopes(buf, m, 1)
+        _interval_slopes(buf, m, 2)
+        _interval_slopes(buf, m, 3)
+        for k in range(count):
+            distance = distances[first + k]
+            for j in range(m):
+                x = buf[ROW.s + j] + distance
+                s_c, k_c, slope = buf[_KNOT_S + j], buf[_KNOT_CURVATURE + j], buf[_SLOPE + j]
+                s_c, k_c, slope = _interval_reached(buf, j, x, 1, s_c, k_c, slope)
+                s_c, k_c, slope = _interval_reached(buf, j, x, 2, s_c, k_c, slope)
+                s_c, k_c, slope = _interval_reached(buf, j, x, 3, s_c, k_c, slope)
+                kappa = k_c + slope * (x - s_c)
+                # Held on a step and before the first knot, and beyond the last; each
+                # value loaded before the choice, which is then a select.
+                road_start = buf[ROW.preview_road_start + j]
+                kappa = k_c if math.isnan(slope) or x <= road_start else kappa
+                k_last = buf[_KNOT_CURVATURE + PREVIEW_INTERVALS * BLOCK_SIZE + j]
+                kappa = k_last if x >= buf[ROW.preview_road_end + j] else kappa
+                kappa_at_s = buf[ROW.curvature + j]
+                kappa = kappa_at_s if distance == 0.0 else kappa
+                buf[ROW.preview_entry + j] = min(max(kappa / scale, -1.0), 1.0)
+            for j in range(m):
+                obs[rows[j], column + k] = buf[ROW.preview_entry + j]
+    if n_within < m:
+        for j in range(m):
+            if buf[ROW.preview_within + j] == 0.0:
+                r = road_index[rows[j]]
+                curvatures_ahead_in(profiles, r, n_knots[r], buf[ROW.s + j], cursors[j], buf[ROW.curvature + j],
+                                    distances, first, count, scale, obs, rows[j], column)
+

@@ -1,0 +1,696 @@
+"""The Gymnasium env: a planar bicycle-model vehicle on a lane-keeping task."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+from numba import njit
+
+from ..core.block import BUFFER_SIZE
+from ..vehicle.actuators import ACTUATOR_NAMES, NOISY_QUANTITIES, Actuators, ObservationNoise
+from ..common.compile_notice import announce_cold_compile
+from ..vehicle.distributions import N_FIELDS, VehicleDistribution, draw_vehicle
+from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
+from ..common.episode_rng import draw_episode_key, new_stream
+from ..vehicle.friction import FrictionProfile
+from ..core.lane_keeping import (
+    draw_road,
+    random_start_state,
+    reset_block,
+    start_actuators_and_noise,
+    start_on_road,
+    step_block,
+)
+from ..vehicle.params import GRAVITY, VehicleParams
+from ..roads.road import DEFAULT_LANE_WIDTH, Road
+from ..core.road_kernels import RoadStack
+from ..roads.speed_profile import SpeedLimits
+from .rendering import TopDownRenderer
+from .spec import (
+    DEFAULT_MAX_SIDESLIP,
+    DEFAULT_PREVIEW_DISTANCES,
+    DEFAULT_ROAD_LENGTH,
+    LaneKeepingSpec,
+    check_numeric_info,
+    RewardWeights,
+)
+from ..core.layouts import (
+    INFO_KEYS,
+    N_INFO,
+    ACT,
+    ACTUATION_SIZE,
+    RECORD_SIZE,
+    START,
+    START_SIZE,
+    STATUS_INVALID_ACTION,
+    TERMINATION_REASONS,
+    I,
+    T,
+)
+
+
+_NO_ROAD = np.zeros((3, 0), dtype=np.float64)
+
+
+class BicyclePlanarEnv(gym.Env):
+    """
+    ## Description
+
+    A planar single-track ("bicycle") vehicle, driven by steer angle and wheel torque,
+    that has to keep its lane at a target speed on a generated road, or on a real one
+    (an OpenDRIVE lane or a race circuit, :class:`Road`). The dynamics are
+    the report's (Vehicle Dynamics I, 2017) with its sign typo corrected: a rigid
+    body with longitudinal, lateral and yaw degrees of freedom, axle forces from
+    linear or the report's nonlinear tires, integrated with fixed-step RK4 (see
+    :mod:`bicycle_env.vehicle.dynamics` for the equations and the low-speed scheme). With
+    ``road=None`` it is the report's open-loop vehicle: no lane, reward 0, never
+    terminated.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``, scaled linearly; values outside the box saturate.
+    NaN, infinite or wrongly shaped actions raise ``ValueError`` and change nothing.
+
+    | Num | Action                         | Scaled to                  | Unit |
+    |-----|--------------------------------|----------------------------|------|
+    | 0   | front steer angle command      | +-``max_steer`` (0.3)      | rad  |
+    | 1   | front wheel torque command     | +-``max_torque`` (2500)    | N m  |
+
+    With ``full_inputs=True`` the action is ``Box(-1, 1, (4,), float32)``:
+
+    | Num | Action                         | Scaled to                      | Unit |
+    |-----|--------------------------------|--------------------------------|------|
+    | 0   | front steer angle command      | +-``max_steer`` (0.3)          | rad  |
+    | 1   | front wheel torque command     | +-``max_torque`` (2500)        | N m  |
+    | 2   | rear wheel torque command      | +-``max_torque_rear`` (2500)   | N m  |
+    | 3   | rear steer angle command       | +-``max_steer_rear`` (0.1)     | rad  |
+
+    Torque is at the wheel: negative torque brakes, and reverses from standstill.
+    With the nonlinear tire the drive force Q / R is limited to +-mu Fz.
+
+    ## Observation Space
+
+    ``Box(-1, 1, (8 + n_preview,), float32)`` (``8 + 2 n_preview`` with
+    ``target_speed="road"``), computed from the state *after* the step (no lag). Each
+    entry is a quantity divided by a scale and clipped.
+
+    | Num   | Observation                                         | Scale      |
+    |-------|-----------------------------------------------------|------------|
+    | 0     | longitudinal speed Vx                               | 40 m/s     |
+    | 1     | lateral speed Vy                                    | 5 m/s      |
+    | 2     | yaw rate r                                          | 1 rad/s    |
+    | 3     | lateral error (+ left of the centreline)            | edge (a)   |
+    | 4     | heading error (yaw - road heading, wrapped)         | 0.5 rad    |
+    | 5     | speed error Vx - target speed (b)                   | 10 m/s     |
+    | 6     | previous steer command                              | 1          |
+    | 7     | previous front torque command                       | 1          |
+    | 8...  | road curvature at ``preview_distances`` ahead       | 0.02 1/m   |
+    | 8 + n_preview... | target speed at ``preview_distances`` ahead (c) | 40 m/s |
+
+    (a) the distance from the centreline to the lane's edge at s on the vehicle's
+    side (left for e >= 0), so that +-1 is the edge: half the lane width on generated
+    roads, the road's own boundaries (``Road.left_width_at``/``right_width_at``) on a
+    real one. (b) ``target_speed``, or with ``target_speed="road"`` the road's speed at
+    s. (c) only with ``target_speed="road"``. On a closed road the previews look across
+    the start line. With ``road=None`` entries 3, 4 and 8... are 0.
+    With ``observation_noise``, entries
+    0-5 are computed from noisy readings of Vx, Vy, r, the lateral and the heading error
+    (zero-mean Gaussian, the standard deviations of :class:`ObservationNoise` in SI
+    units, drawn from the episode's stream; ``info`` keeps the true values).
+
+    With ``context_obs=True`` the vehicle's parameters follow (11 more entries): each
+    mapped linearly from a fixed reference range onto [-1, 1] (``2 (x - low) / (high -
+    low) - 1``, clipped; ``task.CONTEXT_RANGES``), the same ranges whatever
+    distribution the env draws from, so that an entry always means the same value:
+
+    | Num       | Context entry                  | low - high        | Unit     |
+    |-----------|--------------------------------|-------------------|----------|
+    | c + 0     | mass                           | 500 - 20000       | kg       |
+    | c + 1     | yaw_inertia                    | 500 - 200000      | kg m^2   |
+    | c + 2     | a (CG to front axle)           | 0.5 - 4.0         | m        |
+    | c + 3     | b (CG to rear axle)            | 0.5 - 4.0         | m        |
+    | c + 4     | cornering_stiffness_front      | 20000 - 300000    | N/rad    |
+    | c + 5     | cornering_stiffness_rear       | 20000 - 300000    | N/rad    |
+    | c + 6     | wheel_radius_front             | 0.2 - 0.6         | m        |
+    | c + 7     | wheel_radius_rear              | 0.2 - 0.6         | m        |
+    | c + 8     | mu                             | 0 - 1.5           | -        |
+    | c + 9     | shape_factor                   | 0 - 2             | -        |
+    | c + 10    | slip_speed_floor               | 0 - 5             | m/s      |
+
+    (c = 8 + ``len(preview_distances)``, or 8 + twice that with ``target_speed="road"``.)
+
+    ## Rewards
+
+    Per step, bounded in [``reward_weights.min_reward``, 1] ([-0.52, 1] by default)::
+
+        progress * exp(-(e / 0.5 m)^2) - 0.1 min(1, (heading_error / 0.5 rad)^2)
+        - 0.3 min(1, ((Vx - v_t) / 2 m/s)^2) - 0.1 min(1, (d steer_cmd / 0.1)^2)
+        - 0.02 torque_cmd^2
+
+    ``progress = clip((s' - s) / dt / v_t, 0, 1)`` is the speed along the centreline as
+    a fraction of the target, capped at 1, and e the lateral error; v_t is the target
+    speed at s (``target_speed``, or the road's with ``target_speed="road"``). Speed beyond the
+    target earns nothing more; wiggling loses progress, centring and steer-rate reward;
+    spinning makes no progress. Weights and scales: :class:`RewardWeights`. With
+    ``road=None`` the reward is 0.
+
+    ## Starting State
+
+    At the start of the road, with lateral offset ~ U(-0.3, 0.3) m, heading error ~
+    U(-0.03, 0.03) rad, Vx ~ target speed * U(0.9, 1.1), Vy = r = 0. With
+    ``random_start=True`` the start is at a centreline sample (every
+    ``Road.sample_spacing``) drawn first, uniformly in the whole lap of a closed road or
+    the first half of an open one; with a road set (``road=[r0, r1, ...]``) each reset
+    first draws the episode's road, uniformly. All of it comes from the episode's
+    random stream (seeded by ``reset(seed=...)``), as the native vector env draws it. With
+    ``road=None``: the origin, yaw 0, Vx = ``target_speed``, no randomisation.
+    ``reset(options={"state": {"vx": 20.0, ...}})`` starts exactly at the given state
+    (keys ``vx, vy, yaw_rate, yaw, x, y``, and the actuators' applied inputs ``steer,
+    torque_front, torque_rear, steer_rear`` within +-their ``max_*``; each a finite real
+    number, Python or numpy, not a bool or a string); missing keys take the
+    un-randomised start values above (applied inputs 0).
+
+    With ``params`` a :class:`~bicycle_env.vehicle.distributions.VehicleDistribution`, every
+    reset draws the episode's vehicle from the episode's random stream (after the road,
+    before the start), so the same seed gives the same vehicles; ``env.unwrapped.params``
+    is the current one. ``reset(options={"params": VehicleParams(...)})`` drives that
+    vehicle this episode instead (the draw is still made, so the start is unchanged).
+
+    ## Friction
+
+    The tires' friction coefficient is the vehicle's ``VehicleParams.mu``. With a
+    ``friction_profile`` it is the profile's mu at the vehicle's arc length s instead
+    (its base, or the vehicle's mu where the base is None), looked up at the start of
+    every control period and held through it: a patch edge is resolved to one period
+    (Vx dt, 1 m at 20 m/s). The same profile lies along every road of a road set and
+    every random road, from s = 0 (on a closed road, within the lap).
+    ``info["mu"]`` is the value the tires had. The linear tire has no grip limit, so a
+    profile given with it is refused. The context observation's mu entry is the
+    vehicle's own.
+
+    ## Episode End
+
+    ``terminated`` (``info["termination_reason"]`` says which):
+
+    * ``"off_lane"``: the CG is beyond the lane's edge at s (half the lane width either
+      side of the centreline on generated roads; a real road's own boundaries);
+    * ``"spin_out"``: heading error beyond pi/2, or body sideslip |atan2(Vy, Vx)| beyond
+      ``max_sideslip`` (0.35 rad) above 2 m/s (this includes reversing);
+    * ``"road_end"``: the vehicle has reached the end of the road; never on a closed
+      road (``Road.closed``, a circuit), where s wraps at the lap length and
+      ``info["lap"]`` counts the laps: its episodes end by time.
+
+    ``truncated`` after 1000 steps (50 s) when made with ``gymnasium.make``. With
+    ``road=None`` the env never terminates.
+
+    ## Info
+
+    After ``reset`` and every ``step``, numpy float64 scalars in SI units (numeric
+    readers such as TorchRL's take their dtype): state ``vx, vy, yaw_rate, yaw, x, y``;
+    derived ``ay`` (Vy' + r Vx), ``alpha_front, alpha_rear, fy_front, fy_rear``; applied
+    inputs ``steer, torque_front, torque_rear, steer_rear`` (after the actuators: their
+    state); road ``lateral_error,
+    heading_error, curvature, target_speed, s`` (arc length, in [0, lap length) on a
+    closed road) and ``speed_along_road``; ``lap``, the laps completed on a closed road
+    (net: rolling back over the start line takes one off; 0 on an open road);
+    ``mu``, the friction coefficient under the tires (see Friction); the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
+    reward_steer_rate, reward_torque`` (<= 0), which add up to the reward (all 0 after a
+    reset); ``termination_code``, an int64 (0 while running, else the index in
+    ``TERMINATION_REASONS``); and, unless ``numeric_info=True``, the string
+    ``termination_reason`` ("" while running).
+
+    ## Arguments
+
+    | Argument            | Default          | Meaning                                               |
+    |---------------------|------------------|-------------------------------------------------------|
+    | ``params``          | report's vehicle | :class:`VehicleParams`, or a                          |
+    |                     |                  | :class:`~bicycle_env.vehicle.distributions.VehicleDistribution` |
+    |                     |                  | drawn at every reset (a mu range needs the nonlinear  |
+    |                     |                  | tire; every vehicle it can draw must integrate stably)|
+    | ``tire``            | ``"linear"``     | ``"linear"`` or ``"nonlinear"`` (report eq. 3a/3b)      |
+    | ``slip``            | ``"small_angle"``| ``"small_angle"`` (seed) or ``"exact"`` slip angles   |
+    | ``road``            | ``"random"``     | ``"random"``, ``"straight"``, ``"circle"``,           |
+    |                     |                  | ``"double_lane_change"``, a :class:`Road`, a sequence |
+    |                     |                  | of Roads (one drawn per episode), or None             |
+    | ``target_speed``    | 20.0             | m/s; also the design speed of generated roads; or     |
+    |                     |                  | ``"road"``: the road's speed profile (a fixed road or |
+    |                     |                  | a road set only)                                      |
+    | ``dt``              | 0.05             | control period [s]                                    |
+    | ``substeps``        | 4                | RK4 steps per control period (even); a vehicle whose  |
+    |                     |                  | low-speed lateral modes need more is refused          |
+    | ``max_steer``       | 0.3              | rad                                                   |
+    | ``max_torque``      | 2500.0           | N m                                                   |
+    | ``full_inputs``     | False            | 4-D action with rear torque and rear steer            |
+    | ``max_torque_rear`` | 2500.0           | N m (``full_inputs`` only)                            |
+    | ``max_steer_rear``  | 0.1              | rad (``full_inputs`` only)                            |
+    | ``lane_width``      | 3.6              | m                                                     |
+    | ``road_length``     | 2500.0           | m, of generated and named roads                       |
+    | ``road_max_lateral_acceleration`` | 0.3 g | m/s^2 at ``target_speed`` in the tightest bend   |
+    | ``circle_radius``   | 150.0            | m, for ``road="circle"``                              |
+    | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
+    | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
+    | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
+    | ``numeric_info``    | False            | leave the string ``termination_reason`` out of info   |
+    | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
+    | ``random_start``    | False            | start anywhere along the road (a fixed road or a road |
+    |                     |                  | set only)                                             |
+    | ``speed_limits``    | None             | :class:`SpeedLimits` of ``target_speed="road"``; None: |
+    |                     |                  | 20 m/s, ``road_max_lateral_acceleration``, 1.5 m/s^2  |
+    |                     |                  | accelerating, 2 m/s^2 braking                         |
+    | ``context_obs``     | False            | append the vehicle's parameters to the observation    |
+    | ``actuators``       | Actuators()      | :class:`~bicycle_env.vehicle.actuators.Actuators`: delay      |
+    |                     | (ideal)          | [periods], steer and torque lags [s], steer rate      |
+    |                     |                  | limit [rad/s]; each fixed or a (low, high) range drawn |
+    |                     |                  | at every reset (``episode_actuators``)                |
+    | ``observation_noise`` | ObservationNoise() | :class:`~bicycle_env.vehicle.actuators.ObservationNoise`: |
+    |                     | (none)           | sensor noise deviations [SI]; each fixed or a (low,   |
+    |                     |                  | high) range drawn at every reset                      |
+    |                     |                  | (``episode_observation_noise``)                       |
+    | ``friction_profile`` | None            | :class:`~bicycle_env.vehicle.friction.FrictionProfile`: grip  |
+    |                     |                  | patches along every road's arc length (the nonlinear  |
+    |                     |                  | tire and a road only; see Friction below)             |
+
+    The arguments (all but ``render_mode``) are validated into a frozen
+    :class:`LaneKeepingSpec`, ``env.unwrapped.task``, which the vector env, the SB3
+    adapter and the baseline agents read too.
+
+    ## Version History
+
+    * v0: initial release. Added since, as keyword arguments whose defaults keep every
+      v0 episode as it was: real roads' own lane edges, closed circuits
+      (``info["lap"]``), road sets, ``random_start``, ``target_speed="road"`` and
+      ``speed_limits``; ``params`` may be a VehicleDistribution; ``context_obs``,
+      ``actuators``, ``observation_noise``; ``friction_profile`` and ``info["mu"]``.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        params: VehicleParams | VehicleDistribution | None = None,
+        tire: str = "linear",
+        slip: str = "small_angle",
+        road: str | Road | Sequence[Road] | None = "random",
+        target_speed: float | str = 20.0,
+        dt: float = 0.05,
+        substeps: int = 4,
+        max_steer: float = 0.3,
+        max_torque: float = 2500.0,
+        full_inputs: bool = False,
+        max_torque_rear: float = 2500.0,
+        max_steer_rear: float = 0.1,
+        lane_width: float = DEFAULT_LANE_WIDTH,
+        road_length: float = DEFAULT_ROAD_LENGTH,
+        road_max_lateral_acceleration: float = 0.3 * GRAVITY,
+        circle_radius: float = 150.0,
+        preview_distances=DEFAULT_PREVIEW_DISTANCES,
+        reward_weights: RewardWeights | None = None,
+        max_sideslip: float = DEFAULT_MAX_SIDESLIP,
+        numeric_info: bool = False,
+        render_mode: str | None = None,
+        random_start: bool = False,
+        speed_limits: SpeedLimits | None = None,
+        context_obs: bool = False,
+        actuators: Actuators | None = None,
+        observation_noise: ObservationNoise | None = None,
+        friction_profile: FrictionProfile | None = None,
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                             f"got {render_mode!r}")
+        # The spec validates every other argument.
+        self.task = LaneKeepingSpec(
+            params=params, tire=tire, slip=slip, road=road, target_speed=target_speed, dt=dt,
+            substeps=substeps, max_steer=max_steer, max_torque=max_torque, full_inputs=full_inputs,
+            max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
+            road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
+            circle_radius=circle_radius, preview_distances=preview_distances,
+            reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
+            speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
+            observation_noise=observation_noise, friction_profile=friction_profile)
+        self.numeric_info = check_numeric_info(numeric_info)
+        announce_cold_compile("single env", *((reset_record_on_roads, step_record_on_roads) if self.task.lane_table
+                                              else (reset_record, step_record)))
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
+        self.action_space = self.task.action_space()
+        self.observation_space = self.task.observation_space()
+        self._action_shape = self.action_space.shape
+        distribution = self.task.distribution
+        #: The flat distribution draw_vehicle reads (empty: one fixed vehicle).
+        self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
+        self._vehicle = self.task.first_vehicle
+        self._fields = np.zeros(N_FIELDS)
+        self._params = self._vehicle.to_array().reshape(1, -1)
+        #: The vehicle's record (task.REC), then its actuation state (task.ACT).
+        self._record = np.zeros(RECORD_SIZE + ACTUATION_SIZE, dtype=np.float64)
+        self._scratch = single_scratch()
+        self._info_values = self._scratch.info_values()
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        # A random road is drawn at each reset; until the first one, a straight stands in.
+        # A lane-table task (a given road or road set, ...) holds all its roads at once.
+        self._roads = self.task.road_stack(1) if self.task.lane_table else None
+        self._set_road(self.task.fixed_road())
+        self._renderer = None
+        self._trace: list[tuple[float, float]] = []
+
+    @classmethod
+    def from_task(cls, task: LaneKeepingSpec, render_mode: str | None = None,
+                  numeric_info: bool = False) -> "BicyclePlanarEnv":
+        """The env of a LaneKeepingSpec (``env.unwrapped.task`` of another env, say)."""
+        if not isinstance(task, LaneKeepingSpec):
+            raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")
+        return cls(render_mode=render_mode, numeric_info=numeric_info, **task.as_kwargs())
+
+    # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
+    @property
+    def params(self) -> VehicleParams:
+        """The current episode's vehicle (drawn at each reset from a distribution)."""
+        return self._vehicle
+
+    tire = property(lambda self: self.task.tire)
+    slip = property(lambda self: self.task.slip)
+    target_speed = property(lambda self: self.task.target_speed)
+    dt = property(lambda self: self.task.dt)
+    substeps = property(lambda self: self.task.substeps)
+    max_steer = property(lambda self: self.task.max_steer)
+    max_torque = property(lambda self: self.task.max_torque)
+    full_inputs = property(lambda self: self.task.full_inputs)
+    max_torque_rear = property(lambda self: self.task.max_torque_rear)
+    max_steer_rear = property(lambda self: self.task.max_steer_rear)
+    lane_width = property(lambda self: self.task.lane_width)
+    road_length = property(lambda self: self.task.road_length)
+    road_max_lateral_acceleration = property(lambda self: self.task.road_max_lateral_acceleration)
+    circle_radius = property(lambda self: self.task.circle_radius)
+    preview_distances = property(lambda self: self.task.preview_distances)
+    reward_weights = property(lambda self: self.task.reward_weights)
+    max_sideslip = property(lambda self: self.task.max_sideslip)
+    random_start = property(lambda self: self.task.random_start)
+    speed_limits = property(lambda self: self.task.speed_limits)
+
+    def _set_road(self, road: Road | None) -> None:
+        #: The road of the current episode (a fixed road, the last random one, one of a
+        #: road set, or None).
+        self.road = road
+        # A writable copy: the kernels take one array type (the RoadStack's).
+        self._profile = _NO_ROAD if road is None else np.array(road.profile)
+        self._task = self.task.task_array(road)
+
+    # --- Gymnasium API ------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        given_state = _validate_reset_options(options)
+        self._check_applied_inputs(given_state)
+        given_params = self._validate_params_option(options)
+        super().reset(seed=seed)
+        # Everything random about the episode comes from one key (see episode_rng): the
+        # road, the vehicle, the start, the actuators (when ranged), the noise key and the
+        # noise deviations (when ranged), in this order.
+        stream = new_stream(draw_episode_key(self.np_random))
+        task = self.task
+        if task.random_road:
+            self._set_road(Road.random_from_stream(stream, length=task.road_length,
+                                                   max_curvature=task.random_road_max_curvature,
+                                                   lane_width=task.lane_width))
+        if task.road_set:
+            self._set_road(task.road[draw_road(stream, self._roads, 0)])
+        if self._distribution.shape[0]:
+            # Drawn even when options give the vehicle, so that the start stays the same.
+            draw_vehicle(stream, self._distribution, self._fields, self._params[0])
+            self._vehicle = VehicleParams(*self._fields)
+        elif self._vehicle is not task.params:
+            # The vehicle an options["params"] gave lasted one episode: back to the task's.
+            self._vehicle = task.params
+            self._params[0] = task.params.to_array()
+        if given_params is not None:
+            self._vehicle = given_params
+            self._params[0] = given_params.to_array()
+        state = np.zeros(START_SIZE, dtype=np.float64)
+        road = self.road
+        if given_state is None and task.lane_table:
+            start_on_road(stream, self._roads, 0, task.nominal_target_speed, task.road_speed, state)
+        elif given_state is None and road is not None:
+            random_start_state(stream, self._profile, road.start_x, road.start_y,
+                               task.target_speed, state)
+        else:
+            start = task.nominal_start(road)
+            start.update({k: v for k, v in (given_state or {}).items() if k in STATE_NAMES})
+            state[:N_STATE] = [start[k] for k in STATE_NAMES]
+            if road is not None:
+                state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+        for k, name in enumerate(INPUT_NAMES):
+            state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
+        start_actuators_and_noise(stream, self._task, state)
+        if task.lane_table:
+            reset_record_on_roads(self._record, state, self._params, self._task, *self._roads, self._obs,
+                                  self._scratch.floats, self._scratch.ints)
+        else:
+            reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
+                         self._scratch.floats, self._scratch.ints)
+        self._trace = [(float(state[S.x]), float(state[S.y]))]
+        if self.render_mode == "human":
+            self.render()
+        return self._obs.copy(), self._get_info(0)
+
+    def step(self, action):
+        if type(action) is not np.ndarray:
+            try:
+                action = np.asarray(action, dtype=np.float64)
+            except (TypeError, ValueError):
+                raise ValueError(f"action must be an array of {self._action_shape[0]} floats, got {action!r}") from None
+        if action.shape != self._action_shape:
+            raise ValueError(f"action must have shape {self._action_shape}, got {action.shape}")
+        # One contiguous float64 layout for the kernels (the vector env's; a strided
+        # view would not reshape into a block of one); widening a float32 command is
+        # exact, and an array already in that layout is not copied.
+        action = np.ascontiguousarray(action, dtype=np.float64)
+        if self._roads is None:
+            reward, status = step_record(self._record, action, self._params, self._task, self._profile,
+                                         self._obs, self._scratch.floats, self._scratch.ints)
+        else:
+            reward, status = step_record_on_roads(self._record, action, self._params, self._task, *self._roads,
+                                                  self._obs, self._scratch.floats, self._scratch.ints)
+        if status == STATUS_INVALID_ACTION:
+            raise ValueError(f"action must be finite, got {action!r}")
+        if self.render_mode is not None:
+            self._trace.append((self._record[S.x], self._record[S.y]))
+            if self.render_mode == "human":
+                self.render()
+        return self._obs.copy(), reward, status > 0, False, self._get_info(status)
+
+    def _check_applied_inputs(self, given_state: dict[str, float] | None) -> None:
+        # The actuators' state: within the action's scaling (what a command can reach).
+        limits = dict(zip(INPUT_NAMES, (self.task.max_steer, self.task.max_torque, self.task.max_torque_rear,
+                                        self.task.max_steer_rear)))
+        for name, value in (given_state or {}).items():
+            if name in limits and abs(value) > limits[name]:
+                raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
+                                 f"+-{limits[name]!r}")
+
+    def _validate_params_option(self, options) -> VehicleParams | None:
+        params = options.get("params") if isinstance(options, dict) else None
+        return None if params is None else self.task.checked_params_option(params)
+
+    def _get_info(self, status: int) -> dict[str, Any]:
+        # Iterating the array gives numpy scalars (tolist() would give Python floats).
+        info = dict(zip(INFO_KEYS, self._info_values))
+        info["termination_code"] = _TERMINATION_CODES[status]
+        if not self.numeric_info:
+            info["termination_reason"] = TERMINATION_REASONS[status]
+        return info
+
+    @property
+    def episode_actuators(self) -> Actuators:
+        """The current episode's actuators (each ranged one as drawn at the reset)."""
+        values = [self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES]
+        return Actuators(*values[:3], int(values[3]))
+
+    @property
+    def episode_observation_noise(self) -> ObservationNoise:
+        """The current episode's sensor noise (each ranged deviation as drawn at the
+        reset)."""
+        return ObservationNoise(*(float(self._record[RECORD_SIZE + getattr(ACT, "noise_" + name)])
+                                  for name in NOISY_QUANTITIES))
+
+    @property
+    def state(self) -> np.ndarray:
+        """Copy of the physical state (vx, vy, yaw_rate, yaw, x, y) [SI]."""
+        return self._record[:N_STATE].copy()
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to the env")
+            return None
+        if self._renderer is None:
+            self._renderer = TopDownRenderer(self.render_mode, self.metadata["render_fps"])
+        return self._renderer.render(self.road, self._record[:N_STATE], self.params,
+                                     self._info_values[I.steer], self._trace)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __getstate__(self):
+        # The renderer holds pygame objects (the module, surfaces, maybe a window) that
+        # cannot be pickled or copied; a copy rebuilds its own at its first render().
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        del state["_info_values"]
+        return state
+
+    def __setstate__(self, state):
+        if state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE:
+            raise ValueError(f"this env was pickled by a bicycle_env whose vehicle record has "
+                             f"{state['_record'].shape[0]} entries; this version's has "
+                             f"{RECORD_SIZE + ACTUATION_SIZE}: make the env anew")
+        # The info values are a view of the work array, which a copy must share.
+        self.__dict__.update(state)
+        self._info_values = self._scratch.info_values()
+
+
+
+# --- one vehicle: the block kernels on a block of one ------------------------------
+
+_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
+_SINGLE_INFO = BUFFER_SIZE + 1
+_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+
+
+#: ``info["termination_code"]`` of each status, made once (numpy scalars are immutable).
+_TERMINATION_CODES = tuple(np.int64(status) for status in range(len(TERMINATION_REASONS)))
+
+
+class SingleScratch(NamedTuple):
+    """The work arrays of the block kernels for a block of one vehicle, kept by the
+    single env so that a step allocates nothing: one float64 array (the block buffer,
+    the reward, the info values) and one int64 array (row, cursor, knot count,
+    status), two arguments for numba to unbox per call."""
+
+    floats: np.ndarray
+    ints: np.ndarray
+
+    def info_values(self) -> np.ndarray:
+        """The N_INFO info values of the last step or reset (a view, INFO_KEYS order)."""
+        return self.floats[_SINGLE_INFO:]
+
+
+def single_scratch() -> SingleScratch:
+    """Fresh work arrays for the record kernels below."""
+    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
+
+
+@njit(cache=True, inline="always")
+def _road_of_profile(profile, ints):
+    # The RoadStack of one generated or named road (or none, profile (3, 0)): its
+    # profile as road 0. The lane table, road table and samples, which only a
+    # lane-table task reads (task.T.lane_table), are stand-ins of their types made of
+    # the same profile: views of the arguments, so that the single env passes as few
+    # arrays per call as before RoadStacks, and makes no reshaped view it need not
+    # (each costs tens of ns).
+    ints[_SINGLE_N_KNOTS] = profile.shape[1]
+    profiles = profile.reshape((1,) + profile.shape)
+    return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profiles, ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+                     profiles, profile, profiles)
+
+
+@njit(cache=True, inline="always")
+def _reset_one(record, state, params, task, roads, obs, floats, ints):
+    ints[_SINGLE_ROW] = 0
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
+                record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
+                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+
+
+@njit(cache=True, inline="always")
+def _step_one(record, action, params, task, roads, obs, floats, ints):
+    for k in range(int(task[T.n_action])):
+        if not math.isfinite(action[k]):
+            return 0.0, STATUS_INVALID_ACTION
+    ints[_SINGLE_ROW] = 0
+    rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
+    step_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
+               record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, action.reshape((1, action.shape[0])),
+               task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
+               obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
+               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+    return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
+
+
+@njit(cache=True, _nrt=False)
+def reset_record(record, state, params, task, profile, obs, floats, ints):
+    """Start a record (task.REC, then the actuation state, task.ACT) at ``state``
+    (float64[START_SIZE], layout task.START; the road part is ignored without a
+    road) with zero inputs, driving the vehicle ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
+    Road.profile; (3, 0) for none); fills ``obs`` and the info values of the
+    SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
+    _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints)
+
+
+@njit(cache=True, _nrt=False)
+def step_record(record, action, params, task, profile, obs, floats, ints):
+    """One control period: validate and apply ``action``, integrate, observe, score.
+
+    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
+    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
+    The block kernels on a block of one, on the road of ``profile`` (as
+    reset_record); the info values go to the SingleScratch arrays ``floats``/``ints``.
+    """
+    return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints)
+
+
+@njit(cache=True, _nrt=False)
+def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                          obs, floats, ints):
+    """:func:`reset_record` for a lane-table task, on road ``road_index[0]`` of the
+    RoadStack of the arrays ``road_index`` ... ``samples`` (one by one: numba unboxes
+    an array argument far faster than a tuple of them)."""
+    _reset_one(record, state, params, task, RoadStack(road_index, profiles, n_knots, lanes, table, samples),
+               obs, floats, ints)
+
+
+@njit(cache=True, _nrt=False)
+def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                         obs, floats, ints):
+    """:func:`step_record` for a lane-table task (as reset_record_on_roads)."""
+    return _step_one(record, action, params, task, RoadStack(road_index, profiles, n_knots, lanes, table,
+                                                             samples), obs, floats, ints)
+
+
+def _validate_reset_options(options) -> dict[str, float] | None:
+    if options is None:
+        return None
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+    unknown = set(options) - {"state", "params"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are 'state' and 'params'")
+    state = options.get("state")
+    if state is None:
+        return None
+    if not isinstance(state, dict):
+        raise ValueError(f"options['state'] must be a dict, got {type(state).__name__}")
+    unknown = set(state) - set(STATE_NAMES) - set(INPUT_NAMES)
+    if unknown:
+        raise ValueError(f"unknown state key(s) {sorted(unknown)}; expected some of "
+                         f"{list(STATE_NAMES + INPUT_NAMES)}")
+    out = {}
+    for key, value in state.items():
+        # float() would also take True (1.0) and "3" (3.0): neither is a speed or a position.
+        if isinstance(value, (bool, np.bool_, str, bytes)):
+            raise ValueError(f"options['state'][{key!r}] must be a number, got {value!r}")
+        try:
+            number = float(value)
+        except OverflowError:  # an int beyond the float range
+            raise ValueError(f"options['state'][{key!r}] must be finite, got {value!r}") from None
+        except (TypeError, ValueError):
+            raise ValueError(f"options['state'][{key!r}] must be a number, got {value!r}") from None
+        if not math.isfinite(number):
+            raise ValueError(f"options['state'][{key!r}] must be finite, got {value!r}")
+        out[key] = number
+    return out

@@ -1,0 +1,207 @@
+"""Vehicle parameters as plain, validated data.
+
+:class:`VehicleParams` holds the physical constants of the single-track (bicycle)
+model. Its defaults are the vehicle of the report ("Modelling Planar Vehicle
+Dynamics using Bicycle model", Vehicle Dynamics I, 2017). Everything is SI.
+
+The compiled kernels do not take the dataclass: they take a :data:`VehicleRow`
+(:meth:`VehicleParams.to_row`), a named tuple of floats, and a batch of vehicles is a
+2-D float64 array of such rows (columns :data:`P`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import namedtuple
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from ..common.layout import index_of
+
+#: Standard gravity [m/s^2]; the report's closed-form numbers use this value.
+GRAVITY = 9.81
+
+#: The vehicle as the compiled kernels read it, in this order: the fields, then the
+#: static axle loads and reciprocals derived from them (see VehicleParams.to_row).
+#: Adding an entry here and in ``to_row`` is all a new kernel parameter needs: the
+#: row layouts (``P``, the block rows, per-vehicle arrays) are generated from it.
+PARAM_NAMES = (
+    "mass", "yaw_inertia", "a", "b", "c_front", "c_rear", "radius_front", "radius_rear",
+    "mu", "shape", "fz_front", "fz_rear", "slip_speed_floor", "inv_mass", "inv_yaw_inertia",
+)
+N_PARAMS = len(PARAM_NAMES)
+#: The kernels' vehicle: a named tuple of floats (``p.a``, ``p.mu``), which numba keeps
+#: in registers, so loops over vehicles that read it still vectorise.
+VehicleRow = namedtuple("VehicleRow", PARAM_NAMES)
+#: Column of each entry in a parameter array (``to_array()``, or the (n, N_PARAMS)
+#: array of a batch): ``P.mu``.
+P = index_of(PARAM_NAMES, "ParamIndex")
+
+
+_Config = TypeVar("_Config")
+
+
+def from_mapping(cls: type[_Config], value: Any, argument: str) -> _Config:
+    """``value`` as a ``cls`` (a frozen dataclass such as :class:`VehicleParams`):
+    ``None`` gives the defaults, an instance is returned as it is, and a mapping of
+    field names to values (what ``EnvSpec.to_json`` writes for a dataclass argument,
+    and all rl-zoo3's ``--env-kwargs`` can pass) is validated exactly as the
+    constructor validates; an unknown key is refused naming it. ``argument`` names
+    the argument in the messages."""
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        names = [field.name for field in dataclasses.fields(cls) if field.init]
+        unknown = [key for key in value if key not in names]
+        if unknown:
+            raise ValueError(f"{argument}: unknown {cls.__name__} field(s) {unknown}; the fields are {names}")
+        return cls(**value)
+    raise TypeError(f"{argument} must be a {cls.__name__} or a mapping of its fields, got {type(value).__name__}")
+
+
+def _require(name: str, value: float, *, positive: bool = True) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise ValueError(f"VehicleParams.{name} must be a real number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"VehicleParams.{name} must be finite, got {value!r}")
+    if positive and not value > 0:
+        raise ValueError(f"VehicleParams.{name} must be > 0, got {value!r}")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters of the planar single-track vehicle (SI units).
+
+    Defaults are the report's vehicle; ``mu`` is not given by the report and
+    is chosen here as 1.0 (dry asphalt), nor is ``steering_ratio``, chosen as 16.0 (a
+    passenger-car value; an assumption). ``bicycle_env.vehicle.presets`` holds published
+    vehicles.
+
+    Attributes:
+        mass: vehicle mass m [kg].
+        yaw_inertia: yaw moment of inertia Izz about the CG [kg m^2].
+        a: CG to front axle distance [m].
+        b: CG to rear axle distance [m].
+        cornering_stiffness_front: front axle cornering stiffness C_alpha_f [N/rad].
+        cornering_stiffness_rear: rear axle cornering stiffness C_alpha_r [N/rad].
+        wheel_radius_front: front effective rolling radius R_fe [m]; Fxf = Qf / R_fe.
+        wheel_radius_rear: rear effective rolling radius R_re [m]; Fxr = Qr / R_re.
+        mu: tire-road friction coefficient [-]; peak force of the nonlinear tire is mu Fz.
+        shape_factor: the report's B in Fy = A sin(B atan(C alpha / (A B))) [-]. It must
+            lie in (0, 2]: then B atan(.) stays within [-pi, pi] and the force always has
+            the sign of the slip angle; above 2 it reverses at large slip.
+        slip_speed_floor: lower bound on |Vx| in the slip-angle denominator [m/s]. Below
+            it the tires act as lateral dampers, which keeps the model finite at standstill
+            and makes it converge to kinematic rolling; see ``dynamics`` for why.
+        steering_ratio: overall steering ratio i_s [-]: steering-wheel angle = i_s x
+            road-wheel angle. A presentation quantity (the ISO handling tests quote
+            steering-wheel angles); it does not enter the dynamics or the kernels' array.
+    """
+
+    mass: float = 3090.0
+    yaw_inertia: float = 5980.0
+    a: float = 1.65
+    b: float = 1.37
+    cornering_stiffness_front: float = 76666.0
+    cornering_stiffness_rear: float = 186300.0
+    wheel_radius_front: float = 0.32
+    wheel_radius_rear: float = 0.32
+    mu: float = 1.0
+    shape_factor: float = 2.0
+    slip_speed_floor: float = 1.0
+    steering_ratio: float = 16.0
+
+    def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            _require(field.name, getattr(self, field.name))
+        if self.shape_factor > 2.0:
+            raise ValueError(
+                f"VehicleParams.shape_factor must be in (0, 2], got {self.shape_factor!r}"
+            )
+        # Store plain floats so that equality, hashing and pickling do not depend on
+        # whether the caller passed numpy scalars or ints.
+        for field in dataclasses.fields(self):
+            object.__setattr__(self, field.name, float(getattr(self, field.name)))
+        # Finite fields can still give infinite derived values (mass=1e308: m g overflows).
+        row = self.to_row()
+        if not np.all(np.isfinite(row)) or min(row.fz_front, row.fz_rear, row.inv_mass,
+                                               row.inv_yaw_inertia) <= 0.0:
+            raise ValueError(f"VehicleParams gives non-finite or zero derived values (static loads "
+                             f"{row.fz_front!r}, {row.fz_rear!r} N, 1/mass "
+                             f"{row.inv_mass!r}, 1/yaw_inertia {row.inv_yaw_inertia!r}): "
+                             f"mass={self.mass!r}, yaw_inertia={self.yaw_inertia!r} are out of range")
+
+    # --- derived quantities -------------------------------------------------
+    @property
+    def wheelbase(self) -> float:
+        """L = a + b [m]."""
+        return self.a + self.b
+
+    @property
+    def static_load_front(self) -> float:
+        """Fzf = b m g / L [N], the front axle's static normal load."""
+        return self.b * self.mass * GRAVITY / self.wheelbase
+
+    @property
+    def static_load_rear(self) -> float:
+        """Fzr = a m g / L [N], the rear axle's static normal load."""
+        return self.a * self.mass * GRAVITY / self.wheelbase
+
+    @property
+    def understeer_gradient(self) -> float:
+        """K_us = Fzf/Caf - Fzr/Car [rad/g]; > 0 understeer, < 0 oversteer."""
+        return (
+            self.static_load_front / self.cornering_stiffness_front
+            - self.static_load_rear / self.cornering_stiffness_rear
+        )
+
+    @property
+    def characteristic_speed(self) -> float:
+        """sqrt(g L / K_us) [m/s]: the speed of peak yaw-rate gain of an understeering
+        vehicle. ``inf`` for neutral steer, ``nan`` for oversteer (see ``critical_speed``)."""
+        k = self.understeer_gradient
+        if k == 0.0:
+            return math.inf
+        if k < 0.0:
+            return math.nan
+        return math.sqrt(GRAVITY * self.wheelbase / k)
+
+    @property
+    def critical_speed(self) -> float:
+        """sqrt(-g L / K_us) [m/s]: above it an oversteering vehicle is unstable.
+        ``inf`` for neutral steer and understeer."""
+        k = self.understeer_gradient
+        if k >= 0.0:
+            return math.inf
+        return math.sqrt(-GRAVITY * self.wheelbase / k)
+
+    def steady_state_steer(self, speed: float, curvature: float) -> float:
+        """Front steer [rad] of a steady turn of ``curvature`` [1/m] at ``speed`` [m/s]
+        (Gillespie): delta = (L + K_us V^2 / g) kappa."""
+        return (self.wheelbase + self.understeer_gradient * speed * speed / GRAVITY) * curvature
+
+    def replace(self, **changes: float) -> "VehicleParams":
+        """A copy with some fields changed (validated like a new instance)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_row(self) -> VehicleRow:
+        """The vehicle as the compiled kernels take it (see ``PARAM_NAMES``)."""
+        return VehicleRow(
+            mass=self.mass, yaw_inertia=self.yaw_inertia, a=self.a, b=self.b,
+            c_front=self.cornering_stiffness_front, c_rear=self.cornering_stiffness_rear,
+            radius_front=self.wheel_radius_front, radius_rear=self.wheel_radius_rear,
+            mu=self.mu, shape=self.shape_factor,
+            fz_front=self.static_load_front, fz_rear=self.static_load_rear,
+            slip_speed_floor=self.slip_speed_floor,
+            inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia)
+
+    def to_array(self) -> np.ndarray:
+        """``to_row()`` as a float64 array (N_PARAMS,), columns ``P``: one row of a batch's
+        per-vehicle parameter array."""
+        return np.array(self.to_row(), dtype=np.float64)

@@ -1,0 +1,175 @@
+"""Lateral tire models: axle force Fy [N] from slip angle alpha [rad].
+
+Each model is one small function of scalars for compiled code (the nonlinear one a
+numba overload), so the dynamics kernel, the vector env, the scenarios and the
+metrics all evaluate the same expression. From
+Python, :func:`lateral_force` evaluates them on floats or numpy arrays, which is what
+the tire-curve figures use.
+
+Models (the report's section 1.1):
+
+* ``TIRE_LINEAR``: Fy = C_alpha * alpha (report eq. 3 and 4).
+* ``TIRE_REPORT_NONLINEAR``: Fy = A sin(B atan(C_alpha alpha / (A B))), A = mu Fz
+  (report eq. 3a and 3b). Its slope at alpha = 0 is C_alpha; with B = 2 it is exactly
+  C alpha / (1 + (C alpha / (2 mu Fz))^2), peaking at mu Fz when
+  alpha = 2 mu Fz / C_alpha and falling towards 0 beyond (no plateau).
+
+B = 2 (the report's vehicle, and every vehicle scaled from it) is evaluated in that
+closed form, since sin(2 atan u) = 2 u / (1 + u^2): one division instead of two
+divisions, an arctangent and a sine, and closer to the exact value. Every caller
+gets the same bits for the same vehicle, because the choice is made inside
+:func:`report_nonlinear_tire_force` on the vehicle's B. The block kernels
+additionally have a copy of their loops for blocks whose vehicles all have B = 2
+(``TIRE_REPORT_NONLINEAR_SHAPE_TWO``, an internal code): in a vectorised loop the
+choice on B is a select that computes both forms, and that copy computes one.
+
+The nonlinear tire takes its arctangent and sine from :mod:`bicycle_env.common.trig`
+(each within an ulp or so of libm's: see its docstring), not from ``math``: the block
+kernels evaluate it 8 times per vehicle and RK4 substep (two axles, four stages: 32
+times a control period at the default 4 substeps), and libm's calls would leave those loops
+four scalar calls per SIMD lane group. The tire functions are inlined into their
+callers for the same reason (a call the vectoriser cannot see through keeps the whole
+loop scalar), as numba overloads that are inlined once their caller is typed: see the
+comment above ``_report_nonlinear_tire_force``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, types, vectorize
+from numba.extending import overload
+
+from ..common.trig import atan, sincos
+
+TIRE_LINEAR = 0
+TIRE_REPORT_NONLINEAR = 1
+#: The kernels' code for the nonlinear tire on vehicles that all have B = 2 (module
+#: docstring). Not a user's choice: it is never in a task array.
+TIRE_REPORT_NONLINEAR_SHAPE_TWO = 2
+#: The shape factor B at which the nonlinear tire has its closed form.
+CLOSED_FORM_SHAPE_FACTOR = 2.0
+
+#: Names accepted wherever a tire model is chosen by the user.
+TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_REPORT_NONLINEAR}
+
+
+@njit(cache=True)
+def linear_tire_force(slip_angle, cornering_stiffness):
+    """Fy = C alpha [N]."""
+    return cornering_stiffness * slip_angle
+
+
+@njit(cache=True, error_model="numpy")
+def report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force):
+    """The report's tire at B = 2 [N]: A sin(2 atan u) = 2 A u / (1 + u^2) with
+    u = C alpha / (2 A), that is C alpha (2 A)^2 / ((2 A)^2 + (C alpha)^2), written
+    with one division. An infinite slip angle gives NaN (the trigonometric form gave
+    about 0), and |C alpha| beyond about 1e154 gives 0: only a state that has already
+    diverged gets there."""
+    lateral = cornering_stiffness * slip_angle
+    two_peak = 2.0 * peak_force
+    two_peak_squared = two_peak * two_peak
+    return lateral * two_peak_squared / (two_peak_squared + lateral * lateral)
+
+
+def report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+    """Fy = A sin(B atan(C alpha / (A B))) [N], with A = mu Fz the peak force; at
+    B = 2 in its closed form (module docstring). Compiled code only."""
+    raise TypeError("report_nonlinear_tire_force is for compiled code; call lateral_force")
+
+
+# The nonlinear tire and the dispatch below are numba overloads inlined while their
+# caller is typed (inline="always" on an overload), not njit functions inlined before
+# it: a plain call would keep the block loops scalar (LLVM does not inline a function
+# this large), and numba's untyped inlining copies every branch of the dispatch into
+# every caller before it knows the model, which tripled the kernels' compile time.
+
+@overload(report_nonlinear_tire_force, inline="always", jit_options={"error_model": "numpy"})
+def _report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+    def force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+        if shape_factor == CLOSED_FORM_SHAPE_FACTOR:
+            return report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force)
+        return peak_force * sincos(
+            shape_factor * atan(cornering_stiffness * slip_angle / (peak_force * shape_factor))
+        )[0]
+    return force
+
+
+def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+    """Fy [N] of the ``TIRE_*`` model code ``model`` (``TIRE_REPORT_NONLINEAR_SHAPE_TWO``
+    only for vehicles with B = 2). Compiled code only (see ``_tire_force_for``);
+    Python callers use :func:`lateral_force`."""
+    raise TypeError("tire_force is for compiled code; call lateral_force")
+
+
+@overload(tire_force, inline="always", prefer_literal=True, jit_options={"error_model": "numpy"})
+def _tire_force_for(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+    # A model code that is a compile-time constant (the block kernels') selects its one
+    # implementation, so that the models not taken are never compiled into the caller.
+    if isinstance(model, types.IntegerLiteral):
+        code = model.literal_value
+        if code == TIRE_LINEAR:
+            def linear(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+                return linear_tire_force(slip_angle, cornering_stiffness)
+            return linear
+        if code == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
+            def shape_two(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+                return report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force)
+            return shape_two
+        if code == TIRE_REPORT_NONLINEAR:
+            def nonlinear(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+                return report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor)
+            return nonlinear
+        raise TypeError(f"unknown tire model code {code}")
+    if not isinstance(model, types.Integer):
+        return None
+
+    def dispatch(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+        if model == TIRE_LINEAR:
+            return tire_force(TIRE_LINEAR, slip_angle, cornering_stiffness, peak_force, shape_factor)
+        if model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
+            return tire_force(TIRE_REPORT_NONLINEAR_SHAPE_TWO, slip_angle, cornering_stiffness, peak_force,
+                              shape_factor)
+        return tire_force(TIRE_REPORT_NONLINEAR, slip_angle, cornering_stiffness, peak_force, shape_factor)
+    return dispatch
+
+
+def tire_model_code(tire: str | int) -> int:
+    """The ``TIRE_*`` code of a tire given by name ("linear", "nonlinear") or code."""
+    if isinstance(tire, str):
+        try:
+            return TIRE_MODELS[tire]
+        except KeyError:
+            raise ValueError(
+                f"unknown tire model {tire!r}; expected one of {sorted(TIRE_MODELS)}"
+            ) from None
+    if tire in (TIRE_LINEAR, TIRE_REPORT_NONLINEAR):
+        return int(tire)
+    raise ValueError(f"unknown tire model code {tire!r}")
+
+
+@vectorize(["float64(int64, float64, float64, float64, float64)"], cache=True)
+def _tire_force_ufunc(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+    return tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
+
+
+def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0, shape_factor=2.0):
+    """Axle lateral force [N] for scalar or array slip angles [rad].
+
+    ``normal_load`` [N] and ``mu`` only matter for the nonlinear tire (A = mu Fz),
+    and must then be positive.
+    """
+    code = tire_model_code(tire)
+    if code == TIRE_REPORT_NONLINEAR:
+        for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return _tire_force_ufunc(
+        code,
+        np.asarray(slip_angle, dtype=np.float64),
+        float(cornering_stiffness),
+        float(mu) * float(normal_load),
+        float(shape_factor),
+    )
