@@ -409,6 +409,19 @@ def test_shipped_maps_within_a_centimetre(name, road_id, lane_id, closed):
     assert Road.from_opendrive(DATA / name, road_id, lane_id).closed == closed
 
 
+
+@pytest.mark.parametrize("name, road_id, lane_id", [("e6mini.xodr", 0, -2), ("e6mini.xodr", 0, 3),
+                                                    ("curves.xodr", 1, -1)])
+def test_the_roads_samples_and_from_frenet_reach_the_lanes_true_end(name, road_id, lane_id):
+    # The Road's sampled geometry ends at its length, so its last sample and
+    # from_frenet(length) are the lane's end, against the independent evaluation.
+    road = read_opendrive(DATA / name, road_id, lane_id, follow_links=False)
+    centre, *_ = exact_lane(DATA / name, road_id, lane_id)
+    end = (centre[0][0], centre[1][0]) if lane_id > 0 else (centre[0][-1], centre[1][-1])
+    x, y, _ = road.from_frenet(road.length, 0.0, 0.0)
+    assert math.hypot(x - end[0], y - end[1]) < 1e-3
+    assert math.hypot(road.x[-1] - end[0], road.y[-1] - end[1]) < 1e-3
+
 # --- bad files ----------------------------------------------------------------------
 
 def test_bad_files_raise_one_value_error_naming_the_element(tmp_path):

@@ -380,3 +380,40 @@ def test_the_bisected_start_cursor_is_the_walked_one():
         for s in np.concatenate([rng.uniform(-5.0, 50.0, 10), knots]):
             found = knot_interval_at(stack, 0, n, s)
             assert all(walk(stack, n, s, cursor) == found for cursor in range(n))
+
+
+def test_a_figure_of_eight_is_driven_through_both_passes_single_equal_to_vector(tmp_path):
+    """A circuit that crosses itself on a bridge: a lap drives over the crossing twice
+    (at s = 0 and half a lap on) and the Frenet tracking stays with the pass being
+    driven; the native vector env steps exactly as the single env."""
+    from agents.controllers import BaselineDriver
+    from test_tracks import figure_of_eight_rows, write_csv
+
+    road = Road.from_track_csv(write_csv(tmp_path, figure_of_eight_rows()))
+    env = gym.make(ENV_ID, road=road, target_speed="road", max_episode_steps=10**6)
+    native = gym.make_vec(ENV_ID, 1, vectorization_mode="vector_entry_point", road=road, target_speed="road",
+                          max_episode_steps=10**6)
+    driver = BaselineDriver.from_env(env, "pure_pursuit")
+    obs, info = env.reset(seed=0)
+    native_obs, _ = native.reset(seed=0)
+    driver.reset()
+    crossings = []
+    while info["lap"] < 1 or info["s"] < 0.6 * road.length:
+        action = driver(obs, info)
+        previous_s = info["s"]
+        obs, reward, terminated, truncated, info = env.step(action)
+        native_obs, native_reward, *_ , native_info = native.step(action[None])
+        assert np.array_equal(obs, native_obs[0]) and reward == native_reward[0]
+        assert not (terminated or truncated)
+        for at in (0.0, 0.5 * road.length):
+            if previous_s < at <= info["s"] or (at == 0.0 and info["s"] < previous_s):
+                crossings.append((at, info["x"], info["y"], info["heading_error"], info["lateral_error"]))
+        # the tracked coordinates are the projection near the tracked s, on this pass
+        s, lateral, heading_error = road.to_frenet(info["x"], info["y"], info["yaw"], near_s=info["s"])
+        assert abs(lateral - info["lateral_error"]) < 0.01
+        assert abs(heading_error - info["heading_error"]) < 0.01
+    # over the bridge, under it, and over it again
+    assert [at for at, *_ in crossings] == [0.5 * road.length, 0.0, 0.5 * road.length]
+    for _, x, y, heading_error, lateral_error in crossings:
+        assert math.hypot(x - road.start_x, y - road.start_y) < 2.0
+        assert abs(heading_error) < 0.1 and abs(lateral_error) < 1.0

@@ -91,3 +91,36 @@ def test_bad_knots_are_refused_naming_the_knot(knot_s, knot_k, message):
 def test_repeated_knot_is_a_curvature_step_not_an_error():
     road = Road(np.array([0.0, 10.0, 10.0, 20.0]), np.array([0.0, 0.0, 0.01, 0.01]))
     assert road.length == 20.0
+
+
+@pytest.mark.parametrize("road", [
+    Road.straight(123.4, start_x=3.0, start_y=-2.0, start_heading=0.7),
+    Road.circle(30.0, 100.3, start_x=1.0, start_y=2.0, start_heading=-0.4),
+    Road.circle(80.0, 613.7, left=False),
+], ids=["straight", "left_arc", "right_arc_laps"])
+def test_samples_end_at_the_length_and_from_frenet_is_exact(road):
+    """The sampled geometry spans the whole road (its last sample at the length, the
+    last interval shorter), and from_frenet lies on the road's own curve to 1 mm at
+    every s, the end included, against the closed form of a line and an arc."""
+    assert road.s[-1] == road.length and np.all(np.diff(road.s) > 0)
+    assert np.all(np.diff(road.s)[:-1] == pytest.approx(road.sample_spacing))
+    kappa = float(road.knot_curvature[0])
+    s = np.concatenate([np.linspace(0.0, road.length, 997), road.s[-3:], [road.length]])
+
+    def closed_form(s):
+        heading = road.start_heading + kappa * s
+        if kappa == 0.0:
+            return road.start_x + s * math.cos(heading), road.start_y + s * math.sin(heading)
+        return (road.start_x + (math.sin(heading) - math.sin(road.start_heading)) / kappa,
+                road.start_y - (math.cos(heading) - math.cos(road.start_heading)) / kappa)
+
+    for si in s:
+        x, y, yaw = road.from_frenet(si, 0.0, 0.0)
+        ex, ey = closed_form(si)
+        assert math.hypot(x - ex, y - ey) < 1e-3, si
+        assert yaw == pytest.approx(road.start_heading + kappa * si, abs=1e-12)
+        # a lateral offset moves along the normal, to the left for lateral > 0
+        ox, oy, _ = road.from_frenet(si, 1.5, 0.0)
+        assert (ox - x, oy - y) == pytest.approx((-1.5 * math.sin(yaw), 1.5 * math.cos(yaw)), abs=1e-12)
+    ex, ey = closed_form(road.length)
+    assert math.hypot(road.x[-1] - ex, road.y[-1] - ey) < 1e-6

@@ -134,12 +134,50 @@ def test_bad_tracks_raise_value_errors_naming_the_row(tmp_path):
     rows[3] = ["1.0", "two", "3", "3"]
     with pytest.raises(ValueError, match="line 5: not four numbers"):
         Road.from_track_csv(write_csv(tmp_path, rows))
-    # A figure of eight crosses itself.
-    phi = np.linspace(0, 2 * math.pi, 60, endpoint=False)
-    eight = [[100 * math.sin(p), 50 * math.sin(2 * p), 4.0, 4.0] for p in phi]
-    with pytest.raises(ValueError, match=r"crosses itself: the segment from track.csv line \d+ .* line \d+"):
-        Road.from_track_csv(write_csv(tmp_path, eight))
+    # Points out of order: two rows swapped, a block of rows reversed, a shuffle.
+    for disorder in ("swap", "reverse", "shuffle"):
+        rows = circle_rows(80, 100.0)
+        if disorder == "swap":
+            rows[20], rows[21] = rows[21], rows[20]
+        elif disorder == "reverse":
+            rows[30:40] = rows[30:40][::-1]
+        else:
+            rows = [rows[k] for k in np.random.default_rng(0).permutation(len(rows))]
+        with pytest.raises(ValueError, match=r"track.csv line \d+: the track turns by \d+ degrees at this point "
+                                             r"\(more than 90\): are the points out of order\?"):
+            Road.from_track_csv(write_csv(tmp_path, rows))
+    # A tangle: small loops (each about 50 m round) crossing themselves.
+    t = np.linspace(0, 2 * math.pi, 1500, endpoint=False)
+    loops = [[300 * math.cos(a) + 12 * math.cos(30 * a), 300 * math.sin(a) + 12 * math.sin(30 * a), 4.0, 4.0]
+             for a in t]
+    with pytest.raises(ValueError, match=r"crosses itself [\d.]+ m along the track from the crossing \(less than "
+                                         r"100 m\): the segment from track.csv line \d+ .* line \d+"):
+        Road.from_track_csv(write_csv(tmp_path, loops))
     with pytest.raises(ValueError, match="tolerance must be a positive finite number"):
         Road.from_track_csv(write_csv(tmp_path, circle_rows()), tolerance=0.0)
     with pytest.raises(ValueError, match="1-D of the same length"):
         Road.from_track([0, 1, 2], [0, 1], [1, 1, 1], [1, 1, 1])
+
+
+def figure_of_eight_rows(n=120):
+    """A figure of eight (Suzuka's shape: the passes cross on a bridge) through the
+    origin, where it starts, 8 m wide."""
+    phi = np.linspace(0, 2 * math.pi, n, endpoint=False)
+    return [[250 * math.sin(p), 120 * math.sin(2 * p), 4.0, 4.0] for p in phi]
+
+
+def test_a_figure_of_eight_is_read_as_one_closed_road(tmp_path):
+    road = Road.from_track_csv(write_csv(tmp_path, figure_of_eight_rows()))
+    assert road.closed
+    # it turns one way and then the other: no net turn over the lap
+    assert road.heading_at(road.length) - road.heading_at(0.0) == pytest.approx(0.0, abs=1e-9)
+    # the start (the crossing) is passed again half a lap on, across the other pass
+    x, y, heading = road.from_frenet(0.5 * road.length, 0.0, 0.0)
+    assert math.hypot(x - road.start_x, y - road.start_y) < 0.5
+    assert abs(math.cos(heading - road.start_heading)) < 0.5
+    # projecting near either pass finds that pass
+    for s in (0.0, 0.5 * road.length):
+        px, py, yaw = road.from_frenet(s, 0.0, 0.0)
+        found, lateral, heading_error = road.to_frenet(px, py, yaw, near_s=s)
+        # (the projection is onto chords between samples: their sagitta, below 0.1 mm here)
+        assert found == pytest.approx(s, abs=1e-4) and abs(lateral) < 1e-4 and abs(heading_error) < 1e-4

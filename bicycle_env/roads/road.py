@@ -11,7 +11,7 @@ error e (+ left of the centreline), whose rates (:func:`frenet_rates`) are
 integrated together with the vehicle's own state; the heading error is yaw minus
 the centreline heading at s, which is known in closed form. Tracking therefore costs the same at any road length, needs no search,
 and a batched env keeps only the knots per vehicle. The sampled geometry (x, y,
-heading every ``sample_spacing`` metres) is computed on first use, for
+heading every ``sample_spacing`` metres and at the end) is computed on first use, for
 rendering, plotting and for placing a vehicle given in world coordinates.
 """
 
@@ -166,12 +166,19 @@ class Road:
     # --- sampled geometry (lazy) ---------------------------------------------
     @cached_property
     def _samples(self) -> np.ndarray:
+        # Every sample_spacing from 0, and the end itself, so the samples span the
+        # whole road (the last interval is then shorter).
         n = int(math.floor(self.length / self.sample_spacing)) + 1
         s = np.arange(n) * self.sample_spacing
+        if s[-1] < self.length:
+            s = np.append(s, self.length)
+            n += 1
         heading = self.heading_at(s)
         # Simpson's rule on each sample interval (heading is known exactly).
-        mid = self.heading_at(s[:-1] + 0.5 * self.sample_spacing)
-        w = self.sample_spacing / 6.0
+        width = np.full(n - 1, self.sample_spacing)
+        width[-1] = s[-1] - s[-2]
+        mid = self.heading_at(s[:-1] + 0.5 * width)
+        w = width / 6.0
         dx = w * (np.cos(heading[:-1]) + 4.0 * np.cos(mid) + np.cos(heading[1:]))
         dy = w * (np.sin(heading[:-1]) + 4.0 * np.sin(mid) + np.sin(heading[1:]))
         packed = np.empty((5, n), dtype=np.float64)
@@ -246,15 +253,21 @@ class Road:
         else:
             hint = int(min(max(near_s / self.sample_spacing, 0), len(self.x) - 2))
         _, s, lateral, road_heading = project_onto_samples(
-            self.as_array(), self.sample_spacing, float(x), float(y), hint)
+            self.as_array(), float(x), float(y), hint)
         return s, lateral, float(wrap_angle(yaw - road_heading))
 
     def from_frenet(self, s: float, lateral: float, heading_error: float) -> tuple[float, float, float]:
-        """World pose (x [m], y [m], yaw [rad]) of a Frenet pose on this road."""
-        heading = float(self.heading_at(s))
+        """World pose (x [m], y [m], yaw [rad]) of a Frenet pose on this road: the
+        centreline point at ``s`` [m] integrated from the sample before it by Simpson's
+        rule (so it lies on the road's own curve, not on a chord between samples;
+        beyond either end the centreline goes on with the end's curvature), moved
+        ``lateral`` [m, + left] along the normal."""
         samples = self.as_array()
-        px = float(np.interp(s, samples[R_S], samples[R_X]))
-        py = float(np.interp(s, samples[R_S], samples[R_Y]))
+        i = min(max(int(np.searchsorted(samples[R_S], s, side="right")) - 1, 0), samples.shape[1] - 2)
+        u = float(s) - samples[R_S, i]
+        start, mid, heading = samples[R_HEADING, i], *self.heading_at([samples[R_S, i] + 0.5 * u, s])
+        px = samples[R_X, i] + u / 6.0 * (math.cos(start) + 4.0 * math.cos(mid) + math.cos(heading))
+        py = samples[R_Y, i] + u / 6.0 * (math.sin(start) + 4.0 * math.sin(mid) + math.sin(heading))
         return px - lateral * math.sin(heading), py + lateral * math.cos(heading), heading + heading_error
 
     def max_speed(self, lateral_acceleration: float) -> float:
@@ -595,7 +608,7 @@ def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
 
 
 @njit(cache=True)
-def project_onto_samples(samples, ds, x, y, hint):
+def project_onto_samples(samples, x, y, hint):
     """Project (x, y) onto the sampled centreline, searching from segment ``hint``.
 
     Returns (segment index, s [m], lateral error [m, + left], road heading [rad]).
@@ -630,4 +643,4 @@ def project_onto_samples(samples, ds, x, y, hint):
     px = samples[R_X, i] + t * (samples[R_X, i + 1] - samples[R_X, i])
     py = samples[R_Y, i] + t * (samples[R_Y, i + 1] - samples[R_Y, i])
     lateral = -math.sin(heading) * (x - px) + math.cos(heading) * (y - py)
-    return i, (i + t) * ds, lateral, heading
+    return i, samples[R_S, i] + t * (samples[R_S, i + 1] - samples[R_S, i]), lateral, heading

@@ -29,8 +29,11 @@ lateral distance from the fitted centreline so the track edges stay where the su
 put them: the Road's ``boundary_left``/``boundary_right`` knots are at the feet of the points (their
 projections onto the centreline), and its ``lane_width`` is twice the smallest of them.
 
-Bad input (NaN, too few points, a repeated point, a width that is not positive, a
-centreline that crosses itself) raises a ValueError naming the row. scipy is needed
+Bad input (NaN, too few points, a repeated point, a width that is not positive,
+points out of order: a turn of more than 90 degrees from one chord to the next, or a
+crossing of chords less than 100 m apart along the track) raises a ValueError naming
+the row. A centreline that crosses itself further apart (a bridge or tunnel, as
+Suzuka's figure of eight) is read: the Road's arc length tells the passes apart. scipy is needed
 (``pip install bicycle-env[maps]``).
 """
 
@@ -55,6 +58,12 @@ MIN_POINTS = 8
 CSV_COLUMNS = ("x_m", "y_m", "w_tr_right_m", "w_tr_left_m")
 SPLINE_DEGREE = 5
 CLOSURE_ITERATIONS = 6
+#: The sharpest turn [rad] between one survey chord and the next: beyond it the points
+#: run back on themselves (survey points of a hairpin turn by a few tens of degrees).
+MAX_POINT_TURN = math.radians(90.0)
+#: The least distance [m] along the track between two chords that cross: a bridge or
+#: tunnel (a figure of eight) has the passes far apart; a closer crossing is a tangle.
+MIN_CROSSING_SEPARATION = 100.0
 
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(8)
 
@@ -133,15 +142,42 @@ def _check_points(x, y, width_right, width_left, closed, labels) -> None:
         i = repeated[0]
         raise ValueError(f"{labels[nxt[i]]}: the same point as {labels[i]}"
                          + (" (a closed track does not repeat its first point)" if closed else ""))
-    crossing = _first_crossing(x, y, closed)
-    if crossing is not None:
-        i, j = crossing
-        raise ValueError(f"the centreline crosses itself: the segment from {labels[i]} to the next "
-                         f"point crosses the segment from {labels[j]}")
+    _check_order(x, y, closed, labels)
 
 
-def _first_crossing(x, y, closed):
-    """(i, j) of the first pair of non-adjacent segments that cross, or None."""
+def _check_order(x, y, closed, labels) -> None:
+    """Refuse points out of order: a turn of more than MAX_POINT_TURN between one
+    chord and the next (rows swapped or a block reversed run back on themselves), or
+    a crossing of two chords less than MIN_CROSSING_SEPARATION apart along the track
+    (a loop that small is a tangle, not a circuit). Crossings further apart are a
+    bridge or tunnel (a figure of eight): the track is read, and the Road's arc length
+    keeps each pass apart."""
+    px, py = (np.append(x, x[0]), np.append(y, y[0])) if closed else (x, y)
+    dx, dy = np.diff(px), np.diff(py)
+    chord = np.hypot(dx, dy)
+    turn_cos = (dx[:-1] * dx[1:] + dy[:-1] * dy[1:]) / (chord[:-1] * chord[1:])
+    if closed:
+        turn_cos = np.append(turn_cos, (dx[-1] * dx[0] + dy[-1] * dy[0]) / (chord[-1] * chord[0]))
+    back = np.flatnonzero(turn_cos < math.cos(MAX_POINT_TURN))
+    if len(back):
+        k = back[0] + 1
+        angle = math.degrees(math.acos(max(-1.0, float(turn_cos[back[0]]))))
+        raise ValueError(f"{labels[k % len(labels)]}: the track turns by {angle:.0f} degrees at this point "
+                         f"(more than {math.degrees(MAX_POINT_TURN):.0f}): are the points out of order?")
+    along = np.concatenate(([0.0], np.cumsum(chord)))
+    for i, j in _crossings(x, y, closed):
+        apart = along[j] - along[i + 1]
+        if closed:
+            apart = min(apart, along[-1] - along[j + 1] + along[i])
+        if apart < MIN_CROSSING_SEPARATION:
+            raise ValueError(f"the centreline crosses itself {apart:.1f} m along the track from the crossing "
+                             f"(less than {MIN_CROSSING_SEPARATION:g} m): the segment from {labels[i]} to the "
+                             f"next point crosses the segment from {labels[j]}; are the points out of order?")
+
+
+def _crossings(x, y, closed):
+    """(i, j), i < j, of every pair of non-adjacent segments that cross (segment k runs
+    from point k to the next)."""
     ax, ay = x, y
     bx, by = (np.roll(x, -1), np.roll(y, -1)) if closed else (x[1:], y[1:])
     ax, ay = ax[:len(bx)], ay[:len(bx)]
@@ -159,10 +195,8 @@ def _first_crossing(x, y, closed):
         o3 = orient(ax[None, :], ay[None, :], bx[None, :], by[None, :], ax[i], ay[i])
         o4 = orient(ax[None, :], ay[None, :], bx[None, :], by[None, :], bx[i], by[i])
         hit = far & (o1 * o2 < 0) & (o3 * o4 < 0)
-        if hit.any():
-            row, col = np.argwhere(hit)[0]
-            return int(i[row, 0]), int(col)
-    return None
+        for row, col in np.argwhere(hit):
+            yield int(i[row, 0]), int(col)
 
 
 def _spline_knots(spline, t_end, closed):
@@ -219,10 +253,8 @@ def _close(knot_s, knot_k, start, labels):
     length = knot_s[-1]
     basis = np.stack([np.ones_like(knot_s), np.cos(2 * math.pi * knot_s / length),
                       np.sin(2 * math.pi * knot_s / length)])
+    # A whole number of turns: +-1 for a loop, 0 for a figure of eight.
     turns = round(_end_pose(knot_s, knot_k, start)[0] / (2.0 * math.pi))
-    if turns == 0:
-        raise ValueError(f"the closed track from {labels[0]} does not turn round (total heading "
-                         f"change {_end_pose(knot_s, knot_k, start)[0]!r} rad)")
 
     def miss(c):
         turned, x, y = _end_pose(knot_s, knot_k + c @ basis, start)
