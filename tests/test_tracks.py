@@ -27,11 +27,18 @@ def integrate(road, spacing=0.1):
     return s, x, y, h
 
 
-def signed_distances(road, px, py):
+def signed_distances(road, px, py, near_s=None, window=50.0):
     """Signed lateral distance (+ left) of each point from the integrated centreline,
-    with the arc length of its foot."""
+    with the arc length of its foot; with ``near_s`` the foot is searched within
+    ``window`` [m] of it (a circuit that crosses itself is near both passes there)."""
     s, x, y, h = integrate(road)
-    near = cKDTree(np.column_stack([x, y])).query(np.column_stack([px, py]))[1]
+    if near_s is None:
+        near = cKDTree(np.column_stack([x, y])).query(np.column_stack([px, py]))[1]
+    else:
+        near = np.empty(len(px), dtype=np.int64)
+        for k, (qx, qy, qs) in enumerate(zip(px, py, near_s)):
+            lo, hi = np.searchsorted(s, [qs - window, qs + window])
+            near[k] = lo + int(np.argmin((x[lo:hi] - qx) ** 2 + (y[lo:hi] - qy) ** 2))
     near = np.clip(near, 0, len(s) - 2)
     dx, dy = x[near + 1] - x[near], y[near + 1] - y[near]
     t = ((px - x[near]) * dx + (py - y[near]) * dy) / (dx * dx + dy * dy)
@@ -67,6 +74,34 @@ def test_shipped_circuits_fit_within_tolerance_and_close(name):
     assert np.allclose(left - data[:, 3], lateral, rtol=0, atol=0.01)
     assert np.allclose(road.boundary_s[:-1], foot_s, rtol=0, atol=0.05)
     assert road.lane_width == pytest.approx(2 * min(road.boundary_left.min(), road.boundary_right.min()))
+
+
+def test_suzuka_a_figure_of_eight_fits_closes_and_is_lapped():
+    """Suzuka (TUMFTM database) crosses itself on a bridge: it reads, fits its survey
+    points within the tolerance, closes with no net turn, and a lap drives over the
+    crossing and under it without leaving the track."""
+    import gymnasium as gym
+
+    from agents.controllers import BaselineDriver
+    from bicycle_env import TERMINATION_REASONS
+
+    path = TRACKS / "Suzuka.csv"
+    data = np.loadtxt(path, delimiter=",", comments="#")
+    road = Road.from_track_csv(path)
+    chords = np.hypot(np.diff(data[:, 0], append=data[0, 0]), np.diff(data[:, 1], append=data[0, 1]))
+    polygon_s = np.concatenate(([0.0], np.cumsum(chords)[:-1])) * road.length / chords.sum()
+    lateral, foot_s = signed_distances(road, data[:, 0], data[:, 1], near_s=polygon_s)
+    assert np.max(np.abs(lateral)) <= TRACK_TOLERANCE
+    assert np.allclose(road.boundary_s[:-1], foot_s, rtol=0, atol=0.05)
+    s, x, y, h = integrate(road)
+    assert abs(h[-1] - h[0]) < 1e-9 and math.hypot(x[-1] - x[0], y[-1] - y[0]) < 1e-3
+    env = gym.make("BicyclePlanar-v0", road=road, target_speed="road", max_episode_steps=10**6)
+    driver = BaselineDriver.from_env(env, "pure_pursuit")
+    obs, info = env.reset(seed=0)
+    driver.reset()
+    while info["lap"] < 1:
+        obs, _, terminated, truncated, info = env.step(driver(obs, info))
+        assert not (terminated or truncated), TERMINATION_REASONS[info["termination_code"]]
 
 
 def test_noisy_ellipse_is_smoothed_near_the_true_curve():
