@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import shutil
@@ -50,14 +51,25 @@ import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from agents.evaluate import TIRE_ENV_IDS as ENV_IDS
 from bicycle_env.common.cli import (
     HelpFormatter,
     existing_dir,
     nonnegative_int,
     output_dir,
     positive_int,
+    require_extras,
 )
+
+PROG = "train.py"
+#: What training needs beyond the core install (module -> the extra that brings it):
+#: PPO (SB3, torch, TensorBoard logs), the baselines it is judged against (scipy), the
+#: lap plot. The progress bar's tqdm is optional (no bar without it).
+COMMAND_EXTRAS = {"stable_baselines3": "train", "torch": "train", "tensorboard": "train", "scipy": "train",
+                  "matplotlib": "train"}
+if __name__ == "__main__":  # before the import below, which needs scipy
+    require_extras(PROG, COMMAND_EXTRAS)
+
+from agents.evaluate import TIRE_ENV_IDS as ENV_IDS  # noqa: E402
 
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
@@ -106,7 +118,7 @@ class LinearDecay:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=HelpFormatter)
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--timesteps", type=positive_int, default=1_000_000, help="environment steps to train for")
     parser.add_argument("--tire", choices=sorted(ENV_IDS), default="linear", help="tire model to train on")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
@@ -214,6 +226,62 @@ def write_config(out: Path, config: dict) -> None:
     os.replace(out / "config.json.tmp", out / "config.json")
 
 
+def final_step(start_steps: int, timesteps: int, rollout_steps: int) -> int:
+    """The step count PPO stops at when asked for ``timesteps`` from ``start_steps``:
+    SB3 collects whole rollouts of ``rollout_steps`` (n_envs * n_steps) until the count
+    reaches ``timesteps``, so it rounds up to the next whole rollout."""
+    if start_steps >= timesteps:
+        return start_steps
+    return start_steps + math.ceil((timesteps - start_steps) / rollout_steps) * rollout_steps
+
+
+class TrainingProgress:
+    """The progress bar of a run (tqdm), on stdout: its total is the step the run will
+    stop at (:func:`final_step`), it starts at the step a resumed run starts from, its
+    rate is the run's average (steps since the start over the time since the start, no
+    smoothing), and its elapsed time is the run's training time, closed with the same
+    clock reading that ``train`` reports. None of it without tqdm (see :meth:`make`)."""
+
+    def __init__(self, bar, start_time: float):
+        self.bar = bar
+        self.end_time: float | None = None
+        # The bar reads the run's clock (time.perf_counter, from the run's start), and
+        # the run's end time once it is over.
+        bar._time = lambda: time.perf_counter() if self.end_time is None else self.end_time
+        bar.start_t = bar.last_print_t = start_time
+        bar.refresh()
+
+    @classmethod
+    def make(cls, start_steps: int, end_steps: int, start_time: float) -> "TrainingProgress | None":
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            print('no progress bar: it needs tqdm (pip install "bicycle-env[train]")', file=sys.stderr)
+            return None
+        bar = tqdm(total=end_steps, initial=start_steps, unit="step", smoothing=0, dynamic_ncols=True,
+                   file=sys.stdout, desc="training")
+        return cls(bar, start_time)
+
+    def callback(self):
+        """The SB3 callback that moves the bar to the model's step count."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        bar = self.bar
+
+        class Advance(BaseCallback):
+            def _on_step(self) -> bool:
+                bar.update(self.model.num_timesteps - bar.n)
+                return True
+
+        return Advance()
+
+    def close(self, steps: int, end_time: float) -> None:
+        """Show ``steps`` done at ``end_time`` (the run's end, as ``train`` measured it)."""
+        self.end_time = end_time
+        self.bar.update(steps - self.bar.n)
+        self.bar.close()
+
+
 def run_callbacks(state: RunState):
     """The callback that checkpoints between updates and stops at a Ctrl-C."""
     from stable_baselines3.common.callbacks import BaseCallback
@@ -242,7 +310,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
     (``agents.robustness`` trains on vehicle distributions this way)."""
     import torch
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback, ProgressBarCallback
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
     from stable_baselines3.common.vec_env import VecNormalize
 
     import bicycle_env  # noqa: F401  (registers the ids)
@@ -300,25 +368,29 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
                               deterministic=True, best_model_save_path=None, verbose=0)]
     callbacks += vehicle_metric_callbacks()
     callbacks.append(run_callbacks(state))
-    if not args.no_progress:
-        try:
-            callbacks.append(ProgressBarCallback())
-        except ImportError:  # tqdm or rich missing: train without the bar
-            print("no progress bar: it needs tqdm and rich (pip install -e \".[train]\")", file=sys.stderr)
+    start_steps = model.num_timesteps
+    end_steps = final_step(start_steps, args.timesteps, model.n_envs * model.n_steps)
+    if resuming:
+        print(f"resuming from step {start_steps:,} of {args.timesteps:,}", flush=True)
 
     def request_stop(signum, frame):
         state.stop_requested = True
         signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C aborts
 
     previous_handler = signal.signal(signal.SIGINT, request_stop)
-    start_steps = model.num_timesteps
     start = time.perf_counter()
+    progress = None if args.no_progress else TrainingProgress.make(start_steps, end_steps, start)
+    if progress is not None:
+        callbacks.append(progress.callback())
     try:
         model.learn(total_timesteps=args.timesteps - model.num_timesteps, callback=CallbackList(callbacks),
                     tb_log_name=TB_RUN_NAME, reset_num_timesteps=not resuming)
     finally:
         signal.signal(signal.SIGINT, previous_handler)
-    train_seconds = time.perf_counter() - start
+        end = time.perf_counter()
+        if progress is not None:
+            progress.close(model.num_timesteps, end)
+    train_seconds = end - start
     steps_run = model.num_timesteps - start_steps
     if state.stop_requested:
         status = "interrupted"
@@ -375,6 +447,7 @@ def summary_line(report: dict) -> str:
 
 
 def main(argv=None) -> int:
+    require_extras(PROG, COMMAND_EXTRAS)
     # Keep numpy/BLAS from oversubscribing the two cores PPO and the envs share.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     args = parse_args(argv)

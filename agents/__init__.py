@@ -15,16 +15,30 @@ evaluation that scores them and learned agents on the same seeded roads.
 
 from __future__ import annotations
 
-from .controllers import (
-    BaselineDriver,
-    LQRLaneKeeper,
-    LQRWeights,
-    PurePursuit,
-    SpeedController,
-    lateral_error_model,
-    steady_state_cornering,
-)
-from .mpc import MPCLaneKeeper
+import importlib
+
+#: Each public name and the module that defines it, imported on first use (PEP 562):
+#: ``import agents`` and the ``python -m agents.*`` commands start without scipy, so that
+#: a command can say which extra is missing before anything fails.
+_HOMES = {
+    "BaselineDriver": "controllers",
+    "LQRLaneKeeper": "controllers",
+    "LQRWeights": "controllers",
+    "MPCLaneKeeper": "mpc",
+    "PurePursuit": "controllers",
+    "SpeedController": "controllers",
+    "lateral_error_model": "controllers",
+    "steady_state_cornering": "controllers",
+}
+
+
+def __getattr__(name: str):
+    if name not in _HOMES:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_HOMES[name]}", __name__), name)
+    globals()[name] = value
+    return value
+
 
 __all__ = [
     "BaselineDriver",

@@ -47,7 +47,11 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping
 
 import numpy as np
-import scipy.linalg
+
+try:
+    import scipy.linalg
+except ModuleNotFoundError as err:  # an extra: name the one to install, not only the module
+    raise ImportError('agents.controllers needs scipy: pip install "bicycle-env[train]"', name=err.name) from err
 
 from bicycle_env.vehicle.dynamics import front_torque_for
 from bicycle_env.vehicle.params import GRAVITY, VehicleParams

@@ -54,10 +54,19 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the env ids)
-from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, positive_int
+from bicycle_env import TERMINATION_REASONS
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, positive_int, require_extras
 
-from .controllers import LATERAL_CONTROLLERS, BaselineDriver
-from .plotting import plot_lap, save_frame_strip
+PROG = "python -m agents.evaluate"
+#: What the command needs beyond the core install (module -> the extra that brings it):
+#: the baselines (scipy), the saved agent (SB3, torch), the lap plot and frame strip.
+COMMAND_EXTRAS = {"scipy": "train", "stable_baselines3": "train", "torch": "train", "matplotlib": "train",
+                  "pygame": "train"}
+if __name__ == "__main__":  # before the imports below, which need scipy
+    require_extras(PROG, COMMAND_EXTRAS)
+
+from .controllers import LATERAL_CONTROLLERS, BaselineDriver  # noqa: E402
+from .plotting import plot_lap, save_frame_strip  # noqa: E402
 
 #: Held-out evaluation roads: seeds no training run should use for its resets.
 HELD_OUT_SEED_START = 10_000
@@ -195,7 +204,7 @@ def run_episode(env, policy: Policy, seed: int, keep_trajectory: bool = False,
         if on_step is not None:
             on_step(env, steps)
         if terminated or truncated:
-            reason = info["termination_reason"] if terminated else TIME_LIMIT
+            reason = TERMINATION_REASONS[int(info["termination_code"])] if terminated else TIME_LIMIT
             break
     lateral = np.asarray(lateral)
     steer_change = np.asarray(steer_change)
@@ -512,8 +521,9 @@ def write_video(policy_or_name, path, env_id: str | None = None, seed: int = HEL
 # --- command line ----------------------------------------------------------------------
 
 def main(argv: Sequence[str] | None = None) -> int:
+    require_extras(PROG, COMMAND_EXTRAS)
     parser = argparse.ArgumentParser(
-        prog="python -m agents.evaluate", formatter_class=HelpFormatter,
+        prog=PROG, formatter_class=HelpFormatter,
         description="Evaluate a saved PPO agent (DIR/model.zip, DIR/vecnormalize.pkl) and the "
                     "classical baselines on the same held-out seeded roads.")
     parser.add_argument("directory", type=existing_dir, help="the training output folder")

@@ -44,8 +44,12 @@ import time
 from typing import Any, Callable, Mapping
 
 import numpy as np
-import scipy.linalg
-import scipy.sparse as sparse
+
+try:
+    import scipy.linalg
+    import scipy.sparse as sparse
+except ModuleNotFoundError as err:  # an extra: name the one to install, not only the module
+    raise ImportError('agents.mpc needs scipy: pip install "bicycle-env[train]"', name=err.name) from err
 
 from bicycle_env.vehicle.params import VehicleParams
 

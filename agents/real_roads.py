@@ -45,14 +45,22 @@ import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road
-from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, require_extras
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
 
-from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit
-from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_IDS, PPOPolicy, make_eval_env,
-                       run_episode)
-from .mpc import MPCLaneKeeper
-from .road_speed import ProfileSpeedController, RoadSpeed
+PROG = "python -m agents.real_roads"
+#: What the command needs beyond the core install (module -> the extra that brings it):
+#: the controllers and the circuits' fits (scipy), the MPC (osqp); --ppo adds PPO_EXTRAS.
+COMMAND_EXTRAS = {"scipy": "train", "osqp": "train"}
+PPO_EXTRAS = {"stable_baselines3": "train", "torch": "train"}
+if __name__ == "__main__":  # before the imports below, which need scipy
+    require_extras(PROG, COMMAND_EXTRAS)
+
+from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit  # noqa: E402
+from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_IDS, PPOPolicy,  # noqa: E402
+                       make_eval_env, run_episode)
+from .mpc import MPCLaneKeeper  # noqa: E402
+from .road_speed import ProfileSpeedController, RoadSpeed  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 
@@ -190,7 +198,8 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m agents.real_roads", description=__doc__.split("\n\n")[0],
+    require_extras(PROG, COMMAND_EXTRAS)
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
                                      formatter_class=HelpFormatter)
     parser.add_argument("--ppo", type=existing_dir, default=None, metavar="DIR",
                         help="a train.py run folder (model.zip, vecnormalize.pkl) to evaluate too")
@@ -198,6 +207,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--held-out", type=nonnegative_int, default=len(HELD_OUT_SEEDS), metavar="N",
                         help="generated held-out roads, seeds %d.." % HELD_OUT_SEEDS[0])
     args = parser.parse_args(argv)
+    if args.ppo is not None:
+        require_extras(PROG, PPO_EXTRAS)
     if args.ppo is not None and not (args.ppo / MODEL_FILE).is_file():
         parser.error(f"argument --ppo: no {MODEL_FILE} in {args.ppo}")
     agents = list(AGENTS)

@@ -81,14 +81,24 @@ from bicycle_env.common.cli import (
     output_dir,
     output_file,
     positive_int,
+    require_extras,
 )
 from bicycle_env.vehicle.distributions import PointLoad, VehicleDistribution
 from bicycle_env.vehicle.params import GRAVITY, VehicleParams
 from bicycle_env.core.layouts import TERMINATION_REASONS
 from bicycle_env.vehicle.presets import PRESETS, preset
 
-from .controllers import BaselineDriver, LQRLaneKeeper, SpeedController
-from .evaluate import COMPLETED_REASONS, HELD_OUT_SEED_START, TIME_LIMIT, PPOPolicy, run_episode, summarise
+PROG = "python -m agents.robustness"
+#: What the command needs beyond the core install (module -> the extra that brings it):
+#: the LQR drivers (scipy), training (SB3, torch, TensorBoard logs), the plot.
+COMMAND_EXTRAS = {"scipy": "train", "stable_baselines3": "train", "torch": "train", "tensorboard": "train",
+                  "matplotlib": "train"}
+if __name__ == "__main__":  # before the imports below, which need scipy
+    require_extras(PROG, COMMAND_EXTRAS)
+
+from .controllers import BaselineDriver, LQRLaneKeeper, SpeedController  # noqa: E402
+from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEED_START, TIME_LIMIT, PPOPolicy, run_episode,  # noqa: E402
+                       summarise)
 
 ENV_ID = "BicyclePlanarNonlinear-v0"
 #: Speed [m/s] the roads are designed for at ROAD_LATERAL_ACCELERATION: the envs'
@@ -517,7 +527,7 @@ def plot_summaries(summaries: Mapping[str, Mapping[str, Mapping[str, float]]], p
 # --- the command ------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m agents.robustness", description=__doc__,
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                      formatter_class=HelpFormatter)
     parser.add_argument("--timesteps", type=positive_int, default=DEFAULT_TIMESTEPS,
                         help="PPO environment steps per agent (each gets the same)")
@@ -597,6 +607,7 @@ def run_study(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def main(argv=None) -> int:
+    require_extras(PROG, COMMAND_EXTRAS)
     # Keep numpy/BLAS from oversubscribing the two cores PPO and the envs share.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     run_study(parse_args(argv))

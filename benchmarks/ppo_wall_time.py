@@ -21,13 +21,20 @@ import platform
 import time
 
 import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.evaluation import evaluate_policy
 
-from bicycle_env.common.cli import HelpFormatter, nonnegative_int, output_file, positive_int
-from bicycle_env.envs.sb3 import make_sb3_vec_env
+from bicycle_env.common.cli import HelpFormatter, nonnegative_int, output_file, positive_int, require_extras
+
+PROG = "benchmarks/ppo_wall_time.py"
+COMMAND_EXTRAS = {"stable_baselines3": "train", "torch": "train"}
+if __name__ == "__main__":  # before the imports below, which need them
+    require_extras(PROG, COMMAND_EXTRAS)
+
+import torch  # noqa: E402
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
+from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
+
+from bicycle_env.envs.sb3 import make_sb3_vec_env  # noqa: E402
 
 ENV_ID = "BicyclePlanar-v0"
 #: train.py's PPO settings (512 steps per env per update, 5 epochs of 512-sample
@@ -86,6 +93,7 @@ def run(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, eval_
 
 
 def main() -> None:
+    require_extras(PROG, COMMAND_EXTRAS)
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--timesteps", type=positive_int, default=50_000, help="PPO steps per run")
     parser.add_argument("--n-envs", type=positive_int, default=16, help="training envs")

@@ -21,17 +21,25 @@ import time
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from bicycle_env import Road
-from bicycle_env.common.cli import HelpFormatter
-from bicycle_env.roads.readers.opendrive import (
+from bicycle_env.common.cli import HelpFormatter, require_extras
+
+PROG = "benchmarks/real_roads.py"
+#: The distances and the circuits' fits need scipy.
+COMMAND_EXTRAS = {"scipy": "maps"}
+if __name__ == "__main__":  # before the imports below, which need it
+    require_extras(PROG, COMMAND_EXTRAS)
+
+from scipy.spatial import cKDTree  # noqa: E402
+
+from bicycle_env import Road  # noqa: E402
+from bicycle_env.roads.readers.opendrive import (  # noqa: E402
     lane_centre_points,
     lane_ids_along,
     lane_piece,
     parse_opendrive,
 )
-from bicycle_env.roads.readers.tracks import fit_errors
+from bicycle_env.roads.readers.tracks import fit_errors  # noqa: E402
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 
@@ -81,7 +89,12 @@ def hausdorff(ax, ay, bx, by) -> float:
 
 
 def opendrive_rows():
-    tmp = Path(tempfile.mkdtemp())
+    # The synthetic maps live in a folder removed when the rows are done (or abandoned).
+    with tempfile.TemporaryDirectory(prefix="bicycle-env-real-roads-") as folder:
+        yield from _opendrive_rows(Path(folder))
+
+
+def _opendrive_rows(tmp: Path):
     (tmp / "poly3.xodr").write_text(SYNTHETIC.format(length=150.0, shape='<poly3 a="0" b="0.05" c="0.002" d="-2e-5"/>'))
     (tmp / "param_poly3_normalized.xodr").write_text(SYNTHETIC.format(
         length=150.0, shape='<paramPoly3 aU="0" bU="150" cU="-2.25" dU="0.3375" aV="0" bV="0" cV="45" '
@@ -123,6 +136,7 @@ def track_rows():
 
 
 def main(argv=None) -> None:
+    require_extras(PROG, COMMAND_EXTRAS)
     argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter).parse_args(argv)
     print("OpenDRIVE lane centres: Road vs closed-form geometry")
     print(f"| {'geometry':<38} | {'lane':<34} | length [m] | knots | max distance [m] | a-priori bound [m] |")

@@ -20,7 +20,7 @@ import gymnasium as gym
 import numpy as np
 
 import bicycle_env  # noqa: F401  (registers the ids)
-from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
+from bicycle_env.common.cli import HelpFormatter, output_file, positive_int, require_extras
 
 ENV_ID = "BicyclePlanar-v0"
 
@@ -47,6 +47,7 @@ def renders_per_second(make, num_envs: int, renders: int, repeats: int) -> float
 
 
 def main(argv=None) -> None:
+    require_extras("benchmarks/render_throughput.py", {"pygame": "render"})
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--num-envs", type=positive_int, default=16, help="sub-envs of the vector envs")
     parser.add_argument("--renders", type=positive_int, default=50, help="step-and-render cycles per timed run")

@@ -45,6 +45,7 @@ from bicycle_env.common.cli import (
     output_file,
     positive_float,
     positive_int,
+    require_extras,
 )
 
 ENV_ID = "BicyclePlanar-v0"
@@ -157,6 +158,7 @@ def display_opened() -> bool:
 
 
 def main() -> int:
+    require_extras("benchmarks/soak.py", {"pygame": "render"})  # part (b) renders frames
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=HelpFormatter)
     parser.add_argument("--steps", type=positive_int, default=1_000_000, help="steps of part (a)")

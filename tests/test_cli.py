@@ -1,12 +1,14 @@
-"""Every command line of the project: ``--help`` states each option's default, and a
+"""Every command line of the project: ``--help`` states each option's default, a
 bad value is refused by argparse (exit status 2, the last line ``... error: ...``,
-no traceback) before any work starts.
+no traceback) before any work starts, and so is a missing extra (exit status 2, one
+line naming the modules and the extra to install, no output folder made).
 
 The commands run in this process through ``runpy`` with ``sys.argv`` set, exactly as
 ``python FILE`` / ``python -m MODULE`` would run them."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import runpy
@@ -24,25 +26,39 @@ DATA = str(ROOT / "bicycle_env" / "data")
 TRACK = str(ROOT / "bicycle_env" / "data" / "tracks" / "Norisring.csv")
 MAP = str(ROOT / "bicycle_env" / "data" / "opendrive" / "e6mini.xodr")
 
-#: command -> (how runpy runs it, needs)
+TRAIN = {"stable_baselines3": "train", "torch": "train", "tensorboard": "train", "scipy": "train",
+         "matplotlib": "train"}
+#: command -> (how runpy runs it, the modules it checks for first -> the extra of each)
 COMMANDS = {
-    "train.py": ("path", "stable_baselines3"),
-    "agents.evaluate": ("module", "stable_baselines3"),
-    "bicycle_env.studies.report": ("module", "matplotlib"),
-    "bicycle_env.roads": ("module", "matplotlib"),
-    "bicycle_env.vehicle": ("module", None),
-    "agents.real_roads": ("module", None),
-    "agents.robustness": ("module", "stable_baselines3"),
-    "benchmarks/step_throughput.py": ("path", None),
-    "benchmarks/vector_throughput.py": ("path", None),
-    "benchmarks/soak.py": ("path", None),
-    "benchmarks/render_throughput.py": ("path", "pygame"),
-    "benchmarks/ppo_wall_time.py": ("path", "stable_baselines3"),
-    "benchmarks/native_throughput.py": ("path", None),
-    "benchmarks/real_roads.py": ("path", None),
-    "benchmarks/ab_commits.py": ("path", None),
-    "benchmarks/shared_machine.py": ("path", None),
-    "examples/rllib_cluster.py": ("path", None),
+    "train.py": ("path", TRAIN),
+    "agents.evaluate": ("module", {"scipy": "train", "stable_baselines3": "train", "torch": "train",
+                                   "matplotlib": "train", "pygame": "train"}),
+    "bicycle_env.studies.report": ("module", {"matplotlib": "plot"}),
+    "bicycle_env.roads": ("module", {"matplotlib": "plot"}),
+    "bicycle_env.vehicle": ("module", {}),
+    "agents.real_roads": ("module", {"scipy": "train", "osqp": "train"}),
+    "agents.robustness": ("module", TRAIN),
+    "benchmarks/step_throughput.py": ("path", {}),
+    "benchmarks/vector_throughput.py": ("path", {}),
+    "benchmarks/soak.py": ("path", {"pygame": "render"}),
+    "benchmarks/render_throughput.py": ("path", {"pygame": "render"}),
+    "benchmarks/ppo_wall_time.py": ("path", {"stable_baselines3": "train", "torch": "train"}),
+    "benchmarks/native_throughput.py": ("path", {}),
+    "benchmarks/real_roads.py": ("path", {"scipy": "maps"}),
+    "benchmarks/ab_commits.py": ("path", {}),
+    "benchmarks/shared_machine.py": ("path", {}),
+    "examples/rllib_cluster.py": ("path", {}),  # its own check (below)
+}
+#: Arguments that make each command that writes write under the working directory
+#: (a default output folder where it has one), for the missing-extra test.
+WRITING_ARGV = {
+    "train.py": ["--timesteps", "10"],
+    "bicycle_env.studies.report": ["--out", "report"],
+    "bicycle_env.roads": [MAP, "--out", "roads/map.png"],
+    "agents.robustness": ["--timesteps", "10", "--roads", "1"],
+    "benchmarks/soak.py": ["--steps", "10", "--frames", "1", "--json", "soak/x.json"],
+    "benchmarks/render_throughput.py": ["--renders", "1", "--repeats", "1", "--json", "render/x.json"],
+    "benchmarks/ppo_wall_time.py": ["--timesteps", "10", "--json", "ppo/x.json"],
 }
 
 BAD_VALUES = {
@@ -86,8 +102,8 @@ BAD_VALUES = {
 def run_command(command: str, argv: list[str], monkeypatch) -> int:
     """Run ``command`` with ``argv`` as ``__main__``; its exit status."""
     how, needs = COMMANDS[command]
-    if needs:
-        pytest.importorskip(needs)
+    for module in needs:
+        pytest.importorskip(module)
     monkeypatch.setattr(sys, "argv", [command, *argv])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # runpy: module already imported
@@ -171,3 +187,99 @@ def test_rllib_example_without_ray_names_the_install_command(tmp_path):
     assert done.returncode != 0
     assert "Traceback" not in done.stderr
     assert 'pip install -e ".[rllib]"' in done.stderr
+
+
+# --- a missing extra: one line and exit status 2, before any work ----------------------------
+
+def prog_of(command: str) -> str:
+    """How the command names itself in its messages (argparse's prog)."""
+    return command if command.endswith(".py") else f"python -m {command}"
+
+
+@pytest.mark.parametrize("command, module", [(c, m) for c, (_, needs) in COMMANDS.items() for m in needs])
+def test_a_missing_extra_is_named_before_any_work(command, module, tmp_path, monkeypatch, capsys):
+    real_find_spec = importlib.util.find_spec
+
+    def find_spec(name, *args, **kwargs):
+        return None if name.split(".")[0] == module else real_find_spec(name, *args, **kwargs)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    assert run_command(command, WRITING_ARGV.get(command, ["--help"]), monkeypatch) == 2
+    extra = COMMANDS[command][1][module]
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f'{prog_of(command)} needs {module}: pip install "bicycle-env[{extra}]"']
+    assert list(tmp_path.iterdir()) == []  # no output folder, no runs/
+
+
+def test_the_roads_command_names_scipy_for_a_track(tmp_path, monkeypatch, capsys):
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a, **k: None if name == "scipy" else real_find_spec(name, *a, **k))
+    out = tmp_path / "track.png"
+    assert run_command("bicycle_env.roads", [TRACK, "--out", str(out)], monkeypatch) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        'python -m bicycle_env.roads needs scipy: pip install "bicycle-env[maps]"']
+    assert not out.exists()
+
+
+def test_several_missing_modules_are_named_in_one_line(monkeypatch, capsys):
+    from bicycle_env.common.cli import require_extras
+
+    with pytest.raises(SystemExit) as refused:
+        require_extras("prog", {"no_such_module_a": "plot", "numpy": "core", "no_such_module_b": "render",
+                                "no_such_module_c": "plot"})
+    assert refused.value.code == 2
+    assert capsys.readouterr().err == ('prog needs no_such_module_a, no_such_module_b, no_such_module_c: '
+                                       'pip install "bicycle-env[plot,render]"\n')
+    require_extras("prog", {"numpy": "core"})  # all there: nothing happens
+
+
+#: Run a command as ``python -m``/``python FILE`` would, with the top-level modules in
+#: BLOCKED not importable (a meta path finder that refuses them, installed first).
+BLOCKED_RUN = """
+import runpy, sys
+BLOCKED = set(sys.argv[1].split(","))
+class Blocker:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in BLOCKED:
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return None
+sys.meta_path.insert(0, Blocker())
+how, command = sys.argv[2], sys.argv[3]
+sys.argv = [command, *sys.argv[4:]]
+if how == "import":
+    __import__(command)
+elif how == "module":
+    runpy.run_module(command, run_name="__main__", alter_sys=True)
+else:
+    sys.path.insert(0, str(__import__("pathlib").Path(command).parent))
+    runpy.run_path(command, run_name="__main__")
+"""
+
+
+def run_blocked(blocked: str, how: str, command: str, *argv: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    target = str(ROOT / command) if how == "path" else command
+    return subprocess.run([sys.executable, "-c", BLOCKED_RUN, blocked, how, target, *argv], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("command", ["train.py", "agents.evaluate", "agents.real_roads", "agents.robustness"])
+def test_without_scipy_the_agents_commands_fail_in_one_line(command, tmp_path):
+    # The real import chain (agents/__init__, the controllers' scipy), in a process of its own.
+    how = COMMANDS[command][0]
+    done = run_blocked("scipy", how, command, *WRITING_ARGV.get(command, [str(tmp_path)]), cwd=tmp_path)
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines() == [f'{prog_of(command)} needs scipy: pip install "bicycle-env[train]"']
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_importing_the_controllers_without_scipy_names_the_extra(tmp_path):
+    done = run_blocked("scipy", "import", "agents.controllers", cwd=tmp_path)
+    assert done.returncode == 1
+    last = done.stderr.strip().splitlines()[-1]
+    assert last == 'ImportError: agents.controllers needs scipy: pip install "bicycle-env[train]"', last
+    assert "ModuleNotFoundError: No module named 'scipy'" in done.stderr  # the cause, chained
+    # ``import agents`` itself needs no extra.
+    assert run_blocked("scipy", "import", "agents", cwd=tmp_path).returncode == 0

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -132,7 +133,43 @@ def test_ctrl_c_saves_a_usable_model_and_exits_130(tmp_path, vector):
     assert result["summary"]["rms_lateral_error"] >= 0.0
 
 
-def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path, monkeypatch):
+def bar_states(printed: str) -> list[str]:
+    """Each state the progress bar drew (tqdm redraws a line after a carriage return)."""
+    return [part.strip() for part in re.split(r"[\r\n]", printed) if part.strip().startswith("training:")]
+
+
+def test_progress_bar_counts_the_steps_run_at_their_average_rate(tmp_path, capsys):
+    import tqdm
+
+    import train
+
+    out = tmp_path / "run"
+    # 10 steps asked: PPO runs one whole rollout of 2 envs x 512 steps, and the bar says so.
+    assert train.main(short_run_args(out, 10)) == 0
+    printed = capsys.readouterr().out
+    states = bar_states(printed)
+    assert states[0].startswith("training:   0%") and f" 0/{UPDATE_STEPS} " in states[0]
+    last = states[-1]
+    report = json.loads((out / "eval.json").read_text())
+    assert report["steps_run"] == UPDATE_STEPS and f" {UPDATE_STEPS}/{UPDATE_STEPS} " in last, last
+    # elapsed: the training time eval.json and the closing line give; rate: steps run over it
+    seconds = report["train_seconds"]
+    assert f"[{tqdm.tqdm.format_interval(seconds)}<" in last, (last, seconds)
+    assert f", {UPDATE_STEPS / seconds:.2f}step/s]" in last, (last, seconds)
+    assert f"training {seconds:.0f} s ({UPDATE_STEPS:,} steps, " in printed
+
+
+def test_final_step_rounds_up_to_whole_rollouts():
+    import train
+
+    assert train.final_step(0, 10, UPDATE_STEPS) == UPDATE_STEPS
+    assert train.final_step(0, 1_000_000, 8 * 512) == 245 * 4096 == 1_003_520
+    assert train.final_step(0, 2 * UPDATE_STEPS, UPDATE_STEPS) == 2 * UPDATE_STEPS
+    assert train.final_step(2 * UPDATE_STEPS, 2 * UPDATE_STEPS + 1, UPDATE_STEPS) == 3 * UPDATE_STEPS
+    assert train.final_step(5000, 4096, UPDATE_STEPS) == 5000
+
+
+def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path, monkeypatch, capsys):
     import train
 
     timesteps, stop_at = 4 * UPDATE_STEPS, 2 * UPDATE_STEPS
@@ -159,11 +196,18 @@ def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path,
     assert first["status"] == "interrupted" and first["num_timesteps"] == stop_at
     monkeypatch.setattr(train, "run_callbacks", original)
 
-    args = train.parse_args(["--resume", str(resumed), "--no-progress"])
+    capsys.readouterr()
+    args = train.parse_args(["--resume", str(resumed)])  # progress bar on
     assert args.timesteps == timesteps and args.resumed_steps == stop_at
     second = train.train(args)
     assert second["status"] == "complete" and second["num_timesteps"] == timesteps
     assert second["steps_run"] == timesteps - stop_at
+    # One line says where the run resumes, and the bar starts there.
+    printed = capsys.readouterr().out
+    assert printed.splitlines()[0] == f"resuming from step {stop_at:,} of {timesteps:,}"
+    states = bar_states(printed)
+    assert states[0].startswith("training:  50%") and f" {stop_at}/{timesteps} " in states[0], states[0]
+    assert f" {timesteps}/{timesteps} " in states[-1]
     config = json.loads((resumed / "config.json").read_text())
     assert config["status"] == "complete" and config["resumed_at"] == [stop_at]
 
@@ -232,12 +276,12 @@ def test_resume_refuses_settings_of_its_own(tmp_path, capsys):
     assert "no saved model.zip" in capsys.readouterr().err
 
 
-def test_training_without_tqdm_or_rich_runs_without_the_bar(tmp_path, monkeypatch, capsys):
-    import stable_baselines3.common.callbacks as sb3_callbacks
-
+def test_training_without_tqdm_runs_without_the_bar(tmp_path, monkeypatch, capsys):
     import train
 
-    monkeypatch.setattr(sb3_callbacks, "tqdm", None)  # what SB3 sets when tqdm or rich is missing
+    monkeypatch.setitem(sys.modules, "tqdm", None)  # an import of tqdm fails
     result = train.train(train.parse_args(short_run_args(tmp_path / "run", 10)))  # progress bar asked for
     assert result["status"] == "complete"
-    assert "no progress bar: it needs tqdm and rich" in capsys.readouterr().err
+    captured = capsys.readouterr()
+    assert 'no progress bar: it needs tqdm (pip install "bicycle-env[train]")' in captured.err
+    assert bar_states(captured.out) == []

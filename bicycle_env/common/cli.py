@@ -1,6 +1,6 @@
-"""Argument types and the help formatter shared by every command line of the project
-(``train.py``, the ``python -m`` modules of ``bicycle_env`` and ``agents``,
-``benchmarks/*``, ``examples/*``).
+"""Argument types, the help formatter and the extras check shared by every command
+line of the project (``train.py``, the ``python -m`` modules of ``bicycle_env`` and
+``agents``, ``benchmarks/*``, ``examples/*``).
 
 A bad value is refused by argparse itself: one ``error:`` line naming the option and
 the value, exit status 2, no traceback. Each type below is a plain function of the
@@ -12,9 +12,12 @@ of its own.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
 import os
+import sys
 from pathlib import Path
+from typing import Mapping
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
@@ -28,6 +31,42 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefau
         if "default" in text or action.required or action.nargs == 0:
             return text
         return super()._get_help_string(action)
+
+
+#: The exit status of a command refused before any work (argparse's, for a bad value).
+EXIT_USAGE = 2
+
+
+def missing_modules(modules) -> list[str]:
+    """The names in ``modules`` (top-level import names) that cannot be imported here,
+    found without importing them (``importlib.util.find_spec``)."""
+    missing = []
+    for name in modules:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError):  # a parent that fails, or sys.modules[name] = None
+            found = False
+        if not found:
+            missing.append(name)
+    return missing
+
+
+def require_extras(prog: str, needs: Mapping[str, str]) -> None:
+    """Refuse to start ``prog`` when a module it needs is not installed: one line on
+    stderr naming the modules and the extra(s) that bring them, e.g.
+    ``python -m bicycle_env.studies.report needs matplotlib: pip install "bicycle-env[plot]"``,
+    and exit status 2, before any work (and before any output folder is made).
+
+    ``needs`` maps each top-level module name to the extra of ``pyproject.toml`` that
+    installs it. A command calls this first thing in ``main()`` (and, where its own
+    module-level imports need an extra, before those imports)."""
+    missing = missing_modules(needs)
+    if not missing:
+        return
+    extras = list(dict.fromkeys(needs[name] for name in missing))
+    print(f'{prog} needs {", ".join(missing)}: pip install "bicycle-env[{",".join(extras)}]"',
+          file=sys.stderr)
+    raise SystemExit(EXIT_USAGE)
 
 
 def positive_int(text: str) -> int:

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..common.cli import HelpFormatter, existing_file, nonzero_int, output_file
+from ..common.cli import HelpFormatter, existing_file, nonzero_int, output_file, require_extras
 from .readers.opendrive import map_lane_borders, parse_opendrive
 from .road import Road, road_format_for
 
@@ -123,8 +123,12 @@ def image_file(text: str) -> Path:
     return path
 
 
+PROG = "python -m bicycle_env.roads"
+
+
 def main(argv=None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m bicycle_env.roads", description=__doc__.splitlines()[0],
+    require_extras(PROG, {"matplotlib": "plot"})
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0],
                                      formatter_class=HelpFormatter)
     parser.add_argument("path", type=existing_file,
                         help="an OpenDRIVE map (.xodr) or a racetrack-database track (.csv)")
@@ -137,6 +141,8 @@ def main(argv=None) -> None:
     try:
         # load and the readers refuse another suffix, a malformed file, a missing road or
         # lane with a ValueError naming it.
+        if road_format_for(args.path).name != "opendrive":  # a track's centreline is fitted with scipy
+            require_extras(PROG, {"scipy": "maps"})
         road = load(args.path, args.road_id, args.lane_id, route)
     except ValueError as err:
         parser.error(str(err))

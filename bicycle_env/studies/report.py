@@ -39,7 +39,7 @@ import numpy as np
 
 from . import catalogue as scenarios, metrics
 from ..vehicle.params import GRAVITY, VehicleParams
-from ..common.cli import HelpFormatter, float_in, output_dir
+from ..common.cli import HelpFormatter, float_in, output_dir, require_extras
 from ..roads.road import Road
 
 #: Figure size [inch] and resolution [dpi] of the PNGs.
@@ -592,6 +592,8 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 
 def main(argv=None) -> int:
+    # The figures need matplotlib: say so before the first scenario runs.
+    require_extras("python -m bicycle_env.studies.report", {"matplotlib": "plot"})
     args = parse_args(argv)
     summary = generate(args.out, args.params, args.tire, args.speed, progress=not args.quiet)
     print(f"wrote {len(summary['figures'])} figures and summary.json to {args.out} "
