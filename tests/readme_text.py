@@ -1,15 +1,26 @@
-"""README.md as the tests read it: its text and the tables it quotes."""
+"""README.md and the docs pages as the tests read them: their text and the tables
+they quote."""
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
+import sys
 from pathlib import Path
 
-README_PATH = Path(__file__).resolve().parents[1] / "README.md"
+ROOT = Path(__file__).resolve().parents[1]
+README_PATH = ROOT / "README.md"
+DOCS = ROOT / "docs"
 
 
-def table_after(marker: str, text: str | None = None) -> list[str]:
-    """The lines of the first Markdown table after the README line containing ``marker``."""
-    lines = (README_PATH.read_text() if text is None else text).splitlines()
+def table_after(marker: str, source: str | Path | None = None) -> list[str]:
+    """The lines of the first Markdown table after the line containing ``marker``, in
+    ``source``: a page's path, its text, or (None) README.md."""
+    if source is None:
+        source = README_PATH
+    name = source.name if isinstance(source, Path) else "the text"
+    lines = (source.read_text() if isinstance(source, Path) else source).splitlines()
     start = next(k for k, line in enumerate(lines) if marker in line)
     table = []
     for line in lines[start + 1:]:
@@ -17,5 +28,24 @@ def table_after(marker: str, text: str | None = None) -> list[str]:
             table.append(line)
         elif table:
             break
-    assert table, f"no table after {marker!r} in README.md"
+    assert table, f"no table after {marker!r} in {name}"
     return table
+
+
+def python_blocks(text: str) -> list[str]:
+    """The fenced ```python blocks of a Markdown text, as a reader pastes them."""
+    return re.findall(r"^```python\n(.*?)^```", text, re.M | re.S)
+
+
+def bash_blocks(text: str) -> list[str]:
+    """The fenced ```bash blocks of a Markdown text."""
+    return re.findall(r"^```bash\n(.*?)^```", text, re.M | re.S)
+
+
+def run_alone(block: str, cwd: Path) -> subprocess.CompletedProcess:
+    """``block`` run by a fresh interpreter in ``cwd``, with the checkout importable and
+    no display or sound device."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
+           "MPLBACKEND": "Agg"}
+    return subprocess.run([sys.executable, "-c", block], cwd=cwd, env=env, capture_output=True,
+                          text=True, timeout=600)

@@ -357,10 +357,9 @@ def test_cleanrl_style_ppo_loop_on_the_native_env():
     envs.close()
 
 
-def test_readme_use_with_section_names_every_client():
-    text = (REPO / "README.md").read_text()
-    assert "## Use with" in text
-    section = text.split("## Use with", 1)[1].split("\n## ", 1)[0]
+def test_the_clients_page_names_every_client():
+    section = (REPO / "docs" / "clients.md").read_text()
+    assert section.startswith("# Use with")
     for client in ("stable-baselines3", "rl-zoo3", "RLlib", "TorchRL", "CleanRL",
                    "gymnasium.wrappers.vector"):
         assert client in section, client

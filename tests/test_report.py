@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from readme_text import table_after  # noqa: E402
+from readme_text import DOCS, table_after  # noqa: E402
 
-#: The README line that names the command its report table comes from.
-README_TABLE_COMMAND = "as `python -m bicycle_env.studies.report --out /tmp/report` prints it"
+#: The page that quotes the report table, and its line that names the command.
+REPORT_PAGE = DOCS / "report.md"
+REPORT_TABLE_COMMAND = "as `python -m bicycle_env.studies.report --out /tmp/report` prints it"
 
 pytest.importorskip("matplotlib")
 
@@ -30,9 +31,9 @@ def test_report_cli_writes_figures_and_summary(tmp_path):
                          capture_output=True, text=True, timeout=300,
                          env={"MPLBACKEND": "Agg", **__import__("os").environ})
     assert out.returncode == 0, out.stderr
-    # the README quotes the table this command prints, character for character
+    # docs/report.md quotes the table this command prints, character for character
     printed = [line for line in out.stdout.splitlines() if line.startswith("|")]
-    assert printed == table_after(README_TABLE_COMMAND)
+    assert printed == table_after(REPORT_TABLE_COMMAND, REPORT_PAGE)
     for name in FIGURES:
         assert (tmp_path / name).read_bytes()[:8] == PNG_MAGIC, name
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -21,7 +21,10 @@ from bicycle_env.vehicle.params import GRAVITY, VehicleParams  # noqa: E402
 from bicycle_env.vehicle.presets import PRESETS  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from readme_text import README_PATH, table_after  # noqa: E402
+from readme_text import DOCS, table_after  # noqa: E402
+
+#: The page that quotes the study.
+ROBUSTNESS_PAGE = DOCS / "robustness.md"
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -228,24 +231,24 @@ def test_the_command_runs_end_to_end(tmp_path, capsys):
     assert refused.value.code == 2 and "--force" in capsys.readouterr().err
 
 
-def test_readme_quotes_the_study_that_docs_holds():
+def test_the_page_quotes_the_study_that_docs_holds():
     report = json.loads((ROOT / "docs" / "robustness.json").read_text())
-    readme = README_PATH.read_text()
-    assert table_after("Printed by `python -m agents.robustness`") == report["table"].splitlines()
+    page = ROBUSTNESS_PAGE.read_text()
+    assert table_after("Printed by `python -m agents.robustness`", ROBUSTNESS_PAGE) == report["table"].splitlines()
     cells = [rb.Cell(c["preset"], c["mu"], c["actuators"], c["seed"]) for c in report["cells"]]
     assert cells == rb.held_out_grid(10)
     episodes = {agent: [c[agent] for c in report["cells"]] for agent in rb.AGENTS}
     summaries = rb.group_summaries(cells, episodes)
     assert rb.format_table(summaries) == report["table"]
-    lines = readme.splitlines()
+    lines = page.splitlines()
     for line in rb.format_goal(report["goal"], summaries).splitlines() + [rb.timing_line(report)]:
         assert f"    {line}" in lines, line
     assert report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
-    assert "![" in readme and "docs/robustness.png" in readme and (ROOT / "docs" / "robustness.png").is_file()
+    assert "![" in page and "](robustness.png)" in page and (DOCS / "robustness.png").is_file()
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_readme_quotes_the_other_seeds_that_docs_holds(seed):
+def test_the_page_quotes_the_other_seeds_that_docs_holds(seed):
     report = json.loads((ROOT / "docs" / f"robustness_seed{seed}.json").read_text())
     assert report["training"]["seed"] == seed and report["training"]["timesteps"] == rb.DEFAULT_TIMESTEPS
     cells = [rb.Cell(c["preset"], c["mu"], c["actuators"], c["seed"]) for c in report["cells"]]
@@ -253,10 +256,10 @@ def test_readme_quotes_the_other_seeds_that_docs_holds(seed):
     episodes = {agent: [c[agent] for c in report["cells"]] for agent in rb.AGENTS}
     summaries = rb.group_summaries(cells, episodes)
     assert rb.goal(cells, episodes, summaries) == report["goal"]
-    lines = README_PATH.read_text().splitlines()
+    lines = ROBUSTNESS_PAGE.read_text().splitlines()
     quoted = [line for line in rb.format_goal(report["goal"], summaries).splitlines() if "completes" in line]
     assert len(quoted) == 2 and all(f"    {line}" in lines for line in quoted)
-    text = " ".join(README_PATH.read_text().split())
+    text = " ".join(ROBUSTNESS_PAGE.read_text().split())
     quoted_times = text[text.index("--seed 1 --out"):].split(") gave:")[0]
     assert f"{report['wall_seconds']:.0f} s" in quoted_times
 

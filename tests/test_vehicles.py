@@ -1,5 +1,5 @@
 """Vehicle presets against their published sources, the steering ratio as a
-presentation-only field, and the README's preset table against the command."""
+presentation-only field, and the preset table of docs/vehicles.md against the command."""
 
 from __future__ import annotations
 
@@ -22,7 +22,8 @@ from bicycle_env.vehicle.presets import (
     preset_table,
 )
 
-README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+#: The page that quotes the presets' table.
+VEHICLES_PAGE = pathlib.Path(__file__).resolve().parents[1] / "docs" / "vehicles.md"
 
 # CommonRoad "Vehicle Models" 2019b, Table "Vehicle Parameters for the single-track model"
 # (rounded there to three decimals): m [1e3 kg], I_z [1e3 kg m^2], l_f, l_r [m],
@@ -99,11 +100,11 @@ def test_steering_ratio_is_validated_and_changes_no_dynamics():
     assert "steering_ratio" in {f.name for f in dataclasses.fields(VehicleParams)}
 
 
-def test_readme_quotes_the_table_exactly_as_the_command_prints_it():
+def test_the_vehicles_page_quotes_the_table_exactly_as_the_command_prints_it():
     printed = subprocess.run([sys.executable, "-m", "bicycle_env.vehicle"], capture_output=True,
                              text=True, check=True).stdout
     table = preset_table()
     assert printed.startswith(table + "\n")
-    readme = README.read_text()
-    assert "python -m bicycle_env.vehicle" in readme
-    assert "\n" + table + "\n" in readme
+    page = VEHICLES_PAGE.read_text()
+    assert "python -m bicycle_env.vehicle" in page
+    assert "\n" + table + "\n" in page

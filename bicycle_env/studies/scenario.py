@@ -389,7 +389,7 @@ class TireSweep:
 
     Attributes:
         name, description, reference, notes: as for :class:`Scenario`.
-        max_slip: the sweep covers [-max_slip, max_slip] [rad].
+        max_slip: the sweep covers slip angles from -max_slip to max_slip [rad].
         n_points: samples in the sweep.
     """
 

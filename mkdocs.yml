@@ -1,0 +1,53 @@
+# The docs site: `pip install -e ".[docs]"`, then `mkdocs serve`, or
+# `mkdocs build --strict --site-dir DIR` (CI builds it so, into a scratch folder).
+site_name: bicycle-env
+site_description: Gymnasium environments for planar single-track (bicycle) vehicle dynamics
+docs_dir: docs
+theme:
+  name: material
+  features:
+    - content.code.copy
+    - navigation.sections
+nav:
+  - Home: index.md
+  - The environments: environments.md
+  - Vehicles and contexts: vehicles.md
+  - Real roads: roads.md
+  - The report and ISO tests: report.md
+  - Many vehicles at once: vector.md
+  - Training: training.md
+  - Robustness study: robustness.md
+  - Use with RL libraries: clients.md
+  - Reliability: reliability.md
+  - Performance: performance.md
+  - Package layout: layout.md
+  - Extending: extending.md
+  - Physics: physics.md
+  - API reference: api.md
+markdown_extensions:
+  - tables
+  - admonition
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      default_handler: python
+      handlers:
+        python:
+          paths: [.]
+          options:
+            # The docstrings are prose with Sphinx-style roles and field names.
+            docstring_style: sphinx
+            show_source: false
+            show_root_heading: true
+            heading_level: 3
+            members_order: source
+            filters: ["!^_"]
+# Strict builds fail on a broken link or anchor between the pages, too.
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn

@@ -1,0 +1,96 @@
+"""The docs pages (docs/*.md, the site that mkdocs.yml builds): every Python block
+runs as pasted into a fresh interpreter, the site builds with ``mkdocs build
+--strict``, every command they name exists, and the training tables are what
+``python train.py`` printed (the runs' eval.json files are kept in docs/)."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from readme_text import DOCS, README_PATH, ROOT, python_blocks, run_alone, table_after  # noqa: E402
+
+PAGES = sorted(DOCS.glob("*.md"))
+BLOCKS = [(page, k, block) for page in PAGES for k, block in enumerate(python_blocks(page.read_text()))]
+#: The packages of this repository whose ``python -m`` commands the pages name.
+OWN_PACKAGES = ("bicycle_env", "agents")
+
+
+def test_the_pages_have_python_blocks():
+    assert len(BLOCKS) >= 10
+    assert {"environments.md", "vehicles.md", "roads.md", "vector.md", "clients.md"} <= {
+        page.name for page, _, _ in BLOCKS}
+
+
+@pytest.mark.parametrize("page, k, block", BLOCKS, ids=[f"{page.stem}-block{k + 1}" for page, k, _ in BLOCKS])
+def test_docs_block_runs_alone(page, k, block, tmp_path):
+    done = run_alone(block, tmp_path)
+    assert done.returncode == 0, f"{page.name}, block {k + 1}:\n{done.stderr}"
+
+
+def test_the_site_builds_strict(tmp_path):
+    for module, package in (("mkdocs", "mkdocs"), ("material", "mkdocs-material"),
+                            ("mkdocstrings_handlers.python", "mkdocstrings[python]")):
+        pytest.importorskip(module, reason=f"{package} is not installed (pip install -e '.[docs]')")
+    site = tmp_path / "site"
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(site)],
+                          cwd=ROOT, capture_output=True, text=True, timeout=600,
+                          env={**os.environ, "NO_MKDOCS_2_WARNING": "1"})
+    assert done.returncode == 0, done.stderr
+    assert (site / "index.html").is_file() and (site / "api" / "index.html").is_file()
+    # the API page holds each public module's objects with their docstrings
+    api = (site / "api" / "index.html").read_text()
+    for anchor in ("bicycle_env.envs.single_env.BicyclePlanarEnv", "bicycle_env.envs.vector_env.BicyclePlanarVectorEnv",
+                   "bicycle_env.envs.spec.LaneKeepingSpec", "bicycle_env.vehicle.params.VehicleParams",
+                   "bicycle_env.roads.road.Road"):
+        assert f'id="{anchor}"' in api, anchor
+    assert "The lane-keeping task as data" in api  # bicycle_env.envs.spec's docstring
+
+
+def _commands(text: str) -> tuple[set[str], set[str]]:
+    """The ``python -m MODULE`` modules and ``python PATH.py`` scripts a page names."""
+    modules = set(re.findall(r"python -m ([A-Za-z_][\w.]*)", text))
+    scripts = set(re.findall(r"python ((?:[\w-]+/)*[\w-]+\.py)\b", text))
+    return modules, scripts
+
+
+@pytest.mark.parametrize("page", [README_PATH] + PAGES, ids=lambda page: page.name)
+def test_every_command_a_page_names_exists(page):
+    modules, scripts = _commands(page.read_text())
+    for module in sorted(modules):
+        if module.split(".")[0] not in OWN_PACKAGES:
+            continue
+        path = ROOT.joinpath(*module.split("."))
+        assert path.with_suffix(".py").is_file() or (path / "__main__.py").is_file(), \
+            f"{page.name} names python -m {module}, which does not exist"
+    for script in sorted(scripts):
+        assert (ROOT / script).is_file(), f"{page.name} names python {script}, which does not exist"
+
+
+def test_the_command_finder_sees_the_commands():
+    modules, scripts = _commands("run `python -m bicycle_env.roads X` and python benchmarks/soak.py --x\n"
+                                 "python train.py")
+    assert modules == {"bicycle_env.roads"} and scripts == {"benchmarks/soak.py", "train.py"}
+
+
+@pytest.mark.parametrize("command, eval_json", [
+    ("Printed by `python train.py` (defaults", "docs/eval_linear.json"),
+    ("Printed by `python train.py --tire nonlinear`", "docs/eval_nonlinear.json"),
+])
+def test_training_tables_are_what_train_py_printed(command, eval_json):
+    pytest.importorskip("stable_baselines3")
+    import train
+    from agents.evaluate import format_table
+
+    page = DOCS / "training.md"
+    report = json.loads((ROOT / eval_json).read_text())
+    assert report["status"] == "complete" and report["steps_run"] == report["num_timesteps"]
+    assert table_after(command, page) == format_table(report["agents"], markdown=True).splitlines()
+    assert f"    {train.summary_line(report)}" in page.read_text().splitlines()
