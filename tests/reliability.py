@@ -53,7 +53,7 @@ DEFAULT_SUBSTEPS = _ENV_DEFAULTS["substeps"].default
 TIRES = ("linear", "nonlinear")
 SLIPS = ("small_angle", "exact")
 ROADS = (None, "random", "straight", "circle", "double_lane_change")
-#: The documented ways an episode can end (info["termination_reason"]).
+#: The documented ways an episode can end (TERMINATION_REASONS[info["termination_code"]]).
 DOCUMENTED_REASONS = ("off_lane", "spin_out", "road_end")
 
 
@@ -106,7 +106,10 @@ def check_info(info: dict) -> None:
         assert type(value) is np.float64 and math.isfinite(value), (key, value)
     code = info["termination_code"]
     assert type(code) is np.int64 and 0 <= code < len(TERMINATION_REASONS)
-    assert info["termination_reason"] == TERMINATION_REASONS[code]
+    # Numbers only (numeric_info=True, the default); the opt-in string agrees with the code.
+    assert set(info) <= {*INFO_KEYS, "termination_code", "termination_reason"}, sorted(info)
+    if "termination_reason" in info:
+        assert info["termination_reason"] == TERMINATION_REASONS[code]
 
 
 def check_transition(env, obs, reward, terminated, truncated, info) -> None:
@@ -119,7 +122,7 @@ def check_transition(env, obs, reward, terminated, truncated, info) -> None:
     assert raw.reward_weights.min_reward <= reward <= 1.0, reward
     if raw.road is None:
         assert reward == 0.0
-    reason = info["termination_reason"]
+    reason = TERMINATION_REASONS[info["termination_code"]]
     assert reason == documented_reason(info, raw.road, raw.max_sideslip), info
     assert terminated == (reason in DOCUMENTED_REASONS)
 
@@ -160,7 +163,7 @@ def transition_bytes(obs, reward, terminated, truncated, info) -> bytes:
     values = np.array([info[k] for k in INFO_KEYS] + [reward], dtype=np.float64)
     return b"".join([np.asarray(obs).tobytes(), values.tobytes(),
                      bytes([bool(terminated), bool(truncated)]),
-                     info["termination_reason"].encode()])
+                     np.int64(info["termination_code"]).tobytes()])
 
 
 def assert_vector_infos_equal(a: dict, b: dict) -> None:

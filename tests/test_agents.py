@@ -243,11 +243,14 @@ def test_plot_lap_writes_a_figure(tmp_path):
 def test_tiny_ppo_agent_is_saved_loaded_and_evaluated_end_to_end(tmp_path):
     torch = pytest.importorskip("torch")
     sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)
     venv = VecNormalize(DummyVecEnv([lambda: gym.make("BicyclePlanar-v0")]), norm_reward=False)
     model = sb3.PPO("MlpPolicy", venv, n_steps=256, batch_size=64, seed=0, device="cpu")
+    # A logger of its own: SB3's default makes an empty SB3-<date> folder in the temp folder.
+    model.set_logger(configure(str(tmp_path / "sb3-log"), []))
     model.learn(2048)
     model.save(tmp_path / ev.MODEL_FILE)
     venv.save(str(tmp_path / ev.VECNORMALIZE_FILE))

@@ -147,57 +147,94 @@ def test_disabled_mode_refuses_to_step_an_ended_sub_env_and_bad_masks():
 
 # --- 3. info values numeric readers can take ---------------------------------------------
 
-def test_single_env_info_values_are_numpy_scalars_with_a_termination_code():
-    env = gym.make("BicyclePlanar-v0")
+@pytest.mark.parametrize("env_id", IDS)
+def test_single_env_info_values_are_all_numpy_scalars_with_a_termination_code(env_id):
+    env = gym.make(env_id)
     _, info = env.reset(seed=0)
+    assert set(info) == {*bicycle_env.INFO_KEYS, "termination_code"}
     for key, value in info.items():
-        if key == "termination_reason":
-            assert isinstance(value, str)
-        else:
-            assert isinstance(value, np.generic), (key, type(value))
+        assert isinstance(value, np.generic), (key, type(value))
     assert info["termination_code"] == 0 and info["termination_code"].dtype == np.int64
     for _ in range(500):
         _, _, terminated, _, info = env.step(np.array([1.0, 1.0], np.float32))
         if terminated:
             break
-    assert terminated
+    assert terminated and all(isinstance(value, np.generic) for value in info.values())
     code = int(info["termination_code"])
-    assert bicycle_env.TERMINATION_REASONS[code] == info["termination_reason"] != ""
+    assert bicycle_env.TERMINATION_REASONS[code] in ("off_lane", "spin_out")
 
 
 @pytest.mark.parametrize("vectorization_mode", ["sync", NATIVE])
-def test_numeric_info_leaves_out_the_string(vectorization_mode):
-    env = gym.make("BicyclePlanar-v0", numeric_info=True)
-    _, info = env.reset(seed=0)
+def test_numbers_only_by_default_and_numeric_info_false_adds_the_string(vectorization_mode):
+    _, info = gym.make("BicyclePlanar-v0").reset(seed=0)
     assert "termination_reason" not in info and "termination_code" in info
-    envs = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode=vectorization_mode, numeric_info=True)
+    envs = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode=vectorization_mode)
     _, infos = envs.reset(seed=0)
-    assert "termination_reason" not in infos
+    assert "termination_reason" not in infos and "_termination_reason" not in infos
     assert infos["termination_code"].dtype == np.int64
+    # The opt-in string: the reason TERMINATION_REASONS gives for the code, in single and vector infos.
+    env = gym.make("BicyclePlanar-v0", numeric_info=False)
+    env.reset(seed=0)
+    for _ in range(500):
+        _, _, terminated, _, info = env.step(np.array([1.0, 1.0], np.float32))
+        if terminated:
+            break
+    assert terminated and info["termination_reason"] == bicycle_env.TERMINATION_REASONS[info["termination_code"]]
+    envs = gym.make_vec("BicyclePlanar-v0", 3, vectorization_mode=vectorization_mode, numeric_info=False)
+    _, infos = envs.reset(seed=0)
+    assert list(infos["termination_reason"]) == [""] * 3 and infos["_termination_reason"].all()
     with pytest.raises(ValueError, match="numeric_info"):
         gym.make("BicyclePlanar-v0", numeric_info="yes")
 
 
-def test_torchrl_gym_env_passes_check_env_specs():
+def test_torchrl_gym_env_registers_the_default_info_and_rolls_out():
     torch = pytest.importorskip("torch")
     torchrl_envs = pytest.importorskip("torchrl.envs")
     from torchrl.envs.utils import check_env_specs
 
-    # TorchRL's info readers take numbers only: numeric_info leaves the string out.
-    env = torchrl_envs.GymEnv("BicyclePlanar-v0", numeric_info=True)
+    # The defaults, unchanged: TorchRL's info readers take numbers only, and every info value is one.
+    env = torchrl_envs.GymEnv("BicyclePlanar-v0")
     env.auto_register_info_dict()
-    check_env_specs(env, seed=0)
     rollout = env.rollout(100, break_when_any_done=False)
     assert rollout["next", "lateral_error"].shape == (100,)
     assert rollout["next", "termination_code"].dtype == torch.int64
+    assert set(bicycle_env.INFO_KEYS) <= set(rollout["next"].keys())
+    check_env_specs(env, seed=0)
     env.close()
+
+
+#: A user's script: TorchRL steps ``num_envs`` envs in spawned worker processes
+#: (gymnasium's AsyncVectorEnv), which find the plain id because each re-imports the
+#: script's top level, ``import bicycle_env`` included, as spawn does.
+TORCHRL_WORKERS_SCRIPT = """
+import bicycle_env
+from torchrl.envs import GymEnv
+from torchrl.envs.utils import check_env_specs
+
+if __name__ == "__main__":
+    env = GymEnv("BicyclePlanar-v0", num_envs=8)
+    assert env.batch_size == (8,), env.batch_size
+    check_env_specs(env, seed=0)
+    rollout = env.rollout(20, break_when_any_done=False)
+    assert rollout.batch_size == (8, 20), rollout.batch_size
+    env.close()
+    print("ok")
+"""
+
+
+def test_torchrl_gym_env_of_8_envs_passes_check_env_specs_with_the_defaults(tmp_path):
+    pytest.importorskip("torchrl.envs")
+    script = tmp_path / "torchrl_workers.py"
+    script.write_text(TORCHRL_WORKERS_SCRIPT)
+    done = _run([str(script)], cwd=tmp_path, timeout=600)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-3000:]
 
 
 def test_torchrl_over_the_native_vector_env_passes_check_env_specs():
     torchrl_envs = pytest.importorskip("torchrl.envs")
     from torchrl.envs.utils import check_env_specs
 
-    native = native_vec("BicyclePlanar-v0", 8, autoreset_mode=AutoresetMode.DISABLED, numeric_info=True)
+    native = native_vec("BicyclePlanar-v0", 8, autoreset_mode=AutoresetMode.DISABLED)
     env = torchrl_envs.GymWrapper(native)
     assert env.batch_size == (8,)
     env.auto_register_info_dict()
@@ -213,7 +250,7 @@ def test_torchrl_gym_env_with_worker_processes():
     from torchrl.envs.utils import check_env_specs
 
     # Workers are spawned: the "module:id" form makes each import bicycle_env itself.
-    env = torchrl_envs.GymEnv("bicycle_env:BicyclePlanar-v0", num_envs=2, numeric_info=True)
+    env = torchrl_envs.GymEnv("bicycle_env:BicyclePlanar-v0", num_envs=2)
     check_env_specs(env, seed=0)
     env.close()
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import bicycle_env
-from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
+from bicycle_env import TERMINATION_REASONS, BicyclePlanarEnv, Road, VehicleParams
 from checker_warnings import checker_warnings
 
 ENV_IDS = ["BicyclePlanar-v0", "BicyclePlanarNonlinear-v0"]
@@ -175,7 +175,7 @@ def test_info_keys_after_reset_and_step(env_id):
     assert all(type(info[k]) is np.float64 and math.isfinite(info[k]) for k in REQUIRED_INFO)
     _, _, _, _, info = env.step(np.array([0.2, 0.3], np.float32))
     assert set(REQUIRED_INFO) <= set(info)
-    assert info["termination_reason"] == ""
+    assert info["termination_code"] == 0 and TERMINATION_REASONS[info["termination_code"]] == ""
 
 
 def test_info_is_consistent_with_the_state_and_model():
@@ -416,20 +416,20 @@ def _drive_until_terminated(env, action, start_speed, max_steps):
 def test_leaving_the_lane_terminates_with_reason():
     env = BicyclePlanarEnv(road="straight")
     terminated, info = _drive_until_terminated(env, [0.3, 0.0], 20.0, 200)
-    assert terminated and info["termination_reason"] == "off_lane"
+    assert terminated and TERMINATION_REASONS[info["termination_code"]] == "off_lane"
     assert abs(info["lateral_error"]) > env.lane_width / 2
 
 
 def test_spin_out_terminates_with_reason():
     env = BicyclePlanarEnv(road="straight", tire="nonlinear", lane_width=1000.0)
     terminated, info = _drive_until_terminated(env, [1.0, 1.0], 35.0, 400)
-    assert terminated and info["termination_reason"] == "spin_out"
+    assert terminated and TERMINATION_REASONS[info["termination_code"]] == "spin_out"
 
 
 def test_road_end_terminates_with_reason():
     env = BicyclePlanarEnv(road=Road.straight(30.0))
     terminated, info = _drive_until_terminated(env, [0.0, 0.0], 20.0, 40)
-    assert terminated and info["termination_reason"] == "road_end"
+    assert terminated and TERMINATION_REASONS[info["termination_code"]] == "road_end"
     assert info["s"] >= 30.0
 
 

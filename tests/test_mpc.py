@@ -16,7 +16,7 @@ from agents.evaluate import run_episode
 from agents.mpc import DEFAULT_WEIGHTS, MPCLaneKeeper
 from agents.real_roads import SPEED_LIMITS, drive
 from agents.road_speed import ProfileSpeedController, RoadSpeed
-from bicycle_env import BicyclePlanarEnv, Road, VehicleParams
+from bicycle_env import TERMINATION_REASONS, BicyclePlanarEnv, Road, VehicleParams
 
 DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 PARAMS = VehicleParams()
@@ -117,7 +117,7 @@ def test_it_keeps_the_lane_on_an_opendrive_map_at_the_road_speed():
         obs, _, terminated, _, info = env.step(driver.act(obs, info))
         lateral.append(info["lateral_error"])
         speed_error.append(info["vx"] - float(road_speed.speed_at(info["s"])))
-    assert info["termination_reason"] == "road_end"
+    assert TERMINATION_REASONS[info["termination_code"]] == "road_end"
     lateral = np.abs(np.array(lateral[100:]))
     assert lateral.max() < 0.02
     # The road's bends (100 m radius) slow it to 17 m/s: the speed controller follows.

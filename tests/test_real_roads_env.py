@@ -14,7 +14,7 @@ import pytest
 from gymnasium.utils.env_checker import data_equivalence
 from gymnasium.vector import AutoresetMode
 
-from bicycle_env import Road
+from bicycle_env import TERMINATION_REASONS, Road
 from checker_warnings import checker_warnings
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
 from bicycle_env.core.layouts import OBS_CURVATURE_SCALE, OBS_SPEED_SCALE
@@ -113,7 +113,7 @@ def test_off_lane_and_the_lateral_observation_follow_the_local_edges():
             break
         assert info["lateral_error"] <= road.left_width_at(info["s"])
         assert obs[3] == pytest.approx(min(info["lateral_error"] / road.left_width_at(info["s"]), 1.0), rel=1e-5)
-    assert info["termination_reason"] == "off_lane"
+    assert TERMINATION_REASONS[info["termination_code"]] == "off_lane"
     assert info["lateral_error"] > road.left_width_at(info["s"])
     assert info["s"] == pytest.approx(narrowing_at, abs=1.5)  # one step at ~20 m/s is 1 m
     # On the right the edge is 2.5 m: 2 m right of the centreline is inside.
@@ -140,7 +140,7 @@ def test_ten_laps_of_a_circuit_without_drift(circuit):
     while info["lap"] < 10:
         obs, _, terminated, truncated, info = env.step(driver(obs, info))
         steps += 1
-        assert not (terminated or truncated), info["termination_reason"]
+        assert not (terminated or truncated), TERMINATION_REASONS[info["termination_code"]]
         assert 0.0 <= info["s"] < length
         distance += (info["s"] - previous_s) % length  # forward progress, across the line too
         previous_s = info["s"]
@@ -193,7 +193,7 @@ def test_a_closed_road_never_ends_and_an_open_one_does(opendrive_road, circuit):
     x, y, yaw = opendrive_road.from_frenet(opendrive_road.length - 0.5, 0.0, 0.0)
     env.reset(seed=0, options={"state": {"x": x, "y": y, "yaw": yaw}})
     *_, terminated, _, info = env.step(np.zeros(2, np.float32))
-    assert terminated and info["termination_reason"] == "road_end"
+    assert terminated and TERMINATION_REASONS[info["termination_code"]] == "road_end"
     env = gym.make(ENV_ID, road=circuit)
     x, y, yaw = circuit.from_frenet(circuit.length - 0.5, 0.0, 0.0)
     env.reset(seed=0, options={"state": {"x": x, "y": y, "yaw": yaw}})

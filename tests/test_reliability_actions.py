@@ -13,7 +13,7 @@ from hypothesis import given, target
 from hypothesis import strategies as st
 
 from bicycle_env import BicyclePlanarEnv, BicyclePlanarVectorEnv
-from bicycle_env.core.layouts import INFO_KEYS
+from bicycle_env.core.layouts import INFO_KEYS, TERMINATION_REASONS
 
 from reliability import (  # the shared checks and settings
     ACTION_EXAMPLES,
@@ -139,7 +139,7 @@ def test_termination_reasons_are_all_reached(tire):
         env.reset(seed=0, options={"state": start})
         action = np.array(action, dtype=np.float32)
         steps, info, _ = run_episode(env, lambda k: action, HORIZON)
-        assert steps < HORIZON and info["termination_reason"] == reason, (kwargs, info)
+        assert steps < HORIZON and TERMINATION_REASONS[info["termination_code"]] == reason, (kwargs, info)
 
 
 
@@ -210,7 +210,7 @@ def test_vector_env_random_actions_finite_and_in_bounds(one_numba_thread, num_en
             assert np.all(np.isfinite(np.asarray(infos[key], dtype=np.float64))), key
         for i in range(num_envs):
             info = {key: float(infos[key][i]) for key in INFO_KEYS}
-            reason = str(infos["termination_reason"][i])
+            reason = TERMINATION_REASONS[infos["termination_code"][i]]
             assert reason == documented_reason(info, envs.road, task.max_sideslip)
             assert bool(terminated[i]) == (reason in DOCUMENTED_REASONS)
     envs.close()

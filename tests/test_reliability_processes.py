@@ -125,7 +125,7 @@ def rollout_digest(env_id: str = "BicyclePlanar-v0", seed: int = 3, steps: int =
             for array in (obs, rewards, terminated, truncated) + tuple(
                     np.asarray(infos[k], dtype=np.float64) for k in INFO_KEYS):
                 digest.update(np.ascontiguousarray(array).tobytes())
-            digest.update("|".join(map(str, infos["termination_reason"])).encode())
+            digest.update(np.ascontiguousarray(infos["termination_code"]).tobytes())
         return digest.hexdigest()
     env = gym.make(env_id, max_episode_steps=100)
     obs, _ = env.reset(seed=seed)
@@ -227,7 +227,7 @@ def test_sb3_subproc_vec_env_equals_dummy_vec_env(context):
             assert np.array_equal(p_rew.astype(d_rew.dtype), d_rew) and np.array_equal(p_done, d_done)
             for pi, di in zip(p_info, d_info):
                 assert [pi[k] for k in INFO_KEYS] == [di[k] for k in INFO_KEYS]
-                assert pi["termination_reason"] == di["termination_reason"]
+                assert pi["termination_code"] == di["termination_code"]
             done_count += int(p_done.sum())
         assert done_count >= 2
     finally:

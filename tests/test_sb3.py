@@ -16,7 +16,9 @@ from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize  # noqa: E402
 
-from bicycle_env import INFO_KEYS  # noqa: E402
+from stable_baselines3.common.logger import configure  # noqa: E402
+
+from bicycle_env import INFO_KEYS, TERMINATION_REASONS  # noqa: E402
 from bicycle_env.envs.sb3 import ConcatVecEnv, SB3VecEnvAdapter, make_sb3_vec_env  # noqa: E402
 
 
@@ -120,7 +122,7 @@ def test_vec_env_sanity():
                 assert not np.array_equal(final, obs[i])  # the returned obs is the reset one
                 assert info["episode"]["l"] >= 1 and isinstance(info["episode"]["r"], float)
                 # Truncated-not-terminated exactly when the episode has no termination reason.
-                assert info["TimeLimit.truncated"] == (info["termination_reason"] == "")
+                assert info["TimeLimit.truncated"] == (TERMINATION_REASONS[info["termination_code"]] == "")
                 seen_done += 1
                 seen_truncated += info["TimeLimit.truncated"]
             else:
@@ -163,7 +165,13 @@ def test_adapter_arguments_and_attributes():
     lean = make_sb3_vec_env("BicyclePlanar-v0", 2, info_keys=("ay", "steer"))
     lean.reset()
     info = lean.step(np.zeros((2, 2), np.float32))[3][0]
-    assert set(info) == {"ay", "steer", "termination_code", "termination_reason", "TimeLimit.truncated"}
+    assert set(info) == {"ay", "steer", "termination_code", "TimeLimit.truncated"}
+    # numeric_info=False: the reason's string too, as the single env gives it.
+    worded = make_sb3_vec_env("BicyclePlanar-v0", 2, info_keys=("ay",), numeric_info=False)
+    worded.reset()
+    info = worded.step(np.zeros((2, 2), np.float32))[3][0]
+    assert set(info) == {"ay", "termination_code", "termination_reason", "TimeLimit.truncated"}
+    assert info["termination_reason"] == "" and type(info["termination_reason"]) is str
 
 
 def test_render_tiles_one_frame_per_env_as_dummy_vec_env():
@@ -181,11 +189,13 @@ def test_render_tiles_one_frame_per_env_as_dummy_vec_env():
     dummy.close()
 
 
-def test_ppo_trains_on_native_adapter():
+def test_ppo_trains_on_native_adapter(tmp_path):
     torch.set_num_threads(1)
     venv = VecNormalize(make_sb3_vec_env("BicyclePlanar-v0", 8, seed=0), norm_obs=False)
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=256, n_epochs=1, seed=0, verbose=0,
                 policy_kwargs={"net_arch": [32, 32]}, device="cpu")
+    # A logger of its own: SB3's default makes an empty SB3-<date> folder in the temp folder.
+    model.set_logger(configure(str(tmp_path / "sb3-log"), []))
     model.learn(total_timesteps=2048)
     assert model.num_timesteps >= 2000
     # Monitor-style episode infos reached SB3's episode buffer (ep_rew_mean).

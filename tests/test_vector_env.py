@@ -259,7 +259,8 @@ class _SubEnv(gym.Env):
     def _info(batched):
         info = {key: batched[key][0] for key in INFO_KEYS}
         info["termination_code"] = batched["termination_code"][0]
-        info["termination_reason"] = str(batched["termination_reason"][0])
+        if "termination_reason" in batched:  # numeric_info=False
+            info["termination_reason"] = str(batched["termination_reason"][0])
         return info
 
     def reset(self, *, seed=None, options=None):
@@ -295,10 +296,10 @@ def _first_termination(native, rng, n_action, max_steps=200):
     raise AssertionError("no sub-env terminated")
 
 
-def _replay_single(env_id, seed, actions):
+def _replay_single(env_id, seed, actions, **kwargs):
     """A single env seeded ``seed``: the last step's output after ``actions``, and
     the observation of the reset that follows."""
-    env = gym.make(env_id)
+    env = gym.make(env_id, **kwargs)
     env.reset(seed=seed)
     for action in actions:
         out = env.step(action)
@@ -312,7 +313,7 @@ def test_next_step_autoreset():
         native, np.random.default_rng(2), 2)
     single_out, single_reset_obs = _replay_single("BicyclePlanar-v0", 21 + row, [a[row] for a in history])
     assert single_out[2] and np.array_equal(obs[row], single_out[0])
-    assert info["termination_reason"][row] == single_out[4]["termination_reason"] != ""
+    assert info["termination_code"][row] == single_out[4]["termination_code"] != 0
     assert "final_obs" not in info
     # The next step resets that row and ignores its action (a NaN there is accepted).
     actions = np.zeros((4, 2), np.float32)
@@ -320,32 +321,41 @@ def test_next_step_autoreset():
     obs, rewards, terminated, truncated, info = native.step(actions)
     assert rewards[row] == 0.0 and not terminated[row] and not truncated[row]
     assert np.array_equal(obs[row], single_reset_obs)
-    assert info["termination_reason"][row] == "" and info["s"][row] == 0.0
+    assert info["termination_code"][row] == 0 and info["s"][row] == 0.0
     # ... and the row is stepped again after that: the NaN is refused now.
     with pytest.raises(ValueError, match=rf"actions\[{row}\]"):
         native.step(actions)
 
 
-def test_same_step_autoreset():
+@pytest.mark.parametrize("numeric_info", [True, False])
+def test_same_step_autoreset(numeric_info):
     native = gym.make_vec("BicyclePlanar-v0", 4, vectorization_mode="vector_entry_point",
-                          autoreset_mode="same_step")
+                          autoreset_mode="same_step", numeric_info=numeric_info)
     assert native.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
     native.reset(seed=21)
     step, row, history, (obs, rewards, terminated, truncated, info) = _first_termination(
         native, np.random.default_rng(2), 2)
-    single_out, single_reset_obs = _replay_single("BicyclePlanar-v0", 21 + row, [a[row] for a in history])
+    single_out, single_reset_obs = _replay_single("BicyclePlanar-v0", 21 + row, [a[row] for a in history],
+                                                  numeric_info=numeric_info)
     done = terminated | truncated
     assert np.array_equal(info["_final_obs"], done) and np.array_equal(info["_final_info"], done)
     assert np.array_equal(info["final_obs"][row], single_out[0])
     assert rewards[row] == single_out[1]
-    assert info["final_info"]["termination_reason"][row] == single_out[4]["termination_reason"] != ""
+    assert info["final_info"]["termination_code"][row] == single_out[4]["termination_code"] != 0
     for key in INFO_KEYS:
         assert info["final_info"][key][row] == single_out[4][key]
     for i in np.flatnonzero(~done):
-        assert info["final_obs"][i] is None and info["final_info"]["termination_reason"][i] is None
+        assert info["final_obs"][i] is None and info["final_info"]["termination_code"][i] == 0
     # The returned observation and info are the new episode's.
     assert np.array_equal(obs[row], single_reset_obs)
-    assert info["termination_reason"][row] == "" and info["s"][row] == 0.0
+    assert info["termination_code"][row] == 0 and info["s"][row] == 0.0
+    if numeric_info:
+        assert "termination_reason" not in info and "termination_reason" not in info["final_info"]
+    else:  # the opt-in string, laid out as SyncVectorEnv lays it out: None where no info
+        final_reasons = info["final_info"]["termination_reason"]
+        assert final_reasons[row] == single_out[4]["termination_reason"] != ""
+        assert all(final_reasons[i] is None for i in np.flatnonzero(~done))
+        assert info["termination_reason"][row] == ""
 
 
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)

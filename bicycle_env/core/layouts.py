@@ -87,7 +87,8 @@ STATUS_RUNNING = 0
 STATUS_OFF_LANE = 1
 STATUS_SPIN_OUT = 2
 STATUS_ROAD_END = 3
-#: ``info["termination_reason"]`` for each non-negative status.
+#: The reason of each non-negative status, indexed by ``info["termination_code"]``
+#: (and ``info["termination_reason"]`` of an env made with ``numeric_info=False``).
 TERMINATION_REASONS = ("", "off_lane", "spin_out", "road_end")
 
 

@@ -53,8 +53,8 @@ class SB3VecEnvAdapter(VecEnv):
             :data:`bicycle_env.INFO_KEYS`) copied into each env's info dict; default
             all of them, which the handling-metrics callback needs (``ay``,
             ``yaw_rate``, ``steer``, ``vx``, ...). Fewer keys make each step cheaper;
-            ``termination_code``, ``termination_reason`` (unless the env was made
-            with ``numeric_info=True``) and ``TimeLimit.truncated`` are always there.
+            ``termination_code``, ``TimeLimit.truncated`` and, where the env was
+            made with ``numeric_info=False``, ``termination_reason`` are always there.
         monitor: add Monitor's ``info["episode"] = {"r", "l", "t"}`` to finished envs
             (return rounded to 6 decimals, length in steps, seconds since the adapter
             was made), so that SB3's ``ep_rew_mean`` logging and ``evaluate_policy``
@@ -96,8 +96,8 @@ class SB3VecEnvAdapter(VecEnv):
     # --- info construction ----------------------------------------------------
     def _info_list(self, info: dict[str, Any], rows: np.ndarray | None = None) -> list[dict[str, Any]]:
         """One dict per env (or per index in ``rows``) from a batched info dict, with
-        the single env's value types (numpy scalars, a string reason unless the env
-        has ``numeric_info``).
+        the single env's value types (numpy scalars, and the string reason where the
+        env was made with ``numeric_info=False``).
 
         The values are gathered in one (n, n_keys) array; building the dicts is then
         the only per-env work.

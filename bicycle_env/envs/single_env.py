@@ -194,7 +194,7 @@ class BicyclePlanarEnv(gym.Env):
 
     ## Episode End
 
-    ``terminated`` (``info["termination_reason"]`` says which):
+    ``terminated`` (``TERMINATION_REASONS[info["termination_code"]]`` says which):
 
     * ``"off_lane"``: the CG is beyond the lane's edge at s (half the lane width either
       side of the centreline on generated roads; a real road's own boundaries);
@@ -220,8 +220,10 @@ class BicyclePlanarEnv(gym.Env):
     ``mu``, the friction coefficient under the tires (see Friction); the reward's terms ``reward_progress`` (>= 0) and ``reward_heading, reward_speed,
     reward_steer_rate, reward_torque`` (<= 0), which add up to the reward (all 0 after a
     reset); ``termination_code``, an int64 (0 while running, else the index in
-    ``TERMINATION_REASONS``); and, unless ``numeric_info=True``, the string
-    ``termination_reason`` ("" while running).
+    ``bicycle_env.TERMINATION_REASONS``, whose entry is the reason's string). Every
+    value is a number, so that numeric readers (TorchRL's ``auto_register_info_dict``
+    and ``check_env_specs``) take the info as it is; ``numeric_info=False`` adds the
+    string ``termination_reason`` ("" while running).
 
     ## Arguments
 
@@ -254,7 +256,8 @@ class BicyclePlanarEnv(gym.Env):
     | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
     | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
-    | ``numeric_info``    | False            | leave the string ``termination_reason`` out of info   |
+    | ``numeric_info``    | True             | numbers only; False adds the string                   |
+    |                     |                  | ``termination_reason`` to info                        |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
     | ``random_start``    | False            | start anywhere along the road (a fixed road or a road |
     |                     |                  | set only)                                             |
@@ -285,6 +288,10 @@ class BicyclePlanarEnv(gym.Env):
       (``info["lap"]``), road sets, ``random_start``, ``target_speed="road"`` and
       ``speed_limits``; ``params`` may be a VehicleDistribution; ``context_obs``,
       ``actuators``, ``observation_noise``; ``friction_profile`` and ``info["mu"]``.
+    * v0, info change: ``numeric_info`` defaults to True, so the info no longer holds
+      the string ``termination_reason`` (read
+      ``bicycle_env.TERMINATION_REASONS[info["termination_code"]]``, or make the env
+      with ``numeric_info=False`` to have the string back). Episodes are unchanged.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -310,7 +317,7 @@ class BicyclePlanarEnv(gym.Env):
         preview_distances=DEFAULT_PREVIEW_DISTANCES,
         reward_weights: RewardWeights | None = None,
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
-        numeric_info: bool = False,
+        numeric_info: bool = True,
         render_mode: str | None = None,
         random_start: bool = False,
         speed_limits: SpeedLimits | None = None,
@@ -360,7 +367,7 @@ class BicyclePlanarEnv(gym.Env):
 
     @classmethod
     def from_task(cls, task: LaneKeepingSpec, render_mode: str | None = None,
-                  numeric_info: bool = False) -> "BicyclePlanarEnv":
+                  numeric_info: bool = True) -> "BicyclePlanarEnv":
         """The env of a LaneKeepingSpec (``env.unwrapped.task`` of another env, say)."""
         if not isinstance(task, LaneKeepingSpec):
             raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")

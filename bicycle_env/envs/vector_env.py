@@ -377,7 +377,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     | ``max_episode_steps`` | 1000      | truncation, as the registered ids' TimeLimit     |
     | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode`` NEXT_STEP, SAME_STEP, DISABLED |
     | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
-    | ``numeric_info``    | False       | leave the string ``termination_reason`` out      |
+    | ``numeric_info``    | True        | numbers only; False adds ``termination_reason``  |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
@@ -428,7 +428,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # other arguments, and every vehicle against them.
         # (Each vehicle may be a mapping of its fields, as spec JSON and rl-zoo3 give it.)
         vehicles = env_kwargs.pop("params", None)
-        self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", False))
+        self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", True))
         if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping, VehicleDistribution)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None

@@ -33,6 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .driver import PathFollower, SpeedHold, controller_from_dict
+from ..core.layouts import TERMINATION_REASONS
 from ..vehicle.dynamics import INPUT_NAMES, N_INPUT, STATE_NAMES
 from ..vehicle.params import VehicleParams
 from ..vehicle.tires import lateral_force
@@ -452,7 +453,12 @@ class Trajectory:
         keys = [k for k, v in infos[0].items()
                 if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)]
         data = {k: np.array([float(info[k]) for info in infos]) for k in keys}
-        reason = str(infos[-1].get("termination_reason", ""))
+        last = infos[-1]
+        # The env's info holds the code (numeric_info=True, the default) or the string too.
+        if "termination_reason" in last:
+            reason = str(last["termination_reason"])
+        else:
+            reason = TERMINATION_REASONS[int(last.get("termination_code", 0))]
         kwargs.setdefault("termination_reason", reason)
         return cls(time=np.arange(len(infos)) * dt, data=data, dt=dt, **kwargs)
 
