@@ -1,0 +1,74 @@
+"""The test session leaves nothing behind: not in the temp folder, not in the home
+folder, not in the clone (``git status`` stays clean).
+
+Tests that write use pytest's ``tmp_path``. What the libraries write on their own,
+unasked, goes to one scratch folder of the session (``bicycle-env-tests-*`` in the
+temp folder), set here before any test module imports them, and inherited by the
+subprocesses the tests start:
+
+* pytest's own base temp folder (``--basetemp``, unless one is given): ``tmp_path``
+  lives there, not in ``pytest-of-<user>``;
+* hypothesis's storage folder (its constants and unicode caches, which it writes to
+  ``.hypothesis/`` in the working directory even without an example database);
+* stable-baselines3's default logger folder (``SB3_LOGDIR``: an empty
+  ``SB3-<date>`` folder in the temp folder per ``learn`` otherwise);
+* torch inductor's cache (``TORCHINDUCTOR_CACHE_DIR``: ``torchinductor_<user>`` in the
+  temp folder otherwise, made by importing TorchRL);
+* matplotlib's config and font cache (``MPLCONFIGDIR``, unless set: ``~/.cache`` or
+  ``~/.config`` otherwise).
+
+The folder is removed when the session ends with every test passed, and kept (its
+path printed) when one failed, as pytest keeps a failed test's ``tmp_path``.
+
+Hypothesis runs with the ``bicycle-env`` profile: no example database, so a run never
+replays a failure found on another machine (every CI run tests the same examples).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+from hypothesis import settings
+from hypothesis.configuration import set_hypothesis_home_dir
+
+SCRATCH = Path(tempfile.mkdtemp(prefix="bicycle-env-tests-"))
+
+os.environ["SB3_LOGDIR"] = str(SCRATCH / "sb3")
+os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(SCRATCH / "torchinductor")
+os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = str(SCRATCH / "hypothesis")
+os.environ.setdefault("MPLCONFIGDIR", str(SCRATCH / "matplotlib"))
+set_hypothesis_home_dir(SCRATCH / "hypothesis")
+
+settings.register_profile("bicycle-env", database=None)
+settings.load_profile("bicycle-env")
+
+_given_basetemp = False
+_passed = False
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config):
+    # Before pytest's tmpdir plugin reads the option (its pytest_configure).
+    global _given_basetemp
+    _given_basetemp = config.option.basetemp is not None
+    if not _given_basetemp:
+        config.option.basetemp = str(SCRATCH / "pytest")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    global _passed
+    _passed = exitstatus in (pytest.ExitCode.OK, pytest.ExitCode.NO_TESTS_COLLECTED)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    if _passed:
+        shutil.rmtree(SCRATCH, ignore_errors=True)
+    else:
+        print(f"\nbicycle-env tests: kept {SCRATCH} (pytest's tmp_path folders and the libraries' files) "
+              "for a look at the failure", file=sys.stderr)
