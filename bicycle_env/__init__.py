@@ -17,20 +17,38 @@ from .envs.spec import LaneKeepingSpec, RewardWeights
 from .vehicle.tires import lateral_force
 from .envs.vector_env import BicyclePlanarVectorEnv
 from .envs.registration import ENV_IDS, MAX_EPISODE_STEPS, register_envs
+from .envs.wrappers import HoldSpeed, PhysicalActions
+from .vehicle.actuators import Actuators, ObservationNoise
+from .vehicle.distributions import ParameterRange, PointLoad, VehicleDistribution
+from .vehicle.friction import FrictionPatch, FrictionProfile
+from .vehicle.presets import PRESETS, preset
+from .roads.speed_profile import SpeedLimits
 
 __all__ = [
     "ENV_IDS",
     "MAX_EPISODE_STEPS",
+    "Actuators",
     "BicyclePlanarEnv",
     "BicyclePlanarVectorEnv",
+    "FrictionPatch",
+    "FrictionProfile",
     "GRAVITY",
+    "HoldSpeed",
     "INFO_KEYS",
     "LaneKeepingSpec",
+    "ObservationNoise",
+    "PRESETS",
+    "ParameterRange",
+    "PhysicalActions",
+    "PointLoad",
     "Road",
     "RewardWeights",
+    "SpeedLimits",
     "TERMINATION_REASONS",
+    "VehicleDistribution",
     "VehicleParams",
     "lateral_force",
+    "preset",
     "simulate",
 ]
 __version__ = "0.1.0"

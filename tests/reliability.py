@@ -48,7 +48,6 @@ MAX_START_SPEED = 40.0
 N_WORKERS = 2
 _ENV_DEFAULTS = inspect.signature(BicyclePlanarEnv).parameters
 DEFAULT_DT = _ENV_DEFAULTS["dt"].default
-DEFAULT_SUBSTEPS = _ENV_DEFAULTS["substeps"].default
 
 TIRES = ("linear", "nonlinear")
 SLIPS = ("small_angle", "exact")

@@ -201,7 +201,7 @@ def test_invalid_distributions_and_options_are_refused_naming_them():
     with pytest.raises(ValueError, match="linear tire"):
         gym.make("BicyclePlanar-v0", params=VehicleDistribution(mu=(0.3, 1.0)))
     with pytest.raises(ValueError, match="vehicles\\[1\\].*substeps"):
-        gym.make("BicyclePlanar-v0", params=VehicleDistribution(("report", "ford_escort")))
+        gym.make("BicyclePlanar-v0", params=VehicleDistribution(("report", "ford_escort")), substeps=4)
     with pytest.raises(ValueError, match="linear tire"):
         gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point",
                      params=VehicleDistribution(mu=(0.3, 1.0)))

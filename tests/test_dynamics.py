@@ -649,3 +649,91 @@ def test_params_with_non_finite_derived_values_are_refused(changes):
     """Finite fields whose static loads or reciprocals overflow are refused by name."""
     with pytest.raises(ValueError, match="derived"):
         VehicleParams(**changes)
+
+
+# --- resistances: aerodynamic drag and rolling resistance -------------------------------
+
+#: A mid-size car coasting: C_d A = 0.7 m^2, c_rr = 0.015 (passenger tyres on asphalt).
+COASTING_CAR = VehicleParams(mass=1500.0, yaw_inertia=2500.0, a=1.2, b=1.5, drag_area=0.7,
+                             rolling_resistance=0.015, air_density=1.2)
+
+
+def _coast_down_speed(t, v0, p: VehicleParams):
+    """v(t) of m dv/dt = -(m g c_rr + 0.5 rho C_d A v^2), v > 0: with a = g c_rr and
+    b = rho C_d A / (2 m), dv / (a + b v^2) = -dt integrates to
+    v(t) = sqrt(a/b) tan(atan(v0 sqrt(b/a)) - sqrt(a b) t)."""
+    a = G * p.rolling_resistance
+    b = p.air_density * p.drag_area / (2.0 * p.mass)
+    return math.sqrt(a / b) * np.tan(math.atan(v0 * math.sqrt(b / a)) - math.sqrt(a * b) * t)
+
+
+@pytest.mark.parametrize("tire", TIRES)
+def test_coast_down_follows_the_closed_form(tire):
+    """Straight ahead with no torque, drag and rolling resistance alone slow the car:
+    v(t) is the closed form above (to RK4's error: 2e-14 relative at 4 substeps; 1e-12
+    asked) until it nears the slip speed floor; it takes 120 s from 30 m/s to about
+    3.4 m/s."""
+    v0, dt = 30.0, 0.05
+    steps = 2400
+    traj = simulate(_start(v0), np.zeros((steps, 4)), dt, COASTING_CAR, tire=tire)
+    t = dt * np.arange(steps + 1)
+    expected = _coast_down_speed(t, v0, COASTING_CAR)
+    above_floor = expected > 2.0 * COASTING_CAR.slip_speed_floor
+    assert above_floor.all() and expected[-1] < 4.0
+    assert np.allclose(traj[above_floor, 0], expected[above_floor], rtol=1e-12, atol=0.0)
+    assert np.all(traj[:, 1:4] == 0.0)  # no side force, no yaw
+
+
+def test_resistances_are_zero_by_default_and_oppose_the_motion():
+    """The report's vehicle has neither (its derivative is unchanged bit for bit); with
+    them, dVx/dt = -(F_drag + F_roll) / m straight ahead, with F_drag = 0.5 rho C_d A
+    vx |vx| and F_roll = c_rr m g clip(vx / v_floor, -1, 1): both against vx (reverse
+    included), the rolling resistance falling linearly to 0 below the floor, and 0 at
+    rest."""
+    p = COASTING_CAR
+    assert REPORT_PARAMS.drag_area == 0.0 and REPORT_PARAMS.rolling_resistance == 0.0
+    plain = p.replace(drag_area=0.0, rolling_resistance=0.0)
+    for vx in (-12.0, -0.4, 0.0, 0.3, 0.999, 1.0, 7.5, 40.0):
+        state = _start(vx)
+        drag = 0.5 * p.air_density * p.drag_area * vx * abs(vx)
+        rolling = p.rolling_resistance * p.mass * G * min(max(vx / p.slip_speed_floor, -1.0), 1.0)
+        dvx = derivative(state, np.zeros(4), p)[0]
+        assert dvx == pytest.approx(-(drag + rolling) / p.mass, rel=1e-14, abs=1e-300)
+        assert derivative(state, np.zeros(4), plain)[0] == 0.0
+        assert np.sign(dvx) == -np.sign(vx)
+    with pytest.raises(ValueError, match="drag_area must be >= 0"):
+        VehicleParams(drag_area=-0.1)
+    with pytest.raises(ValueError, match="rolling_resistance must be >= 0"):
+        VehicleParams(rolling_resistance=-1e-3)
+    VehicleParams(air_density=0.0, drag_area=0.5)  # a vacuum: allowed, no drag
+
+
+def test_front_torque_feed_forward_covers_the_resistances():
+    """front_torque_for's torque gives the commanded dVx/dt with the resistances on."""
+    from bicycle_env.vehicle.dynamics import front_torque_for
+    p = COASTING_CAR
+    for vx, accel in ((25.0, 0.0), (12.0, 0.8), (0.5, -0.2)):
+        torque = front_torque_for(accel, vx, 0.0, 0.0, 0.0, 0.0, p)
+        assert derivative(_start(vx), [0.0, torque, 0.0, 0.0], p)[0] == pytest.approx(accel, abs=1e-12)
+
+
+def test_neutral_steer_has_infinite_characteristic_and_critical_speeds():
+    """A vehicle with the same cornering stiffness per unit load on both axles is
+    neutral steer: its K_us is 0 up to rounding (1e-17 here, of either sign), and both
+    speeds are infinite within VehicleParams' tolerance, as handling_summary says."""
+    from bicycle_env.vehicle.params import NEUTRAL_STEER_TOLERANCE
+    from bicycle_env.vehicle.presets import handling_summary, load_proportional_stiffness
+    found_nonzero = False
+    for mass, a, b in ((1100.0, 0.88, 1.51), (1300.0, 1.1561, 1.4227), (3090.0, 1.65, 1.37),
+                       (1200.0, 1.0, 1.0)):
+        front, rear = load_proportional_stiffness(mass, a, b, 21.92)
+        p = VehicleParams(mass=mass, a=a, b=b, cornering_stiffness_front=front, cornering_stiffness_rear=rear)
+        assert abs(p.understeer_gradient) < NEUTRAL_STEER_TOLERANCE
+        found_nonzero |= p.understeer_gradient != 0.0
+        assert p.neutral_steer
+        assert p.characteristic_speed == math.inf and p.critical_speed == math.inf
+        assert handling_summary(p)["speed_kind"] == "neutral" and handling_summary(p)["speed"] == math.inf
+    assert found_nonzero, "one of the vehicles should round to a K_us other than 0"
+    # just outside the tolerance the ordinary formulas apply again
+    p = VehicleParams(cornering_stiffness_front=76666.0, cornering_stiffness_rear=76666.0 * 16561.7 / 13751.2)
+    assert not p.neutral_steer or abs(p.understeer_gradient) < NEUTRAL_STEER_TOLERANCE

@@ -541,3 +541,80 @@ def test_strided_and_float32_actions_step_as_contiguous_float64():
         assert np.array_equal(obs, results[0][0]) and reward == results[0][1]
     obs32, reward32 = results[3]  # float32 0.1 is not float64 0.1: close, not equal
     assert np.allclose(obs32, results[0][0], atol=1e-6)
+
+
+# --- substeps chosen for the vehicle, sideslip and resistances in info ---------------
+
+def test_default_substeps_are_the_fewest_the_vehicle_integrates_stably_from_four():
+    """substeps=None (the default): the report's vehicle keeps 4 (the v0 ids are
+    unchanged), the Ford Escort preset, too stiff for 4 at standstill, gets the 6 its
+    refusal names; a given count is honoured, or refused with that message; a
+    distribution gets what its stiffest draw needs."""
+    from bicycle_env.vehicle.dynamics import RK4_REAL_STABILITY_LIMIT, low_speed_lateral_rate
+    from bicycle_env.vehicle.distributions import VehicleDistribution
+    from bicycle_env.vehicle.presets import preset
+    escort = preset("ford_escort")
+    assert BicyclePlanarEnv().substeps == 4
+    for env_id in ENV_IDS:
+        assert gym.make(env_id).unwrapped.substeps == 4
+    env = BicyclePlanarEnv(params=escort)
+    rate_times_dt = low_speed_lateral_rate(escort) * env.dt
+    assert env.substeps == 6
+    assert rate_times_dt / 6 <= RK4_REAL_STABILITY_LIMIT < rate_times_dt / 4
+    env.reset(seed=0)
+    env.step(np.array([1.0, 1.0], np.float32))
+    with pytest.raises(ValueError, match=r"substeps=4 is too few .* use substeps >= 6"):
+        BicyclePlanarEnv(params=escort, substeps=4)
+    assert BicyclePlanarEnv(params=escort, substeps=8).substeps == 8
+    soft = VehicleParams(slip_speed_floor=2.0)  # half the report's low-speed rate: 2 substeps suffice
+    assert BicyclePlanarEnv(params=soft, substeps=2).substeps == 2  # a given count is honoured
+    assert BicyclePlanarEnv(params=soft).substeps == 4  # never fewer than 4 by default
+    with pytest.raises(ValueError, match="substeps"):
+        BicyclePlanarEnv(substeps=3)
+    assert BicyclePlanarEnv(params=VehicleDistribution(("report", "ford_escort"))).substeps == 6
+    # a longer period: the tight even count for its step (10 at 0.1 s)
+    slow = BicyclePlanarEnv(params=escort, dt=0.1).substeps
+    assert slow % 2 == 0 and 2 * rate_times_dt / slow <= RK4_REAL_STABILITY_LIMIT < 2 * rate_times_dt / (slow - 2)
+    # the task made with the report's vehicle gives the Escort its own count
+    task = BicyclePlanarEnv().task
+    assert not task.substeps_given and task.replace(params=escort).substeps == 6
+    assert BicyclePlanarEnv(substeps=4).task.substeps_given
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_info_sideslip_is_the_body_sideslip_angle(env_id):
+    """info["sideslip"] = atan2(vy, vx) [rad], to an ulp or two, over a spinning
+    episode (sideslip beyond pi/2), at rest (0) and in reverse."""
+    env = gym.make(env_id, road=None)
+    _, info = env.reset(seed=0, options={"state": {"vx": 0.0}})
+    assert info["sideslip"] == 0.0
+    _, info = env.reset(seed=0, options={"state": {"vx": -3.0, "vy": 0.5}})
+    assert info["sideslip"] == pytest.approx(math.atan2(0.5, -3.0), rel=1e-15)
+    env.reset(seed=0, options={"state": {"vx": 30.0}})
+    angles = []
+    for _ in range(200):
+        info = env.step(np.array([1.0, 1.0], np.float32))[4]
+        expected = math.atan2(info["vy"], info["vx"])
+        assert info["sideslip"] == pytest.approx(expected, rel=4e-16, abs=1e-300)
+        angles.append(info["sideslip"])
+    assert max(np.abs(angles)) > 0.1
+
+
+def test_info_resistance_forces_and_a_coast_down():
+    """drag_force = 0.5 rho C_d A vx |vx| and rolling_resistance_force = c_rr m g (above
+    the slip speed floor) in info, 0 for the report's vehicle; coasting with no torque
+    slows the env's car as they say: dvx/dt = -(F_drag + F_roll) / m."""
+    params = VehicleParams(drag_area=0.8, rolling_resistance=0.012)
+    env = BicyclePlanarEnv(params=params, road=None)
+    _, info = env.reset(options={"state": {"vx": 25.0}})
+    assert info["drag_force"] == pytest.approx(0.5 * 1.225 * 0.8 * 25.0 ** 2, rel=1e-15)
+    assert info["rolling_resistance_force"] == pytest.approx(0.012 * params.mass * 9.81, rel=1e-15)
+    previous = info
+    for _ in range(40):
+        info = env.step(np.zeros(2, np.float32))[4]
+        mean_force = 0.5 * (info["drag_force"] + previous["drag_force"]) + info["rolling_resistance_force"]
+        assert (info["vx"] - previous["vx"]) / env.dt == pytest.approx(-mean_force / params.mass, rel=1e-3)
+        previous = info
+    plain = BicyclePlanarEnv(road=None)
+    _, info = plain.reset(options={"state": {"vx": 25.0}})
+    assert info["drag_force"] == 0.0 and info["rolling_resistance_force"] == 0.0

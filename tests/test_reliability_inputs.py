@@ -5,7 +5,6 @@ changing nothing."""
 from __future__ import annotations
 
 import math
-import re
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +14,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from bicycle_env import BicyclePlanarEnv, VehicleParams
+from bicycle_env.envs.spec import MIN_DEFAULT_SUBSTEPS
 from bicycle_env.vehicle.dynamics import (
     RK4_REAL_STABILITY_LIMIT,
     STATE_NAMES,
@@ -25,7 +25,6 @@ from bicycle_env.vehicle.params import GRAVITY
 from reliability import (  # the shared checks and settings
     BAD_OPTIONS_EXAMPLES,
     DEFAULT_DT,
-    DEFAULT_SUBSTEPS,
     EPISODE_STEPS,
     GOOD_OPTIONS_EXAMPLES,
     INVALID_VEHICLE_EXAMPLES,
@@ -80,22 +79,22 @@ def vehicles(draw):
 
 
 def _stable_env(params, **kwargs):
-    """The env for ``params``; a vehicle too stiff for the default RK4 step must be
-    refused with a message giving the (tight) number of substeps that does."""
-    try:
-        return BicyclePlanarEnv(params=params, **kwargs)
-    except ValueError as error:
-        message = str(error)
-        assert "substeps" in message, message
-        needed = int(re.search(r"substeps >= (\d+)", message).group(1))
-        dt = DEFAULT_DT
-        rate = low_speed_lateral_rate(params)
-        assert rate * dt / DEFAULT_SUBSTEPS > RK4_REAL_STABILITY_LIMIT
-        assert needed % 2 == 0
-        assert rate * dt / needed <= RK4_REAL_STABILITY_LIMIT < rate * dt / (needed - 2)
+    """The env for ``params`` at the default substeps: 4, or for a vehicle too stiff
+    for that RK4 step the tight even count that integrates it stably, which is also
+    the count the refusal of a given 4 names."""
+    env = BicyclePlanarEnv(params=params, **kwargs)
+    dt = DEFAULT_DT
+    rate = low_speed_lateral_rate(params)
+    assert env.substeps % 2 == 0 and env.substeps >= MIN_DEFAULT_SUBSTEPS
+    assert rate * dt / env.substeps <= RK4_REAL_STABILITY_LIMIT
+    if env.substeps > MIN_DEFAULT_SUBSTEPS:
+        needed = env.substeps
+        assert RK4_REAL_STABILITY_LIMIT < rate * dt / (needed - 2)
+        with pytest.raises(ValueError, match=rf"substeps >= {needed}\b"):
+            BicyclePlanarEnv(params=params, substeps=MIN_DEFAULT_SUBSTEPS, **kwargs)
         with pytest.raises(ValueError, match="substeps"):
             BicyclePlanarEnv(params=params, substeps=needed - 2, **kwargs)
-        return BicyclePlanarEnv(params=params, substeps=needed, **kwargs)
+    return env
 
 
 @hypothesis_settings(VEHICLE_EXAMPLES)
@@ -134,7 +133,8 @@ def test_stiff_light_vehicle_is_refused_and_finite_with_enough_substeps():
                            cornering_stiffness_rear=1.0 * a * mass * GRAVITY / wheelbase,
                            wheel_radius_front=0.25, wheel_radius_rear=0.25)
     with pytest.raises(ValueError, match=r"substeps=4 is too few .* substeps >= 10"):
-        BicyclePlanarEnv(params=params, road=None)
+        BicyclePlanarEnv(params=params, road=None, substeps=4)
+    assert BicyclePlanarEnv(params=params, road=None).substeps == 10  # the default: what it needs
     env = TimeLimit(BicyclePlanarEnv(params=params, road=None, substeps=10), EPISODE_STEPS)
     env.reset(options={"state": {"vx": 40.0}})
     action = np.array([0.3, 1.0], dtype=np.float32)

@@ -187,7 +187,7 @@ def test_per_vehicle_params_are_checked_and_reported():
     stiff = bicycle_env.VehicleParams(mass=300.0, yaw_inertia=100.0, cornering_stiffness_front=3e5,
                                       cornering_stiffness_rear=3e5)
     with pytest.raises(ValueError, match=r"params\[1\]: substeps=4 is too few"):
-        BicyclePlanarVectorEnv(num_envs=2, params=[VEHICLES[0], stiff])
+        BicyclePlanarVectorEnv(num_envs=2, params=[VEHICLES[0], stiff], substeps=4)
     envs = BicyclePlanarVectorEnv(num_envs=4, params=VEHICLES)
     assert envs.vehicles == VEHICLES and envs.params == VEHICLES
     shared = BicyclePlanarVectorEnv(num_envs=2, params=VEHICLES[0])
@@ -599,3 +599,31 @@ def test_a_pickle_of_another_record_layout_is_refused():
         pickle.loads(pickle.dumps(single)).__setstate__(state)
     # the env's own pickles load
     assert pickle.loads(pickle.dumps(envs)).num_envs == 3
+
+
+# --- resistances and sideslip: single = vector ---------------------------------------
+
+#: Vehicles with drag and rolling resistance (and one without), mixed in one batch.
+RESISTING_VEHICLES = (
+    VEHICLES[0].replace(drag_area=0.65, rolling_resistance=0.013),
+    VEHICLES[1],
+    VEHICLES[2].replace(drag_area=4.0, air_density=1.1, rolling_resistance=0.008),
+)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+@pytest.mark.parametrize("env_id", IDS)
+def test_resistances_and_sideslip_match_sync_of_single_envs(env_id, mode):
+    """With drag and rolling resistance on (per sub-env, and drawn from a distribution),
+    the native env gives SyncVectorEnv's single envs step for step, info included
+    (sideslip, drag_force, rolling_resistance_force), and the forces are not zero."""
+    sync, native = make_per_vehicle_pair(env_id, mode, vehicles=RESISTING_VEHICLES, road="random")
+    assert_same_run(sync, native, steps=150, seed=8, scale=CRASH_SCALE)
+    info = native.step(np.zeros((3, 2), np.float32))[4]
+    assert np.all(info["drag_force"][[0, 2]] > 0.0) and info["drag_force"][1] == 0.0
+    assert np.all(info["rolling_resistance_force"][[0, 2]] > 0.0)
+    assert np.allclose(info["sideslip"], np.arctan2(info["vy"], info["vx"]), rtol=1e-15, atol=0.0)
+    drawn = bicycle_env.vehicle.distributions.VehicleDistribution(
+        ranges={"drag_area": (0.0, 0.9), "rolling_resistance": (0.0, 0.02)})
+    sync, native = make_pair(env_id, 3, mode, params=drawn, max_episode_steps=60)
+    assert_same_run(sync, native, steps=130, seed=3, scale=0.3)

@@ -108,3 +108,69 @@ def test_the_vehicles_page_quotes_the_table_exactly_as_the_command_prints_it():
     page = VEHICLES_PAGE.read_text()
     assert "python -m bicycle_env.vehicle" in page
     assert "\n" + table + "\n" in page
+
+
+# --- the package's exports, the vehicle command, the report's --vehicle ---------------
+
+def test_configuration_classes_and_presets_are_importable_from_the_package():
+    """Everything a user configures an env with comes from ``bicycle_env`` itself, and
+    is the floor module's own object."""
+    import bicycle_env
+    from bicycle_env.envs import wrappers
+    from bicycle_env.roads import speed_profile
+    from bicycle_env.vehicle import actuators, distributions, friction, presets
+    expected = {
+        "VehicleDistribution": distributions.VehicleDistribution, "PointLoad": distributions.PointLoad,
+        "ParameterRange": distributions.ParameterRange, "Actuators": actuators.Actuators,
+        "ObservationNoise": actuators.ObservationNoise, "FrictionProfile": friction.FrictionProfile,
+        "FrictionPatch": friction.FrictionPatch, "SpeedLimits": speed_profile.SpeedLimits,
+        "PRESETS": presets.PRESETS, "preset": presets.preset, "PhysicalActions": wrappers.PhysicalActions,
+        "HoldSpeed": wrappers.HoldSpeed,
+    }
+    for name, value in expected.items():
+        assert getattr(bicycle_env, name) is value, name
+        assert name in bicycle_env.__all__, name
+    assert set(bicycle_env.__all__) <= set(dir(bicycle_env))
+    # an env configured from the package's names alone
+    env = bicycle_env.BicyclePlanarEnv(
+        tire="nonlinear", road="straight",
+        params=bicycle_env.VehicleDistribution(("report", "bus_front_unit"),
+                                               load=bicycle_env.PointLoad((0.0, 500.0), (-0.5, 0.5))),
+        actuators=bicycle_env.Actuators(steer_lag=0.05), observation_noise=bicycle_env.ObservationNoise(vx=0.1),
+        friction_profile=bicycle_env.FrictionProfile([(100.0, 200.0, 0.4)]))
+    env.reset(seed=0)
+
+
+def test_the_vehicle_command_prints_no_runpy_warning():
+    """``python -m bicycle_env.vehicle`` runs the package's __main__, so runpy finds no
+    module already imported under the name it runs: stderr stays empty even with
+    RuntimeWarnings made errors."""
+    done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-m", "bicycle_env.vehicle"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr == "", done.stderr
+    assert done.stdout.startswith(preset_table())
+
+
+def test_report_command_starts_from_a_preset_and_lists_them(capsys):
+    """``--vehicle NAME`` takes the preset (the field options change its fields),
+    ``--list-vehicles`` prints every preset with its source and exits 0 without
+    ``--out``; an unknown name is an argparse error naming the presets."""
+    from bicycle_env.studies import report
+    args = report.parse_args(["--out", "/tmp/report-x", "--vehicle", "ford_escort"])
+    assert args.params == preset("ford_escort")
+    args = report.parse_args(["--out", "/tmp/report-x", "--vehicle", "bmw_320i", "--mass", "1500",
+                              "--drag-area", "0.6"])
+    assert args.params == preset("bmw_320i").replace(mass=1500.0, drag_area=0.6)
+    assert report.parse_args(["--out", "/tmp/report-x"]).params == VehicleParams()
+    with pytest.raises(SystemExit) as done:
+        report.parse_args(["--list-vehicles"])
+    assert done.value.code == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert [line.split(":")[0] for line in listed] == list(PRESETS)
+    for line, (name, source) in zip(listed, PRESET_SOURCES.items()):
+        assert line.endswith(source)
+    assert "ford_escort: m 1,226 kg, K_us 0.000 deg/g, neutral steer" in listed[1]
+    with pytest.raises(SystemExit) as done:
+        report.parse_args(["--out", "/tmp/report-x", "--vehicle", "nosuch"])
+    assert done.value.code == 2
+    assert "unknown vehicle preset 'nosuch'; expected one of" in capsys.readouterr().err

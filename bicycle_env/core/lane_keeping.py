@@ -48,6 +48,8 @@ from ..vehicle.dynamics import (
     SLIP_SMALL_ANGLE,
     axle_lateral_forces,
     body_accelerations,
+    body_sideslip,
+    resistance_forces,
 )
 from ..common.episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
 from ..vehicle.params import P
@@ -209,6 +211,10 @@ def _forces_block(buf, m, tire_model, slip_model):
         r = buf[ROW.yaw_rate + j]
         alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
         buf[ROW.ay + j] = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)[3]
+        drag, rolling = resistance_forces(vx, p)
+        buf[ROW.sideslip + j] = body_sideslip(vx, vy)
+        buf[ROW.drag_force + j] = drag
+        buf[ROW.rolling_resistance_force + j] = rolling
         buf[ROW.alpha_front + j] = alpha_f
         buf[ROW.alpha_rear + j] = alpha_r
         buf[ROW.fy_front + j] = fy_f

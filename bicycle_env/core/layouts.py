@@ -69,10 +69,14 @@ REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_ste
 #: all float [SI]. ``s`` is the arc length along the centreline [m] (in [0, lap
 #: length) on a closed road); ``speed_along_road`` its rate over the last step [m/s];
 #: ``lap`` the laps completed on a closed road (0 on an open one); ``mu`` the friction
-#: coefficient the tires had this step (the vehicle's, or a friction profile's at s).
+#: coefficient the tires had this step (the vehicle's, or a friction profile's at s);
+#: ``sideslip`` the body sideslip atan2(vy, vx) [rad]; ``drag_force`` and
+#: ``rolling_resistance_force`` the resistances along body x against vx [N]
+#: (dynamics.resistance_forces; 0 without them).
 INFO_KEYS = (
     STATE_NAMES
-    + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear")
+    + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear", "sideslip", "drag_force",
+       "rolling_resistance_force")
     + INPUT_NAMES
     + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
     + REWARD_TERMS

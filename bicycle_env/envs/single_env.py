@@ -242,8 +242,11 @@ class BicyclePlanarEnv(gym.Env):
     |                     |                  | ``"road"``: the road's speed profile (a fixed road or |
     |                     |                  | a road set only)                                      |
     | ``dt``              | 0.05             | control period [s]                                    |
-    | ``substeps``        | 4                | RK4 steps per control period (even); a vehicle whose  |
-    |                     |                  | low-speed lateral modes need more is refused          |
+    | ``substeps``        | None             | RK4 steps per control period (even); None: the fewest |
+    |                     | (automatic)      | from 4 up that integrate the vehicle's low-speed      |
+    |                     |                  | lateral modes stably (4 for the report's vehicle; a   |
+    |                     |                  | distribution: every vehicle it can draw); a given     |
+    |                     |                  | count too few for the vehicle is refused              |
     | ``max_steer``       | 0.3              | rad                                                   |
     | ``max_torque``      | 2500.0           | N m                                                   |
     | ``full_inputs``     | False            | 4-D action with rear torque and rear steer            |
@@ -304,7 +307,7 @@ class BicyclePlanarEnv(gym.Env):
         road: str | Road | Sequence[Road] | None = "random",
         target_speed: float | str = 20.0,
         dt: float = 0.05,
-        substeps: int = 4,
+        substeps: int | None = None,
         max_steer: float = 0.3,
         max_torque: float = 2500.0,
         full_inputs: bool = False,

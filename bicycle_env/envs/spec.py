@@ -61,6 +61,26 @@ def check_numeric_info(numeric_info) -> bool:
     return bool(numeric_info)
 
 
+#: The fewest RK4 substeps per control period an env takes when ``substeps`` is not
+#: given: the report's vehicle needs 4 at the default 0.05 s (2 would put its 119.5 1/s
+#: low-speed rate at 2.99 times the step, past RK4's 2.785), and 4 is the accuracy
+#: docs/physics.md section 6 records (5.6e-7 of each state's range), which a vehicle
+#: soft enough for 2 keeps.
+MIN_DEFAULT_SUBSTEPS = 4
+
+
+def stable_substeps(params: VehicleParams, dt: float) -> int:
+    """The fewest even RK4 substeps per control period of ``dt`` [s] that integrate
+    the vehicle's low-speed lateral modes stably: rate * dt / substeps <=
+    RK4_REAL_STABILITY_LIMIT, with the rate of ``dynamics.low_speed_lateral_rate``
+    (what :meth:`LaneKeepingSpec.check_vehicle` requires)."""
+    rate = low_speed_lateral_rate(params)
+    substeps = max(2, 2 * math.ceil(rate * dt / RK4_REAL_STABILITY_LIMIT / 2))
+    while rate * dt / substeps > RK4_REAL_STABILITY_LIMIT:  # against rounding at the boundary
+        substeps += 2
+    return substeps
+
+
 #: Spin-out's default sideslip bound [rad] (``max_sideslip``; see
 #: ``core.layouts.SPIN_MIN_SPEED``): kinematic rolling at full steer stays below
 #: 0.2 rad, a recoverable slide below about 0.15 rad.
@@ -168,7 +188,7 @@ class LaneKeepingSpec:
     road: str | Road | tuple[Road, ...] | None = "random"
     target_speed: float | str = 20.0
     dt: float = 0.05
-    substeps: int = 4
+    substeps: int | None = None
     max_steer: float = 0.3
     max_torque: float = 2500.0
     full_inputs: bool = False
@@ -208,10 +228,15 @@ class LaneKeepingSpec:
                                  + f", got {value!r}")
             set_(self, name, float(value))
         substeps = self.substeps
-        if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
+        # Not a field: replace() and as_kwargs() give None again, so that another
+        # vehicle gets its own count.
+        self.__dict__["_substeps_given"] = substeps is not None
+        if substeps is None:
+            substeps = self._default_substeps()
+        elif isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 2 \
                 or substeps % 2:
             # Even: the road coordinates step with the vehicle state at mid-period.
-            raise ValueError(f"substeps must be an even integer >= 2, got {substeps!r}")
+            raise ValueError(f"substeps must be an even integer >= 2 or None (automatic), got {substeps!r}")
         set_(self, "substeps", int(substeps))
         for name in ("max_steer", "max_steer_rear"):
             if getattr(self, name) >= 0.5 * math.pi:
@@ -317,6 +342,56 @@ class LaneKeepingSpec:
         """The vehicle before the first reset: ``params``, or the distribution's first."""
         return self.params if self.distribution is None else self.params.vehicles[0]
 
+    @property
+    def substeps_given(self) -> bool:
+        """Whether ``substeps`` was given (False: chosen for the vehicle, see
+        :meth:`_default_substeps`)."""
+        return self.__dict__.get("_substeps_given", True)
+
+    def _default_substeps(self) -> int:
+        # substeps=None: the fewest even count from MIN_DEFAULT_SUBSTEPS up that every
+        # vehicle params can be (a distribution's every draw, by its stiffest corners)
+        # integrates stably.
+        if isinstance(self.params, VehicleDistribution):
+            vehicles = [vehicle for _, _, vehicle in self._stiffest_draws(self.params)]
+        else:
+            vehicles = [self.params]
+        return max(MIN_DEFAULT_SUBSTEPS, *(stable_substeps(vehicle, self.dt) for vehicle in vehicles))
+
+    def covering(self, vehicles) -> "LaneKeepingSpec":
+        """This task with its chosen (not given) substeps raised, if need be, to what
+        each of ``vehicles`` needs (VehicleParams, or mappings of their fields; others
+        are left for the caller to refuse): the vector env's sequence of vehicles.
+        Itself when substeps were given or already suffice."""
+        if self.substeps_given:
+            return self
+        needed = self.substeps
+        for vehicle in vehicles:
+            try:
+                needed = max(needed, stable_substeps(from_mapping(VehicleParams, vehicle, "params"), self.dt))
+            except (TypeError, ValueError):
+                continue
+        if needed == self.substeps:
+            return self
+        spec = self.replace(substeps=needed)
+        spec.__dict__["_substeps_given"] = False
+        return spec
+
+    @staticmethod
+    def _stiffest_draws(distribution: VehicleDistribution):
+        # (k, worst, vehicle) for the four stiffest vehicles the distribution can draw
+        # from each of its base vehicles k (see check_distribution); worst holds the
+        # fields they share.
+        for k, base in enumerate(distribution.vehicles):
+            one = dataclasses.replace(distribution, vehicles=(base,), weights=None)
+            low = {name: one.bounds(name)[0] for name in FIELD_NAMES}
+            high = {name: one.bounds(name)[1] for name in FIELD_NAMES}
+            worst = dict(low, cornering_stiffness_front=high["cornering_stiffness_front"],
+                         cornering_stiffness_rear=high["cornering_stiffness_rear"])
+            for a in (low["a"], high["a"]):
+                for b in (low["b"], high["b"]):
+                    yield k, worst, VehicleParams(**dict(worst, a=a, b=b))
+
     def check_distribution(self, distribution: VehicleDistribution) -> None:
         """Refuse a distribution that could draw a vehicle :meth:`check_vehicle` refuses,
         or a friction range with the linear tire. The lateral rate grows with the
@@ -327,23 +402,16 @@ class LaneKeepingSpec:
         draw."""
         if distribution.varies_friction:
             require_grip_limited_tire(self.tire, "a VehicleDistribution with a mu range")
-        for k, base in enumerate(distribution.vehicles):
-            one = dataclasses.replace(distribution, vehicles=(base,), weights=None)
-            low = {name: one.bounds(name)[0] for name in FIELD_NAMES}
-            high = {name: one.bounds(name)[1] for name in FIELD_NAMES}
-            worst = dict(low, cornering_stiffness_front=high["cornering_stiffness_front"],
-                         cornering_stiffness_rear=high["cornering_stiffness_rear"])
-            for a in (low["a"], high["a"]):
-                for b in (low["b"], high["b"]):
-                    try:
-                        self.check_vehicle(VehicleParams(**dict(worst, a=a, b=b)))
-                    except ValueError as error:
-                        raise ValueError(
-                            f"params: the VehicleDistribution can draw from its vehicles[{k}] a vehicle as "
-                            f"light and stiff as mass={worst['mass']:g} kg, yaw_inertia="
-                            f"{worst['yaw_inertia']:g} kg m^2, stiffnesses "
-                            f"{worst['cornering_stiffness_front']:g}, {worst['cornering_stiffness_rear']:g} "
-                            f"N/rad, slip_speed_floor={worst['slip_speed_floor']:g} m/s: {error}") from None
+        for k, worst, vehicle in self._stiffest_draws(distribution):
+            try:
+                self.check_vehicle(vehicle)
+            except ValueError as error:
+                raise ValueError(
+                    f"params: the VehicleDistribution can draw from its vehicles[{k}] a vehicle as "
+                    f"light and stiff as mass={worst['mass']:g} kg, yaw_inertia="
+                    f"{worst['yaw_inertia']:g} kg m^2, stiffnesses "
+                    f"{worst['cornering_stiffness_front']:g}, {worst['cornering_stiffness_rear']:g} "
+                    f"N/rad, slip_speed_floor={worst['slip_speed_floor']:g} m/s: {error}") from None
 
     def check_vehicle(self, params: VehicleParams) -> None:
         """Refuse a vehicle this task cannot integrate stably: a stiff, light vehicle's
@@ -372,8 +440,12 @@ class LaneKeepingSpec:
         return value
 
     def as_kwargs(self) -> dict:
-        """The fields by name: the env arguments that make this task."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The fields by name: the env arguments that make this task (``substeps`` None
+        where it was chosen for the vehicle, so that another vehicle gets its own)."""
+        kwargs = {f.name: getattr(self, f.name) for f in fields(self)}
+        if not self.substeps_given:
+            kwargs["substeps"] = None
+        return kwargs
 
     def replace(self, **changes) -> "LaneKeepingSpec":
         """A copy with some fields changed (validated like a new spec)."""

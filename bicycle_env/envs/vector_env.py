@@ -441,7 +441,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
             if len(vehicles) != num_envs:
                 raise ValueError(f"params must be one VehicleParams or one per sub-env ({num_envs}), "
                                  f"got {len(vehicles)}")
-            self.task = LaneKeepingSpec(params=vehicles[0], **env_kwargs)
+            # substeps=None: the count every sub-env's vehicle needs.
+            self.task = LaneKeepingSpec(params=vehicles[0], **env_kwargs).covering(vehicles)
             checked = []
             for i, vehicle in enumerate(vehicles):
                 try:

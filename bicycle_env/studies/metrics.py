@@ -41,7 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..vehicle.params import GRAVITY, VehicleParams
+from ..vehicle.params import GRAVITY, NEUTRAL_STEER_TOLERANCE, VehicleParams
 
 # --- steady-state detection and fitting --------------------------------------
 #: Through-origin fit instead of regression when the quasi-steady samples' ay/g
@@ -470,7 +470,8 @@ def iso4138_metrics(traj, params: VehicleParams | None = None,
     ramp starts (detected from the steer if ``ramp_start`` is None). Returns
     ``understeer_gradient`` [rad/g] (at ay = 0; ``understeer_gradient_deg`` in deg/g),
     ``understeer_gradient_at_<level>g`` (local gradient at ISO4138_REPORT_LEVELS),
-    ``characteristic_speed`` sqrt(g L / K) [m/s] (nan unless understeer),
+    ``characteristic_speed`` sqrt(g L / K) [m/s] (inf for |K| below
+    ``params.NEUTRAL_STEER_TOLERANCE``, as for VehicleParams; nan for oversteer),
     ``yaw_rate_gain`` r / delta [1/s] (slope, with intercept, over ISO4138_LINEAR_RANGE),
     ``max_lateral_acceleration`` [g] reached, ``speed`` [m/s] (mean Vx), and the fit's
     ``fit_intercept`` c0 [rad] (the lag behind the ramp) and ``fit_cubic`` c3 [rad/g^3].
@@ -503,7 +504,8 @@ def iso4138_metrics(traj, params: VehicleParams | None = None,
         "understeer_gradient_steering_wheel_deg": p.steering_ratio * math.degrees(k),
         "steering_wheel_angle_gradient_deg": p.steering_ratio * math.degrees(
             k + GRAVITY * p.wheelbase / (speed * speed)),
-        "characteristic_speed": math.sqrt(GRAVITY * p.wheelbase / k) if k > 0 else math.nan,
+        "characteristic_speed": (math.inf if abs(k) < NEUTRAL_STEER_TOLERANCE
+                                 else math.sqrt(GRAVITY * p.wheelbase / k) if k > 0 else math.nan),
     }
     for level in ISO4138_REPORT_LEVELS:
         out[f"understeer_gradient_at_{level:g}g".replace(".", "_")] = fit.gradient_at(level)

@@ -1,7 +1,8 @@
 """Regenerate the report's figures and the handling tests' figures.
 
     python -m bicycle_env.studies.report --out DIR [--tire linear|nonlinear] [--speed V]
-                                 [--mass 3090 --a 1.65 ... any VehicleParams field]
+                                 [--vehicle PRESET] [--mass 3090 --a 1.65 ... any VehicleParams field]
+    python -m bicycle_env.studies.report --list-vehicles
 
 writes into DIR:
 
@@ -19,7 +20,9 @@ writes into DIR:
   every ISO figure, and the settings used.
 
 ``--tire`` picks the tire of every run except section 3.4 (which compares both);
-``--speed`` [m/s] replaces every scenario's own initial / test speed. matplotlib
+``--speed`` [m/s] replaces every scenario's own initial / test speed; ``--vehicle``
+starts from a preset of ``bicycle_env.vehicle.presets`` (``--list-vehicles`` lists
+them), and the field options change its fields. matplotlib
 (Agg backend) is imported only here, and only when figures are drawn.
 """
 
@@ -39,6 +42,7 @@ import numpy as np
 
 from . import catalogue as scenarios, metrics
 from ..vehicle.params import GRAVITY, VehicleParams
+from ..vehicle.presets import PRESET_SOURCES, PRESETS, handling_summary, preset
 from ..common.cli import HelpFormatter, float_in, output_dir, require_extras
 from ..roads.road import Road
 
@@ -553,8 +557,39 @@ def _field_help() -> dict[str, str]:
     for field in dataclasses.fields(VehicleParams):
         match = re.search(rf"^\s*{field.name}: (.+?)(?=^\s*\w+: |\Z)", doc, re.M | re.S)
         text = " ".join(match.group(1).split()) if match else field.name
-        out[field.name] = f"{text} (default {field.default:g})"
+        out[field.name] = f"{text} (default: the preset's; the report's is {field.default:g})"
     return out
+
+
+def preset_name(text: str) -> str:
+    """A name of ``bicycle_env.vehicle.presets.PRESETS`` (the ``--vehicle`` type)."""
+    if text not in PRESETS:
+        raise argparse.ArgumentTypeError(f"unknown vehicle preset {text!r}; expected one of {sorted(PRESETS)} "
+                                         "(see --list-vehicles)")
+    return text
+
+
+def vehicle_list() -> str:
+    """What ``--list-vehicles`` prints: each preset's name, handling and source."""
+    lines = []
+    for name, params in PRESETS.items():
+        h = handling_summary(params)
+        speed = "neutral steer" if h["speed_kind"] == "neutral" else f"{h['speed_kind']} speed {h['speed']:.1f} m/s"
+        k_deg = 0.0 if h["speed_kind"] == "neutral" else h["kus_deg_per_g"]
+        lines.append(f"{name}: m {params.mass:,.0f} kg, K_us {k_deg:.3f} deg/g, {speed}; "
+                     f"{PRESET_SOURCES[name]}")
+    return "\n".join(lines)
+
+
+class _ListVehicles(argparse.Action):
+    # Prints the presets and exits while parsing, as --version does, so that the
+    # required --out need not be given.
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(vehicle_list())
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -571,7 +606,11 @@ def build_parser() -> argparse.ArgumentParser:
                              "scenario's own: the report's 20 m/s, ISO 7401 and sine with dwell at 80 km/h, "
                              "ISO 3888 at 60 km/h; see bicycle_env.studies.catalogue)")
     parser.add_argument("--quiet", action="store_true", help="no progress display")
-    group = parser.add_argument_group("vehicle parameters (VehicleParams fields, SI)")
+    parser.add_argument("--vehicle", type=preset_name, default="report", metavar="PRESET",
+                        help="the preset vehicle to start from (bicycle_env.vehicle.presets); the field "
+                             "options below change its fields")
+    parser.add_argument("--list-vehicles", action=_ListVehicles, help="list the presets and exit")
+    group = parser.add_argument_group("vehicle parameters (VehicleParams fields, SI; default: the preset's)")
     for name, text in _field_help().items():
         group.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float_in(-math.inf, math.inf),
                            default=None, help=text)
@@ -585,7 +624,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     overrides = {f.name: getattr(args, f.name) for f in dataclasses.fields(VehicleParams)
                  if getattr(args, f.name) is not None}
     try:
-        args.params = VehicleParams(**overrides)
+        args.params = preset(args.vehicle).replace(**overrides)
     except ValueError as err:
         parser.error(str(err))
     return args

@@ -24,7 +24,7 @@ cumulative weights): the same arithmetic as :meth:`VehicleDistribution.from_unif
 so that both give the same vehicle bit for bit (``tests/test_distributions.py``).
 
 Every distribution is checked when built: bounds finite, low <= high, inside each
-field's validity (all positive, ``shape_factor`` <= 2), unknown field names refused by
+field's validity (all positive, ``shape_factor`` <= 2, the resistances >= 0), unknown field names refused by
 name, and a payload's position range inside the wheelbase of every vehicle the ranges
 allow, so that every draw is a valid ``VehicleParams``.
 """
@@ -41,7 +41,7 @@ from numba import njit
 
 from ..common.episode_rng import next_uniform
 from ..common.layout import index_of
-from .params import GRAVITY, P, VehicleParams
+from .params import GRAVITY, NONNEGATIVE_FIELDS, P, VehicleParams
 from .presets import preset
 
 #: ``VehicleParams`` field names, in their order.
@@ -296,7 +296,11 @@ class VehicleDistribution:
                 continue
             low, high = self.field_bounds(name)
             source = ("ranges" if name in self.ranges else "scales" if name in self.scales else "vehicles")
-            if not low > 0.0:
+            if name in NONNEGATIVE_FIELDS:
+                if not low >= 0.0:
+                    raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {low!r}; "
+                                     "it must stay >= 0")
+            elif not low > 0.0:
                 raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {low!r}; "
                                  "it must stay > 0")
             if name in _FIELD_MAXIMA and high > _FIELD_MAXIMA[name]:
@@ -461,6 +465,10 @@ def vehicle_row(fields, row):
     row[P.slip_speed_floor] = fields[F.slip_speed_floor]
     row[P.inv_mass] = 1.0 / fields[F.mass]
     row[P.inv_yaw_inertia] = 1.0 / fields[F.yaw_inertia]
+    # params.drag_factor and params.rolling_force, the same operations in the same order
+    row[P.drag_factor] = 0.5 * fields[F.air_density] * fields[F.drag_area]
+    row[P.rolling_force] = fields[F.rolling_resistance] * fields[F.mass] * GRAVITY
+    row[P.rolling_slope] = row[P.rolling_force] / fields[F.slip_speed_floor]
 
 
 @njit(cache=True)

@@ -11,7 +11,7 @@ standard rear-steer terms added; see ``docs/physics.md``)::
 
     Fxf = Qf / Rfe,  Fxr = Qr / Rre   (limited to +-mu Fz with the nonlinear tire)
     alpha_f = delta_f - (Vy + a r) / Vx,  alpha_r = delta_r - (Vy - b r) / Vx
-    m (dVx/dt - r Vy) = Fxf cos df - Fyf sin df + Fxr cos dr - Fyr sin dr
+    m (dVx/dt - r Vy) = Fxf cos df - Fyf sin df + Fxr cos dr - Fyr sin dr - F_drag - F_roll
     m (dVy/dt + r Vx) = Fxf sin df + Fyf cos df + Fxr sin dr + Fyr cos dr
     Izz dr/dt         = a (Fxf sin df + Fyf cos df) - b (Fxr sin dr + Fyr cos dr)
     dpsi/dt = r,  dX/dt = Vx cos psi - Vy sin psi,  dY/dt = Vx sin psi + Vy cos psi
@@ -37,6 +37,22 @@ continuous, and its steady state is kinematic rolling (the axle's lateral
 velocity goes to Vx delta, so r -> Vx (df - dr) / L with small-angle slip and
 Vx (tan df - tan dr) / L with exact slip), which is what a real car does when it
 crawls. There is no switch between models and nothing to tune but the floor.
+
+Resistances
+-----------
+Aerodynamic drag and rolling resistance act along the body x axis, against Vx
+(``resistance_forces``; both 0 for the report's vehicle, whose equations are then
+unchanged bit for bit)::
+
+    F_drag = 0.5 rho C_d A Vx |Vx|
+    F_roll = c_rr m g clip(Vx / v_floor, -1, 1)
+
+Drag along body x only, as the single-track models of the literature write it (the
+body sideslip is small where drag matters). The rolling resistance falls linearly
+to zero below the slip speed floor instead of switching sign at Vx = 0: the force is
+continuous (a fixed-step integrator does not chatter about standstill), a car at rest
+stays at rest, and its rate c_rr g / v_floor (0.15 1/s at c_rr = 0.015) is far too
+slow to matter to the RK4 step.
 """
 
 from __future__ import annotations
@@ -211,6 +227,28 @@ def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     return alpha_f, alpha_r, fy_f, fy_r
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def resistance_forces(vx, p):
+    """(F_drag, F_roll) [N]: the aerodynamic drag 0.5 rho C_d A Vx |Vx| and the rolling
+    resistance c_rr m g clip(Vx / v_floor, -1, 1) of the vehicle ``p`` (a
+    ``VehicleRow``), each along body x against Vx (module docstring). Both are 0 for
+    a vehicle without them."""
+    drag = p.drag_factor * (vx * abs(vx))
+    rolling = min(max(p.rolling_slope * vx, -p.rolling_force), p.rolling_force)
+    return drag, rolling
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def body_sideslip(vx, vy):
+    """The body sideslip angle atan2(Vy, Vx) [rad] of the CG's velocity, in [-pi, pi]
+    (0 at rest), written with ``trig.atan`` and selects so that a block loop that
+    computes it still vectorises."""
+    ratio = vy / vx if vx != 0.0 else 0.0
+    angle = atan(ratio)
+    angle = angle + math.copysign(math.pi, vy) if vx < 0.0 else angle
+    return math.copysign(0.5 * math.pi, vy) if vx == 0.0 and vy != 0.0 else angle
+
+
 @njit(cache=True, inline="always")
 def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(dVx/dt, dVy/dt, dr/dt, ay): body-frame accelerations [m/s^2, rad/s^2] and the
@@ -219,7 +257,8 @@ def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     sin_f, cos_f, sin_r, cos_r = held.sin_steer, held.cos_steer, held.sin_steer_rear, held.cos_steer_rear
     front_lateral = held.fx_front * sin_f + fy_f * cos_f  # body-y force of the front axle
     rear_lateral = held.fx_rear * sin_r + fy_r * cos_r
-    force_x = held.fx_front * cos_f - fy_f * sin_f + held.fx_rear * cos_r - fy_r * sin_r
+    drag, rolling = resistance_forces(vx, p)
+    force_x = (held.fx_front * cos_f - fy_f * sin_f + held.fx_rear * cos_r - fy_r * sin_r) - (drag + rolling)
     force_y = front_lateral + rear_lateral
     yaw_moment = p.a * front_lateral - p.b * rear_lateral
     # Multiplying by stored reciprocals keeps divisions off the RK4 stages' critical path.
@@ -280,9 +319,13 @@ def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps):
 def front_torque_for(acceleration, vx, vy, yaw_rate, steer, fy_front, params: VehicleParams) -> float:
     """Front wheel torque [N m] that gives the body a longitudinal acceleration
     dVx/dt = ``acceleration`` [m/s^2], from the Vx equation with no rear force:
-    Qf = Rfe (m (dVx/dt - r Vy) + Fyf sin df) / cos df. Speed controllers use it as
-    feed-forward for the tire's drag (-Fyf sin df) and the r Vy coupling."""
+    Qf = Rfe (m (dVx/dt - r Vy) + Fyf sin df + F_drag + F_roll) / cos df. Speed
+    controllers use it as feed-forward for the tire's drag (-Fyf sin df), the
+    resistances (``resistance_forces``) and the r Vy coupling."""
     force = params.mass * (acceleration - yaw_rate * vy) + fy_front * math.sin(steer)
+    if params.drag_area > 0.0 or params.rolling_resistance > 0.0:
+        drag, rolling = resistance_forces(float(vx), params.to_row())
+        force += drag + rolling
     return params.wheel_radius_front * force / math.cos(steer)
 
 

@@ -32,6 +32,9 @@ GRAVITY = 9.81
 PARAM_NAMES = (
     "mass", "yaw_inertia", "a", "b", "c_front", "c_rear", "radius_front", "radius_rear",
     "mu", "shape", "fz_front", "fz_rear", "slip_speed_floor", "inv_mass", "inv_yaw_inertia",
+    # the resistances (dynamics.resistance_forces): 0.5 rho C_d A [kg/m], the rolling
+    # resistance c_rr m g [N] and its slope below the slip speed floor [N s/m]
+    "drag_factor", "rolling_force", "rolling_slope",
 )
 N_PARAMS = len(PARAM_NAMES)
 #: The kernels' vehicle: a named tuple of floats (``p.a``, ``p.mu``), which numba keeps
@@ -41,6 +44,16 @@ VehicleRow = namedtuple("VehicleRow", PARAM_NAMES)
 #: array of a batch): ``P.mu``.
 P = index_of(PARAM_NAMES, "ParamIndex")
 
+
+#: |K_us| [rad/g] below which a vehicle is neutral steer (``characteristic_speed`` and
+#: ``critical_speed`` both infinite): Fz/C of two axles with the same stiffness per unit
+#: load differ only by rounding (about 1e-17).
+NEUTRAL_STEER_TOLERANCE = 1e-12
+#: Fields that may be 0 (a resistance left out); every other field must be > 0.
+NONNEGATIVE_FIELDS = ("drag_area", "air_density", "rolling_resistance")
+#: Air density [kg/m^3] of the ISA at sea level, 15 degC: the default of
+#: ``VehicleParams.air_density``.
+SEA_LEVEL_AIR_DENSITY = 1.225
 
 _Config = TypeVar("_Config")
 
@@ -72,6 +85,18 @@ def _require(name: str, value: float, *, positive: bool = True) -> None:
         raise ValueError(f"VehicleParams.{name} must be finite, got {value!r}")
     if positive and not value > 0:
         raise ValueError(f"VehicleParams.{name} must be > 0, got {value!r}")
+    if not positive and not value >= 0:
+        raise ValueError(f"VehicleParams.{name} must be >= 0, got {value!r}")
+
+
+def drag_factor(air_density: float, drag_area: float) -> float:
+    """0.5 rho C_d A [kg/m]: the drag force over Vx |Vx|."""
+    return 0.5 * air_density * drag_area
+
+
+def rolling_force(rolling_resistance: float, mass: float) -> float:
+    """c_rr m g [N]: the rolling resistance above the slip speed floor."""
+    return rolling_resistance * mass * GRAVITY
 
 
 @dataclass(frozen=True)
@@ -102,6 +127,13 @@ class VehicleParams:
         steering_ratio: overall steering ratio i_s [-]: steering-wheel angle = i_s x
             road-wheel angle. A presentation quantity (the ISO handling tests quote
             steering-wheel angles); it does not enter the dynamics or the kernels' array.
+        drag_area: aerodynamic drag coefficient times frontal area C_d A [m^2]; the drag
+            force 0.5 rho C_d A Vx |Vx| [N] opposes Vx. 0 (the report's model: no drag).
+        air_density: air density rho [kg/m^3] of the drag force (1.225, the ISA at sea
+            level, 15 degC; it acts only with drag_area > 0).
+        rolling_resistance: rolling resistance coefficient c_rr [-]; the force
+            c_rr m g [N] opposes Vx, falling linearly to 0 below slip_speed_floor (a
+            continuous force, so that a car at rest stays at rest). 0 (the report's model).
     """
 
     mass: float = 3090.0
@@ -116,10 +148,13 @@ class VehicleParams:
     shape_factor: float = 2.0
     slip_speed_floor: float = 1.0
     steering_ratio: float = 16.0
+    drag_area: float = 0.0
+    air_density: float = SEA_LEVEL_AIR_DENSITY
+    rolling_resistance: float = 0.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            _require(field.name, getattr(self, field.name))
+            _require(field.name, getattr(self, field.name), positive=field.name not in NONNEGATIVE_FIELDS)
         if self.shape_factor > 2.0:
             raise ValueError(
                 f"VehicleParams.shape_factor must be in (0, 2], got {self.shape_factor!r}"
@@ -162,11 +197,17 @@ class VehicleParams:
         )
 
     @property
+    def neutral_steer(self) -> bool:
+        """|K_us| < NEUTRAL_STEER_TOLERANCE: neutral steer up to rounding."""
+        return abs(self.understeer_gradient) < NEUTRAL_STEER_TOLERANCE
+
+    @property
     def characteristic_speed(self) -> float:
         """sqrt(g L / K_us) [m/s]: the speed of peak yaw-rate gain of an understeering
-        vehicle. ``inf`` for neutral steer, ``nan`` for oversteer (see ``critical_speed``)."""
+        vehicle. ``inf`` for neutral steer (``neutral_steer``), ``nan`` for oversteer
+        (see ``critical_speed``)."""
         k = self.understeer_gradient
-        if k == 0.0:
+        if self.neutral_steer:
             return math.inf
         if k < 0.0:
             return math.nan
@@ -175,9 +216,9 @@ class VehicleParams:
     @property
     def critical_speed(self) -> float:
         """sqrt(-g L / K_us) [m/s]: above it an oversteering vehicle is unstable.
-        ``inf`` for neutral steer and understeer."""
+        ``inf`` for neutral steer (``neutral_steer``) and understeer."""
         k = self.understeer_gradient
-        if k >= 0.0:
+        if self.neutral_steer or k >= 0.0:
             return math.inf
         return math.sqrt(-GRAVITY * self.wheelbase / k)
 
@@ -199,7 +240,10 @@ class VehicleParams:
             mu=self.mu, shape=self.shape_factor,
             fz_front=self.static_load_front, fz_rear=self.static_load_rear,
             slip_speed_floor=self.slip_speed_floor,
-            inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia)
+            inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia,
+            drag_factor=drag_factor(self.air_density, self.drag_area),
+            rolling_force=rolling_force(self.rolling_resistance, self.mass),
+            rolling_slope=rolling_force(self.rolling_resistance, self.mass) / self.slip_speed_floor)
 
     def to_array(self) -> np.ndarray:
         """``to_row()`` as a float64 array (N_PARAMS,), columns ``P``: one row of a batch's

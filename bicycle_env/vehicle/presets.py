@@ -51,7 +51,7 @@ import math
 import types
 
 from ..common.cli import HelpFormatter
-from .params import GRAVITY, VehicleParams
+from .params import GRAVITY, NEUTRAL_STEER_TOLERANCE, VehicleParams  # noqa: F401  (the table's tolerance)
 
 # US customary units of the CommonRoad parameter files, as that source converts them.
 _POUND_FORCE_N = 4.4482216152605
@@ -67,11 +67,6 @@ _COMMONROAD_WHEEL_RADIUS = 0.344  # m
 #: Assumed steering ratios where the source gives none [-].
 ASSUMED_CAR_STEERING_RATIO = 16.0
 ASSUMED_BUS_STEERING_RATIO = 20.0
-
-#: |K_us| [rad/g] below which the table calls a vehicle neutral steer: Fz/C of two axles
-#: with the same stiffness per unit load differ only by rounding (about 1e-17).
-NEUTRAL_STEER_TOLERANCE = 1e-12
-
 
 def load_proportional_stiffness(mass: float, a: float, b: float, stiffness_per_load: float
                                 ) -> tuple[float, float]:
@@ -135,7 +130,7 @@ def handling_summary(params: VehicleParams) -> dict:
     with it: ``("characteristic", v)`` for understeer, ``("critical", v)`` for
     oversteer, ``("neutral", inf)`` when |K_us| is below NEUTRAL_STEER_TOLERANCE."""
     k = params.understeer_gradient
-    if abs(k) < NEUTRAL_STEER_TOLERANCE:
+    if params.neutral_steer:  # |K_us| < NEUTRAL_STEER_TOLERANCE
         kind, speed = "neutral", math.inf
     elif k > 0.0:
         kind, speed = "characteristic", params.characteristic_speed
