@@ -43,9 +43,10 @@ def bash_blocks(text: str) -> list[str]:
 
 
 def run_alone(block: str, cwd: Path) -> subprocess.CompletedProcess:
-    """``block`` run by a fresh interpreter in ``cwd``, with the checkout importable and
-    no display or sound device."""
+    """``block`` run by a fresh interpreter in ``cwd``, with the checkout importable, no
+    display or sound device, and ``cwd`` as its temp folder: what a block writes with
+    ``tempfile`` (the RecordVideo example's video) goes where the test's files go."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "SDL_VIDEODRIVER": "dummy", "SDL_AUDIODRIVER": "dummy",
-           "MPLBACKEND": "Agg"}
+           "MPLBACKEND": "Agg", "TMPDIR": str(cwd)}
     return subprocess.run([sys.executable, "-c", block], cwd=cwd, env=env, capture_output=True,
                           text=True, timeout=600)

@@ -94,3 +94,17 @@ def test_training_tables_are_what_train_py_printed(command, eval_json):
     assert report["status"] == "complete" and report["steps_run"] == report["num_timesteps"]
     assert table_after(command, page) == format_table(report["agents"], markdown=True).splitlines()
     assert f"    {train.summary_line(report)}" in page.read_text().splitlines()
+
+
+def test_the_layout_page_has_a_row_for_every_module():
+    """docs/layout.md is the tree: every module of bicycle_env/ (a floor's __init__ by
+    the floor's own row) is named in it, and it names no module that is gone."""
+    package = ROOT / "bicycle_env"
+    text = (DOCS / "layout.md").read_text()
+    named = set(re.findall(r"`((?:[a-z0-9_]+/)+[a-z0-9_]+\.py)`", text)) | {
+        f"{floor}/__init__.py" for floor in re.findall(r"\*\*`([a-z_]+)/`\*\*", text)}
+    modules = {path.relative_to(package).as_posix() for path in package.rglob("*.py")}
+    assert sorted(modules - named - {"__init__.py"}) == [], "modules without a row"
+    # a path under the package, or one of the repository (examples/rllib_cluster.py)
+    gone = [path for path in named if path not in modules and not (ROOT / path).is_file()]
+    assert sorted(gone) == [], "rows of modules that are gone"
