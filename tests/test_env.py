@@ -289,12 +289,17 @@ def test_generated_roads_are_drivable_at_target_speed(seed):
     # the sampled geometry is the integral of the heading: chords point along the
     # heading at their midpoint (to O(ds^2) of the curvature-slope jump at knots),
     # and a ten times finer sampling lands on the same points
+    # (every ds from 0, and the last sample at the length: a shorter last chord)
     step_heading = np.arctan2(np.diff(road.y), np.diff(road.x))
-    mid = road.heading_at(road.s[:-1] + 0.5 * road.ds)
+    mid = road.heading_at(0.5 * (road.s[:-1] + road.s[1:]))
     assert np.max(np.abs(np.angle(np.exp(1j * (step_heading - mid))))) < 1e-5
     fine = Road(road.knot_s, road.knot_curvature, sample_spacing=road.ds / 10)
-    np.testing.assert_allclose(fine.x[::10], road.x, atol=1e-6)
-    np.testing.assert_allclose(fine.y[::10], road.y, atol=1e-6)
+    uniform = 10 * np.arange(len(road.s) - 1)
+    np.testing.assert_allclose(fine.s[uniform], road.s[:-1], atol=1e-9)
+    np.testing.assert_allclose(fine.x[uniform], road.x[:-1], atol=1e-6)
+    np.testing.assert_allclose(fine.y[uniform], road.y[:-1], atol=1e-6)
+    assert fine.s[-1] == road.s[-1] == road.length
+    np.testing.assert_allclose((fine.x[-1], fine.y[-1]), (road.x[-1], road.y[-1]), atol=1e-6)
 
 
 def test_road_tracking_matches_geometry_on_a_circle():
