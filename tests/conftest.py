@@ -6,6 +6,8 @@ unasked, goes to one scratch folder of the session (``bicycle-env-tests-*`` in t
 temp folder), set here before any test module imports them, and inherited by the
 subprocesses the tests start:
 
+* the temp folder itself (``TMPDIR`` and ``tempfile.tempdir``), so that a temporary
+  file nobody removes (a page's code block's, a library's) goes too;
 * pytest's own base temp folder (``--basetemp``, unless one is given): ``tmp_path``
   lives there, not in ``pytest-of-<user>``;
 * hypothesis's storage folder (its constants and unicode caches, which it writes to
@@ -33,19 +35,28 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
-from hypothesis.configuration import set_hypothesis_home_dir
 
 SCRATCH = Path(tempfile.mkdtemp(prefix="bicycle-env-tests-"))
 
+# The session's temp folder, for this process and the ones it starts (the pages' code
+# blocks, the commands, worker processes): the scratch folder itself, which keeps the
+# paths of the sockets that multiprocessing makes there short (108 bytes at most).
+os.environ["TMPDIR"] = str(SCRATCH)
+tempfile.tempdir = str(SCRATCH)
 os.environ["SB3_LOGDIR"] = str(SCRATCH / "sb3")
 os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(SCRATCH / "torchinductor")
 os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = str(SCRATCH / "hypothesis")
 os.environ.setdefault("MPLCONFIGDIR", str(SCRATCH / "matplotlib"))
-set_hypothesis_home_dir(SCRATCH / "hypothesis")
 
-settings.register_profile("bicycle-env", database=None)
-settings.load_profile("bicycle-env")
+try:  # the RLlib venv of .ci/run runs tests/test_rllib.py without hypothesis
+    from hypothesis import settings
+    from hypothesis.configuration import set_hypothesis_home_dir
+except ImportError:
+    pass
+else:
+    set_hypothesis_home_dir(SCRATCH / "hypothesis")
+    settings.register_profile("bicycle-env", database=None)
+    settings.load_profile("bicycle-env")
 
 _given_basetemp = False
 _passed = False
