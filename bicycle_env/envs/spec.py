@@ -53,9 +53,9 @@ from ..roads.speed_profile import SpeedLimits, speed_profile
 from ..vehicle.tires import tire_model_code
 
 def check_numeric_info(numeric_info) -> bool:
-    """The envs' ``numeric_info`` argument: True leaves the string
-    ``termination_reason`` out of ``info`` (``termination_code`` says the same as a
-    number), for readers that take numbers only."""
+    """The envs' ``numeric_info`` argument: True (the default) leaves the string
+    ``termination_reason`` out of ``info``, so that every value is a number for readers
+    that take numbers only (``termination_code`` says the same); False adds it."""
     if not isinstance(numeric_info, (bool, np.bool_)):
         raise ValueError(f"numeric_info must be True or False, got {numeric_info!r}")
     return bool(numeric_info)
