@@ -737,3 +737,47 @@ def test_neutral_steer_has_infinite_characteristic_and_critical_speeds():
     # just outside the tolerance the ordinary formulas apply again
     p = VehicleParams(cornering_stiffness_front=76666.0, cornering_stiffness_rear=76666.0 * 16561.7 / 13751.2)
     assert not p.neutral_steer or abs(p.understeer_gradient) < NEUTRAL_STEER_TOLERANCE
+
+
+# --- load transfer: a CG height moves load between the axles -----------------------------
+
+def test_axle_loads_follow_the_longitudinal_acceleration():
+    """Fzf = b m g / L - m h ax / L, Fzr = a m g / L + m h ax / L (the moment balance
+    about the contact patches), summing to m g, each within [0, m g]; the compiled
+    dynamics.axle_loads gives VehicleParams.axle_loads; with h = 0 the static loads
+    whatever ax."""
+    from bicycle_env.vehicle.dynamics import axle_loads
+    p = VehicleParams(cg_height=0.55)
+    m, a, b, h, L = p.mass, p.a, p.b, p.cg_height, p.a + p.b
+    for ax in (-9.0, -3.2, 0.0, 1.7, 4.0):
+        front, rear = p.axle_loads(ax)
+        assert front == pytest.approx(b * m * G / L - m * h * ax / L, rel=1e-14)
+        assert rear == pytest.approx(a * m * G / L + m * h * ax / L, rel=1e-14)
+        assert front + rear == pytest.approx(m * G, rel=1e-14)
+        assert axle_loads(p.to_row(), ax) == (front, rear)
+        assert REPORT_PARAMS.axle_loads(ax) == (REPORT_PARAMS.static_load_front, REPORT_PARAMS.static_load_rear)
+    # a deceleration beyond g b / h would lift the rear axle: it carries nothing, the front all
+    lift = -1.01 * G * a / h
+    assert p.axle_loads(-lift)[0] == 0.0 and p.axle_loads(-lift)[1] == pytest.approx(m * G, rel=1e-14)
+    with pytest.raises(ValueError, match="cg_height must be >= 0"):
+        VehicleParams(cg_height=-0.1)
+
+
+def test_grip_limited_braking_settles_at_the_load_transfer_fixed_point():
+    """Straight-line braking at the front axle's grip limit (nonlinear tire, torque
+    beyond mu Fz R): Fxf = -mu Fzf and ax = -mu Fzf / m, so with the loads of the
+    previous period Fzf_k = Fzf_static + (mu h / L) Fzf_(k-1), which converges to
+    Fzf_static / (1 - mu h / L): the deceleration settles at mu Fzf_static / (m (1 -
+    mu h / L)), 22 % above the static loads' for h = 0.55 m, mu = 0.9. simulate
+    decelerates at that rate (from the change of Vx over a period, after the first
+    ten), the same run with h = 0 at mu Fzf_static / m."""
+    mu, h = 0.9, 0.55
+    p = VehicleParams(mu=mu, cg_height=h)
+    L = p.a + p.b
+    braking = _held([0.0, -6000.0, 0.0, 0.0], 1.0)
+    for params, expected in ((p, mu * p.static_load_front / (p.mass * (1.0 - mu * h / L))),
+                             (p.replace(cg_height=0.0), mu * p.static_load_front / p.mass)):
+        traj = simulate(_start(25.0), braking, 0.05, params, tire="nonlinear")
+        deceleration = -np.diff(traj[:, 0]) / 0.05
+        assert np.allclose(deceleration[10:], expected, rtol=1e-9)
+    assert mu * h / L > 0.16

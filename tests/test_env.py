@@ -623,3 +623,53 @@ def test_info_resistance_forces_and_a_coast_down():
     plain = BicyclePlanarEnv(road=None)
     _, info = plain.reset(options={"state": {"vx": 25.0}})
     assert info["drag_force"] == 0.0 and info["rolling_resistance_force"] == 0.0
+
+
+
+def test_info_axle_loads_follow_the_previous_steps_acceleration():
+    """With cg_height > 0, info["fz_front"] and info["fz_rear"] are the static loads
+    less and plus m h ax / L for the previous step's info["ax"] (at a reset: the
+    static loads), summing to m g; with cg_height 0 they are the static loads every
+    step. ax is dvx/dt - r vy: over a straight brake, the change of vx per period."""
+    params = VehicleParams(cg_height=0.6, mu=0.8)
+    # a torque limit past the front axle's grip (mu Fzf R = 3.5 kN m): braking at the limit
+    env = gym.make("BicyclePlanarNonlinear-v0", params=params, road=None, max_torque=8000.0)
+    _, info = env.reset(seed=0, options={"state": {"vx": 22.0}})
+    assert (info["fz_front"], info["fz_rear"]) == (params.static_load_front, params.static_load_rear)
+    rng = np.random.default_rng(1)
+    transfer = params.mass * params.cg_height / params.wheelbase
+    for k in range(120):
+        previous = info
+        action = rng.uniform(-1.0, 1.0, 2).astype(np.float32) if k >= 20 else np.array([0.0, -1.0], np.float32)
+        info = env.step(action)[4]
+        assert info["fz_front"] == pytest.approx(params.static_load_front - transfer * previous["ax"], rel=1e-12)
+        assert info["fz_rear"] == pytest.approx(params.static_load_rear + transfer * previous["ax"], rel=1e-12)
+        assert info["fz_front"] + info["fz_rear"] == pytest.approx(params.mass * 9.81, rel=1e-12)
+        if 5 <= k < 20:  # braking straight: ax is the deceleration
+            assert info["ax"] < -3.0 and info["fz_front"] > 1.1 * params.static_load_front
+    plain = BicyclePlanarEnv(road=None)
+    plain.reset(seed=0)
+    for _ in range(10):
+        info = plain.step(np.array([0.3, -1.0], np.float32))[4]
+        assert (info["fz_front"], info["fz_rear"]) == (plain.params.static_load_front, plain.params.static_load_rear)
+        assert info["ax"] < 0.0
+
+
+
+def test_simulate_takes_the_load_transfer_as_the_env_does():
+    """simulate (the scenarios' and notebooks' integrator) and the env hold the same
+    axle loads over each period (from the previous period's ax): 200 random steps of
+    the nonlinear tire at the grip limit with a CG height give the same states, bit
+    for bit."""
+    params = VehicleParams(cg_height=0.6, mu=0.8)
+    env = BicyclePlanarEnv(params=params, road=None, tire="nonlinear", max_torque=8000.0)
+    env.reset(seed=0, options={"state": {"vx": 22.0}})
+    actions = np.random.default_rng(2).uniform(-1.0, 1.0, (200, 2))
+    states = [[22.0, 0.0, 0.0, 0.0, 0.0, 0.0]]
+    for action in actions:
+        info = env.step(action)[4]
+        states.append([info[k] for k in STATE_KEYS])
+    inputs = np.zeros((200, 4))
+    inputs[:, 0] = actions[:, 0] * env.max_steer
+    inputs[:, 1] = actions[:, 1] * env.max_torque
+    assert np.array_equal(bicycle_env.simulate(states[0], inputs, env.dt, params, tire="nonlinear"), states)

@@ -627,3 +627,30 @@ def test_resistances_and_sideslip_match_sync_of_single_envs(env_id, mode):
         ranges={"drag_area": (0.0, 0.9), "rolling_resistance": (0.0, 0.02)})
     sync, native = make_pair(env_id, 3, mode, params=drawn, max_episode_steps=60)
     assert_same_run(sync, native, steps=130, seed=3, scale=0.3)
+
+
+
+#: Vehicles with CG heights (and one without), resistances on one.
+LOADED_VEHICLES = (
+    VEHICLES[0].replace(cg_height=0.55),
+    VEHICLES[1],
+    VEHICLES[2].replace(cg_height=0.9, drag_area=3.0, rolling_resistance=0.01),
+)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
+def test_load_transfer_matches_sync_of_single_envs(mode):
+    """With CG heights (per sub-env and drawn from a distribution) the native env gives
+    SyncVectorEnv's single envs step for step, info (ax, fz_front, fz_rear) included,
+    and the loads do move."""
+    sync, native = make_per_vehicle_pair("BicyclePlanarNonlinear-v0", mode, vehicles=LOADED_VEHICLES,
+                                         road="random")
+    assert_same_run(sync, native, steps=150, seed=9, scale=CRASH_SCALE)
+    info = native.step(np.tile(np.array([0.0, -1.0], np.float32), (3, 1)))[4]
+    info = native.step(np.tile(np.array([0.0, -1.0], np.float32), (3, 1)))[4]
+    static = np.array([v.static_load_front for v in LOADED_VEHICLES])
+    assert info["fz_front"][1] == static[1] and np.all(info["fz_front"][[0, 2]] != static[[0, 2]])
+    drawn = bicycle_env.vehicle.distributions.VehicleDistribution(
+        "bmw_320i", ranges={"cg_height": (0.0, 0.7)}, load=bicycle_env.PointLoad((0.0, 300.0), (-1.0, 1.0)))
+    sync, native = make_pair("BicyclePlanarNonlinear-v0", 3, mode, params=drawn, max_episode_steps=60)
+    assert_same_run(sync, native, steps=130, seed=3, scale=0.5)

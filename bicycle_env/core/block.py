@@ -85,9 +85,10 @@ BLOCK_ROWS = (
     + ("preview_road_end", "preview_road_start", "preview_within", "preview_entry")
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES
-    # observed: the body sideslip [rad] and the resistances [N] (after the rows above,
-    # whose offsets the compiled kernels of the other modules hold)
-    + ("sideslip", "drag_force", "rolling_resistance_force")
+    # observed: the body sideslip [rad], the resistances [N] and the body longitudinal
+    # acceleration [m/s^2] that the next step's axle loads follow (after the rows
+    # above, whose offsets the compiled kernels of the other modules hold)
+    + ("sideslip", "drag_force", "rolling_resistance_force", "ax")
 )
 N_BLOCK_ROWS = len(BLOCK_ROWS)
 #: Row offsets: ``buf[ROW.<name> + j]`` is slot j's value of row <name>.
@@ -121,7 +122,7 @@ def vehicle_at(buf, j):
         fz_rear=buf[ROW.fz_rear + j], slip_speed_floor=buf[ROW.slip_speed_floor + j],
         inv_mass=buf[ROW.inv_mass + j], inv_yaw_inertia=buf[ROW.inv_yaw_inertia + j],
         drag_factor=buf[ROW.drag_factor + j], rolling_force=buf[ROW.rolling_force + j],
-        rolling_slope=buf[ROW.rolling_slope + j])
+        rolling_slope=buf[ROW.rolling_slope + j], load_transfer=buf[ROW.load_transfer + j])
 
 
 # The loaders take the 2-D array and the row index, not the row: a row view costs an

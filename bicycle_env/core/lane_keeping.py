@@ -47,6 +47,7 @@ from ..vehicle.dynamics import (
     SLIP_EXACT,
     SLIP_SMALL_ANGLE,
     axle_lateral_forces,
+    axle_loads,
     body_accelerations,
     body_sideslip,
     resistance_forces,
@@ -210,7 +211,9 @@ def _forces_block(buf, m, tire_model, slip_model):
         vy = buf[ROW.vy + j]
         r = buf[ROW.yaw_rate + j]
         alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
-        buf[ROW.ay + j] = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)[3]
+        accelerations = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)
+        buf[ROW.ay + j] = accelerations[3]
+        buf[ROW.ax + j] = accelerations[4]
         drag, rolling = resistance_forces(vx, p)
         buf[ROW.sideslip + j] = body_sideslip(vx, vy)
         buf[ROW.drag_force + j] = drag
@@ -372,6 +375,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
         records[i, REC.lap] = buf[ROW.lap + j]
         records[i, REC.curvature] = buf[ROW.curvature + j]
         records[i, REC.road_heading] = buf[ROW.road_heading + j]
+        records[i, REC.ax] = buf[ROW.ax + j]
 
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
         obs[i, 6] = buf[ROW.steer_cmd + j]
@@ -597,6 +601,18 @@ def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_c
     return out
 
 
+@njit(cache=True, inline="always")
+def _axle_loads_block(buf, m):
+    # The axle loads of the period (dynamics.axle_loads) from each slot's ax at the end
+    # of the last one replace its static loads in the parameter rows, which the step
+    # gathers afresh from the parameter array; with cg_height 0 they are the static
+    # loads, bit for bit.
+    for j in range(m):
+        fz_front, fz_rear = axle_loads(vehicle_at(buf, j), buf[ROW.ax + j])
+        buf[ROW.fz_front + j] = fz_front
+        buf[ROW.fz_rear + j] = fz_rear
+
+
 @njit(cache=True)
 def _road_grip_block(buf, m, task):
     # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
@@ -682,6 +698,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         buf[ROW.road_heading + j] = records[i, REC.road_heading]
         buf[ROW.s_before + j] = records[i, REC.s]
         buf[ROW.prev_steer_cmd + j] = records[i, REC.prev_steer]
+        buf[ROW.ax + j] = records[i, REC.ax]
         # Commands saturate at the box; an action of length 2 drives front steer and
         # front torque only.
         steer_cmd = _clip_unit(actions[i, 0])
@@ -703,6 +720,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         _actuate_block(buf, m, rows, actuations, task)
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
+    _axle_loads_block(buf, m)
 
     dt = task[T.dt]
     _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))

@@ -29,7 +29,10 @@ RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + ("prev_steer",)
                 # the centreline's curvature [1/m] and heading [rad] at s, as the last
                 # observation looked them up: the first stage of the next step's road
                 # RK4 (road.advance_road_block) starts from them
-                + ("curvature", "road_heading"))
+                + ("curvature", "road_heading")
+                # the body longitudinal acceleration [m/s^2] the last observation found,
+                # which the next step's axle loads follow (dynamics.axle_loads)
+                + ("ax",))
 REC = index_of(RECORD_NAMES, "RecordIndex")
 RECORD_SIZE = len(RECORD_NAMES)
 
@@ -72,11 +75,14 @@ REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_ste
 #: coefficient the tires had this step (the vehicle's, or a friction profile's at s);
 #: ``sideslip`` the body sideslip atan2(vy, vx) [rad]; ``drag_force`` and
 #: ``rolling_resistance_force`` the resistances along body x against vx [N]
-#: (dynamics.resistance_forces; 0 without them).
+#: (dynamics.resistance_forces; 0 without them); ``ax`` the body longitudinal
+#: acceleration dvx/dt - r vy [m/s^2]; ``fz_front`` and ``fz_rear`` the axle loads the
+#: tires had this step [N] (the static loads, or with a CG height those of the
+#: previous step's ax: dynamics.axle_loads).
 INFO_KEYS = (
     STATE_NAMES
     + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear", "sideslip", "drag_force",
-       "rolling_resistance_force")
+       "rolling_resistance_force", "ax", "fz_front", "fz_rear")
     + INPUT_NAMES
     + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
     + REWARD_TERMS

@@ -469,6 +469,7 @@ def vehicle_row(fields, row):
     row[P.drag_factor] = 0.5 * fields[F.air_density] * fields[F.drag_area]
     row[P.rolling_force] = fields[F.rolling_resistance] * fields[F.mass] * GRAVITY
     row[P.rolling_slope] = row[P.rolling_force] / fields[F.slip_speed_floor]
+    row[P.load_transfer] = fields[F.mass] * fields[F.cg_height] / (fields[F.a] + fields[F.b])
 
 
 @njit(cache=True)

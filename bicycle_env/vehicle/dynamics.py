@@ -53,6 +53,24 @@ to zero below the slip speed floor instead of switching sign at Vx = 0: the forc
 continuous (a fixed-step integrator does not chatter about standstill), a car at rest
 stays at rest, and its rate c_rr g / v_floor (0.15 1/s at c_rr = 0.015) is far too
 slow to matter to the RK4 step.
+
+Load transfer
+-------------
+With a CG height h > 0 the axle loads follow the body longitudinal acceleration
+ax = (sum of the body-x forces) / m = dVx/dt - r Vy (``axle_loads``)::
+
+    Fzf = b m g / L - m h ax / L,   Fzr = a m g / L + m h ax / L    (each in [0, m g])
+
+the quasi-static moment balance about the contact patches of a rigid car without
+pitch dynamics (Gillespie, Fundamentals of Vehicle Dynamics, 1992, ch. 2). The loads
+enter the nonlinear tire's grip limit mu Fz and the drive force's limit; the linear
+tire has neither, so its forces do not change. ax is taken from the end of the
+previous control period (the envs' observation; ``simulate`` the same) and the loads
+are held over the next period with the inputs: ax depends on the forces, which
+depend on the loads through the grip limits, so an exact per-stage form is an
+algebraic loop; one period's lag (50 ms) is shorter than a car's pitch response
+(about 1 to 2 Hz) that a quasi-static model leaves out anyway, and with h = 0 the
+equations are the report's, bit for bit.
 """
 
 from __future__ import annotations
@@ -65,7 +83,7 @@ from numba import njit, types
 from numba.extending import overload
 
 from ..common.layout import index_of
-from .params import VehicleParams
+from .params import VehicleParams, VehicleRow
 from .tires import TIRE_LINEAR, tire_force, tire_model_code
 from ..common.trig import atan, sincos
 
@@ -238,6 +256,30 @@ def resistance_forces(vx, p):
     return drag, rolling
 
 
+@njit(cache=True, inline="always")
+def axle_loads(p, ax):
+    """(Fzf, Fzr) [N]: the axle loads of the vehicle ``p`` (a ``VehicleRow``, whose
+    fz_front and fz_rear are the static loads) at the body longitudinal acceleration
+    ``ax`` [m/s^2], quasi-static (module docstring): the static loads less and plus
+    m h ax / L, each kept within [0, m g]. The static loads themselves when h = 0."""
+    transfer = p.load_transfer * ax
+    total = p.fz_front + p.fz_rear
+    return (min(max(p.fz_front - transfer, 0.0), total), min(max(p.fz_rear + transfer, 0.0), total))
+
+
+@njit(cache=True, inline="always")
+def with_axle_loads(p, fz_front, fz_rear):
+    """The ``VehicleRow`` ``p`` with the axle loads fz_front, fz_rear [N] in place of
+    its static ones. Every field by name, so that a field added to PARAM_NAMES and
+    not here fails to compile."""
+    return VehicleRow(
+        mass=p.mass, yaw_inertia=p.yaw_inertia, a=p.a, b=p.b, c_front=p.c_front, c_rear=p.c_rear,
+        radius_front=p.radius_front, radius_rear=p.radius_rear, mu=p.mu, shape=p.shape,
+        fz_front=fz_front, fz_rear=fz_rear, slip_speed_floor=p.slip_speed_floor, inv_mass=p.inv_mass,
+        inv_yaw_inertia=p.inv_yaw_inertia, drag_factor=p.drag_factor, rolling_force=p.rolling_force,
+        rolling_slope=p.rolling_slope, load_transfer=p.load_transfer)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def body_sideslip(vx, vy):
     """The body sideslip angle atan2(Vy, Vx) [rad] of the CG's velocity, in [-pi, pi]
@@ -251,8 +293,9 @@ def body_sideslip(vx, vy):
 
 @njit(cache=True, inline="always")
 def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
-    """(dVx/dt, dVy/dt, dr/dt, ay): body-frame accelerations [m/s^2, rad/s^2] and the
-    lateral acceleration ay = dVy/dt + r Vx [m/s^2] under the ``HeldInputs`` ``held``."""
+    """(dVx/dt, dVy/dt, dr/dt, ay, ax): body-frame accelerations [m/s^2, rad/s^2] and
+    the CG's lateral and longitudinal accelerations ay = dVy/dt + r Vx and
+    ax = dVx/dt - r Vy [m/s^2] under the ``HeldInputs`` ``held``."""
     _, _, fy_f, fy_r = axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model)
     sin_f, cos_f, sin_r, cos_r = held.sin_steer, held.cos_steer, held.sin_steer_rear, held.cos_steer_rear
     front_lateral = held.fx_front * sin_f + fy_f * cos_f  # body-y force of the front axle
@@ -262,14 +305,14 @@ def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     force_y = front_lateral + rear_lateral
     yaw_moment = p.a * front_lateral - p.b * rear_lateral
     # Multiplying by stored reciprocals keeps divisions off the RK4 stages' critical path.
+    ax = force_x * p.inv_mass
     ay = force_y * p.inv_mass
-    return (force_x * p.inv_mass + yaw_rate * vy, ay - yaw_rate * vx,
-            yaw_moment * p.inv_yaw_inertia, ay)
+    return ax + yaw_rate * vy, ay - yaw_rate * vx, yaw_moment * p.inv_yaw_inertia, ay, ax
 
 
 @njit(cache=True, inline="always")
 def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model):
-    dvx, dvy, dr, _ = body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model)
+    dvx, dvy, dr, _, _ = body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model)
     return dvx, dvy, dr, yaw_rate, vx * cos_yaw - vy * sin_yaw, vx * sin_yaw + vy * cos_yaw
 
 
@@ -354,6 +397,10 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
             row held for ``dt`` seconds.
         dt: hold period [s]; ``substeps`` RK4 steps are taken per period.
 
+    With ``cg_height`` > 0 the axle loads of each period follow ax at the end of the
+    previous one (module docstring), as in the envs; ``derivative`` takes the static
+    loads.
+
     Returns:
         float64 array (n + 1, 6): the state at t = 0, dt, ..., n dt.
     """
@@ -373,8 +420,22 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
 def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out = np.empty((inputs.shape[0] + 1, N_STATE))
     out[0] = state
+    if params.load_transfer == 0.0:
+        for i in range(inputs.shape[0]):
+            rk4_advance(state, held_inputs_of(inputs[i], params, tire_model), params, tire_model, slip_model, dt,
+                        substeps)
+            out[i + 1] = state
+        return out
+    # Load transfer as the envs take it: the loads of each period from ax at the end of
+    # the previous one (at the start, under no inputs, as an env's reset observes it).
+    held = held_inputs(0.0, 0.0, 0.0, 0.0, params, tire_model)
+    ax = body_accelerations(state[S.vx], state[S.vy], state[S.yaw_rate], held, params, tire_model, slip_model)[4]
     for i in range(inputs.shape[0]):
-        rk4_advance(state, held_inputs_of(inputs[i], params, tire_model), params, tire_model, slip_model, dt,
-                    substeps)
+        fz_front, fz_rear = axle_loads(params, ax)
+        loaded = with_axle_loads(params, fz_front, fz_rear)
+        held = held_inputs_of(inputs[i], loaded, tire_model)
+        rk4_advance(state, held, loaded, tire_model, slip_model, dt, substeps)
+        ax = body_accelerations(state[S.vx], state[S.vy], state[S.yaw_rate], held, loaded, tire_model,
+                                slip_model)[4]
         out[i + 1] = state
     return out

@@ -35,6 +35,9 @@ PARAM_NAMES = (
     # the resistances (dynamics.resistance_forces): 0.5 rho C_d A [kg/m], the rolling
     # resistance c_rr m g [N] and its slope below the slip speed floor [N s/m]
     "drag_factor", "rolling_force", "rolling_slope",
+    # the load transfer m h / L [kg]: the axle load moved from the front to the rear
+    # axle per m/s^2 of longitudinal acceleration (dynamics.axle_loads)
+    "load_transfer",
 )
 N_PARAMS = len(PARAM_NAMES)
 #: The kernels' vehicle: a named tuple of floats (``p.a``, ``p.mu``), which numba keeps
@@ -50,7 +53,7 @@ P = index_of(PARAM_NAMES, "ParamIndex")
 #: load differ only by rounding (about 1e-17).
 NEUTRAL_STEER_TOLERANCE = 1e-12
 #: Fields that may be 0 (a resistance left out); every other field must be > 0.
-NONNEGATIVE_FIELDS = ("drag_area", "air_density", "rolling_resistance")
+NONNEGATIVE_FIELDS = ("drag_area", "air_density", "rolling_resistance", "cg_height")
 #: Air density [kg/m^3] of the ISA at sea level, 15 degC: the default of
 #: ``VehicleParams.air_density``.
 SEA_LEVEL_AIR_DENSITY = 1.225
@@ -134,6 +137,12 @@ class VehicleParams:
         rolling_resistance: rolling resistance coefficient c_rr [-]; the force
             c_rr m g [N] opposes Vx, falling linearly to 0 below slip_speed_floor (a
             continuous force, so that a car at rest stays at rest). 0 (the report's model).
+        cg_height: height h of the CG above the ground [m]. The axle loads follow the
+            longitudinal acceleration ax: Fzf = Fzf_static - m h ax / L and Fzr =
+            Fzr_static + m h ax / L (quasi-static, from the acceleration at the end of
+            the previous control period; ``dynamics`` module docstring), in the
+            nonlinear tire's grip limit mu Fz and the drive force's. 0: the static
+            loads always (the report's model).
     """
 
     mass: float = 3090.0
@@ -151,6 +160,7 @@ class VehicleParams:
     drag_area: float = 0.0
     air_density: float = SEA_LEVEL_AIR_DENSITY
     rolling_resistance: float = 0.0
+    cg_height: float = 0.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
@@ -187,6 +197,16 @@ class VehicleParams:
     def static_load_rear(self) -> float:
         """Fzr = a m g / L [N], the rear axle's static normal load."""
         return self.a * self.mass * GRAVITY / self.wheelbase
+
+    def axle_loads(self, longitudinal_acceleration: float) -> tuple[float, float]:
+        """(Fzf, Fzr) [N] at the body longitudinal acceleration ax [m/s^2] (quasi-static
+        load transfer): Fzf = b m g / L - m h ax / L, Fzr = a m g / L + m h ax / L,
+        each kept within [0, m g] (an axle that would lift carries nothing); the
+        static loads when cg_height is 0. ``dynamics.axle_loads`` is the kernels' form."""
+        transfer = self.mass * self.cg_height / self.wheelbase * longitudinal_acceleration
+        total = self.static_load_front + self.static_load_rear
+        return (min(max(self.static_load_front - transfer, 0.0), total),
+                min(max(self.static_load_rear + transfer, 0.0), total))
 
     @property
     def understeer_gradient(self) -> float:
@@ -243,7 +263,8 @@ class VehicleParams:
             inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia,
             drag_factor=drag_factor(self.air_density, self.drag_area),
             rolling_force=rolling_force(self.rolling_resistance, self.mass),
-            rolling_slope=rolling_force(self.rolling_resistance, self.mass) / self.slip_speed_floor)
+            rolling_slope=rolling_force(self.rolling_resistance, self.mass) / self.slip_speed_floor,
+            load_transfer=self.mass * self.cg_height / self.wheelbase)
 
     def to_array(self) -> np.ndarray:
         """``to_row()`` as a float64 array (N_PARAMS,), columns ``P``: one row of a batch's
