@@ -6,7 +6,7 @@ unasked, goes to one scratch folder of the session (``bicycle-env-tests-*`` in t
 temp folder), set here before any test module imports them, and inherited by the
 subprocesses the tests start:
 
-* the temp folder itself (``TMPDIR`` and ``tempfile.tempdir``), so that a temporary
+* the temp folder of every process the tests start (``TMPDIR``), so that a temporary
   file nobody removes (a page's code block's, a library's) goes too;
 * pytest's own base temp folder (``--basetemp``, unless one is given): ``tmp_path``
   lives there, not in ``pytest-of-<user>``;
@@ -38,11 +38,12 @@ import pytest
 
 SCRATCH = Path(tempfile.mkdtemp(prefix="bicycle-env-tests-"))
 
-# The session's temp folder, for this process and the ones it starts (the pages' code
-# blocks, the commands, worker processes): the scratch folder itself, which keeps the
-# paths of the sockets that multiprocessing makes there short (108 bytes at most).
+# The temp folder of the processes the tests start (the pages' code blocks, the
+# commands, worker processes): the scratch folder itself, which keeps the paths of
+# the sockets multiprocessing makes there short (108 bytes at most). This process
+# keeps its own (tempfile.gettempdir() is fixed by now): multiprocessing removes its
+# pymp-* folder there at exit, after the scratch folder has gone.
 os.environ["TMPDIR"] = str(SCRATCH)
-tempfile.tempdir = str(SCRATCH)
 os.environ["SB3_LOGDIR"] = str(SCRATCH / "sb3")
 os.environ["TORCHINDUCTOR_CACHE_DIR"] = str(SCRATCH / "torchinductor")
 os.environ["HYPOTHESIS_STORAGE_DIRECTORY"] = str(SCRATCH / "hypothesis")
