@@ -2,6 +2,7 @@
 the native vector env at 4,096 envs, old and new alternating round by round.
 
     python benchmarks/ab_commits.py OLD [NEW] [--rounds 10] [--env-id ID] [--json out.json]
+                                    [--table runs/ab_commits.md]
 
 Each commit is checked out into a temporary git worktree (NEW defaults to the
 working tree itself, uncommitted changes included) and measured by this same
@@ -19,7 +20,9 @@ Rows:
   vectorization_mode="vector_entry_point")`` under random actions (the vehicles
   crash within a few dozen steps, so resets happen inside most steps).
 
-``ID`` is ``--env-id``, ``BicyclePlanar-v0`` by default.
+``ID`` is ``--env-id``, ``BicyclePlanar-v0`` by default. The machine (CPU, vector
+extension, load, versions) and the estimated run time are printed first and kept in
+the JSON and in the header line of the Markdown table (``--table``).
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -37,6 +39,18 @@ from pathlib import Path
 
 ROWS = ("single", "native-4096")
 REPO = Path(__file__).resolve().parent.parent
+PROG = "benchmarks/ab_commits.py"
+#: For the run-time estimate (a loaded 2-core AMD EPYC): seconds of one child (its
+#: imports, 90,000 single-env steps and 2.3M env-steps at 4,096), and of the first
+#: round of a checked-out commit, whose numba cache starts empty.
+ESTIMATE_CHILD_S = 10.0
+ESTIMATE_COLD_CHILD_S = 120.0
+
+
+def estimate_seconds(rounds: int, new_is_tree: bool) -> float:
+    """A rough run time: each side's cache-filling round, then ``rounds`` of both."""
+    cold = ESTIMATE_COLD_CHILD_S + (ESTIMATE_CHILD_S if new_is_tree else ESTIMATE_COLD_CHILD_S)
+    return cold + 2 * rounds * ESTIMATE_CHILD_S
 
 
 def measure(env_id: str) -> dict[str, float]:
@@ -95,6 +109,9 @@ def main() -> None:
     from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
     from bicycle_env.envs.registration import native_env_id
 
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import machine
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("old", nargs="?", default=None, help="the baseline commit (any git revision)")
     parser.add_argument("new", nargs="?", default=None,
@@ -103,6 +120,8 @@ def main() -> None:
     parser.add_argument("--env-id", type=native_env_id, default="BicyclePlanar-v0",
                         help="the registered id both rows make")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
+    parser.add_argument("--table", type=output_file, default="runs/ab_commits.md",
+                        help="write the Markdown table (with the machine in its header line) to this file")
     args = parser.parse_args()
     if args.old is None:
         parser.error("give the baseline commit OLD")
@@ -119,6 +138,7 @@ def main() -> None:
             if done.returncode != 0:
                 parser.error(f"cannot check out {rev!r}: {done.stderr.strip()}")
             trees[side] = tree
+        block = machine.start(PROG, estimate_seconds(args.rounds, args.new is None))
         try:
             results: dict[str, list[dict[str, float]]] = {"old": [], "new": []}
             for side in ("old", "new"):  # fill each side's numba cache
@@ -139,6 +159,7 @@ def main() -> None:
           f"load {os.getloadavg()[0]:.2f}")
     print(f"{'row':14s} {'old median':>12s} {'new median':>12s} {'new/old':>8s} {'median of ratios':>17s}")
     summary = {}
+    lines = ["| row | old median | new median | new/old | median of ratios |", "|---|---:|---:|---:|---:|"]
     for row in ROWS:
         old = [x[row] for x in results["old"]]
         new = [x[row] for x in results["new"]]
@@ -146,10 +167,14 @@ def main() -> None:
         summary[row] = {"old": old, "new": new, "median_ratio": statistics.median(ratios)}
         print(f"{row:14s} {statistics.median(old):12,.0f} {statistics.median(new):12,.0f} "
               f"{statistics.median(new) / statistics.median(old):8.3f} {statistics.median(ratios):17.3f}")
+        lines.append(machine.markdown_row([row, f"{statistics.median(old):,.0f}", f"{statistics.median(new):,.0f}",
+                                           f"{statistics.median(new) / statistics.median(old):.3f}",
+                                           f"{statistics.median(ratios):.3f}"]))
+    machine.finish(block)
+    machine.write_table(args.table, block, lines)
     if args.json:
-        meta = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(), "old": args.old,
-                "new": args.new or "working tree", "rounds": args.rounds, "env_id": args.env_id}
-        Path(args.json).write_text(json.dumps({"meta": meta, "rows": summary}, indent=2) + "\n")
+        meta = {"old": args.old, "new": args.new or "working tree", "rounds": args.rounds, "env_id": args.env_id}
+        Path(args.json).write_text(json.dumps({"machine": block, "meta": meta, "rows": summary}, indent=2) + "\n")
 
 
 if __name__ == "__main__":

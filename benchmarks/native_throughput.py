@@ -13,6 +13,9 @@ then the best per row.
 threads together), random actions: on a machine whose other processes take the cores
 away, wall-clock rates mostly measure them; the CPU-time rate measures the work per
 env-step (run with NUMBA_NUM_THREADS=1 to compare it with a single core's wall rate).
+
+The machine (CPU, vector extension, load, versions) and the estimated run time are
+printed first.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from bicycle_env.common.cli import HelpFormatter, positive_int
 from bicycle_env.envs.registration import native_env_id
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
 from vector_throughput import TARGET_ENV_STEPS, _calls_for, vector_steps_per_second  # noqa: E402
 
 
@@ -53,6 +57,21 @@ def cpu_steps_per_second(env: gym.vector.VectorEnv, calls: int, repeats: int) ->
     return best
 
 
+PROG = "benchmarks/native_throughput.py"
+#: For the run-time estimate: env-steps/s of a loaded 2-core AMD EPYC, rounded down,
+#: and seconds per env made.
+ESTIMATE_RATE = 2_500_000
+ESTIMATE_S_PER_ENV = 1.0
+
+
+def estimate_seconds(ids: list[str], sizes: list[int], policies: list[str], rounds: int, repeats: int,
+                     cpu_time: bool) -> float:
+    """A rough run time from the arguments."""
+    timed = len(policies) + (1 if cpu_time else 0)
+    steps = sum(_calls_for(n, TARGET_ENV_STEPS) * n for n in sizes) * len(ids) * timed * repeats * rounds
+    return steps / ESTIMATE_RATE + ESTIMATE_S_PER_ENV * len(ids) * len(sizes)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--ids", nargs="+", type=native_env_id,
@@ -64,10 +83,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=positive_int, default=3, help="best of this many runs per round")
     parser.add_argument("--cpu-time", action="store_true", help="also env-steps per CPU-second")
     args = parser.parse_args()
+    block = machine.start(PROG, estimate_seconds(args.ids, args.num_envs, args.policies, args.rounds,
+                                                 args.repeats, args.cpu_time))
     best: dict[tuple, float] = {}
     envs = {(i, n): gym.make_vec(i, n, vectorization_mode="vector_entry_point")
             for i in args.ids for n in args.num_envs}
-    print(f"load average at start: {os.getloadavg()}")
     for round_ in range(args.rounds):
         for (env_id, n), env in envs.items():
             for policy in args.policies:
@@ -85,7 +105,8 @@ def main() -> None:
                       "per CPU-second", flush=True)
     for env in envs.values():
         env.close()
-    print(f"load average at end: {os.getloadavg()}")
+    machine.finish(block)
+    print(f"load average at end: {block['load_average_end']}; took {machine.format_seconds(block['elapsed_s'])}")
     print(f"\n{'id':28s} {'N':>6s} {'policy':18s} {'best env-steps/s':>17s}")
     for (env_id, n, policy), rate in best.items():
         print(f"{env_id:28s} {n:6d} {policy:18s} {rate:17,.0f}")

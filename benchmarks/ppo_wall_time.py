@@ -9,7 +9,9 @@ seed (tests/test_sb3.py), and PPO is seeded alike and runs single-threaded
 (``torch.set_num_threads(1)``), so both runs should learn the same policy and
 differ only in time. The wall time is split into rollout collection (env steps plus
 the policy's forward passes) and the gradient updates; the final policy is scored
-by ``evaluate_policy`` (deterministic) on the same held-out seeds for both.
+by ``evaluate_policy`` (deterministic) on the same held-out seeds for both. The
+machine (CPU, vector extension, load, versions) and the estimated run time are
+printed first and kept in the JSON.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import sys
 import time
 
 import numpy as np
@@ -36,6 +38,9 @@ from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 
 from bicycle_env.envs.sb3 import make_sb3_vec_env  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
+
 ENV_ID = "BicyclePlanar-v0"
 #: train.py's PPO settings (512 steps per env per update, 5 epochs of 512-sample
 #: minibatches, a 64x64 MLP); 16 envs make 8,192 transitions per update.
@@ -43,6 +48,20 @@ PPO_KWARGS = {"n_steps": 512, "batch_size": 512, "n_epochs": 5, "learning_rate":
               "policy_kwargs": {"net_arch": [64, 64]}}
 EVAL_SEED = 10_000
 EVAL_ENVS = 8
+#: For the run-time estimate (a loaded 2-core AMD EPYC, rounded down): PPO's training
+#: steps per second on one torch thread, evaluation steps per second, and the seconds
+#: of each run's set-up (envs, warm-up, the policy).
+ESTIMATE_TRAIN_RATE = 6_000
+ESTIMATE_EVAL_RATE = 4_000
+ESTIMATE_SETUP_S = 5.0
+#: An evaluation episode's steps (the env's 1000-step limit, which the agents reach).
+EPISODE_STEPS = 1000
+
+
+def estimate_seconds(timesteps: int, eval_episodes: int) -> float:
+    """A rough run time of both runs from the arguments."""
+    return 2 * (ESTIMATE_SETUP_S + timesteps / ESTIMATE_TRAIN_RATE
+                + eval_episodes * EPISODE_STEPS / ESTIMATE_EVAL_RATE)
 
 
 class RolloutTimer(BaseCallback):
@@ -105,7 +124,7 @@ def main() -> None:
     args = parser.parse_args()
     # One thread: steady timings when the other core is busy, and deterministic updates.
     torch.set_num_threads(1)
-    load_start = os.getloadavg()
+    block = machine.start(PROG, estimate_seconds(args.timesteps, args.eval_episodes))
     rows = []
     for vector in ("dummy", "native"):
         row = run(vector, args.n_envs, args.n_steps, args.timesteps, args.seed, args.eval_episodes)
@@ -116,13 +135,14 @@ def main() -> None:
     dummy, native = rows
     same = dummy["first_params"] == native["first_params"] and \
         dummy["eval_return_mean"] == native["eval_return_mean"]
-    print(f"\nload average {load_start} -> {os.getloadavg()}; torch threads 1; {platform.processor() or ''}")
+    machine.finish(block)
+    print(f"\nload average {block['load_average_start']} -> {block['load_average_end']}; torch threads 1; "
+          f"{block['cpu']}; took {machine.format_seconds(block['elapsed_s'])}")
     print(f"native / dummy wall time: {native['wall_s'] / dummy['wall_s']:.3f}; rollout time: "
           f"{native['rollout_s'] / dummy['rollout_s']:.3f}; same trained policy: {same}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"date": time.strftime("%Y-%m-%d %H:%M"), "load_average": [load_start, os.getloadavg()],
-                       "ppo_kwargs": {**PPO_KWARGS, "n_steps": args.n_steps}, "results": rows,
+            json.dump({"machine": block, "ppo_kwargs": {**PPO_KWARGS, "n_steps": args.n_steps}, "results": rows,
                        "same_policy": same}, fh, indent=2)
 
 

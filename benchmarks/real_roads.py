@@ -10,12 +10,17 @@ racetrack-database track, the survey points' distance from the fitted centreline
 how well the lap closes.
 
     python benchmarks/real_roads.py
+
+The machine and the estimated run time are printed first (the distances are the same
+on every CPU; the fit times are not).
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,12 +30,17 @@ import numpy as np
 from bicycle_env.common.cli import HelpFormatter, require_extras
 
 PROG = "benchmarks/real_roads.py"
+#: Seconds the whole run takes on a loaded 2-core AMD EPYC (its work is fixed).
+ESTIMATE_S = 30.0
 #: The distances and the circuits' fits need scipy.
 COMMAND_EXTRAS = {"scipy": "maps"}
 if __name__ == "__main__":  # before the imports below, which need it
     require_extras(PROG, COMMAND_EXTRAS)
 
 from scipy.spatial import cKDTree  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
 
 from bicycle_env import Road  # noqa: E402
 from bicycle_env.roads.readers.opendrive import (  # noqa: E402
@@ -138,6 +148,7 @@ def track_rows():
 def main(argv=None) -> None:
     require_extras(PROG, COMMAND_EXTRAS)
     argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter).parse_args(argv)
+    block = machine.start(PROG, ESTIMATE_S, argv=None if argv is None else [PROG, *argv])
     print("OpenDRIVE lane centres: Road vs closed-form geometry")
     print(f"| {'geometry':<38} | {'lane':<34} | length [m] | knots | max distance [m] | a-priori bound [m] |")
     print(f"|{'-' * 40}|{'-' * 36}|-----------:|------:|-----------------:|-------------------:|")
@@ -150,6 +161,8 @@ def main(argv=None) -> None:
     for name, n, length, knots, worst, rms, heading_gap, position_gap, kappa, seconds in track_rows():
         print(f"| {name} | {n} | {length:.1f} | {knots} | {worst:.3f} | {rms:.3f} | {heading_gap:.1e} | "
               f"{position_gap:.1e} | {kappa:.3f} | {seconds:.2f} |")
+    machine.finish(block)
+    print(f"\ntook {machine.format_seconds(block['elapsed_s'])}")
 
 
 if __name__ == "__main__":

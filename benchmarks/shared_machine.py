@@ -1,7 +1,8 @@
 """The native vector env on a machine it shares: env-steps/s with and without a
 competing busy process, under OpenMP's wait policies.
 
-    python benchmarks/shared_machine.py [--num-envs 256 4096] [--rounds 3]
+    python benchmarks/shared_machine.py [--num-envs 256 4096] [--rounds 3] [--json out.json]
+                                        [--table runs/shared_machine.md]
 
 numba's OpenMP threads spin at the end of each parallel region before they sleep.
 When another process holds a core, a spinning thread takes CPU time from the very
@@ -15,7 +16,9 @@ process of its own:
 
 Each is measured with the machine as it is (``idle``) and with one busy-looping
 process started beside it (``one core busy``). Rounds interleave the configurations;
-the table gives the median over rounds of each child's best of 5 runs.
+the table gives the median over rounds of each child's best of 5 runs. The machine
+(CPU, vector extension, load, versions) and the estimated run time are printed first
+and kept in the JSON and in the header line of the Markdown table (``--table``).
 """
 
 from __future__ import annotations
@@ -34,6 +37,26 @@ POLICIES = {
     "GOMP_SPINCOUNT=10000": {"GOMP_SPINCOUNT": "10000"},
 }
 LOADS = ("idle", "one core busy")
+PROG = "benchmarks/shared_machine.py"
+#: Seconds of one child process (its imports, warm-up and 2M env-steps) on a loaded
+#: 2-core AMD EPYC, for the run-time estimate; the busy rows take about twice that.
+ESTIMATE_CHILD_S = 8.0
+
+
+def estimate_seconds(num_envs: list[int], rounds: int) -> float:
+    """A rough run time: the cache-filling child, then every row of every round."""
+    return ESTIMATE_CHILD_S * (1 + rounds * len(num_envs) * len(POLICIES) * (1 + 2))
+
+
+def table_lines(rates: dict[tuple[str, str, int], list[float]], num_envs: list[int]) -> list[str]:
+    """The Markdown table: the median env-steps/s of each wait policy, size and load."""
+    lines = ["| wait policy | N | " + " | ".join(LOADS) + " |", "|---|---:|" + "---:|" * len(LOADS)]
+    for n in num_envs:
+        for policy in POLICIES:
+            name = policy if policy == "default" else f"`{policy}`"
+            lines.append(f"| {name} | {n:,} | " + " | ".join(
+                f"{statistics.median(rates[(policy, load, n)]):,.0f}" for load in LOADS) + " |")
+    return lines
 
 
 def child(num_envs: int) -> float:
@@ -80,11 +103,17 @@ def main() -> None:
         return
     from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import machine
+
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--num-envs", nargs="+", type=positive_int, default=[256, 4096], help="vector env sizes")
     parser.add_argument("--rounds", type=positive_int, default=3, help="interleaved rounds over all rows")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
+    parser.add_argument("--table", type=output_file, default="runs/shared_machine.md",
+                        help="write the Markdown table (with the machine in its header line) to this file")
     args = parser.parse_args()
+    block = machine.start(PROG, estimate_seconds(args.num_envs, args.rounds))
 
     measure("default", "idle", args.num_envs[0])  # fill numba's cache before anything is timed
     rates: dict[tuple[str, str, int], list[float]] = {}
@@ -104,10 +133,13 @@ def main() -> None:
         for policy in POLICIES:
             cells = "".join(f" {statistics.median(rates[(policy, load, num_envs)]):14,.0f}" for load in LOADS)
             print(f"{policy:26s} {num_envs:6d}{cells}")
+    machine.finish(block)
+    print(f"took {machine.format_seconds(block['elapsed_s'])}")
+    machine.write_table(args.table, block, table_lines(rates, args.num_envs))
     if args.json:
         rows = [{"policy": p, "load": load, "num_envs": n, "rates": v} for (p, load, n), v in rates.items()]
         with open(args.json, "w") as fh:
-            json.dump({"date": time.strftime("%Y-%m-%d"), "rows": rows}, fh, indent=2)
+            json.dump({"machine": block, "date": block["date"], "rows": rows}, fh, indent=2)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ loaded, allocator pools and caches filled), to the last. The exit status is 1 if
 either part grows by more than ``--max-growth-mb`` or a display was opened.
 RSS is read from /proc/self/status (VmRSS); where that does not exist the peak RSS
 from ``resource.getrusage`` stands in, which can only show growth, never a fall.
+The machine (CPU, vector extension, load, versions) and the estimated run time are
+printed first and kept in the JSON.
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import sys
 import time
@@ -48,7 +49,16 @@ from bicycle_env.common.cli import (
     require_extras,
 )
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
+
 ENV_ID = "BicyclePlanar-v0"
+PROG = "benchmarks/soak.py"
+#: For the run-time estimate (a loaded 2-core AMD EPYC, rounded down): steps and
+#: rgb_array frames per second, and the seconds of making the envs.
+ESTIMATE_STEPS_PER_S = 70_000
+ESTIMATE_FRAMES_PER_S = 300
+ESTIMATE_SETUP_S = 5.0
 STEP_SAMPLE_EVERY = 100_000
 FRAME_SAMPLE_EVERY = 1_000
 #: Steps (and frames) before the first sample, so that one-off allocations are not
@@ -168,9 +178,10 @@ def main() -> int:
                         help="RSS growth above which a part fails")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
     args = parser.parse_args()
+    block = machine.start(PROG, ESTIMATE_SETUP_S + (args.steps + STEP_WARMUP) / ESTIMATE_STEPS_PER_S
+                          + (args.frames + FRAME_WARMUP) / ESTIMATE_FRAMES_PER_S)
 
-    results = {"python": platform.python_version(), "machine": platform.machine(),
-               "env_id": ENV_ID, "rss_at_import_mb": rss_mb()}
+    results = {"machine": block, "env_id": ENV_ID, "rss_at_import_mb": rss_mb()}
     failures = []
 
     env = gym.make(ENV_ID)
@@ -201,6 +212,7 @@ def main() -> int:
     print("\n(c) close() twice on both envs: ok")
 
     results["failures"] = failures
+    machine.finish(block)
     print("\nverdict:", "flat" if not failures else "; ".join(failures))
     if args.json:
         with open(args.json, "w") as f:

@@ -1,17 +1,24 @@
 """Single-env step throughput through ``gymnasium.make``, beside Gymnasium's
-``Pendulum-v1`` and (when installed) highway-env's ``lane-keeping-v0``.
+``Pendulum-v1`` and ``CartPole-v1`` measured in the same run (and, when installed,
+highway-env's ``lane-keeping-v0``).
 
     python benchmarks/step_throughput.py [--steps 100000] [--repeats 3] [--json out.json]
+                                         [--table runs/step_throughput.md]
 
 Each env steps through pre-sampled random actions (so sampling cost is not timed),
-resetting on termination or truncation; the best of ``--repeats`` runs is reported.
+resetting on termination or truncation; the best of ``--repeats`` runs is reported,
+with its ratio to ``Pendulum-v1`` and to ``CartPole-v1``: the absolute rate follows
+the CPU, the ratios much less, so they tell a reader on another CPU what to expect.
+The machine (CPU, vector extension, load, versions) is printed first and recorded
+in the JSON and in the table file's header line.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import platform
+import os
+import sys
 import time
 
 import gymnasium as gym
@@ -20,14 +27,31 @@ import numpy as np
 import bicycle_env  # noqa: F401  (registers the ids)
 from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
+
+PROG = "benchmarks/step_throughput.py"
+#: The reference envs every row is divided by, measured in the same run.
+REFERENCES = ("Pendulum-v1", "CartPole-v1")
+#: Seconds per step (the timed steps and the 200 warm-up steps) used for the run-time
+#: estimate: the rates of a loaded 2-core AMD EPYC, rounded down (a faster or idle
+#: CPU finishes sooner), plus seconds per env for making it and loading its kernels.
+ESTIMATE_S_PER_STEP = {"Pendulum-v1": 1 / 60_000, "CartPole-v1": 1 / 150_000, "lane-keeping-v0": 1 / 4_000}
+ESTIMATE_S_PER_STEP_BICYCLE = 1 / 70_000
+ESTIMATE_S_PER_ENV = 0.5
+WARMUP_STEPS = 200
+
 
 def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
     env = gym.make(env_id, **kwargs)
     rng = np.random.default_rng(0)
-    low, high = env.action_space.low, env.action_space.high
-    actions = rng.uniform(low, high, size=(1024,) + env.action_space.shape).astype(env.action_space.dtype)
+    if isinstance(env.action_space, gym.spaces.Discrete):
+        actions = rng.integers(0, env.action_space.n, size=1024)
+    else:
+        low, high = env.action_space.low, env.action_space.high
+        actions = rng.uniform(low, high, size=(1024,) + env.action_space.shape).astype(env.action_space.dtype)
     env.reset(seed=0)
-    for k in range(200):  # warm-up: JIT, caches
+    for k in range(WARMUP_STEPS):  # warm-up: JIT, caches
         _, _, terminated, truncated, _ = env.step(actions[k % 1024])
         if terminated or truncated:
             env.reset()
@@ -44,43 +68,76 @@ def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
     return best
 
 
+def cases(steps: int, highway: bool) -> list[tuple[str, dict, int]]:
+    """(id, make kwargs, timed steps) of every row, the references first."""
+    out = [(env_id, {}, steps) for env_id in REFERENCES] + [
+        ("BicyclePlanar-v0", {}, steps),
+        ("BicyclePlanarNonlinear-v0", {}, steps),
+        ("BicyclePlanar-v0", {"road": None}, steps),
+    ]
+    if highway:
+        out.append(("lane-keeping-v0", {}, max(steps // 20, 2000)))
+    return out
+
+
+def estimate_seconds(steps: int, repeats: int, highway: bool = False) -> float:
+    """A rough run time from the arguments (see ``ESTIMATE_S_PER_STEP``)."""
+    return sum(ESTIMATE_S_PER_ENV + (WARMUP_STEPS + n * repeats)
+               * ESTIMATE_S_PER_STEP.get(env_id, ESTIMATE_S_PER_STEP_BICYCLE)
+               for env_id, _, n in cases(steps, highway))
+
+
+def label_of(env_id: str, kwargs: dict) -> str:
+    return env_id + ("" if not kwargs else " " + ",".join(f"{k}={v}" for k, v in kwargs.items()))
+
+
+def table_lines(rows: list[dict]) -> list[str]:
+    """The Markdown table of the rows (their rates and ratios)."""
+    lines = ["| env (`gymnasium.make`) | steps/s | x Pendulum-v1 | x CartPole-v1 |", "|---|---:|---:|---:|"]
+    for row in rows:
+        lines.append(machine.markdown_row([
+            f"`{row['env']}`", f"{row['steps_per_s']:,.0f}", f"{row['x_pendulum']:.2f}", f"{row['x_cartpole']:.2f}"]))
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     parser.add_argument("--steps", type=positive_int, default=100_000, help="steps per timed run")
     parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs per env (the best is reported)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
+    parser.add_argument("--table", type=output_file, default="runs/step_throughput.md",
+                        help="write the Markdown table (with the machine in its header line) to this file")
     args = parser.parse_args()
 
-    rows = []
-    cases = [
-        ("Pendulum-v1", {}, args.steps),
-        ("BicyclePlanar-v0", {}, args.steps),
-        ("BicyclePlanarNonlinear-v0", {}, args.steps),
-        ("BicyclePlanar-v0", {"road": None}, args.steps),
-    ]
     try:
-        import highway_env  # noqa: F401
+        import highway_env
 
         gym.register_envs(highway_env)
-        cases.append(("lane-keeping-v0", {}, max(args.steps // 20, 2000)))
+        highway = True
     except ImportError:
+        highway = False
+    block = machine.start(PROG, estimate_seconds(args.steps, args.repeats, highway))
+    if not highway:
         print("highway-env not installed: skipping lane-keeping-v0")
-    for env_id, kwargs, steps in cases:
-        rate = steps_per_second(env_id, steps, args.repeats, **kwargs)
-        label = env_id + ("" if not kwargs else " " + ",".join(f"{k}={v}" for k, v in kwargs.items()))
-        rows.append({"env": label, "steps_per_s": rate})
 
-    pendulum = rows[0]["steps_per_s"]
-    highway = next((r["steps_per_s"] for r in rows if r["env"] == "lane-keeping-v0"), None)
-    print(f"\n{'env (gymnasium.make)':40s} {'steps/s':>12s} {'x Pendulum':>11s} {'x highway':>10s}")
+    rows = []
+    for env_id, kwargs, steps in cases(args.steps, highway):
+        rate = steps_per_second(env_id, steps, args.repeats, **kwargs)
+        rows.append({"env": label_of(env_id, kwargs), "steps_per_s": rate})
+    pendulum, cartpole = rows[0]["steps_per_s"], rows[1]["steps_per_s"]
     for row in rows:
-        rel_h = f"{row['steps_per_s'] / highway:10.1f}" if highway else f"{'-':>10s}"
-        print(f"{row['env']:40s} {row['steps_per_s']:12,.0f} {row['steps_per_s'] / pendulum:11.2f} {rel_h}")
+        row["x_pendulum"] = row["steps_per_s"] / pendulum
+        row["x_cartpole"] = row["steps_per_s"] / cartpole
+    machine.finish(block)
+
+    print(f"\n{'env (gymnasium.make)':40s} {'steps/s':>12s} {'x Pendulum':>11s} {'x CartPole':>11s}")
+    for row in rows:
+        print(f"{row['env']:40s} {row['steps_per_s']:12,.0f} {row['x_pendulum']:11.2f} {row['x_cartpole']:11.2f}")
+    print(f"took {block['elapsed_s']:.1f} s, load average at the end {block['load_average_end'][0]:.2f}")
+    machine.write_table(args.table, block, table_lines(rows))
     if args.json:
-        meta = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
-                "processor": platform.processor(), "python": platform.python_version()}
         with open(args.json, "w") as fh:
-            json.dump({"meta": meta, "results": rows}, fh, indent=2)
+            json.dump({"machine": block, "results": rows}, fh, indent=2)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 Gymnasium's SyncVectorEnv, the bare RK4 kernel (the CPU ceiling) and highway-env.
 
     python benchmarks/vector_throughput.py [--quick] [--repeats 3] [--json out.json]
+                                           [--table runs/vector_throughput.md]
                                            [--skip-compile] [--only ROW ...]
 
 Rows:
@@ -50,6 +51,12 @@ timed: the actions are pre-sampled (random) or computed outside the timer
 
 Numba compile time is measured apart, in fresh subprocesses with an empty numba
 cache (``NUMBA_CACHE_DIR`` a new temporary folder) and then with that cache filled.
+
+The machine (CPU, vector extension, load, versions) and the run's estimated time are
+printed first and recorded in the JSON; ``--table`` writes the Markdown table with
+them in its header line, each rate beside its ratio to the ``SyncVectorEnv`` of the
+same id (64 envs) and to the SIMD bare kernel (4 substeps): on another CPU the
+absolute rates change, the ratios much less.
 """
 
 from __future__ import annotations
@@ -57,7 +64,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -71,6 +77,7 @@ from bicycle_env import VehicleParams
 from bicycle_env.common.cli import HelpFormatter, output_file, positive_int
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import machine  # noqa: E402
 from bare_kernel import bare_rk4_batch, bare_rk4_batch_simd, default_params, make_states  # noqa: E402
 from step_throughput import steps_per_second as single_steps_per_second  # noqa: E402
 
@@ -285,28 +292,74 @@ def compile_times() -> dict:
     return out
 
 
-def machine() -> dict:
-    cpu = platform.processor()
-    try:
-        with open("/proc/cpuinfo") as fh:
-            cpu = next((line.split(":", 1)[1].strip() for line in fh if line.startswith("model name")), cpu)
-    except OSError:
-        pass
-    import numba
-
-    return {"date": time.strftime("%Y-%m-%d %H:%M"), "cpu": cpu, "cores": os.cpu_count(),
-            "numba_threads": numba.get_num_threads(), "python": platform.python_version(),
-            "numpy": np.__version__, "numba": numba.__version__, "gymnasium": gym.__version__,
-            "load_average_start": os.getloadavg()}
-
-
+PROG = "benchmarks/vector_throughput.py"
 ONLY_ROWS = ("native-4096", "per-vehicle", "contexts")
+#: For the run-time estimate: env-steps/s of each kind of row on a loaded 2-core AMD
+#: EPYC (AVX2), rounded down (the Intel Xeon's rates of docs/vector_throughput.json
+#: times 0.6, the two CPUs' ratio for the single env), and the seconds of the two
+#: compile subprocesses (an empty numba cache, then a filled one).
+ESTIMATE_RATES = {"single": 100_000, "sync": 20_000, "native": {1: 30_000, 16: 450_000, 256: 2_500_000,
+                  4096: 3_500_000, 65536: 2_800_000}, "bare": 4_000_000, "contexts": 1_500_000}
+ESTIMATE_COMPILE_S = 120.0
+ESTIMATE_S_PER_ENV = 1.0
 
 
-def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: str | None) -> None:
-    """The ``--only`` rows, printed as a table (and written to ``json_path``)."""
+def estimate_seconds(target: int, repeats: int, skip_compile: bool, only: list[str] | None) -> float:
+    """A rough run time from the arguments (the rates of ``ESTIMATE_RATES``)."""
+    native_4096 = _calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["native"][4096]
+    if only:
+        per_row = {"native-4096": native_4096 + ESTIMATE_S_PER_ENV,
+                   "per-vehicle": 2 * (native_4096 + ESTIMATE_S_PER_ENV),
+                   "contexts": 5 * (_calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["contexts"]
+                                    + ESTIMATE_S_PER_ENV)}
+        return sum(per_row[name] for name in set(only))
+    seconds = max(2000, target // 20) * repeats / ESTIMATE_RATES["single"]
+    seconds += sum(_calls_for(n, target // 20) * n * repeats / ESTIMATE_RATES["sync"] for n in (16, 64))
+    seconds += sum(2 * (_calls_for(n, target) * n * repeats / rate + ESTIMATE_S_PER_ENV)
+                   for n, rate in ESTIMATE_RATES["native"].items())
+    seconds += 4 * _calls_for(BARE_KERNEL_VEHICLES, 2 * target) * BARE_KERNEL_VEHICLES * repeats \
+        / ESTIMATE_RATES["bare"]
+    seconds += 2 * 4 * ESTIMATE_S_PER_ENV  # the SB3 adapter rows
+    return seconds + (0.0 if skip_compile else ESTIMATE_COMPILE_S)
+
+
+def table_lines(rows: list[dict]) -> list[str]:
+    """The Markdown table of a full run: env-steps/s of each row and policy, and the
+    random-action rate's ratios to the SyncVectorEnv (its largest N) and to the SIMD
+    bare kernel at 4 substeps, where those rows exist."""
+    sync = [r for r in rows if r["kind"].startswith("sync")]
+    sync_rate = max(sync, key=lambda r: r["num_envs"])["steps_per_s"] if sync else None
+    bare = next((r["steps_per_s"] for r in rows if r["kind"].startswith("bare kernel SIMD, 4")), None)
+    sync_name = f"x `SyncVectorEnv` ({max(r['num_envs'] for r in sync)} envs)" if sync else "x `SyncVectorEnv`"
+    lines = [f"| env | N | random | lane keeper | {sync_name} | x bare SIMD kernel (4 substeps) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    groups: dict[tuple[str, int], dict[str, float]] = {}
+    for r in rows:
+        groups.setdefault((r["kind"], r["num_envs"]), {})[r["policy"]] = r["steps_per_s"]
+    for (kind, n), rates in groups.items():
+        random = rates.get("random", rates.get("mild"))
+        keeper = rates.get("lane-keeper")
+        machine_row = [kind, f"{n:,}", f"{random:,.0f}", "" if keeper is None else f"{keeper:,.0f}",
+                       "" if sync_rate is None else f"{random / sync_rate:.2f}",
+                       "" if bare is None else f"{random / bare:.3f}"]
+        lines.append(machine.markdown_row(machine_row))
+    return lines
+
+
+def only_table_lines(rows: list[dict]) -> list[str]:
+    """The Markdown table of an ``--only`` run."""
+    lines = ["| row | env-steps/s | x one vehicle |", "|---|---:|---:|"]
+    for r in rows:
+        ratio = f"{r['x one vehicle']:.3f}" if "x one vehicle" in r else ""
+        lines.append(machine.markdown_row([r["row"], f"{r['steps_per_s']:,.0f}", ratio]))
+    return lines
+
+
+def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: str | None,
+             table_path: str) -> None:
+    """The ``--only`` rows, printed as a table (and written to ``json_path`` and, as
+    Markdown, to ``table_path``)."""
     rows = []
-    print(f"machine: {meta['cpu']}, {meta['cores']} cores, load {meta['load_average_start']}")
     if "native-4096" in names:
         env = gym.make_vec(ENV_ID, 4096, vectorization_mode="vector_entry_point")
         rows.append({"row": "native, N=4096, random", "steps_per_s":
@@ -330,9 +383,11 @@ def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: 
     for r in rows:
         ratio = f"{r['x one vehicle']:14.3f}" if "x one vehicle" in r else f"{'':14s}"
         print(f"{r['row']:{width}s} {r['steps_per_s']:14,.0f} {ratio}")
+    machine.finish(meta)
+    machine.write_table(table_path, meta, only_table_lines(rows))
     if json_path:
         with open(json_path, "w") as fh:
-            json.dump({"meta": meta, "results": rows}, fh, indent=2)
+            json.dump({"machine": meta, "results": rows}, fh, indent=2)
 
 
 def main() -> None:
@@ -340,22 +395,23 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="a tenth of the steps (a smoke run)")
     parser.add_argument("--repeats", type=positive_int, default=3, help="timed runs per row (the best is reported)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the results to this JSON file")
+    parser.add_argument("--table", type=output_file, default="runs/vector_throughput.md",
+                        help="write the Markdown table (with the machine in its header line) to this file")
     parser.add_argument("--skip-compile", action="store_true", help="skip the compile-time subprocesses")
     parser.add_argument("--only", action="append", choices=ONLY_ROWS,
                         help="run just this row (repeatable): " + ", ".join(ONLY_ROWS))
     args = parser.parse_args()
     target = TARGET_ENV_STEPS // (10 if args.quick else 1)
-    meta = machine()
+    meta = machine.start(PROG, estimate_seconds(target, args.repeats, args.skip_compile, args.only))
     rows: list[dict] = []
     if args.only:
-        run_only(args.only, _calls_for(4096, target), args.repeats, meta, args.json)
+        run_only(args.only, _calls_for(4096, target), args.repeats, meta, args.json, args.table)
         return
 
     def add(kind, n, policy, rate, **extra):
         rows.append({"kind": kind, "num_envs": n, "policy": policy, "steps_per_s": rate, **extra})
         print(f"  {kind:28s} N={n:<6d} {policy:12s} {rate:14,.0f} steps/s", flush=True)
 
-    print(f"machine: {meta['cpu']}, {meta['cores']} cores, load {meta['load_average_start']}")
     add("single (gym.make)", 1, "random",
         single_steps_per_second(ENV_ID, max(2000, target // 20), args.repeats))
     for n in (16, 64):
@@ -390,21 +446,25 @@ def main() -> None:
         if cost is not None:
             sb3[n] = cost
     compile_s = None if args.skip_compile else compile_times()
-    meta["load_average_end"] = os.getloadavg()
+    machine.finish(meta)
 
     native_4096 = next(r["steps_per_s"] for r in rows if r["kind"] == "native" and r["num_envs"] == 4096
                        and r["policy"] == "random")
     bare = next(r["steps_per_s"] for r in rows if r["kind"].startswith("bare kernel SIMD, 4"))
-    print(f"\n{meta['date']}, {meta['cpu']}, {meta['cores']} cores, numba threads "
-          f"{meta['numba_threads']}, load average {meta['load_average_start']} -> {meta['load_average_end']}")
-    print(f"\n{'row':30s} {'N':>6s} {'policy':12s} {'env-steps/s':>14s} {'x single':>9s} "
+    print(f"\n{meta['date']}, {meta['cpu']} ({meta['vector_extension']}), {meta['cores']} cores, numba threads "
+          f"{meta['numba_threads']}, load average {meta['load_average_start']} -> {meta['load_average_end']}, "
+          f"took {machine.format_seconds(meta['elapsed_s'])}")
+    sync_rate = max((r for r in rows if r["kind"].startswith("sync")), key=lambda r: r["num_envs"])["steps_per_s"]
+    print(f"\n{'row':30s} {'N':>6s} {'policy':12s} {'env-steps/s':>14s} {'x single':>9s} {'x sync':>8s} "
           f"{'x bare SIMD':>11s} {'resets/step':>11s}")
     single = rows[0]["steps_per_s"]
     for r in rows:
         resets = f"{r['resets_per_step']:11.4f}" if "resets_per_step" in r else f"{'-':>11s}"
         print(f"{r['kind']:30s} {r['num_envs']:6d} {r['policy']:12s} {r['steps_per_s']:14,.0f} "
-              f"{r['steps_per_s'] / single:9.1f} {r['steps_per_s'] / bare:11.3f} {resets}")
-    print(f"\nnative at 4096 (random actions) / SIMD bare kernel (4 substeps): {native_4096 / bare:.3f}")
+              f"{r['steps_per_s'] / single:9.1f} {r['steps_per_s'] / sync_rate:8.1f} "
+              f"{r['steps_per_s'] / bare:11.3f} {resets}")
+    print(f"\nnative at 4096 (random actions) / SIMD bare kernel (4 substeps): {native_4096 / bare:.3f}; "
+          f"/ SyncVectorEnv (64 envs): {native_4096 / sync_rate:.0f}")
     if sb3:
         print(f"\n{'SB3 adapter step [us per call]':38s} " + " ".join(f"{'N=' + str(n):>10s}" for n in sb3))
         for label in next(iter(sb3.values())):
@@ -419,9 +479,10 @@ def main() -> None:
             print(f"  {label:13s} process {t['process_s']:6.1f}  import {t['import_s']:5.2f}  "
                   f"single env {t['single_first_step_s']:6.2f}  vector env {t['vector_first_step_s']:6.2f}  "
                   f"nonlinear id {t['nonlinear_first_steps_s']:6.2f}  CPU {t['cpu_s']:6.1f}")
+    machine.write_table(args.table, meta, table_lines(rows))
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"meta": meta, "results": rows, "sb3_adapter_us": sb3, "compile_s": compile_s},
+            json.dump({"machine": meta, "results": rows, "sb3_adapter_us": sb3, "compile_s": compile_s},
                       fh, indent=2)
 
 
