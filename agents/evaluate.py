@@ -67,13 +67,12 @@ if __name__ == "__main__":  # before the imports below, which need scipy
 
 from .controllers import LATERAL_CONTROLLERS, BaselineDriver  # noqa: E402
 from .plotting import plot_lap, save_frame_strip  # noqa: E402
+from .training import MODEL_FILE, TIRE_ENV_IDS, VECNORMALIZE_FILE  # noqa: E402
 
 #: Held-out evaluation roads: seeds no training run should use for its resets.
 HELD_OUT_SEED_START = 10_000
 N_HELD_OUT = 20
 HELD_OUT_SEEDS = tuple(range(HELD_OUT_SEED_START, HELD_OUT_SEED_START + N_HELD_OUT))
-#: Env id for each tire model.
-TIRE_ENV_IDS = {"linear": "BicyclePlanar-v0", "nonlinear": "BicyclePlanarNonlinear-v0"}
 DEFAULT_TIRE = "linear"
 #: Named baseline agents (see :func:`make_baseline`).
 BASELINES = tuple(LATERAL_CONTROLLERS)
@@ -82,8 +81,6 @@ TIME_LIMIT = "time_limit"
 #: Termination reasons that count as a completed lap.
 COMPLETED_REASONS = (TIME_LIMIT, "road_end")
 
-MODEL_FILE = "model.zip"
-VECNORMALIZE_FILE = "vecnormalize.pkl"
 PPO_NAME = "ppo"
 #: Frames in the frame strip, and columns it is tiled in.
 STRIP_FRAMES = 6
@@ -322,7 +319,7 @@ def compare(agents: Mapping[str, Policy | str], env_id: str | None = None,
 
 def format_table(results: Mapping[str, Mapping[str, Any]], markdown: bool = False) -> str:
     """One row per agent (name -> result of :func:`evaluate`), the summary metrics
-    as columns; ``markdown`` for a README table."""
+    as columns; ``markdown`` for a Markdown table (as the docs pages quote them)."""
     if not results:
         raise ValueError("no results to tabulate")
     header = ["agent"] + [title for _, title, _ in TABLE_COLUMNS]

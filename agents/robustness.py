@@ -4,11 +4,11 @@ actuators give a lane keeper that survives them? (issue 13, item 7)
     python -m agents.robustness                         # the study: about 13 minutes on 2 cores
     python -m agents.robustness --timesteps 2000 --roads 1 --out /tmp/rb   # a smoke run
 
-Run it from the repository root (it trains through ``train.py``'s PPO machinery:
-``PPOSettings``, ``train.train``, ``make_training_env``). It
+It trains through the PPO machinery that ``python train.py`` runs
+(:mod:`agents.training`: ``PPOSettings``, ``train``, ``make_training_env``). It
 
 1. trains three PPO agents with the same budget (``--timesteps`` each) and the same
-   settings (``train.PPOSettings``, 8 native envs):
+   settings (``agents.training.PPOSettings``, 8 native envs):
 
    * **nominal**: the report's vehicle (``VehicleParams()``, mu 1.0), ideal actuators;
    * **distribution**: :data:`TRAINING_DISTRIBUTION`, a vehicle drawn at every reset
@@ -40,9 +40,8 @@ m/s: the same geometry for every seed as ``gym.make`` gives), driven at
 :data:`TARGET_SPEED` = 22 m/s, so the tightest bends ask for 0.3 g (22/20)^2 = 0.36
 g: more than mu 0.3 gives, less than mu 0.6. On 10 roads the true-parameter LQR,
 which holds the target speed, completes 4-5 of 10 per preset at mu 0.3 (ideal
-actuators) and every road at mu 0.6 and 1.0 (measured while choosing the speed, 24
-m/s left it none at mu 0.3, 20 m/s every one at 0.3 g); to complete the rest a
-driver must slow down for the bends.
+actuators) and every road at mu 0.6 and 1.0 (how the speed was chosen: see
+docs/performance.md); to complete the rest a driver must slow down for the bends.
 
 **Substeps.** The study runs 6 RK4 substeps per 50 ms period (the ids' default is
 4): the CommonRoad cars' lateral dynamics below the slip speed floor are too fast
@@ -96,6 +95,7 @@ COMMAND_EXTRAS = {"scipy": "train", "stable_baselines3": "train", "torch": "trai
 if __name__ == "__main__":  # before the imports below, which need scipy
     require_extras(PROG, COMMAND_EXTRAS)
 
+from . import training  # noqa: E402
 from .controllers import BaselineDriver, LQRLaneKeeper, SpeedController  # noqa: E402
 from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEED_START, TIME_LIMIT, PPOPolicy, run_episode,  # noqa: E402
                        summarise)
@@ -202,11 +202,9 @@ def held_out_grid(n_roads: int = DEFAULT_ROADS, presets: Sequence[str] = GRID_PR
 
 def training_reset_seeds(seed: int, n_envs: int = N_TRAINING_ENVS) -> set[int]:
     """The seeds the training runs reset envs with: ``seed + i`` for each training
-    env, and train.py's periodic-evaluation env. Later episodes draw their roads from
+    env, and the run's periodic-evaluation env. Later episodes draw their roads from
     each env's stream."""
-    from train import PERIODIC_EVAL_SEED_OFFSET
-
-    return set(range(seed, seed + n_envs)) | {seed + PERIODIC_EVAL_SEED_OFFSET}
+    return set(range(seed, seed + n_envs)) | {seed + training.PERIODIC_EVAL_SEED_OFFSET}
 
 
 # --- training ---------------------------------------------------------------------------
@@ -220,16 +218,16 @@ def split_envs(n_envs: int, n_settings: int) -> list[int]:
 
 def training_env_factory(params: VehicleParams | VehicleDistribution, actuators: Sequence[Actuators],
                          context_obs: bool = False) -> Callable[[int, int, str], Any]:
-    """``make_env(n_envs, seed, vector)`` for ``train.train``: the envs shared among
+    """``make_env(n_envs, seed, vector)`` for ``agents.training.train``: the envs shared among
     the ``actuators`` settings (:func:`split_envs`), one VecEnv per setting (env ``i``
     of the whole seeded ``seed + i``), joined by ConcatVecEnv when more than one."""
+    # bicycle_env.envs.sb3 imports stable_baselines3 at its top: loaded on first use.
     from bicycle_env.envs.sb3 import ConcatVecEnv
-    from train import make_training_env
 
     def make_env(n_envs: int, seed: int, vector: str):
         parts, offset = [], 0
         for setting, count in zip(actuators, split_envs(n_envs, len(actuators))):
-            parts.append(make_training_env(ENV_ID, count, seed + offset, vector,
+            parts.append(training.make_training_env(ENV_ID, count, seed + offset, vector,
                                            **study_env_kwargs(params, setting, context_obs)))
             offset += count
         return parts[0] if len(parts) == 1 else ConcatVecEnv(parts)
@@ -246,12 +244,10 @@ def training_setups() -> dict[str, tuple[VehicleParams | VehicleDistribution, tu
 
 
 def train_agents(out: Path, timesteps: int, seed: int, threads: int) -> dict[str, dict]:
-    """Train the PPO agents into ``out/<run>``; returns run name -> train.train's timing."""
-    import train
-
+    """Train the PPO agents into ``out/<run>``; returns run name -> agents.training.train's timing."""
     timings = {}
     for name, (params, actuators, context_obs) in training_setups().items():
-        args = train.parse_args([
+        args = training.parse_args([
             "--timesteps", str(timesteps), "--tire", "nonlinear", "--seed", str(seed),
             "--n-envs", str(N_TRAINING_ENVS), "--vector", "native", "--out", str(out / name), "--force",
             # No periodic evaluation or intermediate checkpoints: the study evaluates at the end.
@@ -261,7 +257,7 @@ def train_agents(out: Path, timesteps: int, seed: int, threads: int) -> dict[str
                   **{k: v for k, v in study_env_kwargs(params, actuators[0], context_obs).items()
                      if k not in ("params", "actuators")}}
         print(f"training ppo_{name}: {timesteps:,} steps", flush=True)
-        timings[name] = train.train(args, make_env=training_env_factory(params, actuators, context_obs),
+        timings[name] = training.train(args, make_env=training_env_factory(params, actuators, context_obs),
                                     env_config=config)
         print(f"  {timings[name]['train_seconds']:.0f} s ({timings[name]['steps_per_second']:,.0f} steps/s)",
               flush=True)
@@ -475,7 +471,7 @@ def format_goal(result: Mapping[str, Any], summaries: Mapping[str, Mapping[str, 
 
 
 def timing_line(report: Mapping[str, Any]) -> str:
-    """The closing line of a run, from its JSON contents (the README quotes it)."""
+    """The closing line of a run, from its JSON contents (docs/robustness.md quotes it)."""
     training = report["training"]
     # In training order (the JSON's keys are sorted).
     seconds = [training["timings"][name]["train_seconds"] for name in training_setups() if name in training["timings"]]
@@ -543,12 +539,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from train import RUN_FILES
-
     parser = build_parser()
     args = parser.parse_args(argv)
     if not args.force:
-        held = [str(args.out / run / f) for run in training_setups() for f in RUN_FILES
+        held = [str(args.out / run / f) for run in training_setups() for f in training.RUN_FILES
                 if (args.out / run / f).exists()]
         if held:
             parser.error(f"{args.out} already holds trained agents ({', '.join(held[:2])}, ...); "

@@ -308,11 +308,8 @@ def _run(args, cwd, timeout=300):
 
 def test_rl_zoo3_hyperparameters_are_train_py_settings():
     yaml = pytest.importorskip("yaml")
-    sys.path.insert(0, str(REPO))
-    try:
-        from train import PPOSettings
-    finally:
-        sys.path.remove(str(REPO))
+    from agents.training import PPOSettings
+
     conf = yaml.safe_load((REPO / "hyperparams" / "ppo.yml").read_text())
     settings = PPOSettings()
     for env_id in IDS:

@@ -90,3 +90,35 @@ def test_the_floor_rule_catches_an_upward_import(tmp_path, monkeypatch):
     monkeypatch.setattr(sys.modules[__name__], "PACKAGE", tmp_path / "bicycle_env")
     with pytest.raises(AssertionError, match="above its floor"):
         test_imports_go_down_only(probe)
+
+
+AGENTS = PACKAGE.parent / "agents"
+
+
+def script_imports(path: Path) -> list[str]:
+    """``file:line imports train`` for each import of the ``train.py`` script in ``path``,
+    at module level or inside a function."""
+    found = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names = [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module or ""]
+        else:
+            continue
+        found += [f"{path.name}:{node.lineno} imports {name}" for name in names
+                  if name == "train" or name.startswith("train.")]
+    return found
+
+
+@pytest.mark.parametrize("path", sorted(AGENTS.glob("*.py")), ids=lambda p: p.name)
+def test_agents_never_import_the_train_script(path):
+    # train.py is the command; what it shares with the studies lives in agents.training.
+    assert script_imports(path) == []
+
+
+def test_the_train_script_rule_catches_a_lazy_import(tmp_path):
+    probe = tmp_path / "robustness.py"
+    probe.write_text((AGENTS / "robustness.py").read_text()
+                     + "\n\ndef probe():\n    from train import RUN_FILES\n    return RUN_FILES\n")
+    assert [line.split(" ", 1)[1] for line in script_imports(probe)] == ["imports train"]

@@ -20,6 +20,8 @@ sys.path.insert(0, str(ROOT))
 
 pytest.importorskip("stable_baselines3")
 
+from agents import training  # noqa: E402
+
 #: Two envs of PPOSettings.n_steps = 512: one PPO update per 1,024 steps.
 N_ENVS = 2
 UPDATE_STEPS = 1024
@@ -103,10 +105,10 @@ def test_short_training_run_end_to_end(tmp_path, capsys):
 
     # a second run into the same folder is refused, and --force replaces it
     with pytest.raises(SystemExit) as refused:
-        train.parse_args(short_run_args(out, 10))
+        training.parse_args(short_run_args(out, 10))
     assert refused.value.code == 2
     assert "--force" in capsys.readouterr().err
-    assert train.parse_args(short_run_args(out, 10, "--force")).force
+    assert training.parse_args(short_run_args(out, 10, "--force")).force
 
 
 @pytest.mark.parametrize("vector", ["dummy", "subproc"])
@@ -160,23 +162,19 @@ def test_progress_bar_counts_the_steps_run_at_their_average_rate(tmp_path, capsy
 
 
 def test_final_step_rounds_up_to_whole_rollouts():
-    import train
-
-    assert train.final_step(0, 10, UPDATE_STEPS) == UPDATE_STEPS
-    assert train.final_step(0, 1_000_000, 8 * 512) == 245 * 4096 == 1_003_520
-    assert train.final_step(0, 2 * UPDATE_STEPS, UPDATE_STEPS) == 2 * UPDATE_STEPS
-    assert train.final_step(2 * UPDATE_STEPS, 2 * UPDATE_STEPS + 1, UPDATE_STEPS) == 3 * UPDATE_STEPS
-    assert train.final_step(5000, 4096, UPDATE_STEPS) == 5000
+    assert training.final_step(0, 10, UPDATE_STEPS) == UPDATE_STEPS
+    assert training.final_step(0, 1_000_000, 8 * 512) == 245 * 4096 == 1_003_520
+    assert training.final_step(0, 2 * UPDATE_STEPS, UPDATE_STEPS) == 2 * UPDATE_STEPS
+    assert training.final_step(2 * UPDATE_STEPS, 2 * UPDATE_STEPS + 1, UPDATE_STEPS) == 3 * UPDATE_STEPS
+    assert training.final_step(5000, 4096, UPDATE_STEPS) == 5000
 
 
 def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path, monkeypatch, capsys):
-    import train
-
     timesteps, stop_at = 4 * UPDATE_STEPS, 2 * UPDATE_STEPS
     straight = tmp_path / "straight"
-    train.train(train.parse_args(short_run_args(straight, timesteps, "--no-progress")))
+    training.train(training.parse_args(short_run_args(straight, timesteps, "--no-progress")))
 
-    original = train.run_callbacks
+    original = training.run_callbacks
 
     def stop_after_two_updates(state):
         callback = original(state)
@@ -190,16 +188,16 @@ def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path,
         callback._on_step = step
         return callback
 
-    monkeypatch.setattr(train, "run_callbacks", stop_after_two_updates)
+    monkeypatch.setattr(training, "run_callbacks", stop_after_two_updates)
     resumed = tmp_path / "resumed"
-    first = train.train(train.parse_args(short_run_args(resumed, timesteps, "--no-progress")))
+    first = training.train(training.parse_args(short_run_args(resumed, timesteps, "--no-progress")))
     assert first["status"] == "interrupted" and first["num_timesteps"] == stop_at
-    monkeypatch.setattr(train, "run_callbacks", original)
+    monkeypatch.setattr(training, "run_callbacks", original)
 
     capsys.readouterr()
-    args = train.parse_args(["--resume", str(resumed)])  # progress bar on
+    args = training.parse_args(["--resume", str(resumed)])  # progress bar on
     assert args.timesteps == timesteps and args.resumed_steps == stop_at
-    second = train.train(args)
+    second = training.train(args)
     assert second["status"] == "complete" and second["num_timesteps"] == timesteps
     assert second["steps_run"] == timesteps - stop_at
     # One line says where the run resumes, and the bar starts there.
@@ -254,33 +252,27 @@ def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     ["--seed", "-1"], ["--out", "/dev/null/x"], ["--resume", "/nonexistent/run"],
 ])
 def test_bad_arguments_are_refused(argv, capsys):
-    import train
-
     with pytest.raises(SystemExit) as refused:
-        train.parse_args(argv)
+        training.parse_args(argv)
     assert refused.value.code == 2
     assert capsys.readouterr().err.strip().splitlines()[-1].startswith("train.py: error: ")
 
 
 def test_resume_refuses_settings_of_its_own(tmp_path, capsys):
-    import train
-
     out = tmp_path / "run"
     out.mkdir()
     (out / "config.json").write_text(json.dumps({"status": "interrupted"}))
     with pytest.raises(SystemExit):
-        train.parse_args(["--resume", str(out), "--tire", "nonlinear"])
+        training.parse_args(["--resume", str(out), "--tire", "nonlinear"])
     assert "drop --tire" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        train.parse_args(["--resume", str(out)])
+        training.parse_args(["--resume", str(out)])
     assert "no saved model.zip" in capsys.readouterr().err
 
 
 def test_training_without_tqdm_runs_without_the_bar(tmp_path, monkeypatch, capsys):
-    import train
-
     monkeypatch.setitem(sys.modules, "tqdm", None)  # an import of tqdm fails
-    result = train.train(train.parse_args(short_run_args(tmp_path / "run", 10)))  # progress bar asked for
+    result = training.train(training.parse_args(short_run_args(tmp_path / "run", 10)))  # progress bar asked for
     assert result["status"] == "complete"
     captured = capsys.readouterr()
     assert 'no progress bar: it needs tqdm (pip install "bicycle-env[train]")' in captured.err

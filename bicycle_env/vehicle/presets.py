@@ -1,6 +1,6 @@
 """Published vehicles as :class:`~bicycle_env.vehicle.params.VehicleParams` presets.
 
-    python -m bicycle_env.vehicle     # prints the table quoted in README
+    python -m bicycle_env.vehicle     # prints the table quoted in docs/vehicles.md
 
 Every preset is a validated ``VehicleParams``; :data:`PRESETS` maps its name to it,
 :func:`preset` looks one up, :data:`PRESET_SOURCES` says where its numbers come from.
@@ -142,7 +142,7 @@ def handling_summary(params: VehicleParams) -> dict:
 
 
 def preset_table() -> str:
-    """The README's Markdown table of the presets (exactly what ``main`` prints)."""
+    """The Markdown table of the presets that docs/vehicles.md quotes (exactly what ``main`` prints)."""
     lines = ["| preset | m [kg] | Izz [kg m^2] | a / b [m] | C_alpha f / r [kN/rad] | mu | B | "
              "i_s | K_us [deg/g] | K_us [deg SW/g] | speed [m/s] |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -160,7 +160,7 @@ def preset_table() -> str:
 
 def main(argv=None) -> None:
     argparse.ArgumentParser(prog="python -m bicycle_env.vehicle", formatter_class=HelpFormatter,
-                            description="Print the presets' table (as README quotes it) and their sources."
+                            description="Print the presets' table (as docs/vehicles.md quotes it) and their sources."
                             ).parse_args(argv)
     print(preset_table())
     print()

@@ -1,0 +1,369 @@
+"""The machinery of a PPO training run, shared by the ``python train.py`` command
+and the studies that train agents (``python -m agents.robustness``): the run's
+settings and its command-line form, the training envs, the run folder's files,
+checkpoints, Ctrl-C and ``--resume``, and :func:`train` itself.
+
+stable-baselines3, torch and tqdm are optional extras (``bicycle-env[train]``): they
+are imported inside the functions that use them, so ``import agents.training`` needs
+none of them and a command can name the missing extra first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shutil
+import signal
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import bicycle_env  # registers the env ids
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_dir, positive_int
+
+#: The training command's name, in its usage and error lines.
+PROG = "train.py"
+#: Env id for each tire model (``--tire``).
+TIRE_ENV_IDS = {"linear": "BicyclePlanar-v0", "nonlinear": "BicyclePlanarNonlinear-v0"}
+#: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
+PERIODIC_EVAL_SEED_OFFSET = 20_000
+#: Seed offset of the training envs per resume: a resumed run meets new roads, clear
+#: of the held-out (10000-10019) and periodic-evaluation seeds.
+RESUME_SEED_OFFSET = 1_000_000
+#: The saved agent (stable-baselines3 PPO, optimizer state and step count included)
+#: and its observation and reward statistics (VecNormalize).
+MODEL_FILE = "model.zip"
+VECNORMALIZE_FILE = "vecnormalize.pkl"
+CONFIG_FILE = "config.json"
+#: Files of a run; a folder holding any of them is not trained into without --force.
+RUN_FILES = (CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, "eval.json", "lap.png")
+TB_DIR = "tb"
+TB_RUN_NAME = "ppo"
+#: Options a resumed run takes from its config.json; giving one with --resume is an error.
+RUN_SETTINGS = ("timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_every",
+                "eval_episodes", "checkpoint_every")
+
+
+@dataclass
+class PPOSettings:
+    """PPO hyperparameters (stable-baselines3 names). Tuning notes are in docs/training.md."""
+
+    n_steps: int = 512             # per env; 8 envs -> 4096 transitions per update
+    batch_size: int = 512
+    n_epochs: int = 5
+    learning_rate: float = 3e-4    # at the start; decays linearly to 0 by the end
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    net_arch: list[int] = field(default_factory=lambda: [64, 64])
+    log_std_init: float = -1.0     # initial action std 0.37: early episodes survive longer
+
+
+class LinearDecay:
+    """Learning rate ``initial * progress_remaining`` (SB3 calls it with 1 at the first
+    step, 0 at ``total_timesteps``): a class, not a lambda, so a saved model reloads it."""
+
+    def __init__(self, initial: float):
+        self.initial = float(initial)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.initial * progress_remaining
+
+
+def build_parser(description: str | None = None) -> argparse.ArgumentParser:
+    """The options of a run (``description``: the command's help text)."""
+    parser = argparse.ArgumentParser(prog=PROG, description=description, formatter_class=HelpFormatter)
+    parser.add_argument("--timesteps", type=positive_int, default=1_000_000, help="environment steps to train for")
+    parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear", help="tire model to train on")
+    parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
+    parser.add_argument("--n-envs", type=positive_int, default=8, help="parallel training envs")
+    parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="dummy",
+                        help="how the training envs are vectorised (native: the batched "
+                             "BicyclePlanarVectorEnv through bicycle_env.envs.sb3)")
+    parser.add_argument("--out", type=output_dir, default=None,
+                        help="output directory (default: runs/ppo_<tire>)")
+    parser.add_argument("--force", action="store_true",
+                        help="train into --out even if it holds a run (its files and tb/ are replaced)")
+    parser.add_argument("--resume", type=existing_dir, default=None, metavar="DIR",
+                        help="continue the run saved in DIR with its own settings")
+    parser.add_argument("--eval-every", type=positive_int, default=100_000, help="steps between periodic evaluations")
+    parser.add_argument("--eval-episodes", type=positive_int, default=20, help="held-out roads in the final evaluation")
+    parser.add_argument("--checkpoint-every", type=positive_int, default=100_000,
+                        help="steps between saves of model.zip and vecnormalize.pkl")
+    parser.add_argument("--threads", type=positive_int, default=1,
+                        help="torch threads (1 leaves the other core to the envs and evaluation)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return parser
+
+
+def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
+    """The run ``argv`` asks for; a ``--resume`` run's settings come from its config.json.
+    A bad value, or a folder that holds a run without ``--force``, is a usage error."""
+    parser = build_parser(description)
+    args = parser.parse_args(argv)
+    args.resumed_steps = args.resume_count = 0
+    if args.resume is not None:
+        defaults = vars(parser.parse_args([]))
+        given = [k for k in RUN_SETTINGS if getattr(args, k) != defaults[k]]
+        if given or args.force:
+            names = ", ".join("--" + k.replace("_", "-") for k in given + (["force"] if args.force else []))
+            parser.error(f"--resume takes the run's settings from {args.resume}/config.json; drop {names}")
+        try:
+            config = json.loads((args.resume / CONFIG_FILE).read_text())
+        except (OSError, ValueError) as err:
+            parser.error(f"--resume {args.resume}: no readable config.json ({err})")
+        if not (args.resume / MODEL_FILE).is_file() or not (args.resume / VECNORMALIZE_FILE).is_file():
+            parser.error(f"--resume {args.resume}: no saved model.zip and vecnormalize.pkl to continue from")
+        if config.get("status") == "complete":
+            parser.error(f"--resume {args.resume}: that run is complete")
+        for key in RUN_SETTINGS:
+            setattr(args, key, config["args"][key])
+        args.out = args.resume
+        args.resumed_steps = int(config["num_timesteps"])
+        args.resume_count = len(config.get("resumed_at", [])) + 1
+        return args
+    if args.out is None:
+        args.out = Path("runs") / f"ppo_{args.tire}"
+    existing = [name for name in RUN_FILES if (args.out / name).exists()]
+    if existing and not args.force:
+        parser.error(f"{args.out} already holds a run ({', '.join(existing)}); pass --force to replace it, "
+                     f"--resume {args.out} to continue it, or another --out")
+    return args
+
+
+def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kwargs):
+    """The SB3 VecEnv PPO trains on: ``n_envs`` envs of ``env_id`` seeded ``seed + i``
+    (``env_kwargs`` go to each env)."""
+    # bicycle_env.envs.sb3 and bicycle_env.studies.callbacks import stable_baselines3 at
+    # their top: they are loaded on first use, like the extra itself.
+    from bicycle_env.envs.sb3 import make_sb3_vec_env
+
+    return make_sb3_vec_env(env_id, n_envs, seed, vector=vector, **env_kwargs)
+
+
+def vehicle_metric_callbacks() -> list:
+    """The online Gacc and K_us callback (logs ``vehicle/gacc``, ``vehicle/kus``)."""
+    from bicycle_env.studies.callbacks import HandlingMetricsCallback
+
+    return [HandlingMetricsCallback()]
+
+
+class RunState:
+    """What a run needs to be saved at any moment: its folder, config, model and
+    normaliser, the step count of the last completed PPO update, and the Ctrl-C flag."""
+
+    def __init__(self, out: Path, config: dict, model, venv, checkpoint_every: int):
+        self.out = out
+        self.config = config
+        self.model = model
+        self.venv = venv
+        self.checkpoint_every = checkpoint_every
+        self.updated_steps = model.num_timesteps
+        self.last_checkpoint = model.num_timesteps
+        self.stop_requested = False
+
+    def save(self, status: str) -> None:
+        """Write model.zip, vecnormalize.pkl and config.json as of the last completed
+        update (each through a temporary file, so a kill mid-save leaves the old one)."""
+        steps_now = self.model.num_timesteps
+        self.model.num_timesteps = self.updated_steps
+        try:
+            self.model.save(self.out / (MODEL_FILE + ".tmp"))
+        finally:
+            self.model.num_timesteps = steps_now
+        os.replace(self.out / (MODEL_FILE + ".tmp"), self.out / MODEL_FILE)
+        self.venv.save(str(self.out / (VECNORMALIZE_FILE + ".tmp")))
+        os.replace(self.out / (VECNORMALIZE_FILE + ".tmp"), self.out / VECNORMALIZE_FILE)
+        self.config.update(status=status, num_timesteps=self.updated_steps)
+        write_config(self.out, self.config)
+        self.last_checkpoint = self.updated_steps
+
+
+def write_config(out: Path, config: dict) -> None:
+    """Write ``out/config.json`` through a temporary file (a kill mid-write leaves the old one)."""
+    (out / (CONFIG_FILE + ".tmp")).write_text(json.dumps(config, indent=2))
+    os.replace(out / (CONFIG_FILE + ".tmp"), out / CONFIG_FILE)
+
+
+def final_step(start_steps: int, timesteps: int, rollout_steps: int) -> int:
+    """The step count PPO stops at when asked for ``timesteps`` from ``start_steps``:
+    SB3 collects whole rollouts of ``rollout_steps`` (n_envs * n_steps) until the count
+    reaches ``timesteps``, so it rounds up to the next whole rollout."""
+    if start_steps >= timesteps:
+        return start_steps
+    return start_steps + math.ceil((timesteps - start_steps) / rollout_steps) * rollout_steps
+
+
+class TrainingProgress:
+    """The progress bar of a run (tqdm), on stdout: its total is the step the run will
+    stop at (:func:`final_step`), it starts at the step a resumed run starts from, its
+    rate is the run's average (steps since the start over the time since the start, no
+    smoothing), and its elapsed time is the run's training time, closed with the same
+    clock reading that ``train`` reports. None of it without tqdm (see :meth:`make`)."""
+
+    def __init__(self, bar, start_time: float):
+        self.bar = bar
+        self.end_time: float | None = None
+        # The bar reads the run's clock (time.perf_counter, from the run's start), and
+        # the run's end time once it is over.
+        bar._time = lambda: time.perf_counter() if self.end_time is None else self.end_time
+        bar.start_t = bar.last_print_t = start_time
+        bar.refresh()
+
+    @classmethod
+    def make(cls, start_steps: int, end_steps: int, start_time: float) -> "TrainingProgress | None":
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            print('no progress bar: it needs tqdm (pip install "bicycle-env[train]")', file=sys.stderr)
+            return None
+        bar = tqdm(total=end_steps, initial=start_steps, unit="step", smoothing=0, dynamic_ncols=True,
+                   file=sys.stdout, desc="training")
+        return cls(bar, start_time)
+
+    def callback(self):
+        """The SB3 callback that moves the bar to the model's step count."""
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        bar = self.bar
+
+        class Advance(BaseCallback):
+            def _on_step(self) -> bool:
+                bar.update(self.model.num_timesteps - bar.n)
+                return True
+
+        return Advance()
+
+    def close(self, steps: int, end_time: float) -> None:
+        """Show ``steps`` done at ``end_time`` (the run's end, as ``train`` measured it)."""
+        self.end_time = end_time
+        self.bar.update(steps - self.bar.n)
+        self.bar.close()
+
+
+def run_callbacks(state: RunState):
+    """The callback that checkpoints between updates and stops at a Ctrl-C."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CheckpointAndStop(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            # The previous rollout's update is done: the model is consistent here.
+            state.updated_steps = self.model.num_timesteps
+            if state.updated_steps - state.last_checkpoint >= state.checkpoint_every:
+                state.save("running")
+
+        def _on_step(self) -> bool:
+            return not state.stop_requested
+
+    return CheckpointAndStop()
+
+
+def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_env=None,
+          env_config: dict | None = None) -> dict:
+    """Train (or continue) the run in ``args.out``. Returns the timing and the status,
+    ``"complete"`` or ``"interrupted"``.
+
+    ``make_env(n_envs, seed, vector)`` builds the training envs and the periodic-
+    evaluation env (default: :func:`make_training_env` of the ``args.tire`` id);
+    ``env_config``, a JSON-able description of them, goes into config.json as ``env``
+    (``agents.robustness`` trains on vehicle distributions this way)."""
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    torch.set_num_threads(args.threads)
+    env_id = TIRE_ENV_IDS[args.tire]
+    if make_env is None:
+        def make_env(n_envs: int, seed: int, vector: str):
+            return make_training_env(env_id, n_envs, seed, vector)
+    out: Path = args.out
+    settings = settings or PPOSettings()
+    resuming = args.resume is not None
+    train_seed = args.seed + RESUME_SEED_OFFSET * args.resume_count
+    # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers
+    # started while SIGINT is ignored keep ignoring it, and this process stops them.
+    previous_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        venv = make_env(args.n_envs, train_seed, args.vector)
+    finally:
+        signal.signal(signal.SIGINT, previous_handler)
+    if resuming:
+        config = json.loads((out / CONFIG_FILE).read_text())
+        config.setdefault("resumed_at", []).append(args.resumed_steps)
+        venv = VecNormalize.load(str(out / VECNORMALIZE_FILE), venv)
+        schedule = LinearDecay(config["ppo"]["learning_rate"])
+        model = PPO.load(out / MODEL_FILE, env=venv, device="cpu", tensorboard_log=str(out / TB_DIR),
+                         custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        if args.force:
+            shutil.rmtree(out / TB_DIR, ignore_errors=True)
+            for name in RUN_FILES:
+                (out / name).unlink(missing_ok=True)
+        config = {"env_id": env_id,
+                  "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
+                           if k in RUN_SETTINGS},
+                  "ppo": asdict(settings), "normalize_observations": True, "normalize_rewards": True,
+                  "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
+                  "python": platform.python_version(), "torch": torch.__version__,
+                  "status": "running", "num_timesteps": 0}
+        if env_config is not None:
+            config["env"] = env_config
+        write_config(out, config)
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=settings.gamma)
+        ppo_kwargs = asdict(settings)
+        policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}
+        schedule = LinearDecay(ppo_kwargs.pop("learning_rate"))
+        model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
+                    tensorboard_log=str(out / TB_DIR), verbose=0, learning_rate=schedule, **ppo_kwargs)
+    # Periodic evaluation on seeds clear of the held-out roads (10000-10019).
+    eval_venv = VecNormalize(make_env(1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
+                             norm_obs=True, norm_reward=False, training=False)
+    state = RunState(out, config, model, venv, args.checkpoint_every)
+    callbacks = [EvalCallback(eval_venv, n_eval_episodes=3, eval_freq=max(args.eval_every // args.n_envs, 1),
+                              deterministic=True, best_model_save_path=None, verbose=0)]
+    callbacks += vehicle_metric_callbacks()
+    callbacks.append(run_callbacks(state))
+    start_steps = model.num_timesteps
+    end_steps = final_step(start_steps, args.timesteps, model.n_envs * model.n_steps)
+    if resuming:
+        print(f"resuming from step {start_steps:,} of {args.timesteps:,}", flush=True)
+
+    def request_stop(signum, frame):
+        state.stop_requested = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)  # a second Ctrl-C aborts
+
+    previous_handler = signal.signal(signal.SIGINT, request_stop)
+    start = time.perf_counter()
+    progress = None if args.no_progress else TrainingProgress.make(start_steps, end_steps, start)
+    if progress is not None:
+        callbacks.append(progress.callback())
+    try:
+        model.learn(total_timesteps=args.timesteps - model.num_timesteps, callback=CallbackList(callbacks),
+                    tb_log_name=TB_RUN_NAME, reset_num_timesteps=not resuming)
+    finally:
+        signal.signal(signal.SIGINT, previous_handler)
+        end = time.perf_counter()
+        if progress is not None:
+            progress.close(model.num_timesteps, end)
+    train_seconds = end - start
+    steps_run = model.num_timesteps - start_steps
+    if state.stop_requested:
+        status = "interrupted"
+    else:
+        state.updated_steps = model.num_timesteps
+        status = "complete"
+    state.save(status)
+    venv.close()
+    eval_venv.close()
+    return {"train_seconds": train_seconds, "steps_run": steps_run,
+            "steps_per_second": steps_run / train_seconds if train_seconds > 0 else float("nan"),
+            "num_timesteps": state.updated_steps, "status": status}
