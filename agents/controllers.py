@@ -73,19 +73,17 @@ MODEL_MIN_SPEED = 0.5
 #: Default look-ahead time [s] of the LQR's curvature feed-forward. The steer acts
 #: on the path through the yaw and lateral dynamics (time constants ~0.1-0.2 s at
 #: 20 m/s) and the zero-order hold (dt / 2): feeding forward the curvature this far
-#: ahead roughly cancels that lag on the clothoids. Measured on seeds 0-9 at 20 m/s,
-#: linear tires, RMS lateral error after the first 5 s: 8.4 mm with no preview,
-#: 2.3 mm at 0.1 s, 1.0 mm at 0.15 s, 3.9 mm at 0.2 s, 10 mm at 0.3 s.
+#: ahead roughly cancels that lag on the clothoids: of the look-aheads tried it leaves
+#: the least settled RMS lateral error (measured: see docs/performance.md).
 DEFAULT_PREVIEW_TIME = 0.15
 
 #: LQR feed-forward variants (see :class:`LQRLaneKeeper`).
 FEEDFORWARD_MODES = ("full", "steer", "none")
 
 #: Pure pursuit look-ahead: distance = clip(time * Vx, min, max) [s, m, m]. Shorter
-#: look-ahead tracks tighter but loses damping: on seeds 0-9 (both tires) 0.5 s
-#: oscillates at 20 m/s and 0.6 s leaves the lane at 30 m/s on the nonlinear tire;
-#: 0.8 s holds 10-30 m/s with settled RMS lateral error 6-20 mm, while 1.0 s
-#: already cuts the bends (settled max 0.12 m at 20 m/s).
+#: look-ahead tracks tighter but loses damping, longer cuts the bends: the time is the
+#: shortest tried that holds the lane from 10 to 30 m/s on both tire models
+#: (measured: see docs/performance.md).
 DEFAULT_LOOKAHEAD_TIME = 0.8
 DEFAULT_MIN_LOOKAHEAD = 6.0
 DEFAULT_MAX_LOOKAHEAD = 40.0

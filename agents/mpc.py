@@ -66,11 +66,9 @@ from .road_speed import RoadSpeed
 
 #: Default horizon [steps]: 1 s at the env's 0.05 s period, 20 m of road at
 #: 20 m/s; beyond it the terminal (LQR) cost stands in for the rest. A longer
-#: horizon tracked worse (settled RMS lateral error on Spa at the road's speed:
-#: 2.8 mm at 20 steps, 3.7 mm at 30), while at constant speed (held-out roads
-#: 10000-10002) 10, 20 and 40 steps settle alike (max 1.1 mm): the model's matrices
-#: are those of the current speed band, so where the profile brakes or accelerates,
-#: predictions far ahead are the least faithful.
+#: horizon does not track better: the model's matrices are those of the current
+#: speed band, so where the profile brakes or accelerates, predictions far ahead are
+#: the least faithful (measured: see docs/performance.md).
 DEFAULT_HORIZON = 20
 #: Default cost: the LQR's Bryson weights with a steer deviation of 0.05 rad
 #: acceptable (the LQR's 0.01 rad is for the feedback on top of its feed-forward).

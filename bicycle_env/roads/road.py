@@ -446,11 +446,6 @@ def road_format(name: str) -> RoadFormat:
         raise ValueError(f"unknown road format {name!r}; registered: {sorted(ROAD_FORMATS)}") from None
 
 
-def road_file_suffixes() -> tuple[str, ...]:
-    """Every suffix a registered format reads."""
-    return tuple(suffix for known in ROAD_FORMATS.values() for suffix in known.suffixes)
-
-
 def road_format_for(path) -> RoadFormat:
     """The registered format that reads ``path``, by its suffix, or ValueError."""
     suffix = Path(path).suffix.lower()

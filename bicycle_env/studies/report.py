@@ -163,7 +163,7 @@ def closed_form_lateral_mode(params: VehicleParams, speed: float) -> dict[str, f
 
 def summary_table(summary: dict[str, Any]) -> str:
     """The headline numbers of ``summary`` as the Markdown table the CLI prints (and
-    the README quotes)."""
+    docs/report.md quotes)."""
     kus = summary["kus_analytic"]
     steady = summary["kus_steady_state"]
     step = summary["iso7401"]
