@@ -284,10 +284,6 @@ class Scenario:
         """Initial Vx [m/s]."""
         return float(self.initial_state.get("vx", 0.0))
 
-    def time_grid(self) -> np.ndarray:
-        """Sample times t_k = k dt [s], k = 0 ... n_steps."""
-        return np.arange(self.n_steps + 1) * self.dt
-
     def schedule(self, channel: str, vehicle: int = 0) -> Schedule | None:
         """The open-loop schedule of a channel (None if held at 0 or closed loop)."""
         if channel not in CHANNELS:
@@ -488,10 +484,6 @@ class Trajectory:
     def input_time(self) -> np.ndarray:
         """Midpoint [s] of the control period whose input row k records (t_k - dt/2)."""
         return self.time - 0.5 * self.dt
-
-    def value_at(self, key: str, t: float) -> float:
-        """``key`` linearly interpolated at time ``t`` [s]."""
-        return float(np.interp(t, self.time, self[key]))
 
     def to_dict(self) -> dict[str, np.ndarray]:
         """``{"time": ..., "vx": ..., ...}``: every array (for ``np.savez``, pandas)."""
