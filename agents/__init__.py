@@ -11,6 +11,8 @@ evaluation that scores them and learned agents on the same seeded roads.
 * :mod:`agents.evaluate`: :func:`evaluate` one policy over seeded roads, the results
   table and JSON, and ``python -m agents.evaluate DIR`` for a saved PPO agent.
 * :mod:`agents.plotting`: :func:`plot_lap` (road, paths, lateral error).
+* :mod:`agents.training`: the PPO run that ``python train.py`` and
+  ``python -m agents.robustness`` train with (settings, envs, checkpoints, resume).
 """
 
 from __future__ import annotations

@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # train.py
 
 from agents import robustness as rb  # noqa: E402
 from agents.evaluate import HELD_OUT_SEED_START, evaluate, run_episode, summarise  # noqa: E402
