@@ -3,6 +3,11 @@
 site_name: bicycle-env
 site_description: Gymnasium environments for planar single-track (bicycle) vehicle dynamics
 docs_dir: docs
+# The measured tables the benchmarks write (docs/results/*.md, each with the date,
+# CPU, load and command in its header line) are included into the pages, not pages
+# of their own.
+exclude_docs: |
+  results/
 theme:
   name: material
   features:
@@ -30,6 +35,11 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.superfences
+  # `--8<-- "docs/results/x.md"` includes a table file a benchmark wrote (paths from
+  # the repository root; a missing file fails the build).
+  - pymdownx.snippets:
+      base_path: [.]
+      check_paths: true
 plugins:
   - search
   - mkdocstrings:
