@@ -30,8 +30,9 @@ import numpy as np
 from bicycle_env.common.cli import HelpFormatter, require_extras
 
 PROG = "benchmarks/real_roads.py"
-#: Seconds the whole run takes on a loaded 2-core AMD EPYC (its work is fixed).
-ESTIMATE_S = 30.0
+#: Seconds the whole run takes on a loaded 2-core AMD EPYC (3 s at load 4.3; its work
+#: is fixed).
+ESTIMATE_S = 5.0
 #: The distances and the circuits' fits need scipy.
 COMMAND_EXTRAS = {"scipy": "maps"}
 if __name__ == "__main__":  # before the imports below, which need it

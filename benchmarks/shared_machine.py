@@ -39,13 +39,13 @@ POLICIES = {
 LOADS = ("idle", "one core busy")
 PROG = "benchmarks/shared_machine.py"
 #: Seconds of one child process (its imports, warm-up and 2M env-steps) on a loaded
-#: 2-core AMD EPYC, for the run-time estimate; the busy rows take about twice that.
-ESTIMATE_CHILD_S = 8.0
+#: 2-core AMD EPYC, for the run-time estimate (7 children in 49 s at load 4.9).
+ESTIMATE_CHILD_S = 7.0
 
 
 def estimate_seconds(num_envs: list[int], rounds: int) -> float:
     """A rough run time: the cache-filling child, then every row of every round."""
-    return ESTIMATE_CHILD_S * (1 + rounds * len(num_envs) * len(POLICIES) * (1 + 2))
+    return ESTIMATE_CHILD_S * (1 + rounds * len(num_envs) * len(POLICIES) * len(LOADS))
 
 
 def table_lines(rates: dict[tuple[str, str, int], list[float]], num_envs: list[int]) -> list[str]:
