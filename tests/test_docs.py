@@ -61,7 +61,12 @@ def _commands(text: str) -> tuple[set[str], set[str]]:
     return modules, scripts
 
 
-@pytest.mark.parametrize("page", [README_PATH] + PAGES, ids=lambda page: page.name)
+#: The measured tables the benchmarks write, which the pages include (``--8<--``).
+RESULTS = sorted((DOCS / "results").glob("*.md"))
+
+
+@pytest.mark.parametrize("page", [README_PATH] + PAGES + RESULTS,
+                         ids=lambda page: page.relative_to(ROOT).as_posix())
 def test_every_command_a_page_names_exists(page):
     modules, scripts = _commands(page.read_text())
     for module in sorted(modules):
