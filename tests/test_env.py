@@ -626,11 +626,22 @@ def test_info_resistance_forces_and_a_coast_down():
 
 
 
+def _longitudinal_acceleration(info, params):
+    """ax = (Fxf cos delta - Fyf sin delta - F_drag - F_roll) / m of a front-input
+    step's info: the body-x force of its end state under its held inputs, with the
+    drive force limited to mu Fzf (the nonlinear tire) at that step's front load."""
+    limit = params.mu * info["fz_front"]
+    drive = min(max(info["torque_front"] / params.wheel_radius_front, -limit), limit)
+    force = (drive * math.cos(info["steer"]) - info["fy_front"] * math.sin(info["steer"])
+             - info["drag_force"] - info["rolling_resistance_force"])
+    return force / params.mass
+
+
 def test_info_axle_loads_follow_the_previous_steps_acceleration():
     """With cg_height > 0, info["fz_front"] and info["fz_rear"] are the static loads
-    less and plus m h ax / L for the previous step's info["ax"] (at a reset: the
-    static loads), summing to m g; with cg_height 0 they are the static loads every
-    step. ax is dvx/dt - r vy: over a straight brake, the change of vx per period."""
+    less and plus m h ax / L for the previous step's body longitudinal acceleration ax
+    (from its info; at a reset the static loads), summing to m g; with cg_height 0
+    they are the static loads every step."""
     params = VehicleParams(cg_height=0.6, mu=0.8)
     # a torque limit past the front axle's grip (mu Fzf R = 3.5 kN m): braking at the limit
     env = gym.make("BicyclePlanarNonlinear-v0", params=params, road=None, max_torque=8000.0)
@@ -642,17 +653,17 @@ def test_info_axle_loads_follow_the_previous_steps_acceleration():
         previous = info
         action = rng.uniform(-1.0, 1.0, 2).astype(np.float32) if k >= 20 else np.array([0.0, -1.0], np.float32)
         info = env.step(action)[4]
-        assert info["fz_front"] == pytest.approx(params.static_load_front - transfer * previous["ax"], rel=1e-12)
-        assert info["fz_rear"] == pytest.approx(params.static_load_rear + transfer * previous["ax"], rel=1e-12)
+        ax = _longitudinal_acceleration(previous, params)
+        assert info["fz_front"] == pytest.approx(params.static_load_front - transfer * ax, rel=1e-12)
+        assert info["fz_rear"] == pytest.approx(params.static_load_rear + transfer * ax, rel=1e-12)
         assert info["fz_front"] + info["fz_rear"] == pytest.approx(params.mass * 9.81, rel=1e-12)
-        if 5 <= k < 20:  # braking straight: ax is the deceleration
-            assert info["ax"] < -3.0 and info["fz_front"] > 1.1 * params.static_load_front
+        if 5 <= k < 20:  # braking straight at the grip limit: ax is the deceleration
+            assert ax < -3.0 and info["fz_front"] > 1.1 * params.static_load_front
     plain = BicyclePlanarEnv(road=None)
     plain.reset(seed=0)
     for _ in range(10):
         info = plain.step(np.array([0.3, -1.0], np.float32))[4]
         assert (info["fz_front"], info["fz_rear"]) == (plain.params.static_load_front, plain.params.static_load_rear)
-        assert info["ax"] < 0.0
 
 
 

@@ -641,7 +641,7 @@ LOADED_VEHICLES = (
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
 def test_load_transfer_matches_sync_of_single_envs(mode):
     """With CG heights (per sub-env and drawn from a distribution) the native env gives
-    SyncVectorEnv's single envs step for step, info (ax, fz_front, fz_rear) included,
+    SyncVectorEnv's single envs step for step, info (fz_front, fz_rear) included,
     and the loads do move."""
     sync, native = make_per_vehicle_pair("BicyclePlanarNonlinear-v0", mode, vehicles=LOADED_VEHICLES,
                                          road="random")

@@ -75,14 +75,14 @@ REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_ste
 #: coefficient the tires had this step (the vehicle's, or a friction profile's at s);
 #: ``sideslip`` the body sideslip atan2(vy, vx) [rad]; ``drag_force`` and
 #: ``rolling_resistance_force`` the resistances along body x against vx [N]
-#: (dynamics.resistance_forces; 0 without them); ``ax`` the body longitudinal
-#: acceleration dvx/dt - r vy [m/s^2]; ``fz_front`` and ``fz_rear`` the axle loads the
-#: tires had this step [N] (the static loads, or with a CG height those of the
-#: previous step's ax: dynamics.axle_loads).
+#: (dynamics.resistance_forces; 0 without them); ``fz_front`` and ``fz_rear`` the
+#: axle loads the tires had this step [N] (the static loads, or with a CG height those
+#: of the previous step's longitudinal acceleration: dynamics.axle_loads). Every key
+#: costs the single env's step about 90 ns (a numpy scalar and a dict entry, about 1 %).
 INFO_KEYS = (
     STATE_NAMES
     + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear", "sideslip", "drag_force",
-       "rolling_resistance_force", "ax", "fz_front", "fz_rear")
+       "rolling_resistance_force", "fz_front", "fz_rear")
     + INPUT_NAMES
     + ("lateral_error", "heading_error", "curvature", "target_speed", "s", "speed_along_road")
     + REWARD_TERMS

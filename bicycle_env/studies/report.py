@@ -41,7 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from . import catalogue as scenarios, metrics
-from ..vehicle.params import GRAVITY, VehicleParams
+from ..vehicle.params import GRAVITY, NEUTRAL_STEER_TOLERANCE, VehicleParams
 from ..vehicle.presets import PRESET_SOURCES, PRESETS, handling_summary, preset
 from ..common.cli import HelpFormatter, float_in, output_dir, require_extras
 from ..roads.road import Road
@@ -175,7 +175,10 @@ def summary_table(summary: dict[str, Any]) -> str:
     rows = [
         ("K_us analytic, Fzf/Caf - Fzr/Car", f"{kus:.5f} rad/g"),
         (f"K_us steady state (ISO 4138 constant-speed steer ramp at {summary['iso4138']['speed']:.1f} m/s, "
-         "gradient at 0 g)", f"{steady:.5f} rad/g ({100 * (steady / kus - 1):+.2f}%)"),
+         "gradient at 0 g)", f"{steady:.5f} rad/g ("
+         # a neutral-steer vehicle's analytic K_us is 0 up to rounding: no ratio to it
+         + (f"{steady - kus:+.1e} rad/g from neutral" if abs(kus) < NEUTRAL_STEER_TOLERANCE
+            else f"{100 * (steady / kus - 1):+.2f}%") + ")"),
         (f"K_us by the report's two-vehicle formula, {scenarios.UNDERSTEER_PAIR_TORQUE_3_3:g} N m (section 3.3), "
          f"at {times} s", series("kus_report_method_series_3_3")),
         (f"K_us by the report's two-vehicle formula, {scenarios.UNDERSTEER_PAIR_TORQUE_1_2:g} N m (section 1.2), "
