@@ -46,6 +46,7 @@ COMMANDS = {
     "benchmarks/native_throughput.py": ("path", {}),
     "benchmarks/real_roads.py": ("path", {"scipy": "maps"}),
     "benchmarks/ab_commits.py": ("path", {}),
+    "benchmarks/compile_time.py": ("path", {}),
     "benchmarks/shared_machine.py": ("path", {}),
     "examples/rllib_cluster.py": ("path", {}),  # its own check (below)
 }
@@ -94,6 +95,7 @@ BAD_VALUES = {
                                         ["--repeats", "-1"], ["--ids", "NoSuchEnv-v0"], ["--policies", "ppo"]],
     "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],
     "benchmarks/shared_machine.py": [["--num-envs", "0"], ["--rounds", "-1"], ["--json", "/dev/null/x.json"]],
+    "benchmarks/compile_time.py": [["--top", "0"], ["--ids"], ["--json", "/dev/null/x.json"]],
     "benchmarks/ab_commits.py": [[], ["HEAD", "--rounds", "0"], ["no-such-revision-xyz"],
                                  ["HEAD", "--json", "/dev/null/x.json"], ["HEAD", "--env-id", "NoSuchEnv-v0"]],
     "examples/rllib_cluster.py": [["--iterations", "0"], ["--lr", "-1"], ["--num-env-runners", "-1"],

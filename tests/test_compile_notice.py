@@ -19,7 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 COLD_CACHE_SCRIPT = """
 import os, sys
 from bicycle_env.common import compile_notice as notice
-from bicycle_env.envs import single_env as lk
+from bicycle_env.envs.single_env import single_env_kernels
+lk = single_env_kernels(0, 0)
 index = notice.cache_index_path(lk.step_record)
 assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
 print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
@@ -28,9 +29,31 @@ index.parent.mkdir(parents=True, exist_ok=True)
 index.write_bytes(b"")
 os.utime(index, (0, 0))                     # older than the source: an edit since
 print(notice.is_cold(lk.step_record))
-source_mtime = os.stat(lk.__file__).st_mtime
+source_mtime = os.stat(lk.step_record.py_func.__code__.co_filename).st_mtime
 os.utime(index, (source_mtime + 10, source_mtime + 10))
 print(notice.is_cold(lk.step_record))
+"""
+
+#: A factory's closures share one cache index file (as the envs' per-model kernels do):
+#: once one closure is compiled, another with other values is still cold.
+FACTORY_MODULE = """
+from numba import njit
+
+
+def make(code):
+    @njit(cache=True)
+    def kernel(x):
+        return x + code
+    return kernel
+"""
+
+FACTORY_SCRIPT = """
+import factory
+from bicycle_env.common import compile_notice as notice
+one, two = factory.make(1), factory.make(2)
+print(notice.is_cold(one), notice.is_cold(two))
+one(1.0)
+print(notice.is_cold(one), notice.is_cold(two))
 """
 
 
@@ -45,13 +68,23 @@ def test_cold_cache_prints_one_line_once(tmp_path):
                      "later runs load them from numba's cache"]
 
 
+def test_a_factorys_other_closure_is_cold_until_compiled(tmp_path):
+    (tmp_path / "factory.py").write_text(FACTORY_MODULE)
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": f"{ROOT}{os.pathsep}{tmp_path}"}
+    done = subprocess.run([sys.executable, "-c", FACTORY_SCRIPT], env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["True", "True", "False", "True"]
+
+
 def test_warm_cache_is_silent(capsys):
     env = gym.make("BicyclePlanar-v0")
     env.reset(seed=0)
     env.step(env.action_space.sample())  # compiled or loaded: the index is written
     env.close()
-    assert not compile_notice.is_cold(single_env.step_record)
-    assert not compile_notice.is_cold(single_env.reset_record)
+    kernels = single_env.single_env_kernels(env.unwrapped.task.tire_model, env.unwrapped.task.slip_model)
+    assert not compile_notice.is_cold(kernels.step_record)
+    assert not compile_notice.is_cold(kernels.reset_record)
     capsys.readouterr()
     gym.make("BicyclePlanar-v0").close()
     assert "compiling" not in capsys.readouterr().err

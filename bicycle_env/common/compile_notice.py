@@ -43,20 +43,38 @@ def cache_index_path(kernel) -> Path | None:
         locator = locator_class.from_function(py_func, source)
         if locator is not None:
             module = py_func.__module__.split(".")[-1]
-            name = (f"{module}.{py_func.__qualname__}-{py_func.__code__.co_firstlineno}"
+            # numba writes a closure's "<locals>" as "locals"
+            qualname = py_func.__qualname__.replace("<locals>", "locals")
+            name = (f"{module}.{qualname}-{py_func.__code__.co_firstlineno}"
                     f".py{sys.version_info[0]}{sys.version_info[1]}{sys.abiflags}.nbi")
             return Path(locator.get_cache_path()) / name
     return None
 
 
 def is_cold(kernel) -> bool:
-    """True when ``kernel`` has no cache index, or one older than its source."""
+    """True when ``kernel`` has no cache index, one older than its source, or (a
+    kernel made by a factory, as the envs' per-model kernels are) an index without an
+    entry for its closure's values."""
     index = cache_index_path(kernel)
     if index is None:
         return True
     try:
-        return index.stat().st_mtime < os.stat(inspect.getfile(kernel.py_func)).st_mtime
+        if index.stat().st_mtime < os.stat(inspect.getfile(kernel.py_func)).st_mtime:
+            return True
     except OSError:
+        return True
+    return kernel.py_func.__closure__ is not None and not _index_has_closure(kernel)
+
+
+def _index_has_closure(kernel) -> bool:
+    # Every closure a factory makes shares one index file, its entries keyed by
+    # (signature, target, (code hash, closure values hash)): numba's own key, less the
+    # signature, says whether this closure has any. Read through numba's cache object.
+    try:
+        cache = kernel._cache
+        wanted = cache._index_key(None, kernel.targetctx.codegen())[1:]
+        return any(tuple(key[1:]) == wanted for key in cache._cache_file._load_index())
+    except Exception:  # another numba's internals: the file's presence decides
         return True
 
 

@@ -18,7 +18,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import literally, njit
+from numba import literally, njit, types
+from numba.extending import overload
 
 from .block import (
     BLOCK_SIZE,
@@ -44,8 +45,6 @@ from ..vehicle.dynamics import (
     N_INPUT,
     N_STATE,
     S,
-    SLIP_EXACT,
-    SLIP_SMALL_ANGLE,
     axle_lateral_forces,
     axle_loads,
     body_accelerations,
@@ -91,12 +90,7 @@ from .layouts import (
     STATUS_SPIN_OUT,
     T,
 )
-from ..vehicle.tires import (
-    CLOSED_FORM_SHAPE_FACTOR,
-    TIRE_LINEAR,
-    TIRE_REPORT_NONLINEAR,
-    TIRE_REPORT_NONLINEAR_SHAPE_TWO,
-)
+from ..vehicle.tires import CLOSED_FORM_SHAPE_FACTOR, TIRE_TABLE
 from ..common.trig import wrap_angle
 
 
@@ -200,7 +194,10 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # (or observed after a reset) phase by phase in a block buffer (see bicycle_env.core.block).
 # Scalar work per slot (the record, the road searches, exp) sits in plain loops; the
 # arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
-# slip models by _vehicle_phase/_forces_phase.
+# slip models by vehicle_phase/forces_phase. A phase called once per block (scoring,
+# the info values, the preview, the road coordinates) is a function of its own, not
+# inlined: a call per block costs nanoseconds, and each kernel compiles faster in
+# smaller pieces, the shared ones once (docs/performance.md).
 
 @njit(cache=True, inline="always")
 def _forces_block(buf, m, tire_model, slip_model):
@@ -253,59 +250,71 @@ def _held_inputs_block_of_model(buf, m, tire_model):
 
 
 @njit(cache=True, inline="always")
-def _block_tire_model(buf, m, tire_model):
-    """The tire code whose loops slots 0..m-1 take: the task's, except that a block of
-    nonlinear-tire vehicles that all have B = 2 takes the loops of the tire's closed
-    form (TIRE_REPORT_NONLINEAR_SHAPE_TWO, tires module docstring), which give the
-    same bits."""
-    if tire_model == TIRE_LINEAR:
-        return TIRE_LINEAR
+def _all_closed_form(buf, m):
+    # Whether every vehicle of slots 0..m-1 has the shape factor of the closed form.
     for j in range(m):
         if buf[ROW.shape + j] != CLOSED_FORM_SHAPE_FACTOR:
-            return TIRE_REPORT_NONLINEAR
-    return TIRE_REPORT_NONLINEAR_SHAPE_TWO
+            return False
+    return True
 
 
-@njit(cache=True, inline="always")
-def _vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
-    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps, in the
-    loops of _block_tire_model's tire code."""
-    tire_model = _block_tire_model(buf, m, tire_model)
-    if tire_model == TIRE_LINEAR:
-        if slip_model == SLIP_SMALL_ANGLE:
-            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE, dt, substeps)
-        else:
-            _vehicle_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT, dt, substeps)
-    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
-        if slip_model == SLIP_SMALL_ANGLE:
-            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE, dt, substeps)
-        else:
-            _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT, dt, substeps)
-    elif slip_model == SLIP_SMALL_ANGLE:
-        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE, dt, substeps)
-    else:
-        _vehicle_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT, dt, substeps)
+def _literal_codes(tire_model, slip_model):
+    # The model codes of a phase's call, which the kernels pass as compile-time
+    # constants (literally), or TypeError.
+    if not (isinstance(tire_model, types.IntegerLiteral) and isinstance(slip_model, types.IntegerLiteral)):
+        raise TypeError(f"the phases take literal model codes, got {tire_model} and {slip_model}")
+    return tire_model.literal_value, slip_model.literal_value
 
 
-@njit(cache=True, inline="always")
-def _forces_phase(buf, m, tire_model, slip_model):
-    """Slip angles, lateral forces and ay of the vehicle rows, in the loops of
-    _block_tire_model's tire code."""
-    tire_model = _block_tire_model(buf, m, tire_model)
-    if tire_model == TIRE_LINEAR:
-        if slip_model == SLIP_SMALL_ANGLE:
-            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_SMALL_ANGLE)
+def vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
+    """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps of slots
+    0..m-1, in the loops of the tire and slip models (literal ``TIRE_*`` and
+    ``SLIP_*`` codes): a block whose vehicles all have B = 2 takes those of the tire's
+    closed form (TireModel.closed_form), which give the same bits. Compiled code only."""
+    raise TypeError("vehicle_phase is for compiled code")
+
+
+def forces_phase(buf, m, tire_model, slip_model):
+    """Slip angles, lateral forces and ay of the vehicle rows of slots 0..m-1, in the
+    loops of the models (as vehicle_phase). Compiled code only."""
+    raise TypeError("forces_phase is for compiled code")
+
+
+# Overloads typed on the literal codes: each model pair compiles only its own loops
+# (and the closed form's where its tire has one), when a kernel first needs it.
+
+@overload(vehicle_phase, inline="always", prefer_literal=True)
+def _vehicle_phase_of_models(buf, m, tire_model, slip_model, dt, substeps):
+    tire, slip = _literal_codes(tire_model, slip_model)
+    closed_form = TIRE_TABLE[tire].closed_form
+    if closed_form is None:
+        def phase(buf, m, tire_model, slip_model, dt, substeps):
+            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps)
+        return phase
+
+    def phase_with_closed_form(buf, m, tire_model, slip_model, dt, substeps):
+        if _all_closed_form(buf, m):
+            _vehicle_block_of_models(buf, m, closed_form, slip, dt, substeps)
         else:
-            _forces_block_of_models(buf, m, TIRE_LINEAR, SLIP_EXACT)
-    elif tire_model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
-        if slip_model == SLIP_SMALL_ANGLE:
-            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_SMALL_ANGLE)
+            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps)
+    return phase_with_closed_form
+
+
+@overload(forces_phase, inline="always", prefer_literal=True)
+def _forces_phase_of_models(buf, m, tire_model, slip_model):
+    tire, slip = _literal_codes(tire_model, slip_model)
+    closed_form = TIRE_TABLE[tire].closed_form
+    if closed_form is None:
+        def phase(buf, m, tire_model, slip_model):
+            _forces_block_of_models(buf, m, tire, slip)
+        return phase
+
+    def phase_with_closed_form(buf, m, tire_model, slip_model):
+        if _all_closed_form(buf, m):
+            _forces_block_of_models(buf, m, closed_form, slip)
         else:
-            _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR_SHAPE_TWO, SLIP_EXACT)
-    elif slip_model == SLIP_SMALL_ANGLE:
-        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_SMALL_ANGLE)
-    else:
-        _forces_block_of_models(buf, m, TIRE_REPORT_NONLINEAR, SLIP_EXACT)
+            _forces_block_of_models(buf, m, tire, slip)
+    return phase_with_closed_form
 
 
 @njit(cache=True, inline="always")
@@ -317,13 +326,16 @@ def _load_record(buf, j, records, i):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
     its road of the RoadStack ``roads``) into their rows, and the observation
     ``obs[rows[j]]``. Writes the vehicle, road and command rows back to the records.
-    The info values are the buffer's rows of the same names (write_info)."""
-    _forces_phase(buf, m, int(task[T.tire]), int(task[T.slip]))
+    The info values are the buffer's rows of the same names (write_info).
+    ``tire_model``, ``slip_model``: the task's codes, as compile-time constants."""
+    literally(tire_model)
+    literally(slip_model)
+    forces_phase(buf, m, tire_model, slip_model)
     road_index = roads.road_index
     n_knots = roads.n_knots
     table = roads.table
@@ -387,7 +399,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs):
         _observe_context(buf, m, rows, task, obs)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed):
     # The preview entries: the road's curvature (and with road speeds its target speed)
     # at the preview distances ahead of s. A distance of 0 takes the curvature that
@@ -466,7 +478,7 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _observe_context(buf, m, rows, task, obs):
     # The vehicle context after the preview: each entry's parameter row, centred and
     # scaled (task.CONTEXT_RANGES; the centres and inverse half-widths follow the
@@ -486,7 +498,7 @@ def _observe_context(buf, m, rows, task, obs):
             obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _score_block(buf, m, rows, task, roads, rewards, status):
     # The reward's terms (RewardWeights; the penalties each in [-weight, 0]) into their
     # rows, their sum and the outcome, after observe_block (which finds the heading
@@ -557,7 +569,7 @@ def _no_reward(buf, m):
 INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
     num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
@@ -569,7 +581,7 @@ def write_info(buf, m, rows, info):
             info[k, rows[j]] = buf[row + j]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _wrap_laps(buf, m, rows, roads, cursors):
     # s into [0, lap length) on closed roads, counting the laps (both ways: a vehicle
     # that rolls back over the start line loses one).
@@ -674,14 +686,18 @@ def _actuate_block(buf, m, rows, actuations, task):
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
-               info):
+               info, tire_model, slip_model):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
     vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array, or its only
     row: a batch whose vehicles are all one passes that one; finite actions: the
     caller checks) on its road of the RoadStack ``roads``: apply
     actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
     rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
-    and the record's ``lap`` counts the laps."""
+    and the record's ``lap`` counts the laps. ``tire_model``, ``slip_model``: the
+    task's ``TIRE_*`` and ``SLIP_*`` codes, which the caller passes as compile-time
+    constants (literally), so that a kernel holds the loops of its own models only."""
+    literally(tire_model)
+    literally(slip_model)
     n_action = int(task[T.n_action])
     max_steer = task[T.max_steer]
     max_torque = task[T.max_torque]
@@ -723,7 +739,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     _axle_loads_block(buf, m)
 
     dt = task[T.dt]
-    _vehicle_phase(buf, m, int(task[T.tire]), int(task[T.slip]), dt, int(task[T.substeps]))
+    vehicle_phase(buf, m, tire_model, slip_model, dt, int(task[T.substeps]))
     lane_table = task[T.lane_table] != 0.0
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     if on_road:
@@ -732,7 +748,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         buf[ROW.speed_along_road + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
     if on_road and lane_table:
         _wrap_laps(buf, m, rows, roads, cursors)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model)
     if on_road:
         _score_block(buf, m, rows, task, roads, rewards, status)
     else:
@@ -744,13 +760,17 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info):
+def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, tire_model,
+                slip_model):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout task.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
     deviations) with zero commands (and, with actuators, an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
-    as step_block) on its road of the RoadStack ``roads``, and observe them."""
+    as step_block) on its road of the RoadStack ``roads``, and observe them (the model
+    codes as step_block's)."""
+    literally(tire_model)
+    literally(slip_model)
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     actuated = task[T.actuated] != 0.0
     load_vehicles(buf, m, rows, params)
@@ -795,9 +815,6 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
     _no_reward(buf, m)
-    if int(task[T.tire]) == TIRE_LINEAR:
-        _held_inputs_block_of_model(buf, m, TIRE_LINEAR)
-    else:
-        _held_inputs_block_of_model(buf, m, TIRE_REPORT_NONLINEAR)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs)
+    _held_inputs_block_of_model(buf, m, tire_model)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model)
     write_info(buf, m, rows, info)

@@ -256,7 +256,7 @@ def centreline_at(profile, s, cursor):
 # The RK4 step of (s, e) for slots 0..m-1 of a block buffer (bicycle_env.block),
 # driven by the vehicle rows that advance_vehicle_block keeps.
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
@@ -299,7 +299,7 @@ def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j] + next_step * de
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", _nrt=False)
 def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after

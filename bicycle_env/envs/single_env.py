@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, NamedTuple, Sequence
 
@@ -343,8 +344,10 @@ class BicyclePlanarEnv(gym.Env):
             speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
             observation_noise=observation_noise, friction_profile=friction_profile)
         self.numeric_info = check_numeric_info(numeric_info)
-        announce_cold_compile("single env", *((reset_record_on_roads, step_record_on_roads) if self.task.lane_table
-                                              else (reset_record, step_record)))
+        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
+        announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
+                                              if self.task.lane_table
+                                              else (self._kernels.reset_record, self._kernels.step_record)))
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
@@ -455,10 +458,10 @@ class BicyclePlanarEnv(gym.Env):
             state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
         start_actuators_and_noise(stream, self._task, state)
         if task.lane_table:
-            reset_record_on_roads(self._record, state, self._params, self._task, *self._roads, self._obs,
-                                  self._scratch.floats, self._scratch.ints)
+            self._kernels.reset_record_on_roads(self._record, state, self._params, self._task, *self._roads,
+                                                self._obs, self._scratch.floats, self._scratch.ints)
         else:
-            reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
+            self._kernels.reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
                          self._scratch.floats, self._scratch.ints)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
@@ -478,11 +481,13 @@ class BicyclePlanarEnv(gym.Env):
         # exact, and an array already in that layout is not copied.
         action = np.ascontiguousarray(action, dtype=np.float64)
         if self._roads is None:
-            reward, status = step_record(self._record, action, self._params, self._task, self._profile,
-                                         self._obs, self._scratch.floats, self._scratch.ints)
+            reward, status = self._kernels.step_record(self._record, action, self._params, self._task,
+                                                       self._profile, self._obs, self._scratch.floats,
+                                                       self._scratch.ints)
         else:
-            reward, status = step_record_on_roads(self._record, action, self._params, self._task, *self._roads,
-                                                  self._obs, self._scratch.floats, self._scratch.ints)
+            reward, status = self._kernels.step_record_on_roads(self._record, action, self._params, self._task,
+                                                                *self._roads, self._obs, self._scratch.floats,
+                                                                self._scratch.ints)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -550,6 +555,7 @@ class BicyclePlanarEnv(gym.Env):
         state = self.__dict__.copy()
         state["_renderer"] = None
         del state["_info_values"]
+        del state["_kernels"]  # compiled functions: found again from the task's models
         return state
 
     def __setstate__(self, state):
@@ -560,6 +566,7 @@ class BicyclePlanarEnv(gym.Env):
         # The info values are a view of the work array, which a copy must share.
         self.__dict__.update(state)
         self._info_values = self._scratch.info_values()
+        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
 
 
 
@@ -608,17 +615,17 @@ def _road_of_profile(profile, ints):
 
 
 @njit(cache=True, inline="always")
-def _reset_one(record, state, params, task, roads, obs, floats, ints):
+def _reset_one(record, state, params, task, roads, obs, floats, ints, tire_model, slip_model):
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
     reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
                 record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
                 task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
-                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)), tire_model, slip_model)
 
 
 @njit(cache=True, inline="always")
-def _step_one(record, action, params, task, roads, obs, floats, ints):
+def _step_one(record, action, params, task, roads, obs, floats, ints, tire_model, slip_model):
     for k in range(int(task[T.n_action])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
@@ -628,48 +635,67 @@ def _step_one(record, action, params, task, roads, obs, floats, ints):
                record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, action.reshape((1, action.shape[0])),
                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
-               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)))
+               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)),
+               tire_model, slip_model)
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
-@njit(cache=True, _nrt=False)
-def reset_record(record, state, params, task, profile, obs, floats, ints):
-    """Start a record (task.REC, then the actuation state, task.ACT) at ``state``
-    (float64[START_SIZE], layout task.START; the road part is ignored without a
-    road) with zero inputs, driving the vehicle ``params`` (float64[1, N_PARAMS]) on the road of ``profile`` (a writable copy of
-    Road.profile; (3, 0) for none); fills ``obs`` and the info values of the
-    SingleScratch arrays ``floats``/``ints``. The block kernels on a block of one."""
-    _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints)
+class SingleEnvKernels(NamedTuple):
+    """The single env's compiled entry points for one pair of tire and slip models
+    (:func:`single_env_kernels`):
+
+    * ``reset_record(record, state, params, task, profile, obs, floats, ints)``: start
+      a record (layout REC, then the actuation state, ACT) at ``state``
+      (float64[START_SIZE], layout START; the road part is ignored without a road)
+      with zero inputs, driving the vehicle ``params`` (float64[1, N_PARAMS]) on the
+      road of ``profile`` (a writable copy of Road.profile; (3, 0) for none); fills
+      ``obs`` and the info values of the SingleScratch arrays ``floats``/``ints``;
+    * ``step_record(record, action, params, task, profile, obs, floats, ints)``: one
+      control period (validate and apply ``action``, integrate, observe, score);
+      returns (reward, status), status a ``STATUS_*`` code; with a non-finite action
+      nothing is changed and the status is STATUS_INVALID_ACTION;
+    * ``reset_record_on_roads`` and ``step_record_on_roads``: the same for a
+      lane-table task, on road ``road_index[0]`` of the RoadStack of the arrays
+      ``road_index`` ... ``samples`` in place of ``profile`` (one by one: numba unboxes
+      an array argument far faster than a tuple of them).
+
+    Each is the block kernels on a block of one."""
+
+    reset_record: Any
+    step_record: Any
+    reset_record_on_roads: Any
+    step_record_on_roads: Any
 
 
-@njit(cache=True, _nrt=False)
-def step_record(record, action, params, task, profile, obs, floats, ints):
-    """One control period: validate and apply ``action``, integrate, observe, score.
+@functools.cache
+def single_env_kernels(tire_model: int, slip_model: int) -> SingleEnvKernels:
+    """The single env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes: each pair
+    is compiled (and cached on disk, keyed by the codes) on its first use alone, with
+    the loops of its own models only."""
 
-    Returns (reward, status), status one of the ``STATUS_*`` codes. With an invalid
-    (non-finite) action nothing is changed and the status is STATUS_INVALID_ACTION.
-    The block kernels on a block of one, on the road of ``profile`` (as
-    reset_record); the info values go to the SingleScratch arrays ``floats``/``ints``.
-    """
-    return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints)
+    @njit(cache=True, _nrt=False)
+    def reset_record(record, state, params, task, profile, obs, floats, ints):
+        _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints,
+                   tire_model, slip_model)
 
+    @njit(cache=True, _nrt=False)
+    def step_record(record, action, params, task, profile, obs, floats, ints):
+        return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints,
+                         tire_model, slip_model)
 
-@njit(cache=True, _nrt=False)
-def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
-                          obs, floats, ints):
-    """:func:`reset_record` for a lane-table task, on road ``road_index[0]`` of the
-    RoadStack of the arrays ``road_index`` ... ``samples`` (one by one: numba unboxes
-    an array argument far faster than a tuple of them)."""
-    _reset_one(record, state, params, task, RoadStack(road_index, profiles, n_knots, lanes, table, samples),
-               obs, floats, ints)
+    @njit(cache=True, _nrt=False)
+    def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                              obs, floats, ints):
+        _reset_one(record, state, params, task, RoadStack(road_index, profiles, n_knots, lanes, table, samples),
+                   obs, floats, ints, tire_model, slip_model)
 
+    @njit(cache=True, _nrt=False)
+    def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
+                             obs, floats, ints):
+        return _step_one(record, action, params, task, RoadStack(road_index, profiles, n_knots, lanes, table,
+                                                                 samples), obs, floats, ints, tire_model, slip_model)
 
-@njit(cache=True, _nrt=False)
-def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
-                         obs, floats, ints):
-    """:func:`step_record` for a lane-table task (as reset_record_on_roads)."""
-    return _step_one(record, action, params, task, RoadStack(road_index, profiles, n_knots, lanes, table,
-                                                             samples), obs, floats, ints)
+    return SingleEnvKernels(reset_record, step_record, reset_record_on_roads, step_record_on_roads)
 
 
 def _validate_reset_options(options) -> dict[str, float] | None:

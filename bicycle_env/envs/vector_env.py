@@ -19,6 +19,7 @@ Registered as the ``vector_entry_point`` of both ids::
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
@@ -29,7 +30,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from numba import njit, prange
+from numba import literally, njit, prange
 
 from ..core.block import BLOCK_SIZE, BUFFER_SIZE
 from ..common.compile_notice import announce_cold_compile
@@ -190,14 +191,14 @@ def blocks_per_task(num_envs: int) -> int:
 
 @njit(cache=True, inline="always")
 def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                max_episode_steps, distribution):
+                max_episode_steps, distribution, tire_model, slip_model):
     # Blocks first..last-1, in one scratch.
     floats = np.empty(SCRATCH_FLOATS)
     ints = np.empty(SCRATCH_INTS, dtype=np.int64)
     stream = np.empty(1, dtype=np.uint64)
     for b in range(first, last):
         _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps, distribution, floats, ints, stream)
+                   max_episode_steps, distribution, floats, ints, stream, tire_model, slip_model)
 
 
 # Compiled without reference counting, as the block kernels are (lane_keeping): a block
@@ -205,7 +206,9 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
 # otherwise contend for the arrays' shared counts block after block.
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-               distribution, floats, ints, stream):
+               distribution, floats, ints, stream, tire_model, slip_model):
+    literally(tire_model)
+    literally(slip_model)
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -225,7 +228,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     truncated = out.truncated
     if n_step > 0:
         step_block(buf, n_step, step_rows, records, batch.actuations, batch.params, actions, task, roads, cursors,
-                   out.obs, rewards, status, out.info)
+                   out.obs, rewards, status, out.info, tire_model, slip_model)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -278,62 +281,81 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 terminated[i] = False
                 truncated[i] = False
         reset_block(buf, n_reset, reset_rows, records, batch.actuations, batch.params, states, task, roads, cursors,
-                    out.obs, out.info)
+                    out.obs, out.info, tire_model, slip_model)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
 
 
-@njit(cache=True, error_model="numpy", parallel=True)
-def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-              distribution, blocks_per_task):
-    """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
-    ``roads`` (a RoadStack), in blocks of BLOCK_SIZE vehicles, ``blocks_per_task``
-    blocks per task on all numba threads (blocks_per_task()), writing ``out`` (a
-    StepOutput). ``batch.params`` may be the one row that every row drives (the
-    kernels then read it for all; it must not be with a distribution or given
-    vehicles, which write a row's own).
+class BatchKernels(NamedTuple):
+    """The vector env's compiled entry points for one pair of tire and slip models
+    (:func:`batch_kernels`):
 
-    ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
-    in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
-    steps applies ``actions[i]`` to its vehicle ``batch.params[i]`` and gets its reward
-    and STATUS_* code in ``out.rewards``/``batch.status``, one more step in
-    ``batch.elapsed``, and ``out.terminated[i]`` (status > 0) and ``out.truncated[i]``
-    (elapsed >= ``max_episode_steps``). A reset draws its episode key from
-    ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
-    row i of ``roads``, with a road set the road's index, on any road the
-    randomised start (``reset_config``, layout task.RC), otherwise starts at
-    ``nominal_state``; with a ``distribution`` (VehicleDistribution.as_array; empty:
-    none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``, which
-    ``batch.given_fields[i]`` then replaces where it holds a vehicle; its step count
-    goes to 0.
-    Every touched row gets its observation in ``out.obs`` and its info values in
-    column ``i`` of ``out.info`` (N_INFO, num_envs).
+    * ``run_batch(mode, mask, actions, batch, roads, out, task, reset_config,
+      nominal_state, max_episode_steps, distribution, blocks_per_task)``: one batched
+      step on all numba threads (its docstring below);
+    * ``run_batch_serial(...)``: the same without ``blocks_per_task``, in the calling
+      thread (small batches: a parallel region costs more to start than they take)."""
 
-    Returns -1, or the first row due to step whose action is not finite: then nothing
-    was changed.
-    """
-    bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
-    if bad >= 0:
-        return bad
-    n_blocks = block_count(batch.records.shape[0])
-    for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
-        _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
-                    roads, out, task, reset_config, nominal_state, max_episode_steps, distribution)
-    return -1
+    run_batch: Any
+    run_batch_serial: Any
 
 
-@njit(cache=True, error_model="numpy")
-def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-                     distribution):
-    """:func:`run_batch` in the calling thread (small batches: a parallel region costs
-    more to start than they take)."""
-    bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
-    if bad >= 0:
-        return bad
-    _run_blocks(0, block_count(batch.records.shape[0]), mode, mask, actions, batch, roads, out,
-                task, reset_config, nominal_state, max_episode_steps, distribution)
-    return -1
+@functools.cache
+def batch_kernels(tire_model: int, slip_model: int) -> BatchKernels:
+    """The vector env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes, each pair
+    compiled (and cached on disk, keyed by the codes) on its first use alone."""
+
+    @njit(cache=True, error_model="numpy", parallel=True)
+    def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
+                  distribution, blocks_per_task):
+        """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
+        ``roads`` (a RoadStack), in blocks of BLOCK_SIZE vehicles, ``blocks_per_task``
+        blocks per task on all numba threads (blocks_per_task()), writing ``out`` (a
+        StepOutput). ``batch.params`` may be the one row that every row drives (the
+        kernels then read it for all; it must not be with a distribution or given
+        vehicles, which write a row's own).
+
+        ``mode`` (MODE_*) says which rows step and which reset (``mask`` flags the resets;
+        in MODE_NEXT_STEP it is the autoreset flags and receives the next ones). A row that
+        steps applies ``actions[i]`` to its vehicle ``batch.params[i]`` and gets its reward
+        and STATUS_* code in ``out.rewards``/``batch.status``, one more step in
+        ``batch.elapsed``, and ``out.terminated[i]`` (status > 0) and ``out.truncated[i]``
+        (elapsed >= ``max_episode_steps``). A reset draws its episode key from
+        ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
+        row i of ``roads``, with a road set the road's index, on any road the
+        randomised start (``reset_config``, layout task.RC), otherwise starts at
+        ``nominal_state``; with a ``distribution`` (VehicleDistribution.as_array; empty:
+        none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``, which
+        ``batch.given_fields[i]`` then replaces where it holds a vehicle; its step count
+        goes to 0.
+        Every touched row gets its observation in ``out.obs`` and its info values in
+        column ``i`` of ``out.info`` (N_INFO, num_envs).
+
+        Returns -1, or the first row due to step whose action is not finite: then nothing
+        was changed.
+        """
+        bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
+        if bad >= 0:
+            return bad
+        n_blocks = block_count(batch.records.shape[0])
+        for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
+            _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
+                        roads, out, task, reset_config, nominal_state, max_episode_steps, distribution,
+                        tire_model, slip_model)
+        return -1
+
+    @njit(cache=True, error_model="numpy")
+    def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
+                         max_episode_steps, distribution):
+        bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)
+        if bad >= 0:
+            return bad
+        _run_blocks(0, block_count(batch.records.shape[0]), mode, mask, actions, batch, roads, out,
+                    task, reset_config, nominal_state, max_episode_steps, distribution, tire_model, slip_model)
+        return -1
+
+    return BatchKernels(run_batch, run_batch_serial)
 
 
 def _one_vehicle_batch(batch: Batch) -> Batch:
@@ -457,7 +479,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
-        announce_cold_compile("vector env", run_batch if self.parallel else run_batch_serial)
+        self._kernels = batch_kernels(task.tire_model, task.slip_model)
+        announce_cold_compile("vector env", self._kernels.run_batch if self.parallel else self._kernels.run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
         self.single_action_space = task.action_space()
@@ -580,11 +603,12 @@ class BicyclePlanarVectorEnv(VectorEnv):
             # params in this call), which keeps the other rows out of the caches.
             batch = self._one_vehicle_batch
         if not self.parallel:
-            return run_batch_serial(mode, mask, actions, batch, self._roads, out, self._task,
-                                    self._reset_config, self._nominal_state, self.max_episode_steps,
-                                    self._distribution)
-        return run_batch(mode, mask, actions, batch, self._roads, out, self._task, self._reset_config,
-                         self._nominal_state, self.max_episode_steps, self._distribution, self._blocks_per_task)
+            return self._kernels.run_batch_serial(mode, mask, actions, batch, self._roads, out, self._task,
+                                                  self._reset_config, self._nominal_state, self.max_episode_steps,
+                                                  self._distribution)
+        return self._kernels.run_batch(mode, mask, actions, batch, self._roads, out, self._task, self._reset_config,
+                                       self._nominal_state, self.max_episode_steps, self._distribution,
+                                       self._blocks_per_task)
 
     def _info_dict(self, values: np.ndarray, status: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """The batched info of ``values`` (N_INFO, num_envs) and STATUS_* codes
@@ -867,6 +891,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         state = self.__dict__.copy()
         state["_renderer"] = None
         state.pop("_one_vehicle_batch", None)  # a view of _batch's arrays, made anew on loading
+        state.pop("_kernels", None)  # compiled functions: found again from the task's models
         return state
 
     def __setstate__(self, state):
@@ -880,6 +905,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.__dict__.update(state)
         self._one_vehicle_batch = _one_vehicle_batch(batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
+        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model)
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its

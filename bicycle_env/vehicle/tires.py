@@ -35,9 +35,12 @@ comment above ``_report_nonlinear_tire_force``.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
+from typing import Any, NamedTuple
+
 from numba import njit, types, vectorize
 from numba.extending import overload
 
@@ -50,9 +53,6 @@ TIRE_REPORT_NONLINEAR = 1
 TIRE_REPORT_NONLINEAR_SHAPE_TWO = 2
 #: The shape factor B at which the nonlinear tire has its closed form.
 CLOSED_FORM_SHAPE_FACTOR = 2.0
-
-#: Names accepted wherever a tire model is chosen by the user.
-TIRE_MODELS = {"linear": TIRE_LINEAR, "nonlinear": TIRE_REPORT_NONLINEAR}
 
 
 @njit(cache=True)
@@ -97,6 +97,53 @@ def _report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, sh
     return force
 
 
+@njit(cache=True, inline="always")
+def _linear_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+    return linear_tire_force(slip_angle, cornering_stiffness)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _shape_two_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
+    return report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force)
+
+
+class TireModel(NamedTuple):
+    """One row of :data:`TIRE_TABLE`: a lateral tire model as everything that chooses,
+    checks, dispatches or documents tires reads it.
+
+    ``name`` is what users pass (``tire="..."``; empty for a model the kernels pick
+    themselves); ``code`` its ``TIRE_*`` code, its index in the table; ``force`` the
+    compiled (slip angle [rad], C_alpha [N/rad], peak force mu Fz [N], B) -> Fy [N];
+    ``grip_limited`` whether its force is bounded by mu Fz (so that mu, a friction
+    profile and the drive-force limit matter); ``closed_form`` the code of the loops a
+    block takes when all its vehicles have B = CLOSED_FORM_SHAPE_FACTOR (None: none);
+    ``description`` the line the docs and command-line help show."""
+
+    name: str
+    code: int
+    force: Any
+    grip_limited: bool
+    closed_form: int | None
+    description: str
+
+
+#: Every lateral tire model, indexed by code. The compiled dispatch (``tire_force``),
+#: the block kernels' choice of loops, the validation and the names users pass all
+#: come from here: a new model is its force function and a row.
+TIRE_TABLE = (
+    TireModel("linear", TIRE_LINEAR, _linear_force, False, None, "Fy = C_alpha alpha (report eq. 3 and 4)"),
+    TireModel("nonlinear", TIRE_REPORT_NONLINEAR, report_nonlinear_tire_force, True, TIRE_REPORT_NONLINEAR_SHAPE_TWO,
+              "Fy = mu Fz sin(B atan(C_alpha alpha / (mu Fz B))) (report eq. 3a and 3b)"),
+    TireModel("", TIRE_REPORT_NONLINEAR_SHAPE_TWO, _shape_two_force, True, None,
+              "the nonlinear tire at B = 2 in closed form, for blocks whose vehicles all have B = 2"),
+)
+if any(row.code != k for k, row in enumerate(TIRE_TABLE)):
+    raise ImportError("TIRE_TABLE's rows must be in code order")
+
+#: Names accepted wherever a tire model is chosen by the user.
+TIRE_MODELS = {row.name: row.code for row in TIRE_TABLE if row.name}
+
+
 def tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
     """Fy [N] of the ``TIRE_*`` model code ``model`` (``TIRE_REPORT_NONLINEAR_SHAPE_TWO``
     only for vehicles with B = 2). Compiled code only (see ``_tire_force_for``);
@@ -109,31 +156,32 @@ def _tire_force_for(model, slip_angle, cornering_stiffness, peak_force, shape_fa
     # A model code that is a compile-time constant (the block kernels') selects its one
     # implementation, so that the models not taken are never compiled into the caller.
     if isinstance(model, types.IntegerLiteral):
-        code = model.literal_value
-        if code == TIRE_LINEAR:
-            def linear(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
-                return linear_tire_force(slip_angle, cornering_stiffness)
-            return linear
-        if code == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
-            def shape_two(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
-                return report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force)
-            return shape_two
-        if code == TIRE_REPORT_NONLINEAR:
-            def nonlinear(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
-                return report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor)
-            return nonlinear
-        raise TypeError(f"unknown tire model code {code}")
+        force = TIRE_TABLE[model.literal_value].force
+
+        def one_model(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+            return force(slip_angle, cornering_stiffness, peak_force, shape_factor)
+        return one_model
     if not isinstance(model, types.Integer):
         return None
 
-    def dispatch(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
-        if model == TIRE_LINEAR:
-            return tire_force(TIRE_LINEAR, slip_angle, cornering_stiffness, peak_force, shape_factor)
-        if model == TIRE_REPORT_NONLINEAR_SHAPE_TWO:
-            return tire_force(TIRE_REPORT_NONLINEAR_SHAPE_TWO, slip_angle, cornering_stiffness, peak_force,
-                              shape_factor)
-        return tire_force(TIRE_REPORT_NONLINEAR, slip_angle, cornering_stiffness, peak_force, shape_factor)
-    return dispatch
+    return _dispatch_from(0)
+
+
+def _dispatch_from(k: int):
+    # The runtime choice among TIRE_TABLE's rows k, k + 1, ...: a test of each row's
+    # code in turn (the last row the default), each branch the row's literal model.
+    code = TIRE_TABLE[k].code
+    if k == len(TIRE_TABLE) - 1:
+        def last(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+            return tire_force(code, slip_angle, cornering_stiffness, peak_force, shape_factor)
+        return last
+    rest = njit(_dispatch_from(k + 1))
+
+    def test_code(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+        if model == code:
+            return tire_force(code, slip_angle, cornering_stiffness, peak_force, shape_factor)
+        return rest(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
+    return test_code
 
 
 def tire_model_code(tire: str | int) -> int:
@@ -145,14 +193,24 @@ def tire_model_code(tire: str | int) -> int:
             raise ValueError(
                 f"unknown tire model {tire!r}; expected one of {sorted(TIRE_MODELS)}"
             ) from None
-    if tire in (TIRE_LINEAR, TIRE_REPORT_NONLINEAR):
+    if tire in TIRE_MODELS.values():
         return int(tire)
     raise ValueError(f"unknown tire model code {tire!r}")
 
 
-@vectorize(["float64(int64, float64, float64, float64, float64)"], cache=True)
-def _tire_force_ufunc(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
-    return tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
+def is_grip_limited(tire: str | int) -> bool:
+    """Whether the tire (a name or code) is bounded by mu Fz (TireModel.grip_limited)."""
+    return TIRE_TABLE[tire_model_code(tire)].grip_limited
+
+
+@functools.cache
+def _tire_force_ufunc():
+    # Made on the first lateral_force call, not at import: a vectorize with a
+    # signature compiles (or loads) when it is made.
+    @vectorize(["float64(int64, float64, float64, float64, float64)"], cache=True)
+    def tire_force_ufunc(model, slip_angle, cornering_stiffness, peak_force, shape_factor):
+        return tire_force(model, slip_angle, cornering_stiffness, peak_force, shape_factor)
+    return tire_force_ufunc
 
 
 def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0, shape_factor=2.0):
@@ -166,7 +224,7 @@ def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0
         for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
-    return _tire_force_ufunc(
+    return _tire_force_ufunc()(
         code,
         np.asarray(slip_angle, dtype=np.float64),
         float(cornering_stiffness),
