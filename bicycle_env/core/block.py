@@ -127,9 +127,7 @@ def vehicle_at(buf, j):
 
 # The loaders take the 2-D array and the row index, not the row: a row view costs an
 # atomic increment and decrement of the array's reference count in the per-vehicle
-# loops (perf sampled them at a quarter of the step; removing them did not change the
-# step's time measurably, benchmarks/ab_commits.py: the stores they waited on still
-# have to drain).
+# loops (measured: see docs/performance.md).
 
 @njit(cache=True, inline="always")
 def load_vehicle(buf, j, params, i):

@@ -379,7 +379,7 @@ class BicyclePlanarEnv(gym.Env):
             raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")
         return cls(render_mode=render_mode, numeric_info=numeric_info, **task.as_kwargs())
 
-    # The task's fields, read through the env as before (env.unwrapped.params, .dt, ...).
+    # The task's fields, read through the env (env.unwrapped.params, .dt, ...).
     @property
     def params(self) -> VehicleParams:
         """The current episode's vehicle (drawn at each reset from a distribution)."""
@@ -606,8 +606,8 @@ def _road_of_profile(profile, ints):
     # profile as road 0. The lane table, road table and samples, which only a
     # lane-table task reads (task.T.lane_table), are stand-ins of their types made of
     # the same profile: views of the arguments, so that the single env passes as few
-    # arrays per call as before RoadStacks, and makes no reshaped view it need not
-    # (each costs tens of ns).
+    # arrays per call as it can, and makes no reshaped view it need not (measured:
+    # see docs/performance.md).
     ints[_SINGLE_N_KNOTS] = profile.shape[1]
     profiles = profile.reshape((1,) + profile.shape)
     return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profiles, ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],

@@ -69,7 +69,7 @@ from .spec import LaneKeepingSpec, check_numeric_info
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
-# (README, "Many vehicles at once", has the measurements). Batches below
+# (docs/performance.md, "Many vehicles at once", has the measurements). Batches below
 # PARALLEL_MIN_ENVS never start the threads.
 
 # An object array, as Gymnasium's sync vector env batches string infos, so that the
@@ -221,8 +221,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     elapsed = batch.elapsed
     n_knots = roads.n_knots
     profiles = roads.profiles
-    # Each array is named once (before this ran as a prange body, numba's parfor
-    # lowering dropped a setitem on an attribute of a tuple argument, numba 0.68).
+    # Each array is bound to a name once: numba's parfor lowering drops a setitem on an
+    # attribute of a tuple argument in a prange body (see docs/performance.md).
     rewards = out.rewards
     terminated = out.terminated
     truncated = out.truncated
@@ -804,8 +804,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if bad >= 0:
             raise ValueError(f"actions[{bad}] must be finite, got {actions[bad]!r}; no env was stepped")
         # The info array is not kept: once the caller drops it, the next step's comes
-        # from the same memory, still in the cache (a kept one made the next step write
-        # the one before, and the step slower).
+        # from the same memory, still in the cache (measured: see docs/performance.md).
         self._obs = obs
         if next_step or disabled:
             self._after_run(autoresetting, values)

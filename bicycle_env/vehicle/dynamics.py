@@ -94,7 +94,6 @@ N_STATE = len(STATE_NAMES)
 #: Road (Frenet) coordinates appended when following a road: arc length [m] and
 #: lateral error [m, + left of the centreline].
 ROAD_COORDINATE_NAMES = ("s", "lateral_error")
-N_STATE_ON_ROAD = N_STATE + len(ROAD_COORDINATE_NAMES)
 #: Index of each entry of a state vector (on a road: with the road coordinates): ``S.vx``.
 S = index_of(STATE_NAMES + ROAD_COORDINATE_NAMES, "StateIndex")
 

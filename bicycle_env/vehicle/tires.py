@@ -84,7 +84,7 @@ def report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, sha
 # caller is typed (inline="always" on an overload), not njit functions inlined before
 # it: a plain call would keep the block loops scalar (LLVM does not inline a function
 # this large), and numba's untyped inlining copies every branch of the dispatch into
-# every caller before it knows the model, which tripled the kernels' compile time.
+# every caller before it knows the model (its compile time: see docs/performance.md).
 
 @overload(report_nonlinear_tire_force, inline="always", jit_options={"error_model": "numpy"})
 def _report_nonlinear_tire_force(slip_angle, cornering_stiffness, peak_force, shape_factor):
