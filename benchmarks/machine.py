@@ -98,13 +98,15 @@ def format_seconds(seconds: float) -> str:
 
 
 def machine_block(prog: str, estimate_s: float | None = None, argv: list[str] | None = None) -> dict:
-    """The machine, the software and the command, as a JSON-ready dict."""
+    """The machine, the software and the command, as a JSON-ready dict. ``argv``: the
+    command's arguments as its ``main(argv)`` got them (without the program), or None
+    for ``sys.argv``."""
     model, flags = _cpuinfo()
     return {
         "date": time.strftime("%Y-%m-%d", time.gmtime()),
         "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "benchmark": prog,
-        "command": command_line(argv),
+        "command": command_line(None if argv is None else [prog, *argv]),
         "cpu": model or platform.processor() or platform.machine() or "unknown CPU",
         "vector_extension": vector_extension(flags),
         "avx512": "avx512f" in flags,
@@ -135,7 +137,8 @@ def header_lines(block: dict) -> list[str]:
 
 
 def start(prog: str, estimate_s: float | None = None, argv: list[str] | None = None) -> dict:
-    """Print the machine header and return its block (to record in the JSON)."""
+    """Print the machine header and return its block (to record in the JSON);
+    ``argv`` as for :func:`machine_block`."""
     block = machine_block(prog, estimate_s, argv)
     for line in header_lines(block):
         print(line, flush=True)

@@ -149,7 +149,7 @@ def track_rows():
 def main(argv=None) -> None:
     require_extras(PROG, COMMAND_EXTRAS)
     argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter).parse_args(argv)
-    block = machine.start(PROG, ESTIMATE_S, argv=None if argv is None else [PROG, *argv])
+    block = machine.start(PROG, ESTIMATE_S, argv)
     print("OpenDRIVE lane centres: Road vs closed-form geometry")
     print(f"| {'geometry':<38} | {'lane':<34} | length [m] | knots | max distance [m] | a-priori bound [m] |")
     print(f"|{'-' * 40}|{'-' * 36}|-----------:|------:|-----------------:|-------------------:|")

@@ -75,7 +75,7 @@ def main(argv=None) -> None:
                         help="write the Markdown table (with the machine in its header line) to this file")
     args = parser.parse_args(argv)
     block = machine.start(PROG, estimate_seconds(args.num_envs, args.renders, args.repeats),
-                          argv=None if argv is None else [PROG, *argv])
+                          argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     n = args.num_envs
     rows = [

@@ -194,3 +194,8 @@ def test_the_classical_agents_episodes_are_those_of_the_docs_on_this_cpu(eval_js
         for key, value in episode.items():
             if isinstance(value, float):
                 assert value == pytest.approx(expected[key], rel=SAME_ON_EVERY_CPU_REL, abs=1e-15), (key, episode["seed"])
+
+
+def test_a_main_called_with_arguments_records_them_as_the_command():
+    block = machine.machine_block("benchmarks/x.py", 1.0, ["--steps", "10"])
+    assert block["command"] == "python benchmarks/x.py --steps 10"
