@@ -5,7 +5,8 @@ what compiles.
                                       [--table runs/compile_time.md]
 
 For each id, in a fresh process with an empty NUMBA_CACHE_DIR (a temporary folder,
-removed afterwards): the CPU seconds of ``import bicycle_env``, of the first
+removed afterwards): the CPU seconds of importing numba, Gymnasium and
+``bicycle_env``, of the first
 ``gym.make(ID)`` with its reset and 100 steps, and of the first
 ``gym.make_vec(ID, 64, vectorization_mode="vector_entry_point")`` with its reset and
 10 steps after that; then the same process again with the cache it filled (the
@@ -13,8 +14,10 @@ warm start every later run has). numba's compile events give the functions that
 took longest (their own seconds, nested compiles excluded), so the table says what
 is compiling. CPU seconds, not wall: the figure holds on a loaded machine.
 
-The child uses the public API only (gym.make, gym.make_vec), so the same script
-measures an older commit's tree (``PYTHONPATH=/path/to/worktree``).
+The child uses the public API only (gym.make, gym.make_vec) and imports the
+``bicycle_env`` of the working directory, so the same script measures an older
+commit's tree when run from that tree's root (``cd WORKTREE && python
+/path/to/benchmarks/compile_time.py``).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ ESTIMATE_S_PER_ID = 70.0
 
 _CHILD = r"""
 import json, sys, time
+t0 = time.process_time()
 from numba.core import event
 
 own = {}
@@ -55,7 +59,6 @@ class Timer(event.Listener):
             self.stack[-1][1] += spent
 event.register("numba:compile", Timer())
 
-t0 = time.process_time()
 import gymnasium as gym
 import bicycle_env
 t_import = time.process_time()
@@ -123,6 +126,7 @@ def main(argv=None) -> None:
     lines = table_lines(results, args.top)
     print("\n".join(lines))
     if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": block, "results": results}, indent=2) + "\n")
     machine.write_table(args.table, block, lines)
 
