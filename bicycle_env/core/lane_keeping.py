@@ -9,8 +9,9 @@ up to ``block.BLOCK_SIZE`` vehicles at once through a block buffer (see
 :mod:`bicycle_env.core.block`), gathering each vehicle's record and parameter row, and
 write each vehicle's observation, reward, status and info values (an (N_INFO, n)
 array) out. The vector env runs them on blocks of 64
-(``vector_env.run_batch``); the single env on a block of one (``env.step_record``),
-so there is one implementation of the task.
+(``run_batch`` of ``envs.vector_env.batch_kernels``); the single env on a block of
+one (``step_record`` of ``envs.single_env.single_env_kernels``), so there is one
+implementation of the task.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
 """A native batched :class:`gymnasium.vector.VectorEnv` of the bicycle-model envs.
 
-All vehicles step in one compiled, multi-threaded call (:func:`run_batch`): blocks of
+All vehicles step in one compiled, multi-threaded call (``run_batch`` of
+:func:`batch_kernels`, made for the env's tire and slip models): blocks of
 ``block.BLOCK_SIZE`` vehicles, each run through the block kernels of
 :mod:`bicycle_env.core.lane_keeping` (``step_block``, ``reset_block``), which the single
 env runs on a block of one. Vehicles due for an autoreset are reset in the same
