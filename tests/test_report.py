@@ -15,7 +15,7 @@ from readme_text import DOCS, table_after  # noqa: E402
 
 #: The page that quotes the report table, and its line that names the command.
 REPORT_PAGE = DOCS / "report.md"
-REPORT_TABLE_COMMAND = "as `python -m bicycle_env.studies.report --out /tmp/report` prints it"
+REPORT_TABLE_COMMAND = "as `python -m bicycle_env.studies.report --out runs/report` prints it"
 
 pytest.importorskip("matplotlib")
 
