@@ -29,6 +29,7 @@ nav:
   - Extending: extending.md
   - Physics: physics.md
   - API reference: api.md
+  - Changes: changes.md
 markdown_extensions:
   - tables
   - admonition
