@@ -14,7 +14,7 @@ from numba import njit
 from ..core.block import BUFFER_SIZE
 from ..vehicle.actuators import ACTUATOR_NAMES, NOISY_QUANTITIES, Actuators, ObservationNoise
 from ..common.compile_notice import announce_cold_compile
-from ..vehicle.distributions import N_FIELDS, VehicleDistribution, draw_vehicle
+from ..vehicle.distributions import VehicleDistribution, draw_vehicle
 from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
 from ..common.episode_rng import draw_episode_key, new_stream
 from ..vehicle.friction import FrictionProfile
@@ -26,7 +26,7 @@ from ..core.lane_keeping import (
     start_on_road,
     step_block,
 )
-from ..vehicle.params import GRAVITY, VehicleParams
+from ..vehicle.params import GRAVITY, N_FIELDS, VehicleParams
 from ..roads.road import DEFAULT_LANE_WIDTH, Road
 from ..core.road_kernels import RoadStack
 from ..roads.speed_profile import SpeedLimits

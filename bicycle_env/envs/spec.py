@@ -34,7 +34,8 @@ from ..vehicle.actuators import (
     Actuators,
     ObservationNoise,
 )
-from ..vehicle.distributions import FIELD_NAMES, VehicleDistribution
+from ..vehicle.distributions import VehicleDistribution
+from ..vehicle.params import FIELD_NAMES
 from ..vehicle.friction import FrictionProfile, require_grip_limited_tire
 from ..vehicle.params import GRAVITY, VehicleParams, from_mapping
 from ..roads.road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature

@@ -35,13 +35,7 @@ from numba import literally, njit, prange
 
 from ..core.block import BLOCK_SIZE, BUFFER_SIZE
 from ..common.compile_notice import announce_cold_compile
-from ..vehicle.distributions import (
-    N_FIELDS,
-    VehicleDistribution,
-    draw_vehicle,
-    fields_rows,
-    vehicle_row,
-)
+from ..vehicle.distributions import VehicleDistribution, draw_vehicle, fields_rows
 from ..vehicle.dynamics import N_STATE, S
 from ..common.episode_rng import pcg64_episode_key, pcg64_words
 from ..core.lane_keeping import (
@@ -52,7 +46,7 @@ from ..core.lane_keeping import (
     start_on_road,
     step_block,
 )
-from ..vehicle.params import N_PARAMS, VehicleParams, from_mapping
+from ..vehicle.params import N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from ..roads.road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
 from ..core.layouts import (

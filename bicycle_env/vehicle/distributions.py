@@ -31,7 +31,6 @@ allow, so that every draw is a valid ``VehicleParams``.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -41,11 +40,10 @@ from numba import njit
 
 from ..common.episode_rng import next_uniform
 from ..common.layout import index_of
-from .params import GRAVITY, NONNEGATIVE_FIELDS, P, VehicleParams
+from .params import F, FIELD_NAMES, N_FIELDS, NONNEGATIVE_FIELDS, VehicleParams, static_loads, vehicle_row
 from .presets import preset
 
 #: ``VehicleParams`` field names, in their order.
-FIELD_NAMES = tuple(f.name for f in dataclasses.fields(VehicleParams))
 #: Upper limits of fields beyond positivity (the seed tire's B <= 2, see VehicleParams).
 _FIELD_MAXIMA = {"shape_factor": 2.0}
 SCALES = ("uniform", "log")
@@ -397,8 +395,6 @@ class VehicleDistribution:
                                cumulative])
 
 
-#: Number of ``VehicleParams`` fields (``FIELD_NAMES``).
-N_FIELDS = len(FIELD_NAMES)
 
 
 def fields_rows(vehicles: Sequence[VehicleParams]) -> np.ndarray:
@@ -408,8 +404,6 @@ def fields_rows(vehicles: Sequence[VehicleParams]) -> np.ndarray:
     return np.array([[getattr(v, name) for name in FIELD_NAMES] for v in vehicles],
                     dtype=np.float64).reshape(len(vehicles), N_FIELDS)
 
-#: Column of each field in a fields row (FIELD_NAMES order): ``F.mass``.
-F = index_of(FIELD_NAMES, "FieldIndex")
 #: The header of :meth:`VehicleDistribution.as_array`: ``encoding[D.<name>]``.
 DISTRIBUTION_NAMES = (
     "n_vehicles", "weighted",
@@ -435,41 +429,6 @@ def _range_at(u, low, high, log):
     else:
         value = low + u * (high - low)
     return min(max(value, low), high)
-
-
-@njit(cache=True, inline="always")
-def _static_loads(fields):
-    # VehicleParams.static_load_front, static_load_rear
-    wheelbase = fields[F.a] + fields[F.b]
-    return (fields[F.b] * fields[F.mass] * GRAVITY / wheelbase,
-            fields[F.a] * fields[F.mass] * GRAVITY / wheelbase)
-
-
-@njit(cache=True)
-def vehicle_row(fields, row):
-    """Fill ``row`` (float64[N_PARAMS], columns ``params.P``) from a fields row
-    (float64[N_FIELDS], ``FIELD_NAMES`` order): ``VehicleParams.to_array`` compiled."""
-    fz_front, fz_rear = _static_loads(fields)
-    row[P.mass] = fields[F.mass]
-    row[P.yaw_inertia] = fields[F.yaw_inertia]
-    row[P.a] = fields[F.a]
-    row[P.b] = fields[F.b]
-    row[P.c_front] = fields[F.cornering_stiffness_front]
-    row[P.c_rear] = fields[F.cornering_stiffness_rear]
-    row[P.radius_front] = fields[F.wheel_radius_front]
-    row[P.radius_rear] = fields[F.wheel_radius_rear]
-    row[P.mu] = fields[F.mu]
-    row[P.shape] = fields[F.shape_factor]
-    row[P.fz_front] = fz_front
-    row[P.fz_rear] = fz_rear
-    row[P.slip_speed_floor] = fields[F.slip_speed_floor]
-    row[P.inv_mass] = 1.0 / fields[F.mass]
-    row[P.inv_yaw_inertia] = 1.0 / fields[F.yaw_inertia]
-    # params.drag_factor and params.rolling_force, the same operations in the same order
-    row[P.drag_factor] = 0.5 * fields[F.air_density] * fields[F.drag_area]
-    row[P.rolling_force] = fields[F.rolling_resistance] * fields[F.mass] * GRAVITY
-    row[P.rolling_slope] = row[P.rolling_force] / fields[F.slip_speed_floor]
-    row[P.load_transfer] = fields[F.mass] * fields[F.cg_height] / (fields[F.a] + fields[F.b])
 
 
 @njit(cache=True)
@@ -505,7 +464,7 @@ def draw_vehicle(stream, encoding, fields, row):
                             encoding[D.load_mass_log])
         position = _range_at(next_uniform(stream), encoding[D.load_position_low],
                              encoding[D.load_position_high], 0.0)
-        fz_front, fz_rear = _static_loads(fields)
+        fz_front, fz_rear = static_loads(fields)
         mass = fields[F.mass]
         total = mass + payload
         shift = payload * position / total
@@ -514,7 +473,7 @@ def draw_vehicle(stream, encoding, fields, row):
         fields[F.b] = fields[F.b] + shift
         fields[F.yaw_inertia] = fields[F.yaw_inertia] + mass * payload * position * position / total
         if encoding[D.stiffness_follows_load] != 0.0:
-            loaded_front, loaded_rear = _static_loads(fields)
+            loaded_front, loaded_rear = static_loads(fields)
             fields[F.cornering_stiffness_front] = fields[F.cornering_stiffness_front] * loaded_front / fz_front
             fields[F.cornering_stiffness_rear] = fields[F.cornering_stiffness_rear] * loaded_rear / fz_rear
     if encoding[D.has_mu] != 0.0:

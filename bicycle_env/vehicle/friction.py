@@ -40,7 +40,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .tires import TIRE_LINEAR, tire_model_code
+from .tires import is_grip_limited
 
 
 def _require_mu(label: str, value) -> None:
@@ -183,9 +183,10 @@ class FrictionProfile:
 
 def require_grip_limited_tire(tire, what: str) -> None:
     """Refuse friction variation (``what``, e.g. "a friction profile" or "a mu range")
-    given with the linear tire, which has no grip limit, so mu would change nothing.
-    ``tire``: a name or ``TIRE_*`` code as ``tires.tire_model_code`` takes."""
-    if tire_model_code(tire) == TIRE_LINEAR:
+    given with a tire that has no grip limit (TireModel.grip_limited: the linear
+    tire), so mu would change nothing. ``tire``: a name or ``TIRE_*`` code as
+    ``tires.tire_model_code`` takes."""
+    if not is_grip_limited(tire):
         raise ValueError(f"{what} was given with the linear tire, which has no grip limit "
                          "(Fy = C alpha does not depend on mu): use tire='nonlinear' "
                          "(e.g. BicyclePlanarNonlinear-v0), or leave the friction fixed")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
+from numba import njit
 
 from ..common.layout import index_of
 
@@ -90,16 +91,6 @@ def _require(name: str, value: float, *, positive: bool = True) -> None:
         raise ValueError(f"VehicleParams.{name} must be > 0, got {value!r}")
     if not positive and not value >= 0:
         raise ValueError(f"VehicleParams.{name} must be >= 0, got {value!r}")
-
-
-def drag_factor(air_density: float, drag_area: float) -> float:
-    """0.5 rho C_d A [kg/m]: the drag force over Vx |Vx|."""
-    return 0.5 * air_density * drag_area
-
-
-def rolling_force(rolling_resistance: float, mass: float) -> float:
-    """c_rr m g [N]: the rolling resistance above the slip speed floor."""
-    return rolling_resistance * mass * GRAVITY
 
 
 @dataclass(frozen=True)
@@ -252,21 +243,60 @@ class VehicleParams:
         return dataclasses.replace(self, **changes)
 
     def to_row(self) -> VehicleRow:
-        """The vehicle as the compiled kernels take it (see ``PARAM_NAMES``)."""
-        return VehicleRow(
-            mass=self.mass, yaw_inertia=self.yaw_inertia, a=self.a, b=self.b,
-            c_front=self.cornering_stiffness_front, c_rear=self.cornering_stiffness_rear,
-            radius_front=self.wheel_radius_front, radius_rear=self.wheel_radius_rear,
-            mu=self.mu, shape=self.shape_factor,
-            fz_front=self.static_load_front, fz_rear=self.static_load_rear,
-            slip_speed_floor=self.slip_speed_floor,
-            inv_mass=1.0 / self.mass, inv_yaw_inertia=1.0 / self.yaw_inertia,
-            drag_factor=drag_factor(self.air_density, self.drag_area),
-            rolling_force=rolling_force(self.rolling_resistance, self.mass),
-            rolling_slope=rolling_force(self.rolling_resistance, self.mass) / self.slip_speed_floor,
-            load_transfer=self.mass * self.cg_height / self.wheelbase)
+        """The vehicle as the compiled kernels take it (see ``PARAM_NAMES``), built by
+        :func:`vehicle_row`, the one map from fields to parameter columns."""
+        return VehicleRow(*self.to_array().tolist())
 
     def to_array(self) -> np.ndarray:
         """``to_row()`` as a float64 array (N_PARAMS,), columns ``P``: one row of a batch's
         per-vehicle parameter array."""
-        return np.array(self.to_row(), dtype=np.float64)
+        row = np.empty(N_PARAMS)
+        vehicle_row(np.array([getattr(self, name) for name in FIELD_NAMES], dtype=np.float64), row)
+        return row
+
+
+#: The fields of ``VehicleParams`` in order: the columns of a fields row, which a
+#: vehicle distribution draws into and :func:`vehicle_row` reads.
+FIELD_NAMES = tuple(f.name for f in dataclasses.fields(VehicleParams))
+#: Number of ``VehicleParams`` fields (``FIELD_NAMES``).
+N_FIELDS = len(FIELD_NAMES)
+#: Column of each field in a fields row (FIELD_NAMES order): ``F.mass``.
+F = index_of(FIELD_NAMES, "FieldIndex")
+
+
+@njit(cache=True, inline="always")
+def static_loads(fields):
+    """(Fzf, Fzr) [N] of a fields row: VehicleParams.static_load_front and _rear."""
+    wheelbase = fields[F.a] + fields[F.b]
+    return (fields[F.b] * fields[F.mass] * GRAVITY / wheelbase,
+            fields[F.a] * fields[F.mass] * GRAVITY / wheelbase)
+
+
+@njit(cache=True)
+def vehicle_row(fields, row):
+    """Fill ``row`` (float64[N_PARAMS], columns ``P``) from a fields row
+    (float64[N_FIELDS], ``FIELD_NAMES`` order): the one map from a vehicle's fields
+    to the parameters the kernels read, for VehicleParams.to_array and for the
+    vehicles the kernels draw. The drag factor is 0.5 rho C_d A [kg/m] (the drag
+    force over Vx |Vx|), the rolling force c_rr m g [N] (the rolling resistance above
+    the slip speed floor) and its slope below the floor that over the floor."""
+    fz_front, fz_rear = static_loads(fields)
+    row[P.mass] = fields[F.mass]
+    row[P.yaw_inertia] = fields[F.yaw_inertia]
+    row[P.a] = fields[F.a]
+    row[P.b] = fields[F.b]
+    row[P.c_front] = fields[F.cornering_stiffness_front]
+    row[P.c_rear] = fields[F.cornering_stiffness_rear]
+    row[P.radius_front] = fields[F.wheel_radius_front]
+    row[P.radius_rear] = fields[F.wheel_radius_rear]
+    row[P.mu] = fields[F.mu]
+    row[P.shape] = fields[F.shape_factor]
+    row[P.fz_front] = fz_front
+    row[P.fz_rear] = fz_rear
+    row[P.slip_speed_floor] = fields[F.slip_speed_floor]
+    row[P.inv_mass] = 1.0 / fields[F.mass]
+    row[P.inv_yaw_inertia] = 1.0 / fields[F.yaw_inertia]
+    row[P.drag_factor] = 0.5 * fields[F.air_density] * fields[F.drag_area]
+    row[P.rolling_force] = fields[F.rolling_resistance] * fields[F.mass] * GRAVITY
+    row[P.rolling_slope] = row[P.rolling_force] / fields[F.slip_speed_floor]
+    row[P.load_transfer] = fields[F.mass] * fields[F.cg_height] / (fields[F.a] + fields[F.b])
