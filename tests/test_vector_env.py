@@ -654,3 +654,44 @@ def test_load_transfer_matches_sync_of_single_envs(mode):
         "bmw_320i", ranges={"cg_height": (0.0, 0.7)}, load=bicycle_env.PointLoad((0.0, 300.0), (-1.0, 1.0)))
     sync, native = make_pair("BicyclePlanarNonlinear-v0", 3, mode, params=drawn, max_episode_steps=60)
     assert_same_run(sync, native, steps=130, seed=3, scale=0.5)
+
+
+def test_info_keys_choose_the_info_single_equal_to_vector():
+    keys = ("s", "vx", "reward_progress", "fz_front")
+    full = gym.make("BicyclePlanarNonlinear-v0")
+    chosen = gym.make("BicyclePlanarNonlinear-v0", info_keys=keys)
+    _, info_full = full.reset(seed=5)
+    _, info = chosen.reset(seed=5)
+    assert list(info) == [*keys, "termination_code"]
+    assert all(info[key] == info_full[key] for key in info)
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        action = rng.uniform(-1, 1, 2).astype(np.float32)
+        a, b = full.step(action), chosen.step(action)
+        assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+        assert b[4] == {key: a[4][key] for key in b[4]}
+    sync = gym.make_vec("BicyclePlanarNonlinear-v0", 6, vectorization_mode="sync", info_keys=keys)
+    native = gym.make_vec("BicyclePlanarNonlinear-v0", 6, vectorization_mode="vector_entry_point", info_keys=keys)
+    assert data_equivalence(sync.reset(seed=1), native.reset(seed=1), exact=True)
+    for _ in range(40):
+        actions = rng.uniform(-1, 1, (6, 2)).astype(np.float32)
+        out_sync, out_native = sync.step(actions), native.step(actions)
+        assert data_equivalence(out_sync, out_native, exact=True)
+        assert set(out_native[4]) == {*keys, "termination_code"} | {f"_{k}" for k in (*keys, "termination_code")}
+    # none at all: the termination code alone
+    bare = gym.make("BicyclePlanar-v0", info_keys=())
+    assert list(bare.reset(seed=0)[1]) == ["termination_code"]
+    assert list(bare.step(np.zeros(2, np.float32))[4]) == ["termination_code"]
+
+
+@pytest.mark.parametrize("info_keys, match", [
+    (("s", "no_such_key"), r"unknown info key\(s\) \['no_such_key'\]"),
+    (("s", "vx", "s"), "names a key twice"),
+    ("s", "got the string 's'"),
+    (3, "must be a sequence of info keys or None"),
+])
+def test_bad_info_keys_are_refused(info_keys, match):
+    with pytest.raises(ValueError, match=match):
+        BicyclePlanarEnv(info_keys=info_keys)
+    with pytest.raises(ValueError, match=match):
+        BicyclePlanarVectorEnv(num_envs=2, info_keys=info_keys)

@@ -36,6 +36,7 @@ from .spec import (
     DEFAULT_PREVIEW_DISTANCES,
     DEFAULT_ROAD_LENGTH,
     LaneKeepingSpec,
+    check_info_keys,
     check_numeric_info,
     RewardWeights,
 )
@@ -262,6 +263,8 @@ class BicyclePlanarEnv(gym.Env):
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``numeric_info``    | True             | numbers only; False adds the string                   |
     |                     |                  | ``termination_reason`` to info                        |
+    | ``info_keys``       | None (all)       | the info keys to return (``termination_code`` always):|
+    |                     |                  | fewer make a faster step                              |
     | ``render_mode``     | None             | ``"human"`` or ``"rgb_array"``                        |
     | ``random_start``    | False            | start anywhere along the road (a fixed road or a road |
     |                     |                  | set only)                                             |
@@ -322,6 +325,7 @@ class BicyclePlanarEnv(gym.Env):
         reward_weights: RewardWeights | None = None,
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         numeric_info: bool = True,
+        info_keys: Sequence[str] | None = None,
         render_mode: str | None = None,
         random_start: bool = False,
         speed_limits: SpeedLimits | None = None,
@@ -344,6 +348,10 @@ class BicyclePlanarEnv(gym.Env):
             speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
             observation_noise=observation_noise, friction_profile=friction_profile)
         self.numeric_info = check_numeric_info(numeric_info)
+        self.info_keys = check_info_keys(info_keys)
+        # The rows of the chosen keys (None: all, in INFO_KEYS order, as they lie).
+        self._info_rows = None if self.info_keys == INFO_KEYS else np.array([getattr(I, key) for key in self.info_keys],
+                                                                         dtype=np.int64)
         self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
         announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
                                               if self.task.lane_table
@@ -373,11 +381,11 @@ class BicyclePlanarEnv(gym.Env):
 
     @classmethod
     def from_task(cls, task: LaneKeepingSpec, render_mode: str | None = None,
-                  numeric_info: bool = True) -> "BicyclePlanarEnv":
+                  numeric_info: bool = True, info_keys: Sequence[str] | None = None) -> "BicyclePlanarEnv":
         """The env of a LaneKeepingSpec (``env.unwrapped.task`` of another env, say)."""
         if not isinstance(task, LaneKeepingSpec):
             raise TypeError(f"task must be a LaneKeepingSpec, got {type(task).__name__}")
-        return cls(render_mode=render_mode, numeric_info=numeric_info, **task.as_kwargs())
+        return cls(render_mode=render_mode, numeric_info=numeric_info, info_keys=info_keys, **task.as_kwargs())
 
     # The task's fields, read through the env (env.unwrapped.params, .dt, ...).
     @property
@@ -511,7 +519,10 @@ class BicyclePlanarEnv(gym.Env):
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
-        info = dict(zip(INFO_KEYS, self._info_values))
+        if self._info_rows is None:
+            info = dict(zip(INFO_KEYS, self._info_values))
+        else:
+            info = dict(zip(self.info_keys, self._info_values[self._info_rows]))
         info["termination_code"] = _TERMINATION_CODES[status]
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]

@@ -40,6 +40,7 @@ from ..vehicle.friction import FrictionProfile, require_grip_limited_tire
 from ..vehicle.params import GRAVITY, VehicleParams, from_mapping
 from ..roads.road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
 from ..core.layouts import (
+    INFO_KEYS,
     CONTEXT_NAMES,
     CONTEXT_RANGES,
     N_CONTEXT,
@@ -60,6 +61,26 @@ def check_numeric_info(numeric_info) -> bool:
     if not isinstance(numeric_info, (bool, np.bool_)):
         raise ValueError(f"numeric_info must be True or False, got {numeric_info!r}")
     return bool(numeric_info)
+
+
+def check_info_keys(info_keys) -> tuple[str, ...]:
+    """The envs' ``info_keys`` argument: None for every one of ``INFO_KEYS`` (the
+    default), else the keys the info should hold, each once, in the order given
+    (``termination_code`` is always there); a step builds a smaller info faster."""
+    if info_keys is None:
+        return INFO_KEYS
+    if isinstance(info_keys, str):
+        raise ValueError(f"info_keys must be a sequence of info keys or None, got the string {info_keys!r}")
+    try:
+        keys = tuple(info_keys)
+    except TypeError:
+        raise ValueError(f"info_keys must be a sequence of info keys or None, got {info_keys!r}") from None
+    unknown = [key for key in keys if key not in INFO_KEYS]
+    if unknown:
+        raise ValueError(f"unknown info key(s) {unknown}; expected some of {list(INFO_KEYS)}")
+    if len(set(keys)) != len(keys):
+        raise ValueError(f"info_keys names a key twice: {list(keys)}")
+    return keys
 
 
 #: The fewest RK4 substeps per control period an env takes when ``substeps`` is not

@@ -60,7 +60,7 @@ from ..core.layouts import (
     I,
     T,
 )
-from .spec import LaneKeepingSpec, check_numeric_info
+from .spec import LaneKeepingSpec, check_info_keys, check_numeric_info
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -395,6 +395,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     | ``autoreset_mode``  | NEXT_STEP   | ``AutoresetMode`` NEXT_STEP, SAME_STEP, DISABLED |
     | ``parallel``        | None        | step on all numba threads; None: from 128 envs   |
     | ``numeric_info``    | True        | numbers only; False adds ``termination_reason``  |
+    | ``info_keys``       | None (all)  | the info keys to return (as the single env's)    |
 
     Spaces: ``single_action_space`` and ``single_observation_space`` are the single
     env's; the batched spaces stack them. ``step`` returns float32 observations
@@ -446,6 +447,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # (Each vehicle may be a mapping of its fields, as spec JSON and rl-zoo3 give it.)
         vehicles = env_kwargs.pop("params", None)
         self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", True))
+        self.info_keys = check_info_keys(env_kwargs.pop("info_keys", None))
+        # (key, its mask key, its row of the info array) of each key returned
+        self._info_layout = tuple((key, "_" + key, getattr(I, key)) for key in self.info_keys)
         if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping, VehicleDistribution)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None
@@ -625,9 +629,14 @@ class BicyclePlanarVectorEnv(VectorEnv):
                 reasons = np.full(self.num_envs, None, dtype=object)
                 reasons[rows] = _REASONS[status[rows]]
         infos: dict[str, Any] = {}
-        for key, mask_key, row in zip(INFO_KEYS, _MASK_KEYS, values, strict=True):
-            infos[key] = row
-            infos[mask_key] = mask
+        if self.info_keys is INFO_KEYS:
+            for key, mask_key, row in zip(INFO_KEYS, _MASK_KEYS, values, strict=True):
+                infos[key] = row
+                infos[mask_key] = mask
+        else:
+            for key, mask_key, row in self._info_layout:
+                infos[key] = values[row]
+                infos[mask_key] = mask
         infos["termination_code"] = codes
         infos["_termination_code"] = mask
         if reasons is not None:
