@@ -45,9 +45,8 @@ RECORD_SIZE = len(RECORD_NAMES)
 #: of the delay queue (``delayed_0_*`` the latest), which only a task with actuators
 #: reads, so that a reset without them writes the first lines of the row alone. Kept
 #: out of the record, which every step reads and writes, because only a step with
-#: actuators or noise on reads it: a record four times as long made the 4,096-env
-#: step a quarter slower (the records of a batch then outgrow a core's L2 cache;
-#: benchmarks/ab_commits.py).
+#: actuators or noise on reads it: the records of a batch must fit a core's L2 cache
+#: (measured: see docs/performance.md).
 APPLIED_INPUT_NAMES = tuple("applied_" + name for name in INPUT_NAMES)
 NOISE_DEVIATION_NAMES = tuple("noise_" + name for name in NOISY_QUANTITIES)
 DELAY_QUEUE_NAMES = tuple(f"delayed_{k}_{name}" for k in range(MAX_DELAY_STEPS) for name in INPUT_NAMES)

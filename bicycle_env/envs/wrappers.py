@@ -33,7 +33,6 @@ LIMIT_TOLERANCE = 1e-12
 HOLD_SPEED_PROPORTIONAL_GAIN = 2.0   # 1/s
 HOLD_SPEED_INTEGRAL_GAIN = 1.0       # 1/s^2
 
-_STEER_ATTRIBUTES = ("max_steer", "max_steer_rear")
 _FULL_ATTRIBUTES = ("max_steer", "max_torque", "max_torque_rear", "max_steer_rear")
 _FULL_UNITS = ("rad", "N m", "N m", "rad")
 _FULL_NAMES = ("steer", "torque_front", "torque_rear", "steer_rear")
