@@ -38,9 +38,9 @@ from __future__ import annotations
 import functools
 import math
 
-import numpy as np
 from typing import Any, NamedTuple
 
+import numpy as np
 from numba import njit, types, vectorize
 from numba.extending import overload
 
@@ -117,7 +117,7 @@ class TireModel(NamedTuple):
     ``grip_limited`` whether its force is bounded by mu Fz (so that mu, a friction
     profile and the drive-force limit matter); ``closed_form`` the code of the loops a
     block takes when all its vehicles have B = CLOSED_FORM_SHAPE_FACTOR (None: none);
-    ``description`` the line the docs and command-line help show."""
+    ``description`` a one-line summary of the model."""
 
     name: str
     code: int
@@ -220,7 +220,7 @@ def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0
     and must then be positive.
     """
     code = tire_model_code(tire)
-    if code == TIRE_REPORT_NONLINEAR:
+    if TIRE_TABLE[code].grip_limited:
         for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
