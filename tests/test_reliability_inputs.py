@@ -20,7 +20,7 @@ from bicycle_env.vehicle.dynamics import (
     STATE_NAMES,
     low_speed_lateral_rate,
 )
-from bicycle_env.vehicle.params import GRAVITY
+from bicycle_env.vehicle.params import GRAVITY, NONNEGATIVE_FIELDS
 
 from reliability import (  # the shared checks and settings
     BAD_OPTIONS_EXAMPLES,
@@ -176,11 +176,26 @@ bad_field_values = st.one_of(
 )
 
 
+def _is_real_zero(value) -> bool:
+    return (not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+            and value == 0)
+
+
+@pytest.mark.parametrize("field", NONNEGATIVE_FIELDS)
+def test_fields_that_may_be_absent_accept_zero_and_refuse_negatives(field):
+    assert getattr(VehicleParams().replace(**{field: 0.0}), field) == 0.0
+    assert getattr(VehicleParams().replace(**{field: -0.0}), field) == 0.0
+    with pytest.raises(ValueError, match=rf"VehicleParams\.{field} must be >= 0"):
+        VehicleParams().replace(**{field: -1e-9})
+
+
 @hypothesis_settings(INVALID_VEHICLE_EXAMPLES)
 @given(params=vehicles(), field=st.sampled_from(_PARAM_FIELDS), bad=bad_field_values)
 def test_invalid_vehicle_refused_naming_the_field(params, field, bad):
     """One bad field in an otherwise valid vehicle, at construction and through
     ``replace``: ValueError naming the field."""
+    # Zero is a valid value of the fields that may be absent (no drag, a CG on the ground).
+    assume(not (field in NONNEGATIVE_FIELDS and _is_real_zero(bad)))
     kwargs = {f: getattr(params, f) for f in _PARAM_FIELDS}
     with pytest.raises(ValueError, match=rf"VehicleParams\.{field}\b"):
         VehicleParams(**{**kwargs, field: bad})
