@@ -20,11 +20,12 @@ from bicycle_env.vehicle.distributions import (
     PointLoad,
     VehicleDistribution,
 )
-from bicycle_env.vehicle.params import GRAVITY, VehicleParams
+from bicycle_env.vehicle.params import FIELD_MAXIMA, GRAVITY, VehicleParams
 from bicycle_env.vehicle.presets import PRESETS
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True, database=None)
-RANGED_FIELDS = [f for f in FIELD_NAMES if f not in ("mu", "shape_factor")]
+#: The fields drawn from any positive range (those with a maximum are drawn below).
+RANGED_FIELDS = [f for f in FIELD_NAMES if f != "mu" and f not in FIELD_MAXIMA]
 
 
 @st.composite
@@ -45,6 +46,10 @@ def distributions(draw):
     scales = {name: draw(ranges(0.2, 5.0)) for name in scaled_names}
     if draw(st.booleans()):
         absolute["shape_factor"] = draw(ranges(0.1, 2.0))
+    if draw(st.booleans()):
+        absolute["mf_c_front"] = draw(ranges(0.1, 2.0))
+    if draw(st.booleans()):
+        absolute["mf_e_rear"] = draw(ranges(-3.0, 1.0, log=False))
     base = VehicleDistribution(vehicles, None if weights is None else tuple(weights), absolute, scales)
     load = None
     if draw(st.booleans()):

@@ -20,7 +20,7 @@ from bicycle_env.vehicle.dynamics import (
     STATE_NAMES,
     low_speed_lateral_rate,
 )
-from bicycle_env.vehicle.params import GRAVITY, NONNEGATIVE_FIELDS
+from bicycle_env.vehicle.params import FIELD_MAXIMA, GRAVITY, NONNEGATIVE_FIELDS, SIGNED_FIELDS
 
 from reliability import (  # the shared checks and settings
     BAD_OPTIONS_EXAMPLES,
@@ -73,8 +73,13 @@ def vehicles(draw):
         wheel_radius_front=draw(st.floats(0.25, 0.6)),
         wheel_radius_rear=draw(st.floats(0.25, 0.6)),
         mu=draw(st.floats(0.1, 1.5)),
-        shape_factor=draw(st.floats(0.0, 2.0, exclude_min=True)),
+        # (from 1e-6: below about 1e-300 a derived Magic Formula B overflows, refused)
+        shape_factor=draw(st.floats(1e-6, 2.0)),
         slip_speed_floor=draw(st.sampled_from((0.5, 1.0, 2.0))),
+        # the Magic Formula's factors: 0 (derived) or a value of their range
+        mf_b_front=draw(st.one_of(st.just(0.0), st.floats(2.0, 30.0))),
+        mf_c_rear=draw(st.one_of(st.just(0.0), st.floats(0.5, 2.0))),
+        mf_e_front=draw(st.floats(-3.0, 1.0)),
     )
 
 
@@ -176,6 +181,10 @@ bad_field_values = st.one_of(
 )
 
 
+def _is_real(value) -> bool:
+    return not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
+
+
 def _is_real_zero(value) -> bool:
     return (not isinstance(value, (bool, np.bool_)) and isinstance(value, (int, float, np.integer, np.floating))
             and value == 0)
@@ -196,6 +205,8 @@ def test_invalid_vehicle_refused_naming_the_field(params, field, bad):
     ``replace``: ValueError naming the field."""
     # Zero is a valid value of the fields that may be absent (no drag, a CG on the ground).
     assume(not (field in NONNEGATIVE_FIELDS and _is_real_zero(bad)))
+    # The Magic Formula's E takes any finite real up to its maximum.
+    assume(not (field in SIGNED_FIELDS and _is_real(bad) and math.isfinite(bad) and bad <= FIELD_MAXIMA[field]))
     kwargs = {f: getattr(params, f) for f in _PARAM_FIELDS}
     with pytest.raises(ValueError, match=rf"VehicleParams\.{field}\b"):
         VehicleParams(**{**kwargs, field: bad})
@@ -213,7 +224,7 @@ def test_numpy_scalar_fields_accepted_as_plain_floats(params, field, dtype):
     # Rounding to the dtype may leave the valid range (an int of 0.3 m, a float16
     # beyond 65504): those are invalid values, tested above.
     assume(math.isfinite(float(value)) and float(value) > 0)
-    assume(field != "shape_factor" or float(value) <= 2.0)
+    assume(float(value) <= FIELD_MAXIMA.get(field, math.inf))
     other = params.replace(**{field: value})
     assert type(getattr(other, field)) is float
     assert getattr(other, field) == float(value)

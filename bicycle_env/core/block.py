@@ -122,7 +122,10 @@ def vehicle_at(buf, j):
         fz_rear=buf[ROW.fz_rear + j], slip_speed_floor=buf[ROW.slip_speed_floor + j],
         inv_mass=buf[ROW.inv_mass + j], inv_yaw_inertia=buf[ROW.inv_yaw_inertia + j],
         drag_factor=buf[ROW.drag_factor + j], rolling_force=buf[ROW.rolling_force + j],
-        rolling_slope=buf[ROW.rolling_slope + j], load_transfer=buf[ROW.load_transfer + j])
+        rolling_slope=buf[ROW.rolling_slope + j], load_transfer=buf[ROW.load_transfer + j],
+        mf_b_front=buf[ROW.mf_b_front + j], mf_c_front=buf[ROW.mf_c_front + j],
+        mf_e_front=buf[ROW.mf_e_front + j], mf_b_rear=buf[ROW.mf_b_rear + j],
+        mf_c_rear=buf[ROW.mf_c_rear + j], mf_e_rear=buf[ROW.mf_e_rear + j])
 
 
 # The loaders take the 2-D array and the row index, not the row: a row view costs an

@@ -47,9 +47,9 @@ from ..vehicle.dynamics import (
     N_STATE,
     S,
     axle_lateral_forces,
-    axle_loads,
     body_accelerations,
     body_sideslip,
+    period_axle_loads,
     resistance_forces,
 )
 from ..common.episode_rng import counter_normal, next_counter_key, next_uniform, next_uniform_in
@@ -233,8 +233,36 @@ def _forces_block(buf, m, tire_model, slip_model):
 def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps):
     literally(tire_model)
     literally(slip_model)
+    if _any_load_transfer(buf, m):
+        _axle_loads_block(buf, m, tire_model, slip_model)
     held_inputs_block(buf, m, tire_model)
     advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
+
+
+@njit(cache=True, inline="always")
+def _any_load_transfer(buf, m):
+    # Whether a vehicle of slots 0..m-1 has a CG height (params.load_transfer > 0).
+    for j in range(m):
+        if buf[ROW.load_transfer + j] != 0.0:
+            return True
+    return False
+
+
+@njit(cache=True, error_model="numpy")
+def _axle_loads_block(buf, m, tire_model, slip_model):
+    # The axle loads of the period (dynamics.period_axle_loads: from ax under the new
+    # inputs at its start) replace the static loads in the parameter rows, which the
+    # step gathers afresh from the parameter array. Only blocks with load transfer
+    # take it: the others keep their static loads, bit for bit.
+    literally(tire_model)
+    literally(slip_model)
+    for j in range(m):
+        fz_front, fz_rear = period_axle_loads(
+            buf[ROW.vx + j], buf[ROW.vy + j], buf[ROW.yaw_rate + j], buf[ROW.steer + j],
+            buf[ROW.torque_front + j], buf[ROW.torque_rear + j], buf[ROW.steer_rear + j], vehicle_at(buf, j),
+            buf[ROW.ax + j], tire_model, slip_model)
+        buf[ROW.fz_front + j] = fz_front
+        buf[ROW.fz_rear + j] = fz_rear
 
 
 @njit(cache=True, error_model="numpy")
@@ -614,18 +642,6 @@ def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_c
     return out
 
 
-@njit(cache=True, inline="always")
-def _axle_loads_block(buf, m):
-    # The axle loads of the period (dynamics.axle_loads) from each slot's ax at the end
-    # of the last one replace its static loads in the parameter rows, which the step
-    # gathers afresh from the parameter array; with cg_height 0 they are the static
-    # loads, bit for bit.
-    for j in range(m):
-        fz_front, fz_rear = axle_loads(vehicle_at(buf, j), buf[ROW.ax + j])
-        buf[ROW.fz_front + j] = fz_front
-        buf[ROW.fz_rear + j] = fz_rear
-
-
 @njit(cache=True)
 def _road_grip_block(buf, m, task):
     # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
@@ -737,7 +753,6 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         _actuate_block(buf, m, rows, actuations, task)
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
-    _axle_loads_block(buf, m)
 
     dt = task[T.dt]
     vehicle_phase(buf, m, tire_model, slip_model, dt, int(task[T.substeps]))

@@ -24,7 +24,8 @@ cumulative weights): the same arithmetic as :meth:`VehicleDistribution.from_unif
 so that both give the same vehicle bit for bit (``tests/test_distributions.py``).
 
 Every distribution is checked when built: bounds finite, low <= high, inside each
-field's validity (all positive, ``shape_factor`` <= 2, the resistances >= 0), unknown field names refused by
+field's validity (``params.NONNEGATIVE_FIELDS`` >= 0, ``SIGNED_FIELDS`` of either
+sign, every other field > 0, and ``FIELD_MAXIMA``), unknown field names refused by
 name, and a payload's position range inside the wheelbase of every vehicle the ranges
 allow, so that every draw is a valid ``VehicleParams``.
 """
@@ -40,12 +41,20 @@ from numba import njit
 
 from ..common.episode_rng import next_uniform
 from ..common.layout import index_of
-from .params import F, FIELD_NAMES, N_FIELDS, NONNEGATIVE_FIELDS, VehicleParams, static_loads, vehicle_row
+from .params import (
+    F,
+    FIELD_MAXIMA,
+    FIELD_NAMES,
+    N_FIELDS,
+    NONNEGATIVE_FIELDS,
+    SIGNED_FIELDS,
+    VehicleParams,
+    static_loads,
+    vehicle_row,
+)
 from .presets import preset
 
 #: ``VehicleParams`` field names, in their order.
-#: Upper limits of fields beyond positivity (the seed tire's B <= 2, see VehicleParams).
-_FIELD_MAXIMA = {"shape_factor": 2.0}
 SCALES = ("uniform", "log")
 
 
@@ -239,7 +248,9 @@ class VehicleDistribution:
         values = [getattr(v, name) for v in self.vehicles]
         if name in self.scales:
             r = self.scales[name]
-            return min(values) * r.low, max(values) * r.high
+            # a field of either sign (SIGNED_FIELDS) may scale a negative value
+            products = [v * factor for v in (min(values), max(values)) for factor in (r.low, r.high)]
+            return min(products), max(products)
         return min(values), max(values)
 
     def bounds(self, name: str) -> tuple[float, float]:
@@ -298,12 +309,12 @@ class VehicleDistribution:
                 if not low >= 0.0:
                     raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {low!r}; "
                                      "it must stay >= 0")
-            elif not low > 0.0:
+            elif name not in SIGNED_FIELDS and not low > 0.0:
                 raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {low!r}; "
                                  "it must stay > 0")
-            if name in _FIELD_MAXIMA and high > _FIELD_MAXIMA[name]:
+            if name in FIELD_MAXIMA and high > FIELD_MAXIMA[name]:
                 raise ValueError(f"VehicleDistribution.{source}[{name!r}] allows {name} = {high!r}; "
-                                 f"it must stay <= {_FIELD_MAXIMA[name]}")
+                                 f"it must stay <= {FIELD_MAXIMA[name]}")
         if self.mu is not None and not self.mu.low > 0.0:
             raise ValueError(f"VehicleDistribution.mu allows mu = {self.mu.low!r}; it must stay > 0")
         if self.load is not None:

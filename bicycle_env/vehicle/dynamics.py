@@ -63,14 +63,20 @@ ax = (sum of the body-x forces) / m = dVx/dt - r Vy (``axle_loads``)::
 
 the quasi-static moment balance about the contact patches of a rigid car without
 pitch dynamics (Gillespie, Fundamentals of Vehicle Dynamics, 1992, ch. 2). The loads
-enter the nonlinear tire's grip limit mu Fz and the drive force's limit; the linear
-tire has neither, so its forces do not change. ax is taken from the end of the
-previous control period (the envs' observation; ``simulate`` the same) and the loads
-are held over the next period with the inputs: ax depends on the forces, which
-depend on the loads through the grip limits, so an exact per-stage form is an
-algebraic loop; one period's lag (50 ms) is shorter than a car's pitch response
-(about 1 to 2 Hz) that a quasi-static model leaves out anyway, and with h = 0 the
-equations are the report's, bit for bit.
+enter the grip limit mu Fz of the nonlinear tires and the drive force's, and the
+stiffness of the Magic Formula and ``linear_load`` tires (B C mu Fz); the linear
+tire reads neither, so its forces do not change. The loads are held over each
+control period with its inputs (``period_axle_loads``): ax at the period's start
+under its new inputs, with the loads of ax at the end of the previous period (the
+envs' observation; ``simulate`` the same). ax depends on the forces, which depend on
+the loads, so an exact form is an algebraic loop; that is one step of its fixed-point
+iteration, whose contraction factor is at most mu h / L (about 0.25), and the step
+makes a change of the inputs (a brake onset) move the loads in the same period.
+Taking the previous period's ax alone, one period (50 ms) late, put the yaw rate
+of a braking-in-a-turn manoeuvre 6 to 15 % off CommonRoad's single-track model
+(docs/physics.md). Within the period the loads are held: the pitch response that a
+quasi-static model leaves out (1 to 2 Hz) is slower. With h = 0 the equations are
+the report's, bit for bit.
 """
 
 from __future__ import annotations
@@ -84,7 +90,7 @@ from numba.extending import overload
 
 from ..common.layout import index_of
 from .params import VehicleParams, VehicleRow
-from .tires import TIRE_LINEAR, tire_force, tire_model_code
+from .tires import GRIP_LIMITED, AxleTire, tire_force, tire_model_code
 from ..common.trig import atan, sincos
 
 #: The vehicle state [SI]: longitudinal and lateral body velocity [m/s], yaw rate
@@ -200,13 +206,13 @@ def _axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_fl
 def drive_force(torque, radius, peak_force, tire_model):
     """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (report eq. 1/2).
 
-    With the nonlinear tire, whose grip is limited to A = mu Fz, the force is also
-    limited to +-mu Fz: more torque spins the wheel. Without the limit a light car on
-    low friction held at full steer and full torque spins up without bound (its tire
-    side force falls off with slip while the drive force keeps turning it). The
-    linear tire has no grip limit by construction, so it keeps the report's Q / R_e."""
+    With a grip-limited tire (TireModel.grip_limited: the nonlinear ones), the force is
+    also limited to +-mu Fz: more torque spins the wheel. Without the limit a light car
+    on low friction held at full steer and full torque spins up without bound (its
+    tire side force falls off with slip while the drive force keeps turning it). The
+    linear tires have no grip limit by construction, so they keep the report's Q / R_e."""
     force = torque / radius
-    if tire_model != TIRE_LINEAR:
+    if GRIP_LIMITED[tire_model]:
         return min(max(force, -peak_force), peak_force)
     return force
 
@@ -239,9 +245,11 @@ def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
                               floor, slip_model)
     alpha_r = axle_slip_angle(vx, vy - p.b * yaw_rate, held.steer_rear, held.sin_steer_rear,
                               held.cos_steer_rear, floor, slip_model)
-    fy_f = tire_force(tire_model, alpha_f, p.c_front, p.mu * p.fz_front, p.shape)
-    fy_r = tire_force(tire_model, alpha_r, p.c_rear, p.mu * p.fz_rear, p.shape)
-    return alpha_f, alpha_r, fy_f, fy_r
+    front = AxleTire(cornering_stiffness=p.c_front, peak_force=p.mu * p.fz_front, shape_factor=p.shape,
+                     mf_b=p.mf_b_front, mf_c=p.mf_c_front, mf_e=p.mf_e_front, drive_force=held.fx_front)
+    rear = AxleTire(cornering_stiffness=p.c_rear, peak_force=p.mu * p.fz_rear, shape_factor=p.shape,
+                    mf_b=p.mf_b_rear, mf_c=p.mf_c_rear, mf_e=p.mf_e_rear, drive_force=held.fx_rear)
+    return alpha_f, alpha_r, tire_force(tire_model, alpha_f, front), tire_force(tire_model, alpha_r, rear)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -276,7 +284,9 @@ def with_axle_loads(p, fz_front, fz_rear):
         radius_front=p.radius_front, radius_rear=p.radius_rear, mu=p.mu, shape=p.shape,
         fz_front=fz_front, fz_rear=fz_rear, slip_speed_floor=p.slip_speed_floor, inv_mass=p.inv_mass,
         inv_yaw_inertia=p.inv_yaw_inertia, drag_factor=p.drag_factor, rolling_force=p.rolling_force,
-        rolling_slope=p.rolling_slope, load_transfer=p.load_transfer)
+        rolling_slope=p.rolling_slope, load_transfer=p.load_transfer, mf_b_front=p.mf_b_front,
+        mf_c_front=p.mf_c_front, mf_e_front=p.mf_e_front, mf_b_rear=p.mf_b_rear, mf_c_rear=p.mf_c_rear,
+        mf_e_rear=p.mf_e_rear)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -307,6 +317,20 @@ def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     ax = force_x * p.inv_mass
     ay = force_y * p.inv_mass
     return ax + yaw_rate * vy, ay - yaw_rate * vx, yaw_moment * p.inv_yaw_inertia, ay, ax
+
+
+@njit(cache=True, inline="always")
+def period_axle_loads(vx, vy, yaw_rate, steer, torque_f, torque_r, steer_rear, p, ax, tire_model, slip_model):
+    """(Fzf, Fzr) [N] held over a control period of the vehicle ``p`` (a ``VehicleRow``
+    with its static loads) from the state (vx, vy, yaw_rate) at its start under its
+    inputs (steer [rad], torques [N m], rear steer [rad]): ``axle_loads`` at the ax
+    [m/s^2] those inputs give at the start, the loads of that ax taken from ``ax``, the
+    previous period's end (one fixed-point step of the algebraic loop; module
+    docstring)."""
+    fz_front, fz_rear = axle_loads(p, ax)
+    loaded = with_axle_loads(p, fz_front, fz_rear)
+    held = held_inputs(steer, torque_f, torque_r, steer_rear, loaded, tire_model)
+    return axle_loads(p, body_accelerations(vx, vy, yaw_rate, held, loaded, tire_model, slip_model)[4])
 
 
 @njit(cache=True, inline="always")
@@ -425,12 +449,16 @@ def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
                         substeps)
             out[i + 1] = state
         return out
-    # Load transfer as the envs take it: the loads of each period from ax at the end of
-    # the previous one (at the start, under no inputs, as an env's reset observes it).
+    # Load transfer as the envs take it: the loads of each period from ax under its
+    # inputs at its start, one fixed-point step from ax at the end of the previous one
+    # (at the start, under no inputs, as an env's reset observes it).
     held = held_inputs(0.0, 0.0, 0.0, 0.0, params, tire_model)
     ax = body_accelerations(state[S.vx], state[S.vy], state[S.yaw_rate], held, params, tire_model, slip_model)[4]
     for i in range(inputs.shape[0]):
-        fz_front, fz_rear = axle_loads(params, ax)
+        u = inputs[i]
+        fz_front, fz_rear = period_axle_loads(state[S.vx], state[S.vy], state[S.yaw_rate], u[U.steer],
+                                              u[U.torque_front], u[U.torque_rear], u[U.steer_rear], params, ax,
+                                              tire_model, slip_model)
         loaded = with_axle_loads(params, fz_front, fz_rear)
         held = held_inputs_of(inputs[i], loaded, tire_model)
         rk4_advance(state, held, loaded, tire_model, slip_model, dt, substeps)

@@ -39,6 +39,9 @@ PARAM_NAMES = (
     # the load transfer m h / L [kg]: the axle load moved from the front to the rear
     # axle per m/s^2 of longitudinal acceleration (dynamics.axle_loads)
     "load_transfer",
+    # the Magic Formula's B, C and E per axle (tires.magic_formula_force), B and C as
+    # vehicle_row derives them where the fields leave them 0
+    "mf_b_front", "mf_c_front", "mf_e_front", "mf_b_rear", "mf_c_rear", "mf_e_rear",
 )
 N_PARAMS = len(PARAM_NAMES)
 #: The kernels' vehicle: a named tuple of floats (``p.a``, ``p.mu``), which numba keeps
@@ -53,8 +56,16 @@ P = index_of(PARAM_NAMES, "ParamIndex")
 #: ``critical_speed`` both infinite): Fz/C of two axles with the same stiffness per unit
 #: load differ only by rounding (about 1e-17).
 NEUTRAL_STEER_TOLERANCE = 1e-12
-#: Fields that may be 0 (a resistance left out); every other field must be > 0.
-NONNEGATIVE_FIELDS = ("drag_area", "air_density", "rolling_resistance", "cg_height")
+#: Fields that may be 0 (a resistance left out, a Magic Formula factor derived); every
+#: other field must be > 0, except SIGNED_FIELDS.
+NONNEGATIVE_FIELDS = ("drag_area", "air_density", "rolling_resistance", "cg_height",
+                      "mf_b_front", "mf_c_front", "mf_b_rear", "mf_c_rear")
+#: Fields of either sign (the Magic Formula's curvature factors E): finite, <= FIELD_MAXIMA.
+SIGNED_FIELDS = ("mf_e_front", "mf_e_rear")
+#: Upper limits of fields [-]: the report's B and the Magic Formula's C at most 2 (so
+#: that C atan(.) stays within [-pi, pi] and the force has the sign of the slip), its E
+#: at most 1 (so that its argument B alpha - E (B alpha - atan(B alpha)) grows with alpha).
+FIELD_MAXIMA = {"shape_factor": 2.0, "mf_c_front": 2.0, "mf_c_rear": 2.0, "mf_e_front": 1.0, "mf_e_rear": 1.0}
 #: Air density [kg/m^3] of the ISA at sea level, 15 degC: the default of
 #: ``VehicleParams.air_density``.
 SEA_LEVEL_AIR_DENSITY = 1.225
@@ -82,15 +93,19 @@ def from_mapping(cls: type[_Config], value: Any, argument: str) -> _Config:
     raise TypeError(f"{argument} must be a {cls.__name__} or a mapping of its fields, got {type(value).__name__}")
 
 
-def _require(name: str, value: float, *, positive: bool = True) -> None:
+def _require(name: str, value: float) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
         raise ValueError(f"VehicleParams.{name} must be a real number, got {value!r}")
     if not math.isfinite(value):
         raise ValueError(f"VehicleParams.{name} must be finite, got {value!r}")
-    if positive and not value > 0:
+    if name in NONNEGATIVE_FIELDS:
+        if not value >= 0:
+            raise ValueError(f"VehicleParams.{name} must be >= 0, got {value!r}")
+    elif name not in SIGNED_FIELDS and not value > 0:
         raise ValueError(f"VehicleParams.{name} must be > 0, got {value!r}")
-    if not positive and not value >= 0:
-        raise ValueError(f"VehicleParams.{name} must be >= 0, got {value!r}")
+    if name in FIELD_MAXIMA and value > FIELD_MAXIMA[name]:
+        bound = "in (0, 2]" if name == "shape_factor" else f"<= {FIELD_MAXIMA[name]}"
+        raise ValueError(f"VehicleParams.{name} must be {bound}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -134,6 +149,15 @@ class VehicleParams:
             the previous control period; ``dynamics`` module docstring), in the
             nonlinear tire's grip limit mu Fz and the drive force's. 0: the static
             loads always (the report's model).
+        mf_b_front, mf_b_rear: the Magic Formula's stiffness factor B [1/rad] of each
+            axle (``tire="magic_formula"``: Fy = D sin(C atan(B alpha - E (B alpha -
+            atan(B alpha)))), D = mu Fz). 0 (the default): C_alpha / (mu Fz_static C), so
+            that the formula's slope at zero slip, B C D, is the axle's cornering
+            stiffness at its static load.
+        mf_c_front, mf_c_rear: the Magic Formula's shape factor C [-], in (0, 2]. 0 (the
+            default): shape_factor, so that with E = 0 the formula is the report's tire.
+        mf_e_front, mf_e_rear: the Magic Formula's curvature factor E [-], at most 1
+            (either sign). 0 by default.
     """
 
     mass: float = 3090.0
@@ -152,20 +176,28 @@ class VehicleParams:
     air_density: float = SEA_LEVEL_AIR_DENSITY
     rolling_resistance: float = 0.0
     cg_height: float = 0.0
+    mf_b_front: float = 0.0
+    mf_c_front: float = 0.0
+    mf_e_front: float = 0.0
+    mf_b_rear: float = 0.0
+    mf_c_rear: float = 0.0
+    mf_e_rear: float = 0.0
 
     def __post_init__(self) -> None:
         for field in dataclasses.fields(self):
-            _require(field.name, getattr(self, field.name), positive=field.name not in NONNEGATIVE_FIELDS)
-        if self.shape_factor > 2.0:
-            raise ValueError(
-                f"VehicleParams.shape_factor must be in (0, 2], got {self.shape_factor!r}"
-            )
+            _require(field.name, getattr(self, field.name))
         # Store plain floats so that equality, hashing and pickling do not depend on
         # whether the caller passed numpy scalars or ints.
         for field in dataclasses.fields(self):
             object.__setattr__(self, field.name, float(getattr(self, field.name)))
-        # Finite fields can still give infinite derived values (mass=1e308: m g overflows).
+        # Finite fields can still give infinite derived values (mass=1e308: m g overflows;
+        # a derived Magic Formula B of a shape factor near 0).
         row = self.to_row()
+        for axle in ("front", "rear"):
+            if not math.isfinite(getattr(row, f"mf_b_{axle}")):
+                raise ValueError(f"VehicleParams.mf_b_{axle} derived as C_alpha / (mu Fz C) is not finite "
+                                 f"(shape_factor={self.shape_factor!r}, mf_c_{axle}="
+                                 f"{getattr(self, f'mf_c_{axle}')!r}): give mf_b_{axle}")
         if not np.all(np.isfinite(row)) or min(row.fz_front, row.fz_rear, row.inv_mass,
                                                row.inv_yaw_inertia) <= 0.0:
             raise ValueError(f"VehicleParams gives non-finite or zero derived values (static loads "
@@ -279,7 +311,9 @@ def vehicle_row(fields, row):
     to the parameters the kernels read, for VehicleParams.to_array and for the
     vehicles the kernels draw. The drag factor is 0.5 rho C_d A [kg/m] (the drag
     force over Vx |Vx|), the rolling force c_rr m g [N] (the rolling resistance above
-    the slip speed floor) and its slope below the floor that over the floor."""
+    the slip speed floor) and its slope below the floor that over the floor; the Magic
+    Formula's B and C those of the fields, or where a field is 0 C = shape_factor and
+    B = C_alpha / (mu Fz_static C) (VehicleParams)."""
     fz_front, fz_rear = static_loads(fields)
     row[P.mass] = fields[F.mass]
     row[P.yaw_inertia] = fields[F.yaw_inertia]
@@ -300,3 +334,15 @@ def vehicle_row(fields, row):
     row[P.rolling_force] = fields[F.rolling_resistance] * fields[F.mass] * GRAVITY
     row[P.rolling_slope] = row[P.rolling_force] / fields[F.slip_speed_floor]
     row[P.load_transfer] = fields[F.mass] * fields[F.cg_height] / (fields[F.a] + fields[F.b])
+    mu = fields[F.mu]
+    shape = fields[F.shape_factor]
+    c_front = fields[F.mf_c_front] if fields[F.mf_c_front] > 0.0 else shape
+    c_rear = fields[F.mf_c_rear] if fields[F.mf_c_rear] > 0.0 else shape
+    row[P.mf_c_front] = c_front
+    row[P.mf_c_rear] = c_rear
+    row[P.mf_b_front] = (fields[F.mf_b_front] if fields[F.mf_b_front] > 0.0
+                         else fields[F.cornering_stiffness_front] / (mu * fz_front * c_front))
+    row[P.mf_b_rear] = (fields[F.mf_b_rear] if fields[F.mf_b_rear] > 0.0
+                        else fields[F.cornering_stiffness_rear] / (mu * fz_rear * c_rear))
+    row[P.mf_e_front] = fields[F.mf_e_front]
+    row[P.mf_e_rear] = fields[F.mf_e_rear]
