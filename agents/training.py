@@ -31,6 +31,10 @@ PROG = "train.py"
 TIRE_ENV_IDS = {"linear": "BicyclePlanar-v0", "nonlinear": "BicyclePlanarNonlinear-v0"}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
 PERIODIC_EVAL_SEED_OFFSET = 20_000
+#: Episodes of each periodic evaluation, run side by side (one env each).
+PERIODIC_EVAL_EPISODES = 3
+#: Training envs the vehicle-metrics callback follows (``HandlingMetricsCallback(max_envs=)``).
+METRIC_ENVS = 8
 #: Seed offset of the training envs per resume: a resumed run meets new roads, clear
 #: of the held-out (10000-10019) and periodic-evaluation seeds.
 RESUME_SEED_OFFSET = 1_000_000
@@ -140,19 +144,25 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
 
 def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kwargs):
     """The SB3 VecEnv PPO trains on: ``n_envs`` envs of ``env_id`` seeded ``seed + i``
-    (``env_kwargs`` go to each env)."""
+    (``env_kwargs`` go to each env). The native env's info dicts keep only the keys the
+    vehicle-metrics callback reads: building every key's dict for every sub-env, every
+    step, would cost more than stepping the envs."""
     # bicycle_env.envs.sb3 and bicycle_env.studies.callbacks import stable_baselines3 at
     # their top: they are loaded on first use, like the extra itself.
     from bicycle_env.envs.sb3 import make_sb3_vec_env
+    from bicycle_env.studies.callbacks import INFO_KEYS
 
+    if vector == "native":
+        env_kwargs.setdefault("info_keys", [key for key in INFO_KEYS if key in bicycle_env.INFO_KEYS])
     return make_sb3_vec_env(env_id, n_envs, seed, vector=vector, **env_kwargs)
 
 
 def vehicle_metric_callbacks() -> list:
-    """The online Gacc and K_us callback (logs ``vehicle/gacc``, ``vehicle/kus``)."""
+    """The online Gacc and K_us callback (logs ``vehicle/gacc``, ``vehicle/kus``),
+    following the first :data:`METRIC_ENVS` training envs."""
     from bicycle_env.studies.callbacks import HandlingMetricsCallback
 
-    return [HandlingMetricsCallback()]
+    return [HandlingMetricsCallback(max_envs=METRIC_ENVS)]
 
 
 class RunState:
@@ -324,11 +334,14 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         schedule = LinearDecay(ppo_kwargs.pop("learning_rate"))
         model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
                     tensorboard_log=str(out / TB_DIR), verbose=0, learning_rate=schedule, **ppo_kwargs)
-    # Periodic evaluation on seeds clear of the held-out roads (10000-10019).
-    eval_venv = VecNormalize(make_env(1, args.seed + PERIODIC_EVAL_SEED_OFFSET, "dummy"),
+    # Periodic evaluation on seeds clear of the held-out roads (10000-10019), its
+    # episodes side by side: one policy call per step for all of them.
+    eval_vector = "native" if args.vector == "native" else "dummy"
+    eval_venv = VecNormalize(make_env(PERIODIC_EVAL_EPISODES, args.seed + PERIODIC_EVAL_SEED_OFFSET, eval_vector),
                              norm_obs=True, norm_reward=False, training=False)
     state = RunState(out, config, model, venv, args.checkpoint_every)
-    callbacks = [EvalCallback(eval_venv, n_eval_episodes=3, eval_freq=max(args.eval_every // args.n_envs, 1),
+    callbacks = [EvalCallback(eval_venv, n_eval_episodes=PERIODIC_EVAL_EPISODES,
+                              eval_freq=max(args.eval_every // args.n_envs, 1),
                               deterministic=True, best_model_save_path=None, verbose=0)]
     callbacks += vehicle_metric_callbacks()
     callbacks.append(run_callbacks(state))

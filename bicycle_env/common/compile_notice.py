@@ -4,15 +4,15 @@ The kernels are compiled on their first call and cached on disk (``cache=True``)
 later processes load them in under a second. The first call in a fresh environment
 (or after an edit) compiles for a while with nothing on screen, so the envs call
 :func:`announce_cold_compile` with their entry kernels when they are built: if a
-kernel's cache index is missing, or older than the kernel's source file, it prints
-once per process::
+kernel's cache index is missing, or holds no entry for it that is fresh (numba's
+check of the source stamp, which :mod:`.kernel_cache` makes the whole package's),
+it prints once per process::
 
     bicycle_env: compiling the single env's kernels once (30-60 s); later runs load them from numba's cache
 
-The check reads only file names and times (numba's own cache locators say where the
-index lives), so it costs microseconds when the cache is warm. It is a forecast: an
-index that exists but lacks this call's argument types, or whose inlined callees
-were edited, still compiles without the line.
+The check reads the index file only (numba's own cache locators say where it lives),
+not the cached code. It is a forecast: an index with an entry for other argument
+types still compiles without the line.
 """
 
 from __future__ import annotations
@@ -52,30 +52,29 @@ def cache_index_path(kernel) -> Path | None:
 
 
 def is_cold(kernel) -> bool:
-    """True when ``kernel`` has no cache index, one older than its source, or (a
-    kernel made by a factory, as the envs' per-model kernels are) an index without an
-    entry for its closure's values."""
+    """True when ``kernel`` has no cache index, or its index (read as numba reads it:
+    empty when its source stamp is stale) has no entry for the kernel's code, and for
+    a kernel made by a factory, as the envs' per-model kernels are, its closure's
+    values."""
     index = cache_index_path(kernel)
-    if index is None:
+    if index is None or not index.exists():
         return True
-    try:
-        if index.stat().st_mtime < os.stat(inspect.getfile(kernel.py_func)).st_mtime:
-            return True
-    except OSError:
-        return True
-    return kernel.py_func.__closure__ is not None and not _index_has_closure(kernel)
+    return not _index_has_entry(kernel)
 
 
-def _index_has_closure(kernel) -> bool:
-    # Every closure a factory makes shares one index file, its entries keyed by
-    # (signature, target, (code hash, closure values hash)): numba's own key, less the
-    # signature, says whether this closure has any. Read through numba's cache object.
+def _index_has_entry(kernel) -> bool:
+    # The entries are keyed by (signature, target, (code hash, closure values hash)):
+    # numba's own key, less the signature, says whether this code has any. Read through
+    # numba's cache object.
     try:
         cache = kernel._cache
         wanted = cache._index_key(None, kernel.targetctx.codegen())[1:]
         return any(tuple(key[1:]) == wanted for key in cache._cache_file._load_index())
-    except Exception:  # another numba's internals: the file's presence decides
-        return True
+    except Exception:  # another numba's internals: the index's age decides
+        try:
+            return cache_index_path(kernel).stat().st_mtime >= os.stat(inspect.getfile(kernel.py_func)).st_mtime
+        except OSError:
+            return False
 
 
 def announce_cold_compile(what: str, *kernels, stream=None) -> bool:

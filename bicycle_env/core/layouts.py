@@ -173,6 +173,9 @@ TASK_NAMES = (
     # the task array its n edges [m], then its n + 1 mu values, start (0: no profile;
     # a NaN mu: the vehicle's own there)
     "n_friction_edges", "friction_start",
+    # the curvature preview's scale (the curvature read as +-1) [1/m], and 1 where the
+    # entry is the signed square root of the scaled curvature (curvature_scaling)
+    "curvature_scale", "curvature_sqrt",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
 #: The preview distances follow the names; after them, per context entry (CONTEXT_NAMES)

@@ -6,12 +6,20 @@ import argparse
 
 import gymnasium as gym
 
+from .roads_task import ROADS_MAX_EPISODE_STEPS
+
 #: Steps per episode of the registered ids (50 s at the default dt of 0.05 s).
 MAX_EPISODE_STEPS = 1000
 
 ENV_IDS = {
     "BicyclePlanar-v0": {"tire": "linear"},
     "BicyclePlanarNonlinear-v0": {"tire": "nonlinear"},
+}
+#: The roads task (:mod:`bicycle_env.envs.roads_task`): made by its own entry points,
+#: which build its road set, with episodes as long as a lap of the longest circuit.
+TASK_IDS = {
+    "BicycleRoads-v0": ("bicycle_env.envs.roads_task:make_roads_env",
+                        "bicycle_env.envs.roads_task:make_roads_vector_env", ROADS_MAX_EPISODE_STEPS),
 }
 
 
@@ -29,6 +37,10 @@ def register_envs() -> None:
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=kwargs,
         )
+    for env_id, (entry_point, vector_entry_point, max_episode_steps) in TASK_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point, vector_entry_point=vector_entry_point,
+                         max_episode_steps=max_episode_steps)
 
 
 

@@ -31,7 +31,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
 from ..core.layouts import INFO_KEYS
-from .registration import ENV_IDS
+from .registration import ENV_IDS, TASK_IDS
 from .vector_env import BicyclePlanarVectorEnv
 
 __all__ = ["ConcatVecEnv", "SB3VecEnvAdapter", "make_sb3_vec_env", "VECTOR_KINDS"]
@@ -299,7 +299,7 @@ class ConcatVecEnv(VecEnv):
 def _qualified(env_id: str) -> str:
     # "bicycle_env:ID" makes gym.make import the package first, so that subprocess
     # workers (forkserver/spawn) find the ids without an import of their own.
-    return f"bicycle_env:{env_id}" if env_id in ENV_IDS else env_id
+    return f"bicycle_env:{env_id}" if env_id in ENV_IDS or env_id in TASK_IDS else env_id
 
 
 def make_sb3_vec_env(env_id: str, n_envs: int, seed: int | None = None, vector: str = "native",

@@ -110,15 +110,17 @@ class BicyclePlanarEnv(gym.Env):
     | 5     | speed error Vx - target speed (b)                   | 10 m/s     |
     | 6     | previous steer command                              | 1          |
     | 7     | previous front torque command                       | 1          |
-    | 8...  | road curvature at ``preview_distances`` ahead       | 0.02 1/m   |
+    | 8...  | road curvature at ``preview_distances`` ahead (d)   | 0.02 1/m   |
     | 8 + n_preview... | target speed at ``preview_distances`` ahead (c) | 40 m/s |
 
     (a) the distance from the centreline to the lane's edge at s on the vehicle's
     side (left for e >= 0), so that +-1 is the edge: half the lane width on generated
     roads, the road's own boundaries (``Road.left_width_at``/``right_width_at``) on a
     real one. (b) ``target_speed``, or with ``target_speed="road"`` the road's speed at
-    s. (c) only with ``target_speed="road"``. On a closed road the previews look across
-    the start line. With ``road=None`` entries 3, 4 and 8... are 0.
+    s. (c) only with ``target_speed="road"``. (d) with ``curvature_scaling="signed_sqrt"``
+    the entry is sign(kappa) sqrt(min(|kappa| / 0.25 1/m, 1)) instead, which keeps
+    hairpins (0.13-0.17 1/m on the circuits) apart without losing gentle bends (0.02
+    1/m reads 0.28). On a closed road the previews look across the start line. With ``road=None`` entries 3, 4 and 8... are 0.
     With ``observation_noise``, entries
     0-5 are computed from noisy readings of Vx, Vy, r, the lateral and the heading error
     (zero-mean Gaussian, the standard deviations of :class:`ObservationNoise` in SI
@@ -259,6 +261,7 @@ class BicyclePlanarEnv(gym.Env):
     | ``road_max_lateral_acceleration`` | 0.3 g | m/s^2 at ``target_speed`` in the tightest bend   |
     | ``circle_radius``   | 150.0            | m, for ``road="circle"``                              |
     | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
+    | ``curvature_scaling`` | ``"linear"``   | or ``"signed_sqrt"``: the curvature entries' scale (d) |
     | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``numeric_info``    | True             | numbers only; False adds the string                   |
@@ -299,6 +302,9 @@ class BicyclePlanarEnv(gym.Env):
       the string ``termination_reason`` (read
       ``bicycle_env.TERMINATION_REASONS[info["termination_code"]]``, or make the env
       with ``numeric_info=False`` to have the string back). Episodes are unchanged.
+    * v0, added: ``curvature_scaling``; the roads task ``BicycleRoads-v0``
+      (:mod:`bicycle_env.envs.roads_task`) bundles it with a road set of real and
+      generated roads, the road's speed and random starts.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -322,6 +328,7 @@ class BicyclePlanarEnv(gym.Env):
         road_max_lateral_acceleration: float = 0.3 * GRAVITY,
         circle_radius: float = 150.0,
         preview_distances=DEFAULT_PREVIEW_DISTANCES,
+        curvature_scaling: str = "linear",
         reward_weights: RewardWeights | None = None,
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         numeric_info: bool = True,
@@ -344,6 +351,7 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
+            curvature_scaling=curvature_scaling,
             reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
             speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
             observation_noise=observation_noise, friction_profile=friction_profile)

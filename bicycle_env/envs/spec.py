@@ -45,6 +45,7 @@ from ..core.layouts import (
     CONTEXT_RANGES,
     N_CONTEXT,
     N_OBS_FIXED,
+    OBS_CURVATURE_SCALE,
     PREVIEW_START,
     RESET_NAMES,
     START_SIZE,
@@ -109,6 +110,14 @@ def stable_substeps(params: VehicleParams, dt: float) -> int:
 DEFAULT_MAX_SIDESLIP = 0.35
 #: Curvature preview distances ahead of the vehicle [m].
 DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0, 80.0)
+#: How a previewed curvature kappa [1/m] becomes an observation entry
+#: (``curvature_scaling``), and the curvature that each maps to +-1:
+#: ``"linear"``: clip(kappa / 0.02), full scale at a 50 m radius, which a generated road
+#: never exceeds but a circuit's hairpin (0.13-0.17 1/m) does;
+#: ``"signed_sqrt"``: sign(kappa) sqrt(min(|kappa| / 0.25, 1)), full scale at a 4 m
+#: radius, so hairpins stay apart while a gentle bend keeps its resolution (0.002 1/m
+#: reads 0.09, 0.02 reads 0.28, 0.13 reads 0.72).
+CURVATURE_SCALINGS = {"linear": OBS_CURVATURE_SCALE, "signed_sqrt": 0.25}
 #: Generated roads are this long [m]: at the default 20 m/s a 1000-step (50 s)
 #: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
 DEFAULT_ROAD_LENGTH = 2500.0
@@ -221,6 +230,7 @@ class LaneKeepingSpec:
     road_max_lateral_acceleration: float = 0.3 * GRAVITY
     circle_radius: float = 150.0
     preview_distances: tuple[float, ...] = DEFAULT_PREVIEW_DISTANCES
+    curvature_scaling: str = "linear"
     reward_weights: RewardWeights = RewardWeights()
     max_sideslip: float = DEFAULT_MAX_SIDESLIP
     random_start: bool = False
@@ -269,6 +279,9 @@ class LaneKeepingSpec:
             raise ValueError(f"preview_distances must be finite distances >= 0 m, got "
                              f"{self.preview_distances!r}")
         set_(self, "preview_distances", tuple(float(d) for d in preview))
+        if not isinstance(self.curvature_scaling, str) or self.curvature_scaling not in CURVATURE_SCALINGS:
+            raise ValueError(f"curvature_scaling must be one of {tuple(CURVATURE_SCALINGS)}, got "
+                             f"{self.curvature_scaling!r}")
         road = self.road
         if isinstance(road, (list, tuple)):
             if not road:
@@ -650,6 +663,8 @@ class LaneKeepingSpec:
             "heading_scale": reward.heading_scale, "speed_scale": reward.speed_scale,
             "steer_rate_scale": reward.steer_rate_scale,
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
+            "curvature_scale": CURVATURE_SCALINGS[self.curvature_scaling],
+            "curvature_sqrt": float(self.curvature_scaling == "signed_sqrt"),
             "lane_table": float(self.lane_table), "road_speed": float(self.road_speed),
             "n_context": self.n_context,
             "actuated": float(not self.actuators.ideal),

@@ -33,6 +33,9 @@ from ..vehicle.params import VehicleParams
 
 #: Logger key prefix.
 LOG_PREFIX = "vehicle/"
+#: The info keys the estimators read (``steer_rear`` where the env has it): what an
+#: ``SB3VecEnvAdapter(info_keys=...)`` must keep for this callback.
+INFO_KEYS = ("ay", "yaw_rate", "steer", "steer_rear", "vx")
 
 
 class HandlingMetricsCallback(BaseCallback):
@@ -44,15 +47,22 @@ class HandlingMetricsCallback(BaseCallback):
             right-hand side; default: read from the envs (``params``), and if they have
             none the RHS uses the estimated K_us.
         quasi_steady: which samples count (:class:`~bicycle_env.studies.metrics.QuasiSteady`).
+        max_envs: follow only the first ``max_envs`` envs (default: all). Each followed
+            env costs a Python update per step, which at hundreds of native sub-envs
+            would cost more than the env itself; the first envs are a sample of the
+            same fleet, so the estimates keep their meaning, with fewer samples.
         verbose: SB3 verbosity; 1 prints the values at each rollout end.
     """
 
     def __init__(self, dt: float | None = None,
                  params: VehicleParams | Sequence[VehicleParams] | None = None,
-                 quasi_steady: QuasiSteady | None = None, verbose: int = 0):
+                 quasi_steady: QuasiSteady | None = None, max_envs: int | None = None, verbose: int = 0):
         super().__init__(verbose)
+        if max_envs is not None and (isinstance(max_envs, bool) or not isinstance(max_envs, int) or max_envs < 1):
+            raise ValueError(f"max_envs must be an integer >= 1 or None, got {max_envs!r}")
         self._dt = dt
         self._params = params
+        self.max_envs = max_envs
         self.quasi_steady = quasi_steady or QuasiSteady()
         self.estimators: list[HandlingEstimator] = []
         #: The values recorded at the last rollout end.
@@ -80,10 +90,11 @@ class HandlingMetricsCallback(BaseCallback):
         params = [p if isinstance(p, VehicleParams) else None for p in params]
         if len(params) != n_envs:
             raise ValueError(f"params: expected 1 or {n_envs} VehicleParams, got {len(params)}")
-        self.estimators = [HandlingEstimator(dt, p, self.quasi_steady) for p in params]
+        followed = n_envs if self.max_envs is None else min(n_envs, self.max_envs)
+        self.estimators = [HandlingEstimator(dt, p, self.quasi_steady) for p in params[:followed]]
 
     def _on_step(self) -> bool:
-        infos = self.locals.get("infos", ())
+        infos = self.locals.get("infos", ())[:len(self.estimators)]
         dones = self.locals.get("dones")
         for i, info in enumerate(infos):
             est = self.estimators[i]
