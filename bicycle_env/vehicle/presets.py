@@ -31,6 +31,11 @@ give them in US units from Allen et al. 1992, Appendix A). Taken from the source
   (A B))) is the Magic Formula with curvature E = 0, and its B is the Magic Formula's
   shape factor C_y (the source's p_Ey1 = -0.0075, its shifts and camber terms are left
   out).
+* the Magic Formula (``tire="magic_formula"``) of the same PAC2002 tire, both axles:
+  C = p_Cy1 = 1.3507, E = p_Ey1 = -0.0074722, D = mu Fz with mu = p_Dy1, and
+  B = p_Ky1 / (p_Cy1 p_Dy1) = 15.472 1/rad, the stiffness K_y = p_Ky1 Fz that CommonRoad's
+  single-track model takes (MF 5.2's load dependence of K_y, p_Ky2, and the shifts
+  p_Hy1, p_Vy1 left out).
 
 The steering ratio is not in the source: 16 is assumed for all three.
 
@@ -63,6 +68,9 @@ _SLUG_FT2_KG_M2 = _POUND_FORCE_N * _FOOT_M     # lbf ft s^2 -> kg m^2
 _COMMONROAD_P_KY1 = 21.92     # |p_Ky1|: cornering stiffness per unit load [1/rad]
 _COMMONROAD_P_DY1 = 1.0489    # lateral friction mu_y [-]
 _COMMONROAD_P_CY1 = 1.3507    # Magic Formula shape factor C_y [-]
+_COMMONROAD_P_EY1 = -0.0074722  # Magic Formula curvature factor E_y [-]
+#: The Magic Formula's B of the source's tire [1/rad]: K_y / (C D) with K_y = p_Ky1 Fz.
+_COMMONROAD_MF_B = _COMMONROAD_P_KY1 / (_COMMONROAD_P_CY1 * _COMMONROAD_P_DY1)
 _COMMONROAD_WHEEL_RADIUS = 0.344  # m
 #: Assumed steering ratios where the source gives none [-].
 ASSUMED_CAR_STEERING_RATIO = 16.0
@@ -89,7 +97,9 @@ def _commonroad(mass_slug: float, yaw_inertia_slug_ft2: float, a_ft: float, b_ft
         cornering_stiffness_front=front, cornering_stiffness_rear=rear,
         wheel_radius_front=_COMMONROAD_WHEEL_RADIUS, wheel_radius_rear=_COMMONROAD_WHEEL_RADIUS,
         mu=_COMMONROAD_P_DY1, shape_factor=_COMMONROAD_P_CY1,
-        steering_ratio=ASSUMED_CAR_STEERING_RATIO)
+        steering_ratio=ASSUMED_CAR_STEERING_RATIO,
+        mf_b_front=_COMMONROAD_MF_B, mf_c_front=_COMMONROAD_P_CY1, mf_e_front=_COMMONROAD_P_EY1,
+        mf_b_rear=_COMMONROAD_MF_B, mf_c_rear=_COMMONROAD_P_CY1, mf_e_rear=_COMMONROAD_P_EY1)
 
 
 #: Name -> preset vehicle (read-only).
@@ -109,9 +119,10 @@ PRESETS: types.MappingProxyType = types.MappingProxyType({
 #: Name -> one-line source of the preset (the module docstring has the details).
 PRESET_SOURCES: types.MappingProxyType = types.MappingProxyType({
     "report": "seed report (Vehicle Dynamics I, 2017); mu 1.0 and steering ratio 16 assumed",
-    "ford_escort": "CommonRoad vehicle 1 (Althoff, CommonRoad: Vehicle Models 2019b); steering ratio assumed",
-    "bmw_320i": "CommonRoad vehicle 2; steering ratio assumed",
-    "vw_vanagon": "CommonRoad vehicle 3; steering ratio assumed",
+    "ford_escort": ("CommonRoad vehicle 1 (Althoff, CommonRoad: Vehicle Models 2019b), its PAC2002 tire's "
+                    "Magic Formula B, C, E; steering ratio assumed"),
+    "bmw_320i": "CommonRoad vehicle 2, its tire's Magic Formula; steering ratio assumed",
+    "vw_vanagon": "CommonRoad vehicle 3, its tire's Magic Formula; steering ratio assumed",
     "bus_front_unit": "front unit of the articulated bus of DeFelice et al., IAVSD 2023, alone; "
                       "wheel radius, mu, B and steering ratio assumed",
 })
