@@ -72,7 +72,6 @@ from .layouts import (
     N_CONTEXT,
     N_DELAYED,
     N_OBS_FIXED,
-    OBS_CURVATURE_SCALE,
     OBS_HEADING_SCALE,
     OBS_LATERAL_SPEED_SCALE,
     OBS_SPEED_ERROR_SCALE,
@@ -441,10 +440,21 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
                 obs[rows[j], N_OBS_FIXED + k] = 0.0
         return
     if not lane_table:
-        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, n_preview, OBS_CURVATURE_SCALE,
-                                 obs, N_OBS_FIXED)
-        return
+        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, n_preview,
+                                 task[T.curvature_scale], obs, N_OBS_FIXED)
+    else:
+        _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed)
+    if task[T.curvature_sqrt] != 0.0:
+        for j in range(m):
+            for k in range(n_preview):
+                scaled = obs[rows[j], N_OBS_FIXED + k]
+                obs[rows[j], N_OBS_FIXED + k] = math.copysign(math.sqrt(abs(scaled)), scaled)
+
+
+@njit(cache=True, inline="always")
+def _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed):
     # A road with a lane table (a closed one wraps): point by point.
+    n_preview = int(task[T.n_preview])
     # The stack's arrays named once, outside the loop.
     road_index, profiles, n_knots = roads.road_index, roads.profiles, roads.n_knots
     lanes, table = roads.lanes, roads.table
@@ -461,7 +471,7 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
                 kappa = buf[ROW.curvature + j]
             else:
                 kappa, preview_cursor = curvature_on(profiles, road, n, s + distance, preview_cursor, lap_length)
-            obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / OBS_CURVATURE_SCALE)
+            obs[i, N_OBS_FIXED + k] = _clip_unit(kappa / task[T.curvature_scale])
         if road_speed:
             lane_cursor = int(buf[ROW.lane_cursor + j])
             n_lane = int(table[road, RD.n_lane_knots])
