@@ -1,10 +1,11 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run: about 2.5 minutes on 2 cores
+    python train.py                      # the default run: about 75 s on 2 cores
     python train.py --timesteps 50000    # a smoke run, well under a minute
     python train.py --tire nonlinear --out runs/ppo_nonlinear
     python train.py --resume runs/ppo_linear   # continue an interrupted run
+    python train.py --task roads         # real circuits and OpenDRIVE lanes: BicycleRoads-v0
     tensorboard --logdir runs/ppo_linear/tb
 
 The first run in a fresh environment also compiles the env's kernels (about 45 s,
@@ -27,6 +28,14 @@ already holds a run unless ``--force`` (which replaces it) or ``--resume``:
 * ``lap.png``: road, lane edges, PPO and LQR paths and lateral error of one lap;
 * ``tb/``: TensorBoard logs (reward, losses, periodic evaluation, and the vehicle
   metrics ``vehicle/gacc`` and ``vehicle/kus`` when available).
+
+With ``--task roads`` it trains on the roads task, ``BicycleRoads-v0`` (real circuits,
+OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, into
+``runs/ppo_roads_<tire>``), and judges the agent beside the MPC, the LQR and pure
+pursuit on the task's roads, its held-out circuits included (``python -m
+agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
+task's goals, met or not) and ``monza_lap.png`` (one Monza lap of PPO and the MPC)
+in place of ``eval.json`` and ``lap.png``.
 
 Ctrl-C stops training at the next environment step, saves the model as of the last
 completed PPO update (exit status 130); ``--resume DIR`` continues it with the same
@@ -95,6 +104,64 @@ def evaluate_run(args: argparse.Namespace, timing: dict) -> dict:
     return report
 
 
+def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
+    """A roads-task agent beside the MPC, the LQR and pure pursuit on the task's roads
+    (``python -m agents.real_roads --roads task``): the table, real_roads.json and
+    monza_lap.png (one Monza lap of PPO and the MPC, lateral error and speed along s)."""
+    from agents import real_roads
+    from agents.plotting import plot_lap
+    from bicycle_env.roads import sets
+
+    agents = [*real_roads.AGENTS, real_roads.PPO]
+    start = time.perf_counter()
+    print(f"\n{args.task} task, tire {args.tire}: every agent on the task's roads "
+          f"(held out: {', '.join(sets.HELD_OUT_CIRCUITS)}; generated roads of seeds "
+          f"{HELD_OUT_SEED_START}-{HELD_OUT_SEED_START + args.eval_episodes - 1})\n")
+    print(real_roads.TABLE_HEADER)
+    table = []
+    seeds = range(HELD_OUT_SEED_START, HELD_OUT_SEED_START + args.eval_episodes)
+    for road_name, agent, row in real_roads.rows(agents, args.tire, args.out, seeds, roads="task"):
+        table.append({"road": road_name, "agent": agent, **row})
+        print(real_roads.format_row(road_name, agent, row), flush=True)
+    monza = sets.circuit("Monza")
+    laps = real_roads.lap_trajectories([real_roads.PPO, "mpc"], monza, args.tire, args.out)
+    plot_lap(monza, laps, args.out / "monza_lap.png", title="one Monza lap: PPO (roads task) and the MPC", speed=True)
+    report = {"task": args.task, "tire": args.tire, **timing, "eval_seconds": time.perf_counter() - start,
+              "rows": table, "goals": roads_goals(table)}
+    (args.out / "real_roads.json").write_text(json.dumps(report, indent=2))
+    print("\n" + "\n".join(f"{goal}: {'met' if met else 'NOT met'} ({detail})"
+                             for goal, (met, detail) in report["goals"].items()))
+    print(f"\ntraining {report['train_seconds']:.0f} s ({report['steps_run']:,} steps, "
+          f"{report['steps_per_second']:,.0f} steps/s), evaluation {report['eval_seconds']:.0f} s")
+    print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, real_roads.json, monza_lap.png")
+    return report
+
+
+def roads_goals(table: list[dict]) -> dict[str, tuple[bool, str]]:
+    """The roads task's goals (#23), each (met, what was measured), from the table's rows."""
+    rows = {(r["road"], r["agent"]): r for r in table}
+    roads = sorted({r["road"] for r in table}, key=[r["road"] for r in table].index)
+    trained = [name for name in roads if "held out" not in name]
+    held_out = [name for name in roads if "held out" in name]
+    real = [name for name in roads if not name.startswith("generated")]
+    ppo = {name: rows[(name, "ppo")] for name in roads}
+    missed = [name for name in trained if ppo[name]["completed"] < 1.0]
+    held_laps = sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1)
+    ratios = {name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"] for name in real}
+    worst = max(ratios, key=ratios.get)
+    profile = {name: ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real}
+    slowest = min(profile, key=profile.get)
+    return {
+        "PPO completes every trained road and the generated held-out roads":
+            (not missed, "missed: " + (", ".join(missed) or "none")),
+        "PPO completes >= 95% of laps on held-out circuits": (held_laps >= 0.95, f"{held_laps:.0%}"),
+        "PPO RMS lateral error <= 2x the MPC's on every real road":
+            (ratios[worst] <= 2.0, f"worst {worst}: {ratios[worst]:.2f}x"),
+        "PPO mean speed >= 95% of the speed profile's on every real road":
+            (profile[slowest] >= 0.95, f"lowest {slowest}: {profile[slowest]:.0%}"),
+    }
+
+
 def summary_line(report: dict) -> str:
     """The closing line of a run, from its eval.json contents (docs/training.md quotes it)."""
     agents = report["agents"]
@@ -116,7 +183,10 @@ def main(argv=None) -> int:
                   f"{timing['num_timesteps']:,} of {args.timesteps:,}; continue with "
                   f"python train.py --resume {args.out}", file=sys.stderr)
             return EXIT_INTERRUPTED
-        evaluate_run(args, timing)
+        if args.task == "roads":
+            evaluate_roads_run(args, timing)
+        else:
+            evaluate_run(args, timing)
     except KeyboardInterrupt:
         saved = args.out / "model.zip"
         where = f"the last saved model is {saved}" if saved.is_file() else "nothing was saved"

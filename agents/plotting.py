@@ -31,7 +31,7 @@ STRIP_HEIGHT_PADDING = 1.15
 
 
 def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
-             title: str | None = None) -> Path:
+             title: str | None = None, speed: bool = False) -> Path:
     """Save a figure of one lap: the road with its lane edges and each agent's CG
     path (top), the lane unrolled along arc length s [m] with its edges and each
     path's offset in it (middle), and the lateral errors [m] zoomed (bottom).
@@ -43,6 +43,8 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
             [m] (world CG position), ``s`` [m] and ``lateral_error`` [m, + left].
         path: where to write the image (the format follows the suffix, e.g. .png).
         title: figure title.
+        speed: add a panel of each agent's speed ``vx`` [m/s] along s (the
+            trajectories then need ``vx``).
 
     Returns:
         The path written.
@@ -53,10 +55,11 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
         raise ValueError("trajectories must be a non-empty mapping name -> {x, y, s, lateral_error}")
     arrays = {}
     for name, trajectory in trajectories.items():
-        missing = [k for k in TRAJECTORY_KEYS if k not in trajectory]
+        missing = [k for k in TRAJECTORY_KEYS + (("vx",) if speed else ()) if k not in trajectory]
         if missing:
             raise ValueError(f"trajectory {name!r} lacks {missing}")
-        columns = {k: np.asarray(trajectory[k], dtype=np.float64) for k in TRAJECTORY_KEYS}
+        columns = {k: np.asarray(trajectory[k], dtype=np.float64)
+                   for k in TRAJECTORY_KEYS + (("vx",) if speed else ())}
         lengths = {len(v) for v in columns.values()}
         if len(lengths) != 1 or 0 in lengths or any(v.ndim != 1 for v in columns.values()):
             raise ValueError(f"trajectory {name!r} needs 1-D arrays of one non-zero length")
@@ -72,12 +75,17 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
     heading = road.heading[samples]
     half = 0.5 * road.lane_width
     normal_x, normal_y = -np.sin(heading), np.cos(heading)
+    # The lane's own edges (a circuit's track limits; half the lane width otherwise).
+    edges_s, edges_left, edges_right = road.boundaries
+    left = np.interp(road.s[samples], edges_s, edges_left)
+    right = np.interp(road.s[samples], edges_s, edges_right)
 
-    fig = Figure(figsize=FIGURE_SIZE)
-    ax_map, ax_lane, ax_err = fig.subplots(3, 1, gridspec_kw={"height_ratios": [3, 1.3, 2]})
+    fig = Figure(figsize=(FIGURE_SIZE[0], FIGURE_SIZE[1] * (1.25 if speed else 1.0)))
+    ratios = [3, 1.3, 2] + ([1.5] if speed else [])
+    ax_map, ax_lane, ax_err, *ax_speed = fig.subplots(len(ratios), 1, gridspec_kw={"height_ratios": ratios})
     ax_map.plot(rx, ry, color=ROAD_COLOUR, linewidth=0.8, linestyle="--", label="centreline")
-    for side in (1.0, -1.0):
-        ax_map.plot(rx + side * half * normal_x, ry + side * half * normal_y,
+    for side, width in ((1.0, left), (-1.0, right)):
+        ax_map.plot(rx + side * width * normal_x, ry + side * width * normal_y,
                     label="lane edges" if side > 0 else None, **EDGE_STYLE)
     ax_lane.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8, linestyle="--")
     for side in (1.0, -1.0):
@@ -90,6 +98,13 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
         ax_map.plot(a["x"], a["y"], label=name, **style)
         ax_lane.plot(a["s"], a["lateral_error"], label=name, **style)
         ax_err.plot(a["s"], a["lateral_error"], label=name, **style)
+        if speed:
+            ax_speed[0].plot(a["s"], a["vx"], label=name, **style)
+    if speed:
+        ax_speed[0].set_xlabel("arc length s [m]")
+        ax_speed[0].set_ylabel("speed Vx [m/s]")
+        ax_speed[0].grid(True, alpha=0.3)
+        ax_speed[0].legend(loc="best", fontsize="small")
     ax_map.set_aspect("equal", adjustable="datalim")
     ax_map.set_xlabel("X [m]")
     ax_map.set_ylabel("Y [m]")

@@ -35,6 +35,7 @@ failed episodes ended.
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -45,7 +46,12 @@ import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road
-from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, require_extras
+from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_file, require_extras
+from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
+
+#: The roads task's id: a roads-task agent's observation statistics are of its space.
+ROADS_ENV_ID = "BicycleRoads-v0"
+from bicycle_env.roads import sets
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
 
 PROG = "python -m agents.real_roads"
@@ -61,8 +67,6 @@ from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_I
                        make_eval_env, run_episode)
 from .mpc import MPCLaneKeeper  # noqa: E402
 from .road_speed import ProfileSpeedController, RoadSpeed  # noqa: E402
-
-DATA = Path(__file__).resolve().parents[1] / "bicycle_env" / "data"
 
 #: The target-speed limits of every agent's speed controller: 20 m/s (the speed the
 #: generated roads are designed for and PPO trained at), 0.3 g in a bend (the
@@ -82,15 +86,16 @@ LATERAL = {"mpc": MPCLaneKeeper, "lqr": LQRLaneKeeper, "pure_pursuit": PurePursu
 PPO = "ppo"
 
 
+def lane_name(file: str, road_id: str, lane: int, road: Road) -> str:
+    """A shipped OpenDRIVE lane's row name: the map, and road and lane, or "(closed)"."""
+    return f"{file} (closed)" if road.closed else f"{file} road {road_id} lane {lane}"
+
+
 def real_roads() -> list[tuple[str, Road]]:
-    """The shipped roads evaluated: OpenDRIVE lanes (name, Road) and the circuits."""
-    odr = DATA / "opendrive"
-    roads = [("curves.xodr road 1 lane -1", Road.from_opendrive(odr / "curves.xodr", 1, -1)),
-             ("e6mini.xodr road 0 lane -2", Road.from_opendrive(odr / "e6mini.xodr", 0, -2)),
-             ("circle_300m.xodr (closed)", Road.from_opendrive(odr / "circle_300m.xodr", 1, -1))]
-    roads += [(f"{name} (closed)", Road.from_track_csv(DATA / "tracks" / f"{name}.csv"))
-              for name in ("Monza", "Spa", "Norisring")]
-    return roads
+    """The shipped roads evaluated (``--roads report``): the OpenDRIVE lanes (name,
+    Road) and Monza, Spa and Norisring."""
+    roads = [(lane_name(*lane, road), road) for lane, road in zip(sets.OPENDRIVE_LANES, sets.opendrive_lanes())]
+    return roads + [(f"{name} (closed)", sets.circuit(name)) for name in ("Monza", "Spa", "Norisring")]
 
 
 def lap_time(road: Road, limits: SpeedLimits = SPEED_LIMITS) -> float:
@@ -118,7 +123,9 @@ def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path
     if name == PPO:
         if ppo_dir is None:
             raise ValueError("the PPO agent needs its run folder (--ppo DIR)")
-        return PPOPolicy.load(ppo_dir, env.spec.id if env.spec is not None else None)
+        # The statistics' observation space is the trained task's.
+        env_id = ROADS_ENV_ID if ppo_task(ppo_dir) == "roads" else (env.spec.id if env.spec is not None else None)
+        return PPOPolicy.load(ppo_dir, env_id)
     if name not in LATERAL:
         raise ValueError(f"unknown agent {name!r}; expected one of {list(AGENTS) + [PPO]}")
     kwargs = {"road_speed": RoadSpeed.from_env(env, limits)} if name == "mpc" else {}
@@ -164,6 +171,7 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
     settle = int(round(SETTLE_TIME / env.unwrapped.dt))
     settled = [np.abs(e["trajectory"]["lateral_error"][1 + settle:]) for e in episodes]
     return {"completed": float(np.mean([e["completed"] for e in episodes])),
+            "episodes": len(episodes), "steps": steps, "distance": distance,
             "failures": [(r, s) for r, s in ended if r not in COMPLETED_REASONS],
             "rms_lateral_error": math.sqrt(lateral_sq / steps),
             "max_lateral_error": max(e["max_lateral_error"] for e in episodes),
@@ -179,22 +187,112 @@ def _distance(s: np.ndarray, road: Road) -> float:
     return float(np.sum(np.mod(np.diff(s) + 0.5 * road.lap_length, road.lap_length) - 0.5 * road.lap_length))
 
 
+def task_roads(held_out_seeds: Sequence[int] = HELD_OUT_SEEDS) -> list[tuple[str, list[Road]]]:
+    """The roads task's evaluation (``--roads task``): (row name, roads) for the
+    OpenDRIVE lanes, each circuit (those of its training set, then the held-out ones,
+    marked so), and one row of generated roads (:func:`bicycle_env.roads.sets.generated_roads`
+    from the held-out seeds, clear of the task's own generated roads)."""
+    table = [(name, [road]) for name, road in real_roads()[:len(sets.OPENDRIVE_LANES)]]
+    table += [(f"{name} (closed)", [sets.circuit(name)]) for name in sets.TRAINING_CIRCUITS]
+    table += [(f"{name} (closed, held out)", [sets.circuit(name)]) for name in sets.HELD_OUT_CIRCUITS]
+    if held_out_seeds:
+        generated = sets.generated_roads(len(held_out_seeds), held_out_seeds[0])
+        table.append((f"generated roads, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}", list(generated)))
+    return table
+
+
+def ppo_task(ppo_dir: Path | None) -> str:
+    """The task a train.py run trained on (its config.json; ``lanes`` before tasks existed)."""
+    if ppo_dir is None:
+        return "lanes"
+    try:
+        config = json.loads((ppo_dir / "config.json").read_text())
+    except (OSError, ValueError):
+        return "lanes"
+    return config.get("args", {}).get("task", "lanes")
+
+
+def pooled(results: Sequence[dict[str, Any]], dt: float) -> dict[str, Any]:
+    """One row from the rows of several roads (completion over episodes, RMS over steps)."""
+    steps = sum(r["steps"] for r in results)
+    episodes = sum(r["episodes"] for r in results)
+    return {"completed": sum(r["completed"] * r["episodes"] for r in results) / episodes,
+            "episodes": episodes, "steps": steps, "distance": sum(r["distance"] for r in results),
+            "failures": [f for r in results for f in r["failures"]],
+            "rms_lateral_error": math.sqrt(sum(r["rms_lateral_error"] ** 2 * r["steps"] for r in results) / steps),
+            "max_lateral_error": max(r["max_lateral_error"] for r in results),
+            "settled_max_lateral_error": max(r["settled_max_lateral_error"] for r in results),
+            "mean_speed": sum(r["distance"] for r in results) / (steps * dt),
+            "ms_per_step": sum(r["ms_per_step"] * r["steps"] for r in results) / steps}
+
+
+def road_kwargs(agent: str, road: Road, task: str) -> dict[str, Any]:
+    """The env arguments ``agent`` drives ``road`` with: the classical agents and a
+    roads-task PPO agent at the road's speed profile (the PPO agent with the roads
+    task's observation), a lanes-task PPO agent at the profile's start speed held."""
+    steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
+    kwargs = {"road": road, "max_episode_steps": steps}
+    if agent == PPO and task == "roads":
+        kwargs.update(ROADS_OBSERVATION_KWARGS)
+    elif agent == PPO:
+        kwargs["target_speed"] = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
+    else:
+        kwargs.update(target_speed="road", speed_limits=SPEED_LIMITS)
+    return kwargs
+
+
 def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
-         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS):
-    """(road, agent, result) for every real road and the generated held-out roads."""
+         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report"):
+    """(road, agent, result) for every real road and the generated held-out roads;
+    ``roads="task"``: the roads of :func:`task_roads`."""
+    task = ppo_task(ppo_dir)
+    if roads == "task":
+        for row_name, row_roads in task_roads(held_out_seeds):
+            for agent in agents:
+                results = [drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir) for road in row_roads]
+                row = results[0] if len(results) == 1 else pooled(results, 0.05)
+                # The speed profile's mean speed over the whole road (a lap of a circuit).
+                row["profile_speed"] = sum(r.length for r in row_roads) / sum(lap_time(r) for r in row_roads)
+                yield row_name, agent, row
+        return
     for road_name, road in real_roads():
-        start_speed = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
-        steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
         for agent in agents:
-            kwargs = {"road": road, "max_episode_steps": steps}
-            kwargs.update({"target_speed": start_speed} if agent == PPO else
-                          {"target_speed": "road", "speed_limits": SPEED_LIMITS})
-            yield road_name, agent, drive(agent, [0], tire, kwargs, ppo_dir)
+            yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir)
     if not held_out_seeds:
         return
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
     for agent in agents:
         yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
+
+
+TABLE_HEADER = ("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
+                "mean speed [m/s] | ms/step | ended |\n|---|---|---:|---:|---:|---:|---:|---:|---|")
+
+
+def format_row(road_name: str, agent: str, r: dict[str, Any]) -> str:
+    """One Markdown row of the table (:data:`TABLE_HEADER`)."""
+    ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
+    if len(r["failures"]) > 3:
+        ended += f" (+{len(r['failures']) - 3})"
+    return (f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
+            f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | "
+            f"{r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |")
+
+
+def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path | None) -> dict[str, dict]:
+    """Each agent's one episode on ``road`` (as the table drives it): agent -> its
+    trajectory (x, y, s, lateral_error, vx, ...), for :func:`agents.plotting.plot_lap`."""
+    task = ppo_task(ppo_dir)
+    out = {}
+    for agent in agents:
+        env = make_eval_env(TIRE_ENV_IDS[tire], None, road_kwargs(agent, road, task))
+        if road.closed:
+            env = LapLimit(env)
+        try:
+            out[agent] = run_episode(env, make_agent(agent, env, ppo_dir=ppo_dir), 0, keep_trajectory=True)["trajectory"]
+        finally:
+            env.close()
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -206,6 +304,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear", help="tire model to drive on")
     parser.add_argument("--held-out", type=nonnegative_int, default=len(HELD_OUT_SEEDS), metavar="N",
                         help="generated held-out roads, seeds %d.." % HELD_OUT_SEEDS[0])
+    parser.add_argument("--roads", choices=["report", "task"], default="report",
+                        help="report: 3 OpenDRIVE lanes, Monza, Spa, Norisring; task: the roads task's lanes, "
+                             "its training and held-out circuits, generated roads (BicycleRoads-v0)")
+    parser.add_argument("--json", type=output_file, default=None, help="also write the rows to this JSON file")
     args = parser.parse_args(argv)
     if args.ppo is not None:
         require_extras(PROG, PPO_EXTRAS)
@@ -223,17 +325,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"tire {args.tire}; speed profile: max {limits.max_speed:g} m/s, lateral "
           f"{limits.max_lateral_acceleration:.2f} m/s^2, accel {limits.max_acceleration:g} m/s^2, "
           f"braking {limits.max_deceleration:g} m/s^2")
-    print("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
-          "mean speed [m/s] | ms/step | ended |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---|")
+    print(TABLE_HEADER)
     seeds = list(range(HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + args.held_out))
-    for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds):
-        ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
-        if len(r["failures"]) > 3:
-            ended += f" (+{len(r['failures']) - 3})"
-        print(f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
-              f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | "
-              f"{r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |", flush=True)
+    table = []
+    for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds, roads=args.roads):
+        table.append({"road": road_name, "agent": agent, **r})
+        print(format_row(road_name, agent, r), flush=True)
+    if args.json is not None:
+        args.json.write_text(json.dumps({"tire": args.tire, "roads": args.roads, "ppo_task": ppo_task(args.ppo),
+                                         "rows": table}, indent=2))
     return 0
 
 

@@ -29,6 +29,22 @@ from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int,
 PROG = "train.py"
 #: Env id for each tire model (``--tire``).
 TIRE_ENV_IDS = {"linear": "BicyclePlanar-v0", "nonlinear": "BicyclePlanarNonlinear-v0"}
+#: ``--task``: ``lanes``, the v0 ids' generated roads at a constant 20 m/s; ``roads``,
+#: the roads task (``BicycleRoads-v0``: real circuits, OpenDRIVE lanes and generated
+#: roads, at the road's speed), its tire given as an argument.
+TASKS = ("lanes", "roads")
+ROADS_ENV_ID = "BicycleRoads-v0"
+
+
+def task_env(task: str, tire: str) -> tuple[str, dict]:
+    """(env id, env kwargs) of a run's ``--task`` and ``--tire``."""
+    if task == "roads":
+        return ROADS_ENV_ID, ({} if tire == "linear" else {"tire": tire})
+    return TIRE_ENV_IDS[tire], {}
+#: Training steps of a run without ``--timesteps``, per task.
+DEFAULT_TIMESTEPS = {"lanes": 1_000_000, "roads": 12_000_000}
+#: Steps between periodic evaluations without ``--eval-every``, per task.
+DEFAULT_EVAL_EVERY = {"lanes": 100_000, "roads": 2_000_000}
 #: Seed offset of the periodic-evaluation env: its roads never meet the held-out ones.
 PERIODIC_EVAL_SEED_OFFSET = 20_000
 #: Episodes of each periodic evaluation, run side by side (one env each).
@@ -48,7 +64,7 @@ RUN_FILES = (CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, "eval.json", "lap.png")
 TB_DIR = "tb"
 TB_RUN_NAME = "ppo"
 #: Options a resumed run takes from its config.json; giving one with --resume is an error.
-RUN_SETTINGS = ("timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_every",
+RUN_SETTINGS = ("task", "timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_every",
                 "eval_episodes", "checkpoint_every")
 
 
@@ -56,9 +72,9 @@ RUN_SETTINGS = ("timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_ev
 class PPOSettings:
     """PPO hyperparameters (stable-baselines3 names). Tuning notes are in docs/training.md."""
 
-    n_steps: int = 512             # per env; 8 envs -> 4096 transitions per update
-    batch_size: int = 512
-    n_epochs: int = 5
+    n_steps: int = 64              # per env; 64 envs -> 4096 transitions per update
+    batch_size: int = 2048         # at most the rollout (n_envs * n_steps): train() clamps it
+    n_epochs: int = 4
     learning_rate: float = 3e-4    # at the start; decays linearly to 0 by the end
     gamma: float = 0.99
     gae_lambda: float = 0.95
@@ -84,11 +100,16 @@ class LinearDecay:
 def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     """The options of a run (``description``: the command's help text)."""
     parser = argparse.ArgumentParser(prog=PROG, description=description, formatter_class=HelpFormatter)
-    parser.add_argument("--timesteps", type=positive_int, default=1_000_000, help="environment steps to train for")
+    parser.add_argument("--task", choices=TASKS, default="lanes",
+                        help="lanes: the v0 ids' generated roads; roads: BicycleRoads-v0 (real circuits, "
+                             "OpenDRIVE lanes, generated roads, at the road's speed)")
+    parser.add_argument("--timesteps", type=positive_int, default=None,
+                        help=f"environment steps to train for (default: {DEFAULT_TIMESTEPS['lanes']:,} for lanes, "
+                             f"{DEFAULT_TIMESTEPS['roads']:,} for roads)")
     parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear", help="tire model to train on")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
-    parser.add_argument("--n-envs", type=positive_int, default=8, help="parallel training envs")
-    parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="dummy",
+    parser.add_argument("--n-envs", type=positive_int, default=64, help="parallel training envs")
+    parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="native",
                         help="how the training envs are vectorised (native: the batched "
                              "BicyclePlanarVectorEnv through bicycle_env.envs.sb3)")
     parser.add_argument("--out", type=output_dir, default=None,
@@ -97,7 +118,9 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                         help="train into --out even if it holds a run (its files and tb/ are replaced)")
     parser.add_argument("--resume", type=existing_dir, default=None, metavar="DIR",
                         help="continue the run saved in DIR with its own settings")
-    parser.add_argument("--eval-every", type=positive_int, default=100_000, help="steps between periodic evaluations")
+    parser.add_argument("--eval-every", type=positive_int, default=None,
+                        help=f"steps between periodic evaluations (default: {DEFAULT_EVAL_EVERY['lanes']:,} for lanes, "
+                             f"{DEFAULT_EVAL_EVERY['roads']:,} for roads, whose episodes run up to 12,000 steps)")
     parser.add_argument("--eval-episodes", type=positive_int, default=20, help="held-out roads in the final evaluation")
     parser.add_argument("--checkpoint-every", type=positive_int, default=100_000,
                         help="steps between saves of model.zip and vecnormalize.pkl")
@@ -128,13 +151,17 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
         if config.get("status") == "complete":
             parser.error(f"--resume {args.resume}: that run is complete")
         for key in RUN_SETTINGS:
-            setattr(args, key, config["args"][key])
+            setattr(args, key, config["args"].get(key, "lanes" if key == "task" else None))
         args.out = args.resume
         args.resumed_steps = int(config["num_timesteps"])
         args.resume_count = len(config.get("resumed_at", [])) + 1
         return args
+    if args.timesteps is None:
+        args.timesteps = DEFAULT_TIMESTEPS[args.task]
+    if args.eval_every is None:
+        args.eval_every = DEFAULT_EVAL_EVERY[args.task]
     if args.out is None:
-        args.out = Path("runs") / f"ppo_{args.tire}"
+        args.out = Path("runs") / (f"ppo_{args.tire}" if args.task == "lanes" else f"ppo_roads_{args.tire}")
     existing = [name for name in RUN_FILES if (args.out / name).exists()]
     if existing and not args.force:
         parser.error(f"{args.out} already holds a run ({', '.join(existing)}); pass --force to replace it, "
@@ -146,7 +173,7 @@ def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kw
     """The SB3 VecEnv PPO trains on: ``n_envs`` envs of ``env_id`` seeded ``seed + i``
     (``env_kwargs`` go to each env). The native env's info dicts keep only the keys the
     vehicle-metrics callback reads: building every key's dict for every sub-env, every
-    step, would cost more than stepping the envs."""
+    step, would cost more than stepping the envs; and it steps in the calling thread."""
     # bicycle_env.envs.sb3 and bicycle_env.studies.callbacks import stable_baselines3 at
     # their top: they are loaded on first use, like the extra itself.
     from bicycle_env.envs.sb3 import make_sb3_vec_env
@@ -154,6 +181,9 @@ def make_training_env(env_id: str, n_envs: int, seed: int, vector: str, **env_kw
 
     if vector == "native":
         env_kwargs.setdefault("info_keys", [key for key in INFO_KEYS if key in bicycle_env.INFO_KEYS])
+        # One thread: the batch steps in a fraction of the policy's time, and numba's
+        # threads would take the cores torch and the evaluation use.
+        env_kwargs.setdefault("parallel", False)
     return make_sb3_vec_env(env_id, n_envs, seed, vector=vector, **env_kwargs)
 
 
@@ -290,10 +320,10 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(args.threads)
-    env_id = TIRE_ENV_IDS[args.tire]
+    env_id, task_kwargs = task_env(getattr(args, "task", "lanes"), args.tire)
     if make_env is None:
         def make_env(n_envs: int, seed: int, vector: str):
-            return make_training_env(env_id, n_envs, seed, vector)
+            return make_training_env(env_id, n_envs, seed, vector, **task_kwargs)
     out: Path = args.out
     settings = settings or PPOSettings()
     resuming = args.resume is not None
@@ -318,10 +348,12 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
             shutil.rmtree(out / TB_DIR, ignore_errors=True)
             for name in RUN_FILES:
                 (out / name).unlink(missing_ok=True)
-        config = {"env_id": env_id,
+        config = {"env_id": env_id, "env_kwargs": task_kwargs,
                   "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
                            if k in RUN_SETTINGS},
-                  "ppo": asdict(settings), "normalize_observations": True, "normalize_rewards": True,
+                  # A minibatch larger than the rollout would be the rollout, with SB3's warning.
+                  "ppo": {**asdict(settings), "batch_size": min(settings.batch_size, args.n_envs * settings.n_steps)},
+                  "normalize_observations": True, "normalize_rewards": True,
                   "bicycle_env_version": bicycle_env.__version__, "machine": platform.machine(),
                   "python": platform.python_version(), "torch": torch.__version__,
                   "status": "running", "num_timesteps": 0}
@@ -329,7 +361,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
             config["env"] = env_config
         write_config(out, config)
         venv = VecNormalize(venv, norm_obs=True, norm_reward=True, gamma=settings.gamma)
-        ppo_kwargs = asdict(settings)
+        ppo_kwargs = dict(config["ppo"])
         policy_kwargs = {"net_arch": ppo_kwargs.pop("net_arch"), "log_std_init": ppo_kwargs.pop("log_std_init")}
         schedule = LinearDecay(ppo_kwargs.pop("learning_rate"))
         model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",

@@ -65,11 +65,11 @@ ESTIMATE_EVAL_RATE = 4_000
 ESTIMATE_SETUP_S = 5.0
 #: An evaluation episode's steps (the env's 1000-step limit, which the agents reach).
 EPISODE_STEPS = 1000
-#: --sweep: transitions per PPO update, the reference VecEnv's size, and its estimate
-#: of the native env's training rate (steps/s).
-SWEEP_ROLLOUT = 8192
+#: --sweep: transitions per PPO update (train.py's default: 64 envs x 64 steps), the
+#: reference VecEnv's size, and its estimate of the native env's training rate (steps/s).
+SWEEP_ROLLOUT = 4096
 SWEEP_REFERENCE_ENVS = 8
-SWEEP_ESTIMATE_RATE = 15_000
+SWEEP_ESTIMATE_RATE = 18_000
 
 
 def env_counts(text: str) -> list[int]:
@@ -107,19 +107,21 @@ class RolloutTimer(BaseCallback):
         return True
 
 
-def warm_up(vector: str, n_envs: int) -> None:
+def warm_up(vector: str, n_envs: int, make_env=make_sb3_vec_env) -> None:
     """Load (or compile) the numba kernels outside the timed run, on a throwaway env
     (a reset of the timed env would use up the seeds PPO's first reset needs)."""
-    env = make_sb3_vec_env(ENV_ID, n_envs, seed=0, vector=vector)
+    env = make_env(ENV_ID, n_envs, seed=0, vector=vector)
     env.reset()
     env.step(np.zeros((n_envs,) + env.action_space.shape, np.float32))
     env.close()
 
 
-def timed_learn(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, ppo_kwargs: dict):
-    """PPO for ``timesteps`` on ``n_envs`` envs: the model, its wall time and rollout time."""
-    warm_up(vector, n_envs)
-    env = make_sb3_vec_env(ENV_ID, n_envs, seed=seed, vector=vector)
+def timed_learn(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, ppo_kwargs: dict,
+                make_env=make_sb3_vec_env):
+    """PPO for ``timesteps`` on ``n_envs`` envs built by ``make_env``: the model, its wall
+    time and rollout time."""
+    warm_up(vector, n_envs, make_env)
+    env = make_env(ENV_ID, n_envs, seed=seed, vector=vector)
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **{**ppo_kwargs, "n_steps": n_steps})
     timer = RolloutTimer()
     start = time.perf_counter()
@@ -143,8 +145,9 @@ def run(vector: str, n_envs: int, n_steps: int, timesteps: int, seed: int, eval_
 
 
 def sweep(counts: list[int], rollout: int, timesteps: int, seed: int) -> list[dict]:
-    """Training steps/s per sub-env count (native), after the DummyVecEnv reference."""
-    from agents.training import PPOSettings
+    """Training steps/s per sub-env count (native), after the DummyVecEnv reference, on
+    the envs train.py builds (the native env serial, its info dicts trimmed)."""
+    from agents.training import PPOSettings, make_training_env
 
     settings = asdict(PPOSettings())
     policy_kwargs = {"net_arch": settings.pop("net_arch"), "log_std_init": settings.pop("log_std_init")}
@@ -152,7 +155,8 @@ def sweep(counts: list[int], rollout: int, timesteps: int, seed: int) -> list[di
     rows = []
     for vector, n_envs in [("dummy", SWEEP_REFERENCE_ENVS)] + [("native", n) for n in counts]:
         n_steps = max(rollout // n_envs, 1)
-        model, wall, rollout_s = timed_learn(vector, n_envs, n_steps, timesteps, seed, ppo_kwargs)
+        model, wall, rollout_s = timed_learn(vector, n_envs, n_steps, timesteps, seed, ppo_kwargs,
+                                             make_training_env)
         row = {"vector": vector, "n_envs": n_envs, "n_steps": n_steps, "timesteps": int(model.num_timesteps),
                "wall_s": wall, "rollout_s": rollout_s, "update_s": wall - rollout_s,
                "steps_per_s": model.num_timesteps / wall,

@@ -64,7 +64,7 @@ WRITING_ARGV = {
 
 BAD_VALUES = {
     "train.py": [["--timesteps", "0"], ["--eval-every", "0"], ["--threads", "0"], ["--out", "/dev/null/x"],
-                 ["--n-envs", "-2"], ["--seed", "x"]],
+                 ["--n-envs", "-2"], ["--seed", "x"], ["--task", "circuits"]],
     "agents.evaluate": [["/nonexistent/run"], [".", "--episodes", "0"], [".", "--seed-start", "-1"],
                         [".", "--tire", "square"]],
     "bicycle_env.studies.report": [["--out", "/tmp/x", "--speed", "-5"], ["--out", "/tmp/x", "--speed", "0"],
@@ -81,7 +81,8 @@ BAD_VALUES = {
                           [MAP, "--out", "/tmp/x.png", "--route", "0,999"]],
     "bicycle_env.vehicle": [["--preset", "report"], ["extra"]],
     "agents.real_roads": [["--held-out", "-1"], ["--held-out", "1.5"], ["--tire", "square"],
-                          ["--ppo", "/nonexistent/run"], ["--ppo", str(ROOT / "tests")]],
+                          ["--ppo", "/nonexistent/run"], ["--ppo", str(ROOT / "tests")], ["--roads", "all"],
+                          ["--json", "/"]],
     "agents.robustness": [["--timesteps", "0"], ["--roads", "0"], ["--roads", "x"], ["--seed", "-1"],
                           ["--out", "/dev/null/x"], ["--json", "/"], ["--plot", "/dev/null/x.png"],
                           ["--threads", "0"]],
@@ -90,7 +91,8 @@ BAD_VALUES = {
     "benchmarks/render_throughput.py": [["--num-envs", "0"], ["--renders", "-3"], ["--repeats", "x"],
                                         ["--json", "/dev/null/x.json"]],
     "benchmarks/soak.py": [["--steps", "0"], ["--frames", "-1"], ["--max-growth-mb", "nan"]],
-    "benchmarks/ppo_wall_time.py": [["--timesteps", "0"], ["--n-envs", "0"], ["--n-steps", "1.5"]],
+    "benchmarks/ppo_wall_time.py": [["--timesteps", "0"], ["--n-envs", "0"], ["--n-steps", "1.5"],
+                                    ["--sweep", "0,8"], ["--sweep", "8,x"], ["--rollout", "0"]],
     "benchmarks/native_throughput.py": [["--num-envs", "0"], ["--num-envs", "4096", "-8"], ["--rounds", "0"],
                                         ["--repeats", "-1"], ["--ids", "NoSuchEnv-v0"], ["--policies", "ppo"]],
     "benchmarks/real_roads.py": [["--tracks", "Monza"], ["extra"]],

@@ -626,45 +626,53 @@ def test_info_resistance_forces_and_a_coast_down():
 
 
 
-def _longitudinal_acceleration(info, params):
-    """ax = (Fxf cos delta - Fyf sin delta - F_drag - F_roll) / m of a front-input
-    step's info: the body-x force of its end state under its held inputs, with the
-    drive force limited to mu Fzf (the nonlinear tire) at that step's front load."""
-    limit = params.mu * info["fz_front"]
-    drive = min(max(info["torque_front"] / params.wheel_radius_front, -limit), limit)
-    force = (drive * math.cos(info["steer"]) - info["fy_front"] * math.sin(info["steer"])
-             - info["drag_force"] - info["rolling_resistance_force"])
-    return force / params.mass
+def _measured_longitudinal_acceleration(previous, info, dt):
+    """ax = dVx/dt - r Vy over one control period, from the states at its two ends
+    (the trapezoid rule for r Vy): what the vehicle did, not what the model held."""
+    rate_vy = 0.5 * (info["yaw_rate"] * info["vy"] + previous["yaw_rate"] * previous["vy"])
+    return (info["vx"] - previous["vx"]) / dt - rate_vy
 
 
-def test_info_axle_loads_follow_the_previous_steps_acceleration():
+def test_info_axle_loads_follow_the_periods_own_acceleration():
     """With cg_height > 0, info["fz_front"] and info["fz_rear"] are the static loads
-    less and plus m h ax / L for the previous step's body longitudinal acceleration ax
-    (from its info; at a reset the static loads), summing to m g; with cg_height 0
-    they are the static loads every step."""
+    less and plus m h ax / L for the step's own body longitudinal acceleration ax,
+    summing to m g: the first braking step already loads the front axle, and ax
+    matches the acceleration the states show over the period to within what one
+    fixed-point step of the load loop leaves (at most mu h / L of the change in ax
+    from the period before, vehicle/dynamics.py), where loads one period late would
+    miss it by the whole change. With cg_height 0 they are the static loads."""
     params = VehicleParams(cg_height=0.6, mu=0.8)
+    contraction = params.mu * params.cg_height / params.wheelbase
     # a torque limit past the front axle's grip (mu Fzf R = 3.5 kN m): braking at the limit
     env = gym.make("BicyclePlanarNonlinear-v0", params=params, road=None, max_torque=8000.0)
     _, info = env.reset(seed=0, options={"state": {"vx": 22.0}})
     assert (info["fz_front"], info["fz_rear"]) == (params.static_load_front, params.static_load_rear)
+    dt = env.unwrapped.dt
     rng = np.random.default_rng(1)
     transfer = params.mass * params.cg_height / params.wheelbase
-    for k in range(120):
+    measured_before = 0.0
+    worst_lag_error = 0.0
+    for k in range(200):
         previous = info
         action = rng.uniform(-1.0, 1.0, 2).astype(np.float32) if k >= 20 else np.array([0.0, -1.0], np.float32)
         info = env.step(action)[4]
-        ax = _longitudinal_acceleration(previous, params)
-        assert info["fz_front"] == pytest.approx(params.static_load_front - transfer * ax, rel=1e-12)
-        assert info["fz_rear"] == pytest.approx(params.static_load_rear + transfer * ax, rel=1e-12)
         assert info["fz_front"] + info["fz_rear"] == pytest.approx(params.mass * 9.81, rel=1e-12)
+        held = (params.static_load_front - info["fz_front"]) / transfer
+        assert (params.static_load_rear - info["fz_rear"]) / transfer == pytest.approx(-held, rel=1e-9, abs=1e-9)
+        measured = _measured_longitudinal_acceleration(previous, info, dt)
+        assert abs(held - measured) <= 1.5 * contraction * abs(measured - measured_before) + 0.15, k
+        worst_lag_error = max(worst_lag_error, abs(measured - measured_before))
+        if k == 0:  # the brake onset moves the loads in its own period
+            assert info["fz_front"] > 1.1 * params.static_load_front
         if 5 <= k < 20:  # braking straight at the grip limit: ax is the deceleration
-            assert ax < -3.0 and info["fz_front"] > 1.1 * params.static_load_front
+            assert measured < -3.0 and info["fz_front"] > 1.1 * params.static_load_front
+        measured_before = measured
+    assert worst_lag_error > 5.0  # the random inputs swing ax: loads a period late would fail above
     plain = BicyclePlanarEnv(road=None)
     plain.reset(seed=0)
     for _ in range(10):
         info = plain.step(np.array([0.3, -1.0], np.float32))[4]
         assert (info["fz_front"], info["fz_rear"]) == (plain.params.static_load_front, plain.params.static_load_rear)
-
 
 
 def test_simulate_takes_the_load_transfer_as_the_env_does():

@@ -22,9 +22,9 @@ pytest.importorskip("stable_baselines3")
 
 from agents import training  # noqa: E402
 
-#: Two envs of PPOSettings.n_steps = 512: one PPO update per 1,024 steps.
+#: Two envs of PPOSettings.n_steps: one PPO update per 2 n_steps steps.
 N_ENVS = 2
-UPDATE_STEPS = 1024
+UPDATE_STEPS = N_ENVS * training.PPOSettings().n_steps
 #: How long a subprocess may take to reach its first checkpoint [s] (imports, env
 #: compile from cold on a loaded machine included): a bound on the wait, not a timing.
 START_WAIT_S = 300
@@ -146,7 +146,7 @@ def test_progress_bar_counts_the_steps_run_at_their_average_rate(tmp_path, capsy
     import train
 
     out = tmp_path / "run"
-    # 10 steps asked: PPO runs one whole rollout of 2 envs x 512 steps, and the bar says so.
+    # 10 steps asked: PPO runs one whole rollout of 2 envs x n_steps, and the bar says so.
     assert train.main(short_run_args(out, 10)) == 0
     printed = capsys.readouterr().out
     states = bar_states(printed)
@@ -226,7 +226,7 @@ def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path,
 
 def test_killed_run_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "run"
-    timesteps = 64 * UPDATE_STEPS
+    timesteps = 512 * UPDATE_STEPS
     process = start_training(out, timesteps, "--checkpoint-every", str(UPDATE_STEPS), "--no-progress")
     checkpoint = wait_for_checkpoint(process, out, UPDATE_STEPS)
     process.kill()
@@ -277,3 +277,32 @@ def test_training_without_tqdm_runs_without_the_bar(tmp_path, monkeypatch, capsy
     captured = capsys.readouterr()
     assert 'no progress bar: it needs tqdm (pip install "bicycle-env[train]")' in captured.err
     assert bar_states(captured.out) == []
+
+
+def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_path):
+    """A few updates of --task roads (BicycleRoads-v0 through the native env): the run
+    records its task, and the real-roads evaluation drives the agent on a road it
+    never trained on with the roads task's observation (road speed, signed-sqrt
+    curvature), which a lanes-task env would not fit."""
+    import gymnasium as gym
+
+    from agents import real_roads
+    from bicycle_env import Road
+    from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
+
+    out = tmp_path / "roads"
+    args = training.parse_args(["--task", "roads", "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+    timing = training.train(args)
+    assert timing["status"] == "complete" and timing["steps_run"] == 4 * training.PPOSettings().n_steps
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_id"] == "BicycleRoads-v0" and config["args"]["task"] == "roads"
+    assert real_roads.ppo_task(out) == "roads"
+    road = Road.circle(120.0, 600.0)
+    kwargs = real_roads.road_kwargs("ppo", road, "roads")
+    assert {k: kwargs[k] for k in ROADS_OBSERVATION_KWARGS} == ROADS_OBSERVATION_KWARGS
+    row = real_roads.drive("ppo", [0], "linear", kwargs, out)
+    assert row["steps"] > 0 and 0.0 <= row["completed"] <= 1.0
+    with pytest.raises(ValueError):  # the lanes observation is another shape
+        real_roads.drive("ppo", [0], "linear", real_roads.road_kwargs("ppo", road, "lanes"), out)
+    assert gym.spec("BicycleRoads-v0").max_episode_steps > 1000

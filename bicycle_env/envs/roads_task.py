@@ -55,11 +55,17 @@ def braking_preview_distance(limits: SpeedLimits = ROADS_SPEED_LIMITS,
     return max(limits.max_speed**2 - bend_speed**2, 0.0) / (2.0 * limits.max_deceleration)
 
 
+#: The settings that make the task's observation (and its reward's target speed): an
+#: agent trained on the task drives any one road, a circuit it never saw included,
+#: through an env made with these and ``road=``.
+ROADS_OBSERVATION_KWARGS = {"target_speed": "road", "speed_limits": ROADS_SPEED_LIMITS,
+                            "preview_distances": ROADS_PREVIEW_DISTANCES, "curvature_scaling": "signed_sqrt"}
+
+
 def roads_task_kwargs(**overrides: Any) -> dict[str, Any]:
     """The task's ``BicyclePlanarEnv`` arguments with ``overrides`` applied; the road set
     is built (read once per process) only when ``road`` is not given."""
-    kwargs = {"target_speed": "road", "speed_limits": ROADS_SPEED_LIMITS, "random_start": True,
-              "preview_distances": ROADS_PREVIEW_DISTANCES, "curvature_scaling": "signed_sqrt"}
+    kwargs = {**ROADS_OBSERVATION_KWARGS, "random_start": True}
     kwargs.update(overrides)
     if "road" not in kwargs:
         kwargs["road"] = training_roads()
