@@ -5,9 +5,11 @@ site_description: Gymnasium environments for planar single-track (bicycle) vehic
 docs_dir: docs
 # The measured tables the benchmarks write (docs/results/*.md, each with the date,
 # CPU, load and command in its header line) are included into the pages, not pages
-# of their own.
+# of their own; so are the tables a training run wrote (docs/training_runs/*.md,
+# beside the run's JSON that tests/test_docs.py checks them against).
 exclude_docs: |
   results/
+  training_runs/*.md
 theme:
   name: material
   features:

@@ -6,6 +6,7 @@ classical baselines on held-out roads.
     python train.py --tire nonlinear --out runs/ppo_nonlinear
     python train.py --resume runs/ppo_linear   # continue an interrupted run
     python train.py --task roads         # real circuits and OpenDRIVE lanes: BicycleRoads-v0
+    python train.py --task roads --tire nonlinear --vehicles distribution
     tensorboard --logdir runs/ppo_linear/tb
 
 The first run in a fresh environment also compiles the env's kernels (about 45 s,
@@ -34,8 +35,12 @@ OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, i
 ``runs/ppo_roads_<tire>``), and judges the agent beside the MPC, the LQR and pure
 pursuit on the task's roads, its held-out circuits included (``python -m
 agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
-task's goals, met or not) and ``monza_lap.png`` (one Monza lap of PPO and the MPC)
-in place of ``eval.json`` and ``lap.png``.
+task's goals, met or not), ``real_roads.md`` (the same as Markdown) and
+``monza_lap.png`` (one Monza lap of PPO and the MPC) in place of ``eval.json`` and
+``lap.png``. ``--vehicles distribution`` (roads only) trains on a vehicle drawn per
+episode (four cars of ``bicycle_env.PRESETS``, mu ~ U(0.5, 1.05)), into
+``runs/ppo_roads_<tire>_distribution``, and adds a table of PPO and the LQR (given
+the true vehicle) on the held-out circuits in each car at mu 1.0 and 0.6.
 
 Ctrl-C stops training at the next environment step, saves the model as of the last
 completed PPO update (exit status 130); ``--resume DIR`` continues it with the same
@@ -74,7 +79,7 @@ from agents.evaluate import (  # noqa: E402
     plot_first_lap,
     to_json_dict,
 )
-from agents.training import TIRE_ENV_IDS, parse_args, train  # noqa: E402
+from agents.training import DISTRIBUTION_PRESETS, TIRE_ENV_IDS, parse_args, train  # noqa: E402
 
 OTHER_TIRE = {"linear": "nonlinear", "nonlinear": "linear"}
 #: Exit status after Ctrl-C (128 + SIGINT), as a shell reports it.
@@ -126,15 +131,52 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     monza = sets.circuit("Monza")
     laps = real_roads.lap_trajectories([real_roads.PPO, "mpc"], monza, args.tire, args.out)
     plot_lap(monza, laps, args.out / "monza_lap.png", title="one Monza lap: PPO (roads task) and the MPC", speed=True)
-    report = {"task": args.task, "tire": args.tire, **timing, "eval_seconds": time.perf_counter() - start,
-              "rows": table, "goals": roads_goals(table)}
+    friction = []
+    if getattr(args, "vehicles", "nominal") == "distribution":
+        print(f"\nthe held-out circuits in each of {', '.join(DISTRIBUTION_PRESETS)}, at mu "
+              f"{' and '.join(f'{mu:.1f}' for mu in real_roads.FRICTION_MUS)}, tire {args.tire} (the LQR is given "
+              "the true vehicle and mu)\n")
+        print(real_roads.FRICTION_HEADER)
+        for mu, agent, row in real_roads.friction_rows(["lqr", real_roads.PPO], args.tire, args.out,
+                                                       DISTRIBUTION_PRESETS):
+            friction.append({"mu": mu, "agent": agent, **row})
+            print(real_roads.format_friction_row(mu, agent, row), flush=True)
+    report = {"task": args.task, "tire": args.tire, "vehicles": getattr(args, "vehicles", "nominal"),
+              "seed": args.seed, **timing,
+              "eval_seconds": time.perf_counter() - start, "rows": table, "friction_rows": friction,
+              "goals": roads_goals(table)}
     (args.out / "real_roads.json").write_text(json.dumps(report, indent=2))
-    print("\n" + "\n".join(f"{goal}: {'met' if met else 'NOT met'} ({detail})"
-                             for goal, (met, detail) in report["goals"].items()))
-    print(f"\ntraining {report['train_seconds']:.0f} s ({report['steps_run']:,} steps, "
-          f"{report['steps_per_second']:,.0f} steps/s), evaluation {report['eval_seconds']:.0f} s")
-    print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, real_roads.json, monza_lap.png")
+    (args.out / "real_roads.md").write_text(roads_markdown(report))
+    print("\n" + "\n".join(goal_lines(report)))
+    print("\n" + roads_summary_line(report))
+    print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, real_roads.json, real_roads.md, monza_lap.png")
     return report
+
+
+def goal_lines(report: dict) -> list[str]:
+    """One line per goal of a roads run's report: met or not, and what was measured."""
+    return [f"{goal}: {'met' if met else 'NOT met'} ({detail})" for goal, (met, detail) in report["goals"].items()]
+
+
+def roads_summary_line(report: dict) -> str:
+    """The closing line of a roads run (its training and evaluation times)."""
+    return (f"training {report['train_seconds']:.0f} s ({report['steps_run']:,} steps, "
+            f"{report['steps_per_second']:,.0f} steps/s), evaluation {report['eval_seconds']:.0f} s")
+
+
+def roads_markdown(report: dict) -> str:
+    """A roads run's results as Markdown, from its real_roads.json contents: the table,
+    the per-mu table of a ``--vehicles distribution`` run, the goals and the closing
+    line (the docs include this file as the run wrote it)."""
+    from agents import real_roads
+
+    lines = [real_roads.TABLE_HEADER]
+    lines += [real_roads.format_row(r["road"], r["agent"], r) for r in report["rows"]]
+    if report.get("friction_rows"):
+        lines += ["", real_roads.FRICTION_HEADER]
+        lines += [real_roads.format_friction_row(r["mu"], r["agent"], r) for r in report["friction_rows"]]
+    lines += [""] + [f"    {line}" if line else "" for line in goal_lines(report) + ["", roads_summary_line(report)]]
+    return "\n".join(lines) + "\n"
 
 
 def roads_goals(table: list[dict]) -> dict[str, tuple[bool, str]]:

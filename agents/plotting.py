@@ -22,7 +22,7 @@ PATH_STYLES = (dict(color="tab:blue", linewidth=2.4, alpha=0.8),
                dict(color="tab:orange", linewidth=1.2, linestyle=(0, (4, 2))),
                dict(color="tab:green", linewidth=1.0, linestyle=(0, (1, 1.5))),
                dict(color="tab:red", linewidth=1.0, linestyle="-."))
-#: The unrolled-lane panel shows this multiple of the half lane width.
+#: The unrolled-lane panel shows this multiple of the lane edge farthest from the centreline.
 LANE_PANEL_MARGIN = 1.25
 #: Frame-strip figure size over the frames' own pixel size: room for the gaps and
 #: (vertically) the per-frame time titles, so frames are drawn about 1:1.
@@ -88,18 +88,20 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
         ax_map.plot(rx + side * width * normal_x, ry + side * width * normal_y,
                     label="lane edges" if side > 0 else None, **EDGE_STYLE)
     ax_lane.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8, linestyle="--")
-    for side in (1.0, -1.0):
-        ax_lane.axhline(side * half, **EDGE_STYLE)
+    lane_s = road.s[samples]
+    ax_lane.plot(lane_s, left, **EDGE_STYLE)
+    ax_lane.plot(lane_s, -right, **EDGE_STYLE)
     ax_err.axhline(0.0, color=ROAD_COLOUR, linewidth=0.8)
     # Paths that agree to centimetres overlap on the map: each gets its own dash
     # pattern and width, so one drawn over another still shows.
     for k, (name, a) in enumerate(arrays.items()):
         style = PATH_STYLES[k % len(PATH_STYLES)]
         ax_map.plot(a["x"], a["y"], label=name, **style)
-        ax_lane.plot(a["s"], a["lateral_error"], label=name, **style)
-        ax_err.plot(a["s"], a["lateral_error"], label=name, **style)
+        along_s = _broken_at_wraps(a["s"], a["lateral_error"], *((a["vx"],) if speed else ()))
+        ax_lane.plot(along_s[0], along_s[1], label=name, **style)
+        ax_err.plot(along_s[0], along_s[1], label=name, **style)
         if speed:
-            ax_speed[0].plot(a["s"], a["vx"], label=name, **style)
+            ax_speed[0].plot(along_s[0], along_s[2], label=name, **style)
     if speed:
         ax_speed[0].set_xlabel("arc length s [m]")
         ax_speed[0].set_ylabel("speed Vx [m/s]")
@@ -109,9 +111,12 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
     ax_map.set_xlabel("X [m]")
     ax_map.set_ylabel("Y [m]")
     ax_map.legend(loc="best", fontsize="small")
-    ax_lane.set_ylim(-LANE_PANEL_MARGIN * half, LANE_PANEL_MARGIN * half)
+    widest = max(float(np.max(left)), float(np.max(right)))
+    ax_lane.set_ylim(-LANE_PANEL_MARGIN * widest, LANE_PANEL_MARGIN * widest)
     ax_lane.set_ylabel("offset [m]")
-    ax_lane.set_title(f"the lane unrolled: lane edges at +-{half:.2f} m", fontsize="small")
+    edges = (f"lane edges at +-{half:.2f} m" if np.allclose(left, half) and np.allclose(right, half)
+             else f"lane edges {float(np.min(right)):.1f} to {widest:.1f} m from the centreline")
+    ax_lane.set_title(f"the lane unrolled: {edges}", fontsize="small")
     ax_lane.grid(True, alpha=0.3)
     ax_err.set_xlabel("arc length s [m]")
     ax_err.set_ylabel("lateral error [m] (+ left)")
@@ -119,6 +124,13 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
     ax_err.grid(True, alpha=0.3)
     ax_err.legend(loc="best", fontsize="small")
     return _save(fig, path, title)
+
+
+def _broken_at_wraps(s: np.ndarray, *columns: np.ndarray) -> list[np.ndarray]:
+    """``s`` and ``columns`` with a NaN inserted wherever s falls (a closed road's lap
+    line): a line along s then ends at the lap's end instead of crossing the panel."""
+    wraps = np.flatnonzero(np.diff(s) < 0.0) + 1
+    return [np.insert(np.asarray(c, dtype=np.float64), wraps, np.nan) for c in (s, *columns)]
 
 
 def save_frame_strip(frames, path, times=None, columns: int = 3, title: str | None = None) -> Path:

@@ -1,7 +1,13 @@
 """Lane keepers on real roads: the MPC, the LQR, pure pursuit (and a saved PPO agent)
 on shipped OpenDRIVE roads and race circuits, and on the generated held-out roads.
 
-    python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--held-out N]
+    python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--held-out N] [--roads report|task]
+    python -m agents.real_roads --spread runs/seed0 runs/seed1 runs/seed2 [--table FILE]
+
+``--roads task`` drives the roads task's own set (its OpenDRIVE lanes, its 12
+training circuits, its 6 held-out ones, generated roads), as ``python train.py
+--task roads`` does after training; ``--spread`` evaluates nothing and tabulates
+PPO's results per seed from the runs' ``real_roads.json``.
 
 Each real road is one episode from its start (``reset(seed=0)``: the env's small
 random offset, heading and speed), to its end or, on a circuit, to the end of one
@@ -14,15 +20,19 @@ target (its reward and ``info["target_speed"]``) is the road's speed profile
 (:mod:`bicycle_env.roads.speed_profile`, limits :data:`SPEED_LIMITS`), which they hold
 with the PI speed controller aimed 1 s ahead
 (:class:`agents.road_speed.ProfileSpeedController`); the MPC also plans its horizon
-at the profile's speeds. A PPO agent trained on generated roads takes the
-observation it was trained on, without the road-speed preview, so it drives with
-the constant ``target_speed`` of the profile's speed at the road's start (which
-sets the start speed, as "road" does) and holds it everywhere.
+at the profile's speeds. A PPO agent of the roads task drives with the task's
+observation (the road's speed and its preview, :data:`ROADS_OBSERVATION_KWARGS`); one
+trained on the lanes task's generated roads takes the observation it was trained on,
+without the road-speed preview, so it drives with the constant ``target_speed`` of the
+profile's speed at the road's start (which sets the start speed, as "road" does) and
+holds it everywhere.
 
 **Steer.** The env keeps its default max_steer of 0.3 rad, below the
 L kappa = 0.4 rad that the circuits' tightest hairpins (curvature to 0.13 1/m) need
 on their centreline: there the steer saturates and the car runs wide, inside the
-circuits' 7-9 m wide track (the env's lane is the track's own edges).
+circuits' 7-9 m wide track (the env's lane is the track's own edges). Shanghai's
+turn 14 reaches 0.17 1/m (a 5.8 m radius, against the car's 9.8 m at full steer):
+every agent runs 5.5-5.8 m wide there, which sets its RMS on that circuit.
 
 Columns: ``completed`` (the episode reached the road end, or the time limit on a
 generated road, as :mod:`agents.evaluate` counts it), RMS and max lateral error [m]
@@ -45,12 +55,9 @@ from typing import Any, Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-from bicycle_env import GRAVITY, Road
+from bicycle_env import GRAVITY, Road, VehicleParams, preset
 from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_file, require_extras
 from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
-
-#: The roads task's id: a roads-task agent's observation statistics are of its space.
-ROADS_ENV_ID = "BicycleRoads-v0"
 from bicycle_env.roads import sets
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
 
@@ -67,6 +74,7 @@ from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_I
                        make_eval_env, run_episode)
 from .mpc import MPCLaneKeeper  # noqa: E402
 from .road_speed import ProfileSpeedController, RoadSpeed  # noqa: E402
+from .training import ROADS_ENV_ID, run_task  # noqa: E402
 
 #: The target-speed limits of every agent's speed controller: 20 m/s (the speed the
 #: generated roads are designed for and PPO trained at), 0.3 g in a bend (the
@@ -80,6 +88,8 @@ TIME_LIMIT_FACTOR = 2.0
 #: The start transient [s] (the env's random start offset of up to 0.3 m) that
 #: the "settled" maximum leaves out.
 SETTLE_TIME = 5.0
+#: The frictions of :func:`friction_rows` (a dry road's, a wet one's).
+FRICTION_MUS = (1.0, 0.6)
 #: The classical agents, in table order.
 AGENTS = ("mpc", "lqr", "pure_pursuit")
 LATERAL = {"mpc": MPCLaneKeeper, "lqr": LQRLaneKeeper, "pure_pursuit": PurePursuit}
@@ -124,7 +134,7 @@ def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path
         if ppo_dir is None:
             raise ValueError("the PPO agent needs its run folder (--ppo DIR)")
         # The statistics' observation space is the trained task's.
-        env_id = ROADS_ENV_ID if ppo_task(ppo_dir) == "roads" else (env.spec.id if env.spec is not None else None)
+        env_id = ROADS_ENV_ID if run_task(ppo_dir) == "roads" else (env.spec.id if env.spec is not None else None)
         return PPOPolicy.load(ppo_dir, env_id)
     if name not in LATERAL:
         raise ValueError(f"unknown agent {name!r}; expected one of {list(AGENTS) + [PPO]}")
@@ -201,17 +211,6 @@ def task_roads(held_out_seeds: Sequence[int] = HELD_OUT_SEEDS) -> list[tuple[str
     return table
 
 
-def ppo_task(ppo_dir: Path | None) -> str:
-    """The task a train.py run trained on (its config.json; ``lanes`` before tasks existed)."""
-    if ppo_dir is None:
-        return "lanes"
-    try:
-        config = json.loads((ppo_dir / "config.json").read_text())
-    except (OSError, ValueError):
-        return "lanes"
-    return config.get("args", {}).get("task", "lanes")
-
-
 def pooled(results: Sequence[dict[str, Any]], dt: float) -> dict[str, Any]:
     """One row from the rows of several roads (completion over episodes, RMS over steps)."""
     steps = sum(r["steps"] for r in results)
@@ -226,12 +225,15 @@ def pooled(results: Sequence[dict[str, Any]], dt: float) -> dict[str, Any]:
             "ms_per_step": sum(r["ms_per_step"] * r["steps"] for r in results) / steps}
 
 
-def road_kwargs(agent: str, road: Road, task: str) -> dict[str, Any]:
-    """The env arguments ``agent`` drives ``road`` with: the classical agents and a
-    roads-task PPO agent at the road's speed profile (the PPO agent with the roads
-    task's observation), a lanes-task PPO agent at the profile's start speed held."""
+def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None = None) -> dict[str, Any]:
+    """The env arguments ``agent`` drives ``road`` with (in the vehicle ``params``, or
+    the env's default): the classical agents and a roads-task PPO agent at the road's
+    speed profile (the PPO agent with the roads task's observation), a lanes-task PPO
+    agent at the profile's start speed held."""
     steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
     kwargs = {"road": road, "max_episode_steps": steps}
+    if params is not None:
+        kwargs["params"] = params
     if agent == PPO and task == "roads":
         kwargs.update(ROADS_OBSERVATION_KWARGS)
     elif agent == PPO:
@@ -245,7 +247,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
          held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report"):
     """(road, agent, result) for every real road and the generated held-out roads;
     ``roads="task"``: the roads of :func:`task_roads`."""
-    task = ppo_task(ppo_dir)
+    task = run_task(ppo_dir)
     if roads == "task":
         for row_name, row_roads in task_roads(held_out_seeds):
             for agent in agents:
@@ -265,15 +267,47 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
 
 
+def friction_rows(agents: Sequence[str], tire: str, ppo_dir: Path | None, presets: Sequence[str],
+                  mus: Sequence[float] = FRICTION_MUS):
+    """(mu, agent, result) on the roads task's held-out circuits, one lap of each in
+    each preset at each friction ``mus``, pooled per mu; the classical agents are built
+    from the env, so they know the true vehicle and its mu."""
+    task = run_task(ppo_dir)
+    circuits = sets.held_out_circuits()
+    for mu in mus:
+        vehicles = [preset(name).replace(mu=float(mu)) for name in presets]
+        for agent in agents:
+            results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params), ppo_dir)
+                       for road in circuits for params in vehicles]
+            row = pooled(results, 0.05)
+            row["profile_speed"] = sum(r.length for r in circuits) / sum(lap_time(r) for r in circuits)
+            yield mu, agent, row
+
+
+def _ended(failures: Sequence[tuple[str, float]]) -> str:
+    """The "ended" cell: how the first three failed episodes ended, and how many more."""
+    ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in failures[:3])
+    return ended + (f" (+{len(failures) - 3})" if len(failures) > 3 else "")
+
+
+FRICTION_HEADER = ("| mu | agent | laps | completed | RMS lat [m] | max lat [m] | mean speed [m/s] | ended |\n"
+                   "|---:|---|---:|---:|---:|---:|---:|---|")
+
+
+def format_friction_row(mu: float, agent: str, r: dict[str, Any]) -> str:
+    """One Markdown row of the per-mu table (:data:`FRICTION_HEADER`)."""
+    ended = _ended(r["failures"])
+    return (f"| {mu:.1f} | {agent} | {r['episodes']} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
+            f"{r['max_lateral_error']:.3f} | {r['mean_speed']:.1f} | {ended} |")
+
+
 TABLE_HEADER = ("| road | agent | completed | RMS lat [m] | max lat [m] | max lat after 5 s [m] | "
                 "mean speed [m/s] | ms/step | ended |\n|---|---|---:|---:|---:|---:|---:|---:|---|")
 
 
 def format_row(road_name: str, agent: str, r: dict[str, Any]) -> str:
     """One Markdown row of the table (:data:`TABLE_HEADER`)."""
-    ended = ", ".join(f"{reason} at s={s:.0f} m" for reason, s in r["failures"][:3])
-    if len(r["failures"]) > 3:
-        ended += f" (+{len(r['failures']) - 3})"
+    ended = _ended(r["failures"])
     return (f"| {road_name} | {agent} | {r['completed']:.0%} | {r['rms_lateral_error']:.3f} | "
             f"{r['max_lateral_error']:.3f} | {r['settled_max_lateral_error']:.3f} | "
             f"{r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |")
@@ -282,17 +316,58 @@ def format_row(road_name: str, agent: str, r: dict[str, Any]) -> str:
 def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path | None) -> dict[str, dict]:
     """Each agent's one episode on ``road`` (as the table drives it): agent -> its
     trajectory (x, y, s, lateral_error, vx, ...), for :func:`agents.plotting.plot_lap`."""
-    task = ppo_task(ppo_dir)
+    task = run_task(ppo_dir)
     out = {}
     for agent in agents:
         env = make_eval_env(TIRE_ENV_IDS[tire], None, road_kwargs(agent, road, task))
         if road.closed:
             env = LapLimit(env)
         try:
-            out[agent] = run_episode(env, make_agent(agent, env, ppo_dir=ppo_dir), 0, keep_trajectory=True)["trajectory"]
+            episode = run_episode(env, make_agent(agent, env, ppo_dir=ppo_dir), 0, keep_trajectory=True)
+            out[agent] = episode["trajectory"]
         finally:
             env.close()
     return out
+
+
+SPREAD_HEADER = ("| seed | training [s] | steps/s | trained roads completed | held-out laps completed | "
+                 "RMS lat on real roads, PPO (MPC) [m] | PPO / MPC RMS, median | worst | "
+                 "mean speed / profile, lowest |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|")
+
+
+def spread_row(seed: int, report: dict[str, Any]) -> str:
+    """One row of :data:`SPREAD_HEADER` from a roads run's real_roads.json contents:
+    PPO's completion (trained roads, held-out circuits), its RMS lateral error pooled
+    over the real roads' steps, its ratio to the MPC's per real road, and its speed."""
+    rows = {(r["road"], r["agent"]): r for r in report["rows"]}
+    roads = list(dict.fromkeys(r["road"] for r in report["rows"]))
+    real = [name for name in roads if not name.startswith("generated")]
+    trained = [name for name in roads if "held out" not in name]
+    held_out = [name for name in roads if "held out" in name]
+    ppo = {name: rows[(name, PPO)] for name in roads}
+
+    def pooled_rms(agent: str) -> float:
+        runs = [rows[(name, agent)] for name in real]
+        return math.sqrt(sum(r["rms_lateral_error"] ** 2 * r["steps"] for r in runs) / sum(r["steps"] for r in runs))
+
+    ratios = {name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"] for name in real}
+    worst = max(ratios, key=ratios.get)
+    speed = min(ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real)
+    completed = sum(ppo[name]["completed"] == 1.0 for name in trained)
+    held_laps = sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1)
+    return (f"| {seed} | {report['train_seconds']:.0f} | {report['steps_per_second']:,.0f} | "
+            f"{completed} of {len(trained)} | {held_laps:.0%} | {pooled_rms(PPO):.3f} ({pooled_rms('mpc'):.3f}) | "
+            f"{float(np.median(list(ratios.values()))):.1f}x | {worst.split(' (')[0]} {ratios[worst]:.1f}x | "
+            f"{speed:.0%} |")
+
+
+def spread_table(run_dirs: Sequence[Path]) -> str:
+    """The per-seed table of roads runs (each a train.py --task roads folder)."""
+    lines = [SPREAD_HEADER]
+    for run in run_dirs:
+        seed = json.loads((run / "config.json").read_text())["args"]["seed"]
+        lines.append(spread_row(seed, json.loads((run / "real_roads.json").read_text())))
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -308,7 +383,20 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="report: 3 OpenDRIVE lanes, Monza, Spa, Norisring; task: the roads task's lanes, "
                              "its training and held-out circuits, generated roads (BicycleRoads-v0)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the rows to this JSON file")
+    parser.add_argument("--spread", type=existing_dir, nargs="+", default=None, metavar="DIR",
+                        help="evaluate nothing: print the per-seed table of these train.py --task roads runs "
+                             "(from each one's real_roads.json)")
+    parser.add_argument("--table", type=output_file, default=None, help="--spread: also write the table here")
     args = parser.parse_args(argv)
+    if args.spread is not None:
+        missing = [str(run) for run in args.spread if not (run / "real_roads.json").is_file()]
+        if missing:
+            parser.error(f"argument --spread: no real_roads.json in {', '.join(missing)}")
+        table = spread_table(args.spread)
+        print(table, end="")
+        if args.table is not None:
+            args.table.write_text(table)
+        return 0
     if args.ppo is not None:
         require_extras(PROG, PPO_EXTRAS)
     if args.ppo is not None and not (args.ppo / MODEL_FILE).is_file():
@@ -332,7 +420,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         table.append({"road": road_name, "agent": agent, **r})
         print(format_row(road_name, agent, r), flush=True)
     if args.json is not None:
-        args.json.write_text(json.dumps({"tire": args.tire, "roads": args.roads, "ppo_task": ppo_task(args.ppo),
+        args.json.write_text(json.dumps({"tire": args.tire, "roads": args.roads, "ppo_task": run_task(args.ppo),
                                          "rows": table}, indent=2))
     return 0
 

@@ -36,11 +36,51 @@ TASKS = ("lanes", "roads")
 ROADS_ENV_ID = "BicycleRoads-v0"
 
 
-def task_env(task: str, tire: str) -> tuple[str, dict]:
-    """(env id, env kwargs) of a run's ``--task`` and ``--tire``."""
+#: ``--vehicles``: ``nominal``, the env's default vehicle; ``distribution``, a vehicle
+#: drawn from :data:`VEHICLE_DISTRIBUTION` at every reset (the roads task only).
+VEHICLE_SETS = ("nominal", "distribution")
+#: The four cars among the presets (the bus's torque cannot follow the roads task's
+#: speed profile), each equally likely, on any friction from a wet road's to a dry one's.
+DISTRIBUTION_PRESETS = ("report", "ford_escort", "bmw_320i", "vw_vanagon")
+DISTRIBUTION_MU = (0.5, 1.05)
+
+
+def vehicle_distribution():
+    """The ``--vehicles distribution`` vehicles: :data:`DISTRIBUTION_PRESETS` with mu
+    ~ U(:data:`DISTRIBUTION_MU`)."""
+    from bicycle_env.vehicle.distributions import VehicleDistribution
+
+    return VehicleDistribution(vehicles=DISTRIBUTION_PRESETS, mu=DISTRIBUTION_MU)
+
+
+def task_env(task: str, tire: str, vehicles: str = "nominal") -> tuple[str, dict]:
+    """(env id, env kwargs) of a run's ``--task``, ``--tire`` and ``--vehicles``."""
+    kwargs = {} if vehicles == "nominal" else {"params": vehicle_distribution()}
     if task == "roads":
-        return ROADS_ENV_ID, ({} if tire == "linear" else {"tire": tire})
-    return TIRE_ENV_IDS[tire], {}
+        return ROADS_ENV_ID, (kwargs if tire == "linear" else {"tire": tire, **kwargs})
+    return TIRE_ENV_IDS[tire], kwargs
+
+
+def run_task(directory: Path | None) -> str:
+    """The ``--task`` a train.py run trained on, from its config.json (``lanes`` for a
+    run from before tasks existed, or a folder without a readable config)."""
+    if directory is None:
+        return "lanes"
+    try:
+        config = json.loads((Path(directory) / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return "lanes"
+    return config.get("args", {}).get("task", LEGACY_SETTINGS["task"])
+
+
+def recorded_env_kwargs(kwargs: dict, vehicles: str) -> dict:
+    """``kwargs`` of :func:`task_env` as config.json keeps them: the distribution by its
+    ``--vehicles`` name and its parts."""
+    recorded = {k: v for k, v in kwargs.items() if k != "params"}
+    if vehicles != "nominal":
+        recorded["params"] = {"vehicles": vehicles, "presets": list(DISTRIBUTION_PRESETS),
+                              "mu": list(DISTRIBUTION_MU)}
+    return recorded
 #: Training steps of a run without ``--timesteps``, per task.
 DEFAULT_TIMESTEPS = {"lanes": 1_000_000, "roads": 12_000_000}
 #: Steps between periodic evaluations without ``--eval-every``, per task.
@@ -60,12 +100,15 @@ MODEL_FILE = "model.zip"
 VECNORMALIZE_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
 #: Files of a run; a folder holding any of them is not trained into without --force.
-RUN_FILES = (CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, "eval.json", "lap.png")
+RUN_FILES = (CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, "eval.json", "lap.png", "real_roads.json", "real_roads.md",
+             "monza_lap.png")
 TB_DIR = "tb"
 TB_RUN_NAME = "ppo"
 #: Options a resumed run takes from its config.json; giving one with --resume is an error.
-RUN_SETTINGS = ("task", "timesteps", "tire", "seed", "n_envs", "vector", "out", "eval_every",
+RUN_SETTINGS = ("task", "timesteps", "tire", "vehicles", "seed", "n_envs", "vector", "out", "eval_every",
                 "eval_episodes", "checkpoint_every")
+#: What a config.json written before a setting existed means by it.
+LEGACY_SETTINGS = {"task": "lanes", "vehicles": "nominal"}
 
 
 @dataclass
@@ -107,13 +150,18 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                         help=f"environment steps to train for (default: {DEFAULT_TIMESTEPS['lanes']:,} for lanes, "
                              f"{DEFAULT_TIMESTEPS['roads']:,} for roads)")
     parser.add_argument("--tire", choices=sorted(TIRE_ENV_IDS), default="linear", help="tire model to train on")
+    parser.add_argument("--vehicles", choices=VEHICLE_SETS, default="nominal",
+                        help="nominal: the default vehicle; distribution (--task roads): one of "
+                             f"{', '.join(DISTRIBUTION_PRESETS)} at mu ~ U{DISTRIBUTION_MU} per episode, "
+                             "then scored per mu on the held-out circuits beside the LQR given the true vehicle")
     parser.add_argument("--seed", type=nonnegative_int, default=0, help="seed of the training envs and PPO")
     parser.add_argument("--n-envs", type=positive_int, default=64, help="parallel training envs")
     parser.add_argument("--vector", choices=["dummy", "subproc", "native"], default="native",
                         help="how the training envs are vectorised (native: the batched "
                              "BicyclePlanarVectorEnv through bicycle_env.envs.sb3)")
     parser.add_argument("--out", type=output_dir, default=None,
-                        help="output directory (default: runs/ppo_<tire>)")
+                        help="output directory (default: runs/ppo_<tire> for lanes, "
+                             "runs/ppo_roads_<tire>[_distribution] for roads)")
     parser.add_argument("--force", action="store_true",
                         help="train into --out even if it holds a run (its files and tb/ are replaced)")
     parser.add_argument("--resume", type=existing_dir, default=None, metavar="DIR",
@@ -151,17 +199,21 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
         if config.get("status") == "complete":
             parser.error(f"--resume {args.resume}: that run is complete")
         for key in RUN_SETTINGS:
-            setattr(args, key, config["args"].get(key, "lanes" if key == "task" else None))
+            setattr(args, key, config["args"].get(key, LEGACY_SETTINGS.get(key)))
         args.out = args.resume
         args.resumed_steps = int(config["num_timesteps"])
         args.resume_count = len(config.get("resumed_at", [])) + 1
         return args
+    if args.vehicles != "nominal" and args.task != "roads":
+        parser.error("--vehicles distribution is for --task roads (python -m agents.robustness trains the lanes "
+                     "task on vehicle distributions)")
     if args.timesteps is None:
         args.timesteps = DEFAULT_TIMESTEPS[args.task]
     if args.eval_every is None:
         args.eval_every = DEFAULT_EVAL_EVERY[args.task]
     if args.out is None:
-        args.out = Path("runs") / (f"ppo_{args.tire}" if args.task == "lanes" else f"ppo_roads_{args.tire}")
+        name = f"ppo_{args.tire}" if args.task == "lanes" else f"ppo_roads_{args.tire}"
+        args.out = Path("runs") / (name if args.vehicles == "nominal" else f"{name}_{args.vehicles}")
     existing = [name for name in RUN_FILES if (args.out / name).exists()]
     if existing and not args.force:
         parser.error(f"{args.out} already holds a run ({', '.join(existing)}); pass --force to replace it, "
@@ -320,7 +372,8 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
     from stable_baselines3.common.vec_env import VecNormalize
 
     torch.set_num_threads(args.threads)
-    env_id, task_kwargs = task_env(getattr(args, "task", "lanes"), args.tire)
+    vehicles = getattr(args, "vehicles", "nominal")
+    env_id, task_kwargs = task_env(getattr(args, "task", "lanes"), args.tire, vehicles)
     if make_env is None:
         def make_env(n_envs: int, seed: int, vector: str):
             return make_training_env(env_id, n_envs, seed, vector, **task_kwargs)
@@ -348,7 +401,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
             shutil.rmtree(out / TB_DIR, ignore_errors=True)
             for name in RUN_FILES:
                 (out / name).unlink(missing_ok=True)
-        config = {"env_id": env_id, "env_kwargs": task_kwargs,
+        config = {"env_id": env_id, "env_kwargs": recorded_env_kwargs(task_kwargs, vehicles),
                   "args": {k: str(v) if isinstance(v, Path) else v for k, v in vars(args).items()
                            if k in RUN_SETTINGS},
                   # A minibatch larger than the rollout would be the rollout, with SB3's warning.

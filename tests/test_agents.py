@@ -240,6 +240,25 @@ def test_plot_lap_writes_a_figure(tmp_path):
         plot_lap(episode["road"], {"bad": {"x": [0.0]}}, tmp_path / "bad.png")
 
 
+def test_lines_along_s_break_at_a_closed_roads_lap_line(tmp_path):
+    """A lap that starts just before the line and crosses it: the panels along s get
+    a gap where s falls back to 0, not a line across the whole lap."""
+    from agents.plotting import _broken_at_wraps
+    from bicycle_env import Road
+
+    s = np.array([5.0, 6.0, 7.0, 0.5, 1.5, 2.5])
+    broken_s, broken_e = _broken_at_wraps(s, np.arange(6.0))
+    assert np.isnan(broken_s[3]) and np.isnan(broken_e[3]) and len(broken_s) == 7
+    np.testing.assert_array_equal(broken_s[~np.isnan(broken_s)], s)
+    assert all(len(c) == len(s) for c in _broken_at_wraps(np.arange(6.0), np.arange(6.0)))
+    road = Road.circle(100.0, 2 * np.pi * 100.0, closed=True)
+    along = np.mod(np.linspace(road.length - 20.0, road.length + 20.0, 41), road.length)
+    poses = np.array([road.from_frenet(float(at), 0.0, 0.0) for at in along])
+    trajectory = {"s": along, "lateral_error": np.zeros(41), "vx": np.full(41, 20.0),
+                  "x": poses[:, 0], "y": poses[:, 1]}
+    assert plot_lap(road, {"lqr": trajectory}, tmp_path / "wrap.png", speed=True).stat().st_size > 0
+
+
 def test_tiny_ppo_agent_is_saved_loaded_and_evaluated_end_to_end(tmp_path):
     torch = pytest.importorskip("torch")
     sb3 = pytest.importorskip("stable_baselines3")

@@ -143,10 +143,14 @@ def test_every_benchmark_starts_with_the_machine(script):
 def test_the_docs_include_results_files_with_their_machine():
     """Each ``--8<--`` include of the pages names a table file in docs/results/ whose
     first line names the date, the CPU, the load (or that it was not recorded) and the
-    command; and each such file is included somewhere."""
+    command, or one a training run wrote (docs/training_runs/, which tests/test_docs.py
+    checks against the run's JSON); and each results file is included somewhere."""
     included = set()
     for page in (ROOT / "docs").glob("*.md"):
         included |= set(re.findall(r'^ *--8<-- "([^"]+)"$', page.read_text(), re.M))
+    runs = {name for name in included if name.startswith("docs/training_runs/")}
+    assert runs == {p.relative_to(ROOT).as_posix() for p in (ROOT / "docs" / "training_runs").glob("*.md")}
+    included -= runs
     files = {p.relative_to(ROOT).as_posix() for p in (ROOT / "docs" / "results").glob("*.md")}
     assert included and included == files
     for name in sorted(files):

@@ -308,12 +308,13 @@ def _run(args, cwd, timeout=300):
 
 def test_rl_zoo3_hyperparameters_are_train_py_settings():
     yaml = pytest.importorskip("yaml")
-    from agents.training import PPOSettings
+    from agents.training import PPOSettings, build_parser
 
     conf = yaml.safe_load((REPO / "hyperparams" / "ppo.yml").read_text())
     settings = PPOSettings()
     for env_id in IDS:
         entry = conf[env_id]
+        assert entry["n_envs"] == build_parser().get_default("n_envs"), env_id  # the same update size
         for name in ("n_steps", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_range", "ent_coef",
                      "vf_coef", "max_grad_norm"):
             assert entry[name] == getattr(settings, name), (env_id, name)

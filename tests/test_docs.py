@@ -113,3 +113,33 @@ def test_the_layout_page_has_a_row_for_every_module():
     # a path under the package, or one of the repository (examples/rllib_cluster.py)
     gone = [path for path in named if path not in modules and not (ROOT / path).is_file()]
     assert sorted(gone) == [], "rows of modules that are gone"
+
+
+RUNS = "docs/training_runs"
+ROADS_RUNS = [(f"{RUNS}/real_roads_linear.md", f"{RUNS}/real_roads_linear.json"),
+              (f"{RUNS}/real_roads_nonlinear_distribution.md", f"{RUNS}/real_roads_nonlinear_distribution.json")]
+
+
+@pytest.mark.parametrize("table, report_json", ROADS_RUNS)
+def test_roads_tables_are_what_the_roads_run_wrote(table, report_json):
+    """Each included roads-run table is the Markdown of that run's real_roads.json,
+    and the page includes it."""
+    pytest.importorskip("stable_baselines3")
+    import train
+
+    report = json.loads((ROOT / report_json).read_text())
+    assert report["task"] == "roads" and report["steps_run"] >= 12_000_000
+    assert (ROOT / table).read_text() == train.roads_markdown(report)
+    assert f'--8<-- "{table}"' in (DOCS / "training.md").read_text()
+
+
+def test_the_seed_spread_is_the_runs_own():
+    """Each row of the roads task's seed table is agents.real_roads.spread_row of that
+    seed's real_roads.json (seed 0 is the page's main run)."""
+    from agents.real_roads import SPREAD_HEADER, spread_row
+
+    lines = (ROOT / RUNS / "real_roads_seeds.md").read_text().splitlines()
+    assert lines[:2] == SPREAD_HEADER.splitlines()
+    reports = {0: f"{RUNS}/real_roads_linear.json", 1: f"{RUNS}/real_roads_seed1.json",
+               2: f"{RUNS}/real_roads_seed2.json"}
+    assert lines[2:] == [spread_row(seed, json.loads((ROOT / path).read_text())) for seed, path in reports.items()]

@@ -297,7 +297,11 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     assert timing["status"] == "complete" and timing["steps_run"] == 4 * training.PPOSettings().n_steps
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["args"]["task"] == "roads"
-    assert real_roads.ppo_task(out) == "roads"
+    assert training.run_task(out) == "roads" and training.run_task(tmp_path) == "lanes"
+    from agents import evaluate
+    with pytest.raises(SystemExit) as refused:  # the lanes evaluation's roads have no speed profile
+        evaluate.main([str(out), "--episodes", "1", "--no-frames"])
+    assert refused.value.code == 2
     road = Road.circle(120.0, 600.0)
     kwargs = real_roads.road_kwargs("ppo", road, "roads")
     assert {k: kwargs[k] for k in ROADS_OBSERVATION_KWARGS} == ROADS_OBSERVATION_KWARGS
@@ -306,3 +310,96 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     with pytest.raises(ValueError):  # the lanes observation is another shape
         real_roads.drive("ppo", [0], "linear", real_roads.road_kwargs("ppo", road, "lanes"), out)
     assert gym.spec("BicycleRoads-v0").max_episode_steps > 1000
+
+
+def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_path, monkeypatch):
+    """--vehicles distribution: the training envs draw the four cars at mu in the
+    range, config.json records the distribution by name and parts (it is JSON), and
+    the per-mu table drives each car at each mu, the LQR in the true vehicle."""
+    import gymnasium as gym
+
+    from agents import real_roads
+    from bicycle_env import Road, preset
+
+    env_id, kwargs = training.task_env("roads", "nonlinear", "distribution")
+    env = gym.make(env_id, **kwargs)
+    drawn = set()
+    for seed in range(40):
+        env.reset(seed=seed)
+        vehicle = env.unwrapped.params
+        drawn.add(vehicle.mass)
+        assert training.DISTRIBUTION_MU[0] <= vehicle.mu <= training.DISTRIBUTION_MU[1]
+    assert drawn == {preset(name).mass for name in training.DISTRIBUTION_PRESETS}
+    env.close()
+
+    out = tmp_path / "distribution"
+    args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
+                                "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+    assert training.train(args)["status"] == "complete"
+    config = json.loads((out / "config.json").read_text())
+    assert config["args"]["vehicles"] == "distribution"
+    assert config["env_kwargs"] == {"tire": "nonlinear", "params": {
+        "vehicles": "distribution", "presets": list(training.DISTRIBUTION_PRESETS),
+        "mu": list(training.DISTRIBUTION_MU)}}
+
+    road = Road.circle(120.0, 600.0)
+    monkeypatch.setattr(real_roads.sets, "held_out_circuits", lambda: (road,))
+    presets = ("report", "ford_escort")
+    table = list(real_roads.friction_rows(["lqr", "ppo"], "nonlinear", out, presets, mus=(1.0, 0.6)))
+    assert [(mu, agent) for mu, agent, _ in table] == [(1.0, "lqr"), (1.0, "ppo"), (0.6, "lqr"), (0.6, "ppo")]
+    for mu, agent, row in table:
+        assert row["episodes"] == len(presets)
+        assert row["profile_speed"] == pytest.approx(road.length / real_roads.lap_time(road))
+        if agent == "lqr":  # built from the env: the true car and mu
+            assert row["completed"] == 1.0 and row["rms_lateral_error"] < 0.05
+    kwargs = real_roads.road_kwargs("lqr", road, "roads", preset("bmw_320i").replace(mu=0.6))
+    assert kwargs["params"].mu == 0.6 and kwargs["params"].mass == preset("bmw_320i").mass
+    assert "| 0.6 | lqr | 2 | 100% |" in real_roads.format_friction_row(*table[2])
+
+
+def test_vehicle_distribution_is_refused_for_the_lanes_task(capsys):
+    with pytest.raises(SystemExit) as refused:
+        training.parse_args(["--vehicles", "distribution"])
+    assert refused.value.code == 2
+    assert "--vehicles distribution is for --task roads" in capsys.readouterr().err
+
+
+def _roads_row(road, agent, completed=1.0, rms=0.01, mean_speed=16.0, profile_speed=16.0):
+    return {"road": road, "agent": agent, "completed": completed, "episodes": 1, "steps": 100, "distance": 160.0,
+            "failures": [] if completed == 1.0 else [["off_lane", 812.0]], "rms_lateral_error": rms,
+            "max_lateral_error": 3 * rms, "settled_max_lateral_error": 2 * rms, "mean_speed": mean_speed,
+            "ms_per_step": 0.2, "profile_speed": profile_speed}
+
+
+def test_roads_goals_and_markdown_follow_the_rows():
+    """Each goal of a roads run is judged from its rows (a miss names the road, a ratio
+    names the worst one), and real_roads.md renders every row, the goals and the
+    closing line; it survives the JSON round trip the docs' copy takes."""
+    import train
+
+    good = [_roads_row("Monza (closed)", "mpc", rms=0.010), _roads_row("Monza (closed)", "ppo", rms=0.015),
+            _roads_row("Silverstone (closed, held out)", "mpc", rms=0.010),
+            _roads_row("Silverstone (closed, held out)", "ppo", rms=0.019, mean_speed=15.5),
+            _roads_row("generated roads, seeds 10000-10019", "mpc"),
+            _roads_row("generated roads, seeds 10000-10019", "ppo", rms=0.5)]
+    goals = train.roads_goals(good)
+    assert [met for met, _ in goals.values()] == [True, True, True, True]
+    assert "worst Silverstone (closed, held out): 1.90x" in list(goals.values())[2][1]  # generated: not real
+    bad = [dict(r) for r in good]
+    bad[1].update(completed=0.0, failures=[["off_lane", 812.0]])
+    bad[3].update(completed=0.5, mean_speed=14.0)
+    goals = train.roads_goals(bad)
+    assert [met for met, _ in goals.values()] == [False, False, True, False]
+    assert "missed: Monza (closed)" in list(goals.values())[0][1]
+    assert "50%" in list(goals.values())[1][1]
+
+    report = json.loads(json.dumps({"rows": bad, "friction_rows": [{**good[0], "mu": 0.6, "agent": "lqr"}],
+                                    "goals": goals, "train_seconds": 368.2, "steps_run": 12_001_280,
+                                    "steps_per_second": 32_609.0, "eval_seconds": 133.0}))
+    markdown = train.roads_markdown(report)
+    assert markdown.count("\n| Monza (closed) |") == 2 and "| off_lane at s=812 m |" in markdown
+    assert "| 0.6 | lqr | 1 | 100% | 0.010 |" in markdown
+    assert "    PPO completes >= 95% of laps on held-out circuits: NOT met (50%)" in markdown
+    assert markdown.rstrip().endswith("training 368 s (12,001,280 steps, 32,609 steps/s), evaluation 133 s")
+    assert not any(line != line.rstrip() for line in markdown.splitlines())

@@ -646,10 +646,15 @@ def test_load_transfer_matches_sync_of_single_envs(mode):
     sync, native = make_per_vehicle_pair("BicyclePlanarNonlinear-v0", mode, vehicles=LOADED_VEHICLES,
                                          road="random")
     assert_same_run(sync, native, steps=150, seed=9, scale=CRASH_SCALE)
-    info = native.step(np.tile(np.array([0.0, -1.0], np.float32), (3, 1)))[4]
-    info = native.step(np.tile(np.array([0.0, -1.0], np.float32), (3, 1)))[4]
+    # Braking: the loads of the vehicles with a CG height move (over a few steps, as a
+    # sub-env that has just ended reports its reset state, at the static loads).
     static = np.array([v.static_load_front for v in LOADED_VEHICLES])
-    assert info["fz_front"][1] == static[1] and np.all(info["fz_front"][[0, 2]] != static[[0, 2]])
+    moved = np.zeros(3, dtype=bool)
+    for _ in range(5):
+        info = native.step(np.tile(np.array([0.0, -1.0], np.float32), (3, 1)))[4]
+        assert info["fz_front"][1] == static[1]
+        moved |= info["fz_front"] != static
+    assert moved[[0, 2]].all()
     drawn = bicycle_env.vehicle.distributions.VehicleDistribution(
         "bmw_320i", ranges={"cg_height": (0.0, 0.7)}, load=bicycle_env.PointLoad((0.0, 300.0), (-1.0, 1.0)))
     sync, native = make_pair("BicyclePlanarNonlinear-v0", 3, mode, params=drawn, max_episode_steps=60)
