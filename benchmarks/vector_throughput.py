@@ -38,7 +38,10 @@ Rows:
   not the report's B = 2 (which the tire evaluates in closed form): the BMW 320i
   preset for all rows, and a choice of the three CommonRoad cars and a mu per row,
   the last as a ratio to the BMW row; both at 6 RK4 substeps, which the lightest of
-  the cars needs (the default 4 for the rows before).
+  the cars needs (the default 4 for the rows before). Last, the BMW's vehicle
+  physics beyond the report's model, each as a ratio to the BMW on the nonlinear
+  tire: the Magic Formula tire, the Magic Formula with the friction circle, load
+  transfer (a CG height), drag and rolling resistance, and all of them at once.
 
 ``--only native-4096`` runs just the native row at 4,096 envs with random actions
 (for A/B runs against another commit); ``--only per-vehicle`` just the pair above.
@@ -163,12 +166,23 @@ def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, fl
     return rates[0], rates[1]
 
 
+#: The contexts rows' load transfer: CommonRoad vehicle 2's (the BMW 320i's) sprung-mass
+#: CG height h_s [m] (vehiclemodels.parameters_vehicle2, commonroad-vehicle-models 3.0.2).
+BMW_320I_CG_HEIGHT = 0.61373004
+#: The contexts rows' resistances: drag coefficient x frontal area [m^2] and rolling
+#: resistance coefficient of a saloon car, round figures (a step's cost does not depend on them).
+SALOON_DRAG_AREA = 0.6
+SALOON_ROLLING_RESISTANCE = 0.015
+
+
 def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str, float]]]:
     """Env-steps/s of the nonlinear-tire native env at ``n`` envs with random actions:
     one shared vehicle, a vehicle and mu drawn per row, and that with every context,
     actuator and sensor option on; then the BMW 320i preset (B = 1.35) shared, and
-    the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps. Two
-    groups of (label, env-steps/s) rows, each to be compared with its first row."""
+    the three CommonRoad cars and a mu drawn per row, both at 6 RK4 substeps; then the
+    BMW with the Magic Formula tire, the friction circle, load transfer, resistances
+    and all of them. Three groups of (label, env-steps/s) rows, each to be compared
+    with its first row."""
     from bicycle_env.vehicle.actuators import Actuators, ObservationNoise
     from bicycle_env.vehicle.distributions import VehicleDistribution
     from bicycle_env.vehicle.presets import preset
@@ -183,11 +197,27 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
     # (the report's B = 2 has a closed form: bicycle_env.vehicle.tires). The lightest of them
     # needs 6 RK4 substeps (the env's stiffness check), so both of their rows take 6.
     cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
+    bmw = preset("bmw_320i")
+    # The vehicle physics beyond the report's, on the BMW: its Magic Formula (the preset's
+    # PAC2002 coefficients), the friction circle, load transfer at CommonRoad vehicle 2's
+    # sprung-mass CG height h_s, and resistances. What a step costs does not depend on
+    # the resistances' values, so they are round figures of a saloon car.
+    loaded = bmw.replace(cg_height=BMW_320I_CG_HEIGHT)
+    resisted = bmw.replace(drag_area=SALOON_DRAG_AREA, rolling_resistance=SALOON_ROLLING_RESISTANCE)
     groups = (
         (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
          ("per row, context, actuators, noise", everything)),
-        (("BMW 320i (B = 1.35, 6 substeps) for all", {"params": preset("bmw_320i"), "substeps": 6}),
+        (("BMW 320i (B = 1.35, 6 substeps) for all", {"params": bmw, "substeps": 6}),
          ("CommonRoad cars and mu per row, 6 substeps", {"params": cars, "substeps": 6})),
+        (("BMW 320i, nonlinear tire, 6 substeps, for all", {"params": bmw, "substeps": 6}),
+         ("BMW 320i, magic_formula tire", {"params": bmw, "substeps": 6, "tire": "magic_formula"}),
+         ("BMW 320i, magic_formula_combined (friction circle)",
+          {"params": bmw, "substeps": 6, "tire": "magic_formula_combined"}),
+         ("BMW 320i, nonlinear, CG height (load transfer)", {"params": loaded, "substeps": 6}),
+         ("BMW 320i, nonlinear, drag and rolling resistance", {"params": resisted, "substeps": 6}),
+         ("BMW 320i, magic_formula_combined, CG height, resistances",
+          {"params": loaded.replace(drag_area=SALOON_DRAG_AREA, rolling_resistance=SALOON_ROLLING_RESISTANCE),
+           "substeps": 6, "tire": "magic_formula_combined"})),
     )
     measured = []
     for group in groups:
@@ -310,7 +340,7 @@ def estimate_seconds(target: int, repeats: int, skip_compile: bool, only: list[s
     if only:
         per_row = {"native-4096": native_4096 + ESTIMATE_S_PER_ENV,
                    "per-vehicle": 2 * (native_4096 + ESTIMATE_S_PER_ENV),
-                   "contexts": 5 * (_calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["contexts"]
+                   "contexts": 11 * (_calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["contexts"]
                                     + ESTIMATE_S_PER_ENV)}
         return sum(per_row[name] for name in set(only))
     seconds = max(2000, target // 20) * repeats / ESTIMATE_RATES["single"]
@@ -371,8 +401,8 @@ def run_only(names: list[str], calls: int, repeats: int, meta: dict, json_path: 
         rows.append({"row": "native, N=4096, random, a vehicle per row", "steps_per_s": own,
                      "x one vehicle": own / shared})
     if "contexts" in names:
-        # The report's vehicle (B = 2) and its distribution, then the CommonRoad cars
-        # (B = 1.35): each group's ratios are to its own first row.
+        # The report's vehicle (B = 2) and its distribution, the CommonRoad cars
+        # (B = 1.35), the BMW's physics options: each group's ratios are to its own first row.
         for group in context_rows(calls, repeats):
             shared = group[0][1]
             rows.append({"row": group[0][0], "steps_per_s": shared})

@@ -125,6 +125,8 @@ def test_tire_sweep_curves_match_closed_forms():
          road="double_lane_change"),
     dict(controllers={"steer": PathFollower()}),                  # no road
     dict(controllers={"torque_rear": SpeedHold(20.0)}),
+    # a schedule beside a controller that never hands the channel over
+    dict(inputs=({"torque_front": Schedule.constant(-500.0)},), controllers={"torque_front": SpeedHold(20.0)}),
     dict(initial_state={"speed": 20.0}),
     dict(duration=-1.0),
     dict(inputs=()),

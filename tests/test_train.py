@@ -169,26 +169,33 @@ def test_final_step_rounds_up_to_whole_rollouts():
     assert training.final_step(5000, 4096, UPDATE_STEPS) == 5000
 
 
+def stopping_after(steps: int):
+    """A stand-in for training.run_callbacks whose callback asks the run to stop, as
+    Ctrl-C does, once more than ``steps`` steps are done."""
+    original = training.run_callbacks
+
+    def run_callbacks(state):
+        callback = original(state)
+        on_step = callback._on_step
+
+        def step() -> bool:
+            if state.model.num_timesteps > steps:
+                state.stop_requested = True
+            return on_step()
+
+        callback._on_step = step
+        return callback
+
+    return run_callbacks
+
+
 def test_interrupted_and_resumed_run_continues_step_count_and_schedule(tmp_path, monkeypatch, capsys):
     timesteps, stop_at = 4 * UPDATE_STEPS, 2 * UPDATE_STEPS
     straight = tmp_path / "straight"
     training.train(training.parse_args(short_run_args(straight, timesteps, "--no-progress")))
 
     original = training.run_callbacks
-
-    def stop_after_two_updates(state):
-        callback = original(state)
-        on_step = callback._on_step
-
-        def step() -> bool:
-            if state.model.num_timesteps > stop_at:
-                state.stop_requested = True  # what Ctrl-C does
-            return on_step()
-
-        callback._on_step = step
-        return callback
-
-    monkeypatch.setattr(training, "run_callbacks", stop_after_two_updates)
+    monkeypatch.setattr(training, "run_callbacks", stopping_after(stop_at))
     resumed = tmp_path / "resumed"
     first = training.train(training.parse_args(short_run_args(resumed, timesteps, "--no-progress")))
     assert first["status"] == "interrupted" and first["num_timesteps"] == stop_at
@@ -403,3 +410,25 @@ def test_roads_goals_and_markdown_follow_the_rows():
     assert "    PPO completes >= 95% of laps on held-out circuits: NOT met (50%)" in markdown
     assert markdown.rstrip().endswith("training 368 s (12,001,280 steps, 32,609 steps/s), evaluation 133 s")
     assert not any(line != line.rstrip() for line in markdown.splitlines())
+
+
+def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypatch):
+    """Ctrl-C and --resume work for the roads task as for the lanes task: the resumed
+    run takes its task, tire and vehicle distribution from config.json (an
+    observation of another shape, or other vehicles, would not continue it)."""
+    update = 4 * training.PPOSettings().n_steps
+    out = tmp_path / "roads"
+    original = training.run_callbacks
+    monkeypatch.setattr(training, "run_callbacks", stopping_after(update))
+    argv = ["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution", "--timesteps", str(2 * update),
+            "--n-envs", "4", "--eval-every", "1000000", "--checkpoint-every", "1000000", "--out", str(out),
+            "--no-progress"]
+    first = training.train(training.parse_args(argv))
+    assert first["status"] == "interrupted" and first["num_timesteps"] == update
+    monkeypatch.setattr(training, "run_callbacks", original)
+    args = training.parse_args(["--resume", str(out), "--no-progress"])
+    assert (args.task, args.tire, args.vehicles, args.resumed_steps) == ("roads", "nonlinear", "distribution", update)
+    second = training.train(args)
+    assert second["status"] == "complete" and second["num_timesteps"] == 2 * update
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_id"] == "BicycleRoads-v0" and config["resumed_at"] == [update]

@@ -76,8 +76,8 @@ REWARD_TERMS = ("reward_progress", "reward_heading", "reward_speed", "reward_ste
 #: ``rolling_resistance_force`` the resistances along body x against vx [N]
 #: (dynamics.resistance_forces; 0 without them); ``fz_front`` and ``fz_rear`` the
 #: axle loads the tires had this step [N] (the static loads, or with a CG height those
-#: of the previous step's longitudinal acceleration: dynamics.axle_loads). Every key
-#: costs the single env's step about 90 ns (a numpy scalar and a dict entry, about 1 %).
+#: of the step's own longitudinal acceleration: dynamics.period_axle_loads). Every key
+#: costs the single env's step a numpy scalar and a dict entry, so info_keys= can drop them.
 INFO_KEYS = (
     STATE_NAMES
     + ("ay", "alpha_front", "alpha_rear", "fy_front", "fy_rear", "sideslip", "drag_force",

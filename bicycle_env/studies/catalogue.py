@@ -7,7 +7,8 @@ tests, each a function that builds a :class:`~bicycle_env.studies.scenario.Scena
   :func:`steer_sweep` (3.4) and the tire curves :data:`TIRE_CURVES_3_1` (3.1);
 * handling tests: :func:`iso4138_constant_speed` (steady-state circular driving,
   constant-speed steer ramp), :func:`iso7401_step_steer`, :func:`sine_with_dwell`
-  (FMVSS 126) and :func:`iso3888_double_lane_change` (closed loop).
+  (FMVSS 126), :func:`iso7975_braking_in_turn` (which only load transfer makes more
+  than a speed change) and :func:`iso3888_double_lane_change` (closed loop).
 
 The data classes (:mod:`bicycle_env.studies.scenario`) and the runner
 (:func:`~bicycle_env.studies.runner.run_scenario`) are re-exported here, so that
@@ -93,6 +94,19 @@ SWD_REFERENCE_LATERAL_ACCELERATION = 0.3 * GRAVITY
 SWD_AMPLITUDE_FACTOR = 6.5
 SWD_STEER_START = 0.5
 SWD_RECORD_AFTER = 2.5
+#: ISO 7975 braking in a turn: the circle's radius [m], the initial lateral
+#: acceleration [m/s^2] (the standard's 100 m and 5 m/s^2), the brake deceleration
+#: [m/s^2] (one of the standard's series, which runs from about 2 m/s^2 to the
+#: limit), the steer ramp's start and end [s], the brake onset [s] (after the steady
+#: approach has settled), the brake ramp time [s] and the time recorded after the
+#: onset [s] (the standard measures at 1 s).
+ISO7975_RADIUS = 100.0
+ISO7975_LATERAL_ACCELERATION = 5.0
+ISO7975_DECELERATION = 4.0
+ISO7975_STEER_RAMP = (0.5, 1.5)
+ISO7975_BRAKE_AT = 5.0
+ISO7975_BRAKE_RAMP_TIME = 0.15
+ISO7975_RECORD_AFTER = 2.0
 #: ISO 3888-1: entry speed [m/s] (see the scenario's notes for why not 80 km/h),
 #: course length [m] and the straight run-out recorded after it [m].
 DLC_SPEED = 60.0 / 3.6
@@ -344,6 +358,61 @@ def sine_with_dwell(speed: float = ISO_TEST_SPEED, params: VehicleParams | None 
     )
 
 
+def brake_torques(params: VehicleParams, deceleration: float) -> tuple[float, float]:
+    """Front and rear wheel torques [N m] (negative: braking) that decelerate the
+    vehicle at ``deceleration`` [m/s^2] on a straight, shared between the axles in
+    proportion to their loads under that deceleration (the ideal brake distribution:
+    both axles use the same share of their grip)."""
+    p = params
+    total = p.mass * deceleration
+    transfer = p.mass * p.cg_height * deceleration / p.wheelbase
+    front_share = (p.static_load_front + transfer) / (p.mass * GRAVITY)
+    return (-front_share * total * p.wheel_radius_front, -(1.0 - front_share) * total * p.wheel_radius_rear)
+
+
+def iso7975_braking_in_turn(speed: float | None = None, params: VehicleParams | None = None,
+                            radius: float = ISO7975_RADIUS,
+                            lateral_acceleration: float = ISO7975_LATERAL_ACCELERATION,
+                            deceleration: float = ISO7975_DECELERATION,
+                            brake_at: float = ISO7975_BRAKE_AT,
+                            ramp_time: float = ISO7975_BRAKE_RAMP_TIME) -> Scenario:
+    """ISO 7975 braking in a turn, open loop: a steady turn at ``lateral_acceleration``
+    on a circle of ``radius`` (the speed sqrt(ay R), or ``speed`` if given, held by a
+    SpeedHold), then at ``brake_at`` the steer is held and both axles brake at
+    ``deceleration`` (:func:`brake_torques`). metrics.braking_in_turn_metrics gives the
+    yaw-rate, lateral-acceleration and path-curvature ratios 1 s after the onset."""
+    params = params or VehicleParams()
+    speed = math.sqrt(lateral_acceleration * radius) if speed is None else finite_real("speed", speed)
+    if speed <= 0 or radius <= 0 or lateral_acceleration <= 0 or deceleration <= 0:
+        raise ValueError("speed, radius, lateral_acceleration and deceleration must be > 0")
+    steer = (lateral_acceleration / speed**2) * params.steady_state_steer(speed, 1.0)
+    torque_front, torque_rear = brake_torques(params, deceleration)
+    start, end = ISO7975_STEER_RAMP
+    return Scenario(
+        name="iso7975_braking_in_turn",
+        description=(f"ISO 7975 braking in a turn: {lateral_acceleration:g} m/s^2 at {speed:.2f} m/s "
+                     f"(steer {steer:.4f} rad), then {deceleration:g} m/s^2 of braking at {brake_at:g} s"),
+        duration=brake_at + ISO7975_RECORD_AFTER,
+        initial_state=_open_road_start(speed),
+        inputs=({"steer": Schedule.ramp(start, end, 0.0, steer),
+                 "torque_front": Schedule.step(torque_front, at=brake_at, ramp_time=ramp_time),
+                 "torque_rear": Schedule.step(torque_rear, at=brake_at, ramp_time=ramp_time)},),
+        controllers={"torque_front": SpeedHold(speed, until=brake_at)},
+        reference="ISO 7975 (braking in a turn, open-loop test method)",
+        notes=(
+            f"The steer for {lateral_acceleration:g} m/s^2 on a {radius:g} m circle comes from linear "
+            "theory (delta = (L + K_us V^2 / g) ay / V^2) and is held from the end of its ramp: the "
+            "standard finds it in a steady run on the circle; with nonlinear tires the radius differs.",
+            "A SpeedHold driver holds the speed until the brake onset, as the standard's driver "
+            "holds the initial state; from the onset both torques follow the brake schedule.",
+            f"The brakes reach {deceleration:g} m/s^2 on a straight road in {ramp_time:g} s, shared "
+            "in proportion to the axle loads under that deceleration; in the turn the tires' side "
+            "forces take part of it.",
+            "Road-wheel angle stands in for steering-wheel angle.",
+        ),
+    )
+
+
 def iso3888_double_lane_change(speed: float = DLC_SPEED,
                                follower: PathFollower | None = None) -> Scenario:
     """ISO 3888-1 double lane change driven by the reference path follower along the
@@ -381,6 +450,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "steer_sweep": steer_sweep,
     "iso4138_constant_speed": iso4138_constant_speed,
     "iso7401_step_steer": iso7401_step_steer,
+    "iso7975_braking_in_turn": iso7975_braking_in_turn,
     "sine_with_dwell": sine_with_dwell,
     "iso3888_double_lane_change": iso3888_double_lane_change,
 }

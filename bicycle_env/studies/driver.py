@@ -124,16 +124,26 @@ class SpeedHold:
         speed: target longitudinal speed [m/s].
         gain: speed-error feedback rate [1/s]; the error decays like exp(-gain t).
         max_torque: the torque saturates at +-max_torque [N m].
+        until: the time [s] from which the scenario's own schedule of the channel
+            drives it instead (a brake application after a steady approach, ISO
+            7975); None: the speed is held throughout.
     """
 
     speed: float
     gain: float = 2.0
     max_torque: float = DEFAULT_DRIVER_MAX_TORQUE
+    until: float | None = None
 
     def __post_init__(self) -> None:
         _positive("SpeedHold", "speed", self.speed)
         _positive("SpeedHold", "gain", self.gain)
         _positive("SpeedHold", "max_torque", self.max_torque)
+        if self.until is not None:
+            _positive("SpeedHold", "until", self.until, allow_zero=True)
+
+    def active(self, t: float) -> bool:
+        """Whether the controller drives its channel over the period starting at ``t`` [s]."""
+        return self.until is None or t < self.until
 
     def torque(self, info: Mapping[str, float], params: VehicleParams) -> float:
         """Front wheel torque [N m] for the vehicle described by ``info`` (needs

@@ -29,8 +29,9 @@ Understeer coefficient K_us [rad/g], three ways:
 
 ISO figures: :func:`step_steer_metrics` (ISO 7401), :func:`lateral_mode` (natural
 frequency and damping of the lateral modes from a step response),
-:func:`iso4138_metrics`, :func:`sine_with_dwell_metrics` (FMVSS 126) and
-:func:`double_lane_change_metrics` (ISO 3888-1).
+:func:`iso4138_metrics`, :func:`sine_with_dwell_metrics` (FMVSS 126),
+:func:`braking_in_turn_metrics` (ISO 7975) and :func:`double_lane_change_metrics`
+(ISO 3888-1).
 """
 
 from __future__ import annotations
@@ -70,6 +71,12 @@ SWD_MIN_DISPLACEMENT = 1.83
 #: A steer sample counts as nonzero above this fraction of the peak (for finding the
 #: start and end of steer when they are not given).
 SWD_STEER_ZERO_FRACTION = 1e-6
+
+# --- ISO 7975 braking in a turn -----------------------------------------------------
+#: The figures are taken this long after the brake onset [s] (the standard's t_n), and
+#: the initial state is the mean over this window before it [s].
+BRAKING_MEASURE_AFTER = 1.0
+BRAKING_INITIAL_WINDOW = 0.5
 
 # --- ISO 4138 -------------------------------------------------------------------
 #: Lateral accelerations [g] fitted for the understeer gradient (KusFit's odd cubic,
@@ -577,6 +584,43 @@ def sine_with_dwell_metrics(traj, steer_start: float | None = None,
     lateral = -math.sin(yaw0) * dx + math.cos(yaw0) * dy
     out["lateral_displacement"] = first_sign * lateral
     out["passes_displacement"] = bool(first_sign * lateral >= SWD_MIN_DISPLACEMENT)
+    return out
+
+
+# ---------------------------------------------------------------------------
+# ISO 7975 braking in a turn
+# ---------------------------------------------------------------------------
+
+def braking_in_turn_metrics(traj, brake_at: float, after: float = BRAKING_MEASURE_AFTER,
+                            window: float = BRAKING_INITIAL_WINDOW) -> dict[str, float]:
+    """ISO 7975 figures of a braking-in-a-turn run whose brakes come on at ``brake_at``
+    [s]: the initial values (means over ``window`` before the onset) of yaw rate r0,
+    lateral acceleration ay0, speed vx0 and sideslip; the same ``after`` [s] past the
+    onset (r1, ay1, vx1); the mean deceleration over that second from the states,
+    -(vx1 - vx0) / after; and the ratios
+
+        yaw_rate_ratio = r1 / r0,   lateral_acceleration_ratio = ay1 / ay0,
+        curvature_ratio = (r1 / vx1) / (r0 / vx0),
+
+    the last the path curvature's (yaw rate over speed, sideslip changes aside) after
+    over before: above 1 the car turns into the bend as it brakes, below 1 it runs
+    wide. A car that kept its path would have yaw_rate_ratio = vx1 / vx0."""
+    t = _time_of(traj)
+    if not (t[0] <= brake_at - window and brake_at + after <= t[-1]):
+        raise ValueError(f"the run ({t[0]:g}-{t[-1]:g} s) must cover {window:g} s before the onset at "
+                         f"{brake_at:g} s and {after:g} s after it")
+    before = (t >= brake_at - window) & (t < brake_at)
+    out: dict[str, float] = {"brake_at": float(brake_at), "after": float(after)}
+    for key, name in (("yaw_rate", "yaw_rate"), ("ay", "lateral_acceleration"), ("vx", "speed"),
+                      ("sideslip", "sideslip")):
+        values = np.asarray(traj[key], dtype=np.float64)
+        out[f"{name}_initial"] = float(np.mean(values[before]))
+        out[f"{name}_after"] = float(np.interp(brake_at + after, t, values))
+    out["deceleration"] = -(out["speed_after"] - out["speed_initial"]) / after
+    out["yaw_rate_ratio"] = out["yaw_rate_after"] / out["yaw_rate_initial"]
+    out["lateral_acceleration_ratio"] = out["lateral_acceleration_after"] / out["lateral_acceleration_initial"]
+    out["curvature_ratio"] = out["yaw_rate_ratio"] * out["speed_initial"] / out["speed_after"]
+    out["sideslip_change"] = out["sideslip_after"] - out["sideslip_initial"]
     return out
 
 

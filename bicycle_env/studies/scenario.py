@@ -203,7 +203,9 @@ class Scenario:
             from it and from ``controllers`` is held at 0. The number of mappings is
             the vehicle count: the understeer pair has two, run in lockstep.
         controllers: closed-loop channels, the same for every vehicle:
-            ``{"steer": PathFollower(...)}`` and/or ``{"torque_front": SpeedHold(...)}``.
+            ``{"steer": PathFollower(...)}`` and/or ``{"torque_front": SpeedHold(...)}``;
+            a SpeedHold with ``until`` hands its channel to the channel's schedule
+            from that time on (the schedule is not used before it).
         road: ``None`` (open road, the report's open-loop vehicle) or a road name the
             env accepts (``"double_lane_change"``, ...).
         reference: the report section or standard it reproduces.
@@ -252,8 +254,9 @@ class Scenario:
                 if not isinstance(schedule, Schedule):
                     raise ValueError(f"inputs[{k}][{channel!r}] must be a Schedule, got "
                                      f"{type(schedule).__name__}")
-                if channel in controllers:
-                    raise ValueError(f"channel {channel!r} has both a schedule and a controller")
+                if channel in controllers and getattr(controllers[channel], "until", None) is None:
+                    raise ValueError(f"channel {channel!r} has both a schedule and a controller (a SpeedHold "
+                                     "with until= hands its channel to the schedule)")
                 if channel in STEER_CHANNELS and schedule.peak >= 0.5 * math.pi:
                     raise ValueError(f"inputs[{k}][{channel!r}] reaches {schedule.peak} rad; "
                                      "steer must stay below pi/2")
@@ -296,9 +299,9 @@ class Scenario:
         ctrl = self.controllers.get(channel)
         if isinstance(ctrl, PathFollower):
             return ctrl.max_steer
-        if isinstance(ctrl, SpeedHold):
-            return ctrl.max_torque
         peaks = [v[channel].peak for v in self.inputs if channel in v]
+        if isinstance(ctrl, SpeedHold):
+            return max([ctrl.max_torque, *peaks])
         return max(peaks, default=0.0)
 
     def inputs_at(self, t: float, info: Mapping[str, float] | None = None, road=None,
@@ -324,7 +327,7 @@ class Scenario:
             if steer_ctrl is not None:
                 u[0] = steer_ctrl.steer(info, road, params)
             torque_ctrl = self.controllers.get("torque_front")
-            if torque_ctrl is not None:
+            if torque_ctrl is not None and torque_ctrl.active(t):
                 u[1] = torque_ctrl.torque(info, params)
         return u
 
