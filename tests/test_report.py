@@ -22,7 +22,7 @@ pytest.importorskip("matplotlib")
 K_US = 0.0904673  # rad/g, physics.md
 FIGURES = ("fig_2_baseline.png", "fig_3_1_tire_curves.png", "fig_3_2_gacc.png", "fig_3_3_kus.png",
            "fig_3_4_states.png", "fig_iso4138.png", "fig_iso7401.png", "fig_sine_with_dwell.png",
-           "fig_iso3888.png")
+           "fig_iso7975.png", "fig_iso3888.png")
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -48,6 +48,10 @@ def test_report_cli_writes_figures_and_summary(tmp_path):
     for key in ("yaw_rate_ratio_1_00", "yaw_rate_ratio_1_75", "lateral_displacement"):
         assert math.isfinite(summary["sine_with_dwell"][key])
     assert summary["iso3888"]["completed"]
+    braking = summary["iso7975"]
+    assert braking["deceleration"] == pytest.approx(braking["target_deceleration"], rel=0.03)
+    assert braking["curvature_ratio"] == pytest.approx(
+        braking["yaw_rate_ratio"] * braking["speed_initial"] / braking["speed_after"], rel=1e-12)
 
 
 def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
@@ -56,6 +60,10 @@ def test_report_accepts_tire_speed_and_parameter_overrides(tmp_path):
     args = parse_args(["--out", str(tmp_path), "--tire", "nonlinear", "--speed", "25",
                        "--mass", "2000", "--cornering-stiffness-rear", "120000"])
     assert args.mass == 2000.0 and args.cornering_stiffness_rear == 120000.0
+    # every tire model of the table, the Magic Formula ones included
+    assert parse_args(["--out", str(tmp_path), "--tire", "magic_formula_combined"]).tire == "magic_formula_combined"
+    with pytest.raises(ValueError, match="tire must be one of"):
+        generate(tmp_path, None, "square", progress=False)
     from bicycle_env import VehicleParams
 
     params = VehicleParams(mass=2000.0, cornering_stiffness_rear=120000.0)

@@ -14,7 +14,7 @@ writes into DIR:
 * ``fig_3_3_kus.png``: sections 1.2/3.3, the report's two-vehicle K_us against time
   (32 and 100 N m), beside the steady-state and analytic values;
 * ``fig_3_4_states.png``: section 3.4, Vx, Vy, r and psi, linear against nonlinear;
-* ``fig_iso4138.png``, ``fig_iso7401.png``, ``fig_sine_with_dwell.png``,
+* ``fig_iso4138.png``, ``fig_iso7401.png``, ``fig_sine_with_dwell.png``, ``fig_iso7975.png``,
   ``fig_iso3888.png``: one per handling test;
 * ``summary.json``: K_us three ways, Gacc LHS/RHS at the end of the section 3.2 run,
   every ISO figure, and the settings used.
@@ -43,6 +43,7 @@ import numpy as np
 from . import catalogue as scenarios, metrics
 from ..vehicle.params import GRAVITY, NEUTRAL_STEER_TOLERANCE, VehicleParams
 from ..vehicle.presets import PRESET_SOURCES, PRESETS, handling_summary, preset
+from ..vehicle.tires import TIRE_MODELS
 from ..common.cli import HelpFormatter, float_in, output_dir, require_extras
 from ..roads.road import Road
 
@@ -81,6 +82,7 @@ def build_scenarios(params: VehicleParams, speed: float | None = None) -> dict[s
         "iso4138": scenarios.iso4138_constant_speed(params=params, **kw),
         "iso7401": scenarios.iso7401_step_steer(params=params, **kw),
         "swd": scenarios.sine_with_dwell(params=params, **kw),
+        "iso7975": scenarios.iso7975_braking_in_turn(params=params, **kw),
         "dlc": scenarios.iso3888_double_lane_change(**kw),
     }
 
@@ -118,6 +120,7 @@ def compute_summary(runs: dict[str, Any], catalogue: dict[str, scenarios.Scenari
     steer_schedule = catalogue["iso7401"].inputs[0]["steer"]
     mode = metrics.lateral_mode(runs["iso7401"], steer_schedule.times[-1] + catalogue["iso7401"].dt)
     swd = metrics.sine_with_dwell_metrics(runs["swd"])
+    braking = metrics.braking_in_turn_metrics(runs["iso7975"], scenarios.ISO7975_BRAKE_AT)
     dlc = metrics.double_lane_change_metrics(runs["dlc"])
     t = pair[0].time
 
@@ -143,6 +146,7 @@ def compute_summary(runs: dict[str, Any], catalogue: dict[str, scenarios.Scenari
         "iso7401": {**step, "omega_n": mode["omega_n"], "zeta": mode["zeta"],
                     **closed_form_lateral_mode(params, step["speed"])},
         "sine_with_dwell": swd,
+        "iso7975": {**braking, "target_deceleration": scenarios.ISO7975_DECELERATION},
         "iso3888": {**dlc, "termination_reason": runs["dlc"].termination_reason},
         "scenarios": {key: sc.to_dict() for key, sc in catalogue.items()},
     }
@@ -167,6 +171,7 @@ def summary_table(summary: dict[str, Any]) -> str:
     kus = summary["kus_analytic"]
     steady = summary["kus_steady_state"]
     step = summary["iso7401"]
+    braking = summary["iso7975"]
 
     def series(key):
         return " / ".join(f"{summary[key][f't_{w:g}s']:.3f}" for w in KUS_REPORT_TIMES)
@@ -191,6 +196,11 @@ def summary_table(summary: dict[str, Any]) -> str:
         ("lateral modes from the step response: wn, zeta",
          f"{step['omega_n']:.3f} rad/s, {step['zeta']:.3f} (linear closed form "
          f"{step['omega_n_closed_form']:.3f}, {step['zeta_closed_form']:.3f})"),
+        (f"ISO 7975 braking in a turn, {braking['lateral_acceleration_initial']:.2f} m/s^2 at "
+         f"{braking['speed_initial']:.1f} m/s, then {braking['target_deceleration']:g} m/s^2: yaw-rate, "
+         "ay and path-curvature ratios 1 s after the onset",
+         f"{braking['yaw_rate_ratio']:.3f}, {braking['lateral_acceleration_ratio']:.3f}, "
+         f"{braking['curvature_ratio']:.3f}"),
     ]
     lines = ["| quantity | value |", "|---|---|"] + [f"| {q} | {v} |" for q, v in rows]
     return "\n".join(lines)
@@ -414,6 +424,39 @@ def fig_iso7401(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Pat
     return _save(fig, out, "fig_iso7401.png")
 
 
+def fig_iso7975(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
+    """Yaw rate beside the yaw rate that would keep the initial path at the falling
+    speed (r0 vx / vx0: above it the car turns in), lateral acceleration and speed,
+    and the axle loads (which move only with a CG height), around the brake onset."""
+    traj = runs["iso7975"]
+    res = summary["iso7975"]
+    t = traj.time - res["brake_at"]
+    shown = t >= -1.0
+    path_held = res["yaw_rate_initial"] * np.asarray(traj["vx"]) / res["speed_initial"]
+    fig, axes = plt.subplots(4, 1, figsize=(FIGURE_SIZE[0], FIGURE_SIZE[1] * 1.2), sharex=True)
+    axes[0].plot(t[shown], traj["yaw_rate"][shown], label="yaw rate")
+    axes[0].plot(t[shown], path_held[shown], "k:", label="the initial path at this speed, $r_0 V_x / V_{x0}$")
+    axes[0].set_ylabel("$r$ [rad/s]")
+    axes[0].set_title(f"ISO 7975 braking in a turn ({tire} tires, CG height "
+                      f"{summary['params']['cg_height']:g} m): {res['target_deceleration']:g} m/s$^2$ from "
+                      f"{res['lateral_acceleration_initial']:.2f} m/s$^2$ at {res['speed_initial']:.1f} m/s; "
+                      f"path curvature x{res['curvature_ratio']:.3f} at 1 s", fontsize=9)
+    axes[1].plot(t[shown], traj["ay"][shown])
+    axes[1].set_ylabel("$a_y$ [m/s$^2$]")
+    axes[2].plot(t[shown], traj["vx"][shown])
+    axes[2].set_ylabel("$V_x$ [m/s]")
+    axes[3].plot(t[shown], traj["fz_front"][shown], label="front")
+    axes[3].plot(t[shown], traj["fz_rear"][shown], label="rear")
+    axes[3].set_ylabel("axle load [N]")
+    for ax in axes:
+        ax.axvline(res["after"], color="grey", ls="--", lw=1)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="best")
+    axes[3].legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("Time from the brake onset [s] (dashed: the standard's 1 s)")
+    return _save(fig, out, "fig_iso7975.png")
+
+
 def fig_swd(plt, runs, out: Path, summary: dict[str, Any], tire: str) -> Path:
     traj = runs["swd"]
     res = summary["sine_with_dwell"]
@@ -504,15 +547,15 @@ def generate(out_dir, params: VehicleParams | None = None, tire: str = "linear",
     returns the summary (with ``figures``, the PNG paths, and ``elapsed_s``)."""
     start = time.perf_counter()
     params = params or VehicleParams()
-    if tire not in ("linear", "nonlinear"):
-        raise ValueError(f"tire must be 'linear' or 'nonlinear', got {tire!r}")
+    if tire not in TIRE_MODELS:
+        raise ValueError(f"tire must be one of {sorted(TIRE_MODELS)}, got {tire!r}")
     if speed is not None and not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be a positive finite number of m/s, got {speed!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     catalogue = build_scenarios(params, speed)
     figures = ("baseline", "tire curves", "Gacc", "K_us", "states", "ISO 4138", "ISO 7401",
-               "sine with dwell", "ISO 3888")
+               "sine with dwell", "ISO 7975", "ISO 3888")
     advance, close = _progress_bar(len(catalogue) + len(figures) + 1, progress)
     try:
         runs = run_all(catalogue, params, tire, advance)
@@ -529,6 +572,7 @@ def generate(out_dir, params: VehicleParams | None = None, tire: str = "linear",
                 lambda: fig_iso4138(plt, runs, out, summary, params, tire),
                 lambda: fig_iso7401(plt, runs, out, summary, tire),
                 lambda: fig_swd(plt, runs, out, summary, tire),
+                lambda: fig_iso7975(plt, runs, out, summary, tire),
                 lambda: fig_dlc(plt, runs, out, summary, tire))):
             paths.append(str(draw()))
             plt.close("all")
@@ -601,8 +645,10 @@ def build_parser() -> argparse.ArgumentParser:
         description="Regenerate the seed report's figures (sections 3.1-3.4) and the ISO "
                     "handling tests' figures as PNG, with summary.json; print the headline numbers.")
     parser.add_argument("--out", type=output_dir, required=True, help="output directory (created if missing)")
-    parser.add_argument("--tire", choices=("linear", "nonlinear"), default="linear",
-                        help="tire model of every run but section 3.4, which runs both")
+    parser.add_argument("--tire", choices=sorted(TIRE_MODELS), default="linear",
+                        help="tire model of every run but section 3.4, which runs the report's two "
+                             "(bicycle_env.vehicle.tires.TIRE_MODELS; a vehicle without Magic Formula "
+                             "coefficients gets those of its cornering stiffness and shape factor)")
     low, high = SPEED_RANGE
     parser.add_argument("--speed", type=float_in(low, high, low_open=False, unit="m/s"), default=None,
                         help=f"initial / test speed of every scenario [m/s], {low:g}-{high:g} (default: each "
