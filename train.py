@@ -37,7 +37,7 @@ pursuit on the task's roads, its held-out circuits included (``python -m
 agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
 task's goals, met or not), ``real_roads.md`` (the same as Markdown) and
 ``monza_lap.png`` (one Monza lap of PPO and the MPC) in place of ``eval.json`` and
-``lap.png``. ``--vehicles distribution`` (roads only) trains on a vehicle drawn per
+``lap.png``. ``--vehicles distribution`` (roads, with ``--tire nonlinear``) trains on a vehicle drawn per
 episode (four cars of ``bicycle_env.PRESETS``, mu ~ U(0.5, 1.05)), into
 ``runs/ppo_roads_<tire>_distribution``, and adds a table of PPO and the LQR (given
 the true vehicle) on the held-out circuits in each car at mu 1.0 and 0.6.
@@ -191,7 +191,9 @@ def roads_goals(table: list[dict]) -> dict[str, tuple[bool, str]]:
     held_laps = sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1)
     ratios = {name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"] for name in real}
     worst = max(ratios, key=ratios.get)
-    profile = {name: ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real}
+    # A road PPO left has no mean speed of a lap: the completion goal counts it.
+    profile = {name: ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real
+               if ppo[name]["completed"] == 1.0} or {"no road completed": 0.0}
     slowest = min(profile, key=profile.get)
     return {
         "PPO completes every trained road and the generated held-out roads":

@@ -115,7 +115,8 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
     ax_lane.set_ylim(-LANE_PANEL_MARGIN * widest, LANE_PANEL_MARGIN * widest)
     ax_lane.set_ylabel("offset [m]")
     edges = (f"lane edges at +-{half:.2f} m" if np.allclose(left, half) and np.allclose(right, half)
-             else f"lane edges {float(np.min(right)):.1f} to {widest:.1f} m from the centreline")
+             else f"lane edges {min(float(np.min(left)), float(np.min(right))):.1f} to {widest:.1f} m "
+                  "from the centreline")
     ax_lane.set_title(f"the lane unrolled: {edges}", fontsize="small")
     ax_lane.grid(True, alpha=0.3)
     ax_err.set_xlabel("arc length s [m]")
@@ -127,9 +128,10 @@ def plot_lap(road, trajectories: Mapping[str, Mapping[str, np.ndarray]], path,
 
 
 def _broken_at_wraps(s: np.ndarray, *columns: np.ndarray) -> list[np.ndarray]:
-    """``s`` and ``columns`` with a NaN inserted wherever s falls (a closed road's lap
-    line): a line along s then ends at the lap's end instead of crossing the panel."""
-    wraps = np.flatnonzero(np.diff(s) < 0.0) + 1
+    """``s`` and ``columns`` with a NaN inserted wherever s falls back by more than half
+    its span (a closed road's lap line): a line along s then ends at the lap's end
+    instead of crossing the panel."""
+    wraps = np.flatnonzero(np.diff(s) < -0.5 * np.ptp(s)) + 1
     return [np.insert(np.asarray(c, dtype=np.float64), wraps, np.nan) for c in (s, *columns)]
 
 

@@ -263,6 +263,14 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
     if not held_out_seeds:
         return
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
+    if task == "roads":
+        # A roads-task agent's observation needs a road's speed profile, which the
+        # env's seeded random roads lack: the same roads, generated and fixed.
+        generated = sets.generated_roads(len(held_out_seeds), held_out_seeds[0])
+        for agent in agents:
+            results = [drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir) for road in generated]
+            yield held_out, agent, pooled(results, 0.05)
+        return
     for agent in agents:
         yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
 
@@ -330,7 +338,7 @@ def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path
     return out
 
 
-SPREAD_HEADER = ("| seed | training [s] | steps/s | trained roads completed | held-out laps completed | "
+SPREAD_HEADER = ("| seed | training [s] | steps/s | trained and generated roads completed | held-out laps completed | "
                  "RMS lat on real roads, PPO (MPC) [m] | PPO / MPC RMS, median | worst | "
                  "mean speed / profile, lowest |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|")
 

@@ -198,8 +198,15 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
             parser.error(f"--resume {args.resume}: no saved model.zip and vecnormalize.pkl to continue from")
         if config.get("status") == "complete":
             parser.error(f"--resume {args.resume}: that run is complete")
+        if "env" in config:
+            parser.error(f"--resume {args.resume}: that run trained on envs of its own (config.json's env); "
+                         "the command that made it resumes it")
         for key in RUN_SETTINGS:
             setattr(args, key, config["args"].get(key, LEGACY_SETTINGS.get(key)))
+        recorded = recorded_env_kwargs(task_env(args.task, args.tire, args.vehicles)[1], args.vehicles)
+        if "env_kwargs" in config and config["env_kwargs"] != recorded:
+            parser.error(f"--resume {args.resume}: the run trained with env kwargs {config['env_kwargs']}, "
+                         f"this version would resume it with {recorded}")
         args.out = args.resume
         args.resumed_steps = int(config["num_timesteps"])
         args.resume_count = len(config.get("resumed_at", [])) + 1
@@ -207,6 +214,8 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
     if args.vehicles != "nominal" and args.task != "roads":
         parser.error("--vehicles distribution is for --task roads (python -m agents.robustness trains the lanes "
                      "task on vehicle distributions)")
+    if args.vehicles != "nominal" and args.tire == "linear":
+        parser.error("--vehicles distribution draws mu, which the linear tire ignores: add --tire nonlinear")
     if args.timesteps is None:
         args.timesteps = DEFAULT_TIMESTEPS[args.task]
     if args.eval_every is None:

@@ -45,7 +45,7 @@ def capture(monkeypatch, module, attribute="_save"):
 def test_report_figures_label_every_axis_and_show_the_iso4138_run(tmp_path, monkeypatch):
     figures = capture(monkeypatch, report)
     report.generate(tmp_path, progress=False)
-    assert len(figures) == 9
+    assert len(figures) == 10
     for name, axes in figures.items():
         for ax in axes:
             label = ax.ylabel
@@ -56,6 +56,11 @@ def test_report_figures_label_every_axis_and_show_the_iso4138_run(tmp_path, monk
     simulated = next(line for line in steer_panel.lines if "simulated" in line.label)
     assert simulated.marker not in (None, "None", "")
     assert any("theory" in ax.ylabel for ax in iso4138)
+    # braking in a turn: the yaw rate beside the one that keeps the initial path, and the axle loads
+    yaw_panel = figures["fig_iso7975.png"][0]
+    labels = {line.label for line in yaw_panel.lines}
+    assert {"yaw rate", "the initial path at this speed, $r_0 V_x / V_{x0}$"} <= labels
+    assert any("axle load" in ax.ylabel for ax in figures["fig_iso7975.png"])
 
 
 def test_lap_plot_draws_lane_edges_and_keeps_overlapping_paths_visible(tmp_path, monkeypatch):

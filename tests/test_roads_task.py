@@ -16,7 +16,6 @@ from bicycle_env.envs.roads_task import (
     ROADS_PREVIEW_DISTANCES,
     ROADS_SPEED_LIMITS,
     braking_preview_distance,
-    roads_task_kwargs,
 )
 from bicycle_env.envs.spec import CURVATURE_SCALINGS
 from bicycle_env.roads import sets

@@ -286,7 +286,7 @@ def test_training_without_tqdm_runs_without_the_bar(tmp_path, monkeypatch, capsy
     assert bar_states(captured.out) == []
 
 
-def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_path):
+def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_path, monkeypatch):
     """A few updates of --task roads (BicycleRoads-v0 through the native env): the run
     records its task, and the real-roads evaluation drives the agent on a road it
     never trained on with the roads task's observation (road speed, signed-sqrt
@@ -316,6 +316,10 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     assert row["steps"] > 0 and 0.0 <= row["completed"] <= 1.0
     with pytest.raises(ValueError):  # the lanes observation is another shape
         real_roads.drive("ppo", [0], "linear", real_roads.road_kwargs("ppo", road, "lanes"), out)
+    # the report table's generated held-out row drives a roads agent on fixed generated roads
+    monkeypatch.setattr(real_roads, "real_roads", lambda: [])
+    (name, agent, held_out), = real_roads.rows(["ppo"], "linear", out, held_out_seeds=[10_000, 10_001])
+    assert name == "generated, seeds 10000-10001" and agent == "ppo" and held_out["episodes"] == 2
     assert gym.spec("BicycleRoads-v0").max_episode_steps > 1000
 
 
@@ -365,11 +369,14 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
     assert "| 0.6 | lqr | 2 | 100% |" in real_roads.format_friction_row(*table[2])
 
 
-def test_vehicle_distribution_is_refused_for_the_lanes_task(capsys):
+def test_vehicle_distribution_is_refused_for_the_lanes_task_and_the_linear_tire(capsys):
     with pytest.raises(SystemExit) as refused:
         training.parse_args(["--vehicles", "distribution"])
     assert refused.value.code == 2
     assert "--vehicles distribution is for --task roads" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        training.parse_args(["--task", "roads", "--vehicles", "distribution"])
+    assert "the linear tire ignores" in capsys.readouterr().err
 
 
 def _roads_row(road, agent, completed=1.0, rms=0.01, mean_speed=16.0, profile_speed=16.0):
@@ -432,3 +439,28 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     assert second["status"] == "complete" and second["num_timesteps"] == 2 * update
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["resumed_at"] == [update]
+
+
+def test_resume_refuses_a_run_whose_env_kwargs_this_version_would_change(tmp_path, capsys, monkeypatch):
+    """A resumed run rebuilds its envs from its settings: where config.json's env
+    kwargs differ from what those settings now give (the distribution's range moved),
+    or the run trained on envs of its own (config.json's env), --resume refuses."""
+    out = tmp_path / "run"
+    args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
+                                "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
+                                "--checkpoint-every", "1000000",
+                                "--out", str(out), "--no-progress"])
+    training.train(args)
+    config = json.loads((out / "config.json").read_text())
+    config["status"] = "interrupted"
+    (out / "config.json").write_text(json.dumps(config))
+    assert training.parse_args(["--resume", str(out)]).vehicles == "distribution"  # unchanged: accepted
+    monkeypatch.setattr(training, "DISTRIBUTION_MU", (0.3, 1.05))
+    with pytest.raises(SystemExit):
+        training.parse_args(["--resume", str(out)])
+    assert "trained with env kwargs" in capsys.readouterr().err
+    monkeypatch.undo()
+    (out / "config.json").write_text(json.dumps({**config, "env": {"made by": "agents.robustness"}}))
+    with pytest.raises(SystemExit):
+        training.parse_args(["--resume", str(out)])
+    assert "envs of its own" in capsys.readouterr().err

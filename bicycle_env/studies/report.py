@@ -1,6 +1,6 @@
 """Regenerate the report's figures and the handling tests' figures.
 
-    python -m bicycle_env.studies.report --out DIR [--tire linear|nonlinear] [--speed V]
+    python -m bicycle_env.studies.report --out DIR [--tire MODEL] [--speed V]
                                  [--vehicle PRESET] [--mass 3090 --a 1.65 ... any VehicleParams field]
     python -m bicycle_env.studies.report --list-vehicles
 

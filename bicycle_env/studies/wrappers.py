@@ -73,7 +73,7 @@ class ScenarioReplay(gym.Wrapper):
         self._n_action = len(CHANNELS) if base.full_inputs else 2
         # Channel order (steer, torque_front, torque_rear, steer_rear) = the action's.
         for k, (channel, attribute) in enumerate(zip(CHANNELS, _LIMIT_ATTRIBUTES)):
-            if channel in scenario.controllers:
+            if channel in scenario.controllers and getattr(scenario.controllers[channel], "until", None) is None:
                 continue  # a closed-loop command saturates at the env's limit like an agent's
             schedule = scenario.schedule(channel, vehicle)
             peak = 0.0 if schedule is None else schedule.peak
