@@ -181,19 +181,12 @@ def roads_markdown(report: dict) -> str:
 
 def roads_goals(table: list[dict]) -> dict[str, tuple[bool, str]]:
     """The roads task's goals (#23), each (met, what was measured), from the table's rows."""
-    rows = {(r["road"], r["agent"]): r for r in table}
-    roads = sorted({r["road"] for r in table}, key=[r["road"] for r in table].index)
-    trained = [name for name in roads if "held out" not in name]
-    held_out = [name for name in roads if "held out" in name]
-    real = [name for name in roads if not name.startswith("generated")]
-    ppo = {name: rows[(name, "ppo")] for name in roads}
-    missed = [name for name in trained if ppo[name]["completed"] < 1.0]
-    held_laps = sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1)
-    ratios = {name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"] for name in real}
+    from agents.real_roads import TaskFigures
+
+    figures = TaskFigures.of(table)
+    missed, held_laps, ratios = figures.missed, figures.held_out_laps, figures.mpc_ratios
     worst = max(ratios, key=ratios.get)
-    # A road PPO left has no mean speed of a lap: the completion goal counts it.
-    profile = {name: ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real
-               if ppo[name]["completed"] == 1.0} or {"no road completed": 0.0}
+    profile = figures.profile_ratios or {"no road completed": 0.0}
     slowest = min(profile, key=profile.get)
     return {
         "PPO completes every trained road and the generated held-out roads":

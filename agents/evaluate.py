@@ -475,24 +475,23 @@ def record_frames(policy_or_name, env_id: str | None = None, seed: int = HELD_OU
 
 
 def write_frame_strip(policy_or_name, path, env_id: str | None = None, seed: int = HELD_OUT_SEED_START,
-                      tire: str | None = None, n_frames: int = STRIP_FRAMES, title: str | None = None,
-                      env_kwargs: Mapping[str, Any] | None = None) -> Path:
+                      tire: str | None = None, n_frames: int = STRIP_FRAMES, title: str | None = None) -> Path:
     """Save ``n_frames`` evenly spaced frames of one episode as one tiled PNG."""
     if isinstance(n_frames, bool) or not isinstance(n_frames, int) or n_frames < 1:
         raise ValueError(f"n_frames must be an integer >= 1, got {n_frames!r}")
-    frames, times = record_frames(policy_or_name, env_id, seed, tire, env_kwargs=env_kwargs)
+    frames, times = record_frames(policy_or_name, env_id, seed, tire)
     picks = np.unique(np.linspace(0, len(frames) - 1, n_frames).round().astype(int))
     return save_frame_strip([frames[k] for k in picks], path, [times[k] for k in picks],
                             columns=STRIP_COLUMNS, title=title)
 
 
 def write_video(policy_or_name, path, env_id: str | None = None, seed: int = HELD_OUT_SEED_START,
-                tire: str | None = None, env_kwargs: Mapping[str, Any] | None = None) -> Path | None:
+                tire: str | None = None) -> Path | None:
     """Save one episode as a video: ``.mp4`` through imageio (with its ffmpeg
     plugin), else a ``.gif`` through imageio or Pillow. Returns the path written, or
     None when neither library is installed."""
     path = Path(path)
-    frames, times = record_frames(policy_or_name, env_id, seed, tire, every=VIDEO_STEP_STRIDE, env_kwargs=env_kwargs)
+    frames, times = record_frames(policy_or_name, env_id, seed, tire, every=VIDEO_STEP_STRIDE)
     fps = 1.0 / (times[1] - times[0]) if len(times) > 1 else 1.0
     try:
         import imageio.v2 as imageio
@@ -544,15 +543,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Its observation needs a road's speed profile, which the seeded random roads here lack.
         parser.error(f"{args.directory} is a --task roads run: python -m agents.real_roads --ppo "
                      f"{args.directory} --roads task evaluates it on the roads task's roads")
-    env_kwargs: dict[str, Any] = {}
     seeds = list(range(args.seed_start, args.seed_start + args.episodes))
     agents: dict[str, Policy | str] = {}
     if (args.directory / MODEL_FILE).is_file():
-        agents[PPO_NAME] = PPOPolicy.load(args.directory, env_id, env_kwargs=env_kwargs)
+        agents[PPO_NAME] = PPOPolicy.load(args.directory, env_id)
     else:
         print(f"no {MODEL_FILE} in {args.directory}: evaluating the baselines only", file=sys.stderr)
     agents.update({name: name for name in BASELINES})
-    results = compare(agents, env_id, seeds, env_kwargs=env_kwargs, keep_trajectories=not args.no_frames)
+    results = compare(agents, env_id, seeds, keep_trajectories=not args.no_frames)
     print_table(results)
     out = write_json(results, args.directory / f"eval_{args.tire}.json", env_id=env_id,
                      tire=args.tire, seeds=seeds)
@@ -562,11 +560,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args.no_frames:
         print("wrote", plot_first_lap(results, args.directory / f"lap_{args.tire}.png"))
         print("wrote", write_frame_strip(agents[shown], args.directory / f"frames_{args.tire}.png",
-                                         env_id, seeds[0], title=f"{shown} on {env_id}, seed {seeds[0]}",
-                                         env_kwargs=env_kwargs))
+                                         env_id, seeds[0], title=f"{shown} on {env_id}, seed {seeds[0]}"))
     if args.video:
-        video = write_video(agents[shown], args.directory / f"episode_{args.tire}", env_id, seeds[0],
-                            env_kwargs=env_kwargs)
+        video = write_video(agents[shown], args.directory / f"episode_{args.tire}", env_id, seeds[0])
         print(f"wrote {video}" if video else "no video: install imageio (or Pillow) for --video")
     return 0
 

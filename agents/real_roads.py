@@ -49,6 +49,7 @@ import json
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -243,6 +244,18 @@ def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None 
     return kwargs
 
 
+def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir: Path | None,
+                vehicles: Sequence[VehicleParams | None] = (None,)) -> dict[str, Any]:
+    """One episode of ``agent`` on each road in each vehicle (None: the env's default),
+    as :func:`road_kwargs` sets it up, pooled into one row, with ``profile_speed``: the
+    speed profile's mean speed over the roads (a lap of a circuit)."""
+    results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params), ppo_dir)
+               for road in roads for params in vehicles]
+    row = results[0] if len(results) == 1 else pooled(results, 0.05)
+    row["profile_speed"] = sum(r.length for r in roads) / sum(lap_time(r) for r in roads)
+    return row
+
+
 def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
          held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report"):
     """(road, agent, result) for every real road and the generated held-out roads;
@@ -251,11 +264,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
     if roads == "task":
         for row_name, row_roads in task_roads(held_out_seeds):
             for agent in agents:
-                results = [drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir) for road in row_roads]
-                row = results[0] if len(results) == 1 else pooled(results, 0.05)
-                # The speed profile's mean speed over the whole road (a lap of a circuit).
-                row["profile_speed"] = sum(r.length for r in row_roads) / sum(lap_time(r) for r in row_roads)
-                yield row_name, agent, row
+                yield row_name, agent, drive_roads(agent, row_roads, tire, task, ppo_dir)
         return
     for road_name, road in real_roads():
         for agent in agents:
@@ -268,8 +277,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         # env's seeded random roads lack: the same roads, generated and fixed.
         generated = sets.generated_roads(len(held_out_seeds), held_out_seeds[0])
         for agent in agents:
-            results = [drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir) for road in generated]
-            yield held_out, agent, pooled(results, 0.05)
+            yield held_out, agent, drive_roads(agent, generated, tire, task, ppo_dir)
         return
     for agent in agents:
         yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
@@ -285,11 +293,7 @@ def friction_rows(agents: Sequence[str], tire: str, ppo_dir: Path | None, preset
     for mu in mus:
         vehicles = [preset(name).replace(mu=float(mu)) for name in presets]
         for agent in agents:
-            results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params), ppo_dir)
-                       for road in circuits for params in vehicles]
-            row = pooled(results, 0.05)
-            row["profile_speed"] = sum(r.length for r in circuits) / sum(lap_time(r) for r in circuits)
-            yield mu, agent, row
+            yield mu, agent, drive_roads(agent, circuits, tire, task, ppo_dir, vehicles)
 
 
 def _ended(failures: Sequence[tuple[str, float]]) -> str:
@@ -343,28 +347,56 @@ SPREAD_HEADER = ("| seed | training [s] | steps/s | trained and generated roads 
                  "mean speed / profile, lowest |\n|---:|---:|---:|---:|---:|---:|---:|---|---:|")
 
 
+@dataclass(frozen=True)
+class TaskFigures:
+    """PPO on a roads-task table (the rows of :func:`rows` with ``roads="task"``): the
+    row names by kind, the trained rows it did not complete, its completion of the
+    held-out circuits' laps, its RMS lateral error over the MPC's per real road, and
+    its mean speed over the profile's per real road it completed (a road it left has
+    no lap's mean speed; the completion counts it)."""
+
+    trained: tuple[str, ...]
+    real: tuple[str, ...]
+    missed: tuple[str, ...]
+    held_out_laps: float
+    mpc_ratios: dict[str, float]
+    profile_ratios: dict[str, float]
+
+    @classmethod
+    def of(cls, table: Sequence[dict[str, Any]]) -> "TaskFigures":
+        rows = {(r["road"], r["agent"]): r for r in table}
+        roads = list(dict.fromkeys(r["road"] for r in table))
+        trained = tuple(name for name in roads if "held out" not in name)
+        held_out = [name for name in roads if "held out" in name]
+        real = tuple(name for name in roads if not name.startswith("generated"))
+        ppo = {name: rows[(name, PPO)] for name in roads}
+        return cls(trained=trained, real=real,
+                   missed=tuple(name for name in trained if ppo[name]["completed"] < 1.0),
+                   held_out_laps=sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1),
+                   mpc_ratios={name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"]
+                               for name in real},
+                   profile_ratios={name: ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real
+                                   if ppo[name]["completed"] == 1.0})
+
+
 def spread_row(seed: int, report: dict[str, Any]) -> str:
     """One row of :data:`SPREAD_HEADER` from a roads run's real_roads.json contents:
     PPO's completion (trained roads, held-out circuits), its RMS lateral error pooled
     over the real roads' steps, its ratio to the MPC's per real road, and its speed."""
+    figures = TaskFigures.of(report["rows"])
     rows = {(r["road"], r["agent"]): r for r in report["rows"]}
-    roads = list(dict.fromkeys(r["road"] for r in report["rows"]))
-    real = [name for name in roads if not name.startswith("generated")]
-    trained = [name for name in roads if "held out" not in name]
-    held_out = [name for name in roads if "held out" in name]
-    ppo = {name: rows[(name, PPO)] for name in roads}
 
     def pooled_rms(agent: str) -> float:
-        runs = [rows[(name, agent)] for name in real]
+        runs = [rows[(name, agent)] for name in figures.real]
         return math.sqrt(sum(r["rms_lateral_error"] ** 2 * r["steps"] for r in runs) / sum(r["steps"] for r in runs))
 
-    ratios = {name: ppo[name]["rms_lateral_error"] / rows[(name, "mpc")]["rms_lateral_error"] for name in real}
+    ratios = figures.mpc_ratios
     worst = max(ratios, key=ratios.get)
-    speed = min(ppo[name]["mean_speed"] / ppo[name]["profile_speed"] for name in real)
-    completed = sum(ppo[name]["completed"] == 1.0 for name in trained)
-    held_laps = sum(ppo[name]["completed"] for name in held_out) / max(len(held_out), 1)
+    speed = min(figures.profile_ratios.values(), default=0.0)
+    completed = len(figures.trained) - len(figures.missed)
     return (f"| {seed} | {report['train_seconds']:.0f} | {report['steps_per_second']:,.0f} | "
-            f"{completed} of {len(trained)} | {held_laps:.0%} | {pooled_rms(PPO):.3f} ({pooled_rms('mpc'):.3f}) | "
+            f"{completed} of {len(figures.trained)} | {figures.held_out_laps:.0%} | "
+            f"{pooled_rms(PPO):.3f} ({pooled_rms('mpc'):.3f}) | "
             f"{float(np.median(list(ratios.values()))):.1f}x | {worst.split(' (')[0]} {ratios[worst]:.1f}x | "
             f"{speed:.0%} |")
 

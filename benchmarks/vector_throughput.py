@@ -216,8 +216,7 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
          ("BMW 320i, nonlinear, CG height (load transfer)", {"params": loaded, "substeps": 6}),
          ("BMW 320i, nonlinear, drag and rolling resistance", {"params": resisted, "substeps": 6}),
          ("BMW 320i, magic_formula_combined, CG height, resistances",
-          {"params": loaded.replace(drag_area=SALOON_DRAG_AREA, rolling_resistance=SALOON_ROLLING_RESISTANCE),
-           "substeps": 6, "tire": "magic_formula_combined"})),
+          {"params": resisted.replace(cg_height=BMW_320I_CG_HEIGHT), "substeps": 6, "tire": "magic_formula_combined"})),
     )
     measured = []
     for group in groups:

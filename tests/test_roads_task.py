@@ -22,6 +22,8 @@ from bicycle_env.roads import sets
 
 pytest.importorskip("scipy")  # the circuits are fitted with scipy
 
+from test_vector_env import MODES, assert_same_run, make_pair  # noqa: E402
+
 
 def preview_entries(env_kwargs: dict, n_preview: int) -> np.ndarray:
     env = gym.make("BicyclePlanar-v0", **env_kwargs)
@@ -133,25 +135,13 @@ def test_the_road_set_is_drawn_uniformly():
     assert np.all(np.abs(counts - 40) <= 4.5 * sd), counts
 
 
-@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.name)
 def test_native_env_equals_sync_of_single_envs_step_for_step(mode):
     """The task's every option on (road set, road speed and its preview, random starts,
     signed-sqrt curvature): native = SyncVectorEnv of gym.make envs, everything returned."""
-    from gymnasium.utils.env_checker import data_equivalence
-    from gymnasium.vector import AutoresetMode
-
-    mode = AutoresetMode(mode)
-    sync = gym.make_vec("BicycleRoads-v0", 4, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode})
-    native = gym.make_vec("BicycleRoads-v0", 4, vectorization_mode="vector_entry_point", autoreset_mode=mode)
-    assert data_equivalence(sync.reset(seed=21), native.reset(seed=21), exact=True)
-    rng = np.random.default_rng(2)
-    done = 0
-    for step in range(250):
-        actions = rng.uniform(-1, 1, (4, 2)).astype(np.float32)
-        out_sync, out_native = sync.step(actions), native.step(actions)
-        assert data_equivalence(out_sync, out_native, exact=True), f"step {step} differs"
-        done += int(np.sum(out_sync[2]))
-    assert done >= 4, "the run should see autoresets"
+    sync, native = make_pair("BicycleRoads-v0", 4, mode)
+    terminations, _ = assert_same_run(sync, native, steps=250, seed=21, scale=1.0, action_seed=2)
+    assert terminations >= 4, "the run should see autoresets"
     sync.close()
     native.close()
 

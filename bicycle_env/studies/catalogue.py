@@ -365,8 +365,8 @@ def brake_torques(params: VehicleParams, deceleration: float) -> tuple[float, fl
     both axles use the same share of their grip)."""
     p = params
     total = p.mass * deceleration
-    transfer = p.mass * p.cg_height * deceleration / p.wheelbase
-    front_share = (p.static_load_front + transfer) / (p.mass * GRAVITY)
+    load_front, load_rear = p.axle_loads(-deceleration)
+    front_share = load_front / (load_front + load_rear)
     return (-front_share * total * p.wheel_radius_front, -(1.0 - front_share) * total * p.wheel_radius_rear)
 
 
