@@ -166,9 +166,6 @@ def per_vehicle_rows(calls: int, repeats: int, n: int = 4096) -> tuple[float, fl
     return rates[0], rates[1]
 
 
-#: The contexts rows' load transfer: CommonRoad vehicle 2's (the BMW 320i's) sprung-mass
-#: CG height h_s [m] (vehiclemodels.parameters_vehicle2, commonroad-vehicle-models 3.0.2).
-BMW_320I_CG_HEIGHT = 0.61373004
 #: The contexts rows' resistances: drag coefficient x frontal area [m^2] and rolling
 #: resistance coefficient of a saloon car, round figures (a step's cost does not depend on them).
 SALOON_DRAG_AREA = 0.6
@@ -196,13 +193,16 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
     # The CommonRoad cars' tire has B = 1.35, which takes the tire's trigonometric form
     # (the report's B = 2 has a closed form: bicycle_env.vehicle.tires). The lightest of them
     # needs 6 RK4 substeps (the env's stiffness check), so both of their rows take 6.
-    cars = VehicleDistribution(vehicles=("ford_escort", "bmw_320i", "vw_vanagon"), mu=(0.3, 1.1))
-    bmw = preset("bmw_320i")
+    # The presets carry CommonRoad's CG heights; every row but the load transfer ones
+    # takes them at height 0 (static loads), so that each option is measured alone.
+    cars = VehicleDistribution(vehicles=tuple(preset(name).replace(cg_height=0.0)
+                                              for name in ("ford_escort", "bmw_320i", "vw_vanagon")), mu=(0.3, 1.1))
+    loaded = preset("bmw_320i")
+    bmw = loaded.replace(cg_height=0.0)
     # The vehicle physics beyond the report's, on the BMW: its Magic Formula (the preset's
     # PAC2002 coefficients), the friction circle, load transfer at CommonRoad vehicle 2's
-    # sprung-mass CG height h_s, and resistances. What a step costs does not depend on
-    # the resistances' values, so they are round figures of a saloon car.
-    loaded = bmw.replace(cg_height=BMW_320I_CG_HEIGHT)
+    # sprung-mass CG height h_s (the preset's), and resistances. What a step costs does
+    # not depend on the resistances' values, so they are round figures of a saloon car.
     resisted = bmw.replace(drag_area=SALOON_DRAG_AREA, rolling_resistance=SALOON_ROLLING_RESISTANCE)
     groups = (
         (("one vehicle for all", {}), ("a vehicle and mu per row", {"params": distribution}),
@@ -216,7 +216,7 @@ def context_rows(calls: int, repeats: int, n: int = 4096) -> list[list[tuple[str
          ("BMW 320i, nonlinear, CG height (load transfer)", {"params": loaded, "substeps": 6}),
          ("BMW 320i, nonlinear, drag and rolling resistance", {"params": resisted, "substeps": 6}),
          ("BMW 320i, magic_formula_combined, CG height, resistances",
-          {"params": resisted.replace(cg_height=BMW_320I_CG_HEIGHT), "substeps": 6, "tire": "magic_formula_combined"})),
+          {"params": resisted.replace(cg_height=loaded.cg_height), "substeps": 6, "tire": "magic_formula_combined"})),
     )
     measured = []
     for group in groups:

@@ -86,8 +86,9 @@ def test_a_car_with_its_magic_formula_and_cg_height_tucks_in():
     without the CG height its near-neutral path holds (curvature ratio about 1),
     with it the car turns in hard under 4 m/s^2 of braking."""
     bmw = preset("bmw_320i")
-    _, flat = _run(bmw, "magic_formula")
-    _, tall = _run(bmw.replace(cg_height=0.61373004), "magic_formula")
+    assert bmw.cg_height == pytest.approx(0.61373004, rel=1e-12)  # the preset carries h_s
+    _, flat = _run(bmw.replace(cg_height=0.0), "magic_formula")
+    _, tall = _run(bmw, "magic_formula")
     assert flat["curvature_ratio"] == pytest.approx(1.0, abs=0.05)
     assert tall["curvature_ratio"] > 1.5 and tall["yaw_rate_ratio"] > 1.0
 

@@ -43,7 +43,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import fsolve
 
-from bicycle_env import VehicleParams, simulate
+from bicycle_env import VehicleParams, preset, simulate
 
 vehiclemodels = pytest.importorskip("vehiclemodels")
 from vehiclemodels.parameters_vehicle1 import parameters_vehicle1
@@ -158,3 +158,20 @@ def test_yaw_rate_and_sideslip_match_commonroad(car, name, speed):
     assert error[1] < TOLERANCE, f"sideslip {100 * error[1]:.3f} % off"
     if name == "braking_in_a_turn":  # the load transfer acts: the yaw rate rises by several %
         assert reference[:, 0].max() > 1.05 * reference[0, 0]
+
+
+@pytest.mark.parametrize("car, name", [("vehicle1", "ford_escort"), ("vehicle2", "bmw_320i"),
+                                       ("vehicle3", "vw_vanagon")])
+def test_the_presets_carry_commonroads_numbers(car, name):
+    """The presets against the reference's own parameter objects: mass, yaw inertia, axle
+    distances, wheel radius, friction, CG height (h_s), and the stiffness per unit load
+    (|p_Ky1| on both axles); nothing the source lacks (drag, rolling resistance) is set."""
+    cr, p = CARS[car](), preset(name)
+    assert (p.mass, p.yaw_inertia, p.a, p.b, p.cg_height) == pytest.approx(
+        (cr.m, cr.I_z, cr.a, cr.b, cr.h_s), rel=1e-12)
+    assert (p.wheel_radius_front, p.wheel_radius_rear, p.mu) == pytest.approx((cr.R_w, cr.R_w, cr.tire.p_dy1),
+                                                                             rel=1e-12)
+    assert p.cornering_stiffness_front / p.static_load_front == pytest.approx(-cr.tire.p_ky1, rel=1e-12)
+    assert p.cornering_stiffness_rear / p.static_load_rear == pytest.approx(-cr.tire.p_ky1, rel=1e-12)
+    assert p.drag_area == 0.0 and p.rolling_resistance == 0.0
+    assert p.replace(cg_height=0.0).cg_height == 0.0 and VehicleParams().cg_height == 0.0

@@ -174,3 +174,13 @@ def test_report_command_starts_from_a_preset_and_lists_them(capsys):
         report.parse_args(["--out", "/tmp/report-x", "--vehicle", "nosuch"])
     assert done.value.code == 2
     assert "unknown vehicle preset 'nosuch'; expected one of" in capsys.readouterr().err
+
+
+def test_a_preset_is_one_catalogue_entry_with_its_source():
+    """PRESETS and PRESET_SOURCES are read from CATALOGUE, in its order: a new vehicle is
+    one entry there."""
+    from bicycle_env.vehicle.presets import CATALOGUE, Preset
+    assert list(PRESETS) == list(PRESET_SOURCES) == list(CATALOGUE)
+    for name, entry in CATALOGUE.items():
+        assert isinstance(entry, Preset)
+        assert PRESETS[name] is entry.params and PRESET_SOURCES[name] is entry.source

@@ -2,9 +2,11 @@
 
     python -m bicycle_env.vehicle     # prints the table quoted in docs/vehicles.md
 
-Every preset is a validated ``VehicleParams``; :data:`PRESETS` maps its name to it,
-:func:`preset` looks one up, :data:`PRESET_SOURCES` says where its numbers come from.
-Values the source does not give are assumptions, named below.
+Every preset is one entry of :data:`CATALOGUE`: a validated ``VehicleParams`` and the
+one-line source of its numbers, side by side, so that a new vehicle is one entry.
+:data:`PRESETS` (name -> ``VehicleParams``) and :data:`PRESET_SOURCES` (name -> source)
+are read from it, :func:`preset` looks one up. Values the source does not give are
+assumptions, named below.
 
 ``"report"``: the seed report's vehicle ("Modelling Planar Vehicle Dynamics using
 Bicycle model", Vehicle Dynamics I, 2017): ``VehicleParams()``. The report gives m,
@@ -19,6 +21,11 @@ give them in US units from Allen et al. 1992, Appendix A). Taken from the source
 * m (MASS, lbf s^2/ft), Izz (IZZ, lbf ft s^2), a and b (LENA, LENB, ft, to the CG),
   converted with 1 lbf = 4.4482216152605 N and 1 ft = 0.3048 m as the source does;
 * the effective wheel radius R_w = 0.344 m, for both axles;
+* the CG height ``cg_height`` = H_S (ft), the sprung mass's CG height, which
+  CommonRoad's single-track model takes for its load transfer (``p.h_s`` of
+  ``vehicle_dynamics_st``): 1.95, 2.01355 and 2.63941 ft, i.e. 0.594, 0.614 and
+  0.804 m. So these presets move load between the axles when they brake or drive;
+  ``replace(cg_height=0.0)`` gives the static loads of the report's model;
 * mu = p_Dy1 = 1.0489, the lateral friction of the source's PAC2002 tire;
 * the cornering stiffness. CommonRoad's single-track model gives it per unit load,
   C_S = p_Ky1 / p_Dy1 = 20.898 1/rad for both axles, with C_i = mu C_S Fz_i (its
@@ -37,7 +44,9 @@ give them in US units from Allen et al. 1992, Appendix A). Taken from the source
   single-track model takes (MF 5.2's load dependence of K_y, p_Ky2, and the shifts
   p_Hy1, p_Vy1 left out).
 
-The steering ratio is not in the source: 16 is assumed for all three.
+The steering ratio is not in the source: 16 is assumed for all three. The source gives
+no aerodynamic drag or rolling resistance, so ``drag_area`` and ``rolling_resistance``
+stay 0.
 
 ``"bus_front_unit"``: the front unit of an articulated city bus (DeFelice,
 Mercantini, Schramm and Sorrentino, "Stabilization of articulated buses through
@@ -46,7 +55,8 @@ example of B. Minaker's EoM.jl): m = 15,873 kg, Izz = 136,000 kg m^2, a = 2.22 m
 b = 3.68 m, front axle 166,000 N/rad, rear (middle) axle 120,000 N/rad. Taken alone
 as a rigid two-axle vehicle: the hitch and the trailer unit are left out, so its
 static loads are this unit's own. Assumed: wheel radius 0.5 m (a 22.5 inch bus
-tire), mu = 1.0, B = 2 (the seed's), steering ratio 20.
+tire), mu = 1.0, B = 2 (the seed's), steering ratio 20. The source gives no CG
+height or drag: they stay 0, as for the report's vehicle.
 """
 
 from __future__ import annotations
@@ -54,6 +64,7 @@ from __future__ import annotations
 import argparse
 import math
 import types
+from dataclasses import dataclass
 
 from ..common.cli import HelpFormatter
 from .params import GRAVITY, NEUTRAL_STEER_TOLERANCE, VehicleParams  # noqa: F401  (the table's tolerance)
@@ -86,46 +97,58 @@ def load_proportional_stiffness(mass: float, a: float, b: float, stiffness_per_l
             stiffness_per_load * a * mass * GRAVITY / wheelbase)
 
 
-def _commonroad(mass_slug: float, yaw_inertia_slug_ft2: float, a_ft: float, b_ft: float
-                ) -> VehicleParams:
+@dataclass(frozen=True)
+class Preset:
+    """A published vehicle: its parameters and the one-line source of its numbers
+    (the module docstring has the details)."""
+
+    params: VehicleParams
+    source: str
+
+
+def _commonroad(mass_slug: float, yaw_inertia_slug_ft2: float, a_ft: float, b_ft: float, cg_height_ft: float,
+                source: str) -> Preset:
+    """A CommonRoad car from its parameter file's MASS, IZZ, LENA, LENB and H_S (US units)."""
     mass = mass_slug * _SLUG_KG
     a = a_ft * _FOOT_M
     b = b_ft * _FOOT_M
     front, rear = load_proportional_stiffness(mass, a, b, _COMMONROAD_P_KY1)
-    return VehicleParams(
+    return Preset(VehicleParams(
         mass=mass, yaw_inertia=yaw_inertia_slug_ft2 * _SLUG_FT2_KG_M2, a=a, b=b,
         cornering_stiffness_front=front, cornering_stiffness_rear=rear,
         wheel_radius_front=_COMMONROAD_WHEEL_RADIUS, wheel_radius_rear=_COMMONROAD_WHEEL_RADIUS,
         mu=_COMMONROAD_P_DY1, shape_factor=_COMMONROAD_P_CY1,
-        steering_ratio=ASSUMED_CAR_STEERING_RATIO,
+        steering_ratio=ASSUMED_CAR_STEERING_RATIO, cg_height=cg_height_ft * _FOOT_M,
         mf_b_front=_COMMONROAD_MF_B, mf_c_front=_COMMONROAD_P_CY1, mf_e_front=_COMMONROAD_P_EY1,
-        mf_b_rear=_COMMONROAD_MF_B, mf_c_rear=_COMMONROAD_P_CY1, mf_e_rear=_COMMONROAD_P_EY1)
+        mf_b_rear=_COMMONROAD_MF_B, mf_c_rear=_COMMONROAD_P_CY1, mf_e_rear=_COMMONROAD_P_EY1), source)
 
 
-#: Name -> preset vehicle (read-only).
-PRESETS: types.MappingProxyType = types.MappingProxyType({
-    "report": VehicleParams(),
-    # CommonRoad vehicles 1-3: MASS, IZZ, LENA, LENB of parameters_vehicle1/2/3.
-    "ford_escort": _commonroad(84.0, 1135.0, 2.9, 4.95),
-    "bmw_320i": _commonroad(74.91452, 1321.416, 3.793293, 4.667707),
-    "vw_vanagon": _commonroad(101.3367, 1824.078, 3.775563, 4.334437),
-    "bus_front_unit": VehicleParams(
-        mass=15873.0, yaw_inertia=136000.0, a=2.22, b=3.68,
-        cornering_stiffness_front=166000.0, cornering_stiffness_rear=120000.0,
-        wheel_radius_front=0.5, wheel_radius_rear=0.5, mu=1.0, shape_factor=2.0,
-        steering_ratio=ASSUMED_BUS_STEERING_RATIO),
+#: Name -> preset vehicle and its source (read-only); a new vehicle is one entry.
+CATALOGUE: types.MappingProxyType = types.MappingProxyType({
+    "report": Preset(VehicleParams(),
+                     "seed report (Vehicle Dynamics I, 2017); mu 1.0 and steering ratio 16 assumed"),
+    # CommonRoad vehicles 1-3: MASS, IZZ, LENA, LENB, H_S of parameters_vehicle1/2/3.
+    "ford_escort": _commonroad(84.0, 1135.0, 2.9, 4.95, 1.95,
+                               "CommonRoad vehicle 1 (Althoff, CommonRoad: Vehicle Models 2019b), its CG height "
+                               "h_s and its PAC2002 tire's Magic Formula B, C, E; steering ratio assumed"),
+    "bmw_320i": _commonroad(74.91452, 1321.416, 3.793293, 4.667707, 2.01355,
+                            "CommonRoad vehicle 2, its h_s and its tire's Magic Formula; steering ratio assumed"),
+    "vw_vanagon": _commonroad(101.3367, 1824.078, 3.775563, 4.334437, 2.639405,
+                              "CommonRoad vehicle 3, its h_s and its tire's Magic Formula; steering ratio assumed"),
+    "bus_front_unit": Preset(
+        VehicleParams(mass=15873.0, yaw_inertia=136000.0, a=2.22, b=3.68,
+                      cornering_stiffness_front=166000.0, cornering_stiffness_rear=120000.0,
+                      wheel_radius_front=0.5, wheel_radius_rear=0.5, mu=1.0, shape_factor=2.0,
+                      steering_ratio=ASSUMED_BUS_STEERING_RATIO),
+        "front unit of the articulated bus of DeFelice et al., IAVSD 2023, alone; "
+        "wheel radius, mu, B and steering ratio assumed"),
 })
 
-#: Name -> one-line source of the preset (the module docstring has the details).
-PRESET_SOURCES: types.MappingProxyType = types.MappingProxyType({
-    "report": "seed report (Vehicle Dynamics I, 2017); mu 1.0 and steering ratio 16 assumed",
-    "ford_escort": ("CommonRoad vehicle 1 (Althoff, CommonRoad: Vehicle Models 2019b), its PAC2002 tire's "
-                    "Magic Formula B, C, E; steering ratio assumed"),
-    "bmw_320i": "CommonRoad vehicle 2, its tire's Magic Formula; steering ratio assumed",
-    "vw_vanagon": "CommonRoad vehicle 3, its tire's Magic Formula; steering ratio assumed",
-    "bus_front_unit": "front unit of the articulated bus of DeFelice et al., IAVSD 2023, alone; "
-                      "wheel radius, mu, B and steering ratio assumed",
-})
+#: Name -> preset vehicle (read-only), from :data:`CATALOGUE`.
+PRESETS: types.MappingProxyType = types.MappingProxyType({name: e.params for name, e in CATALOGUE.items()})
+
+#: Name -> one-line source of the preset, from :data:`CATALOGUE`.
+PRESET_SOURCES: types.MappingProxyType = types.MappingProxyType({name: e.source for name, e in CATALOGUE.items()})
 
 
 def preset(name: str) -> VehicleParams:
@@ -155,8 +178,8 @@ def handling_summary(params: VehicleParams) -> dict:
 def preset_table() -> str:
     """The Markdown table of the presets that docs/vehicles.md quotes (exactly what ``main`` prints)."""
     lines = ["| preset | m [kg] | Izz [kg m^2] | a / b [m] | C_alpha f / r [kN/rad] | mu | B | "
-             "i_s | K_us [deg/g] | K_us [deg SW/g] | speed [m/s] |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "i_s | h [m] | K_us [deg/g] | K_us [deg SW/g] | speed [m/s] |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, p in PRESETS.items():
         h = handling_summary(p)
         speed = "neutral steer" if h["speed_kind"] == "neutral" else f"{h['speed_kind']} {h['speed']:.1f}"
@@ -165,7 +188,7 @@ def preset_table() -> str:
         lines.append(
             f"| `{name}` | {p.mass:,.0f} | {p.yaw_inertia:,.0f} | {p.a:.3f} / {p.b:.3f} | "
             f"{p.cornering_stiffness_front / 1e3:.1f} / {p.cornering_stiffness_rear / 1e3:.1f} | "
-            f"{p.mu:g} | {p.shape_factor:g} | {p.steering_ratio:g} | {k_deg:.3f} | {k_wheel:.1f} | {speed} |")
+            f"{p.mu:g} | {p.shape_factor:g} | {p.steering_ratio:g} | {p.cg_height:.3f} | {k_deg:.3f} | {k_wheel:.1f} | {speed} |")
     return "\n".join(lines)
 
 
