@@ -692,3 +692,37 @@ def test_simulate_takes_the_load_transfer_as_the_env_does():
     inputs[:, 0] = actions[:, 0] * env.max_steer
     inputs[:, 1] = actions[:, 1] * env.max_torque
     assert np.array_equal(bicycle_env.simulate(states[0], inputs, env.dt, params, tire="nonlinear"), states)
+
+
+# --- observation structure --------------------------------------------------------
+
+@pytest.mark.parametrize("kwargs", [{}, {"target_speed": "road", "road": "circle"}, {"context_obs": True},
+                                    {"preview_distances": (0.0, 40.0, 80.0), "target_speed": "road",
+                                     "road": "circle", "context_obs": True}])
+def test_observation_structure_names_every_entry_in_order(kwargs):
+    """The structure's sizes add up to the observation, in the docstring's order, the same
+    for the single and the vector env; and each named fixed entry is its quantity over
+    the docstring's scale after a step (the index from the layout OB)."""
+    from bicycle_env.core.layouts import OB, OBSERVATION_NAMES
+    env = gym.make("BicyclePlanarNonlinear-v0", **kwargs)
+    structure = env.unwrapped.observation_structure
+    assert OBSERVATION_NAMES == ("vx", "vy", "yaw_rate", "lateral_error", "heading_error", "speed_error",
+                                 "previous_steer", "previous_torque")  # the docstring table's rows 0-7
+    assert list(structure) == [*OBSERVATION_NAMES, "curvature_preview", "target_speed_preview", "context"]
+    assert sum(structure.values()) == env.observation_space.shape[0]
+    n_preview = len(kwargs.get("preview_distances", env.unwrapped.task.preview_distances))
+    assert structure["curvature_preview"] == n_preview
+    assert structure["target_speed_preview"] == (n_preview if kwargs.get("target_speed") == "road" else 0)
+    assert structure["context"] == (11 if kwargs.get("context_obs") else 0)
+    vector = gym.make_vec("BicyclePlanarNonlinear-v0", 2, vectorization_mode="vector_entry_point", **kwargs)
+    assert vector.unwrapped.observation_structure == structure
+    vector.close()
+    env.reset(seed=3)
+    obs, _, _, _, info = env.step(np.array([0.3, 0.4], dtype=np.float32))
+    expected = {"vx": info["vx"] / 40.0, "vy": info["vy"] / 5.0, "yaw_rate": info["yaw_rate"] / 1.0,
+                "heading_error": info["heading_error"] / 0.5,
+                "speed_error": (info["vx"] - info["target_speed"]) / 10.0,
+                "previous_steer": 0.3, "previous_torque": 0.4}
+    for name, value in expected.items():
+        assert obs[getattr(OB, name)] == pytest.approx(np.clip(value, -1, 1), abs=1e-6), name
+    env.close()

@@ -72,6 +72,7 @@ from .layouts import (
     N_CONTEXT,
     N_DELAYED,
     N_OBS_FIXED,
+    OB,
     OBS_HEADING_SCALE,
     OBS_LATERAL_SPEED_SCALE,
     OBS_SPEED_ERROR_SCALE,
@@ -418,8 +419,8 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         records[i, REC.ax] = buf[ROW.ax + j]
 
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
-        obs[i, 6] = buf[ROW.steer_cmd + j]
-        obs[i, 7] = buf[ROW.torque_cmd + j]
+        obs[i, OB.previous_steer] = buf[ROW.steer_cmd + j]
+        obs[i, OB.previous_torque] = buf[ROW.torque_cmd + j]
     _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
     if task[T.noisy] != 0.0:
         _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
@@ -487,12 +488,13 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error):
     # scaled as the env's observation table says: the lateral error by the distance to
     # the lane's edge on the vehicle's side (+-1 at the edges), the speed error from the
     # target speed at s (observe_block puts both in the buffer).
-    obs[i, 0] = _clip_unit(vx / OBS_SPEED_SCALE)
-    obs[i, 1] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
-    obs[i, 2] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-    obs[i, 3] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]))
-    obs[i, 4] = _clip_unit(heading_error / OBS_HEADING_SCALE)
-    obs[i, 5] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
+    obs[i, OB.vx] = _clip_unit(vx / OBS_SPEED_SCALE)
+    obs[i, OB.vy] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
+    obs[i, OB.yaw_rate] = _clip_unit(r / OBS_YAW_RATE_SCALE)
+    obs[i, OB.lateral_error] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0
+                                                     else buf[ROW.edge_right + j]))
+    obs[i, OB.heading_error] = _clip_unit(heading_error / OBS_HEADING_SCALE)
+    obs[i, OB.speed_error] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
 
 
 @njit(cache=True)

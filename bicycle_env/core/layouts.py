@@ -109,7 +109,13 @@ OBS_YAW_RATE_SCALE = 1.0        # rad/s
 OBS_HEADING_SCALE = 0.5         # rad, for the heading error
 OBS_SPEED_ERROR_SCALE = 10.0    # m/s, for vx - target speed
 OBS_CURVATURE_SCALE = 0.02      # 1/m (a 50 m radius)
-N_OBS_FIXED = 8                 # entries before the curvature preview
+#: The observation's fixed entries, in order (the env docstring's table): the speeds,
+#: yaw rate, lateral, heading and speed errors, then the previous steer and front
+#: torque commands. The previews and the context follow (``observation_structure``).
+OBSERVATION_NAMES = ("vx", "vy", "yaw_rate", "lateral_error", "heading_error", "speed_error",
+                     "previous_steer", "previous_torque")
+OB = index_of(OBSERVATION_NAMES, "ObservationIndex")
+N_OBS_FIXED = len(OBSERVATION_NAMES)  # entries before the curvature preview
 
 #: The vehicle context (``context_obs=True``): these ``VehicleParams`` fields, after the
 #: curvature preview, each mapped linearly from its reference range [low, high] here

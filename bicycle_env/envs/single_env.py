@@ -100,18 +100,22 @@ class BicyclePlanarEnv(gym.Env):
     ``target_speed="road"``), computed from the state *after* the step (no lag). Each
     entry is a quantity divided by a scale and clipped.
 
-    | Num   | Observation                                         | Scale      |
-    |-------|-----------------------------------------------------|------------|
-    | 0     | longitudinal speed Vx                               | 40 m/s     |
-    | 1     | lateral speed Vy                                    | 5 m/s      |
-    | 2     | yaw rate r                                          | 1 rad/s    |
-    | 3     | lateral error (+ left of the centreline)            | edge (a)   |
-    | 4     | heading error (yaw - road heading, wrapped)         | 0.5 rad    |
-    | 5     | speed error Vx - target speed (b)                   | 10 m/s     |
-    | 6     | previous steer command                              | 1          |
-    | 7     | previous front torque command                       | 1          |
-    | 8...  | road curvature at ``preview_distances`` ahead (d)   | 0.02 1/m   |
-    | 8 + n_preview... | target speed at ``preview_distances`` ahead (c) | 40 m/s |
+    | Num   | Name (``observation_structure``) | Observation                          | Scale      |
+    |-------|------------------------|------------------------------------------------|------------|
+    | 0     | ``vx``                 | longitudinal speed Vx                          | 40 m/s     |
+    | 1     | ``vy``                 | lateral speed Vy                               | 5 m/s      |
+    | 2     | ``yaw_rate``           | yaw rate r                                     | 1 rad/s    |
+    | 3     | ``lateral_error``      | lateral error (+ left of the centreline)       | edge (a)   |
+    | 4     | ``heading_error``      | heading error (yaw - road heading, wrapped)    | 0.5 rad    |
+    | 5     | ``speed_error``        | speed error Vx - target speed (b)              | 10 m/s     |
+    | 6     | ``previous_steer``     | previous steer command                         | 1          |
+    | 7     | ``previous_torque``    | previous front torque command                  | 1          |
+    | 8...  | ``curvature_preview``  | road curvature at ``preview_distances`` ahead (d) | 0.02 1/m |
+    | 8 + n_preview... | ``target_speed_preview`` | target speed at ``preview_distances`` ahead (c) | 40 m/s |
+
+    ``env.unwrapped.observation_structure`` (and the vector env's) maps these names, and
+    ``context``, to their numbers of entries, in this order, as MuJoCo v5 envs do;
+    ``bicycle_env.core.layouts.OB`` holds the fixed entries' indices.
 
     (a) the distance from the centreline to the lane's edge at s on the vehicle's
     side (left for e >= 0), so that +-1 is the edge: half the lane width on generated
@@ -368,6 +372,8 @@ class BicyclePlanarEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
         self.observation_space = self.task.observation_space()
+        #: The observation's parts in order and their sizes (``LaneKeepingSpec.observation_structure``).
+        self.observation_structure = self.task.observation_structure()
         self._action_shape = self.action_space.shape
         distribution = self.task.distribution
         #: The flat distribution draw_vehicle reads (empty: one fixed vehicle).

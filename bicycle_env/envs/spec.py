@@ -45,6 +45,7 @@ from ..core.layouts import (
     CONTEXT_RANGES,
     N_CONTEXT,
     N_OBS_FIXED,
+    OBSERVATION_NAMES,
     OBS_CURVATURE_SCALE,
     PREVIEW_START,
     RESET_NAMES,
@@ -592,6 +593,15 @@ class LaneKeepingSpec:
     def n_context(self) -> int:
         """Context entries at the end of the observation (N_CONTEXT, or 0)."""
         return N_CONTEXT if self.context_obs else 0
+
+    def observation_structure(self) -> dict[str, int]:
+        """The observation's parts in order, each with its number of entries, as MuJoCo
+        v5 envs publish theirs: the fixed entries (``OBSERVATION_NAMES``, one each), the
+        curvature preview, the target-speed preview (0 unless ``target_speed="road"``)
+        and the context (0 unless ``context_obs``; its entries ``CONTEXT_NAMES``)."""
+        n_preview = len(self.preview_distances)
+        return {**dict.fromkeys(OBSERVATION_NAMES, 1), "curvature_preview": n_preview,
+                "target_speed_preview": n_preview if self.road_speed else 0, "context": self.n_context}
 
     def observation_space(self) -> spaces.Box:
         # A road target speed adds its preview after the curvature's; the context follows.

@@ -484,6 +484,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
         self.single_action_space = task.action_space()
         self.single_observation_space = task.observation_space()
+        #: One sub-env's observation parts in order and their sizes (``LaneKeepingSpec.observation_structure``).
+        self.observation_structure = task.observation_structure()
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         distribution = task.distribution
