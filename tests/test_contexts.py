@@ -528,3 +528,14 @@ def test_ranged_actuators_and_noise_survive_the_spec_json_round_trip():
     again = gym.make(EnvSpec.from_json(env.spec.to_json()))
     assert again.unwrapped.task.actuators == ACTUATORS and again.unwrapped.task.observation_noise == NOISE
     assert data_equivalence(env.reset(seed=3), again.reset(seed=3), exact=True)
+
+
+def test_actuators_from_values_round_trip_by_name():
+    """Actuators.from_values reads ACTUATOR_NAMES in order (the kernels' layout), the
+    integer ones as int; a value list of the wrong length is refused."""
+    from bicycle_env.vehicle.actuators import ACTUATOR_NAMES, INTEGER_ACTUATORS
+    fixed = Actuators(steer_rate_limit=0.5, steer_lag=0.1, torque_lag=0.2, delay_steps=2)
+    again = Actuators.from_values([float(fixed.bounds(name)[0]) for name in ACTUATOR_NAMES])
+    assert again == fixed and all(type(getattr(again, name)) is int for name in INTEGER_ACTUATORS)
+    with pytest.raises(ValueError):
+        Actuators.from_values([0.5, 0.1, 0.2])

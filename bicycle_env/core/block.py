@@ -34,6 +34,7 @@ from ..vehicle.dynamics import (
     rk4_substep,
 )
 from ..common.layout import index_of
+from .layouts import INFO_KEYS
 from ..vehicle.params import N_PARAMS, PARAM_NAMES, VehicleRow
 
 #: The knot intervals the curvature preview's vectorised form covers (the one
@@ -85,11 +86,14 @@ BLOCK_ROWS = (
     + ("preview_road_end", "preview_road_start", "preview_within", "preview_entry")
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES
-    # observed: the body sideslip [rad], the resistances [N] and the body longitudinal
-    # acceleration [m/s^2] that the next step's axle loads follow (after the rows
-    # above, whose offsets the compiled kernels of the other modules hold)
-    + ("sideslip", "drag_force", "rolling_resistance_force", "ax")
+    # the body longitudinal acceleration [m/s^2] that the next step's axle loads follow
+    + ("ax",)
 )
+# Every info value is the block row of its name (lane_keeping.write_info copies them):
+# the info keys that no row above holds get rows of their own here, at the end, so
+# that a new info value is its name in layouts.INFO_KEYS and the phase that writes
+# buf[ROW.<name> + j].
+BLOCK_ROWS = BLOCK_ROWS + tuple(key for key in INFO_KEYS if key not in BLOCK_ROWS)
 N_BLOCK_ROWS = len(BLOCK_ROWS)
 #: Row offsets: ``buf[ROW.<name> + j]`` is slot j's value of row <name>.
 ROW = index_of(BLOCK_ROWS, "BlockRow", stride=BLOCK_SIZE)

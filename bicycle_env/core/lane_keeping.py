@@ -35,6 +35,7 @@ from .block import (
     vehicle_at,
 )
 from ..vehicle.actuators import (
+    N_ACTUATORS,
     N_NOISY,
     draw_episode_actuators,
     draw_episode_noise,
@@ -67,6 +68,8 @@ from .road_kernels import (
 )
 from .layouts import (
     ACT,
+    ACT_ACTUATORS,
+    ACT_NOISE,
     CONTEXT_COLUMNS,
     INFO_KEYS,
     N_CONTEXT,
@@ -81,6 +84,8 @@ from .layouts import (
     PREVIEW_START,
     REC,
     START,
+    START_ACTUATORS,
+    START_NOISE,
     SPIN_MIN_SPEED,
     START_HEADING_ERROR,
     START_LATERAL_OFFSET,
@@ -90,6 +95,8 @@ from .layouts import (
     STATUS_RUNNING,
     STATUS_SPIN_OUT,
     T,
+    T_ACTUATOR_BOUNDS,
+    T_NOISE_BOUNDS,
 )
 from ..vehicle.tires import CLOSED_FORM_SHAPE_FACTOR, TIRE_TABLE
 from ..common.trig import wrap_angle
@@ -165,11 +172,11 @@ def start_actuators_and_noise(stream, task, start):
     """The last draws of a reset, into the start state ``start`` (layout task.START):
     the episode's actuators (each ranged one of the task's bounds), then the
     observation noise's key, then its ranged deviations."""
-    draw_episode_actuators(stream, task[T.steer_rate_limit_low:T.delay_steps_high + 1],
-                           start[START.steer_rate_limit:START.delay_steps + 1])
+    draw_episode_actuators(stream, task[T_ACTUATOR_BOUNDS:T_ACTUATOR_BOUNDS + 2 * N_ACTUATORS],
+                           start[START_ACTUATORS:START_ACTUATORS + N_ACTUATORS])
     start[START.noise_key] = next_counter_key(stream)
-    draw_episode_noise(stream, task[T.noise_vx_low:T.noise_heading_error_high + 1],
-                       start[START.noise_vx:START.noise_heading_error + 1])
+    draw_episode_noise(stream, task[T_NOISE_BOUNDS:T_NOISE_BOUNDS + 2 * N_NOISY],
+                       start[START_NOISE:START_NOISE + N_NOISY])
 
 
 @njit(cache=True, inline="always")
@@ -825,14 +832,12 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
                 actuations[i, k] = 0.0
         actuations[i, ACT.noise_key] = states[j, START.noise_key]
         actuations[i, ACT.noise_count] = 0.0
-        actuations[i, ACT.steer_rate_limit] = states[j, START.steer_rate_limit]
-        actuations[i, ACT.steer_lag] = states[j, START.steer_lag]
-        actuations[i, ACT.torque_lag] = states[j, START.torque_lag]
-        actuations[i, ACT.delay_steps] = states[j, START.delay_steps]
+        for k in range(N_ACTUATORS):
+            actuations[i, ACT_ACTUATORS + k] = states[j, START_ACTUATORS + k]
         actuations[i, ACT.steer_retention] = lag_retention(states[j, START.steer_lag], task[T.dt])
         actuations[i, ACT.torque_retention] = lag_retention(states[j, START.torque_lag], task[T.dt])
         for k in range(N_NOISY):
-            actuations[i, ACT.noise_vx + k] = states[j, START.noise_vx + k]
+            actuations[i, ACT_NOISE + k] = states[j, START_NOISE + k]
     if on_road and task[T.lane_table] != 0.0:
         # A start along a long road: the cursors by bisection, not a walk from s = 0.
         for j in range(m):

@@ -184,6 +184,15 @@ TASK_NAMES = (
     "curvature_scale", "curvature_sqrt",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
+#: Where the actuators (ACTUATOR_NAMES, in order) and the sensor noise deviations
+#: (NOISE_DEVIATION_NAMES) start in the actuation row, the start state and the task
+#: array's bounds: the kernels loop over them by these offsets, never by a name.
+ACT_ACTUATORS = getattr(ACT, ACTUATOR_NAMES[0])
+START_ACTUATORS = getattr(START, ACTUATOR_NAMES[0])
+T_ACTUATOR_BOUNDS = getattr(T, ACTUATOR_NAMES[0] + "_low")
+ACT_NOISE = getattr(ACT, NOISE_DEVIATION_NAMES[0])
+START_NOISE = getattr(START, NOISE_DEVIATION_NAMES[0])
+T_NOISE_BOUNDS = getattr(T, NOISE_DEVIATION_NAMES[0] + "_low")
 #: The preview distances follow the names; after them, per context entry (CONTEXT_NAMES)
 #: its centre and inverse half-width (2 N_CONTEXT values, centres first); then the
 #: friction profile's edges and mu values (at ``T.friction_start``).

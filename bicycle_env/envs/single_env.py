@@ -545,8 +545,7 @@ class BicyclePlanarEnv(gym.Env):
     @property
     def episode_actuators(self) -> Actuators:
         """The current episode's actuators (each ranged one as drawn at the reset)."""
-        values = [self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES]
-        return Actuators(*values[:3], int(values[3]))
+        return Actuators.from_values(self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES)
 
     @property
     def episode_observation_noise(self) -> ObservationNoise:

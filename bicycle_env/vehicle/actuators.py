@@ -75,11 +75,11 @@ class Actuators:
         for name in ACTUATOR_NAMES:
             value = getattr(self, name)
             low, high = _pair(value)
-            if name == "delay_steps":
+            if name in INTEGER_ACTUATORS:
                 for end in (low, high):
                     if isinstance(end, bool) or not isinstance(end, (int, np.integer)) \
                             or not 0 <= end <= MAX_DELAY_STEPS:
-                        raise ValueError(f"Actuators.delay_steps must be an integer in [0, {MAX_DELAY_STEPS}] "
+                        raise ValueError(f"Actuators.{name} must be an integer in [0, {MAX_DELAY_STEPS}] "
                                          f"or a range of them, got {value!r}")
                 low, high = int(low), int(high)
             else:
@@ -93,6 +93,13 @@ class Actuators:
         """(low, high) of field ``name`` (equal for a fixed value)."""
         return _pair(getattr(self, name))
 
+    @classmethod
+    def from_values(cls, values) -> "Actuators":
+        """The fixed actuators of one episode from its values in ACTUATOR_NAMES order
+        (as the kernels keep them: INTEGER_ACTUATORS ones made ``int``)."""
+        return cls(**{name: int(value) if name in INTEGER_ACTUATORS else float(value)
+                      for name, value in zip(ACTUATOR_NAMES, values, strict=True)})
+
     @property
     def ideal(self) -> bool:
         """Whether every actuator is off (the command is applied as given)."""
@@ -101,6 +108,11 @@ class Actuators:
 
 #: Actuators' fields, in the order of their draws and of their task-array bounds.
 ACTUATOR_NAMES = ("steer_rate_limit", "steer_lag", "torque_lag", "delay_steps")
+N_ACTUATORS = len(ACTUATOR_NAMES)
+#: The fields counted in control periods (whole numbers, each equally likely when ranged).
+INTEGER_ACTUATORS = ("delay_steps",)
+#: Per entry of ACTUATOR_NAMES, whether it is one of INTEGER_ACTUATORS (for the kernels).
+ACTUATOR_IS_INTEGER = tuple(name in INTEGER_ACTUATORS for name in ACTUATOR_NAMES)
 
 
 def _pair(value, owner: str = "Actuators") -> tuple:
@@ -136,17 +148,17 @@ def _draw_between(stream, low, high):
 
 @njit(cache=True)
 def draw_episode_actuators(stream, bounds, out):
-    """The episode's actuators: ``bounds`` (float64[8], (low, high) of each of
-    ACTUATOR_NAMES) to ``out`` (float64[4], ACTUATOR_NAMES order), each ranged one
-    drawn from ``stream`` uniformly (the delay an integer, each equally likely)."""
-    for k in range(3):
-        out[k] = _draw_between(stream, bounds[2 * k], bounds[2 * k + 1])
-    low = bounds[6]
-    high = bounds[7]
-    if low == high:
-        out[3] = low
-    else:
-        out[3] = min(low + math.floor((high - low + 1.0) * next_uniform(stream)), high)
+    """The episode's actuators: ``bounds`` (float64[2 N_ACTUATORS], (low, high) of each
+    of ACTUATOR_NAMES) to ``out`` (float64[N_ACTUATORS], ACTUATOR_NAMES order), each
+    ranged one drawn from ``stream`` uniformly, in that order (an INTEGER_ACTUATORS
+    one a whole number, each equally likely)."""
+    for k in range(N_ACTUATORS):
+        low = bounds[2 * k]
+        high = bounds[2 * k + 1]
+        if ACTUATOR_IS_INTEGER[k] and low != high:
+            out[k] = min(low + math.floor((high - low + 1.0) * next_uniform(stream)), high)
+        else:
+            out[k] = _draw_between(stream, low, high)
 
 
 @njit(cache=True, inline="always")

@@ -188,7 +188,8 @@ def preset_table() -> str:
         lines.append(
             f"| `{name}` | {p.mass:,.0f} | {p.yaw_inertia:,.0f} | {p.a:.3f} / {p.b:.3f} | "
             f"{p.cornering_stiffness_front / 1e3:.1f} / {p.cornering_stiffness_rear / 1e3:.1f} | "
-            f"{p.mu:g} | {p.shape_factor:g} | {p.steering_ratio:g} | {p.cg_height:.3f} | {k_deg:.3f} | {k_wheel:.1f} | {speed} |")
+            f"{p.mu:g} | {p.shape_factor:g} | {p.steering_ratio:g} | {p.cg_height:.3f} | "
+            f"{k_deg:.3f} | {k_wheel:.1f} | {speed} |")
     return "\n".join(lines)
 
 
