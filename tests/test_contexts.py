@@ -539,3 +539,37 @@ def test_actuators_from_values_round_trip_by_name():
     assert again == fixed and all(type(getattr(again, name)) is int for name in INTEGER_ACTUATORS)
     with pytest.raises(ValueError):
         Actuators.from_values([0.5, 0.1, 0.2])
+
+
+@pytest.mark.parametrize("road", ["random", "double_lane_change"])
+def test_the_single_env_resets_by_the_shared_draw_sequence(road):
+    """The single env's reset is lane_keeping.draw_episode (the vector env's too) run on
+    the episode key of its np_random: the same road knots, vehicle, start, actuators and
+    noise deviations as a direct call, and nothing drawn in Python besides."""
+    from gymnasium.utils import seeding
+
+    from bicycle_env.common.episode_rng import draw_episode_key, new_stream
+    from bicycle_env.core.lane_keeping import draw_episode
+    from bicycle_env.core.layouts import START, START_ACTUATORS, START_NOISE, START_SIZE
+    from bicycle_env.vehicle.actuators import N_ACTUATORS, N_NOISY, NOISY_QUANTITIES
+    from bicycle_env.vehicle.params import N_FIELDS
+    distribution = VehicleDistribution(vehicles=("report", "bmw_320i"), mu=(0.5, 1.0))
+    env = BicyclePlanarEnv(tire="nonlinear", road=road, params=distribution, random_start=False,
+                           actuators=Actuators(steer_lag=(0.05, 0.2), delay_steps=(0, 3)),
+                           observation_noise=ObservationNoise(vx=(0.0, 0.2), yaw_rate=0.01))
+    env.reset(seed=11)
+    task = env.task
+    roads = task.road_stack(1, task.fixed_road())
+    state, fields, params = np.zeros(START_SIZE), np.zeros(N_FIELDS), np.zeros(len(env.params.to_array()))
+    generator, _ = seeding.np_random(11)
+    draw_episode(new_stream(draw_episode_key(generator)), task.reset_config(task.fixed_road()),
+                 task.task_array(None), roads, 0, distribution.as_array(), fields, params, True, state)
+    if road == "random":
+        n = roads.n_knots[0]
+        assert np.array_equal(env.road.knot_s, roads.profiles[0, 0, :n])
+        assert np.array_equal(env.road.knot_curvature, roads.profiles[0, 1, :n])
+    assert env.unwrapped.params == VehicleParams(*fields)
+    assert np.array_equal(env.state, state[:START.applied_steer][:6])
+    assert env.episode_actuators == Actuators.from_values(state[START_ACTUATORS:START_ACTUATORS + N_ACTUATORS])
+    noise = env.episode_observation_noise
+    assert [getattr(noise, name) for name in NOISY_QUANTITIES] == list(state[START_NOISE:START_NOISE + N_NOISY])

@@ -6,7 +6,9 @@ draws one 63-bit *episode key* from it and everything random about the episode
 stream seeded with that key, inside compiled code. This keeps a reset cheap,
 lets a batched env reset thousands of vehicles in one compiled call, and makes
 an episode a pure function of its key: the same key gives the same episode in
-the single env and in any slot of the vector env.
+the single env and in any slot of the vector env, which both draw it with
+``core.lane_keeping.draw_episode`` (the road, the vehicle, the start, the actuators
+and the sensor noise, in that order).
 """
 
 from __future__ import annotations

@@ -34,6 +34,8 @@ from .block import (
     load_vehicles,
     vehicle_at,
 )
+from ..roads.road import fill_knot_headings, random_road_knots
+from ..vehicle.distributions import draw_vehicle
 from ..vehicle.actuators import (
     N_ACTUATORS,
     N_NOISY,
@@ -82,6 +84,7 @@ from .layouts import (
     OBS_SPEED_SCALE,
     OBS_YAW_RATE_SCALE,
     PREVIEW_START,
+    RC,
     REC,
     START,
     START_ACTUATORS,
@@ -165,6 +168,37 @@ def start_on_road(stream, roads, i, target_speed, road_speed, state):
         speed = math.sqrt(lane_in(roads.lanes, r, n_lane, s, knot_interval_at(roads.lanes, r, n_lane, s),
                                   table[r, RD.lap_length])[2])
     random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
+
+
+@njit(cache=True)
+def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, state):
+    """The draws of vehicle ``i``'s reset from its episode stream, in the one order both
+    envs take (the single env as vehicle 0 of a stack of one): the road (a random
+    road's knots into ``roads.profiles[i]`` and ``roads.n_knots[i]``, or one of a road
+    set into ``roads.road_index[i]``), the vehicle (from ``distribution``, unless empty,
+    into ``fields`` and ``params``), the start into ``state`` (unless ``draw_start`` is
+    False: the caller's start stands; without a road the caller's nominal one), then
+    the actuators and the noise (:func:`start_actuators_and_noise`). ``reset_config``
+    has the layout ``RC``; of ``task`` only the target speed, the road flags and the
+    actuator and noise bounds are read, which every road's task array shares."""
+    if reset_config[RC.random_road] != 0.0:
+        n_knots = roads.n_knots
+        profile = roads.profiles[i]
+        n_knots[i] = random_road_knots(stream, reset_config[RC.road_length], reset_config[RC.max_curvature],
+                                       profile[0], profile[1])
+        fill_knot_headings(profile, n_knots[i], 0.0)
+    elif reset_config[RC.road_set] != 0.0:
+        draw_road(stream, roads, i)
+    if distribution.shape[0] > 0:
+        draw_vehicle(stream, distribution, fields, params)
+    if draw_start:
+        if task[T.lane_table] != 0.0:
+            start_on_road(stream, roads, i, task[T.target_speed], task[T.road_speed] != 0.0, state)
+        elif reset_config[RC.on_road] != 0.0:
+            r = roads.road_index[i]
+            random_start_state(stream, roads.profiles[r, :, :roads.n_knots[r]], reset_config[RC.start_x],
+                               reset_config[RC.start_y], task[T.target_speed], state)
+    start_actuators_and_noise(stream, task, state)
 
 
 @njit(cache=True)

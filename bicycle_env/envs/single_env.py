@@ -14,16 +14,13 @@ from numba import njit
 from ..core.block import BUFFER_SIZE
 from ..vehicle.actuators import ACTUATOR_NAMES, NOISY_QUANTITIES, Actuators, ObservationNoise
 from ..common.compile_notice import announce_cold_compile
-from ..vehicle.distributions import VehicleDistribution, draw_vehicle
+from ..vehicle.distributions import VehicleDistribution
 from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
 from ..common.episode_rng import draw_episode_key, new_stream
 from ..vehicle.friction import FrictionProfile
 from ..core.lane_keeping import (
-    draw_road,
-    random_start_state,
+    draw_episode,
     reset_block,
-    start_actuators_and_noise,
-    start_on_road,
     step_block,
 )
 from ..vehicle.params import GRAVITY, N_FIELDS, VehicleParams
@@ -389,6 +386,11 @@ class BicyclePlanarEnv(gym.Env):
         # A random road is drawn at each reset; until the first one, a straight stands in.
         # A lane-table task (a given road or road set, ...) holds all its roads at once.
         self._roads = self.task.road_stack(1) if self.task.lane_table else None
+        # The stack the reset's draws write (a random road's knots, a road set's pick):
+        # the lane-table stack itself, or one for the generated roads.
+        self._draw_roads = self._roads if self._roads is not None \
+            else self.task.road_stack(1, self.task.fixed_road())
+        self._reset_config = self.task.reset_config(self.task.fixed_road())
         self._set_road(self.task.fixed_road())
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
@@ -441,20 +443,24 @@ class BicyclePlanarEnv(gym.Env):
         self._check_applied_inputs(given_state)
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
-        # Everything random about the episode comes from one key (see episode_rng): the
-        # road, the vehicle, the start, the actuators (when ranged), the noise key and the
-        # noise deviations (when ranged), in this order.
+        # Everything random about the episode comes from one key (see episode_rng), drawn
+        # by lane_keeping.draw_episode in the order the vector env draws it too: the
+        # road, the vehicle, the start (unless options give one), the actuators and the
+        # noise. The draws are made even when options give the vehicle, so that the
+        # start stays the same.
         stream = new_stream(draw_episode_key(self.np_random))
         task = self.task
+        state = np.zeros(START_SIZE, dtype=np.float64)
+        roads = self._draw_roads
+        draw_episode(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields,
+                     self._params[0], given_state is None, state)
         if task.random_road:
-            self._set_road(Road.random_from_stream(stream, length=task.road_length,
-                                                   max_curvature=task.random_road_max_curvature,
-                                                   lane_width=task.lane_width))
-        if task.road_set:
-            self._set_road(task.road[draw_road(stream, self._roads, 0)])
+            n_knots = int(roads.n_knots[0])
+            self._set_road(Road(roads.profiles[0, 0, :n_knots].copy(), roads.profiles[0, 1, :n_knots].copy(),
+                                lane_width=task.lane_width, name="random"))
+        elif task.road_set:
+            self._set_road(task.road[roads.road_index[0]])
         if self._distribution.shape[0]:
-            # Drawn even when options give the vehicle, so that the start stays the same.
-            draw_vehicle(stream, self._distribution, self._fields, self._params[0])
             self._vehicle = VehicleParams(*self._fields)
         elif self._vehicle is not task.params:
             # The vehicle an options["params"] gave lasted one episode: back to the task's.
@@ -463,14 +469,9 @@ class BicyclePlanarEnv(gym.Env):
         if given_params is not None:
             self._vehicle = given_params
             self._params[0] = given_params.to_array()
-        state = np.zeros(START_SIZE, dtype=np.float64)
         road = self.road
-        if given_state is None and task.lane_table:
-            start_on_road(stream, self._roads, 0, task.nominal_target_speed, task.road_speed, state)
-        elif given_state is None and road is not None:
-            random_start_state(stream, self._profile, road.start_x, road.start_y,
-                               task.target_speed, state)
-        else:
+        if given_state is not None or road is None:
+            # No start was drawn: the nominal one, with what the options give.
             start = task.nominal_start(road)
             start.update({k: v for k, v in (given_state or {}).items() if k in STATE_NAMES})
             state[:N_STATE] = [start[k] for k in STATE_NAMES]
@@ -478,7 +479,6 @@ class BicyclePlanarEnv(gym.Env):
                 state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         for k, name in enumerate(INPUT_NAMES):
             state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
-        start_actuators_and_noise(stream, self._task, state)
         if task.lane_table:
             self._kernels.reset_record_on_roads(self._record, state, self._params, self._task, *self._roads,
                                                 self._obs, self._scratch.floats, self._scratch.ints)

@@ -38,7 +38,7 @@ from ..vehicle.distributions import VehicleDistribution
 from ..vehicle.params import FIELD_NAMES
 from ..vehicle.friction import FrictionProfile, require_grip_limited_tire
 from ..vehicle.params import GRAVITY, VehicleParams, from_mapping
-from ..roads.road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature
+from ..roads.road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature, random_road_max_knots
 from ..core.layouts import (
     INFO_KEYS,
     CONTEXT_NAMES,
@@ -542,9 +542,17 @@ class LaneKeepingSpec:
     def road_stack(self, n_vehicles: int, road: Road | None = None) -> RoadStack:
         """The RoadStack the kernels drive, for ``n_vehicles`` vehicles. Lane-table
         tasks: every road of :meth:`stack_roads` with its lane table, lap data and
-        samples (each vehicle on road 0 until a reset draws one). Otherwise the one
-        ``road`` (the fixed road, or None for none) with placeholders."""
+        samples (each vehicle on road 0 until a reset draws one). Random roads: one
+        road per vehicle, room for the knots each reset draws (the straight of 2 knots
+        until then). Otherwise the one ``road`` (the fixed road, or None for none) with
+        placeholders."""
         road_index = np.zeros(n_vehicles, dtype=np.int64)
+        if self.random_road:
+            return RoadStack(np.arange(n_vehicles, dtype=np.int64),
+                             np.zeros((n_vehicles, 3, random_road_max_knots(self.road_length))),
+                             np.full(n_vehicles, 2, dtype=np.int64),
+                             np.zeros((1, len(LANE_NAMES), 2)), np.zeros((1, len(ROAD_TABLE_NAMES))),
+                             np.zeros((1, 2, 1)))
         if not self.lane_table:
             profile = np.zeros((3, 0)) if road is None else road.profile
             return RoadStack(road_index, np.array(profile)[None], np.array([profile.shape[1]], dtype=np.int64),

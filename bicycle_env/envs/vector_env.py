@@ -35,24 +35,20 @@ from numba import literally, njit, prange
 
 from ..core.block import BLOCK_SIZE, BUFFER_SIZE
 from ..common.compile_notice import announce_cold_compile
-from ..vehicle.distributions import VehicleDistribution, draw_vehicle, fields_rows
+from ..vehicle.distributions import VehicleDistribution, fields_rows
 from ..vehicle.dynamics import N_STATE, S
 from ..common.episode_rng import pcg64_episode_key, pcg64_words
 from ..core.lane_keeping import (
-    draw_road,
-    random_start_state,
+    draw_episode,
     reset_block,
-    start_actuators_and_noise,
-    start_on_road,
     step_block,
 )
 from ..vehicle.params import N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
-from ..roads.road import Road, fill_knot_headings, random_road_knots, random_road_max_knots
+from ..roads.road import Road
 from ..core.layouts import (
     INFO_KEYS,
     N_INFO,
-    RC,
     ACTUATION_SIZE,
     RECORD_SIZE,
     START_SIZE,
@@ -214,8 +210,6 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     n_step, n_reset = _collect_rows(mode, mask, lo, hi, step_rows, reset_rows)
     status = batch.status
     elapsed = batch.elapsed
-    n_knots = roads.n_knots
-    profiles = roads.profiles
     # Each array is bound to a name once: numba's parfor lowering drops a setitem on an
     # attribute of a tuple argument in a prange body (see docs/performance.md).
     rewards = out.rewards
@@ -231,26 +225,17 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             truncated[i] = elapsed[i] >= max_episode_steps
     if n_reset > 0:
         # One episode key per reset from the sub-env's own generator, as the single env
-        # draws it from np_random; the key seeds the episode's stream: the road first
-        # (a random road, or one of a road set), then the vehicle (from ``distribution``,
-        # VehicleDistribution.as_array, unless empty), then the start state, then the
-        # actuators, the observation noise's key and its deviations (see episode_rng).
+        # draws it from np_random; the key seeds the episode's stream, which
+        # lane_keeping.draw_episode draws from in the order both envs share (the road,
+        # the vehicle, the start, the actuators and the noise; see episode_rng).
         states = floats[BUFFER_SIZE:].reshape((BLOCK_SIZE, START_SIZE))
-        target_speed = task[T.target_speed]
-        lane_table = task[T.lane_table] != 0.0
-        road_speed = task[T.road_speed] != 0.0
         for j in range(n_reset):
             i = reset_rows[j]
             stream[0] = pcg64_episode_key(batch.rng_words[i])
-            if reset_config[RC.random_road] != 0.0:
-                # Row i's own road (roads.road_index[i] == i).
-                n_knots[i] = random_road_knots(stream, reset_config[RC.road_length],
-                                               reset_config[RC.max_curvature], profiles[i, 0], profiles[i, 1])
-                fill_knot_headings(profiles[i], n_knots[i], 0.0)
-            elif reset_config[RC.road_set] != 0.0:
-                draw_road(stream, roads, i)
-            if distribution.shape[0] > 0:
-                draw_vehicle(stream, distribution, batch.fields[i], batch.params[i])
+            for k in range(START_SIZE):
+                states[j, k] = nominal_state[k]
+            draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                         True, states[j])
             given = batch.given_fields[i]
             if not math.isnan(given[0]):
                 # After the draw, which is made all the same: the start stays the same.
@@ -259,15 +244,6 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                     fields[k] = given[k]
                 vehicle_row(fields, batch.params[i])
                 given[0] = math.nan
-            for k in range(START_SIZE):
-                states[j, k] = nominal_state[k]
-            if lane_table:
-                start_on_road(stream, roads, i, target_speed, road_speed, states[j])
-            elif reset_config[RC.on_road] != 0.0:
-                r = roads.road_index[i]
-                random_start_state(stream, profiles[r, :, :n_knots[r]], reset_config[RC.start_x],
-                                   reset_config[RC.start_y], target_speed, states[j])
-            start_actuators_and_noise(stream, task, states[j])
             elapsed[i] = 0
             if mode == MODE_NEXT_STEP:
                 # An autoreset step: no reward, not ended.
@@ -505,11 +481,6 @@ class BicyclePlanarVectorEnv(VectorEnv):
         #: set, the first road: each row's is ``road_of(i)``).
         self.road = task.fixed_road()
         roads = task.road_stack(self.num_envs, self.road)
-        if task.random_road:
-            # One drawn road per row.
-            roads = roads._replace(road_index=np.arange(self.num_envs, dtype=np.int64),
-                                   profiles=np.zeros((self.num_envs, 3, random_road_max_knots(task.road_length))),
-                                   n_knots=np.full(self.num_envs, 2, dtype=np.int64))
         params = np.array([vehicle.to_array() for vehicle in vehicles]).reshape(self.num_envs, N_PARAMS)
         fields = fields_rows(vehicles)
         #: The fixed vehicles' fields, which a reset after a given vehicle puts back
