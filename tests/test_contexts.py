@@ -563,7 +563,8 @@ def test_the_single_env_resets_by_the_shared_draw_sequence(road):
     state, fields, params = np.zeros(START_SIZE), np.zeros(N_FIELDS), np.zeros(len(env.params.to_array()))
     generator, _ = seeding.np_random(11)
     draw_episode(new_stream(draw_episode_key(generator)), task.reset_config(task.fixed_road()),
-                 task.task_array(None), roads, 0, distribution.as_array(), fields, params, True, state)
+                 task.task_array(None), roads, 0, distribution.as_array(), fields, params, True, task.lane_table,
+                 state)
     if road == "random":
         n = roads.n_knots[0]
         assert np.array_equal(env.road.knot_s, roads.profiles[0, 0, :n])

@@ -170,17 +170,46 @@ def start_on_road(stream, roads, i, target_speed, road_speed, state):
     random_start_at(stream, s, roads.samples[r, 0, k], roads.samples[r, 1, k], heading, speed, state)
 
 
+def episode_start(stream, reset_config, task, roads, i, state, on_lane_table):
+    """Vehicle ``i``'s start draws into ``state``: on a lane-table road
+    (``on_lane_table``, a literal bool) :func:`start_on_road`, else on a generated road
+    :func:`random_start_state` (none without a road). Compiled code only: each env
+    compiles only the kind of start its roads take."""
+    raise TypeError("episode_start is for compiled code")
+
+
+@overload(episode_start, inline="always", prefer_literal=True)
+def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane_table):
+    if not isinstance(on_lane_table, types.BooleanLiteral):
+        raise TypeError(f"episode_start takes a literal on_lane_table, got {on_lane_table}")
+    if on_lane_table.literal_value:
+        def start_on_lane_table(stream, reset_config, task, roads, i, state, on_lane_table):
+            start_on_road(stream, roads, i, task[T.target_speed], task[T.road_speed] != 0.0, state)
+        return start_on_lane_table
+
+    def start_on_profile(stream, reset_config, task, roads, i, state, on_lane_table):
+        if reset_config[RC.on_road] != 0.0:
+            r = roads.road_index[i]
+            random_start_state(stream, roads.profiles[r, :, :roads.n_knots[r]], reset_config[RC.start_x],
+                               reset_config[RC.start_y], task[T.target_speed], state)
+    return start_on_profile
+
+
 @njit(cache=True)
-def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, state):
+def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
+                 state):
     """The draws of vehicle ``i``'s reset from its episode stream, in the one order both
     envs take (the single env as vehicle 0 of a stack of one): the road (a random
     road's knots into ``roads.profiles[i]`` and ``roads.n_knots[i]``, or one of a road
     set into ``roads.road_index[i]``), the vehicle (from ``distribution``, unless empty,
-    into ``fields`` and ``params``), the start into ``state`` (unless ``draw_start`` is
-    False: the caller's start stands; without a road the caller's nominal one), then
-    the actuators and the noise (:func:`start_actuators_and_noise`). ``reset_config``
-    has the layout ``RC``; of ``task`` only the target speed, the road flags and the
-    actuator and noise bounds are read, which every road's task array shares."""
+    into ``fields`` and ``params``), the start into ``state`` (:func:`episode_start`,
+    unless ``draw_start`` is False: the caller's start stands; without a road the
+    caller's nominal one), then the actuators and the noise
+    (:func:`start_actuators_and_noise`). ``on_lane_table`` is the task's
+    ``lane_table`` flag as a literal bool; ``reset_config`` has the layout ``RC``; of
+    ``task`` only the target speed, the road-speed flag and the actuator and noise
+    bounds are read, which every road's task array shares."""
+    literally(on_lane_table)
     if reset_config[RC.random_road] != 0.0:
         n_knots = roads.n_knots
         profile = roads.profiles[i]
@@ -192,12 +221,7 @@ def draw_episode(stream, reset_config, task, roads, i, distribution, fields, par
     if distribution.shape[0] > 0:
         draw_vehicle(stream, distribution, fields, params)
     if draw_start:
-        if task[T.lane_table] != 0.0:
-            start_on_road(stream, roads, i, task[T.target_speed], task[T.road_speed] != 0.0, state)
-        elif reset_config[RC.on_road] != 0.0:
-            r = roads.road_index[i]
-            random_start_state(stream, roads.profiles[r, :, :roads.n_knots[r]], reset_config[RC.start_x],
-                               reset_config[RC.start_y], task[T.target_speed], state)
+        episode_start(stream, reset_config, task, roads, i, state, on_lane_table)
     start_actuators_and_noise(stream, task, state)
 
 

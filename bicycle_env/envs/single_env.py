@@ -453,7 +453,7 @@ class BicyclePlanarEnv(gym.Env):
         state = np.zeros(START_SIZE, dtype=np.float64)
         roads = self._draw_roads
         draw_episode(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields,
-                     self._params[0], given_state is None, state)
+                     self._params[0], given_state is None, task.lane_table, state)
         if task.random_road:
             n_knots = int(roads.n_knots[0])
             self._set_road(Road(roads.profiles[0, 0, :n_knots].copy(), roads.profiles[0, 1, :n_knots].copy(),

@@ -234,8 +234,12 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             stream[0] = pcg64_episode_key(batch.rng_words[i])
             for k in range(START_SIZE):
                 states[j, k] = nominal_state[k]
-            draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                         True, states[j])
+            if task[T.lane_table] != 0.0:
+                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                             True, True, states[j])
+            else:
+                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                             True, False, states[j])
             given = batch.given_fields[i]
             if not math.isnan(given[0]):
                 # After the draw, which is made all the same: the start stays the same.
