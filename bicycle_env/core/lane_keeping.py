@@ -225,6 +225,23 @@ def draw_episode(stream, reset_config, task, roads, i, distribution, fields, par
     start_actuators_and_noise(stream, task, state)
 
 
+# The two kinds of reset for callers in Python (the single env): a literal flag given
+# from Python would be re-dispatched by numba at every call.
+
+@njit(cache=True)
+def draw_episode_on_lane_table(stream, reset_config, task, roads, i, distribution, fields, params, draw_start,
+                               state):
+    """:func:`draw_episode` of a lane-table task."""
+    draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, True, state)
+
+
+@njit(cache=True)
+def draw_episode_on_profiles(stream, reset_config, task, roads, i, distribution, fields, params, draw_start,
+                             state):
+    """:func:`draw_episode` of a task on generated or named roads (or none)."""
+    draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, False, state)
+
+
 @njit(cache=True)
 def start_actuators_and_noise(stream, task, start):
     """The last draws of a reset, into the start state ``start`` (layout task.START):

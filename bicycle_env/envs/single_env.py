@@ -19,7 +19,8 @@ from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
 from ..common.episode_rng import draw_episode_key, new_stream
 from ..vehicle.friction import FrictionProfile
 from ..core.lane_keeping import (
-    draw_episode,
+    draw_episode_on_lane_table,
+    draw_episode_on_profiles,
     reset_block,
     step_block,
 )
@@ -452,8 +453,9 @@ class BicyclePlanarEnv(gym.Env):
         task = self.task
         state = np.zeros(START_SIZE, dtype=np.float64)
         roads = self._draw_roads
-        draw_episode(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields,
-                     self._params[0], given_state is None, task.lane_table, state)
+        draw = draw_episode_on_lane_table if task.lane_table else draw_episode_on_profiles
+        draw(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields, self._params[0],
+             given_state is None, state)
         if task.random_road:
             n_knots = int(roads.n_knots[0])
             self._set_road(Road(roads.profiles[0, 0, :n_knots].copy(), roads.profiles[0, 1, :n_knots].copy(),
