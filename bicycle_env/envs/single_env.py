@@ -457,9 +457,7 @@ class BicyclePlanarEnv(gym.Env):
         draw(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields, self._params[0],
              given_state is None, state)
         if task.random_road:
-            n_knots = int(roads.n_knots[0])
-            self._set_road(Road(roads.profiles[0, 0, :n_knots].copy(), roads.profiles[0, 1, :n_knots].copy(),
-                                lane_width=task.lane_width, name="random"))
+            self._set_road(Road.random_from_knots(roads.profiles[0], int(roads.n_knots[0]), lane_width=task.lane_width))
         elif task.road_set:
             self._set_road(task.road[roads.road_index[0]])
         if self._distribution.shape[0]:
@@ -473,14 +471,9 @@ class BicyclePlanarEnv(gym.Env):
             self._params[0] = given_params.to_array()
         road = self.road
         if given_state is not None or road is None:
-            # No start was drawn: the nominal one, with what the options give.
-            start = task.nominal_start(road)
-            start.update({k: v for k, v in (given_state or {}).items() if k in STATE_NAMES})
-            state[:N_STATE] = [start[k] for k in STATE_NAMES]
-            if road is not None:
-                state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
-        for k, name in enumerate(INPUT_NAMES):
-            state[START.applied_steer + k] = (given_state or {}).get(name, 0.0)
+            # No start was drawn: the nominal one, with what the options give; the draws
+            # from the noise key on stand.
+            state[:START.noise_key] = task.nominal_state(road, given_state)[:START.noise_key]
         if task.lane_table:
             self._kernels.reset_record_on_roads(self._record, state, self._params, self._task, *self._roads,
                                                 self._obs, self._scratch.floats, self._scratch.ints)

@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium import logger, spaces
 
 from ..vehicle.dynamics import (
+    INPUT_NAMES,
     N_INPUT,
     N_STATE,
     RK4_REAL_STABILITY_LIMIT,
@@ -49,6 +50,7 @@ from ..core.layouts import (
     OBS_CURVATURE_SCALE,
     PREVIEW_START,
     RESET_NAMES,
+    START,
     START_SIZE,
     TASK_NAMES,
 )
@@ -643,12 +645,21 @@ class LaneKeepingSpec:
             start["yaw"] = road.start_heading
         return start
 
-    def nominal_state(self, road: Road | None) -> np.ndarray:
-        """``nominal_start`` as a float64[START_SIZE] start state (road coordinates,
-        applied inputs and noise key 0)."""
-        state = np.zeros(START_SIZE)
+    def nominal_state(self, road: Road | None, given: dict[str, float] | None = None) -> np.ndarray:
+        """``nominal_start`` as a float64[START_SIZE] start state, with the state and
+        applied-input values ``given`` by name (a reset's ``options``) in its place: the
+        pose and velocities, the pose's road coordinates on ``road`` (0 without one), the
+        applied inputs (0 unless given); the actuators and the noise key 0, for the
+        reset's draws to fill."""
+        given = given or {}
         start = self.nominal_start(road)
+        start.update({k: v for k, v in given.items() if k in STATE_NAMES})
+        state = np.zeros(START_SIZE)
         state[:N_STATE] = [start[k] for k in STATE_NAMES]
+        if road is not None:
+            state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
+        for k, name in enumerate(INPUT_NAMES):
+            state[START.applied_steer + k] = given.get(name, 0.0)
         return state
 
     def task_array(self, road: Road | None) -> np.ndarray:

@@ -39,7 +39,8 @@ from ..vehicle.distributions import VehicleDistribution, fields_rows
 from ..vehicle.dynamics import N_STATE, S
 from ..common.episode_rng import pcg64_episode_key, pcg64_words
 from ..core.lane_keeping import (
-    draw_episode,
+    draw_episode_on_lane_table,
+    draw_episode_on_profiles,
     reset_block,
     step_block,
 )
@@ -235,11 +236,11 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             for k in range(START_SIZE):
                 states[j, k] = nominal_state[k]
             if task[T.lane_table] != 0.0:
-                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                             True, True, states[j])
+                draw_episode_on_lane_table(stream, reset_config, task, roads, i, distribution, batch.fields[i],
+                                           batch.params[i], True, states[j])
             else:
-                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                             True, False, states[j])
+                draw_episode_on_profiles(stream, reset_config, task, roads, i, distribution, batch.fields[i],
+                                         batch.params[i], True, states[j])
             given = batch.given_fields[i]
             if not math.isnan(given[0]):
                 # After the draw, which is made all the same: the start stays the same.
@@ -844,10 +845,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         if not self.task.random_road:
             return self.road
         if self._render_roads[i] is None:
-            n = int(self._roads.n_knots[i])
-            profile = self._roads.profiles[i]
-            self._render_roads[i] = Road(profile[0, :n].copy(), profile[1, :n].copy(),
-                                         lane_width=self.task.lane_width, name="random")
+            self._render_roads[i] = Road.random_from_knots(self._roads.profiles[i], int(self._roads.n_knots[i]),
+                                                           lane_width=self.task.lane_width)
         return self._render_roads[i]
 
     def road_of(self, i: int) -> Road | None:

@@ -405,10 +405,18 @@ class Road:
     def random_from_stream(cls, stream: np.ndarray, *, length: float, max_curvature: float,
                            lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
         """The random road drawn next from an episode stream (advanced in place)."""
-        knot_s = np.empty(random_road_max_knots(length))
-        knot_k = np.empty_like(knot_s)
-        n = random_road_knots(stream, length, max_curvature, knot_s, knot_k)
-        return cls(knot_s[:n], knot_k[:n], lane_width=lane_width, name="random")
+        knots = np.empty((2, random_road_max_knots(length)))
+        n = random_road_knots(stream, length, max_curvature, knots[0], knots[1])
+        return cls.random_from_knots(knots, n, lane_width=lane_width)
+
+    @classmethod
+    def random_from_knots(cls, knots: np.ndarray, n_knots: int, *,
+                          lane_width: float = DEFAULT_LANE_WIDTH) -> "Road":
+        """The random road of the first ``n_knots`` knots drawn into ``knots`` (row 0 the
+        knots' arc length s [m], row 1 their curvature [1/m]; a RoadStack's profile rows
+        as a compiled reset fills them). The knots are copied: the next reset draws over
+        the array."""
+        return cls(knots[0, :n_knots].copy(), knots[1, :n_knots].copy(), lane_width=lane_width, name="random")
 
 
 
