@@ -7,6 +7,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 pytest.importorskip("stable_baselines3")
 import torch  # noqa: E402
@@ -172,6 +173,25 @@ def test_adapter_arguments_and_attributes():
     info = worded.step(np.zeros((2, 2), np.float32))[3][0]
     assert set(info) == {"ay", "termination_code", "termination_reason", "TimeLimit.truncated"}
     assert info["termination_reason"] == "" and type(info["termination_reason"]) is str
+
+
+def test_the_adapter_takes_the_vector_envs_info_keys_and_checks_its_own():
+    """By default the adapter copies the keys the vector env was made with (not every
+    INFO_KEYS entry, which that env's info does not hold); given keys are checked as
+    the envs check theirs, and must be among the vector env's."""
+    venv = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point",
+                        autoreset_mode=AutoresetMode.SAME_STEP, info_keys=("ay", "vx"))
+    adapter = SB3VecEnvAdapter(venv)
+    assert adapter.info_keys == ("ay", "vx")
+    adapter.reset()
+    info = adapter.step(np.zeros((2, 2), np.float32))[3][1]
+    assert set(info) == {"ay", "vx", "termination_code", "TimeLimit.truncated"}
+    with pytest.raises(ValueError, match="not in the vector env's info"):
+        SB3VecEnvAdapter(venv, info_keys=("ay", "steer"))
+    with pytest.raises(ValueError, match="names a key twice"):
+        SB3VecEnvAdapter(venv, info_keys=("ay", "ay"))
+    with pytest.raises(ValueError, match="the string 'ay'"):
+        SB3VecEnvAdapter(venv, info_keys="ay")
 
 
 def test_render_tiles_one_frame_per_env_as_dummy_vec_env():

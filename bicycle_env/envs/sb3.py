@@ -30,7 +30,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv
 
-from ..core.layouts import INFO_KEYS
+from .spec import check_info_keys
 from .registration import ENV_IDS, TASK_IDS
 from .vector_env import BicyclePlanarVectorEnv
 
@@ -50,8 +50,10 @@ class SB3VecEnvAdapter(VecEnv):
             expects the observation returned for a finished env to be the first of
             its next episode).
         info_keys: the physical info keys (SI floats, see
-            :data:`bicycle_env.INFO_KEYS`) copied into each env's info dict; default
-            all of them, which the handling-metrics callback needs (``ay``,
+            :data:`bicycle_env.INFO_KEYS`) copied into each env's info dict, each
+            once and among those the vector env was made with; default those (all of
+            them unless it was made with ``info_keys``), which the handling-metrics
+            callback needs (``ay``,
             ``yaw_rate``, ``steer``, ``vx``, ...). Fewer keys make each step cheaper;
             ``termination_code``, ``TimeLimit.truncated`` and, where the env was
             made with ``numeric_info=False``, ``termination_reason`` are always there.
@@ -79,10 +81,11 @@ class SB3VecEnvAdapter(VecEnv):
         if inner.autoreset_mode != AutoresetMode.SAME_STEP:
             raise ValueError("SB3VecEnvAdapter needs autoreset_mode='same_step' (SB3 resets a "
                              f"finished env within the step); got {inner.autoreset_mode}")
-        keys = tuple(INFO_KEYS) if info_keys is None else tuple(info_keys)
-        unknown = [k for k in keys if k not in INFO_KEYS]
-        if unknown:
-            raise ValueError(f"unknown info key(s) {unknown}; expected some of {list(INFO_KEYS)}")
+        keys = inner.info_keys if info_keys is None else check_info_keys(info_keys)
+        missing = [k for k in keys if k not in inner.info_keys]
+        if missing:
+            raise ValueError(f"info key(s) {missing} are not in the vector env's info (made with "
+                             f"info_keys={list(inner.info_keys)})")
         self.venv = venv
         self.info_keys = keys
         self.monitor = bool(monitor)
