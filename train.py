@@ -1,7 +1,7 @@
 """Train a PPO lane-keeping agent on BicyclePlanar-v0 and judge it against the
 classical baselines on held-out roads.
 
-    python train.py                      # the default run: about 75 s on 2 cores
+    python train.py                      # the default run (its time: README.md)
     python train.py --timesteps 50000    # a smoke run, well under a minute
     python train.py --tire nonlinear --out runs/ppo_nonlinear
     python train.py --resume runs/ppo_linear   # continue an interrupted run
@@ -9,8 +9,8 @@ classical baselines on held-out roads.
     python train.py --task roads --tire nonlinear --vehicles distribution
     tensorboard --logdir runs/ppo_linear/tb
 
-The first run in a fresh environment also compiles the env's kernels (about 45 s,
-said once); later runs load them from numba's cache.
+The first run in a fresh environment also compiles the env's kernels (a notice says
+so once, with the time it takes); later runs load them from numba's cache.
 
 It writes to ``--out`` (default ``runs/ppo_<tire>``), and refuses a folder that
 already holds a run unless ``--force`` (which replaces it) or ``--resume``:

@@ -26,9 +26,9 @@ Controllers:
   the feedback would otherwise fight).
 * :class:`PurePursuit`: geometric look-ahead steering from the rear axle, with the
   understeer term added and the look-ahead angle measured from the rear axle's
-  direction of travel (its slip angle is 0.03 rad at 0.3 g). Measured on seeds 0-9
-  at 20 m/s, linear tires: RMS / max lateral error 0.023 / 0.28 m as built, 0.20 /
-  0.42 m without the slip term, 0.59 / 1.35 m without the understeer term.
+  direction of travel (its slip angle is 0.03 rad at 0.3 g); without either term
+  its lateral error grows several-fold (docs/performance.md, "Why the code is as it
+  is").
 * :class:`SpeedController`: PI on the speed error with anti-windup and a feed-
   forward for the drag of the front lateral force (the model has no aero or
   rolling drag; ``-Fyf sin(delta)`` is what slows it in a bend).

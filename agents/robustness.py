@@ -1,7 +1,7 @@
 """The robustness study: does training on a distribution of vehicles, grips and
 actuators give a lane keeper that survives them? (issue 13, item 7)
 
-    python -m agents.robustness                         # the study: about 13 minutes on 2 cores
+    python -m agents.robustness                         # the study (its time: docs/robustness.md)
     python -m agents.robustness --timesteps 2000 --roads 1 --out /tmp/rb   # a smoke run
 
 It trains through the PPO machinery that ``python train.py`` runs

@@ -34,7 +34,7 @@ from bicycle_env.envs.registration import native_env_id
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import machine  # noqa: E402
-from vector_throughput import TARGET_ENV_STEPS, _calls_for, vector_steps_per_second  # noqa: E402
+from vector_throughput import TARGET_ENV_STEPS, calls_for, vector_steps_per_second  # noqa: E402
 
 
 def cpu_steps_per_second(env: gym.vector.VectorEnv, calls: int, repeats: int) -> float:
@@ -68,7 +68,7 @@ def estimate_seconds(ids: list[str], sizes: list[int], policies: list[str], roun
                      cpu_time: bool) -> float:
     """A rough run time from the arguments."""
     timed = len(policies) + (1 if cpu_time else 0)
-    steps = sum(_calls_for(n, TARGET_ENV_STEPS) * n for n in sizes) * len(ids) * timed * repeats * rounds
+    steps = sum(calls_for(n, TARGET_ENV_STEPS) * n for n in sizes) * len(ids) * timed * repeats * rounds
     return steps / ESTIMATE_RATE + ESTIMATE_S_PER_ENV * len(ids) * len(sizes)
 
 
@@ -91,14 +91,14 @@ def main() -> None:
     for round_ in range(args.rounds):
         for (env_id, n), env in envs.items():
             for policy in args.policies:
-                rate = vector_steps_per_second(env, policy, _calls_for(n, TARGET_ENV_STEPS),
+                rate = vector_steps_per_second(env, policy, calls_for(n, TARGET_ENV_STEPS),
                                                args.repeats)["steps_per_s"]
                 key = (env_id, n, policy)
                 best[key] = max(best.get(key, 0.0), rate)
                 print(f"round {round_ + 1}  {env_id:28s} N={n:<6d} {policy:12s} {rate:14,.0f} steps/s",
                       flush=True)
             if args.cpu_time:
-                rate = cpu_steps_per_second(env, _calls_for(n, TARGET_ENV_STEPS), args.repeats)
+                rate = cpu_steps_per_second(env, calls_for(n, TARGET_ENV_STEPS), args.repeats)
                 key = (env_id, n, "random, per CPU-s")
                 best[key] = max(best.get(key, 0.0), rate)
                 print(f"round {round_ + 1}  {env_id:28s} N={n:<6d} {'random':12s} {rate:14,.0f} steps "

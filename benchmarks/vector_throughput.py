@@ -106,7 +106,7 @@ def lane_keeper(obs: np.ndarray, out: np.ndarray) -> np.ndarray:
     return out
 
 
-def _calls_for(num_envs: int, target: int) -> int:
+def calls_for(num_envs: int, target: int) -> int:
     return int(min(MAX_CALLS, max(MIN_CALLS, target // num_envs)))
 
 
@@ -335,18 +335,18 @@ ESTIMATE_S_PER_ENV = 1.0
 
 def estimate_seconds(target: int, repeats: int, skip_compile: bool, only: list[str] | None) -> float:
     """A rough run time from the arguments (the rates of ``ESTIMATE_RATES``)."""
-    native_4096 = _calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["native"][4096]
+    native_4096 = calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["native"][4096]
     if only:
         per_row = {"native-4096": native_4096 + ESTIMATE_S_PER_ENV,
                    "per-vehicle": 2 * (native_4096 + ESTIMATE_S_PER_ENV),
-                   "contexts": 11 * (_calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["contexts"]
+                   "contexts": 11 * (calls_for(4096, target) * 4096 * repeats / ESTIMATE_RATES["contexts"]
                                     + ESTIMATE_S_PER_ENV)}
         return sum(per_row[name] for name in set(only))
     seconds = max(2000, target // 20) * repeats / ESTIMATE_RATES["single"]
-    seconds += sum(_calls_for(n, target // 20) * n * repeats / ESTIMATE_RATES["sync"] for n in (16, 64))
-    seconds += sum(2 * (_calls_for(n, target) * n * repeats / rate + ESTIMATE_S_PER_ENV)
+    seconds += sum(calls_for(n, target // 20) * n * repeats / ESTIMATE_RATES["sync"] for n in (16, 64))
+    seconds += sum(2 * (calls_for(n, target) * n * repeats / rate + ESTIMATE_S_PER_ENV)
                    for n, rate in ESTIMATE_RATES["native"].items())
-    seconds += 4 * _calls_for(BARE_KERNEL_VEHICLES, 2 * target) * BARE_KERNEL_VEHICLES * repeats \
+    seconds += 4 * calls_for(BARE_KERNEL_VEHICLES, 2 * target) * BARE_KERNEL_VEHICLES * repeats \
         / ESTIMATE_RATES["bare"]
     seconds += 2 * 4 * ESTIMATE_S_PER_ENV  # the SB3 adapter rows
     return seconds + (0.0 if skip_compile else ESTIMATE_COMPILE_S)
@@ -434,7 +434,7 @@ def main() -> None:
     meta = machine.start(PROG, estimate_seconds(target, args.repeats, args.skip_compile, args.only))
     rows: list[dict] = []
     if args.only:
-        run_only(args.only, _calls_for(4096, target), args.repeats, meta, args.json, args.table)
+        run_only(args.only, calls_for(4096, target), args.repeats, meta, args.json, args.table)
         return
 
     def add(kind, n, policy, rate, **extra):
@@ -445,20 +445,20 @@ def main() -> None:
         single_steps_per_second(ENV_ID, max(2000, target // 20), args.repeats))
     for n in (16, 64):
         env = gym.make_vec(ENV_ID, n, vectorization_mode="sync")
-        res = vector_steps_per_second(env, "random", _calls_for(n, target // 20), args.repeats)
+        res = vector_steps_per_second(env, "random", calls_for(n, target // 20), args.repeats)
         add("sync (SyncVectorEnv)", n, "random", res.pop("steps_per_s"), **res)
         env.close()
     for n in (1, 16, 256, 4096, 65536):
         env = gym.make_vec(ENV_ID, n, vectorization_mode="vector_entry_point")
         for policy in ("random", "lane-keeper"):
-            res = vector_steps_per_second(env, policy, _calls_for(n, target), args.repeats)
+            res = vector_steps_per_second(env, policy, calls_for(n, target), args.repeats)
             add("native", n, policy, res.pop("steps_per_s"), **res)
         env.close()
     for form, kernel in (("scalar", bare_rk4_batch), ("SIMD", bare_rk4_batch_simd)):
         for substeps in (4, 2):
             add(f"bare kernel {form}, {substeps} substeps", BARE_KERNEL_VEHICLES, "mild",
                 bare_kernel_steps_per_second(BARE_KERNEL_VEHICLES, substeps,
-                                             _calls_for(BARE_KERNEL_VEHICLES, 2 * target), args.repeats,
+                                             calls_for(BARE_KERNEL_VEHICLES, 2 * target), args.repeats,
                                              kernel))
     try:
         import highway_env

@@ -22,16 +22,15 @@ import os
 import sys
 from pathlib import Path
 
-from numba.core import caching
+from .kernel_cache import numba_locator_bases
 
-#: How long each kind of env compiles from cold on the project's 2-core machine [s],
-#: idle and shared with other jobs (the compile-time rows of
-#: ``benchmarks/vector_throughput.py``; a cold NUMBA_CACHE_DIR under load 3.8).
+#: The range [s] the notice gives for each kind of env's first compile from an empty
+#: cache: it covers the project's 2-core machines idle and loaded (measured by
+#: ``benchmarks/compile_time.py`` and ``benchmarks/vector_throughput.py``; see
+#: docs/performance.md#cold-compile).
 COLD_COMPILE_SECONDS = {"single env": (30, 60), "vector env": (30, 60)}
 
 _announced: set[str] = set()
-_LOCATORS = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
-             caching.UserWideCacheLocator)
 
 
 def cache_index_path(kernel) -> Path | None:
@@ -39,7 +38,7 @@ def cache_index_path(kernel) -> Path | None:
     (None when no cache location applies)."""
     py_func = kernel.py_func
     source = inspect.getfile(py_func)
-    for locator_class in _LOCATORS:
+    for locator_class in numba_locator_bases():
         locator = locator_class.from_function(py_func, source)
         if locator is not None:
             module = py_func.__module__.split(".")[-1]

@@ -59,6 +59,14 @@ def _locator_for(base, package_dir: str):
     return PackageStampLocator
 
 
+def numba_locator_bases() -> tuple[type, ...]:
+    """numba's cache locators in the order it tries them: a user-chosen
+    NUMBA_CACHE_DIR, the module's ``__pycache__``, the user-wide cache."""
+    from numba.core import caching
+
+    return (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+
+
 def install(package_dir: str | os.PathLike = PACKAGE_DIR) -> bool:
     """Stamp the cached kernels of the package in ``package_dir`` with its whole
     source; before the package's first ``@njit(cache=True)`` (numba picks a kernel's
@@ -67,9 +75,7 @@ def install(package_dir: str | os.PathLike = PACKAGE_DIR) -> bool:
         from numba.core import caching
 
         impl = caching.CacheImpl
-        # numba's order: a user-chosen NUMBA_CACHE_DIR, the module's __pycache__, the
-        # user-wide cache; each of them stamped here.
-        bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+        bases = numba_locator_bases()  # each of them stamped here
     except (ImportError, AttributeError):
         return False
     package_dir = os.path.abspath(os.fspath(package_dir))

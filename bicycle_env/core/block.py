@@ -38,7 +38,7 @@ from .layouts import INFO_KEYS
 from ..vehicle.params import N_PARAMS, PARAM_NAMES, VehicleRow
 
 #: The knot intervals the curvature preview's vectorised form covers (the one
-#: holding s and those after it; road.preview_curvatures_block, whose loops are
+#: holding s and those after it; road_kernels.preview_curvatures_block, whose loops are
 #: written out for this many, so it stays 4). A generated road's 80 m preview
 #: crosses three knots or fewer (four take an S-bend of the shortest sections); one
 #: that reaches further is taken point by point.
@@ -74,7 +74,7 @@ BLOCK_ROWS = (
         # parameter row (lane_keeping._road_grip_block), for the context observation
         "vehicle_mu",
     )
-    # the curvature preview (road.preview_curvatures_block): the arc length [m] and
+    # the curvature preview (road_kernels.preview_curvatures_block): the arc length [m] and
     # curvature [1/m] of PREVIEW_INTERVALS + 1 knots from the start of the interval
     # holding s (those past the road's last knot read as the last), the intervals'
     # slopes [1/m^2] (NaN for a step), the road's end [m] if those knots reach it
@@ -200,7 +200,7 @@ def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
     """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of slots
     0..m-1 under their held inputs (the substeps of dynamics.rk4_advance); the (vx,
     vy, yaw) rows at the start and middle of the period are kept for
-    road.advance_road_block."""
+    road_kernels.advance_road_block."""
     h = dt / substeps
     _copy_road_drive_rows(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
     for i in range(substeps):

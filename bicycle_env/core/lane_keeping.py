@@ -2,8 +2,8 @@
 termination on top of :mod:`bicycle_env.vehicle.dynamics`.
 
 One vehicle's mutable data lives in a flat float64 *record* (layout
-``task.REC``), its vehicle in a parameter row (``params.P``), and the task's
-constants in the task array (``task.T``, from :meth:`LaneKeepingSpec.task_array`).
+``layouts.REC``), its vehicle in a parameter row (``params.P``), and the task's
+constants in the task array (``layouts.T``, from :meth:`LaneKeepingSpec.task_array`).
 The kernels (``step_block``, ``reset_block``, ``observe_block``) take a block of
 up to ``block.BLOCK_SIZE`` vehicles at once through a block buffer (see
 :mod:`bicycle_env.core.block`), gathering each vehicle's record and parameter row, and
@@ -244,7 +244,7 @@ def draw_episode_on_profiles(stream, reset_config, task, roads, i, distribution,
 
 @njit(cache=True)
 def start_actuators_and_noise(stream, task, start):
-    """The last draws of a reset, into the start state ``start`` (layout task.START):
+    """The last draws of a reset, into the start state ``start`` (layout layouts.START):
     the episode's actuators (each ranged one of the task's bounds), then the
     observation noise's key, then its ranged deviations."""
     draw_episode_actuators(stream, task[T_ACTUATOR_BOUNDS:T_ACTUATOR_BOUNDS + 2 * N_ACTUATORS],
@@ -279,8 +279,8 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
 # slip models by vehicle_phase/forces_phase. A phase called once per block (scoring,
 # the info values, the preview, the road coordinates) is a function of its own, not
-# inlined: a call per block costs nanoseconds, and each kernel compiles faster in
-# smaller pieces, the shared ones once (docs/performance.md).
+# inlined: one call per block is nothing beside the block's loops, and each kernel
+# compiles faster in smaller pieces, the shared ones once (docs/performance.md).
 
 @njit(cache=True, inline="always")
 def _forces_block(buf, m, tire_model, slip_model):
@@ -505,7 +505,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         obs[i, OB.previous_torque] = buf[ROW.torque_cmd + j]
     _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
     if task[T.noisy] != 0.0:
-        _observe_with_noise(buf, m, rows, actuations, task, obs, on_road)
+        _observe_with_noise(buf, m, rows, actuations, obs, on_road)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
 
@@ -580,7 +580,7 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error):
 
 
 @njit(cache=True)
-def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
+def _observe_with_noise(buf, m, rows, actuations, obs, on_road):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
     # lateral and heading errors stay 0). A pass of its own, so that the noiseless loop
@@ -604,7 +604,7 @@ def _observe_with_noise(buf, m, rows, actuations, task, obs, on_road):
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _observe_context(buf, m, rows, task, obs):
     # The vehicle context after the preview: each entry's parameter row, centred and
-    # scaled (task.CONTEXT_RANGES; the centres and inverse half-widths follow the
+    # scaled (layouts.CONTEXT_RANGES; the centres and inverse half-widths follow the
     # preview distances in the task array).
     n_preview = int(task[T.n_preview])
     centres = PREVIEW_START + n_preview
@@ -687,7 +687,7 @@ def _no_reward(buf, m):
         buf[ROW.reward_torque + j] = 0.0
 
 
-#: The block row of each info value (task.INFO_KEYS order): every info key names the
+#: The block row of each info value (layouts.INFO_KEYS order): every info key names the
 #: row that holds its value.
 INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 
@@ -873,7 +873,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, tire_model,
                 slip_model):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
-    layout task.START: vehicle state and road coordinates, the road part ignored
+    layout layouts.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
     deviations) with zero commands (and, with actuators, an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,

@@ -28,7 +28,7 @@ RECORD_NAMES = (STATE_NAMES + ROAD_COORDINATE_NAMES + ("prev_steer",)
                 + ("lane_cursor", "lap")
                 # the centreline's curvature [1/m] and heading [rad] at s, as the last
                 # observation looked them up: the first stage of the next step's road
-                # RK4 (road.advance_road_block) starts from them
+                # RK4 (road_kernels.advance_road_block) starts from them
                 + ("curvature", "road_heading")
                 # the body longitudinal acceleration [m/s^2] the last observation found,
                 # which the next step's axle loads follow (dynamics.axle_loads)
@@ -122,7 +122,7 @@ N_OBS_FIXED = len(OBSERVATION_NAMES)  # entries before the curvature preview
 #: onto [-1, 1] (low -> -1, high -> +1) and clipped. The ranges are fixed, not the
 #: distribution's, so that an entry means the same value whatever the env draws (a
 #: policy trained on one distribution reads another's, or a fixed vehicle's,
-#: correctly); they hold every preset of ``bicycle_env.vehicles`` and the mu presets.
+#: correctly); they hold every preset of ``bicycle_env.vehicle.presets`` and the mu presets.
 CONTEXT_RANGES = {
     "mass": (500.0, 20000.0),                           # kg
     "yaw_inertia": (500.0, 200000.0),                   # kg m^2

@@ -253,14 +253,14 @@ def centreline_at(profile, s, cursor):
 
 
 # --- road coordinates over a block -------------------------------------------
-# The RK4 step of (s, e) for slots 0..m-1 of a block buffer (bicycle_env.block),
+# The RK4 step of (s, e) for slots 0..m-1 of a block buffer (core.block),
 # driven by the vehicle rows that advance_vehicle_block keeps.
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
-    ``roads`` (road.centreline_in; a search, so a scalar loop); with ``lane_table``,
+    ``roads`` (centreline_in; a search, so a scalar loop); with ``lane_table``,
     across the start line of a closed road (centreline_on)."""
     road_index = roads.road_index
     profiles = roads.profiles
@@ -283,7 +283,7 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
 
 
 @njit(cache=True, inline="always")
-def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step, dt):
+def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step):
     # One RK4 stage of (s, e): rates at the stage point, added to the sums with
     # ``weight`` (the first stage sets them), and the next stage point.
     for j in range(m):
@@ -309,7 +309,7 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     on the time scale of the vehicle's path, not of its tire dynamics, so one classic
     RK4 step per control period follows them as closely as the vehicle's own
     substeps (tests/test_env.py checks it against a projection onto the centreline).
-    ``roads`` is a RoadStack; with ``lane_table`` (task.T.lane_table) the lookups
+    ``roads`` is a RoadStack; with ``lane_table`` (layouts.T.lane_table) the lookups
     cross the start line of a closed road (the caller wraps s after the step). The
     curvature and road-heading rows must hold the centreline at s, and ``cursors``
     its knot interval (the lane-keeping kernels keep the last observation's lookup at
@@ -318,13 +318,13 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     for j in range(m):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
-    _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half, dt)
+    _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half, dt)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt, dt)
+    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0, dt)
+    _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0)
     for j in range(m):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
         buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
@@ -335,11 +335,12 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
 _KNOT_S = ROW.preview_knot_s_0
 _KNOT_CURVATURE = ROW.preview_knot_curvature_0
 _SLOPE = ROW.preview_slope_0
-# preview_curvatures_block writes out one call per interval: a loop over them inside
-# the loop over the slots (or around it, offsetting its rows) keeps LLVM from
-# vectorising that loop, and numba's literal_unroll added seconds to the cold compile.
+# preview_curvatures_block writes out one call per interval, with no loop over them
+# and no literal_unroll: a loop inside the loop over the slots (or around it,
+# offsetting its rows) keeps LLVM from vectorising that loop, and literal_unroll
+# lengthens the cold compile (docs/performance.md).
 if PREVIEW_INTERVALS != 4:
-    raise ImportError("road.preview_curvatures_block is written out for 4 preview intervals")
+    raise ImportError("road_kernels.preview_curvatures_block is written out for 4 preview intervals")
 
 
 @njit(cache=True, inline="always")

@@ -7,9 +7,7 @@ import argparse
 import gymnasium as gym
 
 from .roads_task import ROADS_MAX_EPISODE_STEPS
-
-#: Steps per episode of the registered ids (50 s at the default dt of 0.05 s).
-MAX_EPISODE_STEPS = 1000
+from .spec import MAX_EPISODE_STEPS
 
 ENV_IDS = {
     "BicyclePlanar-v0": {"tire": "linear"},

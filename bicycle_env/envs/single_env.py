@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit
 
 from ..core.block import BUFFER_SIZE
-from ..vehicle.actuators import ACTUATOR_NAMES, NOISY_QUANTITIES, Actuators, ObservationNoise
+from ..vehicle.actuators import N_ACTUATORS, N_NOISY, Actuators, ObservationNoise
 from ..common.compile_notice import announce_cold_compile
 from ..vehicle.distributions import VehicleDistribution
 from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
@@ -33,6 +33,7 @@ from .spec import (
     DEFAULT_MAX_SIDESLIP,
     DEFAULT_PREVIEW_DISTANCES,
     DEFAULT_ROAD_LENGTH,
+    INPUT_LIMIT_ATTRIBUTES,
     LaneKeepingSpec,
     check_info_keys,
     check_numeric_info,
@@ -41,7 +42,8 @@ from .spec import (
 from ..core.layouts import (
     INFO_KEYS,
     N_INFO,
-    ACT,
+    ACT_ACTUATORS,
+    ACT_NOISE,
     ACTUATION_SIZE,
     RECORD_SIZE,
     START,
@@ -130,7 +132,7 @@ class BicyclePlanarEnv(gym.Env):
 
     With ``context_obs=True`` the vehicle's parameters follow (11 more entries): each
     mapped linearly from a fixed reference range onto [-1, 1] (``2 (x - low) / (high -
-    low) - 1``, clipped; ``task.CONTEXT_RANGES``), the same ranges whatever
+    low) - 1``, clipped; ``bicycle_env.core.layouts.CONTEXT_RANGES``), the same ranges whatever
     distribution the env draws from, so that an entry always means the same value:
 
     | Num       | Context entry                  | low - high        | Unit     |
@@ -379,7 +381,7 @@ class BicyclePlanarEnv(gym.Env):
         self._vehicle = self.task.first_vehicle
         self._fields = np.zeros(N_FIELDS)
         self._params = self._vehicle.to_array().reshape(1, -1)
-        #: The vehicle's record (task.REC), then its actuation state (task.ACT).
+        #: The vehicle's record (core.layouts.REC), then its actuation state (core.layouts.ACT).
         self._record = np.zeros(RECORD_SIZE + ACTUATION_SIZE, dtype=np.float64)
         self._scratch = single_scratch()
         self._info_values = self._scratch.info_values()
@@ -515,8 +517,7 @@ class BicyclePlanarEnv(gym.Env):
 
     def _check_applied_inputs(self, given_state: dict[str, float] | None) -> None:
         # The actuators' state: within the action's scaling (what a command can reach).
-        limits = dict(zip(INPUT_NAMES, (self.task.max_steer, self.task.max_torque, self.task.max_torque_rear,
-                                        self.task.max_steer_rear)))
+        limits = {name: getattr(self.task, attribute) for name, attribute in zip(INPUT_NAMES, INPUT_LIMIT_ATTRIBUTES)}
         for name, value in (given_state or {}).items():
             if name in limits and abs(value) > limits[name]:
                 raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
@@ -540,14 +541,15 @@ class BicyclePlanarEnv(gym.Env):
     @property
     def episode_actuators(self) -> Actuators:
         """The current episode's actuators (each ranged one as drawn at the reset)."""
-        return Actuators.from_values(self._record[RECORD_SIZE + getattr(ACT, name)] for name in ACTUATOR_NAMES)
+        first = RECORD_SIZE + ACT_ACTUATORS
+        return Actuators.from_values(self._record[first:first + N_ACTUATORS])
 
     @property
     def episode_observation_noise(self) -> ObservationNoise:
         """The current episode's sensor noise (each ranged deviation as drawn at the
         reset)."""
-        return ObservationNoise(*(float(self._record[RECORD_SIZE + getattr(ACT, "noise_" + name)])
-                                  for name in NOISY_QUANTITIES))
+        first = RECORD_SIZE + ACT_NOISE
+        return ObservationNoise(*self._record[first:first + N_NOISY].tolist())
 
     @property
     def state(self) -> np.ndarray:
@@ -623,7 +625,7 @@ def single_scratch() -> SingleScratch:
 def _road_of_profile(profile, ints):
     # The RoadStack of one generated or named road (or none, profile (3, 0)): its
     # profile as road 0. The lane table, road table and samples, which only a
-    # lane-table task reads (task.T.lane_table), are stand-ins of their types made of
+    # lane-table task reads (layouts.T.lane_table), are stand-ins of their types made of
     # the same profile: views of the arguments, so that the single env passes as few
     # arrays per call as it can, and makes no reshaped view it need not (measured:
     # see docs/performance.md).

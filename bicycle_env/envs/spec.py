@@ -87,6 +87,18 @@ def check_info_keys(info_keys) -> tuple[str, ...]:
     return keys
 
 
+#: The env attribute (a LaneKeepingSpec field) holding each input's limit, and the
+#: limit's unit, in INPUT_NAMES order: a command of +-1 is +- that limit.
+INPUT_LIMIT_ATTRIBUTES = ("max_steer", "max_torque", "max_torque_rear", "max_steer_rear")
+INPUT_UNITS = ("rad", "N m", "N m", "rad")
+if len(INPUT_LIMIT_ATTRIBUTES) != len(INPUT_NAMES) or len(INPUT_UNITS) != len(INPUT_NAMES):
+    raise ImportError("INPUT_LIMIT_ATTRIBUTES and INPUT_UNITS must name every input of INPUT_NAMES")
+
+#: Steps per episode of the registered lane-keeping ids and the vector env's default
+#: (50 s at the default dt of 0.05 s).
+MAX_EPISODE_STEPS = 1000
+
+
 #: The fewest RK4 substeps per control period an env takes when ``substeps`` is not
 #: given: the report's vehicle needs 4 at the default 0.05 s (2 would put its 119.5 1/s
 #: low-speed rate at 2.99 times the step, past RK4's 2.785), and 4 is the accuracy

@@ -57,7 +57,7 @@ from ..core.layouts import (
     I,
     T,
 )
-from .spec import LaneKeepingSpec, check_info_keys, check_numeric_info
+from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_numeric_info
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -88,14 +88,14 @@ MODE_NEXT_STEP, MODE_STEP, MODE_RESET = range(3)
 class Batch(NamedTuple):
     """The per-vehicle arrays of a batch, one row per sub-env, as run_batch takes
     them: ``records`` (n, RECORD_SIZE), ``actuations`` (n, ACTUATION_SIZE: the
-    actuator and sensor state, task.ACT), ``params`` (n, N_PARAMS: each sub-env's
+    actuator and sensor state, core.layouts.ACT), ``params`` (n, N_PARAMS: each sub-env's
     vehicle; run_batch may get its first row alone, see there), ``status`` (n,)
     STATUS_* codes, ``elapsed`` (n,) steps, ``rng_words`` (n, 4) PCG64 states and
     ``fields`` (n, N_FIELDS: each vehicle's
     ``VehicleParams`` fields, of which ``params`` is the kernel row) and
     ``given_fields`` (n, N_FIELDS: the fields of a vehicle the row's next reset drives
     instead of its own or its drawn one, NaN in column 0 for none; that reset clears
-    it). The roads are a separate road.RoadStack (numba's parallel loops take no tuple
+    it). The roads are a separate core.road_kernels.RoadStack (numba's parallel loops take no tuple
     nested in a tuple)."""
 
     records: np.ndarray
@@ -300,7 +300,7 @@ def batch_kernels(tire_model: int, slip_model: int) -> BatchKernels:
         (elapsed >= ``max_episode_steps``). A reset draws its episode key from
         ``batch.rng_words[i]`` (episode_rng.pcg64_words), on random roads the road into
         row i of ``roads``, with a road set the road's index, on any road the
-        randomised start (``reset_config``, layout task.RC), otherwise starts at
+        randomised start (``reset_config``, layout core.layouts.RC), otherwise starts at
         ``nominal_state``; with a ``distribution`` (VehicleDistribution.as_array; empty:
         none) it draws its vehicle into ``batch.fields[i]`` and ``batch.params[i]``, which
         ``batch.given_fields[i]`` then replaces where it holds a vehicle; its step count
@@ -408,7 +408,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int = 1000,
+    def __init__(self, num_envs: int = 1, max_episode_steps: int = MAX_EPISODE_STEPS,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
                  render_mode: str | None = None, parallel: bool | None = None, **env_kwargs: Any):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:

@@ -21,7 +21,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..vehicle.dynamics import front_torque_for
+from ..vehicle.dynamics import INPUT_NAMES, front_torque_for
+from .spec import INPUT_LIMIT_ATTRIBUTES, INPUT_UNITS
 
 #: Relative slack on the limits of :class:`PhysicalActions`: a value equal to a limit
 #: must pass despite rounding (0.3 rad given as 0.1 * 3).
@@ -33,14 +34,11 @@ LIMIT_TOLERANCE = 1e-12
 HOLD_SPEED_PROPORTIONAL_GAIN = 2.0   # 1/s
 HOLD_SPEED_INTEGRAL_GAIN = 1.0       # 1/s^2
 
-_FULL_ATTRIBUTES = ("max_steer", "max_torque", "max_torque_rear", "max_steer_rear")
-_FULL_UNITS = ("rad", "N m", "N m", "rad")
-_FULL_NAMES = ("steer", "torque_front", "torque_rear", "steer_rear")
 
 
 def _base_env(env: gym.Env, wrapper: str):
     base = env.unwrapped
-    missing = [name for name in (*_FULL_ATTRIBUTES, "full_inputs", "dt", "params") if not hasattr(base, name)]
+    missing = [name for name in (*INPUT_LIMIT_ATTRIBUTES, "full_inputs", "dt", "params") if not hasattr(base, name)]
     if missing:
         raise ValueError(f"{wrapper} needs a BicyclePlanar env; {type(base).__name__} lacks {missing}")
     return base
@@ -78,9 +76,9 @@ class PhysicalActions(gym.ActionWrapper):
             indices = (0, 3) if base.full_inputs else (0,)
         else:
             indices = tuple(range(4 if base.full_inputs else 2))
-        self.names = tuple(_FULL_NAMES[k] for k in indices)
-        self.units = tuple(_FULL_UNITS[k] for k in indices)
-        self._attributes = tuple(_FULL_ATTRIBUTES[k] for k in indices)
+        self.names = tuple(INPUT_NAMES[k] for k in indices)
+        self.units = tuple(INPUT_UNITS[k] for k in indices)
+        self._attributes = tuple(INPUT_LIMIT_ATTRIBUTES[k] for k in indices)
         #: Each entry's limit (the env's max_steer, max_torque, ...), SI.
         self.limits = np.array([float(getattr(base, name)) for name in self._attributes])
         self.action_space = spaces.Box(-self.limits, self.limits, dtype=np.float64)
@@ -121,8 +119,8 @@ class HoldSpeed(gym.Wrapper):
     change of Fyf over the period, rear steer, the nonlinear tire's drive-force
     limit). ``tests/test_wrappers.py``, the report's vehicle at 20 m/s, both tires,
     with and without resistances: within 0.01 m/s of the set speed through a turn-in
-    or a step steer of 0.06 rad (ay 3.6 m/s^2; 4.1e-3 m/s measured), and within 1e-4
-    m/s once settled, 7 s later (4e-5 m/s measured).
+    or a step steer of 0.06 rad (ay 3.6 m/s^2), and within 1e-4 m/s once settled, 7 s
+    later.
 
     ``speed`` may be changed between steps; ``reset`` clears the integral.
     ``info["speed_hold_torque"]`` is the torque it applied [N m].

@@ -16,6 +16,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from ..envs.spec import INPUT_LIMIT_ATTRIBUTES
 from .metrics import HandlingEstimator, QuasiSteady
 from ..vehicle.params import VehicleParams
 from .scenario import CHANNELS, STEP_COUNT_TOLERANCE, Scenario, Trajectory
@@ -27,7 +28,6 @@ LIMIT_TOLERANCE = 1e-12
 #: the replay warns that the schedule is sampled on another grid.
 DT_TOLERANCE = 1e-12
 
-_LIMIT_ATTRIBUTES = ("max_steer", "max_torque", "max_torque_rear", "max_steer_rear")
 
 
 class ScenarioReplay(gym.Wrapper):
@@ -60,7 +60,7 @@ class ScenarioReplay(gym.Wrapper):
         if not (isinstance(vehicle, int) and 0 <= vehicle < scenario.n_vehicles):
             raise ValueError(f"vehicle must be in 0..{scenario.n_vehicles - 1}, got {vehicle!r}")
         base = env.unwrapped
-        missing = [a for a in (*_LIMIT_ATTRIBUTES, "dt", "params", "full_inputs", "road")
+        missing = [a for a in (*INPUT_LIMIT_ATTRIBUTES, "dt", "params", "full_inputs", "road")
                    if not hasattr(base, a)]
         if missing:
             raise ValueError(f"ScenarioReplay needs a BicyclePlanar env; {type(base).__name__} "
@@ -69,10 +69,10 @@ class ScenarioReplay(gym.Wrapper):
         self.vehicle = vehicle
         if scenario.road is not None and base.road is None:
             raise ValueError(f"scenario {scenario.name!r} runs on road {scenario.road!r}; the env has none")
-        limits = np.array([float(getattr(base, a)) for a in _LIMIT_ATTRIBUTES])
+        limits = np.array([float(getattr(base, a)) for a in INPUT_LIMIT_ATTRIBUTES])
         self._n_action = len(CHANNELS) if base.full_inputs else 2
         # Channel order (steer, torque_front, torque_rear, steer_rear) = the action's.
-        for k, (channel, attribute) in enumerate(zip(CHANNELS, _LIMIT_ATTRIBUTES)):
+        for k, (channel, attribute) in enumerate(zip(CHANNELS, INPUT_LIMIT_ATTRIBUTES)):
             if channel in scenario.controllers and getattr(scenario.controllers[channel], "until", None) is None:
                 continue  # a closed-loop command saturates at the env's limit like an agent's
             schedule = scenario.schedule(channel, vehicle)
@@ -85,7 +85,7 @@ class ScenarioReplay(gym.Wrapper):
             if peak > limits[k] * (1.0 + LIMIT_TOLERANCE):
                 raise ValueError(f"scenario {scenario.name!r} needs |{channel}| up to {peak:g} but "
                                  f"the env's {attribute} is {limits[k]:g}; make the env with "
-                                 f"{attribute} >= {peak:g} (see scenarios.env_limits)")
+                                 f"{attribute} >= {peak:g} (see bicycle_env.studies.runner.env_limits)")
         self._limits = limits[: self._n_action]
         self.dt = float(base.dt)
         if abs(self.dt - scenario.dt) > DT_TOLERANCE:

@@ -173,7 +173,9 @@ class TireModel(NamedTuple):
     ``grip_limited`` whether its force is bounded by mu Fz (so that mu, a friction
     profile and the drive-force limit matter); ``closed_form`` the code of the loops a
     block takes when all its vehicles have B = CLOSED_FORM_SHAPE_FACTOR (None: none);
-    ``description`` a one-line summary of the model."""
+    ``description`` a one-line summary of the model; ``reads_peak_force`` whether a
+    model that is not grip-limited still reads the peak force mu Fz (so that its load
+    and mu must be positive), as a grip-limited one always does."""
 
     name: str
     code: int
@@ -181,6 +183,7 @@ class TireModel(NamedTuple):
     grip_limited: bool
     closed_form: int | None
     description: str
+    reads_peak_force: bool = False
 
 
 #: The pure-slip models. The table below adds a combined-slip row for each grip-limited one.
@@ -193,7 +196,8 @@ _PURE_SLIP_TIRES = (
     TireModel("magic_formula", TIRE_MAGIC_FORMULA, magic_formula_force, True, None,
               "Fy = D sin(C atan(B alpha - E (B alpha - atan(B alpha)))), D = mu Fz (Pacejka)"),
     TireModel("linear_load", TIRE_LINEAR_LOAD, _linear_load_force, False, None,
-              "Fy = B C D alpha, D = mu Fz: linear, its stiffness proportional to the axle load"),
+              "Fy = B C D alpha, D = mu Fz: linear, its stiffness proportional to the axle load",
+              reads_peak_force=True),
 )
 
 
@@ -308,7 +312,7 @@ def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0
     """
     code = tire_model_code(tire)
     peak_force = float(mu) * float(normal_load)
-    if TIRE_TABLE[code].grip_limited or code == TIRE_LINEAR_LOAD:
+    if TIRE_TABLE[code].grip_limited or TIRE_TABLE[code].reads_peak_force:
         for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")

@@ -247,7 +247,7 @@ def _end_pose(knot_s, knot_k, start):
     return heading[-1] - start[2], x, y
 
 
-def _close(knot_s, knot_k, start, labels):
+def _close(knot_s, knot_k, start):
     """Curvature corrected by c0 + c1 cos(2 pi s / L) + c2 sin(2 pi s / L) so that the
     road ends at its start, a whole number of turns round."""
     length = knot_s[-1]
@@ -268,7 +268,7 @@ def _close(knot_s, knot_k, start, labels):
         step = 1e-7
         jacobian = np.column_stack([(miss(c + step * e) - error) / step for e in np.eye(3)])
         c = c - np.linalg.solve(jacobian, error)
-    return knot_k + c @ basis, c
+    return knot_k + c @ basis
 
 
 def _fit(x, y, width_right, width_left, *, closed, tolerance, name, labels, sample_spacing) -> Road:
@@ -285,7 +285,7 @@ def _fit(x, y, width_right, width_left, *, closed, tolerance, name, labels, samp
                                         per=1 if closed else 0, quiet=2)
         knot_s, knot_k, grid, start = _spline_knots(spline, t[-1], closed)
         if closed:
-            knot_k, _ = _close(knot_s, knot_k, start, labels)
+            knot_k = _close(knot_s, knot_k, start)
         road = Road(knot_s, knot_k, start_x=start[0], start_y=start[1], start_heading=start[2],
                     name=name, sample_spacing=sample_spacing, closed=closed)
         point_s = np.interp(t[:len(x)], grid, knot_s[::2].tolist() + [knot_s[-1]])
