@@ -519,14 +519,16 @@ def test_road_coordinates_agree_with_the_geometry_after_driving(road, s_tol, lat
 
 
 def test_road_heading_agrees_with_the_kernel_beyond_both_ends():
-    """Road.heading_at (plots, rendering, from_frenet) and the kernels' centreline_at
+    """Road.heading_at (plots, rendering, from_frenet) and the kernels' centreline_in
     (the env) give the same heading, also before the start and after the end."""
-    from bicycle_env.core.road_kernels import centreline_at
+    from bicycle_env.core.road_kernels import centreline_in
 
     road = Road(np.array([0.0, 50.0, 100.0]), np.array([0.002, 0.01, 0.01]))
+    profiles = np.ascontiguousarray(road.profile).reshape((1, 3, road.profile.shape[1]))
+    n_knots = profiles.shape[2]
     cursor = 0
     for s in np.linspace(-30.0, 130.0, 161):
-        kappa, heading, cursor = centreline_at(road.profile, s, cursor)
+        kappa, heading, cursor = centreline_in(profiles, 0, n_knots, s, cursor)
         assert float(road.heading_at(s)) == pytest.approx(heading, abs=1e-12), s
         assert float(road.curvature_at(s)) == pytest.approx(kappa, abs=1e-15), s
 

@@ -412,6 +412,25 @@ def test_parallel_and_serial_kernels_agree(mode):
     assert gym.make_vec("BicyclePlanar-v0", n, vectorization_mode="vector_entry_point").unwrapped.parallel
 
 
+@pytest.mark.parametrize("render_mode", [None, "rgb_array"])
+def test_road_of_is_the_road_of_this_episode(render_mode):
+    """road_of(i) follows every reset of sub-env i (it once kept the first episode's
+    random road when the env did not render): the road the single env draws from the
+    same seed, knot for knot."""
+    native = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point",
+                          render_mode=render_mode).unwrapped
+    single = gym.make("BicyclePlanar-v0").unwrapped
+    for seed in (0, 1, 5):
+        native.reset(seed=seed)
+        for i in range(2):
+            single.reset(seed=seed + i)
+            road = native.road_of(i)
+            assert np.array_equal(road.knot_s, single.road.knot_s)
+            assert np.array_equal(road.knot_curvature, single.road.knot_curvature)
+    if render_mode is not None:  # kept from frame to frame while rendering
+        assert native.road_of(1) is native.road_of(1)
+
+
 def test_registered_max_episode_steps():
     native = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point")
     assert native.max_episode_steps == bicycle_env.MAX_EPISODE_STEPS

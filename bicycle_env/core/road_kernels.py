@@ -246,12 +246,6 @@ def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
             lanes[road, 3, c] + w * (lanes[road, 3, c + 1] - lanes[road, 3, c]), c)
 
 
-@njit(cache=True)
-def centreline_at(profile, s, cursor):
-    """:func:`centreline_in` of one road's ``profile`` (Road.profile, C-contiguous)."""
-    return centreline_in(profile.reshape((1, 3, profile.shape[1])), 0, profile.shape[1], s, cursor)
-
-
 # --- road coordinates over a block -------------------------------------------
 # The RK4 step of (s, e) for slots 0..m-1 of a block buffer (core.block),
 # driven by the vehicle rows that advance_vehicle_block keeps.

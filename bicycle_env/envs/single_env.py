@@ -458,10 +458,9 @@ class BicyclePlanarEnv(gym.Env):
         draw = draw_episode_on_lane_table if task.lane_table else draw_episode_on_profiles
         draw(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields, self._params[0],
              given_state is None, state)
-        if task.random_road:
-            self._set_road(Road.random_from_knots(roads.profiles[0], int(roads.n_knots[0]), lane_width=task.lane_width))
-        elif task.road_set:
-            self._set_road(task.road[roads.road_index[0]])
+        drawn = task.drawn_road(roads, 0)
+        if drawn is not None:
+            self._set_road(drawn)
         if self._distribution.shape[0]:
             self._vehicle = VehicleParams(*self._fields)
         elif self._vehicle is not task.params:

@@ -644,6 +644,16 @@ class LaneKeepingSpec:
             return Road.circle(self.circle_radius, self.road_length, lane_width=self.lane_width)
         return Road.double_lane_change(self.road_length, lane_width=self.lane_width)
 
+    def drawn_road(self, roads: RoadStack, i: int) -> Road | None:
+        """The road a reset drew for vehicle ``i`` of ``roads`` (the RoadStack the
+        reset filled): a random road built from its knots, or the one of the road set;
+        None where the task's road is fixed (no draw)."""
+        if self.random_road:
+            return Road.random_from_knots(roads.profiles[i], int(roads.n_knots[i]), lane_width=self.lane_width)
+        if self.road_set:
+            return self.road[int(roads.road_index[i])]
+        return None
+
     def nominal_start(self, road: Road | None) -> dict[str, float]:
         """The un-randomised start on ``road``: its start pose at the target speed (the
         road's there with ``target_speed="road"``; the origin, yaw 0, without a road)."""

@@ -839,14 +839,15 @@ class BicyclePlanarVectorEnv(VectorEnv):
                      for i in range(self.num_envs))
 
     def _road_of(self, i: int) -> Road | None:
-        """Sub-env ``i``'s road this episode."""
-        if self.task.road_set:
-            return self.task.road[int(self._roads.road_index[i])]
-        if not self.task.random_road:
+        """Sub-env ``i``'s road this episode: kept from frame to frame while the env
+        renders (``_after_run`` forgets it at the sub-env's reset), built anew from
+        the reset's draw otherwise."""
+        if not (self.task.random_road or self.task.road_set):
             return self.road
+        if self._trace is None:
+            return self.task.drawn_road(self._roads, i)
         if self._render_roads[i] is None:
-            self._render_roads[i] = Road.random_from_knots(self._roads.profiles[i], int(self._roads.n_knots[i]),
-                                                           lane_width=self.task.lane_width)
+            self._render_roads[i] = self.task.drawn_road(self._roads, i)
         return self._render_roads[i]
 
     def road_of(self, i: int) -> Road | None:
