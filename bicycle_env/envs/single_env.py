@@ -36,6 +36,7 @@ from .spec import (
     INPUT_LIMIT_ATTRIBUTES,
     LaneKeepingSpec,
     check_info_keys,
+    check_reset_options,
     check_numeric_info,
     RewardWeights,
 )
@@ -523,7 +524,7 @@ class BicyclePlanarEnv(gym.Env):
                                  f"+-{limits[name]!r}")
 
     def _validate_params_option(self, options) -> VehicleParams | None:
-        params = options.get("params") if isinstance(options, dict) else None
+        params = check_reset_options(options, ("state", "params")).get("params")
         return None if params is None else self.task.checked_params_option(params)
 
     def _get_info(self, status: int) -> dict[str, Any]:
@@ -719,14 +720,7 @@ def single_env_kernels(tire_model: int, slip_model: int) -> SingleEnvKernels:
 
 
 def _validate_reset_options(options) -> dict[str, float] | None:
-    if options is None:
-        return None
-    if not isinstance(options, dict):
-        raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-    unknown = set(options) - {"state", "params"}
-    if unknown:
-        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; the options are 'state' and 'params'")
-    state = options.get("state")
+    state = check_reset_options(options, ("state", "params")).get("state")
     if state is None:
         return None
     if not isinstance(state, dict):

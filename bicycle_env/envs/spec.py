@@ -16,6 +16,7 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 from gymnasium import logger, spaces
@@ -85,6 +86,20 @@ def check_info_keys(info_keys) -> tuple[str, ...]:
     if len(set(keys)) != len(keys):
         raise ValueError(f"info_keys names a key twice: {list(keys)}")
     return keys
+
+
+def check_reset_options(options, allowed: tuple[str, ...], note: str = "") -> dict[str, Any]:
+    """An env's ``reset(options=...)``: None (returned as {}) or a dict whose keys are
+    among ``allowed``; ``note`` ends the message that refuses another key."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown reset options {unknown}; the options are "
+                         f"{' and '.join(repr(key) for key in allowed)}{note}")
+    return options
 
 
 #: The env attribute (a LaneKeepingSpec field) holding each input's limit, and the

@@ -57,7 +57,7 @@ from ..core.layouts import (
     I,
     T,
 )
-from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_numeric_info
+from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_numeric_info, check_reset_options
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -69,6 +69,8 @@ from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_num
 _REASONS = np.array(TERMINATION_REASONS, dtype=object)
 #: The mask key beside each info key (SyncVectorEnv's ``_key``), made once.
 _MASK_KEYS = tuple("_" + key for key in INFO_KEYS)
+#: The keys ``reset(options=...)`` takes (a start state is the single env's option).
+RESET_OPTIONS = ("reset_mask", "params")
 #: Batches of at least this many vehicles step (and reset) on all numba threads by
 #: default; smaller ones in the calling thread, where a parallel region would cost
 #: more to start than a block or two take (benchmarks/vector_throughput.py).
@@ -625,14 +627,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
     def _reset_rows(self, options) -> np.ndarray | None:
         """The rows ``reset(options=...)`` resets: None for all, else the validated
         ``options["reset_mask"]`` (refused as SyncVectorEnv refuses it)."""
-        if options is None:
-            return None
-        if not isinstance(options, dict):
-            raise ValueError(f"options must be a dict or None, got {type(options).__name__}")
-        unknown = sorted(set(options) - {"reset_mask", "params"})
-        if unknown:
-            raise ValueError(f"unknown reset options {unknown}; the vector env takes 'reset_mask' and "
-                             f"'params' (use the single env to start from a given state)")
+        options = check_reset_options(options, RESET_OPTIONS, " (use the single env to start from a given state)")
         if "reset_mask" not in options:
             return None
         mask = options["reset_mask"]
@@ -651,7 +646,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         gives, one per sub-env (None: none): one VehicleParams for every reset sub-env,
         as SyncVectorEnv passes it to each, or a sequence of num_envs of them; each
         checked as the single env checks it."""
-        given = options.get("params") if isinstance(options, dict) else None
+        given = check_reset_options(options, RESET_OPTIONS).get("params")
         if given is None:
             return None
         if isinstance(given, VehicleParams):
