@@ -36,9 +36,13 @@ HOLD_SPEED_INTEGRAL_GAIN = 1.0       # 1/s^2
 
 
 
-def _base_env(env: gym.Env, wrapper: str):
+def bicycle_base_env(env: gym.Env, wrapper: str, also: tuple[str, ...] = ()) -> gym.Env:
+    """``env.unwrapped``, checked to be a BicyclePlanar env for the wrapper named
+    ``wrapper``: it has the input limits (INPUT_LIMIT_ATTRIBUTES), ``full_inputs``,
+    ``dt``, ``params`` and the attributes ``also``."""
     base = env.unwrapped
-    missing = [name for name in (*INPUT_LIMIT_ATTRIBUTES, "full_inputs", "dt", "params") if not hasattr(base, name)]
+    missing = [name for name in (*INPUT_LIMIT_ATTRIBUTES, "full_inputs", "dt", "params", *also)
+               if not hasattr(base, name)]
     if missing:
         raise ValueError(f"{wrapper} needs a BicyclePlanar env; {type(base).__name__} lacks {missing}")
     return base
@@ -70,7 +74,7 @@ class PhysicalActions(gym.ActionWrapper):
 
     def __init__(self, env: gym.Env):
         super().__init__(env)
-        base = _base_env(env, "PhysicalActions")
+        base = bicycle_base_env(env, "PhysicalActions")
         hold = _hold_speed_in(env)
         if hold is not None:
             indices = (0, 3) if base.full_inputs else (0,)
@@ -129,7 +133,7 @@ class HoldSpeed(gym.Wrapper):
     def __init__(self, env: gym.Env, speed: float, proportional_gain: float = HOLD_SPEED_PROPORTIONAL_GAIN,
                  integral_gain: float = HOLD_SPEED_INTEGRAL_GAIN):
         super().__init__(env)
-        base = _base_env(env, "HoldSpeed")
+        base = bicycle_base_env(env, "HoldSpeed")
         for label, value in (("speed", speed), ("proportional_gain", proportional_gain),
                              ("integral_gain", integral_gain)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \

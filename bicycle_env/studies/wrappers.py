@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..envs.spec import INPUT_LIMIT_ATTRIBUTES
+from ..envs.wrappers import bicycle_base_env
 from .metrics import HandlingEstimator, QuasiSteady
 from ..vehicle.params import VehicleParams
 from .scenario import CHANNELS, STEP_COUNT_TOLERANCE, Scenario, Trajectory
@@ -59,12 +60,7 @@ class ScenarioReplay(gym.Wrapper):
             raise ValueError(f"scenario must be a Scenario, got {type(scenario).__name__}")
         if not (isinstance(vehicle, int) and 0 <= vehicle < scenario.n_vehicles):
             raise ValueError(f"vehicle must be in 0..{scenario.n_vehicles - 1}, got {vehicle!r}")
-        base = env.unwrapped
-        missing = [a for a in (*INPUT_LIMIT_ATTRIBUTES, "dt", "params", "full_inputs", "road")
-                   if not hasattr(base, a)]
-        if missing:
-            raise ValueError(f"ScenarioReplay needs a BicyclePlanar env; {type(base).__name__} "
-                             f"lacks {missing}")
+        base = bicycle_base_env(env, "ScenarioReplay", also=("road",))
         self.scenario = scenario
         self.vehicle = vehicle
         if scenario.road is not None and base.road is None:
