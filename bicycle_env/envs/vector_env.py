@@ -39,8 +39,7 @@ from ..vehicle.distributions import VehicleDistribution, fields_rows
 from ..vehicle.dynamics import N_STATE, S
 from ..common.episode_rng import pcg64_episode_key, pcg64_words
 from ..core.lane_keeping import (
-    draw_episode_on_lane_table,
-    draw_episode_on_profiles,
+    draw_episode,
     reset_block,
     step_block,
 )
@@ -238,11 +237,11 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             for k in range(START_SIZE):
                 states[j, k] = nominal_state[k]
             if task[T.lane_table] != 0.0:
-                draw_episode_on_lane_table(stream, reset_config, task, roads, i, distribution, batch.fields[i],
-                                           batch.params[i], True, states[j])
+                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                             True, True, states[j])
             else:
-                draw_episode_on_profiles(stream, reset_config, task, roads, i, distribution, batch.fields[i],
-                                         batch.params[i], True, states[j])
+                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                             True, False, states[j])
             given = batch.given_fields[i]
             if not math.isnan(given[0]):
                 # After the draw, which is made all the same: the start stays the same.
