@@ -38,10 +38,13 @@ def test_ci_runs_the_readme_test_command():
     assert TEST_COMMAND in (ROOT / ".ci" / "run").read_text().splitlines()
 
 
-def test_train_docstring_and_readme_agree_on_the_run_time():
+def test_the_run_time_of_train_py_is_given_in_the_readme_alone():
+    """train.py's usage points to the README for the default run's time, which the
+    README gives (one figure to keep true, not two that can disagree)."""
     doc = (ROOT / "train.py").read_text()
-    quoted = re.search(r"python train\.py\s+# the default run: (about [^\n]+?) on 2 cores", doc).group(1)
-    assert f"`python train.py` takes {quoted}" in " ".join(README.split())
+    assert re.search(r"python train\.py\s+# the default run \(its time: README\.md\)", doc)
+    assert not re.search(r"about \d+ (s|min)", doc.split('"""')[1])
+    assert re.search(r"`python train\.py` takes about \d+ seconds", " ".join(README.split()))
 
 
 def test_readme_is_a_front_door():
