@@ -684,19 +684,20 @@ class LaneKeepingSpec:
 
     def nominal_state(self, road: Road | None, given: dict[str, float] | None = None) -> np.ndarray:
         """``nominal_start`` as a float64[START_SIZE] start state, with the state and
-        applied-input values ``given`` by name (a reset's ``options``) in its place: the
-        pose and velocities, the pose's road coordinates on ``road`` (0 without one), the
-        applied inputs (0 unless given); the actuators and the noise key 0, for the
-        reset's draws to fill."""
-        given = given or {}
+        applied-input values ``given`` by name (a reset's ``options["state"]``) in
+        their place: the pose and velocities; with ``given`` on ``road``, the pose's
+        road coordinates (else 0: a start drawn on a road replaces them, and a start
+        without a road has none); the applied inputs (0 unless given); the actuators
+        and the noise key 0, for the reset's draws to fill."""
+        values = given or {}
         start = self.nominal_start(road)
-        start.update({k: v for k, v in given.items() if k in STATE_NAMES})
+        start.update({k: v for k, v in values.items() if k in STATE_NAMES})
         state = np.zeros(START_SIZE)
         state[:N_STATE] = [start[k] for k in STATE_NAMES]
-        if road is not None:
+        if road is not None and given is not None:
             state[N_STATE:START.applied_steer] = road.to_frenet(start["x"], start["y"], start["yaw"])[:2]
         for k, name in enumerate(INPUT_NAMES):
-            state[START.applied_steer + k] = given.get(name, 0.0)
+            state[START.applied_steer + k] = values.get(name, 0.0)
         return state
 
     def task_array(self, road: Road | None) -> np.ndarray:
