@@ -184,14 +184,14 @@ def blocks_per_task(num_envs: int) -> int:
 
 @njit(cache=True, inline="always")
 def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                max_episode_steps, distribution, tire_model, slip_model):
+                max_episode_steps, distribution, tire_model, slip_model, on_lane_table):
     # Blocks first..last-1, in one scratch.
     floats = np.empty(SCRATCH_FLOATS)
     ints = np.empty(SCRATCH_INTS, dtype=np.int64)
     stream = np.empty(1, dtype=np.uint64)
     for b in range(first, last):
         _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps, distribution, floats, ints, stream, tire_model, slip_model)
+                   max_episode_steps, distribution, floats, ints, stream, tire_model, slip_model, on_lane_table)
 
 
 # Compiled without reference counting, as the block kernels are (lane_keeping): a block
@@ -199,9 +199,10 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
 # otherwise contend for the arrays' shared counts block after block.
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-               distribution, floats, ints, stream, tire_model, slip_model):
+               distribution, floats, ints, stream, tire_model, slip_model, on_lane_table):
     literally(tire_model)
     literally(slip_model)
+    literally(on_lane_table)
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -236,12 +237,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             stream[0] = pcg64_episode_key(batch.rng_words[i])
             for k in range(START_SIZE):
                 states[j, k] = nominal_state[k]
-            if task[T.lane_table] != 0.0:
-                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                             True, True, states[j])
-            else:
-                draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                             True, False, states[j])
+            draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
+                         True, on_lane_table, states[j])
             given = batch.given_fields[i]
             if not math.isnan(given[0]):
                 # After the draw, which is made all the same: the start stays the same.
@@ -279,9 +276,12 @@ class BatchKernels(NamedTuple):
 
 
 @functools.cache
-def batch_kernels(tire_model: int, slip_model: int) -> BatchKernels:
-    """The vector env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes, each pair
-    compiled (and cached on disk, keyed by the codes) on its first use alone."""
+def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool) -> BatchKernels:
+    """The vector env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes and the
+    task's ``lane_table`` flag (which kind of start a reset draws), each combination
+    compiled (and cached on disk, keyed by them) on its first use alone: an env on
+    generated roads does not compile the lane table's start, nor one on real roads
+    the generated roads'."""
 
     @njit(cache=True, error_model="numpy", parallel=True)
     def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
@@ -319,7 +319,7 @@ def batch_kernels(tire_model: int, slip_model: int) -> BatchKernels:
         for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
             _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
                         roads, out, task, reset_config, nominal_state, max_episode_steps, distribution,
-                        tire_model, slip_model)
+                        tire_model, slip_model, on_lane_table)
         return -1
 
     @njit(cache=True, error_model="numpy")
@@ -329,7 +329,8 @@ def batch_kernels(tire_model: int, slip_model: int) -> BatchKernels:
         if bad >= 0:
             return bad
         _run_blocks(0, block_count(batch.records.shape[0]), mode, mask, actions, batch, roads, out,
-                    task, reset_config, nominal_state, max_episode_steps, distribution, tire_model, slip_model)
+                    task, reset_config, nominal_state, max_episode_steps, distribution, tire_model, slip_model,
+                    on_lane_table)
         return -1
 
     return BatchKernels(run_batch, run_batch_serial)
@@ -460,7 +461,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
-        self._kernels = batch_kernels(task.tire_model, task.slip_model)
+        self._kernels = batch_kernels(task.tire_model, task.slip_model, task.lane_table)
         announce_cold_compile("vector env", self._kernels.run_batch if self.parallel else self._kernels.run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
@@ -879,7 +880,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.__dict__.update(state)
         self._one_vehicle_batch = _one_vehicle_batch(batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
-        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model)
+        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model, self.task.lane_table)
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
