@@ -17,7 +17,21 @@ evaluation that scores them and learned agents on the same seeded roads.
 
 from __future__ import annotations
 
+import atexit
 import importlib
+import os
+import shutil
+import tempfile
+
+# torch makes its compile cache folder (<tmp>/torchinductor_<user>) as soon as
+# torch._dynamo is imported, which SB3's optimizers do, although nothing here compiles
+# with torch: unless the user chose TORCHINDUCTOR_CACHE_DIR, it is a scratch folder of
+# this process (and of its workers, which inherit the variable), removed at exit, so
+# that the agents' commands leave nothing in the temp folder.
+if "TORCHINDUCTOR_CACHE_DIR" not in os.environ:
+    _TORCH_SCRATCH = tempfile.mkdtemp(prefix="bicycle-env-torch-")
+    os.environ["TORCHINDUCTOR_CACHE_DIR"] = _TORCH_SCRATCH
+    atexit.register(shutil.rmtree, _TORCH_SCRATCH, ignore_errors=True)
 
 #: Each public name and the module that defines it, imported on first use (PEP 562):
 #: ``import agents`` and the ``python -m agents.*`` commands start without scipy, so that

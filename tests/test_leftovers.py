@@ -46,3 +46,30 @@ def test_a_test_session_leaves_the_temp_home_and_working_folders_empty(tmp_path)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-2000:]
     left = {name: sorted(str(p.relative_to(folder)) for p in folder.rglob("*")) for name, folder in folders.items()}
     assert left == {"tmp": [], "home": [], "cwd": []}
+
+
+
+def test_train_py_leaves_the_temp_and_home_folders_empty(tmp_path):
+    """torch makes its compile cache folder (<tmp>/torchinductor_<user>) when
+    torch._dynamo is imported, which an SB3 optimizer does: the agents' commands
+    (``python train.py``, ``python -m agents.*``) point it at a scratch folder of the
+    process, removed at exit (agents/__init__.py). A short ``python train.py`` with
+    nothing of this suite's settings leaves the temp and home folders empty and
+    writes only its run folder (matplotlib's font cache aside, which is matplotlib's
+    own, in MPLCONFIGDIR here)."""
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("scipy")
+    folders = {name: tmp_path / name for name in ("tmp", "home", "cwd", "mpl")}
+    for folder in folders.values():
+        folder.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("SB3_LOGDIR", "TORCHINDUCTOR_CACHE_DIR", "PYTEST_ADDOPTS")}
+    env.update(TMPDIR=str(folders["tmp"]), HOME=str(folders["home"]), MPLCONFIGDIR=str(folders["mpl"]),
+               MPLBACKEND="Agg", PYTHONPATH=str(ROOT))
+    done = subprocess.run([sys.executable, str(ROOT / "train.py"), "--timesteps", "512", "--n-envs", "2",
+                           "--eval-episodes", "1", "--eval-every", "1000000", "--out", "run", "--no-progress"],
+                          cwd=folders["cwd"], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    left = {name: sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+            for name, folder in folders.items() if name != "mpl"}
+    assert left["tmp"] == [] and left["home"] == [], left
+    assert {p.split("/")[0] for p in left["cwd"]} == {"run"}, left["cwd"]
