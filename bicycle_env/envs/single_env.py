@@ -57,6 +57,8 @@ from ..core.layouts import (
 
 
 _NO_ROAD = np.zeros((3, 0), dtype=np.float64)
+#: The keys ``reset(options=...)`` takes.
+RESET_OPTIONS = ("state", "params")
 
 
 class BicyclePlanarEnv(gym.Env):
@@ -443,7 +445,8 @@ class BicyclePlanarEnv(gym.Env):
 
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        given_state = _validate_reset_options(options)
+        options = check_reset_options(options, RESET_OPTIONS)
+        given_state = _validate_state_option(options)
         self._check_applied_inputs(given_state)
         given_params = self._validate_params_option(options)
         super().reset(seed=seed)
@@ -523,8 +526,8 @@ class BicyclePlanarEnv(gym.Env):
                 raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
                                  f"+-{limits[name]!r}")
 
-    def _validate_params_option(self, options) -> VehicleParams | None:
-        params = check_reset_options(options, ("state", "params")).get("params")
+    def _validate_params_option(self, options: dict[str, Any]) -> VehicleParams | None:
+        params = options.get("params")
         return None if params is None else self.task.checked_params_option(params)
 
     def _get_info(self, status: int) -> dict[str, Any]:
@@ -719,8 +722,9 @@ def single_env_kernels(tire_model: int, slip_model: int) -> SingleEnvKernels:
     return SingleEnvKernels(reset_record, step_record, reset_record_on_roads, step_record_on_roads)
 
 
-def _validate_reset_options(options) -> dict[str, float] | None:
-    state = check_reset_options(options, ("state", "params")).get("state")
+def _validate_state_option(options: dict[str, Any]) -> dict[str, float] | None:
+    # options["state"] of reset options that check_reset_options accepted.
+    state = options.get("state")
     if state is None:
         return None
     if not isinstance(state, dict):

@@ -624,10 +624,10 @@ class BicyclePlanarVectorEnv(VectorEnv):
             infos["_termination_reason"] = mask
         return infos
 
-    def _reset_rows(self, options) -> np.ndarray | None:
-        """The rows ``reset(options=...)`` resets: None for all, else the validated
-        ``options["reset_mask"]`` (refused as SyncVectorEnv refuses it)."""
-        options = check_reset_options(options, RESET_OPTIONS, " (use the single env to start from a given state)")
+    def _reset_rows(self, options: dict[str, Any]) -> np.ndarray | None:
+        """The rows ``reset(options=...)`` resets (``options`` as check_reset_options
+        accepted them): None for all, else the validated ``options["reset_mask"]``
+        (refused as SyncVectorEnv refuses it)."""
         if "reset_mask" not in options:
             return None
         mask = options["reset_mask"]
@@ -641,12 +641,12 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ValueError("options['reset_mask'] must flag at least one sub-env")
         return mask.copy()
 
-    def _given_vehicles_option(self, options) -> np.ndarray | None:
+    def _given_vehicles_option(self, options: dict[str, Any]) -> np.ndarray | None:
         """The fields rows (num_envs, N_FIELDS) of the vehicles ``options["params"]``
         gives, one per sub-env (None: none): one VehicleParams for every reset sub-env,
         as SyncVectorEnv passes it to each, or a sequence of num_envs of them; each
         checked as the single env checks it."""
-        given = check_reset_options(options, RESET_OPTIONS).get("params")
+        given = options.get("params")
         if given is None:
             return None
         if isinstance(given, VehicleParams):
@@ -710,6 +710,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         sub-env this episode, as the single env's option (its vehicle draw is still
         made, and a fixed sub-env's own vehicle comes back at its next reset); a
         sequence of num_envs VehicleParams gives each sub-env its own."""
+        options = check_reset_options(options, RESET_OPTIONS, " (use the single env to start from a given state)")
         rows = self._reset_rows(options)
         given = self._given_vehicles_option(options)
         if rows is not None and self._needs_reset:

@@ -35,7 +35,6 @@ HOLD_SPEED_PROPORTIONAL_GAIN = 2.0   # 1/s
 HOLD_SPEED_INTEGRAL_GAIN = 1.0       # 1/s^2
 
 
-
 def bicycle_base_env(env: gym.Env, wrapper: str, also: tuple[str, ...] = ()) -> gym.Env:
     """``env.unwrapped``, checked to be a BicyclePlanar env for the wrapper named
     ``wrapper``: it has the input limits (INPUT_LIMIT_ATTRIBUTES), ``full_inputs``,

@@ -30,7 +30,6 @@ LIMIT_TOLERANCE = 1e-12
 DT_TOLERANCE = 1e-12
 
 
-
 class ScenarioReplay(gym.Wrapper):
     """Play ``scenario``'s inputs on ``env`` and record every step.
 

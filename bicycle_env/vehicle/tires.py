@@ -311,8 +311,9 @@ def lateral_force(tire, slip_angle, cornering_stiffness, normal_load=1.0, mu=1.0
     the combined-slip models read (it must then lie within +-mu Fz).
     """
     code = tire_model_code(tire)
+    model = TIRE_TABLE[code]
     peak_force = float(mu) * float(normal_load)
-    if TIRE_TABLE[code].grip_limited or TIRE_TABLE[code].reads_peak_force:
+    if model.grip_limited or model.reads_peak_force:
         for name, value in (("normal_load", normal_load), ("mu", mu), ("shape_factor", shape_factor)):
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {value!r}")
