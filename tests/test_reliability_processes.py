@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from bicycle_env import BicyclePlanarVectorEnv
+from bicycle_env import BicyclePlanarVectorEnv, Road
 from bicycle_env.core.layouts import INFO_KEYS
 
 from reliability import (  # the shared checks and settings
@@ -85,6 +85,32 @@ def test_copy_mid_episode_continues_bit_identically(env_id, dumper, rendered):
     assert ended >= 2
     clone.close()
     env.close()
+
+
+@pytest.mark.parametrize("dumper", ["pickle", "deepcopy"])
+@pytest.mark.parametrize("road", ["random", "circuit"])
+def test_a_copy_shares_nothing_with_the_original_and_keeps_its_own_views(road, dumper):
+    """The single env keeps its record, vehicle, task array and road profile as views
+    of one work array: a copy's views are of its own work array (stepping the original
+    leaves the copy alone), and the copy's road is the one its episode drives: the
+    random road drawn before the copy, or the circuit's (a lane-table task)."""
+    kwargs = {"road": Road.circle(60.0, 2 * np.pi * 60.0, closed=True), "random_start": True} \
+        if road == "circuit" else {}
+    env = gym.make("BicyclePlanar-v0", max_episode_steps=150, **kwargs)
+    env.reset(seed=5)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        env.step(rng.uniform(-0.2, 0.2, 2).astype(np.float32))
+    clone = DUMPERS[dumper](env)
+    assert np.array_equal(clone.unwrapped.road.knot_curvature, env.unwrapped.road.knot_curvature)
+    # Bit-identical through terminations and resets (a random road's draws included).
+    assert step_both(env, clone, rng.uniform(-1, 1, (300, 2)).astype(np.float32)) >= 1
+    assert np.array_equal(clone.unwrapped.road.knot_curvature, env.unwrapped.road.knot_curvature)
+    state = clone.unwrapped.state
+    for _ in range(5):
+        env.step(rng.uniform(-1, 1, 2).astype(np.float32))
+    assert np.array_equal(clone.unwrapped.state, state)
+    assert not np.array_equal(env.unwrapped.state, state)
 
 
 @pytest.mark.parametrize("dumper", ["pickle", "deepcopy"])

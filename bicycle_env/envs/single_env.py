@@ -24,7 +24,7 @@ from ..core.lane_keeping import (
     reset_block,
     step_block,
 )
-from ..vehicle.params import GRAVITY, N_FIELDS, VehicleParams
+from ..vehicle.params import GRAVITY, N_FIELDS, N_PARAMS, VehicleParams
 from ..roads.road import DEFAULT_LANE_WIDTH, Road
 from ..core.road_kernels import RoadStack
 from ..roads.speed_profile import SpeedLimits
@@ -56,7 +56,7 @@ from ..core.layouts import (
 )
 
 
-_NO_ROAD = np.zeros((3, 0), dtype=np.float64)
+_FLOAT64 = np.dtype(np.float64)
 #: The keys ``reset(options=...)`` takes.
 RESET_OPTIONS = ("state", "params")
 
@@ -383,21 +383,22 @@ class BicyclePlanarEnv(gym.Env):
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         self._vehicle = self.task.first_vehicle
         self._fields = np.zeros(N_FIELDS)
-        self._params = self._vehicle.to_array().reshape(1, -1)
-        #: The vehicle's record (core.layouts.REC), then its actuation state (core.layouts.ACT).
-        self._record = np.zeros(RECORD_SIZE + ACTUATION_SIZE, dtype=np.float64)
-        self._scratch = single_scratch()
-        self._info_values = self._scratch.info_values()
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         # A random road is drawn at each reset; until the first one, a straight stands in.
-        # A lane-table task (a given road or road set, ...) holds all its roads at once.
-        self._roads = self.task.road_stack(1) if self.task.lane_table else None
-        # The stack the reset's draws write (a random road's knots, a road set's pick):
-        # the lane-table stack itself, or one for the generated roads.
-        self._draw_roads = self._roads if self._roads is not None \
-            else self.task.road_stack(1, self.task.fixed_road())
-        self._reset_config = self.task.reset_config(self.task.fixed_road())
-        self._set_road(self.task.fixed_road())
+        # A lane-table task (a given road or road set, ...) holds all its roads at once;
+        # the others drive the one profile of the work array.
+        fixed_road = self.task.fixed_road()
+        stack = self.task.road_stack(1, fixed_road)
+        task_size = self.task.task_array(fixed_road).shape[0]
+        self._scratch = single_scratch(0 if self.task.lane_table else stack.profiles.shape[2], task_size)
+        if not self.task.lane_table and fixed_road is not None:
+            n_knots = fixed_road.profile.shape[1]
+            self._scratch.profile()[:, :n_knots] = fixed_road.profile
+            self._scratch.n_knots()[0] = n_knots
+        self._bind_work_arrays(stack)
+        self._params[0] = self._vehicle.to_array()
+        self._reset_config = self.task.reset_config(fixed_road)
+        self._set_road(fixed_road)
         self._renderer = None
         self._trace: list[tuple[float, float]] = []
 
@@ -435,13 +436,39 @@ class BicyclePlanarEnv(gym.Env):
     random_start = property(lambda self: self.task.random_start)
     speed_limits = property(lambda self: self.task.speed_limits)
 
+    def _bind_work_arrays(self, stack: RoadStack) -> None:
+        # The env's views of its SingleScratch arrays (made anew after unpickling, which
+        # copies each view apart): the info values, the record, the vehicle, the task
+        # array and the RoadStack the reset's draws write (a lane-table task's stack, or
+        # one of the work array's profile).
+        scratch = self._scratch
+        self._floats, self._ints = scratch
+        self._info_values = scratch.info_values()
+        self._record = scratch.record()
+        self._params = scratch.params()
+        self._task = scratch.task()
+        if self.task.lane_table:
+            self._roads = stack._replace(road_index=scratch.road_index())
+            self._draw_roads = self._roads
+            self._road_arrays = tuple(self._roads[1:])  # the step's arguments after road_index
+        else:
+            self._roads = self._road_arrays = None
+            self._draw_roads = stack._replace(road_index=scratch.road_index(), profiles=scratch.profile()[None],
+                                              n_knots=scratch.n_knots())
+
+    @property
+    def road(self) -> Road | None:
+        """The road of the current episode (a fixed road, the last random one, one of a
+        road set, or None)."""
+        if self._road is None and self._road_drawn:
+            # A random road becomes a Road when asked for: most episodes never are.
+            self._road = self.task.drawn_road(self._draw_roads, 0)
+        return self._road
+
     def _set_road(self, road: Road | None) -> None:
-        #: The road of the current episode (a fixed road, the last random one, one of a
-        #: road set, or None).
-        self.road = road
-        # A writable copy: the kernels take one array type (the RoadStack's).
-        self._profile = _NO_ROAD if road is None else np.array(road.profile)
-        self._task = self.task.task_array(road)
+        self._road = road
+        self._road_drawn = False
+        self._task[:] = self.task.task_array(road)
 
     # --- Gymnasium API ------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -462,9 +489,15 @@ class BicyclePlanarEnv(gym.Env):
         draw = draw_episode_on_lane_table if task.lane_table else draw_episode_on_profiles
         draw(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields, self._params[0],
              given_state is None, state)
-        drawn = task.drawn_road(roads, 0)
-        if drawn is not None:
-            self._set_road(drawn)
+        if task.random_road:
+            # Its knots are in the work array's profile (or the lane table's stack); its
+            # lane width, and so the task array, is the task's.
+            self._road = None
+            self._road_drawn = True
+        else:
+            drawn = task.drawn_road(roads, 0)
+            if drawn is not None:
+                self._set_road(drawn)
         if self._distribution.shape[0]:
             self._vehicle = VehicleParams(*self._fields)
         elif self._vehicle is not task.params:
@@ -474,17 +507,14 @@ class BicyclePlanarEnv(gym.Env):
         if given_params is not None:
             self._vehicle = given_params
             self._params[0] = given_params.to_array()
-        road = self.road
-        if given_state is not None or road is None:
+        if given_state is not None or task.road is None:
             # No start was drawn: the nominal one, with what the options give; the draws
             # from the noise key on stand.
-            state[:START.noise_key] = task.nominal_state(road, given_state)[:START.noise_key]
+            state[:START.noise_key] = task.nominal_state(self.road, given_state)[:START.noise_key]
         if task.lane_table:
-            self._kernels.reset_record_on_roads(self._record, state, self._params, self._task, *self._roads,
-                                                self._obs, self._scratch.floats, self._scratch.ints)
+            self._kernels.reset_record_on_roads(self._floats, self._ints, state, self._obs, *self._road_arrays)
         else:
-            self._kernels.reset_record(self._record, state, self._params, self._task, self._profile, self._obs,
-                         self._scratch.floats, self._scratch.ints)
+            self._kernels.reset_record(self._floats, self._ints, state, self._obs)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
             self.render()
@@ -501,15 +531,13 @@ class BicyclePlanarEnv(gym.Env):
         # One contiguous float64 layout for the kernels (the vector env's; a strided
         # view would not reshape into a block of one); widening a float32 command is
         # exact, and an array already in that layout is not copied.
-        action = np.ascontiguousarray(action, dtype=np.float64)
+        if action.dtype is not _FLOAT64 or not action.flags.c_contiguous:
+            action = action.astype(np.float64)  # a 1-D copy is contiguous
         if self._roads is None:
-            reward, status = self._kernels.step_record(self._record, action, self._params, self._task,
-                                                       self._profile, self._obs, self._scratch.floats,
-                                                       self._scratch.ints)
+            reward, status = self._kernels.step_record(self._floats, self._ints, action, self._obs)
         else:
-            reward, status = self._kernels.step_record_on_roads(self._record, action, self._params, self._task,
-                                                                *self._roads, self._obs, self._scratch.floats,
-                                                                self._scratch.ints)
+            reward, status = self._kernels.step_record_on_roads(self._floats, self._ints, action, self._obs,
+                                                                *self._road_arrays)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -520,8 +548,10 @@ class BicyclePlanarEnv(gym.Env):
 
     def _check_applied_inputs(self, given_state: dict[str, float] | None) -> None:
         # The actuators' state: within the action's scaling (what a command can reach).
+        if not given_state:
+            return
         limits = {name: getattr(self.task, attribute) for name, attribute in zip(INPUT_NAMES, INPUT_LIMIT_ATTRIBUTES)}
-        for name, value in (given_state or {}).items():
+        for name, value in given_state.items():
             if name in limits and abs(value) > limits[name]:
                 raise ValueError(f"options['state'][{name!r}] = {value!r} is beyond the actuator's range "
                                  f"+-{limits[name]!r}")
@@ -578,27 +608,45 @@ class BicyclePlanarEnv(gym.Env):
         # cannot be pickled or copied; a copy rebuilds its own at its first render().
         state = self.__dict__.copy()
         state["_renderer"] = None
-        del state["_info_values"]
         del state["_kernels"]  # compiled functions: found again from the task's models
         return state
 
     def __setstate__(self, state):
-        if state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE:
+        scratch = state["_scratch"]
+        expected = single_scratch(int(scratch.ints[_SINGLE_PROFILE_COLUMNS]),
+                                  int(scratch.ints[_SINGLE_TASK_SIZE])) if scratch.ints.shape[0] == _SINGLE_N_INTS \
+            else None
+        if (state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE or expected is None
+                or scratch.floats.shape != expected.floats.shape):
             raise ValueError(f"this env was pickled by a bicycle_env whose vehicle record has "
-                             f"{state['_record'].shape[0]} entries; this version's has "
-                             f"{RECORD_SIZE + ACTUATION_SIZE}: make the env anew")
-        # The info values are a view of the work array, which a copy must share.
+                             f"{state['_record'].shape[0]} entries (work arrays of {scratch.floats.shape[0]} "
+                             f"and {scratch.ints.shape[0]}); this version's has {RECORD_SIZE + ACTUATION_SIZE}: "
+                             f"make the env anew")
         self.__dict__.update(state)
-        self._info_values = self._scratch.info_values()
+        # The views of the work arrays, which a copy must share.
+        self._bind_work_arrays(self._draw_roads)
         self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
-
 
 
 # --- one vehicle: the block kernels on a block of one ------------------------------
 
-_SINGLE_REWARD = BUFFER_SIZE            # float work array: block buffer, reward, info
-_SINGLE_INFO = BUFFER_SIZE + 1
-_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS = range(4)   # int work array
+# The float work array: the block buffer, the reward, the info values, the vehicle's
+# record and actuation state, its parameters, then the road's profile (3 rows of
+# ints[_SINGLE_PROFILE_COLUMNS]) and the task array (ints[_SINGLE_TASK_SIZE] entries).
+# All of an episode's float arrays lie in it, so that numba unboxes two arrays per
+# call where it would unbox seven (each array argument costs the call about as much as
+# the vehicle's step: see docs/performance.md).
+_SINGLE_REWARD = BUFFER_SIZE
+_SINGLE_INFO = _SINGLE_REWARD + 1
+_SINGLE_RECORD = _SINGLE_INFO + N_INFO
+_SINGLE_PARAMS = _SINGLE_RECORD + RECORD_SIZE + ACTUATION_SIZE
+_SINGLE_PROFILE = _SINGLE_PARAMS + N_PARAMS
+# The int work array: the block's row, the knot cursor, the profile's knot count, the
+# step's status, the road's index (in a lane-table task's stack), and the sizes of the
+# float array's last two parts.
+(_SINGLE_ROW, _SINGLE_CURSOR, _SINGLE_N_KNOTS, _SINGLE_STATUS, _SINGLE_ROAD, _SINGLE_PROFILE_COLUMNS,
+ _SINGLE_TASK_SIZE) = range(7)
+_SINGLE_N_INTS = 7
 
 
 #: ``info["termination_code"]`` of each status, made once (numpy scalars are immutable).
@@ -608,48 +656,90 @@ _TERMINATION_CODES = tuple(np.int64(status) for status in range(len(TERMINATION_
 class SingleScratch(NamedTuple):
     """The work arrays of the block kernels for a block of one vehicle, kept by the
     single env so that a step allocates nothing: one float64 array (the block buffer,
-    the reward, the info values) and one int64 array (row, cursor, knot count,
-    status), two arguments for numba to unbox per call."""
+    the reward, the info values, the vehicle's record and parameters, the road profile
+    and the task array) and one int64 array (row, cursor, knot count, status, road
+    index, sizes). The methods give views, which the env reads and writes."""
 
     floats: np.ndarray
     ints: np.ndarray
 
     def info_values(self) -> np.ndarray:
-        """The N_INFO info values of the last step or reset (a view, INFO_KEYS order)."""
-        return self.floats[_SINGLE_INFO:]
+        """The N_INFO info values of the last step or reset (INFO_KEYS order)."""
+        return self.floats[_SINGLE_INFO:_SINGLE_RECORD]
+
+    def record(self) -> np.ndarray:
+        """The vehicle's record (core.layouts.REC), then its actuation state (ACT)."""
+        return self.floats[_SINGLE_RECORD:_SINGLE_PARAMS]
+
+    def params(self) -> np.ndarray:
+        """float64[1, N_PARAMS]: the episode's vehicle (VehicleParams.to_array)."""
+        return self.floats[_SINGLE_PARAMS:_SINGLE_PROFILE].reshape(1, N_PARAMS)
+
+    def profile(self) -> np.ndarray:
+        """float64[3, columns]: a generated or named road's profile in its first
+        ``n_knots()[0]`` columns (no columns for a lane-table task or none)."""
+        columns = int(self.ints[_SINGLE_PROFILE_COLUMNS])
+        return self.floats[_SINGLE_PROFILE:_SINGLE_PROFILE + 3 * columns].reshape(3, columns)
+
+    def task(self) -> np.ndarray:
+        """The task array (layout ``T``, then the preview)."""
+        first = _SINGLE_PROFILE + 3 * int(self.ints[_SINGLE_PROFILE_COLUMNS])
+        return self.floats[first:first + int(self.ints[_SINGLE_TASK_SIZE])]
+
+    def n_knots(self) -> np.ndarray:
+        """int64[1]: the knot count of ``profile()``."""
+        return self.ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1]
+
+    def road_index(self) -> np.ndarray:
+        """int64[1]: the road driven (a RoadStack's ``road_index`` of one vehicle)."""
+        return self.ints[_SINGLE_ROAD:_SINGLE_ROAD + 1]
 
 
-def single_scratch() -> SingleScratch:
-    """Fresh work arrays for the record kernels below."""
-    return SingleScratch(np.zeros(_SINGLE_INFO + N_INFO), np.zeros(4, dtype=np.int64))
+def single_scratch(profile_columns: int, task_size: int) -> SingleScratch:
+    """Fresh work arrays for the record kernels below, with room for a road profile of
+    ``profile_columns`` knots and a task array of ``task_size`` entries."""
+    ints = np.zeros(_SINGLE_N_INTS, dtype=np.int64)
+    ints[_SINGLE_PROFILE_COLUMNS] = profile_columns
+    ints[_SINGLE_TASK_SIZE] = task_size
+    return SingleScratch(np.zeros(_SINGLE_PROFILE + 3 * profile_columns + task_size), ints)
 
 
 @njit(cache=True, inline="always")
-def _road_of_profile(profile, ints):
-    # The RoadStack of one generated or named road (or none, profile (3, 0)): its
-    # profile as road 0. The lane table, road table and samples, which only a
+def _vehicle_and_task(floats, ints):
+    # SingleScratch.record, .params and .task, in compiled code.
+    task_first = _SINGLE_PROFILE + 3 * ints[_SINGLE_PROFILE_COLUMNS]
+    return (floats[_SINGLE_RECORD:_SINGLE_PARAMS], floats[_SINGLE_PARAMS:_SINGLE_PROFILE].reshape((1, N_PARAMS)),
+            floats[task_first:task_first + ints[_SINGLE_TASK_SIZE]])
+
+
+@njit(cache=True, inline="always")
+def _road_of_profile(floats, ints):
+    # The RoadStack of one generated or named road (or none, no knots): the work
+    # array's profile as road 0. The lane table, road table and samples, which only a
     # lane-table task reads (layouts.T.lane_table), are stand-ins of their types made of
-    # the same profile: views of the arguments, so that the single env passes as few
-    # arrays per call as it can, and makes no reshaped view it need not (measured:
-    # see docs/performance.md).
-    ints[_SINGLE_N_KNOTS] = profile.shape[1]
-    profiles = profile.reshape((1,) + profile.shape)
-    return RoadStack(ints[_SINGLE_ROW:_SINGLE_ROW + 1], profiles, ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
+    # the same profile, so that no argument is passed for them.
+    columns = ints[_SINGLE_PROFILE_COLUMNS]
+    profile = floats[_SINGLE_PROFILE:_SINGLE_PROFILE + 3 * columns].reshape((3, columns))
+    profiles = profile.reshape((1, 3, columns))
+    return RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, ints[_SINGLE_N_KNOTS:_SINGLE_N_KNOTS + 1],
                      profiles, profile, profiles)
 
 
 @njit(cache=True, inline="always")
-def _reset_one(record, state, params, task, roads, obs, floats, ints, tire_model, slip_model):
+def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model):
+    record, params, task = _vehicle_and_task(floats, ints)
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
     reset_block(floats[:BUFFER_SIZE], rows.shape[0], rows, record[:RECORD_SIZE].reshape((1, RECORD_SIZE)),
                 record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
                 task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
-                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:].reshape((N_INFO, 1)), tire_model, slip_model)
+                obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
+                tire_model, slip_model)
 
 
 @njit(cache=True, inline="always")
-def _step_one(record, action, params, task, roads, obs, floats, ints, tire_model, slip_model):
+def _step_one(floats, ints, action, obs, roads, tire_model, slip_model):
+    record, params, task = _vehicle_and_task(floats, ints)
     for k in range(int(task[T.n_action])):
         if not math.isfinite(action[k]):
             return 0.0, STATUS_INVALID_ACTION
@@ -659,29 +749,28 @@ def _step_one(record, action, params, task, roads, obs, floats, ints, tire_model
                record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, action.reshape((1, action.shape[0])),
                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
-               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:].reshape((N_INFO, 1)),
+               ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
                tire_model, slip_model)
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
 class SingleEnvKernels(NamedTuple):
     """The single env's compiled entry points for one pair of tire and slip models
-    (:func:`single_env_kernels`):
+    (:func:`single_env_kernels`), on the SingleScratch arrays ``floats`` and ``ints``
+    (which hold the vehicle's record, its parameters, the task array and a generated
+    or named road's profile):
 
-    * ``reset_record(record, state, params, task, profile, obs, floats, ints)``: start
-      a record (layout REC, then the actuation state, ACT) at ``state``
+    * ``reset_record(floats, ints, state, obs)``: start the record at ``state``
       (float64[START_SIZE], layout START; the road part is ignored without a road)
-      with zero inputs, driving the vehicle ``params`` (float64[1, N_PARAMS]) on the
-      road of ``profile`` (a writable copy of Road.profile; (3, 0) for none); fills
-      ``obs`` and the info values of the SingleScratch arrays ``floats``/``ints``;
-    * ``step_record(record, action, params, task, profile, obs, floats, ints)``: one
-      control period (validate and apply ``action``, integrate, observe, score);
-      returns (reward, status), status a ``STATUS_*`` code; with a non-finite action
-      nothing is changed and the status is STATUS_INVALID_ACTION;
+      with zero inputs, on the profile's road; fills ``obs`` and the info values;
+    * ``step_record(floats, ints, action, obs)``: one control period (validate and
+      apply ``action``, integrate, observe, score); returns (reward, status), status a
+      ``STATUS_*`` code; with a non-finite action nothing is changed and the status is
+      STATUS_INVALID_ACTION;
     * ``reset_record_on_roads`` and ``step_record_on_roads``: the same for a
-      lane-table task, on road ``road_index[0]`` of the RoadStack of the arrays
-      ``road_index`` ... ``samples`` in place of ``profile`` (one by one: numba unboxes
-      an array argument far faster than a tuple of them).
+      lane-table task, on road ``ints[road index]`` of the RoadStack of the arrays
+      ``profiles`` ... ``samples`` given after ``obs`` (one by one: numba unboxes an
+      array argument far faster than a tuple of them).
 
     Each is the block kernels on a block of one."""
 
@@ -698,26 +787,24 @@ def single_env_kernels(tire_model: int, slip_model: int) -> SingleEnvKernels:
     the loops of its own models only."""
 
     @njit(cache=True, _nrt=False)
-    def reset_record(record, state, params, task, profile, obs, floats, ints):
-        _reset_one(record, state, params, task, _road_of_profile(profile, ints), obs, floats, ints,
+    def reset_record(floats, ints, state, obs):
+        _reset_one(floats, ints, state, obs, _road_of_profile(floats, ints), tire_model, slip_model)
+
+    @njit(cache=True, _nrt=False)
+    def step_record(floats, ints, action, obs):
+        return _step_one(floats, ints, action, obs, _road_of_profile(floats, ints), tire_model, slip_model)
+
+    @njit(cache=True, _nrt=False)
+    def reset_record_on_roads(floats, ints, state, obs, profiles, n_knots, lanes, table, samples):
+        _reset_one(floats, ints, state, obs,
+                   RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
                    tire_model, slip_model)
 
     @njit(cache=True, _nrt=False)
-    def step_record(record, action, params, task, profile, obs, floats, ints):
-        return _step_one(record, action, params, task, _road_of_profile(profile, ints), obs, floats, ints,
+    def step_record_on_roads(floats, ints, action, obs, profiles, n_knots, lanes, table, samples):
+        return _step_one(floats, ints, action, obs,
+                         RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
                          tire_model, slip_model)
-
-    @njit(cache=True, _nrt=False)
-    def reset_record_on_roads(record, state, params, task, road_index, profiles, n_knots, lanes, table, samples,
-                              obs, floats, ints):
-        _reset_one(record, state, params, task, RoadStack(road_index, profiles, n_knots, lanes, table, samples),
-                   obs, floats, ints, tire_model, slip_model)
-
-    @njit(cache=True, _nrt=False)
-    def step_record_on_roads(record, action, params, task, road_index, profiles, n_knots, lanes, table, samples,
-                             obs, floats, ints):
-        return _step_one(record, action, params, task, RoadStack(road_index, profiles, n_knots, lanes, table,
-                                                                 samples), obs, floats, ints, tire_model, slip_model)
 
     return SingleEnvKernels(reset_record, step_record, reset_record_on_roads, step_record_on_roads)
 
