@@ -6,7 +6,8 @@ highway-env's ``lane-keeping-v0``).
                                          [--table runs/step_throughput.md]
 
 Each env steps through pre-sampled random actions (so sampling cost is not timed),
-resetting on termination or truncation; the best of ``--repeats`` runs is reported,
+resetting on termination or truncation; the envs take turns run by run, and the best
+of each env's ``--repeats`` runs is reported,
 with its ratio to ``Pendulum-v1`` and to ``CartPole-v1``: the absolute rate follows
 the CPU, the ratios much less, so they tell a reader on another CPU what to expect.
 The machine (CPU, vector extension, load, versions) is printed first and recorded
@@ -42,29 +43,51 @@ ESTIMATE_S_PER_ENV = 0.5
 WARMUP_STEPS = 200
 
 
-def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
-    env = gym.make(env_id, **kwargs)
-    rng = np.random.default_rng(0)
-    if isinstance(env.action_space, gym.spaces.Discrete):
-        actions = rng.integers(0, env.action_space.n, size=1024)
-    else:
-        low, high = env.action_space.low, env.action_space.high
-        actions = rng.uniform(low, high, size=(1024,) + env.action_space.shape).astype(env.action_space.dtype)
-    env.reset(seed=0)
-    for k in range(WARMUP_STEPS):  # warm-up: JIT, caches
-        _, _, terminated, truncated, _ = env.step(actions[k % 1024])
-        if terminated or truncated:
-            env.reset()
-    best = 0.0
-    for _ in range(repeats):
+class TimedEnv:
+    """One row's env, made and warmed up (JIT, caches), with its pre-sampled actions."""
+
+    def __init__(self, env_id: str, steps: int, **kwargs):
+        self.env = gym.make(env_id, **kwargs)
+        self.steps = steps
+        rng = np.random.default_rng(0)
+        space = self.env.action_space
+        if isinstance(space, gym.spaces.Discrete):
+            self.actions = rng.integers(0, space.n, size=1024)
+        else:
+            self.actions = rng.uniform(space.low, space.high, size=(1024,) + space.shape).astype(space.dtype)
+        self.env.reset(seed=0)
+        for k in range(WARMUP_STEPS):
+            _, _, terminated, truncated, _ = self.env.step(self.actions[k % 1024])
+            if terminated or truncated:
+                self.env.reset()
+
+    def run(self) -> float:
+        """Steps/s of one timed run of ``steps`` steps from a seeded reset."""
+        env, actions = self.env, self.actions
         env.reset(seed=0)
         start = time.perf_counter()
-        for k in range(steps):
+        for k in range(self.steps):
             _, _, terminated, truncated, _ = env.step(actions[k & 1023])
             if terminated or truncated:
                 env.reset()
-        best = max(best, steps / (time.perf_counter() - start))
-    env.close()
+        return self.steps / (time.perf_counter() - start)
+
+
+def steps_per_second(env_id: str, steps: int, repeats: int, **kwargs) -> float:
+    """The best of ``repeats`` timed runs of one env (for a table of its own rows)."""
+    row = TimedEnv(env_id, steps, **kwargs)
+    rate = best_rates([row], repeats)[0]
+    row.env.close()
+    return rate
+
+
+def best_rates(timed: list[TimedEnv], repeats: int) -> list[float]:
+    """The best of ``repeats`` runs of each env, the envs taking turns run by run, so
+    that a spell of a slower host weighs on every row alike, not on one."""
+    best = [0.0] * len(timed)
+    for _ in range(repeats):
+        for k, row in enumerate(timed):
+            best[k] = max(best[k], row.run())
     return best
 
 
@@ -120,10 +143,13 @@ def main() -> None:
     if not highway:
         print("highway-env not installed: skipping lane-keeping-v0")
 
-    rows = []
-    for env_id, kwargs, steps in cases(args.steps, highway):
-        rate = steps_per_second(env_id, steps, args.repeats, **kwargs)
-        rows.append({"env": label_of(env_id, kwargs), "steps_per_s": rate})
+    rows_cases = cases(args.steps, highway)
+    timed = [TimedEnv(env_id, steps, **kwargs) for env_id, kwargs, steps in rows_cases]
+    rates = best_rates(timed, args.repeats)
+    for row in timed:
+        row.env.close()
+    rows = [{"env": label_of(env_id, kwargs), "steps_per_s": rate}
+            for (env_id, kwargs, _), rate in zip(rows_cases, rates)]
     pendulum, cartpole = rows[0]["steps_per_s"], rows[1]["steps_per_s"]
     for row in rows:
         row["x_pendulum"] = row["steps_per_s"] / pendulum

@@ -367,6 +367,7 @@ class BicyclePlanarEnv(gym.Env):
         # The rows of the chosen keys (None: all, in INFO_KEYS order, as they lie).
         self._info_rows = None if self.info_keys == INFO_KEYS else np.array([getattr(I, key) for key in self.info_keys],
                                                                          dtype=np.int64)
+        self._info_template = dict.fromkeys(self.info_keys + ("termination_code",))
         self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
         announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
                                               if self.task.lane_table
@@ -562,10 +563,10 @@ class BicyclePlanarEnv(gym.Env):
 
     def _get_info(self, status: int) -> dict[str, Any]:
         # Iterating the array gives numpy scalars (tolist() would give Python floats).
-        if self._info_rows is None:
-            info = dict(zip(INFO_KEYS, self._info_values))
-        else:
-            info = dict(zip(self.info_keys, self._info_values[self._info_rows]))
+        # A copy of a dict of the keys is filled, not a dict grown key by key.
+        info = self._info_template.copy()
+        info.update(zip(self.info_keys, self._info_values if self._info_rows is None
+                        else self._info_values[self._info_rows]))
         info["termination_code"] = _TERMINATION_CODES[status]
         if not self.numeric_info:
             info["termination_reason"] = TERMINATION_REASONS[status]
