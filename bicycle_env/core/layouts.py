@@ -90,6 +90,11 @@ INFO_KEYS = (
 I = index_of(INFO_KEYS, "InfoIndex")  # noqa: E741  (the info layout, as S, U, P, T)
 N_INFO = len(INFO_KEYS)
 
+
+def info_rows(keys) -> tuple[int, ...]:
+    """The rows of the info array (layout ``I``) that hold ``keys``, in their order."""
+    return tuple(getattr(I, key) for key in keys)
+
 # --- outcomes of a step -----------------------------------------------------
 STATUS_INVALID_ACTION = -1
 STATUS_RUNNING = 0

@@ -53,6 +53,7 @@ from ..core.layouts import (
     TERMINATION_REASONS,
     I,
     T,
+    info_rows,
 )
 
 
@@ -365,8 +366,7 @@ class BicyclePlanarEnv(gym.Env):
         self.numeric_info = check_numeric_info(numeric_info)
         self.info_keys = check_info_keys(info_keys)
         # The rows of the chosen keys (None: all, in INFO_KEYS order, as they lie).
-        self._info_rows = None if self.info_keys == INFO_KEYS else np.array([getattr(I, key) for key in self.info_keys],
-                                                                         dtype=np.int64)
+        self._info_rows = None if self.info_keys == INFO_KEYS else np.array(info_rows(self.info_keys), dtype=np.int64)
         self._info_template = dict.fromkeys(self.info_keys + ("termination_code",))
         self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
         announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)

@@ -55,6 +55,7 @@ from ..core.layouts import (
     TERMINATION_REASONS,
     I,
     T,
+    info_rows,
 )
 from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_numeric_info, check_reset_options
 
@@ -432,7 +433,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.numeric_info = check_numeric_info(env_kwargs.pop("numeric_info", True))
         self.info_keys = check_info_keys(env_kwargs.pop("info_keys", None))
         # (key, its mask key, its row of the info array) of each key returned
-        self._info_layout = tuple((key, "_" + key, getattr(I, key)) for key in self.info_keys)
+        self._info_layout = tuple((key, "_" + key, row) for key, row in zip(self.info_keys, info_rows(self.info_keys)))
         if vehicles is None or isinstance(vehicles, (VehicleParams, Mapping, VehicleDistribution)):
             self.task = LaneKeepingSpec(params=vehicles, **env_kwargs)
             vehicles = None
