@@ -48,7 +48,6 @@ def test_a_test_session_leaves_the_temp_home_and_working_folders_empty(tmp_path)
     assert left == {"tmp": [], "home": [], "cwd": []}
 
 
-
 def test_train_py_leaves_the_temp_and_home_folders_empty(tmp_path):
     """torch makes its compile cache folder (<tmp>/torchinductor_<user>) when
     torch._dynamo is imported, which an SB3 optimizer does: the agents' commands

@@ -614,11 +614,9 @@ class BicyclePlanarEnv(gym.Env):
 
     def __setstate__(self, state):
         scratch = state["_scratch"]
-        expected = single_scratch(int(scratch.ints[_SINGLE_PROFILE_COLUMNS]),
-                                  int(scratch.ints[_SINGLE_TASK_SIZE])) if scratch.ints.shape[0] == _SINGLE_N_INTS \
-            else None
-        if (state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE or expected is None
-                or scratch.floats.shape != expected.floats.shape):
+        layout_matches = scratch.ints.shape == (_SINGLE_N_INTS,) and scratch.floats.shape == (_single_floats_size(
+            int(scratch.ints[_SINGLE_PROFILE_COLUMNS]), int(scratch.ints[_SINGLE_TASK_SIZE])),)
+        if state["_record"].shape[0] != RECORD_SIZE + ACTUATION_SIZE or not layout_matches:
             raise ValueError(f"this env was pickled by a bicycle_env whose vehicle record has "
                              f"{state['_record'].shape[0]} entries (work arrays of {scratch.floats.shape[0]} "
                              f"and {scratch.ints.shape[0]}); this version's has {RECORD_SIZE + ACTUATION_SIZE}: "
@@ -634,9 +632,10 @@ class BicyclePlanarEnv(gym.Env):
 # The float work array: the block buffer, the reward, the info values, the vehicle's
 # record and actuation state, its parameters, then the road's profile (3 rows of
 # ints[_SINGLE_PROFILE_COLUMNS]) and the task array (ints[_SINGLE_TASK_SIZE] entries).
-# All of an episode's float arrays lie in it, so that numba unboxes two arrays per
-# call where it would unbox seven (each array argument costs the call about as much as
-# the vehicle's step: see docs/performance.md).
+# An episode's float arrays lie in it, so that a step passes four arrays (the two
+# work arrays, the action and the observation) where it passed eight: numba types and
+# unboxes every array argument at every call (see docs/performance.md). The compiled
+# code derives the same views in _vehicle_and_task and _road_of_profile.
 _SINGLE_REWARD = BUFFER_SIZE
 _SINGLE_INFO = _SINGLE_REWARD + 1
 _SINGLE_RECORD = _SINGLE_INFO + N_INFO
@@ -696,13 +695,18 @@ class SingleScratch(NamedTuple):
         return self.ints[_SINGLE_ROAD:_SINGLE_ROAD + 1]
 
 
+def _single_floats_size(profile_columns: int, task_size: int) -> int:
+    # The float work array's length for a profile and a task array of these sizes.
+    return _SINGLE_PROFILE + 3 * profile_columns + task_size
+
+
 def single_scratch(profile_columns: int, task_size: int) -> SingleScratch:
     """Fresh work arrays for the record kernels below, with room for a road profile of
     ``profile_columns`` knots and a task array of ``task_size`` entries."""
     ints = np.zeros(_SINGLE_N_INTS, dtype=np.int64)
     ints[_SINGLE_PROFILE_COLUMNS] = profile_columns
     ints[_SINGLE_TASK_SIZE] = task_size
-    return SingleScratch(np.zeros(_SINGLE_PROFILE + 3 * profile_columns + task_size), ints)
+    return SingleScratch(np.zeros(_single_floats_size(profile_columns, task_size)), ints)
 
 
 @njit(cache=True, inline="always")
