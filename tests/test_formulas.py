@@ -29,7 +29,9 @@ def expected_terms(info, steer_cmd, previous_steer_cmd, torque_cmd, dt, weights=
     target = info["target_speed"]
     progress = min(max(info["speed_along_road"] / target, 0.0), 1.0)
     return {
-        "reward_progress": progress * math.exp(-(info["lateral_error"] / weights.lateral_scale) ** 2),
+        "reward_progress": progress * (
+            (1.0 - weights.fine_centring) * math.exp(-(info["lateral_error"] / weights.lateral_scale) ** 2)
+            + weights.fine_centring * math.exp(-(info["lateral_error"] / weights.fine_lateral_scale) ** 2)),
         "reward_heading": -weights.heading * min(1.0, (info["heading_error"] / weights.heading_scale) ** 2),
         "reward_speed": -weights.speed * min(1.0, ((info["vx"] - target) / weights.speed_scale) ** 2),
         "reward_steer_rate": -weights.steer_rate * min(
@@ -59,6 +61,42 @@ def test_each_reward_term_follows_its_formula_with_its_own_weight():
         assert not (terminated or truncated)
     # each capped penalty was exercised inside its cap, where its weight and scale show
     assert all(count > 10 for count in unsaturated.values()), unsaturated
+
+
+def test_the_fine_centring_share_follows_its_formula():
+    """RewardWeights.fine_centring moves its share of the centring to the narrow
+    Gaussian of fine_lateral_scale; each weight read from its own field."""
+    weights = RewardWeights(heading=0.37, speed=0.23, steer_rate=0.71, torque=0.053, lateral_scale=0.8,
+                            heading_scale=0.29, speed_scale=3.1, steer_rate_scale=0.17, fine_centring=0.35,
+                            fine_lateral_scale=0.09)
+    env = BicyclePlanarEnv(reward_weights=weights, target_speed=17.0)
+    env.reset(seed=37)  # a start 2.3 cm off the centreline, drifting to 0.5 m
+    rng = np.random.default_rng(1)
+    previous_steer, fine_ratios = 0.0, []
+    for _ in range(40):
+        action = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-0.5, 0.5)], dtype=np.float32)
+        _, reward, terminated, _, info = env.step(action)
+        expected = expected_terms(info, float(action[0]), previous_steer, float(action[1]), env.unwrapped.dt,
+                                  weights)
+        assert info["reward_progress"] == pytest.approx(expected["reward_progress"], rel=1e-12, abs=1e-15)
+        assert reward == pytest.approx(sum(expected.values()), rel=1e-12, abs=1e-15)
+        previous_steer = float(action[0])
+        fine_ratios.append(abs(info["lateral_error"]) / weights.fine_lateral_scale)
+        assert not terminated
+    # the errors crossed the narrow scale, where the share shows
+    assert min(fine_ratios) < 0.5 < 1.5 < max(fine_ratios)
+
+
+@pytest.mark.parametrize("bad", [-0.1, 1.5, True, float("nan"), "0.5"])
+def test_a_fine_centring_share_outside_0_1_is_refused(bad):
+    with pytest.raises(ValueError, match="fine_centring must be a number in"):
+        RewardWeights(fine_centring=bad)
+
+
+@pytest.mark.parametrize("bad", [0.0, -0.05, float("inf")])
+def test_a_fine_lateral_scale_not_positive_is_refused(bad):
+    with pytest.raises(ValueError, match="fine_lateral_scale must be a finite number > 0"):
+        RewardWeights(fine_lateral_scale=bad)
 
 
 @pytest.mark.parametrize("delay", [1, 2, 3])

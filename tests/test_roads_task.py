@@ -17,7 +17,7 @@ from bicycle_env.envs.roads_task import (
     ROADS_SPEED_LIMITS,
     braking_preview_distance,
 )
-from bicycle_env.envs.spec import CURVATURE_SCALINGS
+from bicycle_env.envs.spec import CURVATURE_SCALINGS, LATERAL_ERROR_SCALINGS
 from bicycle_env.roads import sets
 
 pytest.importorskip("scipy")  # the circuits are fitted with scipy
@@ -72,6 +72,78 @@ def test_default_scaling_is_the_v0_one():
 def test_unknown_curvature_scaling_refused(bad):
     with pytest.raises(ValueError, match="curvature_scaling must be one of"):
         gym.make("BicyclePlanar-v0", curvature_scaling=bad)
+
+
+@pytest.mark.parametrize("given_road", [False, True])
+def test_lateral_error_entry_against_the_closed_forms(given_road):
+    """edge: clip(e / edge); asinh: asinh(e / 0.05) / asinh(edge / 0.05), on a
+    generated road (the half lane, 1.8 m) and a given Road (its own boundaries), on
+    both sides of the centreline, with and without sensor noise (the noisy readings'
+    entry goes through the same scaling: compared with the noiseless one's formula at
+    the true error, it must differ)."""
+    e0 = LATERAL_ERROR_SCALINGS["asinh"]
+    road = Road.circle(150.0, 3000.0) if given_road else "random"
+    seen = []
+    for scaling, formula in (("edge", lambda e, edge: max(-1.0, min(1.0, e / edge))),
+                             ("asinh", lambda e, edge: math.asinh(e / e0) / math.asinh(edge / e0))):
+        env = gym.make("BicyclePlanar-v0", road=road, lateral_error_scaling=scaling)
+        for seed in range(6):
+            obs, info = env.reset(seed=seed)
+            for _ in range(5):
+                obs, _, terminated, _, info = env.step(np.array([0.02, 0.0], dtype=np.float32))
+                if terminated:
+                    break
+                edge = env.unwrapped.road.left_width_at(info["s"]) if info["lateral_error"] >= 0 \
+                    else env.unwrapped.road.right_width_at(info["s"])
+                assert obs[3] == pytest.approx(formula(info["lateral_error"], edge), rel=1e-6, abs=1e-7)
+                seen.append((scaling, np.sign(info["lateral_error"])))
+        env.close()
+    assert {("edge", -1.0), ("edge", 1.0), ("asinh", -1.0), ("asinh", 1.0)} <= set(seen)
+
+
+def test_asinh_lateral_error_is_finer_near_the_centreline_and_one_at_the_edge():
+    e0 = LATERAL_ERROR_SCALINGS["asinh"]
+    for edge, gain in ((1.8, 8.0), (6.0, 18.0)):
+        slope = 1.0 / (e0 * math.asinh(edge / e0))  # at e = 0
+        assert slope > gain / edge  # 8 and 18 times the e / edge slope at these widths
+    assert 1.0 / (e0 * math.asinh(6.0 / e0)) * 0.01 == pytest.approx(0.036, abs=5e-4)  # the docstring's figures
+    assert 1.0 / (e0 * math.asinh(1.8 / e0)) * 0.01 == pytest.approx(0.047, abs=5e-3)
+
+
+def test_noisy_lateral_error_entry_uses_the_asinh_scaling():
+    # With sensor noise the entry is computed from the noisy reading, still through
+    # asinh: it stays within (-1, 1) and, with a noise far below e0, near the formula.
+    noise = {"lateral_error": 0.001}
+    env = gym.make("BicyclePlanar-v0", lateral_error_scaling="asinh", observation_noise=noise)
+    e0 = LATERAL_ERROR_SCALINGS["asinh"]
+    obs, info = env.reset(seed=4)
+    for _ in range(20):
+        obs, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+        if terminated:
+            break
+        expected = math.asinh(info["lateral_error"] / e0) / math.asinh(1.8 / e0)
+        assert obs[3] != expected
+        assert abs(obs[3] - expected) < 0.01
+
+
+def test_default_lateral_error_scaling_is_the_v0_one():
+    env = gym.make("BicyclePlanar-v0")
+    assert env.unwrapped.task.lateral_error_scaling == "edge"
+    assert LATERAL_ERROR_SCALINGS["edge"] == 0.0  # the kernels' switch: 0 reads e / edge
+
+
+@pytest.mark.parametrize("bad", ["tanh", "", None, 0.05, "ASINH"])
+def test_unknown_lateral_error_scaling_refused(bad):
+    with pytest.raises(ValueError, match="lateral_error_scaling must be one of"):
+        gym.make("BicyclePlanar-v0", lateral_error_scaling=bad)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_native_env_equals_sync_with_the_fine_lateral_options(mode):
+    sync, native = make_pair("BicycleRoads-v0", 4, mode, lateral_error_scaling="asinh",
+                             reward_weights={"fine_centring": 0.4, "fine_lateral_scale": 0.07})
+    terminations, _ = assert_same_run(sync, native, steps=150, seed=5, scale=1.0, action_seed=3)
+    assert terminations > 0
 
 
 def test_preview_reaches_the_braking_distance():

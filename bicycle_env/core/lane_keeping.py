@@ -465,6 +465,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
             buf[ROW.heading_error + j] = 0.0
     target = task[T.target_speed]
     half_lane = task[T.half_lane]
+    lateral_asinh_scale = task[T.lateral_asinh_scale]
     if on_road and lane_table:
         for j in range(m):
             road = road_index[rows[j]]
@@ -500,12 +501,12 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         records[i, REC.road_heading] = buf[ROW.road_heading + j]
         records[i, REC.ax] = buf[ROW.ax + j]
 
-        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
         obs[i, OB.previous_steer] = buf[ROW.steer_cmd + j]
         obs[i, OB.previous_torque] = buf[ROW.torque_cmd + j]
     _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
     if task[T.noisy] != 0.0:
-        _observe_with_noise(buf, m, rows, actuations, obs, on_road)
+        _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale)
     if int(task[T.n_context]) > 0:
         _observe_context(buf, m, rows, task, obs)
 
@@ -565,22 +566,27 @@ def _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed):
 
 
 @njit(cache=True, inline="always")
-def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error):
+def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale):
     # Observation entries 0-5 of slot j's readings (true, or the sensors' noisy ones),
     # scaled as the env's observation table says: the lateral error by the distance to
-    # the lane's edge on the vehicle's side (+-1 at the edges), the speed error from the
-    # target speed at s (observe_block puts both in the buffer).
+    # the lane's edge on the vehicle's side (+-1 at the edges; with an asinh scale e0 > 0,
+    # asinh(e / e0) / asinh(edge / e0), spec.LATERAL_ERROR_SCALINGS), the speed error
+    # from the target speed at s (observe_block puts both in the buffer).
     obs[i, OB.vx] = _clip_unit(vx / OBS_SPEED_SCALE)
     obs[i, OB.vy] = _clip_unit(vy / OBS_LATERAL_SPEED_SCALE)
     obs[i, OB.yaw_rate] = _clip_unit(r / OBS_YAW_RATE_SCALE)
-    obs[i, OB.lateral_error] = _clip_unit(lateral / (buf[ROW.edge_left + j] if lateral >= 0.0
-                                                     else buf[ROW.edge_right + j]))
+    edge = buf[ROW.edge_left + j] if lateral >= 0.0 else buf[ROW.edge_right + j]
+    if lateral_asinh_scale > 0.0:
+        obs[i, OB.lateral_error] = _clip_unit(math.asinh(lateral / lateral_asinh_scale)
+                                              / math.asinh(edge / lateral_asinh_scale))
+    else:
+        obs[i, OB.lateral_error] = _clip_unit(lateral / edge)
     obs[i, OB.heading_error] = _clip_unit(heading_error / OBS_HEADING_SCALE)
     obs[i, OB.speed_error] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
 
 
 @njit(cache=True)
-def _observe_with_noise(buf, m, rows, actuations, obs, on_road):
+def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
     # lateral and heading errors stay 0). A pass of its own, so that the noiseless loop
@@ -598,7 +604,7 @@ def _observe_with_noise(buf, m, rows, actuations, obs, on_road):
         if on_road:
             lateral += actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
             heading_error += actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0)
-        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error)
+        _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -644,6 +650,8 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
         buf[ROW.reward_torque + j] = -(w_torque * torque_cmd * torque_cmd)
     # progress * centring, with progress = clip(ds/dt / v_target, 0, 1), and the outcome.
     lateral_scale = task[T.lateral_scale]
+    fine_share = task[T.w_fine_centring]
+    fine_scale = task[T.fine_lateral_scale]
     max_sideslip = task[T.max_sideslip]
     slope = task[T.sideslip_slope]
     lane_table = task[T.lane_table] != 0.0
@@ -656,7 +664,10 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
         road = road_index[i]
         lateral = buf[ROW.lateral_error + j]
         progress = min(max(buf[ROW.speed_along_road + j] / buf[ROW.target_speed + j], 0.0), 1.0)
-        buf[ROW.reward_progress + j] = progress * math.exp(-(lateral / lateral_scale) ** 2)
+        centring = math.exp(-(lateral / lateral_scale) ** 2)
+        if fine_share > 0.0:
+            centring = (1.0 - fine_share) * centring + fine_share * math.exp(-(lateral / fine_scale) ** 2)
+        buf[ROW.reward_progress + j] = progress * centring
         rewards[i] = buf[ROW.reward_progress + j] + (
             buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
             + buf[ROW.reward_torque + j])

@@ -187,6 +187,10 @@ TASK_NAMES = (
     # the curvature preview's scale (the curvature read as +-1) [1/m], and 1 where the
     # entry is the signed square root of the scaled curvature (curvature_scaling)
     "curvature_scale", "curvature_sqrt",
+    # the lateral error entry's e0 [m] (lateral_error_scaling "asinh"), 0 for e / edge
+    "lateral_asinh_scale",
+    # the reward's narrow centring Gaussian: its share, its scale [m] (RewardWeights)
+    "w_fine_centring", "fine_lateral_scale",
 )
 T = index_of(TASK_NAMES, "TaskIndex")
 #: Where the actuators (ACTUATOR_NAMES, in order) and the sensor noise deviations

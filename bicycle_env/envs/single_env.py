@@ -124,11 +124,15 @@ class BicyclePlanarEnv(gym.Env):
     (a) the distance from the centreline to the lane's edge at s on the vehicle's
     side (left for e >= 0), so that +-1 is the edge: half the lane width on generated
     roads, the road's own boundaries (``Road.left_width_at``/``right_width_at``) on a
-    real one. (b) ``target_speed``, or with ``target_speed="road"`` the road's speed at
-    s. (c) only with ``target_speed="road"``. (d) with ``curvature_scaling="signed_sqrt"``
-    the entry is sign(kappa) sqrt(min(|kappa| / 0.25 1/m, 1)) instead, which keeps
-    hairpins (0.13-0.17 1/m on the circuits) apart without losing gentle bends (0.02
-    1/m reads 0.28). On a closed road the previews look across the start line. With ``road=None`` entries 3, 4 and 8... are 0.
+    real one. With ``lateral_error_scaling="asinh"`` the entry is asinh(e / 0.05 m) /
+    asinh(edge / 0.05 m) instead: still +-1 at the edges, but a centimetre reads 0.036
+    at a 6 m edge rather than 0.0017 (``spec.LATERAL_ERROR_SCALINGS``). (b)
+    ``target_speed``, or with ``target_speed="road"`` the road's speed at s. (c) only
+    with ``target_speed="road"``. (d) with ``curvature_scaling="signed_sqrt"`` the entry
+    is sign(kappa) sqrt(min(|kappa| / 0.25 1/m, 1)) instead, which keeps hairpins
+    (0.13-0.17 1/m on the circuits) apart without losing gentle bends (0.02 1/m reads
+    0.28). On a closed road the previews look across the start line. With ``road=None``
+    entries 3, 4 and 8... are 0.
     With ``observation_noise``, entries
     0-5 are computed from noisy readings of Vx, Vy, r, the lateral and the heading error
     (zero-mean Gaussian, the standard deviations of :class:`ObservationNoise` in SI
@@ -167,8 +171,10 @@ class BicyclePlanarEnv(gym.Env):
     a fraction of the target, capped at 1, and e the lateral error; v_t is the target
     speed at s (``target_speed``, or the road's with ``target_speed="road"``). Speed beyond the
     target earns nothing more; wiggling loses progress, centring and steer-rate reward;
-    spinning makes no progress. Weights and scales: :class:`RewardWeights`. With
-    ``road=None`` the reward is 0.
+    spinning makes no progress. Weights and scales: :class:`RewardWeights`; its
+    ``fine_centring`` share (0 by default) moves part of the centring term to a narrow
+    Gaussian, ``exp(-(e / fine_lateral_scale)^2)``, which pays for the last centimetres.
+    With ``road=None`` the reward is 0.
 
     ## Starting State
 
@@ -270,6 +276,7 @@ class BicyclePlanarEnv(gym.Env):
     | ``circle_radius``   | 150.0            | m, for ``road="circle"``                              |
     | ``preview_distances`` | 0, 5, ..., 80  | m ahead, for the curvature preview                    |
     | ``curvature_scaling`` | ``"linear"``   | or ``"signed_sqrt"``: the curvature entries' scale (d) |
+    | ``lateral_error_scaling`` | ``"edge"`` | or ``"asinh"``: the lateral error entry's scale (a) |
     | ``reward_weights``  | RewardWeights()  | reward weights and scales                             |
     | ``max_sideslip``    | 0.35             | rad, spin-out threshold                               |
     | ``numeric_info``    | True             | numbers only; False adds the string                   |
@@ -313,6 +320,8 @@ class BicyclePlanarEnv(gym.Env):
     * v0, added: ``curvature_scaling``; the roads task ``BicycleRoads-v0``
       (:mod:`bicycle_env.envs.roads_task`) bundles it with a road set of real and
       generated roads, the road's speed and random starts.
+    * v0, added: ``lateral_error_scaling`` and ``RewardWeights.fine_centring`` (with
+      ``fine_lateral_scale``), whose defaults keep the observation and the reward.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -337,6 +346,7 @@ class BicyclePlanarEnv(gym.Env):
         circle_radius: float = 150.0,
         preview_distances=DEFAULT_PREVIEW_DISTANCES,
         curvature_scaling: str = "linear",
+        lateral_error_scaling: str = "edge",
         reward_weights: RewardWeights | None = None,
         max_sideslip: float = DEFAULT_MAX_SIDESLIP,
         numeric_info: bool = True,
@@ -359,7 +369,7 @@ class BicyclePlanarEnv(gym.Env):
             max_torque_rear=max_torque_rear, max_steer_rear=max_steer_rear, lane_width=lane_width,
             road_length=road_length, road_max_lateral_acceleration=road_max_lateral_acceleration,
             circle_radius=circle_radius, preview_distances=preview_distances,
-            curvature_scaling=curvature_scaling,
+            curvature_scaling=curvature_scaling, lateral_error_scaling=lateral_error_scaling,
             reward_weights=reward_weights, max_sideslip=max_sideslip, random_start=random_start,
             speed_limits=speed_limits, context_obs=context_obs, actuators=actuators,
             observation_noise=observation_noise, friction_profile=friction_profile)

@@ -148,6 +148,15 @@ DEFAULT_PREVIEW_DISTANCES = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0, 40.0, 50.0, 60.0,
 #: radius, so hairpins stay apart while a gentle bend keeps its resolution (0.002 1/m
 #: reads 0.09, 0.02 reads 0.28, 0.13 reads 0.72).
 CURVATURE_SCALINGS = {"linear": OBS_CURVATURE_SCALE, "signed_sqrt": 0.25}
+#: How the lateral error e [m] becomes its observation entry (``lateral_error_scaling``),
+#: with edge the distance from the centreline to the lane's edge on the vehicle's side:
+#: ``"edge"``: clip(e / edge), linear, so that +-1 is the edge and a centimetre on a
+#: circuit 6 m wide reads 0.0017;
+#: ``"asinh"``: asinh(e / e0) / asinh(edge / e0) with e0 the value here [m], still +-1
+#: at the edge, but linear within about e0 of the centreline with a slope of
+#: 1 / (e0 asinh(edge / e0)) per metre, which depends on the lane's width only through
+#: a logarithm: a centimetre reads 0.036 at a 6 m edge and 0.047 at 1.8 m.
+LATERAL_ERROR_SCALINGS = {"edge": 0.0, "asinh": 0.05}
 #: Generated roads are this long [m]: at the default 20 m/s a 1000-step (50 s)
 #: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
 DEFAULT_ROAD_LENGTH = 2500.0
@@ -174,17 +183,25 @@ def default_speed_limits(max_lateral_acceleration: float) -> SpeedLimits:
 class RewardWeights:
     """The lane-keeping reward's weights and scales::
 
-        reward = progress * exp(-(lateral_error / lateral_scale)^2)
+        reward = progress * centring
                  - heading    * min(1, (heading_error / heading_scale)^2)
                  - speed      * min(1, ((vx - v_target) / speed_scale)^2)
                  - steer_rate * min(1, ((steer_cmd - previous steer_cmd) / steer_rate_scale)^2)
                  - torque     * torque_cmd^2
 
     with progress = clip(ds/dt / v_target, 0, 1) the speed along the centreline over
-    the step. Each penalty term is in [0, 1], so a step earns at most 1 and at least
-    ``min_reward``. The Gaussian centring term still pays for a few centimetres
-    (0.99 at 5 cm with the default 0.5 m scale), which a quadratic over the half lane
-    width (0.9992 at 5 cm) would not. Each term is in ``info`` (``REWARD_TERMS``).
+    the step and ::
+
+        centring = (1 - fine_centring) exp(-(lateral_error / lateral_scale)^2)
+                   + fine_centring exp(-(lateral_error / fine_lateral_scale)^2)
+
+    (``fine_centring = 0`` by default: the wide Gaussian alone). A share of the narrow
+    one pays for the last centimetres, which the wide one hardly tells apart, while
+    the wide one keeps paying for progress away from the centreline. Each penalty
+    term is in [0, 1], so a step earns at most 1 and at least ``min_reward``. The
+    Gaussian centring term still pays for a few centimetres (0.99 at 5 cm with the
+    default 0.5 m scale), which a quadratic over the half lane width (0.9992 at 5 cm)
+    would not. Each term is in ``info`` (``REWARD_TERMS``).
     """
 
     heading: float = 0.1
@@ -195,6 +212,8 @@ class RewardWeights:
     heading_scale: float = 0.5       # rad
     speed_scale: float = 2.0         # m/s
     steer_rate_scale: float = 0.1    # change of the normalized steer command per step
+    fine_centring: float = 0.0       # share of the centring paid by the narrow Gaussian
+    fine_lateral_scale: float = 0.05  # m
 
     def __post_init__(self) -> None:
         for name in ("heading", "speed", "steer_rate", "torque"):
@@ -202,7 +221,10 @@ class RewardWeights:
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
                                                and value >= 0):
                 raise ValueError(f"RewardWeights.{name} must be a finite number >= 0, got {value!r}")
-        for name in ("lateral_scale", "heading_scale", "speed_scale", "steer_rate_scale"):
+        if isinstance(self.fine_centring, bool) or not (isinstance(self.fine_centring, (int, float))
+                                                        and 0.0 <= self.fine_centring <= 1.0):
+            raise ValueError(f"RewardWeights.fine_centring must be a number in [0, 1], got {self.fine_centring!r}")
+        for name in ("lateral_scale", "heading_scale", "speed_scale", "steer_rate_scale", "fine_lateral_scale"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value)
                                                and value > 0):
@@ -261,6 +283,7 @@ class LaneKeepingSpec:
     circle_radius: float = 150.0
     preview_distances: tuple[float, ...] = DEFAULT_PREVIEW_DISTANCES
     curvature_scaling: str = "linear"
+    lateral_error_scaling: str = "edge"
     reward_weights: RewardWeights = RewardWeights()
     max_sideslip: float = DEFAULT_MAX_SIDESLIP
     random_start: bool = False
@@ -312,6 +335,9 @@ class LaneKeepingSpec:
         if not isinstance(self.curvature_scaling, str) or self.curvature_scaling not in CURVATURE_SCALINGS:
             raise ValueError(f"curvature_scaling must be one of {tuple(CURVATURE_SCALINGS)}, got "
                              f"{self.curvature_scaling!r}")
+        if not isinstance(self.lateral_error_scaling, str) or self.lateral_error_scaling not in LATERAL_ERROR_SCALINGS:
+            raise ValueError(f"lateral_error_scaling must be one of {tuple(LATERAL_ERROR_SCALINGS)}, got "
+                             f"{self.lateral_error_scaling!r}")
         road = self.road
         if isinstance(road, (list, tuple)):
             if not road:
@@ -732,6 +758,8 @@ class LaneKeepingSpec:
             "n_action": self.n_action, "n_preview": len(self.preview_distances),
             "curvature_scale": CURVATURE_SCALINGS[self.curvature_scaling],
             "curvature_sqrt": float(self.curvature_scaling == "signed_sqrt"),
+            "lateral_asinh_scale": LATERAL_ERROR_SCALINGS[self.lateral_error_scaling],
+            "w_fine_centring": reward.fine_centring, "fine_lateral_scale": reward.fine_lateral_scale,
             "lane_table": float(self.lane_table), "road_speed": float(self.road_speed),
             "n_context": self.n_context,
             "actuated": float(not self.actuators.ideal),
