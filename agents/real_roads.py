@@ -75,7 +75,7 @@ from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_I
                        make_eval_env, run_episode)
 from .mpc import MPCLaneKeeper  # noqa: E402
 from .road_speed import ProfileSpeedController, RoadSpeed  # noqa: E402
-from .training import ROADS_ENV_ID, run_task  # noqa: E402
+from .training import ROADS_ENV_ID, run_observation_kwargs, run_task  # noqa: E402
 
 #: The target-speed limits of every agent's speed controller: 20 m/s (the speed the
 #: generated roads are designed for and PPO trained at), 0.3 g in a bend (the
@@ -226,11 +226,13 @@ def pooled(results: Sequence[dict[str, Any]], dt: float) -> dict[str, Any]:
             "ms_per_step": sum(r["ms_per_step"] * r["steps"] for r in results) / steps}
 
 
-def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None = None) -> dict[str, Any]:
+def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None = None,
+                observation: dict[str, Any] | None = None) -> dict[str, Any]:
     """The env arguments ``agent`` drives ``road`` with (in the vehicle ``params``, or
     the env's default): the classical agents and a roads-task PPO agent at the road's
     speed profile (the PPO agent with the roads task's observation), a lanes-task PPO
-    agent at the profile's start speed held."""
+    agent at the profile's start speed held; a PPO agent with the ``observation``
+    arguments its run trained with too (``training.run_observation_kwargs``)."""
     steps = int(math.ceil(TIME_LIMIT_FACTOR * lap_time(road) / 0.05))
     kwargs = {"road": road, "max_episode_steps": steps}
     if params is not None:
@@ -241,6 +243,8 @@ def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None 
         kwargs["target_speed"] = float(speed_profile(road, SPEED_LIMITS).speed_at(0.0))
     else:
         kwargs.update(target_speed="road", speed_limits=SPEED_LIMITS)
+    if agent == PPO and observation:
+        kwargs.update(observation)
     return kwargs
 
 
@@ -249,7 +253,8 @@ def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir
     """One episode of ``agent`` on each road in each vehicle (None: the env's default),
     as :func:`road_kwargs` sets it up, pooled into one row, with ``profile_speed``: the
     speed profile's mean speed over the roads (a lap of a circuit)."""
-    results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params), ppo_dir)
+    observation = run_observation_kwargs(ppo_dir)
+    results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params, observation), ppo_dir)
                for road in roads for params in vehicles]
     row = results[0] if len(results) == 1 else pooled(results, 0.05)
     row["profile_speed"] = sum(r.length for r in roads) / sum(lap_time(r) for r in roads)
@@ -268,7 +273,9 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         return
     for road_name, road in real_roads():
         for agent in agents:
-            yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task), ppo_dir)
+            yield road_name, agent, drive(agent, [0], tire,
+                                          road_kwargs(agent, road, task, observation=run_observation_kwargs(ppo_dir)),
+                                          ppo_dir)
     if not held_out_seeds:
         return
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
@@ -331,7 +338,8 @@ def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path
     task = run_task(ppo_dir)
     out = {}
     for agent in agents:
-        env = make_eval_env(TIRE_ENV_IDS[tire], None, road_kwargs(agent, road, task))
+        env = make_eval_env(TIRE_ENV_IDS[tire], None,
+                            road_kwargs(agent, road, task, observation=run_observation_kwargs(ppo_dir)))
         if road.closed:
             env = LapLimit(env)
         try:

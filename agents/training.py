@@ -53,12 +53,37 @@ def vehicle_distribution():
     return VehicleDistribution(vehicles=DISTRIBUTION_PRESETS, mu=DISTRIBUTION_MU)
 
 
+#: What ``--task roads`` trains with beyond ``BicycleRoads-v0``'s own settings: the
+#: lateral error's asinh entry and half the centring paid by a 5 cm Gaussian, which
+#: bring the agent's RMS lateral error on the held-out circuits from 3-5 cm to 6-8 mm
+#: (docs/training.md, "Finer centring"). config.json records them, and the evaluation
+#: drives a run's agent with its own (:func:`run_observation_kwargs`).
+ROADS_TRAINING_KWARGS = {"lateral_error_scaling": "asinh", "reward_weights": {"fine_centring": 0.5}}
+#: Env arguments that change what an agent observes (not what it is scored on): an
+#: agent is evaluated with those its run trained with.
+OBSERVATION_KWARGS = ("lateral_error_scaling", "curvature_scaling", "preview_distances", "context_obs")
+
+
 def task_env(task: str, tire: str, vehicles: str = "nominal") -> tuple[str, dict]:
     """(env id, env kwargs) of a run's ``--task``, ``--tire`` and ``--vehicles``."""
     kwargs = {} if vehicles == "nominal" else {"params": vehicle_distribution()}
     if task == "roads":
+        kwargs = {**ROADS_TRAINING_KWARGS, **kwargs}
         return ROADS_ENV_ID, (kwargs if tire == "linear" else {"tire": tire, **kwargs})
     return TIRE_ENV_IDS[tire], kwargs
+
+
+def run_observation_kwargs(directory: Path | None) -> dict:
+    """The env arguments of :data:`OBSERVATION_KWARGS` that the run in ``directory``
+    trained with, from its config.json (none for a run that recorded none, such as a
+    roads run from before :data:`ROADS_TRAINING_KWARGS`, or no folder)."""
+    if directory is None:
+        return {}
+    try:
+        config = json.loads((Path(directory) / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    return {k: v for k, v in config.get("env_kwargs", {}).items() if k in OBSERVATION_KWARGS}
 
 
 def run_task(directory: Path | None) -> str:

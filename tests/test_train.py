@@ -304,14 +304,22 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     assert timing["status"] == "complete" and timing["steps_run"] == 4 * training.PPOSettings().n_steps
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["args"]["task"] == "roads"
+    assert config["env_kwargs"] == training.ROADS_TRAINING_KWARGS
     assert training.run_task(out) == "roads" and training.run_task(tmp_path) == "lanes"
+    assert training.run_observation_kwargs(out) == {"lateral_error_scaling": "asinh"}
+    assert training.run_observation_kwargs(tmp_path) == {} and training.run_observation_kwargs(None) == {}
     from agents import evaluate
     with pytest.raises(SystemExit) as refused:  # the lanes evaluation's roads have no speed profile
         evaluate.main([str(out), "--episodes", "1", "--no-frames"])
     assert refused.value.code == 2
     road = Road.circle(120.0, 600.0)
-    kwargs = real_roads.road_kwargs("ppo", road, "roads")
+    kwargs = real_roads.road_kwargs("ppo", road, "roads", observation=training.run_observation_kwargs(out))
     assert {k: kwargs[k] for k in ROADS_OBSERVATION_KWARGS} == ROADS_OBSERVATION_KWARGS
+    assert kwargs["lateral_error_scaling"] == "asinh" and "reward_weights" not in kwargs
+    # a run that recorded no observation arguments (one from before them) keeps the task's
+    assert "lateral_error_scaling" not in real_roads.road_kwargs("ppo", road, "roads")
+    assert "lateral_error_scaling" not in real_roads.road_kwargs("mpc", road, "roads",
+                                                                 observation={"lateral_error_scaling": "asinh"})
     row = real_roads.drive("ppo", [0], "linear", kwargs, out)
     assert row["steps"] > 0 and 0.0 <= row["completed"] <= 1.0
     with pytest.raises(ValueError):  # the lanes observation is another shape
@@ -350,7 +358,7 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
     assert training.train(args)["status"] == "complete"
     config = json.loads((out / "config.json").read_text())
     assert config["args"]["vehicles"] == "distribution"
-    assert config["env_kwargs"] == {"tire": "nonlinear", "params": {
+    assert config["env_kwargs"] == {"tire": "nonlinear", **training.ROADS_TRAINING_KWARGS, "params": {
         "vehicles": "distribution", "presets": list(training.DISTRIBUTION_PRESETS),
         "mu": list(training.DISTRIBUTION_MU)}}
 
