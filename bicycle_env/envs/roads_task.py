@@ -13,7 +13,9 @@ given, and overrides the task's):
 
 and a time limit of :data:`ROADS_MAX_EPISODE_STEPS` steps, longer than a lap of any
 shipped circuit at its speed profile, so an episode on a circuit that does not fail
-drives a whole lap or more.
+drives a whole lap or more. ``python train.py --task roads`` trains on it with two
+more settings, ``lateral_error_scaling="asinh"`` and ``RewardWeights(fine_centring=0.5)``
+(``agents.training.ROADS_TRAINING_KWARGS``), which its run's config.json records.
 
 **The preview's reach.** The farthest preview distance is the braking distance
 from the top speed to the slowest bend the preview scale covers, at the braking
