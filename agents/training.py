@@ -11,6 +11,7 @@ none of them and a command can name the missing extra first.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import math
 import os
@@ -54,10 +55,10 @@ def vehicle_distribution():
 
 
 #: What ``--task roads`` trains with beyond ``BicycleRoads-v0``'s own settings: the
-#: lateral error's asinh entry and half the centring paid by a 5 cm Gaussian, which
-#: bring the agent's RMS lateral error on the held-out circuits from 3-5 cm to 6-8 mm
-#: (docs/training.md, "Finer centring"). config.json records them, and the evaluation
-#: drives a run's agent with its own (:func:`run_observation_kwargs`).
+#: lateral error's asinh entry and half the centring paid by a 5 cm Gaussian, so that
+#: the last centimetres show in the observation and pay in the reward (what they
+#: bought: docs/training.md, "Finer centring"). config.json records them, and the
+#: evaluation drives a run's agent with its own (:func:`run_observation_kwargs`).
 ROADS_TRAINING_KWARGS = {"lateral_error_scaling": "asinh", "reward_weights": {"fine_centring": 0.5}}
 #: Env arguments that change what an agent observes (not what it is scored on): an
 #: agent is evaluated with those its run trained with.
@@ -68,7 +69,7 @@ def task_env(task: str, tire: str, vehicles: str = "nominal") -> tuple[str, dict
     """(env id, env kwargs) of a run's ``--task``, ``--tire`` and ``--vehicles``."""
     kwargs = {} if vehicles == "nominal" else {"params": vehicle_distribution()}
     if task == "roads":
-        kwargs = {**ROADS_TRAINING_KWARGS, **kwargs}
+        kwargs = {**copy.deepcopy(ROADS_TRAINING_KWARGS), **kwargs}
         return ROADS_ENV_ID, (kwargs if tire == "linear" else {"tire": tire, **kwargs})
     return TIRE_ENV_IDS[tire], kwargs
 

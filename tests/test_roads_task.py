@@ -78,9 +78,7 @@ def test_unknown_curvature_scaling_refused(bad):
 def test_lateral_error_entry_against_the_closed_forms(given_road):
     """edge: clip(e / edge); asinh: asinh(e / 0.05) / asinh(edge / 0.05), on a
     generated road (the half lane, 1.8 m) and a given Road (its own boundaries), on
-    both sides of the centreline, with and without sensor noise (the noisy readings'
-    entry goes through the same scaling: compared with the noiseless one's formula at
-    the true error, it must differ)."""
+    both sides of the centreline."""
     e0 = LATERAL_ERROR_SCALINGS["asinh"]
     road = Road.circle(150.0, 3000.0) if given_road else "random"
     seen = []
@@ -101,29 +99,40 @@ def test_lateral_error_entry_against_the_closed_forms(given_road):
     assert {("edge", -1.0), ("edge", 1.0), ("asinh", -1.0), ("asinh", 1.0)} <= set(seen)
 
 
-def test_asinh_lateral_error_is_finer_near_the_centreline_and_one_at_the_edge():
+def test_asinh_lateral_error_reads_a_centimetre_as_the_docs_say_and_one_at_the_edge():
+    # A straight road keeps the car where its start puts it: a lateral offset of 1 cm,
+    # and one at the lane's edge, read through the env.
     e0 = LATERAL_ERROR_SCALINGS["asinh"]
-    for edge, gain in ((1.8, 8.0), (6.0, 18.0)):
-        slope = 1.0 / (e0 * math.asinh(edge / e0))  # at e = 0
-        assert slope > gain / edge  # 8 and 18 times the e / edge slope at these widths
-    assert 1.0 / (e0 * math.asinh(6.0 / e0)) * 0.01 == pytest.approx(0.036, abs=5e-4)  # the docstring's figures
-    assert 1.0 / (e0 * math.asinh(1.8 / e0)) * 0.01 == pytest.approx(0.047, abs=5e-3)
+    assert math.asinh(0.01 / e0) / math.asinh(6.0 / e0) == pytest.approx(0.036, abs=5e-4)  # the docstrings
+    assert math.asinh(0.01 / e0) / math.asinh(1.8 / e0) == pytest.approx(0.046, abs=5e-4)
+    env = gym.make("BicyclePlanar-v0", road="straight", lateral_error_scaling="asinh")
+    for offset, expected in ((0.01, 0.0465), (-0.01, -0.0465), (1.8, 1.0), (-1.8, -1.0)):
+        obs, info = env.reset(seed=0, options={"state": {"vx": 20.0, "y": offset}})
+        assert info["lateral_error"] == pytest.approx(offset, abs=1e-12)
+        assert obs[3] == pytest.approx(expected, abs=5e-4)
+    env.close()
 
 
 def test_noisy_lateral_error_entry_uses_the_asinh_scaling():
-    # With sensor noise the entry is computed from the noisy reading, still through
-    # asinh: it stays within (-1, 1) and, with a noise far below e0, near the formula.
-    noise = {"lateral_error": 0.001}
-    env = gym.make("BicyclePlanar-v0", lateral_error_scaling="asinh", observation_noise=noise)
-    e0 = LATERAL_ERROR_SCALINGS["asinh"]
-    obs, info = env.reset(seed=4)
+    """With sensor noise the entry is computed from the noisy reading, through asinh:
+    the reading is what the edge scaling shows (its entry times the edge, the same
+    noise draws for the same seed), and the asinh entry is the formula at it."""
+    noise = {"lateral_error": 0.02}
+    e0, edge = LATERAL_ERROR_SCALINGS["asinh"], 1.8
+    envs = {scaling: gym.make("BicyclePlanar-v0", lateral_error_scaling=scaling, observation_noise=noise)
+            for scaling in ("edge", "asinh")}
+    firsts = {scaling: env.reset(seed=4) for scaling, env in envs.items()}
+    pairs = [(firsts["edge"][0][3], firsts["asinh"][0][3], firsts["edge"][1]["lateral_error"])]
     for _ in range(20):
-        obs, _, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
-        if terminated:
+        steps = {scaling: env.step(np.zeros(2, dtype=np.float32)) for scaling, env in envs.items()}
+        if steps["edge"][2]:
             break
-        expected = math.asinh(info["lateral_error"] / e0) / math.asinh(1.8 / e0)
-        assert obs[3] != expected
-        assert abs(obs[3] - expected) < 0.01
+        pairs.append((steps["edge"][0][3], steps["asinh"][0][3], steps["edge"][4]["lateral_error"]))
+    for edge_entry, asinh_entry, true_error in pairs:
+        reading = float(edge_entry) * edge
+        assert asinh_entry == pytest.approx(math.asinh(reading / e0) / math.asinh(edge / e0), abs=2e-6)
+        assert abs(reading - true_error) > 1e-5  # the noise shows
+    assert len(pairs) > 10
 
 
 def test_default_lateral_error_scaling_is_the_v0_one():
@@ -140,10 +149,18 @@ def test_unknown_lateral_error_scaling_refused(bad):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_native_env_equals_sync_with_the_fine_lateral_options(mode):
-    sync, native = make_pair("BicycleRoads-v0", 4, mode, lateral_error_scaling="asinh",
-                             reward_weights={"fine_centring": 0.4, "fine_lateral_scale": 0.07})
+    options = {"lateral_error_scaling": "asinh", "reward_weights": {"fine_centring": 0.4, "fine_lateral_scale": 0.07}}
+    sync, native = make_pair("BicycleRoads-v0", 4, mode, **options)
     terminations, _ = assert_same_run(sync, native, steps=150, seed=5, scale=1.0, action_seed=3)
     assert terminations > 0
+    # the options change the run: against the task's own settings, same seed and actions
+    plain, with_options = (gym.make_vec("BicycleRoads-v0", 4, vectorization_mode="vector_entry_point", **kwargs)
+                           for kwargs in ({}, options))
+    (obs_plain, _), (obs_options, _) = plain.reset(seed=5), with_options.reset(seed=5)
+    np.testing.assert_array_equal(np.delete(obs_plain, 3, axis=1), np.delete(obs_options, 3, axis=1))
+    assert not np.array_equal(obs_plain[:, 3], obs_options[:, 3])
+    actions = np.full((4, 2), 0.01)
+    assert not np.array_equal(plain.step(actions)[1], with_options.step(actions)[1])
 
 
 def test_preview_reaches_the_braking_distance():

@@ -620,6 +620,29 @@ def test_a_pickle_of_another_record_layout_is_refused():
     assert pickle.loads(pickle.dumps(envs)).num_envs == 3
 
 
+@pytest.mark.parametrize("tamper", ["a field missing", "a task array of another layout"])
+def test_a_pickle_of_another_task_layout_is_refused(tamper):
+    """An env pickled by a version with fewer task settings, or whose task array was
+    laid out otherwise (an entry more before the preview distances), is refused on
+    loading: its kernels would read the previews as the new settings."""
+    import pickle
+
+    for env in (BicyclePlanarVectorEnv(num_envs=2), BicyclePlanarEnv()):
+        env.reset(seed=0)
+        state = env.__getstate__()
+        old_spec = pickle.loads(pickle.dumps(state["task"]))
+        if tamper == "a field missing":
+            del old_spec.__dict__["lateral_error_scaling"]
+        else:
+            arrays = old_spec.__dict__["_task_arrays"]
+            for half_lane, task in arrays.items():
+                arrays[half_lane] = np.insert(task, len(task) - len(old_spec.preview_distances), 0.0)
+        state["task"] = old_spec
+        with pytest.raises(ValueError, match="task settings or task array differ"):
+            pickle.loads(pickle.dumps(env)).__setstate__(state)
+        assert pickle.loads(pickle.dumps(env)).task == env.task  # its own pickle loads
+
+
 # --- resistances and sideslip: single = vector ---------------------------------------
 
 #: Vehicles with drag and rolling resistance (and one without), mixed in one batch.

@@ -155,7 +155,7 @@ CURVATURE_SCALINGS = {"linear": OBS_CURVATURE_SCALE, "signed_sqrt": 0.25}
 #: ``"asinh"``: asinh(e / e0) / asinh(edge / e0) with e0 the value here [m], still +-1
 #: at the edge, but linear within about e0 of the centreline with a slope of
 #: 1 / (e0 asinh(edge / e0)) per metre, which depends on the lane's width only through
-#: a logarithm: a centimetre reads 0.036 at a 6 m edge and 0.047 at 1.8 m.
+#: a logarithm: a centimetre reads 0.036 at a 6 m edge and 0.046 at 1.8 m.
 LATERAL_ERROR_SCALINGS = {"edge": 0.0, "asinh": 0.05}
 #: Generated roads are this long [m]: at the default 20 m/s a 1000-step (50 s)
 #: episode covers 1000 m, so an agent that holds the target speed never reaches the end.
@@ -737,6 +737,15 @@ class LaneKeepingSpec:
         if task is None:
             task = built[half_lane] = self._build_task_array(half_lane)
         return task
+
+    def layout_is_current(self) -> bool:
+        """Whether this spec (an unpickled one) has every field of this version and
+        each task array it built is the one this version builds: the kernels read the
+        task array by this version's offsets (layouts.T), without bounds checks."""
+        if any(field.name not in self.__dict__ for field in fields(self)):
+            return False
+        return all(np.array_equal(task, self._build_task_array(half_lane), equal_nan=True)
+                   for half_lane, task in self.__dict__.get("_task_arrays", {}).items())
 
     def _build_task_array(self, half_lane: float) -> np.ndarray:
         reward = self.reward_weights
