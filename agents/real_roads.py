@@ -266,6 +266,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
     """(road, agent, result) for every real road and the generated held-out roads;
     ``roads="task"``: the roads of :func:`task_roads`."""
     task = run_task(ppo_dir)
+    observation = run_observation_kwargs(ppo_dir)
     if roads == "task":
         for row_name, row_roads in task_roads(held_out_seeds):
             for agent in agents:
@@ -273,8 +274,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         return
     for road_name, road in real_roads():
         for agent in agents:
-            yield road_name, agent, drive(agent, [0], tire,
-                                          road_kwargs(agent, road, task, observation=run_observation_kwargs(ppo_dir)),
+            yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task, observation=observation),
                                           ppo_dir)
     if not held_out_seeds:
         return
@@ -336,10 +336,10 @@ def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path
     """Each agent's one episode on ``road`` (as the table drives it): agent -> its
     trajectory (x, y, s, lateral_error, vx, ...), for :func:`agents.plotting.plot_lap`."""
     task = run_task(ppo_dir)
+    observation = run_observation_kwargs(ppo_dir)
     out = {}
     for agent in agents:
-        env = make_eval_env(TIRE_ENV_IDS[tire], None,
-                            road_kwargs(agent, road, task, observation=run_observation_kwargs(ppo_dir)))
+        env = make_eval_env(TIRE_ENV_IDS[tire], None, road_kwargs(agent, road, task, observation=observation))
         if road.closed:
             env = LapLimit(env)
         try:

@@ -74,29 +74,27 @@ def task_env(task: str, tire: str, vehicles: str = "nominal") -> tuple[str, dict
     return TIRE_ENV_IDS[tire], kwargs
 
 
+def _run_config(directory: Path | None) -> dict:
+    # The config.json of the run in ``directory``; {} for no folder or an unreadable one.
+    if directory is None:
+        return {}
+    try:
+        return json.loads((Path(directory) / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def run_observation_kwargs(directory: Path | None) -> dict:
     """The env arguments of :data:`OBSERVATION_KWARGS` that the run in ``directory``
     trained with, from its config.json (none for a run that recorded none, such as a
     roads run from before :data:`ROADS_TRAINING_KWARGS`, or no folder)."""
-    if directory is None:
-        return {}
-    try:
-        config = json.loads((Path(directory) / CONFIG_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-    return {k: v for k, v in config.get("env_kwargs", {}).items() if k in OBSERVATION_KWARGS}
+    return {k: v for k, v in _run_config(directory).get("env_kwargs", {}).items() if k in OBSERVATION_KWARGS}
 
 
 def run_task(directory: Path | None) -> str:
     """The ``--task`` a train.py run trained on, from its config.json (``lanes`` for a
     run from before tasks existed, or a folder without a readable config)."""
-    if directory is None:
-        return "lanes"
-    try:
-        config = json.loads((Path(directory) / CONFIG_FILE).read_text())
-    except (OSError, ValueError):
-        return "lanes"
-    return config.get("args", {}).get("task", LEGACY_SETTINGS["task"])
+    return _run_config(directory).get("args", {}).get("task", LEGACY_SETTINGS["task"])
 
 
 def recorded_env_kwargs(kwargs: dict, vehicles: str) -> dict:

@@ -631,9 +631,7 @@ class BicyclePlanarEnv(gym.Env):
                              f"{state['_record'].shape[0]} entries (work arrays of {scratch.floats.shape[0]} "
                              f"and {scratch.ints.shape[0]}); this version's has {RECORD_SIZE + ACTUATION_SIZE}: "
                              f"make the env anew")
-        if not state["task"].layout_is_current():
-            raise ValueError("this env was pickled by a bicycle_env whose task settings or task array differ from "
-                             "this version's: make the env anew")
+        state["task"].check_pickled_layout()
         self.__dict__.update(state)
         # The views of the work arrays, which a copy must share.
         self._bind_work_arrays(self._draw_roads)

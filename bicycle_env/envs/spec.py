@@ -738,14 +738,17 @@ class LaneKeepingSpec:
             task = built[half_lane] = self._build_task_array(half_lane)
         return task
 
-    def layout_is_current(self) -> bool:
-        """Whether this spec (an unpickled one) has every field of this version and
-        each task array it built is the one this version builds: the kernels read the
-        task array by this version's offsets (layouts.T), without bounds checks."""
-        if any(field.name not in self.__dict__ for field in fields(self)):
-            return False
-        return all(np.array_equal(task, self._build_task_array(half_lane), equal_nan=True)
-                   for half_lane, task in self.__dict__.get("_task_arrays", {}).items())
+    def check_pickled_layout(self) -> None:
+        """Refuse (ValueError) this spec, an unpickled one, unless it has every field of
+        this version and each task array it built is the one this version builds: the
+        kernels read the task array by this version's offsets (layouts.T), without
+        bounds checks. Both envs' ``__setstate__`` call it."""
+        current = all(field.name in self.__dict__ for field in fields(self)) and all(
+            np.array_equal(task, self._build_task_array(half_lane), equal_nan=True)
+            for half_lane, task in self.__dict__.get("_task_arrays", {}).items())
+        if not current:
+            raise ValueError("this env was pickled by a bicycle_env whose task settings or task array differ from "
+                             "this version's: make the env anew")
 
     def _build_task_array(self, half_lane: float) -> np.ndarray:
         reward = self.reward_weights

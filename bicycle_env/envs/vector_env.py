@@ -879,9 +879,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
             raise ValueError(f"this env was pickled by a bicycle_env whose vehicle records have "
                              f"{batch.records.shape[1]} + {batch.actuations.shape[1]} entries; this version's "
                              f"have {RECORD_SIZE} + {ACTUATION_SIZE}: make the env anew")
-        if not state["task"].layout_is_current():
-            raise ValueError("this env was pickled by a bicycle_env whose task settings or task array differ from "
-                             "this version's: make the env anew")
+        state["task"].check_pickled_layout()
         self.__dict__.update(state)
         self._one_vehicle_batch = _one_vehicle_batch(batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
