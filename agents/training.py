@@ -333,14 +333,28 @@ class TrainingProgress:
     smoothing), and its elapsed time is the run's training time, closed with the same
     clock reading that ``train`` reports. None of it without tqdm (see :meth:`make`)."""
 
-    def __init__(self, bar, start_time: float):
-        self.bar = bar
+    def __init__(self, bar_class, start_steps: int, end_steps: int, start_time: float):
+        self.start_time = start_time
         self.end_time: float | None = None
-        # The bar reads the run's clock (time.perf_counter, from the run's start), and
-        # the run's end time once it is over.
-        bar._time = lambda: time.perf_counter() if self.end_time is None else self.end_time
-        bar.start_t = bar.last_print_t = start_time
-        bar.refresh()
+        progress = self
+
+        class RunClockBar(bar_class):
+            # format_dict is what tqdm draws the bar from (its public API for a display of
+            # one's own): the elapsed time and the rate come from the run's clock.
+            @property
+            def format_dict(self):
+                values = super().format_dict
+                elapsed = progress.elapsed()
+                values.update(elapsed=elapsed, rate=(self.n - self.initial) / elapsed if elapsed > 0 else None)
+                return values
+
+        self.bar = RunClockBar(total=end_steps, initial=start_steps, unit="step", dynamic_ncols=True,
+                               file=sys.stdout, desc="training")
+
+    def elapsed(self) -> float:
+        """Seconds of the run so far (time.perf_counter from its start), or in all once
+        it is over."""
+        return (time.perf_counter() if self.end_time is None else self.end_time) - self.start_time
 
     @classmethod
     def make(cls, start_steps: int, end_steps: int, start_time: float) -> "TrainingProgress | None":
@@ -349,9 +363,7 @@ class TrainingProgress:
         except ImportError:
             print('no progress bar: it needs tqdm (pip install "bicycle-env[train]")', file=sys.stderr)
             return None
-        bar = tqdm(total=end_steps, initial=start_steps, unit="step", smoothing=0, dynamic_ncols=True,
-                   file=sys.stdout, desc="training")
-        return cls(bar, start_time)
+        return cls(tqdm, start_steps, end_steps, start_time)
 
     def callback(self):
         """The SB3 callback that moves the bar to the model's step count."""
