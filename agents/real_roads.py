@@ -134,9 +134,10 @@ def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path
     if name == PPO:
         if ppo_dir is None:
             raise ValueError("the PPO agent needs its run folder (--ppo DIR)")
-        # The statistics' observation space is the trained task's.
+        # The statistics' observation space is the trained task's, with the observation
+        # arguments its run recorded (other preview distances give another shape).
         env_id = ROADS_ENV_ID if run_task(ppo_dir) == "roads" else (env.spec.id if env.spec is not None else None)
-        return PPOPolicy.load(ppo_dir, env_id)
+        return PPOPolicy.load(ppo_dir, env_id, env_kwargs=run_observation_kwargs(ppo_dir))
     if name not in LATERAL:
         raise ValueError(f"unknown agent {name!r}; expected one of {list(AGENTS) + [PPO]}")
     kwargs = {"road_speed": RoadSpeed.from_env(env, limits)} if name == "mpc" else {}

@@ -331,6 +331,30 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     assert gym.spec("BicycleRoads-v0").max_episode_steps > 1000
 
 
+def test_a_roads_run_with_other_preview_distances_is_evaluated_with_them(tmp_path, monkeypatch):
+    """A roads run whose recorded env arguments change the observation's shape (other
+    preview distances): its agent loads and drives with them, where the task's own
+    observation would not fit its saved statistics."""
+    from agents import real_roads
+    from bicycle_env import Road
+
+    distances = [0.0, 10.0, 50.0]
+    monkeypatch.setattr(training, "ROADS_TRAINING_KWARGS",
+                        {**training.ROADS_TRAINING_KWARGS, "preview_distances": distances})
+    out = tmp_path / "roads"
+    args = training.parse_args(["--task", "roads", "--timesteps", "10", "--n-envs", "2", "--eval-every", "1000000",
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+    assert training.train(args)["status"] == "complete"
+    observation = training.run_observation_kwargs(out)
+    assert observation["preview_distances"] == distances
+    road = Road.circle(120.0, 600.0)
+    row = real_roads.drive("ppo", [0], "linear", real_roads.road_kwargs("ppo", road, "roads", observation=observation),
+                           out)
+    assert row["steps"] > 0
+    with pytest.raises(ValueError):  # the task's own preview is another shape
+        real_roads.drive("ppo", [0], "linear", real_roads.road_kwargs("ppo", road, "roads"), out)
+
+
 def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_path, monkeypatch):
     """--vehicles distribution: the training envs draw the four cars at mu in the
     range, config.json records the distribution by name and parts (it is JSON), and
