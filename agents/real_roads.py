@@ -57,7 +57,8 @@ import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road, VehicleParams, preset
-from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_file, require_extras
+from bicycle_env.common.cli import (HelpFormatter, existing_dir, float_in, nonnegative_int, output_file,
+                                   require_extras)
 from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
 from bicycle_env.roads import sets
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
@@ -74,7 +75,7 @@ from .controllers import BaselineDriver, LQRLaneKeeper, PurePursuit  # noqa: E40
 from .evaluate import (COMPLETED_REASONS, HELD_OUT_SEEDS, MODEL_FILE, TIRE_ENV_IDS, PPOPolicy,  # noqa: E402
                        make_eval_env, run_episode)
 from .mpc import MPCLaneKeeper  # noqa: E402
-from .road_speed import ProfileSpeedController, RoadSpeed  # noqa: E402
+from .road_speed import DEFAULT_SPEED_LEAD_TIME, ProfileSpeedController, RoadSpeed  # noqa: E402
 from .training import ROADS_ENV_ID, run_observation_kwargs, run_task  # noqa: E402
 
 #: The target-speed limits of every agent's speed controller: 20 m/s (the speed the
@@ -128,9 +129,11 @@ class LapLimit(gym.Wrapper):
         return obs, reward, terminated, truncated or info["lap"] >= self.laps, info
 
 
-def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path | None = None):
+def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path | None = None,
+               speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME):
     """The named agent for ``env``: a classical lateral controller with the road-speed
-    PI controller, or the PPO agent saved in ``ppo_dir``."""
+    PI controller (which aims for the profile's speed ``speed_lead_time`` [s] ahead),
+    or the PPO agent saved in ``ppo_dir``."""
     if name == PPO:
         if ppo_dir is None:
             raise ValueError("the PPO agent needs its run folder (--ppo DIR)")
@@ -141,7 +144,8 @@ def make_agent(name: str, env, limits: SpeedLimits = SPEED_LIMITS, ppo_dir: Path
     if name not in LATERAL:
         raise ValueError(f"unknown agent {name!r}; expected one of {list(AGENTS) + [PPO]}")
     kwargs = {"road_speed": RoadSpeed.from_env(env, limits)} if name == "mpc" else {}
-    return BaselineDriver(LATERAL[name].from_env(env, **kwargs), ProfileSpeedController.from_env(env, limits))
+    return BaselineDriver(LATERAL[name].from_env(env, **kwargs),
+                          ProfileSpeedController.from_env(env, limits, lead_time=speed_lead_time))
 
 
 class TimedPolicy:
@@ -165,14 +169,15 @@ class TimedPolicy:
 
 
 def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any],
-          ppo_dir: Path | None = None) -> dict[str, Any]:
-    """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row."""
+          ppo_dir: Path | None = None, speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME) -> dict[str, Any]:
+    """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row
+    (``speed_lead_time``: :func:`make_agent`'s)."""
     env = make_eval_env(TIRE_ENV_IDS[tire], None, env_kwargs)
     road = env.unwrapped.road
     if road is not None and road.closed:
         env = LapLimit(env)
     try:
-        policy = TimedPolicy(make_agent(agent, env, ppo_dir=ppo_dir))
+        policy = TimedPolicy(make_agent(agent, env, ppo_dir=ppo_dir, speed_lead_time=speed_lead_time))
         episodes = [run_episode(env, policy, seed, keep_trajectory=True) for seed in seeds]
     finally:
         env.close()
@@ -250,12 +255,14 @@ def road_kwargs(agent: str, road: Road, task: str, params: VehicleParams | None 
 
 
 def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir: Path | None,
-                vehicles: Sequence[VehicleParams | None] = (None,)) -> dict[str, Any]:
+                vehicles: Sequence[VehicleParams | None] = (None,),
+                speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME) -> dict[str, Any]:
     """One episode of ``agent`` on each road in each vehicle (None: the env's default),
     as :func:`road_kwargs` sets it up, pooled into one row, with ``profile_speed``: the
     speed profile's mean speed over the roads (a lap of a circuit)."""
     observation = run_observation_kwargs(ppo_dir)
-    results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params, observation), ppo_dir)
+    results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params, observation), ppo_dir,
+                     speed_lead_time)
                for road in roads for params in vehicles]
     row = results[0] if len(results) == 1 else pooled(results, 0.05)
     row["profile_speed"] = sum(r.length for r in roads) / sum(lap_time(r) for r in roads)
@@ -263,20 +270,23 @@ def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir
 
 
 def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
-         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report"):
+         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report",
+         speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME):
     """(road, agent, result) for every real road and the generated held-out roads;
-    ``roads="task"``: the roads of :func:`task_roads`."""
+    ``roads="task"``: the roads of :func:`task_roads`; ``speed_lead_time``: the
+    classical agents' (:func:`make_agent`)."""
     task = run_task(ppo_dir)
     observation = run_observation_kwargs(ppo_dir)
     if roads == "task":
         for row_name, row_roads in task_roads(held_out_seeds):
             for agent in agents:
-                yield row_name, agent, drive_roads(agent, row_roads, tire, task, ppo_dir)
+                yield row_name, agent, drive_roads(agent, row_roads, tire, task, ppo_dir,
+                                                   speed_lead_time=speed_lead_time)
         return
     for road_name, road in real_roads():
         for agent in agents:
             yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task, observation=observation),
-                                          ppo_dir)
+                                          ppo_dir, speed_lead_time)
     if not held_out_seeds:
         return
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
@@ -285,10 +295,11 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
         # env's seeded random roads lack: the same roads, generated and fixed.
         generated = sets.generated_roads(len(held_out_seeds), held_out_seeds[0])
         for agent in agents:
-            yield held_out, agent, drive_roads(agent, generated, tire, task, ppo_dir)
+            yield held_out, agent, drive_roads(agent, generated, tire, task, ppo_dir,
+                                               speed_lead_time=speed_lead_time)
         return
     for agent in agents:
-        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir)
+        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir, speed_lead_time)
 
 
 def friction_rows(agents: Sequence[str], tire: str, ppo_dir: Path | None, presets: Sequence[str],
@@ -431,6 +442,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--roads", choices=["report", "task"], default="report",
                         help="report: 3 OpenDRIVE lanes, Monza, Spa, Norisring; task: the roads task's lanes, "
                              "its training and held-out circuits, generated roads (BicycleRoads-v0)")
+    parser.add_argument("--speed-lead-time", type=float_in(0.0, 10.0, low_open=False, unit="s"),
+                        default=DEFAULT_SPEED_LEAD_TIME, metavar="S",
+                        help="the classical agents' speed controller aims for the profile's speed this far "
+                             "ahead [s] (0: the speed at s, which the roads task's reward asks PPO for)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the rows to this JSON file")
     parser.add_argument("--spread", type=existing_dir, nargs="+", default=None, metavar="DIR",
                         help="evaluate nothing: print the per-seed table of these train.py --task roads runs "
@@ -465,12 +480,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(TABLE_HEADER)
     seeds = list(range(HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + args.held_out))
     table = []
-    for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds, roads=args.roads):
+    for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds, roads=args.roads,
+                                    speed_lead_time=args.speed_lead_time):
         table.append({"road": road_name, "agent": agent, **r})
         print(format_row(road_name, agent, r), flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps({"tire": args.tire, "roads": args.roads, "ppo_task": run_task(args.ppo),
-                                         "rows": table}, indent=2))
+                                         "speed_lead_time": args.speed_lead_time, "rows": table}, indent=2))
     return 0
 
 

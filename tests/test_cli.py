@@ -82,7 +82,7 @@ BAD_VALUES = {
     "bicycle_env.vehicle": [["--preset", "report"], ["extra"]],
     "agents.real_roads": [["--held-out", "-1"], ["--held-out", "1.5"], ["--tire", "square"],
                           ["--ppo", "/nonexistent/run"], ["--ppo", str(ROOT / "tests")], ["--roads", "all"],
-                          ["--json", "/"]],
+                          ["--json", "/"], ["--speed-lead-time", "-1"], ["--speed-lead-time", "x"]],
     "agents.robustness": [["--timesteps", "0"], ["--roads", "0"], ["--roads", "x"], ["--seed", "-1"],
                           ["--out", "/dev/null/x"], ["--json", "/"], ["--plot", "/dev/null/x.png"],
                           ["--threads", "0"]],

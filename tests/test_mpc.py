@@ -3,6 +3,7 @@ on generated and real roads; the road-speed controller; the real-roads evaluatio
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -198,3 +199,25 @@ def test_the_real_roads_command_prints_a_row_per_road_and_agent(monkeypatch, cap
     assert [row.split(" | ")[:3] for row in table[1:]] == (
         [["| circle", agent, "100%"] for agent in real_roads.AGENTS]
         + [["| generated, seeds 10000-10000", agent, "100%"] for agent in real_roads.AGENTS])
+
+
+def test_the_speed_lead_time_reaches_every_classical_agent(monkeypatch, tmp_path):
+    """--speed-lead-time sets how far ahead the classical agents' speed controller reads
+    the profile (1 s by default): on a road whose profile brakes and accelerates, each
+    agent's run changes with it, and the JSON records it."""
+    import agents.real_roads as real_roads
+
+    road = Road.from_opendrive(DATA / "opendrive" / "curves.xodr", 1, -1)
+    monkeypatch.setattr(real_roads, "real_roads", lambda: [("curves", road)])
+    runs = {}
+    for lead in ("0", "1", None):
+        out = tmp_path / f"lead_{lead}.json"
+        given = [] if lead is None else ["--speed-lead-time", lead]
+        assert real_roads.main(["--held-out", "0", "--json", str(out), *given]) == 0
+        report = json.loads(out.read_text())
+        assert report["speed_lead_time"] == (1.0 if lead is None else float(lead))
+        runs[lead] = {r["agent"]: r for r in report["rows"]}
+    for agent in real_roads.AGENTS:
+        assert runs[None][agent] == runs["1"][agent] | {"ms_per_step": runs[None][agent]["ms_per_step"]}
+        assert runs["0"][agent]["mean_speed"] != runs["1"][agent]["mean_speed"], agent
+
