@@ -153,6 +153,17 @@ class PPOSettings:
     log_std_init: float = -1.0     # initial action std 0.37: early episodes survive longer
 
 
+#: Per task, the PPOSettings fields that differ from the defaults: the roads task's one
+#: policy holds the millimetres of gentle roads and the chicanes' hairpins, which a
+#: wider network does better (docs/training.md, "The speed into a bend").
+TASK_PPO_SETTINGS = {"lanes": {}, "roads": {"net_arch": [128, 128]}}
+
+
+def task_ppo_settings(task: str) -> PPOSettings:
+    """The PPO settings a run of ``--task`` trains with."""
+    return PPOSettings(**copy.deepcopy(TASK_PPO_SETTINGS[task]))
+
+
 class LinearDecay:
     """Learning rate ``initial * progress_remaining`` (SB3 calls it with 1 at the first
     step, 0 at ``total_timesteps``): a class, not a lambda, so a saved model reloads it."""
@@ -423,7 +434,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         def make_env(n_envs: int, seed: int, vector: str):
             return make_training_env(env_id, n_envs, seed, vector, **task_kwargs)
     out: Path = args.out
-    settings = settings or PPOSettings()
+    settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
     resuming = args.resume is not None
     train_seed = args.seed + RESUME_SEED_OFFSET * args.resume_count
     # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers

@@ -305,6 +305,7 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["args"]["task"] == "roads"
     assert config["env_kwargs"] == training.ROADS_TRAINING_KWARGS
+    assert config["ppo"]["net_arch"] == [128, 128] and training.PPOSettings().net_arch == [64, 64]
     assert training.run_task(out) == "roads" and training.run_task(tmp_path) == "lanes"
     assert training.run_observation_kwargs(out) == {"lateral_error_scaling": "asinh"}
     assert training.run_observation_kwargs(tmp_path) == {} and training.run_observation_kwargs(None) == {}
