@@ -57,8 +57,8 @@ import gymnasium as gym
 import numpy as np
 
 from bicycle_env import GRAVITY, Road, VehicleParams, preset
-from bicycle_env.common.cli import (HelpFormatter, existing_dir, float_in, nonnegative_int, output_file,
-                                   require_extras)
+from bicycle_env.common.cli import (HelpFormatter, existing_dir, existing_file, float_in, nonnegative_int,
+                                   output_file, require_extras)
 from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
 from bicycle_env.roads import sets
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
@@ -399,12 +399,24 @@ class TaskFigures:
                                    if ppo[name]["completed"] == 1.0})
 
 
-def spread_row(seed: int, report: dict[str, Any]) -> str:
+def with_mpc_rows(table: Sequence[dict[str, Any]], mpc_rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``table`` (rows of :func:`rows`) with its MPC rows replaced by those of
+    ``mpc_rows`` (another run of the same roads, e.g. ``--speed-lead-time 0``)."""
+    others = {r["road"]: r for r in mpc_rows if r["agent"] == "mpc"}
+    missing = [r["road"] for r in table if r["agent"] == "mpc" and r["road"] not in others]
+    if missing:
+        raise ValueError(f"the MPC rows given have no row for {', '.join(missing)}")
+    return [others[r["road"]] | {"road": r["road"]} if r["agent"] == "mpc" else r for r in table]
+
+
+def spread_row(seed: int, report: dict[str, Any], mpc_rows: Sequence[dict[str, Any]] | None = None) -> str:
     """One row of :data:`SPREAD_HEADER` from a roads run's real_roads.json contents:
     PPO's completion (trained roads, held-out circuits), its RMS lateral error pooled
-    over the real roads' steps, its ratio to the MPC's per real road, and its speed."""
-    figures = TaskFigures.of(report["rows"])
-    rows = {(r["road"], r["agent"]): r for r in report["rows"]}
+    over the real roads' steps, its ratio to the MPC's per real road, and its speed;
+    with ``mpc_rows``, the MPC's figures are those rows' (:func:`with_mpc_rows`)."""
+    table = report["rows"] if mpc_rows is None else with_mpc_rows(report["rows"], mpc_rows)
+    figures = TaskFigures.of(table)
+    rows = {(r["road"], r["agent"]): r for r in table}
 
     def pooled_rms(agent: str) -> float:
         runs = [rows[(name, agent)] for name in figures.real]
@@ -421,12 +433,13 @@ def spread_row(seed: int, report: dict[str, Any]) -> str:
             f"{speed:.0%} |")
 
 
-def spread_table(run_dirs: Sequence[Path]) -> str:
-    """The per-seed table of roads runs (each a train.py --task roads folder)."""
+def spread_table(run_dirs: Sequence[Path], mpc_rows: Sequence[dict[str, Any]] | None = None) -> str:
+    """The per-seed table of roads runs (each a train.py --task roads folder); with
+    ``mpc_rows``, against those MPC rows (:func:`spread_row`)."""
     lines = [SPREAD_HEADER]
     for run in run_dirs:
         seed = json.loads((run / "config.json").read_text())["args"]["seed"]
-        lines.append(spread_row(seed, json.loads((run / "real_roads.json").read_text())))
+        lines.append(spread_row(seed, json.loads((run / "real_roads.json").read_text()), mpc_rows))
     return "\n".join(lines) + "\n"
 
 
@@ -450,13 +463,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--spread", type=existing_dir, nargs="+", default=None, metavar="DIR",
                         help="evaluate nothing: print the per-seed table of these train.py --task roads runs "
                              "(from each one's real_roads.json)")
+    parser.add_argument("--mpc-rows", type=existing_file, default=None, metavar="JSON",
+                        help="--spread: the MPC's figures from this --json file of the same roads (e.g. one with "
+                             "--speed-lead-time 0) instead of each run's own")
     parser.add_argument("--table", type=output_file, default=None, help="--spread: also write the table here")
     args = parser.parse_args(argv)
+    if args.mpc_rows is not None and args.spread is None:
+        parser.error("argument --mpc-rows: it goes with --spread")
     if args.spread is not None:
         missing = [str(run) for run in args.spread if not (run / "real_roads.json").is_file()]
         if missing:
             parser.error(f"argument --spread: no real_roads.json in {', '.join(missing)}")
-        table = spread_table(args.spread)
+        mpc_rows = None
+        if args.mpc_rows is not None:
+            try:
+                mpc_rows = json.loads(args.mpc_rows.read_text())["rows"]
+                with_mpc_rows(json.loads((args.spread[0] / "real_roads.json").read_text())["rows"], mpc_rows)
+            except (ValueError, KeyError, TypeError) as error:
+                parser.error(f"argument --mpc-rows: {args.mpc_rows} is not an agents.real_roads --json file "
+                             f"of the runs' roads ({error})")
+        table = spread_table(args.spread, mpc_rows)
         print(table, end="")
         if args.table is not None:
             args.table.write_text(table)

@@ -143,3 +143,44 @@ def test_the_seed_spread_is_the_runs_own():
     reports = {0: f"{RUNS}/real_roads_linear.json", 1: f"{RUNS}/real_roads_seed1.json",
                2: f"{RUNS}/real_roads_seed2.json"}
     assert lines[2:] == [spread_row(seed, json.loads((ROOT / path).read_text())) for seed, path in reports.items()]
+
+
+def test_the_seed_spread_against_the_mpc_at_ppos_target_speed_is_the_runs_own():
+    """The seed table against the MPC driven with --speed-lead-time 0 (the target speed
+    the roads task asks PPO for) is spread_row of each seed's real_roads.json with the
+    MPC rows of that command's --json file, and the page includes it."""
+    from agents.real_roads import SPREAD_HEADER, spread_row, with_mpc_rows
+
+    baselines = json.loads((ROOT / RUNS / "real_roads_baselines_lead0.json").read_text())
+    assert baselines["speed_lead_time"] == 0.0 and baselines["roads"] == "task"
+    table = f"{RUNS}/real_roads_seeds_mpc_lead0.md"
+    lines = (ROOT / table).read_text().splitlines()
+    assert lines[:2] == SPREAD_HEADER.splitlines()
+    reports = [json.loads((ROOT / RUNS / name).read_text())
+               for name in ("real_roads_linear.json", "real_roads_seed1.json", "real_roads_seed2.json")]
+    assert lines[2:] == [spread_row(seed, report, baselines["rows"]) for seed, report in enumerate(reports)]
+    assert f'--8<-- "{table}"' in (DOCS / "training.md").read_text()
+    with pytest.raises(ValueError, match="no row for Monza"):
+        with_mpc_rows(reports[0]["rows"], [r for r in baselines["rows"] if not r["road"].startswith("Monza")])
+
+
+def test_the_spread_command_writes_the_table_against_given_mpc_rows(tmp_path, capsys):
+    """python -m agents.real_roads --spread DIR --mpc-rows FILE --table OUT, on a run
+    folder holding seed 0's files: the docs' first row; a file short of a road is a
+    usage error."""
+    from agents import real_roads
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"args": {"seed": 0}}))
+    (run / "real_roads.json").write_text((ROOT / RUNS / "real_roads_linear.json").read_text())
+    out = tmp_path / "table.md"
+    lead0 = str(ROOT / RUNS / "real_roads_baselines_lead0.json")
+    assert real_roads.main(["--spread", str(run), "--mpc-rows", lead0, "--table", str(out)]) == 0
+    assert out.read_text().splitlines() == (ROOT / RUNS / "real_roads_seeds_mpc_lead0.md").read_text().splitlines()[:3]
+    short = tmp_path / "short.json"
+    rows = json.loads((ROOT / RUNS / "real_roads_baselines_lead0.json").read_text())["rows"]
+    short.write_text(json.dumps({"rows": [r for r in rows if not r["road"].startswith("Spa")]}))
+    with pytest.raises(SystemExit) as refused:
+        real_roads.main(["--spread", str(run), "--mpc-rows", str(short)])
+    assert refused.value.code == 2 and "no row for Spa (closed)" in capsys.readouterr().err
