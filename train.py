@@ -115,6 +115,7 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     monza_lap.png (one Monza lap of PPO and the MPC, lateral error and speed along s)."""
     from agents import real_roads
     from agents.plotting import plot_lap
+    from agents.road_speed import DEFAULT_SPEED_LEAD_TIME
     from bicycle_env.roads import sets
 
     agents = [*real_roads.AGENTS, real_roads.PPO]
@@ -144,7 +145,7 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     report = {"task": args.task, "tire": args.tire, "vehicles": getattr(args, "vehicles", "nominal"),
               "seed": args.seed, **timing,
               "eval_seconds": time.perf_counter() - start, "rows": table, "friction_rows": friction,
-              "goals": roads_goals(table)}
+              "speed_lead_time": DEFAULT_SPEED_LEAD_TIME, "goals": roads_goals(table)}
     (args.out / "real_roads.json").write_text(json.dumps(report, indent=2))
     (args.out / "real_roads.md").write_text(roads_markdown(report))
     print("\n" + "\n".join(goal_lines(report)))

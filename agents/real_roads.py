@@ -2,12 +2,14 @@
 on shipped OpenDRIVE roads and race circuits, and on the generated held-out roads.
 
     python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--held-out N] [--roads report|task]
-    python -m agents.real_roads --spread runs/seed0 runs/seed1 runs/seed2 [--table FILE]
+                                [--speed-lead-time S] [--json FILE]
+    python -m agents.real_roads --spread runs/seed0 runs/seed1 runs/seed2 [--mpc-rows FILE] [--table FILE]
 
 ``--roads task`` drives the roads task's own set (its OpenDRIVE lanes, its 12
 training circuits, its 6 held-out ones, generated roads), as ``python train.py
 --task roads`` does after training; ``--spread`` evaluates nothing and tabulates
-PPO's results per seed from the runs' ``real_roads.json``.
+PPO's results per seed from the runs' ``real_roads.json`` (with ``--mpc-rows``,
+against the MPC rows of another ``--json`` file of the same roads and tire).
 
 Each real road is one episode from its start (``reset(seed=0)``: the env's small
 random offset, heading and speed), to its end or, on a circuit, to the end of one
@@ -18,7 +20,7 @@ time limit is twice the profile's lap time.
 **Speed.** The classical agents drive with ``target_speed="road"``: the env's
 target (its reward and ``info["target_speed"]``) is the road's speed profile
 (:mod:`bicycle_env.roads.speed_profile`, limits :data:`SPEED_LIMITS`), which they hold
-with the PI speed controller aimed 1 s ahead
+with the PI speed controller aimed ``--speed-lead-time`` ahead, 1 s by default
 (:class:`agents.road_speed.ProfileSpeedController`); the MPC also plans its horizon
 at the profile's speeds. A PPO agent of the roads task drives with the task's
 observation (the road's speed and its preview, :data:`ROADS_OBSERVATION_KWARGS`); one
@@ -32,7 +34,7 @@ L kappa = 0.4 rad that the circuits' tightest hairpins (curvature to 0.13 1/m) n
 on their centreline: there the steer saturates and the car runs wide, inside the
 circuits' 7-9 m wide track (the env's lane is the track's own edges). Shanghai's
 turn 14 reaches 0.17 1/m (a 5.8 m radius, against the car's 9.8 m at full steer):
-every agent runs 5.5-5.8 m wide there, which sets its RMS on that circuit.
+every agent runs 5.5-6.0 m wide there, which sets its RMS on that circuit.
 
 Columns: ``completed`` (the episode reached the road end, or the time limit on a
 generated road, as :mod:`agents.evaluate` counts it), RMS and max lateral error [m]
@@ -168,10 +170,12 @@ class TimedPolicy:
         return action
 
 
-def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any],
-          ppo_dir: Path | None = None, speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME) -> dict[str, Any]:
-    """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row
-    (``speed_lead_time``: :func:`make_agent`'s)."""
+def episodes_of(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any],
+                ppo_dir: Path | None = None, speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME
+                ) -> tuple[list[dict[str, Any]], TimedPolicy, float]:
+    """Episodes of ``agent`` (:func:`make_agent`) on the env of ``env_kwargs``, one per
+    seed, each kept with its trajectory, a closed road's for one lap: (episodes, the
+    timed policy, the env's dt [s])."""
     env = make_eval_env(TIRE_ENV_IDS[tire], None, env_kwargs)
     road = env.unwrapped.road
     if road is not None and road.closed:
@@ -179,13 +183,21 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
     try:
         policy = TimedPolicy(make_agent(agent, env, ppo_dir=ppo_dir, speed_lead_time=speed_lead_time))
         episodes = [run_episode(env, policy, seed, keep_trajectory=True) for seed in seeds]
+        return episodes, policy, env.unwrapped.dt
     finally:
         env.close()
+
+
+def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any],
+          ppo_dir: Path | None = None, speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME) -> dict[str, Any]:
+    """Episodes of ``agent`` on the env of ``env_kwargs``, one per seed: the pooled row
+    (``speed_lead_time``: :func:`make_agent`'s)."""
+    episodes, policy, dt = episodes_of(agent, seeds, tire, env_kwargs, ppo_dir, speed_lead_time)
     lateral_sq = sum(e["rms_lateral_error"] ** 2 * e["steps"] for e in episodes)
     steps = sum(e["steps"] for e in episodes)
     distance = sum(_distance(e["trajectory"]["s"], e["road"]) for e in episodes)
     ended = [(e["termination_reason"], float(e["trajectory"]["s"][-1])) for e in episodes]
-    settle = int(round(SETTLE_TIME / env.unwrapped.dt))
+    settle = int(round(SETTLE_TIME / dt))
     settled = [np.abs(e["trajectory"]["lateral_error"][1 + settle:]) for e in episodes]
     return {"completed": float(np.mean([e["completed"] for e in episodes])),
             "episodes": len(episodes), "steps": steps, "distance": distance,
@@ -193,7 +205,7 @@ def drive(agent: str, seeds: Sequence[int], tire: str, env_kwargs: dict[str, Any
             "rms_lateral_error": math.sqrt(lateral_sq / steps),
             "max_lateral_error": max(e["max_lateral_error"] for e in episodes),
             "settled_max_lateral_error": max((float(a.max()) for a in settled if len(a)), default=math.nan),
-            "mean_speed": distance / (steps * env.unwrapped.dt),
+            "mean_speed": distance / (steps * dt),
             "ms_per_step": 1e3 * policy.seconds / policy.calls}
 
 
@@ -262,7 +274,7 @@ def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir
     speed profile's mean speed over the roads (a lap of a circuit)."""
     observation = run_observation_kwargs(ppo_dir)
     results = [drive(agent, [0], tire, road_kwargs(agent, road, task, params, observation), ppo_dir,
-                     speed_lead_time)
+                     speed_lead_time=speed_lead_time)
                for road in roads for params in vehicles]
     row = results[0] if len(results) == 1 else pooled(results, 0.05)
     row["profile_speed"] = sum(r.length for r in roads) / sum(lap_time(r) for r in roads)
@@ -286,7 +298,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
     for road_name, road in real_roads():
         for agent in agents:
             yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task, observation=observation),
-                                          ppo_dir, speed_lead_time)
+                                          ppo_dir, speed_lead_time=speed_lead_time)
     if not held_out_seeds:
         return
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
@@ -299,20 +311,22 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
                                                speed_lead_time=speed_lead_time)
         return
     for agent in agents:
-        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir, speed_lead_time)
+        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir, speed_lead_time=speed_lead_time)
 
 
 def friction_rows(agents: Sequence[str], tire: str, ppo_dir: Path | None, presets: Sequence[str],
-                  mus: Sequence[float] = FRICTION_MUS):
+                  mus: Sequence[float] = FRICTION_MUS, speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME):
     """(mu, agent, result) on the roads task's held-out circuits, one lap of each in
     each preset at each friction ``mus``, pooled per mu; the classical agents are built
-    from the env, so they know the true vehicle and its mu."""
+    from the env, so they know the true vehicle and its mu (``speed_lead_time``:
+    :func:`make_agent`'s)."""
     task = run_task(ppo_dir)
     circuits = sets.held_out_circuits()
     for mu in mus:
         vehicles = [preset(name).replace(mu=float(mu)) for name in presets]
         for agent in agents:
-            yield mu, agent, drive_roads(agent, circuits, tire, task, ppo_dir, vehicles)
+            yield mu, agent, drive_roads(agent, circuits, tire, task, ppo_dir, vehicles,
+                                         speed_lead_time=speed_lead_time)
 
 
 def _ended(failures: Sequence[tuple[str, float]]) -> str:
@@ -344,22 +358,15 @@ def format_row(road_name: str, agent: str, r: dict[str, Any]) -> str:
             f"{r['mean_speed']:.1f} | {r['ms_per_step']:.2f} | {ended} |")
 
 
-def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path | None) -> dict[str, dict]:
+def lap_trajectories(agents: Sequence[str], road: Road, tire: str, ppo_dir: Path | None,
+                     speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME) -> dict[str, dict]:
     """Each agent's one episode on ``road`` (as the table drives it): agent -> its
     trajectory (x, y, s, lateral_error, vx, ...), for :func:`agents.plotting.plot_lap`."""
     task = run_task(ppo_dir)
     observation = run_observation_kwargs(ppo_dir)
-    out = {}
-    for agent in agents:
-        env = make_eval_env(TIRE_ENV_IDS[tire], None, road_kwargs(agent, road, task, observation=observation))
-        if road.closed:
-            env = LapLimit(env)
-        try:
-            episode = run_episode(env, make_agent(agent, env, ppo_dir=ppo_dir), 0, keep_trajectory=True)
-            out[agent] = episode["trajectory"]
-        finally:
-            env.close()
-    return out
+    return {agent: episodes_of(agent, [0], tire, road_kwargs(agent, road, task, observation=observation), ppo_dir,
+                               speed_lead_time)[0][0]["trajectory"]
+            for agent in agents}
 
 
 SPREAD_HEADER = ("| seed | training [s] | steps/s | trained and generated roads completed | held-out laps completed | "
@@ -401,12 +408,17 @@ class TaskFigures:
 
 def with_mpc_rows(table: Sequence[dict[str, Any]], mpc_rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """``table`` (rows of :func:`rows`) with its MPC rows replaced by those of
-    ``mpc_rows`` (another run of the same roads, e.g. ``--speed-lead-time 0``)."""
-    others = {r["road"]: r for r in mpc_rows if r["agent"] == "mpc"}
+    ``mpc_rows`` (another run of the same roads and tire, e.g. ``--speed-lead-time 0``)."""
+    others: dict[str, dict[str, Any]] = {}
+    for row in mpc_rows:
+        if row["agent"] == "mpc":
+            if row["road"] in others:
+                raise ValueError(f"the MPC rows given hold {row['road']} twice")
+            others[row["road"]] = row
     missing = [r["road"] for r in table if r["agent"] == "mpc" and r["road"] not in others]
     if missing:
         raise ValueError(f"the MPC rows given have no row for {', '.join(missing)}")
-    return [others[r["road"]] | {"road": r["road"]} if r["agent"] == "mpc" else r for r in table]
+    return [others[r["road"]] if r["agent"] == "mpc" else r for r in table]
 
 
 def spread_row(seed: int, report: dict[str, Any], mpc_rows: Sequence[dict[str, Any]] | None = None) -> str:
@@ -470,6 +482,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.mpc_rows is not None and args.spread is None:
         parser.error("argument --mpc-rows: it goes with --spread")
+    if args.spread is not None and (args.ppo is not None or args.speed_lead_time != DEFAULT_SPEED_LEAD_TIME):
+        parser.error("argument --spread: it evaluates nothing, so --ppo and --speed-lead-time do not go with it")
     if args.spread is not None:
         missing = [str(run) for run in args.spread if not (run / "real_roads.json").is_file()]
         if missing:
@@ -477,12 +491,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         mpc_rows = None
         if args.mpc_rows is not None:
             try:
-                mpc_rows = json.loads(args.mpc_rows.read_text())["rows"]
-                with_mpc_rows(json.loads((args.spread[0] / "real_roads.json").read_text())["rows"], mpc_rows)
+                given = json.loads(args.mpc_rows.read_text())
+                mpc_rows = given["rows"]
+                for run in args.spread:
+                    report = json.loads((run / "real_roads.json").read_text())
+                    if given.get("roads") != "task" or given.get("tire") != report.get("tire"):
+                        raise ValueError(f"it drove --roads {given.get('roads')} on the {given.get('tire')} tire, "
+                                         f"{run} the roads task on the {report.get('tire')} tire")
+                    with_mpc_rows(report["rows"], mpc_rows)
+                table = spread_table(args.spread, mpc_rows)
             except (ValueError, KeyError, TypeError) as error:
                 parser.error(f"argument --mpc-rows: {args.mpc_rows} is not an agents.real_roads --json file "
                              f"of the runs' roads ({error})")
-        table = spread_table(args.spread, mpc_rows)
+        else:
+            table = spread_table(args.spread)
         print(table, end="")
         if args.table is not None:
             args.table.write_text(table)

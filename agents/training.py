@@ -355,6 +355,8 @@ class TrainingProgress:
             @property
             def format_dict(self):
                 values = super().format_dict
+                if not hasattr(self, "initial"):  # a bar disabled from the start: tqdm's stand-in
+                    return values
                 elapsed = progress.elapsed()
                 values.update(elapsed=elapsed, rate=(self.n - self.initial) / elapsed if elapsed > 0 else None)
                 return values
@@ -434,8 +436,9 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         def make_env(n_envs: int, seed: int, vector: str):
             return make_training_env(env_id, n_envs, seed, vector, **task_kwargs)
     out: Path = args.out
-    settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
     resuming = args.resume is not None
+    # A resumed run goes on with the network and settings its model.zip and config.json saved.
+    settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
     train_seed = args.seed + RESUME_SEED_OFFSET * args.resume_count
     # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers
     # started while SIGINT is ignored keep ignoring it, and this process stops them.

@@ -116,6 +116,8 @@ def test_the_layout_page_has_a_row_for_every_module():
 
 
 RUNS = "docs/training_runs"
+#: The roads task's runs of seeds 0, 1, 2 (seed 0 is the page's main run).
+SEED_REPORTS = ("real_roads_linear.json", "real_roads_seed1.json", "real_roads_seed2.json")
 ROADS_RUNS = [(f"{RUNS}/real_roads_linear.md", f"{RUNS}/real_roads_linear.json"),
               (f"{RUNS}/real_roads_nonlinear_distribution.md", f"{RUNS}/real_roads_nonlinear_distribution.json")]
 
@@ -140,9 +142,8 @@ def test_the_seed_spread_is_the_runs_own():
 
     lines = (ROOT / RUNS / "real_roads_seeds.md").read_text().splitlines()
     assert lines[:2] == SPREAD_HEADER.splitlines()
-    reports = {0: f"{RUNS}/real_roads_linear.json", 1: f"{RUNS}/real_roads_seed1.json",
-               2: f"{RUNS}/real_roads_seed2.json"}
-    assert lines[2:] == [spread_row(seed, json.loads((ROOT / path).read_text())) for seed, path in reports.items()]
+    assert lines[2:] == [spread_row(seed, json.loads((ROOT / RUNS / name).read_text()))
+                         for seed, name in enumerate(SEED_REPORTS)]
 
 
 def test_the_seed_spread_against_the_mpc_at_ppos_target_speed_is_the_runs_own():
@@ -156,8 +157,7 @@ def test_the_seed_spread_against_the_mpc_at_ppos_target_speed_is_the_runs_own():
     table = f"{RUNS}/real_roads_seeds_mpc_lead0.md"
     lines = (ROOT / table).read_text().splitlines()
     assert lines[:2] == SPREAD_HEADER.splitlines()
-    reports = [json.loads((ROOT / RUNS / name).read_text())
-               for name in ("real_roads_linear.json", "real_roads_seed1.json", "real_roads_seed2.json")]
+    reports = [json.loads((ROOT / RUNS / name).read_text()) for name in SEED_REPORTS]
     assert lines[2:] == [spread_row(seed, report, baselines["rows"]) for seed, report in enumerate(reports)]
     assert f'--8<-- "{table}"' in (DOCS / "training.md").read_text()
     with pytest.raises(ValueError, match="no row for Monza"):
@@ -180,7 +180,16 @@ def test_the_spread_command_writes_the_table_against_given_mpc_rows(tmp_path, ca
     assert out.read_text().splitlines() == (ROOT / RUNS / "real_roads_seeds_mpc_lead0.md").read_text().splitlines()[:3]
     short = tmp_path / "short.json"
     rows = json.loads((ROOT / RUNS / "real_roads_baselines_lead0.json").read_text())["rows"]
-    short.write_text(json.dumps({"rows": [r for r in rows if not r["road"].startswith("Spa")]}))
-    with pytest.raises(SystemExit) as refused:
-        real_roads.main(["--spread", str(run), "--mpc-rows", str(short)])
-    assert refused.value.code == 2 and "no row for Spa (closed)" in capsys.readouterr().err
+    short.write_text(json.dumps({"roads": "task", "tire": "linear",
+                                 "rows": [r for r in rows if not r["road"].startswith("Spa")]}))
+    other_tire = tmp_path / "other"
+    other_tire.mkdir()
+    (other_tire / "config.json").write_text(json.dumps({"args": {"seed": 0}}))
+    (other_tire / "real_roads.json").write_text((ROOT / RUNS / "real_roads_nonlinear_distribution.json").read_text())
+    for argv, says in (([str(run), "--mpc-rows", str(short)], "no row for Spa (closed)"),
+                       ([str(run), "--mpc-rows", str(ROOT / "README.md")], "is not an agents.real_roads --json file"),
+                       ([str(run), str(other_tire), "--mpc-rows", lead0], "on the nonlinear tire"),
+                       ([str(run), "--ppo", str(run)], "--ppo and --speed-lead-time do not go with it")):
+        with pytest.raises(SystemExit) as refused:
+            real_roads.main(["--spread", *argv])
+        assert refused.value.code == 2 and says in capsys.readouterr().err, argv

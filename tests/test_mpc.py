@@ -220,4 +220,9 @@ def test_the_speed_lead_time_reaches_every_classical_agent(monkeypatch, tmp_path
     for agent in real_roads.AGENTS:
         assert runs[None][agent] == runs["1"][agent] | {"ms_per_step": runs[None][agent]["ms_per_step"]}
         assert runs["0"][agent]["mean_speed"] != runs["1"][agent]["mean_speed"], agent
+    # the roads task's path (drive_roads) takes it too
+    from_task = {lead: real_roads.drive_roads("lqr", [road], "linear", "lanes", None, speed_lead_time=lead)
+                 for lead in (0.0, 1.0)}
+    assert from_task[1.0]["mean_speed"] == runs["1"]["lqr"]["mean_speed"]
+    assert from_task[0.0]["mean_speed"] == runs["0"]["lqr"]["mean_speed"]
 

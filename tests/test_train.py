@@ -455,7 +455,8 @@ def test_roads_goals_and_markdown_follow_the_rows():
 def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypatch):
     """Ctrl-C and --resume work for the roads task as for the lanes task: the resumed
     run takes its task, tire and vehicle distribution from config.json (an
-    observation of another shape, or other vehicles, would not continue it)."""
+    observation of another shape, or other vehicles, would not continue it), and a run
+    saved with another network than the task's (the 64 x 64 of before) goes on with it."""
     update = 4 * training.PPOSettings().n_steps
     out = tmp_path / "roads"
     original = training.run_callbacks
@@ -463,7 +464,7 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     argv = ["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution", "--timesteps", str(2 * update),
             "--n-envs", "4", "--eval-every", "1000000", "--checkpoint-every", "1000000", "--out", str(out),
             "--no-progress"]
-    first = training.train(training.parse_args(argv))
+    first = training.train(training.parse_args(argv), settings=training.PPOSettings())
     assert first["status"] == "interrupted" and first["num_timesteps"] == update
     monkeypatch.setattr(training, "run_callbacks", original)
     args = training.parse_args(["--resume", str(out), "--no-progress"])
@@ -472,6 +473,12 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     assert second["status"] == "complete" and second["num_timesteps"] == 2 * update
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["resumed_at"] == [update]
+    from stable_baselines3 import PPO
+
+    layers = [m.out_features for m in PPO.load(out / "model.zip").policy.mlp_extractor.policy_net
+              if hasattr(m, "out_features")]
+    assert layers == [64, 64] and config["ppo"]["net_arch"] == [64, 64]
+    assert set(training.TASK_PPO_SETTINGS) == set(training.TASKS)
 
 
 def test_resume_refuses_a_run_whose_env_kwargs_this_version_would_change(tmp_path, capsys, monkeypatch):
