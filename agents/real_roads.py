@@ -445,13 +445,21 @@ def spread_row(seed: int, report: dict[str, Any], mpc_rows: Sequence[dict[str, A
             f"{speed:.0%} |")
 
 
-def spread_table(run_dirs: Sequence[Path], mpc_rows: Sequence[dict[str, Any]] | None = None) -> str:
+def spread_table(run_dirs: Sequence[Path], mpc_report: dict[str, Any] | None = None) -> str:
     """The per-seed table of roads runs (each a train.py --task roads folder); with
-    ``mpc_rows``, against those MPC rows (:func:`spread_row`)."""
+    ``mpc_report`` (the contents of a ``--roads task --json`` file on the runs' tire),
+    against its MPC rows (:func:`spread_row`)."""
     lines = [SPREAD_HEADER]
     for run in run_dirs:
         seed = json.loads((run / "config.json").read_text())["args"]["seed"]
-        lines.append(spread_row(seed, json.loads((run / "real_roads.json").read_text()), mpc_rows))
+        report = json.loads((run / "real_roads.json").read_text())
+        mpc_rows = None
+        if mpc_report is not None:
+            if mpc_report.get("roads") != "task" or mpc_report.get("tire") != report.get("tire"):
+                raise ValueError(f"it drove --roads {mpc_report.get('roads')} on the {mpc_report.get('tire')} tire, "
+                                 f"{run} the roads task on the {report.get('tire')} tire")
+            mpc_rows = mpc_report["rows"]
+        lines.append(spread_row(seed, report, mpc_rows))
     return "\n".join(lines) + "\n"
 
 
@@ -488,23 +496,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         missing = [str(run) for run in args.spread if not (run / "real_roads.json").is_file()]
         if missing:
             parser.error(f"argument --spread: no real_roads.json in {', '.join(missing)}")
-        mpc_rows = None
-        if args.mpc_rows is not None:
+        if args.mpc_rows is None:
+            table = spread_table(args.spread)
+        else:
             try:
-                given = json.loads(args.mpc_rows.read_text())
-                mpc_rows = given["rows"]
-                for run in args.spread:
-                    report = json.loads((run / "real_roads.json").read_text())
-                    if given.get("roads") != "task" or given.get("tire") != report.get("tire"):
-                        raise ValueError(f"it drove --roads {given.get('roads')} on the {given.get('tire')} tire, "
-                                         f"{run} the roads task on the {report.get('tire')} tire")
-                    with_mpc_rows(report["rows"], mpc_rows)
-                table = spread_table(args.spread, mpc_rows)
+                table = spread_table(args.spread, json.loads(args.mpc_rows.read_text()))
             except (ValueError, KeyError, TypeError) as error:
                 parser.error(f"argument --mpc-rows: {args.mpc_rows} is not an agents.real_roads --json file "
                              f"of the runs' roads ({error})")
-        else:
-            table = spread_table(args.spread)
         print(table, end="")
         if args.table is not None:
             args.table.write_text(table)
