@@ -119,6 +119,8 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     from bicycle_env.roads import sets
 
     agents = [*real_roads.AGENTS, real_roads.PPO]
+    # The classical agents' speed lead, passed to every drive and recorded with the rows.
+    lead = DEFAULT_SPEED_LEAD_TIME
     start = time.perf_counter()
     print(f"\n{args.task} task, tire {args.tire}: every agent on the task's roads "
           f"(held out: {', '.join(sets.HELD_OUT_CIRCUITS)}; generated roads of seeds "
@@ -126,11 +128,12 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     print(real_roads.TABLE_HEADER)
     table = []
     seeds = range(HELD_OUT_SEED_START, HELD_OUT_SEED_START + args.eval_episodes)
-    for road_name, agent, row in real_roads.rows(agents, args.tire, args.out, seeds, roads="task"):
+    for road_name, agent, row in real_roads.rows(agents, args.tire, args.out, seeds, roads="task",
+                                                  speed_lead_time=lead):
         table.append({"road": road_name, "agent": agent, **row})
         print(real_roads.format_row(road_name, agent, row), flush=True)
     monza = sets.circuit("Monza")
-    laps = real_roads.lap_trajectories([real_roads.PPO, "mpc"], monza, args.tire, args.out)
+    laps = real_roads.lap_trajectories([real_roads.PPO, "mpc"], monza, args.tire, args.out, speed_lead_time=lead)
     plot_lap(monza, laps, args.out / "monza_lap.png", title="one Monza lap: PPO (roads task) and the MPC", speed=True)
     friction = []
     if getattr(args, "vehicles", "nominal") == "distribution":
@@ -139,13 +142,13 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
               "the true vehicle and mu)\n")
         print(real_roads.FRICTION_HEADER)
         for mu, agent, row in real_roads.friction_rows(["lqr", real_roads.PPO], args.tire, args.out,
-                                                       DISTRIBUTION_PRESETS):
+                                                       DISTRIBUTION_PRESETS, speed_lead_time=lead):
             friction.append({"mu": mu, "agent": agent, **row})
             print(real_roads.format_friction_row(mu, agent, row), flush=True)
     report = {"task": args.task, "tire": args.tire, "vehicles": getattr(args, "vehicles", "nominal"),
               "seed": args.seed, **timing,
               "eval_seconds": time.perf_counter() - start, "rows": table, "friction_rows": friction,
-              "speed_lead_time": DEFAULT_SPEED_LEAD_TIME, "goals": roads_goals(table)}
+              "speed_lead_time": lead, "goals": roads_goals(table)}
     (args.out / "real_roads.json").write_text(json.dumps(report, indent=2))
     (args.out / "real_roads.md").write_text(roads_markdown(report))
     print("\n" + "\n".join(goal_lines(report)))

@@ -476,9 +476,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="report: 3 OpenDRIVE lanes, Monza, Spa, Norisring; task: the roads task's lanes, "
                              "its training and held-out circuits, generated roads (BicycleRoads-v0)")
     parser.add_argument("--speed-lead-time", type=float_in(0.0, 10.0, low_open=False, unit="s"),
-                        default=DEFAULT_SPEED_LEAD_TIME, metavar="S",
-                        help="the classical agents' speed controller aims for the profile's speed this far "
-                             "ahead [s] (0: the speed at s, which the roads task's reward asks PPO for)")
+                        default=None, metavar="S",
+                        help=f"the classical agents' speed controller aims for the profile's speed this far "
+                             f"ahead [s] ({DEFAULT_SPEED_LEAD_TIME:g} s without it; 0: the speed at s, which the "
+                             "roads task's reward asks PPO for)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the rows to this JSON file")
     parser.add_argument("--spread", type=existing_dir, nargs="+", default=None, metavar="DIR",
                         help="evaluate nothing: print the per-seed table of these train.py --task roads runs "
@@ -490,8 +491,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.mpc_rows is not None and args.spread is None:
         parser.error("argument --mpc-rows: it goes with --spread")
-    if args.spread is not None and (args.ppo is not None or args.speed_lead_time != DEFAULT_SPEED_LEAD_TIME):
+    if args.spread is not None and (args.ppo is not None or args.speed_lead_time is not None):
         parser.error("argument --spread: it evaluates nothing, so --ppo and --speed-lead-time do not go with it")
+    lead = DEFAULT_SPEED_LEAD_TIME if args.speed_lead_time is None else args.speed_lead_time
     if args.spread is not None:
         missing = [str(run) for run in args.spread if not (run / "real_roads.json").is_file()]
         if missing:
@@ -528,12 +530,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = list(range(HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + args.held_out))
     table = []
     for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds, roads=args.roads,
-                                    speed_lead_time=args.speed_lead_time):
+                                    speed_lead_time=lead):
         table.append({"road": road_name, "agent": agent, **r})
         print(format_row(road_name, agent, r), flush=True)
     if args.json is not None:
         args.json.write_text(json.dumps({"tire": args.tire, "roads": args.roads, "ppo_task": run_task(args.ppo),
-                                         "speed_lead_time": args.speed_lead_time, "rows": table}, indent=2))
+                                         "speed_lead_time": lead, "rows": table}, indent=2))
     return 0
 
 

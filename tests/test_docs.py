@@ -189,7 +189,8 @@ def test_the_spread_command_writes_the_table_against_given_mpc_rows(tmp_path, ca
     for argv, says in (([str(run), "--mpc-rows", str(short)], "no row for Spa (closed)"),
                        ([str(run), "--mpc-rows", str(ROOT / "README.md")], "is not an agents.real_roads --json file"),
                        ([str(run), str(other_tire), "--mpc-rows", lead0], "on the nonlinear tire"),
-                       ([str(run), "--ppo", str(run)], "--ppo and --speed-lead-time do not go with it")):
+                       ([str(run), "--ppo", str(run)], "--ppo and --speed-lead-time do not go with it"),
+                       ([str(run), "--speed-lead-time", "1"], "--ppo and --speed-lead-time do not go with it")):
         with pytest.raises(SystemExit) as refused:
             real_roads.main(["--spread", *argv])
         assert refused.value.code == 2 and says in capsys.readouterr().err, argv
