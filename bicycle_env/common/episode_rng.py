@@ -113,10 +113,13 @@ def _unit_of_state(z):
     return float(z >> np.uint64(11)) * _TO_UNIT
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def next_uniform(stream):
     """The next draw in [0, 1) from ``stream`` (uint64[1], advanced in place).
     SplitMix64 (Steele, Lea and Flood 2014), top 53 bits."""
+    # Not inlined by numba: the draws of a reset are sequential (each advances the
+    # stream), so a call costs no vectorisation, LLVM still inlines it, and one copy
+    # is typed and lowered where the reset's kernels would each type their own.
     stream[0] += _GOLDEN_GAMMA
     return _unit_of_state(stream[0])
 
