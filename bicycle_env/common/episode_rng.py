@@ -119,7 +119,8 @@ def next_uniform(stream):
     SplitMix64 (Steele, Lea and Flood 2014), top 53 bits."""
     # Not inlined by numba: the draws of a reset are sequential (each advances the
     # stream), so a call costs no vectorisation, LLVM still inlines it, and one copy
-    # is typed and lowered where the reset's kernels would each type their own.
+    # is typed and lowered where the reset's kernels would each type their own
+    # (docs/performance.md, Cold compile).
     stream[0] += _GOLDEN_GAMMA
     return _unit_of_state(stream[0])
 

@@ -587,8 +587,10 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral
 
 @njit(cache=True, _nrt=False)
 def _reading_noise(key, count):
-    # counter_normal as one compiled function that the five readings call, rather than
-    # five inlined copies: the noisy pass stays scalar either way (libm's log and cos).
+    # counter_normal as one compiled function that the five readings call, so that
+    # numba types and lowers it once rather than five inlined copies; the noisy pass is
+    # scalar either way (libm's log and cos), and LLVM inlines the calls
+    # (docs/performance.md, Cold compile).
     return counter_normal(key, count)
 
 
