@@ -144,10 +144,12 @@ def counter_uniform(key, counter):
     return _unit_of_state(np.uint64(key) + (np.uint64(counter) + np.uint64(1)) * _GOLDEN_GAMMA)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def counter_normal(key, counter):
     """A standard normal draw from draws 2 counter and 2 counter + 1 of the stream of
     ``key`` (Box and Muller 1958: sqrt(-2 ln(1 - u1)) cos(2 pi u2))."""
+    # Not inlined by numba, as next_uniform: the noisy observation calls it five times
+    # in a pass that is scalar anyway (libm's log and cos), and LLVM inlines the calls.
     u1 = counter_uniform(key, 2.0 * counter)
     u2 = counter_uniform(key, 2.0 * counter + 1.0)
     return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)

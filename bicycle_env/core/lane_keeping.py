@@ -585,15 +585,6 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral
     obs[i, OB.speed_error] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
 
 
-@njit(cache=True, _nrt=False)
-def _reading_noise(key, count):
-    # counter_normal as one compiled function that the five readings call, so that
-    # numba types and lowers it once rather than five inlined copies; the noisy pass is
-    # scalar either way (libm's log and cos), and LLVM inlines the calls
-    # (docs/performance.md, Cold compile).
-    return counter_normal(key, count)
-
-
 @njit(cache=True)
 def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
@@ -604,15 +595,15 @@ def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_sc
         i = rows[j]
         key = actuations[i, ACT.noise_key]
         count = actuations[i, ACT.noise_count]
-        vx = buf[ROW.vx + j] + actuations[i, ACT.noise_vx] * _reading_noise(key, count)
-        vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * _reading_noise(key, count + 1.0)
-        r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * _reading_noise(key, count + 2.0)
+        vx = buf[ROW.vx + j] + actuations[i, ACT.noise_vx] * counter_normal(key, count)
+        vy = buf[ROW.vy + j] + actuations[i, ACT.noise_vy] * counter_normal(key, count + 1.0)
+        r = buf[ROW.yaw_rate + j] + actuations[i, ACT.noise_yaw_rate] * counter_normal(key, count + 2.0)
         actuations[i, ACT.noise_count] = count + N_NOISY
         lateral = buf[ROW.lateral_error + j]
         heading_error = buf[ROW.heading_error + j]
         if on_road:
-            lateral += actuations[i, ACT.noise_lateral_error] * _reading_noise(key, count + 3.0)
-            heading_error += actuations[i, ACT.noise_heading_error] * _reading_noise(key, count + 4.0)
+            lateral += actuations[i, ACT.noise_lateral_error] * counter_normal(key, count + 3.0)
+            heading_error += actuations[i, ACT.noise_heading_error] * counter_normal(key, count + 4.0)
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
 
 
