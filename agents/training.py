@@ -437,8 +437,6 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
             return make_training_env(env_id, n_envs, seed, vector, **task_kwargs)
     out: Path = args.out
     resuming = args.resume is not None
-    # A resumed run goes on with the network and settings its model.zip and config.json saved.
-    settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
     train_seed = args.seed + RESUME_SEED_OFFSET * args.resume_count
     # A terminal's Ctrl-C reaches every process of its group: SubprocVecEnv workers
     # started while SIGINT is ignored keep ignoring it, and this process stops them.
@@ -448,6 +446,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
     finally:
         signal.signal(signal.SIGINT, previous_handler)
     if resuming:
+        # The network and settings are those its model.zip and config.json saved.
         config = json.loads((out / CONFIG_FILE).read_text())
         config.setdefault("resumed_at", []).append(args.resumed_steps)
         venv = VecNormalize.load(str(out / VECNORMALIZE_FILE), venv)
@@ -455,6 +454,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         model = PPO.load(out / MODEL_FILE, env=venv, device="cpu", tensorboard_log=str(out / TB_DIR),
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
     else:
+        settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
         out.mkdir(parents=True, exist_ok=True)
         if args.force:
             shutil.rmtree(out / TB_DIR, ignore_errors=True)
