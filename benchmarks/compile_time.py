@@ -1,7 +1,7 @@
 """Cold compile: the CPU seconds each env id costs from an empty numba cache, and
 what compiles.
 
-    python benchmarks/compile_time.py [--ids ID ...] [--top 12] [--json runs/compile_time.json]
+    python benchmarks/compile_time.py [--ids ID ...] [--top 12] [--count] [--json runs/compile_time.json]
                                       [--table runs/compile_time.md]
 
 For each id, in a fresh process with an empty NUMBA_CACHE_DIR (a temporary folder,
@@ -18,6 +18,25 @@ The child uses the public API only (gym.make, gym.make_vec) and imports the
 ``bicycle_env`` of the working directory, so the same script measures an older
 commit's tree when run from that tree's root (``cd WORKTREE && python
 /path/to/benchmarks/compile_time.py``).
+
+``--count`` counts the compile's work instead of timing it. The CPU seconds swing by
+a quarter from one hour of a shared host to the next, more than most changes to the
+kernels move them; these counts do not depend on the host's speed. For the same code
+and the same numba and Python, the IR and the kernels come out the same on every run
+and every CPU, and the calls within about half a percent (0.5% between two runs of
+one tree here), so one run of each side is an A/B. For each id, in a fresh process
+with an empty numba cache and a fixed PYTHONHASHSEED, the first ``gym.make(ID)``,
+its reset and 3 steps run under cProfile:
+
+* **Python calls**: the function calls cProfile counts, nearly all of them numba's
+  typing, inlining and lowering (its Python side, about two thirds of the compile);
+* **LLVM IR [MB]**: the text of the LLVM modules numba hands to LLVM, each
+  function's own module as lowered plus each library's linked module before its
+  final optimisation (the other third, LLVM's, grows with it);
+* **kernels compiled**: numba's compilations (one per function and signature).
+
+The IR count wraps two methods of numba's ``CPUCodeLibrary`` (numba has no public
+hook for the IR it compiles); the child says so and stops if numba lacks them.
 """
 
 from __future__ import annotations
@@ -38,6 +57,8 @@ DEFAULT_IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 #: For the run-time estimate: CPU seconds of one id's cold and warm processes on the
 #: project's 2-core machine.
 ESTIMATE_S_PER_ID = 70.0
+#: The same for ``--count``'s one profiled process.
+ESTIMATE_COUNT_S_PER_ID = 70.0
 
 _CHILD = r"""
 import json, sys, time
@@ -76,6 +97,50 @@ print(json.dumps({"import_cpu_s": t_import - t0, "single_cpu_s": t_single - t_im
                   "vector_cpu_s": t_vector - t_single, "compiles": own}))
 """
 
+_COUNT_CHILD = r"""
+import cProfile, io, json, pstats, sys
+from numba.core import codegen, event
+
+library = codegen.CPUCodeLibrary
+for name in ("add_ir_module", "_optimize_final_module"):
+    if not hasattr(library, name):
+        sys.exit(f"numba {__import__('numba').__version__} has no CPUCodeLibrary.{name}: the IR count needs it")
+ir_chars = [0]
+add_ir_module = library.add_ir_module
+optimize_final_module = library._optimize_final_module
+
+def counted_add_ir_module(self, ir_module):
+    ir_chars[0] += len(str(ir_module))
+    return add_ir_module(self, ir_module)
+
+def counted_optimize_final_module(self):
+    ir_chars[0] += len(str(self._final_module))
+    return optimize_final_module(self)
+
+library.add_ir_module = counted_add_ir_module
+library._optimize_final_module = counted_optimize_final_module
+compiles = [0]
+class Count(event.Listener):
+    def on_start(self, ev):
+        compiles[0] += 1
+    def on_end(self, ev):
+        pass
+event.register("numba:compile", Count())
+
+import gymnasium as gym
+import bicycle_env
+profile = cProfile.Profile()
+profile.enable()
+env = gym.make(sys.argv[1])
+env.reset(seed=0)
+for _ in range(3):
+    env.step(env.action_space.sample())
+profile.disable()
+calls = pstats.Stats(profile, stream=io.StringIO()).total_calls
+print(json.dumps({"python_calls": calls, "llvm_ir_chars": ir_chars[0], "compiles": compiles[0],
+                  "package": bicycle_env.__file__}))
+"""
+
 
 def measure(env_id: str) -> dict:
     """The cold and the warm process of ``env_id`` (see the module docstring)."""
@@ -89,6 +154,25 @@ def measure(env_id: str) -> dict:
                 raise SystemExit(f"{PROG}: the {label} run of {env_id} failed:\n{done.stderr}")
             out[label] = json.loads(done.stdout.splitlines()[-1])
     return out
+
+
+def count(env_id: str) -> dict:
+    """The counts of ``env_id``'s cold first single env (``--count``)."""
+    with tempfile.TemporaryDirectory() as cache:
+        # A fixed hash seed: set and dict orders inside numba then repeat, and so do the counts.
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONHASHSEED": "0"}
+        done = subprocess.run([sys.executable, "-c", _COUNT_CHILD, env_id], env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{PROG}: the counted run of {env_id} failed:\n{done.stderr}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def count_table_lines(results: dict) -> list[str]:
+    lines = ["| id | Python calls [millions] | LLVM IR [MB] | kernels compiled |", "|---|---:|---:|---:|"]
+    for env_id, run in results.items():
+        lines.append(machine.markdown_row([f"`{env_id}`", f"{run['python_calls'] / 1e6:.2f}",
+                                           f"{run['llvm_ir_chars'] / 1e6:.2f}", str(run["compiles"])]))
+    return lines
 
 
 def table_lines(results: dict, top: int) -> list[str]:
@@ -112,6 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     parser.add_argument("--ids", nargs="+", default=list(DEFAULT_IDS), help="env ids to measure")
     parser.add_argument("--top", type=positive_int, default=12, help="functions listed per id")
+    parser.add_argument("--count", action="store_true",
+                        help="count the first single env's Python calls and LLVM IR instead of timing it")
     parser.add_argument("--json", type=output_file, default=None, help="write the results here")
     parser.add_argument("--table", type=output_file, default=Path("runs/compile_time.md"),
                         help="write the Markdown table here")
@@ -120,10 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> None:
     args = build_parser().parse_args(argv)
-    block = machine.start(PROG, ESTIMATE_S_PER_ID * len(args.ids), argv)
-    results = {env_id: measure(env_id) for env_id in args.ids}
+    per_id = ESTIMATE_COUNT_S_PER_ID if args.count else ESTIMATE_S_PER_ID
+    block = machine.start(PROG, per_id * len(args.ids), argv)
+    results = {env_id: (count if args.count else measure)(env_id) for env_id in args.ids}
     machine.finish(block)
-    lines = table_lines(results, args.top)
+    lines = count_table_lines(results) if args.count else table_lines(results, args.top)
     print("\n".join(lines))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -203,3 +203,16 @@ def test_the_classical_agents_episodes_are_those_of_the_docs_on_this_cpu(eval_js
 def test_a_main_called_with_arguments_records_them_as_the_command():
     block = machine.machine_block("benchmarks/x.py", 1.0, ["--steps", "10"])
     assert block["command"] == "python benchmarks/x.py --steps 10"
+
+
+def test_the_compile_count_table_gives_millions_of_calls_and_megabytes_of_ir():
+    import compile_time
+
+    lines = compile_time.count_table_lines({"BicyclePlanar-v0": {
+        "python_calls": 89_370_000, "llvm_ir_chars": 14_420_000, "compiles": 63}})
+    assert lines[-1] == "| `BicyclePlanar-v0` | 89.37 | 14.42 | 63 |"
+    assert compile_time.build_parser().parse_args(["--count"]).count
+    # The child's counters wrap numba methods that must exist, or it stops saying so.
+    from numba.core import codegen
+    assert all(hasattr(codegen.CPUCodeLibrary, name) for name in ("add_ir_module", "_optimize_final_module"))
+    assert "add_ir_module" in compile_time._COUNT_CHILD and "_optimize_final_module" in compile_time._COUNT_CHILD
