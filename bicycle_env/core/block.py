@@ -23,7 +23,7 @@ at no cost to the loops. The single env runs the same kernels on a block of one.
 
 from __future__ import annotations
 
-from numba import njit
+from numba import literally, njit
 
 from ..vehicle.dynamics import (
     HELD_INPUT_NAMES,
@@ -195,12 +195,18 @@ def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
         buf[yaw_row + j] = buf[ROW.yaw + j]
 
 
-@njit(cache=True, inline="always")
+# Compiled on its own, not inlined into its caller: numba's inliner copies a callee's
+# IR block by block, each block with the callee's whole scope, so a loop this large
+# cost more to inline than to compile once (docs/performance.md, Cold compile).
+@njit(cache=True, error_model="numpy")
 def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
     """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of slots
     0..m-1 under their held inputs (the substeps of dynamics.rk4_advance); the (vx,
     vy, yaw) rows at the start and middle of the period are kept for
-    road_kernels.advance_road_block."""
+    road_kernels.advance_road_block. The model codes are compile-time constants, as
+    the phases' (core.lane_keeping)."""
+    literally(tire_model)
+    literally(slip_model)
     h = dt / substeps
     _copy_road_drive_rows(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
     for i in range(substeps):

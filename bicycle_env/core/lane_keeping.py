@@ -278,31 +278,10 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # Scalar work per slot (the record, the road searches, exp) sits in plain loops; the
 # arithmetic phases run in loops that LLVM vectorises, specialised on the tire and
 # slip models by vehicle_phase/forces_phase. A phase called once per block (scoring,
-# the info values, the preview, the road coordinates) is a function of its own, not
-# inlined: one call per block is nothing beside the block's loops, and each kernel
-# compiles faster in smaller pieces, the shared ones once (docs/performance.md).
-
-@njit(cache=True, inline="always")
-def _forces_block(buf, m, tire_model, slip_model):
-    for j in range(m):
-        held = held_at(buf, j)
-        p = vehicle_at(buf, j)
-        vx = buf[ROW.vx + j]
-        vy = buf[ROW.vy + j]
-        r = buf[ROW.yaw_rate + j]
-        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
-        accelerations = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)
-        buf[ROW.ay + j] = accelerations[3]
-        buf[ROW.ax + j] = accelerations[4]
-        drag, rolling = resistance_forces(vx, p)
-        buf[ROW.sideslip + j] = body_sideslip(vx, vy)
-        buf[ROW.drag_force + j] = drag
-        buf[ROW.rolling_resistance_force + j] = rolling
-        buf[ROW.alpha_front + j] = alpha_f
-        buf[ROW.alpha_rear + j] = alpha_r
-        buf[ROW.fy_front + j] = fy_f
-        buf[ROW.fy_rear + j] = fy_r
-
+# the info values, the preview, the road coordinates, the RK4 loop, the held inputs)
+# is a function of its own, not inlined: one call per block is nothing beside the
+# block's loops, and each kernel compiles faster in smaller pieces, the shared ones
+# once (docs/performance.md).
 
 # One compiled copy of each arithmetic phase per model pair: numba.literally makes the
 # model codes compile-time constants, so that only their tire and slip-angle forms are
@@ -317,7 +296,7 @@ def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps):
     literally(slip_model)
     if _any_load_transfer(buf, m):
         _axle_loads_block(buf, m, tire_model, slip_model)
-    held_inputs_block(buf, m, tire_model)
+    _held_inputs_block_of_model(buf, m, tire_model)
     advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
 
 
@@ -351,7 +330,24 @@ def _axle_loads_block(buf, m, tire_model, slip_model):
 def _forces_block_of_models(buf, m, tire_model, slip_model):
     literally(tire_model)
     literally(slip_model)
-    _forces_block(buf, m, tire_model, slip_model)
+    for j in range(m):
+        held = held_at(buf, j)
+        p = vehicle_at(buf, j)
+        vx = buf[ROW.vx + j]
+        vy = buf[ROW.vy + j]
+        r = buf[ROW.yaw_rate + j]
+        alpha_f, alpha_r, fy_f, fy_r = axle_lateral_forces(vx, vy, r, held, p, tire_model, slip_model)
+        accelerations = body_accelerations(vx, vy, r, held, p, tire_model, slip_model)
+        buf[ROW.ay + j] = accelerations[3]
+        buf[ROW.ax + j] = accelerations[4]
+        drag, rolling = resistance_forces(vx, p)
+        buf[ROW.sideslip + j] = body_sideslip(vx, vy)
+        buf[ROW.drag_force + j] = drag
+        buf[ROW.rolling_resistance_force + j] = rolling
+        buf[ROW.alpha_front + j] = alpha_f
+        buf[ROW.alpha_rear + j] = alpha_r
+        buf[ROW.fy_front + j] = fy_f
+        buf[ROW.fy_rear + j] = fy_r
 
 
 @njit(cache=True, error_model="numpy")
