@@ -22,21 +22,23 @@ commit's tree when run from that tree's root (``cd WORKTREE && python
 ``--count`` counts the compile's work instead of timing it. The CPU seconds swing by
 a quarter from one hour of a shared host to the next, more than most changes to the
 kernels move them; these counts do not depend on the host's speed. For the same code
-and the same numba and Python, the IR and the kernels come out the same on every run
-and every CPU, and the calls within about half a percent (0.5% between two runs of
-one tree here), so one run of each side is an A/B. For each id, in a fresh process
-with an empty numba cache and a fixed PYTHONHASHSEED, the first ``gym.make(ID)``,
-its reset and 3 steps run under cProfile:
+and the same numba and Python on one host, they come out the same on every run, so
+one run of each side is an A/B. For each id, in a fresh process with an empty numba
+cache, a fixed PYTHONHASHSEED and, where ``setarch -R`` runs (Linux), fixed
+addresses (without them the calls differ by up to 3% between runs), the first
+``gym.make(ID)``, its reset and 3 steps run under cProfile:
 
 * **Python calls**: the function calls cProfile counts, nearly all of them numba's
-  typing, inlining and lowering (its Python side, about two thirds of the compile);
+  typing, inlining and lowering (its Python side);
 * **LLVM IR [MB]**: the text of the LLVM modules numba hands to LLVM, each
-  function's own module as lowered plus each library's linked module before its
-  final optimisation (the other third, LLVM's, grows with it);
+  function's own module as lowered (the text numba parses) plus each library's
+  linked module before its final optimisation (LLVM's side grows with it);
 * **kernels compiled**: numba's compilations (one per function and signature).
 
-The IR count wraps two methods of numba's ``CPUCodeLibrary`` (numba has no public
-hook for the IR it compiles); the child says so and stops if numba lacks them.
+The IR count wraps llvmlite's ``parse_assembly`` and a method of numba's
+``CPUCodeLibrary`` (numba has no public hook for the IR it compiles), neither adding
+a Python call to the count; the child says so and stops if numba lacks them.
+``--count`` writes its table to runs/compile_work.md unless ``--table`` is given.
 """
 
 from __future__ import annotations
@@ -44,6 +46,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -57,8 +61,6 @@ DEFAULT_IDS = ("BicyclePlanar-v0", "BicyclePlanarNonlinear-v0")
 #: For the run-time estimate: CPU seconds of one id's cold and warm processes on the
 #: project's 2-core machine.
 ESTIMATE_S_PER_ID = 70.0
-#: The same for ``--count``'s one profiled process.
-ESTIMATE_COUNT_S_PER_ID = 70.0
 
 _CHILD = r"""
 import json, sys, time
@@ -99,25 +101,28 @@ print(json.dumps({"import_cpu_s": t_import - t0, "single_cpu_s": t_single - t_im
 
 _COUNT_CHILD = r"""
 import cProfile, io, json, pstats, sys
+import llvmlite.binding as llvm
 from numba.core import codegen, event
 
 library = codegen.CPUCodeLibrary
-for name in ("add_ir_module", "_optimize_final_module"):
-    if not hasattr(library, name):
-        sys.exit(f"numba {__import__('numba').__version__} has no CPUCodeLibrary.{name}: the IR count needs it")
+if not hasattr(library, "_optimize_final_module") or codegen.ll is not llvm:
+    sys.exit(f"numba {__import__('numba').__version__} lacks CPUCodeLibrary._optimize_final_module or "
+             "llvmlite.binding as codegen.ll: the IR count needs them")
 ir_chars = [0]
-add_ir_module = library.add_ir_module
+parse_assembly = llvm.parse_assembly
 optimize_final_module = library._optimize_final_module
 
-def counted_add_ir_module(self, ir_module):
-    ir_chars[0] += len(str(ir_module))
-    return add_ir_module(self, ir_module)
+def counted_parse_assembly(text, *args, **kwargs):
+    # The text numba already made: its length adds no Python call.
+    ir_chars[0] += len(text)
+    return parse_assembly(text, *args, **kwargs)
 
 def counted_optimize_final_module(self):
+    # str() of an LLVM module is LLVM's printer, one call.
     ir_chars[0] += len(str(self._final_module))
     return optimize_final_module(self)
 
-library.add_ir_module = counted_add_ir_module
+llvm.parse_assembly = counted_parse_assembly
 library._optimize_final_module = counted_optimize_final_module
 compiles = [0]
 class Count(event.Listener):
@@ -142,36 +147,51 @@ print(json.dumps({"python_calls": calls, "llvm_ir_chars": ir_chars[0], "compiles
 """
 
 
+def _run_child(script: str, env_id: str, cache: str, label: str, extra_env: dict | None = None,
+               prefix: tuple[str, ...] = ()) -> dict:
+    # One child process of ``script`` for ``env_id`` with numba's cache in ``cache``
+    # (run under ``prefix``, a launcher such as setarch): its last line of stdout, as JSON.
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache, **(extra_env or {})}
+    done = subprocess.run([*prefix, sys.executable, "-c", script, env_id], env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"{PROG}: the {label} run of {env_id} failed:\n{done.stderr}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
 def measure(env_id: str) -> dict:
     """The cold and the warm process of ``env_id`` (see the module docstring)."""
-    out = {}
     with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        for label in ("empty cache", "filled cache"):
-            done = subprocess.run([sys.executable, "-c", _CHILD, env_id], env=env, capture_output=True,
-                                  text=True)
-            if done.returncode != 0:
-                raise SystemExit(f"{PROG}: the {label} run of {env_id} failed:\n{done.stderr}")
-            out[label] = json.loads(done.stdout.splitlines()[-1])
-    return out
+        return {label: _run_child(_CHILD, env_id, cache, label) for label in ("empty cache", "filled cache")}
+
+
+def fixed_address_launcher() -> tuple[str, ...]:
+    """``setarch ARCH -R`` where it runs (Linux), else nothing: the child's addresses are
+    then the same from run to run. numba orders some of its work by objects' ids, so
+    with randomised addresses the calls differ by a few percent between runs."""
+    launcher = ("setarch", platform.machine(), "-R")
+    if shutil.which("setarch") is None:
+        return ()
+    done = subprocess.run([*launcher, sys.executable, "-c", "pass"], capture_output=True)
+    return launcher if done.returncode == 0 else ()
 
 
 def count(env_id: str) -> dict:
     """The counts of ``env_id``'s cold first single env (``--count``)."""
+    launcher = fixed_address_launcher()
     with tempfile.TemporaryDirectory() as cache:
-        # A fixed hash seed: set and dict orders inside numba then repeat, and so do the counts.
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONHASHSEED": "0"}
-        done = subprocess.run([sys.executable, "-c", _COUNT_CHILD, env_id], env=env, capture_output=True, text=True)
-    if done.returncode != 0:
-        raise SystemExit(f"{PROG}: the counted run of {env_id} failed:\n{done.stderr}")
-    return json.loads(done.stdout.splitlines()[-1])
+        # A fixed hash seed and fixed addresses: set and dict orders inside numba then
+        # repeat, and so do the counts.
+        run = _run_child(_COUNT_CHILD, env_id, cache, "counted", {"PYTHONHASHSEED": "0"}, launcher)
+    return {**run, "fixed_addresses": bool(launcher)}
 
 
 def count_table_lines(results: dict) -> list[str]:
-    lines = ["| id | Python calls [millions] | LLVM IR [MB] | kernels compiled |", "|---|---:|---:|---:|"]
+    lines = ["| id | Python calls [millions] | LLVM IR [MB] | kernels compiled | fixed addresses |",
+             "|---|---:|---:|---:|---|"]
     for env_id, run in results.items():
         lines.append(machine.markdown_row([f"`{env_id}`", f"{run['python_calls'] / 1e6:.2f}",
-                                           f"{run['llvm_ir_chars'] / 1e6:.2f}", str(run["compiles"])]))
+                                           f"{run['llvm_ir_chars'] / 1e6:.2f}", str(run["compiles"]),
+                                           "yes" if run.get("fixed_addresses") else "no"]))
     return lines
 
 
@@ -199,15 +219,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--count", action="store_true",
                         help="count the first single env's Python calls and LLVM IR instead of timing it")
     parser.add_argument("--json", type=output_file, default=None, help="write the results here")
-    parser.add_argument("--table", type=output_file, default=Path("runs/compile_time.md"),
-                        help="write the Markdown table here")
+    parser.add_argument("--table", type=output_file, default=None,
+                        help="write the Markdown table here (default: runs/compile_time.md, with --count "
+                             "runs/compile_work.md)")
     return parser
 
 
 def main(argv=None) -> None:
     args = build_parser().parse_args(argv)
-    per_id = ESTIMATE_COUNT_S_PER_ID if args.count else ESTIMATE_S_PER_ID
-    block = machine.start(PROG, per_id * len(args.ids), argv)
+    # One profiled process per id takes about as long as the cold and warm ones.
+    block = machine.start(PROG, ESTIMATE_S_PER_ID * len(args.ids), argv)
     results = {env_id: (count if args.count else measure)(env_id) for env_id in args.ids}
     machine.finish(block)
     lines = count_table_lines(results) if args.count else table_lines(results, args.top)
@@ -215,7 +236,8 @@ def main(argv=None) -> None:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": block, "results": results}, indent=2) + "\n")
-    machine.write_table(args.table, block, lines)
+    table = args.table or Path("runs/compile_work.md" if args.count else "runs/compile_time.md")
+    machine.write_table(table, block, lines)
 
 
 if __name__ == "__main__":

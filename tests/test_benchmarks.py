@@ -209,10 +209,11 @@ def test_the_compile_count_table_gives_millions_of_calls_and_megabytes_of_ir():
     import compile_time
 
     lines = compile_time.count_table_lines({"BicyclePlanar-v0": {
-        "python_calls": 89_370_000, "llvm_ir_chars": 14_420_000, "compiles": 63}})
-    assert lines[-1] == "| `BicyclePlanar-v0` | 89.37 | 14.42 | 63 |"
+        "python_calls": 89_370_000, "llvm_ir_chars": 14_420_000, "compiles": 63, "fixed_addresses": True}})
+    assert lines[-1] == "| `BicyclePlanar-v0` | 89.37 | 14.42 | 63 | yes |"
     assert compile_time.build_parser().parse_args(["--count"]).count
-    # The child's counters wrap numba methods that must exist, or it stops saying so.
+    # The child's IR counter wraps what numba parses and optimises: these must exist,
+    # or the child stops saying so.
+    import llvmlite.binding
     from numba.core import codegen
-    assert all(hasattr(codegen.CPUCodeLibrary, name) for name in ("add_ir_module", "_optimize_final_module"))
-    assert "add_ir_module" in compile_time._COUNT_CHILD and "_optimize_final_module" in compile_time._COUNT_CHILD
+    assert hasattr(codegen.CPUCodeLibrary, "_optimize_final_module") and codegen.ll is llvmlite.binding

@@ -36,6 +36,7 @@ def test_a_layout_is_read_only():
     (("a", "b", "a"), "repeated"),
     (("a", "_fields"), "leading underscore"),
     (("a", "not a name"), "identifiers"),
+    (("a", "class"), "keywords"),
 ])
 def test_bad_names_are_refused_naming_them(names, message):
     with pytest.raises(ValueError, match=message):
@@ -62,7 +63,7 @@ def test_an_unknown_field_fails_to_compile():
     def read_missing(buf):
         return buf[ABC.d]
 
-    with pytest.raises(TypingError, match="d"):
+    with pytest.raises(TypingError, match=r"attribute 'd'"):
         read_missing(np.zeros(12))
 
 

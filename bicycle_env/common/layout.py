@@ -9,12 +9,13 @@ Adding a name is then a one-place change, and no index is counted by hand.
 In compiled code a layout has a type of its own, :class:`LayoutType`, whose fields
 lower to integer constants and which holds no data. numba would type a named tuple as a
 tuple of ints and build the whole tuple (a hundred fields for the block rows) as a
-constant at every use, with a reference-count walk over its fields: each
-``buf[ROW.vx + j]`` then cost milliseconds of compile time (docs/performance.md,
-"Cold compile").
+constant at every use, with a reference-count walk over its fields, which made each
+``buf[ROW.vx + j]`` costly to compile (docs/performance.md, "Cold compile").
 """
 
 from __future__ import annotations
+
+import keyword
 
 from numba.core import types
 from numba.core.imputils import lower_constant
@@ -65,8 +66,9 @@ def _layout_field(context, builder, ty, value, attr):
 class Layout:
     """Named offsets into a flat array, made by :func:`index_of`: read-only integer
     attributes, iterated (and ``len``) in the order of the names, ``_fields`` the
-    names, as a named tuple has them. Not a tuple: numba's parallel array analysis
-    takes any global tuple of ints for an array shape."""
+    names, as a named tuple has them; no indexing, ``_asdict`` or equality, which no
+    caller needs. Not a tuple: numba's parallel array analysis takes any global tuple
+    of ints for an array shape."""
 
     def __init__(self, typename: str, names: tuple[str, ...], offsets: tuple[int, ...]):
         for name, offset in zip(names, offsets):
@@ -100,7 +102,8 @@ def index_of(names: tuple[str, ...], typename: str, stride: int = 1, start: int 
     """A :class:`Layout` whose field ``names[k]`` holds ``start + k * stride``."""
     if len(set(names)) != len(names):
         raise ValueError(f"{typename}: repeated names in {names}")
-    bad = [name for name in names if not name.isidentifier() or name.startswith("_")]
+    bad = [name for name in names if not name.isidentifier() or keyword.iskeyword(name) or name.startswith("_")]
     if bad:
-        raise ValueError(f"{typename}: names must be identifiers without a leading underscore, got {bad}")
+        raise ValueError(f"{typename}: names must be identifiers, not keywords, without a leading underscore, "
+                         f"got {bad}")
     return Layout(typename, tuple(names), tuple(range(start, start + stride * len(names), stride)))
