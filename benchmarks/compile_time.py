@@ -20,7 +20,7 @@ commit's tree when run from that tree's root (``cd WORKTREE && python
 /path/to/benchmarks/compile_time.py``).
 
 ``--count`` counts the compile's work instead of timing it. The CPU seconds swing by
-a quarter from one hour of a shared host to the next, more than most changes to the
+up to 60% from one hour of a shared host to the next, more than most changes to the
 kernels move them; these counts do not depend on the host's speed. For the same code
 and the same numba and Python on one host, they come out the same on every run, so
 one run of each side is an A/B. For each id, in a fresh process with an empty numba
@@ -44,6 +44,7 @@ a Python call to the count; the child says so and stops if numba lacks them.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -164,10 +165,12 @@ def measure(env_id: str) -> dict:
         return {label: _run_child(_CHILD, env_id, cache, label) for label in ("empty cache", "filled cache")}
 
 
+@functools.cache
 def fixed_address_launcher() -> tuple[str, ...]:
     """``setarch ARCH -R`` where it runs (Linux), else nothing: the child's addresses are
     then the same from run to run. numba orders some of its work by objects' ids, so
-    with randomised addresses the calls differ by a few percent between runs."""
+    with randomised addresses the calls differ by a few percent between runs. Probed
+    once per process."""
     launcher = ("setarch", platform.machine(), "-R")
     if shutil.which("setarch") is None:
         return ()
