@@ -24,8 +24,11 @@ from bicycle_env.core.block import BLOCK_SIZE, BUFFER_SIZE, ROW
 from bicycle_env.roads.road import Road
 from bicycle_env.core.road_kernels import (
     RoadStack,
+    centreline_in,
     curvature_in,
     curvatures_ahead_in,
+    load_centreline_window,
+    lookup_centreline_block,
     preview_curvatures_block,
 )
 from bicycle_env.envs.spec import LaneKeepingSpec
@@ -227,19 +230,31 @@ def test_preview_walk_gives_curvature_in_bits_at_every_point():
 
 
 @njit
+def _block_scratch():
+    # A block buffer and its rows and cursors.
+    return np.zeros(BUFFER_SIZE), np.empty(BLOCK_SIZE, dtype=np.int64), np.empty(BLOCK_SIZE, dtype=np.int64)
+
+
+@njit
+def _gather_block(lo, m, s, cursors, s_row, buf, rows, block_cursors):
+    # Vehicles lo..lo+m-1 into the slots of a block: their rows, cursors and s (into
+    # row s_row of buf).
+    for j in range(m):
+        rows[j] = lo + j
+        block_cursors[j] = cursors[lo + j]
+        buf[s_row + j] = s[lo + j]
+
+
+@njit
 def _preview_blocks(roads, s, kappa_at_s, cursors, distances, scale, obs, within):
     # preview_curvatures_block over the vehicles in blocks of BLOCK_SIZE (the last one
     # partial); ``within`` gets each vehicle's preview_within row.
-    buf = np.zeros(BUFFER_SIZE)
-    rows = np.empty(BLOCK_SIZE, dtype=np.int64)
-    block_cursors = np.empty(BLOCK_SIZE, dtype=np.int64)
+    buf, rows, block_cursors = _block_scratch()
     n = s.shape[0]
     for lo in range(0, n, BLOCK_SIZE):
         m = min(BLOCK_SIZE, n - lo)
+        _gather_block(lo, m, s, cursors, ROW.s, buf, rows, block_cursors)
         for j in range(m):
-            rows[j] = lo + j
-            block_cursors[j] = cursors[lo + j]
-            buf[ROW.s + j] = s[lo + j]
             buf[ROW.curvature + j] = kappa_at_s[lo + j]
         preview_curvatures_block(buf, m, rows, roads, block_cursors, distances, 0, distances.shape[0], scale, obs, 3)
         for j in range(m):
@@ -292,6 +307,80 @@ def test_block_preview_gives_curvature_in_bits_at_every_point():
         dense = (road_index == len(shapes) - 1) & (s < ends - 100.0)
         assert within[generated].all() == (distances.max() < 100.0) and generated.sum() > 100
         assert not within[dense].any() and dense.sum() > 50
+
+
+@njit
+def _lookup_blocks(roads, s, window_cursors, kappa, heading, cursors, within):
+    # lookup_centreline_block at s over the vehicles in blocks of BLOCK_SIZE (the last
+    # one partial), its window loaded at window_cursors; ``within`` gets each vehicle's
+    # lookup_within row.
+    buf, rows, block_cursors = _block_scratch()
+    n = s.shape[0]
+    for lo in range(0, n, BLOCK_SIZE):
+        m = min(BLOCK_SIZE, n - lo)
+        _gather_block(lo, m, s, window_cursors, ROW.s_stage, buf, rows, block_cursors)
+        load_centreline_window(buf, m, rows, roads, block_cursors)
+        lookup_centreline_block(buf, m, rows, roads, block_cursors, ROW.s_stage, False)
+        for j in range(m):
+            kappa[lo + j] = buf[ROW.curvature + j]
+            heading[lo + j] = buf[ROW.road_heading + j]
+            cursors[lo + j] = block_cursors[j]
+            within[lo + j] = buf[ROW.lookup_within + j]
+
+
+def test_block_lookup_gives_centreline_in_bits_and_interval_at_every_point():
+    # The block lookup (a select between the window's two intervals, vectorised over
+    # the slots; the walk for the points outside the window) against centreline_in
+    # from the same cursor (curvature, heading and knot interval, to the bit) on a stack of roads mixed in
+    # each block: generated roads, a curvature step, sloped end intervals, a repeated
+    # first knot whose second curvature is -0.0, a repeated last knot, a road of two
+    # knots, and knots every metre; with the window a few metres behind the point (as
+    # in a step), at a random interval, before the start, beyond the end, on knots,
+    # and at NaN.
+    rng = np.random.default_rng(11)
+    shapes = [Road.random(np.random.default_rng(k), length=1500.0, design_speed=20.0).profile for k in range(4)]
+    shapes.append(np.array([[0.0, 40.0, 40.0, 90.0, 140.0], [0.0, 0.0, 0.02, 0.02, -0.01], [0.0, 0.1, 0.2, 0.3, 0.4]]))
+    shapes.append(np.array([[0.0, 50.0, 100.0], [0.01, -0.01, 0.015], [0.5, 0.0, 0.25]]))
+    shapes.append(np.array([[0.0, 0.0, 50.0, 100.0], [0.01, -0.0, 0.02, 0.0], [0.0, 0.0, 0.3, 1.0]]))
+    shapes.append(np.array([[0.0, 50.0, 100.0, 100.0], [0.0, 0.01, 0.02, -0.005], [0.0, 0.25, 1.0, 1.0]]))
+    shapes.append(np.array([[0.0, 80.0], [0.01, 0.01], [0.2, 1.0]]))
+    dense_s = np.arange(0.0, 301.0)
+    shapes.append(np.array([dense_s, 0.01 * np.sin(dense_s / 7.0), 0.001 * dense_s]))
+    n_knots = np.array([p.shape[1] for p in shapes], dtype=np.int64)
+    profiles = np.zeros((len(shapes), 3, n_knots.max()))
+    for r, p in enumerate(shapes):
+        profiles[r, :, :p.shape[1]] = p
+    n = 4000
+    road_index = rng.integers(0, len(shapes), n)
+    ends = profiles[road_index, 0, n_knots[road_index] - 1]
+    s = rng.uniform(-30.0, ends + 30.0)
+    s[:60] = profiles[road_index[:60], 0, rng.integers(0, 2, 60)]  # on knots, the first ones too
+    s[60:80] = ends[60:80]
+    s[80:90] = np.nan
+    window_cursors = np.empty(n, dtype=np.int64)
+    expected = np.empty((n, 3))
+    for i in range(n):
+        r = road_index[i]
+        if i % 5 == 4:  # a window anywhere on the road
+            window_cursors[i] = int(rng.integers(0, n_knots[r] - 1))
+        else:  # at a point a few metres behind, as a step's start
+            window_cursors[i] = centreline_in(profiles, r, n_knots[r], s[i] - rng.uniform(0.0, 4.0),
+                                              int(rng.integers(0, n_knots[r])))[2]
+        expected[i] = centreline_in(profiles, r, n_knots[r], s[i], window_cursors[i])
+    roads = RoadStack(road_index, profiles, n_knots, np.zeros((1, 4, 2)), np.zeros((1, 6)), np.zeros((1, 2, 2)))
+    kappa, heading, within = np.empty(n), np.empty(n), np.empty(n)
+    cursors = np.empty(n, dtype=np.int64)
+    _lookup_blocks(roads, s, window_cursors, kappa, heading, cursors, within)
+    np.testing.assert_array_equal(kappa.view(np.int64), expected[:, 0].view(np.int64))  # to the bit
+    np.testing.assert_array_equal(heading.view(np.int64), expected[:, 1].view(np.int64))
+    np.testing.assert_array_equal(cursors, expected[:, 2].astype(np.int64))
+    # Both forms ran: most points a few metres past a generated road's window start
+    # lie within it; points beyond a road's end, at NaN and on the dense road far
+    # from the window do not.
+    generated = (road_index < 4) & (np.arange(n) % 5 != 4) & (s > 0.0) & (s < ends)
+    assert within[generated].mean() > 0.95 and generated.sum() > 1000
+    assert not within[s >= ends].any() and not within[80:90].any()
+    assert within[(road_index == len(shapes) - 1) & (np.arange(n) % 5 == 4)].mean() < 0.2
 
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])

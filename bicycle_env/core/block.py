@@ -44,6 +44,12 @@ from ..vehicle.params import N_PARAMS, PARAM_NAMES, VehicleRow
 #: that reaches further is taken point by point.
 PREVIEW_INTERVALS = 4
 
+#: The knot intervals the centreline lookups' vectorised form covers
+#: (road_kernels.lookup_centreline_block, written out for this many): the one holding s
+#: at the start of a step and the next. A step moves s by a few metres, and a generated
+#: road's knots lie 20 m or more apart; a lookup beyond them is taken by the walk.
+LOOKUP_INTERVALS = 2
+
 #: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
 #: 44 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
 #: 64-vehicle blocks also split 4096 vehicles into 64 blocks for the threads' tasks.
@@ -84,6 +90,16 @@ BLOCK_ROWS = (
     + tuple(f"preview_knot_curvature_{t}" for t in range(PREVIEW_INTERVALS + 1))
     + tuple(f"preview_slope_{t}" for t in range(PREVIEW_INTERVALS))
     + ("preview_road_end", "preview_road_start", "preview_within", "preview_entry")
+    # the centreline lookups' window (road_kernels.load_centreline_window): the knot
+    # interval it starts at (as a float), the arc length [m] and curvature [1/m] of
+    # LOOKUP_INTERVALS + 1 knots from there (those past the road's last knot read as
+    # the last) and the heading [rad] at the start of each interval; a lookup's point
+    # [m], whether it lies within the window (1.0) and the interval it found
+    + ("lookup_window_start",)
+    + tuple(f"lookup_knot_s_{t}" for t in range(LOOKUP_INTERVALS + 1))
+    + tuple(f"lookup_knot_curvature_{t}" for t in range(LOOKUP_INTERVALS + 1))
+    + tuple(f"lookup_knot_heading_{t}" for t in range(LOOKUP_INTERVALS))
+    + ("lookup_point", "lookup_within", "lookup_cursor")
     # the vehicle (params.PARAM_NAMES)
     + PARAM_NAMES
     # the body longitudinal acceleration [m/s^2] that the next step's axle loads follow

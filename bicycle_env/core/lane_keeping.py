@@ -65,6 +65,7 @@ from .road_kernels import (
     knot_interval_at,
     lane_in,
     lap_position,
+    load_centreline_window,
     lookup_centreline_block,
     preview_curvatures_block,
 )
@@ -704,11 +705,24 @@ def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
     num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
     copy), a key at a time: a vehicle's values lie a whole row of the info array apart,
-    and a key at a time writes each row's part of the block in one run."""
-    for k in range(INFO_ROWS.shape[0]):
-        row = INFO_ROWS[k]
-        for j in range(m):
-            info[k, rows[j]] = buf[row + j]
+    and a key at a time writes each row's part of the block in one run.
+
+    A step's rows are the block's less its resets, which come in runs of consecutive
+    rows; each run is copied as a contiguous range, which vectorises. Its offsets are
+    unsigned, so that numba adds no wraparound test for negative indices, which would
+    keep the copy scalar."""
+    start = 0
+    while start < m:
+        end = start + 1
+        while end < m and rows[end] == rows[start] + (end - start):
+            end += 1
+        first_column = np.uint64(rows[start])
+        length = np.uint64(end - start)
+        for k in range(INFO_ROWS.shape[0]):
+            first_slot = np.uint64(INFO_ROWS[k] + start)
+            for t in range(length):
+                info[k, first_column + t] = buf[first_slot + t]
+        start = end
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -927,6 +941,8 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
             s = buf[ROW.s + j]
             cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
             buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
+    elif on_road:
+        load_centreline_window(buf, m, rows, roads, cursors)
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
     _no_reward(buf, m)

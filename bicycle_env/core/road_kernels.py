@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..roads.road import Road, frenet_rates
-from .block import BLOCK_SIZE, PREVIEW_INTERVALS, ROW
+from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW
 from ..common.layout import index_of
 
 #: Rows of a RoadStack's lane table: knot s [m], distance to the left edge [m, + left],
@@ -250,12 +250,61 @@ def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
 # The RK4 step of (s, e) for slots 0..m-1 of a block buffer (core.block),
 # driven by the vehicle rows that advance_vehicle_block keeps.
 
+# The lookup window's rows of slot j: knot t's arc length and curvature, and the
+# heading at the start of interval t.
+_WINDOW_S = ROW.lookup_knot_s_0
+_WINDOW_CURVATURE = ROW.lookup_knot_curvature_0
+_WINDOW_HEADING = ROW.lookup_knot_heading_0
+# lookup_centreline_block selects between the window's intervals in one expression, as
+# preview_curvatures_block does (no loop inside the loop over the slots).
+if LOOKUP_INTERVALS != 2:
+    raise ImportError("road_kernels.lookup_centreline_block is written out for 2 lookup intervals")
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def load_centreline_window(buf, m, rows, roads, cursors):
+    """The lookup window of slots 0..m-1 of a block buffer on generated roads (the
+    profiles of the RoadStack ``roads``): the knots of LOOKUP_INTERVALS intervals from
+    the interval cursors[j] on, among which lookup_centreline_block's vectorised form
+    selects. Loaded once for the lookups of a step (from the cursors at its start) or
+    of a reset: each vehicle's road is its own, so these are the loads that miss the
+    cache."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
+    for j in range(m):
+        # Unsigned indices: numba then adds no wraparound test for negative ones.
+        r = np.uint64(road_index[rows[j]])
+        c = cursors[j]
+        last = n_knots[r] - 1
+        buf[ROW.lookup_window_start + j] = c
+        for t in range(LOOKUP_INTERVALS + 1):
+            knot = np.uint64(min(c + t, last))
+            buf[_WINDOW_S + t * BLOCK_SIZE + j] = profiles[r, 0, knot]
+            buf[_WINDOW_CURVATURE + t * BLOCK_SIZE + j] = profiles[r, 1, knot]
+            if t < LOOKUP_INTERVALS:
+                buf[_WINDOW_HEADING + t * BLOCK_SIZE + j] = profiles[r, 2, knot]
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
-    ``roads`` (centreline_in; a search, so a scalar loop); with ``lane_table``,
-    across the start line of a closed road (centreline_on)."""
+    ``roads`` (centreline_in, and its knot interval into ``cursors[j]``); with
+    ``lane_table``, across the start line of a closed road (centreline_on, a search:
+    a scalar loop).
+
+    On generated roads the lookup window (load_centreline_window) must hold the
+    slots' roads. A point inside the window (past its first knot, or anywhere before
+    its last if it starts at the road's first, and before its last knot) is looked up
+    by a select between its two intervals, so the loop over the slots vectorises; the
+    others (a point beyond the window, or on or beyond the road's last knot) by
+    centreline_in's walk from ``cursors[j]``. Both give the bits and interval of that
+    walk: from any cursor it ends at the last interval whose start is at or below a
+    (non-NaN) point, or the first, and the curvature and heading are the same
+    expressions. Inside the window
+    the interval has a positive span, and the point lies before the road's first
+    knot only in the window's first interval at the road's start."""
     road_index = roads.road_index
     profiles = roads.profiles
     n_knots = roads.n_knots
@@ -269,11 +318,52 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
             buf[ROW.curvature + j] = kappa
             buf[ROW.road_heading + j] = heading
         return
+    # The points into a row of their own: the loop below then reads and writes rows at
+    # constant offsets only, which LLVM sees do not overlap.
     for j in range(m):
-        r = road_index[rows[j]]
-        kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
-        buf[ROW.curvature + j] = kappa
-        buf[ROW.road_heading + j] = heading
+        buf[ROW.lookup_point + j] = buf[s_row + j]
+    n_within = 0
+    for j in range(m):
+        # Every value is loaded before the choices, which are then selects (a load
+        # inside a branch keeps LLVM from vectorising the loop).
+        x = buf[ROW.lookup_point + j]
+        start = buf[ROW.lookup_window_start + j]
+        s_0 = buf[_WINDOW_S + j]
+        s_1 = buf[_WINDOW_S + BLOCK_SIZE + j]
+        s_2 = buf[_WINDOW_S + 2 * BLOCK_SIZE + j]
+        k_0 = buf[_WINDOW_CURVATURE + j]
+        k_1 = buf[_WINDOW_CURVATURE + BLOCK_SIZE + j]
+        k_2 = buf[_WINDOW_CURVATURE + 2 * BLOCK_SIZE + j]
+        h_0 = buf[_WINDOW_HEADING + j]
+        h_1 = buf[_WINDOW_HEADING + BLOCK_SIZE + j]
+        second = x >= s_1
+        knot_s = s_1 if second else s_0
+        k0 = k_1 if second else k_0
+        span = (s_2 if second else s_1) - knot_s
+        u = x - knot_s
+        slope = ((k_2 if second else k_1) - k0) / span
+        h0 = h_1 if second else h_0
+        kappa = k0 + slope * u
+        heading = h0 + (k0 + 0.5 * slope * u) * u
+        # Held on and before the road's first knot (centreline_in's form).
+        held = start == 0.0 and x <= s_0
+        buf[ROW.curvature + j] = k0 if held else kappa
+        buf[ROW.road_heading + j] = h0 + k0 * u if held else heading
+        buf[ROW.lookup_cursor + j] = start + 1.0 if second else start
+        within = (x > s_0 or start == 0.0) and x < s_2
+        buf[ROW.lookup_within + j] = 1.0 if within else 0.0
+        n_within += 1 if within else 0
+    for j in range(m):
+        # The others keep their cursor for the walk: from a NaN point it does not move.
+        found = int(buf[ROW.lookup_cursor + j])
+        cursors[j] = found if buf[ROW.lookup_within + j] != 0.0 else cursors[j]
+    if n_within < m:
+        for j in range(m):
+            if buf[ROW.lookup_within + j] == 0.0:
+                r = road_index[rows[j]]
+                kappa, heading, cursors[j] = centreline_in(profiles, r, n_knots[r], buf[s_row + j], cursors[j])
+                buf[ROW.curvature + j] = kappa
+                buf[ROW.road_heading + j] = heading
 
 
 @njit(cache=True, inline="always")
@@ -309,6 +399,8 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     its knot interval (the lane-keeping kernels keep the last observation's lookup at
     s in the record): the first stage starts from them, without a lookup of its own."""
     half = 0.5 * dt
+    if not lane_table:
+        load_centreline_window(buf, m, rows, roads, cursors)
     for j in range(m):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
