@@ -217,3 +217,30 @@ def test_the_compile_count_table_gives_millions_of_calls_and_megabytes_of_ir():
     import llvmlite.binding
     from numba.core import codegen
     assert hasattr(codegen.CPUCodeLibrary, "_optimize_final_module") and codegen.ll is llvmlite.binding
+
+
+def test_the_profile_names_numbas_functions_and_counts_samples_by_the_start_below_them():
+    import native_profile
+    from numba import njit
+
+    @njit
+    def a_kernel_of_this_test(x):
+        return 2.0 * x
+
+    a_kernel_of_this_test(1.0)
+    starts = native_profile.compiled_function_starts()  # numba's JIT engine, the real one
+    mine = {address: name for address, name in starts.items() if "a_kernel_of_this_test" in name}
+    names = {native_profile.short_name(name) for name in mine.values()}
+    this_test = "test_the_profile_names_numbas_functions_and_counts_samples_by_the_start_below_them"
+    assert f"test_benchmarks.{this_test}.<locals>.a_kernel_of_this_test" in names, names
+    assert any(name.endswith(" (Python wrapper)") for name in names)
+    start = min(address for address, name in mine.items() if "wrapper" not in native_profile.short_name(name))
+    # perf's lines for JIT code, a library and a kernel sample outside any start
+    samples = [(start + 4, "[unknown] ([unknown])"), (start + 1, "[unknown] (/tmp/perf-123.map)"),
+               (start + 9, "__ieee754_exp_fma (/usr/lib/x86_64-linux-gnu/libm.so.6)"),
+               (start + 2, "[unknown] (/usr/lib/x86_64-linux-gnu/libgomp.so.1.0.0)")]
+    counts = native_profile.attribute(samples, {start: starts[start]})
+    assert counts == {native_profile.short_name(starts[start]): 2, "__ieee754_exp_fma (libm.so.6)": 1,
+                      "[unknown] (libgomp.so.1.0.0)": 1}
+    assert native_profile.attribute([(start - 1, "[unknown] ([unknown])")], {start: starts[start]}) == \
+        {"[unknown] ([unknown])": 1}
