@@ -50,6 +50,13 @@ PREVIEW_INTERVALS = 4
 #: road's knots lie 20 m or more apart; a lookup beyond them is taken by the walk.
 LOOKUP_INTERVALS = 2
 
+#: The slots that one vector instruction of the vehicle phase holds at the widest (8
+#: float64 with AVX-512, a multiple of AVX2's 4): the step runs that phase on a whole
+#: number of them (padded_slot_count), so that LLVM's vector loop takes every slot and
+#: its scalar remainder none, which cost about as much per slot as the vector loop per
+#: vector.
+VECTOR_SLOTS = 8
+
 #: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
 #: 44 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
 #: 64-vehicle blocks also split 4096 vehicles into 64 blocks for the threads' tasks.
@@ -118,6 +125,8 @@ BUFFER_SIZE = N_BLOCK_ROWS * BLOCK_SIZE
 #: ROW_PARAMS (one per params.P column).
 ROW_STATE = ROW.vx
 ROW_PARAMS = getattr(ROW, PARAM_NAMES[0])
+#: The state, held-input and wheel-torque rows lead the buffer (BLOCK_ROWS above).
+N_LEADING_VEHICLE_ROWS = N_STATE + len(HELD_INPUT_NAMES) + 2
 
 
 @njit(cache=True, inline="always")
@@ -188,6 +197,36 @@ def load_state(buf, j, states, i):
 # The equations of bicycle_env.vehicle.dynamics over slots 0..m-1 of a block buffer, each
 # slot with its own vehicle. tire_model and slip_model must be compile-time
 # constants for the loops to vectorise (the callers dispatch on them).
+
+@njit(cache=True, inline="always")
+def padded_slot_count(m):
+    """m slots rounded up to a whole number of VECTOR_SLOTS (at most BLOCK_SIZE); m
+    itself below VECTOR_SLOTS (a single env's one slot: one scalar pass costs no more
+    than one vector)."""
+    if m < VECTOR_SLOTS:
+        return m
+    return min(BLOCK_SIZE, (m + VECTOR_SLOTS - 1) // VECTOR_SLOTS * VECTOR_SLOTS)
+
+
+@njit(cache=True, inline="always")
+def pad_vehicle_slots(buf, m, padded):
+    """Slots m..padded-1 as copies of slot 0's vehicle: its state, held inputs,
+    wheel torques, parameters and ax, which the vehicle phase reads. A phase run on
+    ``padded`` slots computes these copies alongside and nothing reads them (every
+    slot's arithmetic is its own); they are filled so that their arithmetic is on
+    values of a real vehicle, never on a stale or unset buffer's (whose subnormal
+    numbers would be slow)."""
+    for row in range(N_LEADING_VEHICLE_ROWS):
+        value = buf[row * BLOCK_SIZE]
+        for j in range(m, padded):
+            buf[row * BLOCK_SIZE + j] = value
+    for k in range(N_PARAMS):
+        value = buf[ROW_PARAMS + k * BLOCK_SIZE]
+        for j in range(m, padded):
+            buf[ROW_PARAMS + k * BLOCK_SIZE + j] = value
+    for j in range(m, padded):
+        buf[ROW.ax + j] = buf[ROW.ax]
+
 
 @njit(cache=True, inline="always")
 def held_inputs_block(buf, m, tire_model):

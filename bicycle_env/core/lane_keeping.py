@@ -32,6 +32,8 @@ from .block import (
     held_inputs_block,
     load_state,
     load_vehicles,
+    pad_vehicle_slots,
+    padded_slot_count,
     vehicle_at,
 )
 from ..roads.road import fill_knot_headings, random_road_knots
@@ -443,7 +445,9 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
     ``tire_model``, ``slip_model``: the task's codes, as compile-time constants."""
     literally(tire_model)
     literally(slip_model)
-    forces_phase(buf, m, tire_model, slip_model)
+    # On whole vectors of slots, as the step's vehicle phase (block.padded_slot_count):
+    # the slots past m hold copies of slot 0's vehicle (block.pad_vehicle_slots).
+    forces_phase(buf, padded_slot_count(m), tire_model, slip_model)
     road_index = roads.road_index
     n_knots = roads.n_knots
     table = roads.table
@@ -636,7 +640,7 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
     inv_heading_scale = 1.0 / task[T.heading_scale]
     inv_speed_scale = 1.0 / task[T.speed_scale]
     inv_steer_rate_scale = 1.0 / task[T.steer_rate_scale]
-    for j in range(m):
+    for j in range(padded_slot_count(m)):  # on whole vectors: the rows are the buffer's
         heading = buf[ROW.heading_error + j] * inv_heading_scale
         speed_error = (buf[ROW.vx + j] - buf[ROW.target_speed + j]) * inv_speed_scale
         steer_rate = (buf[ROW.steer_cmd + j] - buf[ROW.prev_steer_cmd + j]) * inv_steer_rate_scale
@@ -870,7 +874,9 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         _road_grip_block(buf, m, task)
 
     dt = task[T.dt]
-    vehicle_phase(buf, m, tire_model, slip_model, dt, int(task[T.substeps]))
+    padded = padded_slot_count(m)
+    pad_vehicle_slots(buf, m, padded)
+    vehicle_phase(buf, padded, tire_model, slip_model, dt, int(task[T.substeps]))
     lane_table = task[T.lane_table] != 0.0
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     if on_road:
@@ -946,6 +952,8 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     if task[T.friction_start] != 0.0:
         _road_grip_block(buf, m, task)
     _no_reward(buf, m)
-    _held_inputs_block_of_model(buf, m, tire_model)
+    padded = padded_slot_count(m)
+    pad_vehicle_slots(buf, m, padded)
+    _held_inputs_block_of_model(buf, padded, tire_model)
     observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model)
     write_info(buf, m, rows, info)

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..roads.road import Road, frenet_rates
-from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW
+from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW, padded_slot_count
 from ..common.layout import index_of
 
 #: Rows of a RoadStack's lane table: knot s [m], distance to the left edge [m, + left],
@@ -319,11 +319,13 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
             buf[ROW.road_heading + j] = heading
         return
     # The points into a row of their own: the loop below then reads and writes rows at
-    # constant offsets only, which LLVM sees do not overlap.
-    for j in range(m):
+    # constant offsets only, which LLVM sees do not overlap. That loop runs on whole
+    # vectors of slots (block.padded_slot_count): the slots past m compute on what
+    # their rows hold, and are not counted nor looked up again.
+    padded = padded_slot_count(m)
+    for j in range(padded):
         buf[ROW.lookup_point + j] = buf[s_row + j]
-    n_within = 0
-    for j in range(m):
+    for j in range(padded):
         # Every value is loaded before the choices, which are then selects (a load
         # inside a branch keeps LLVM from vectorising the loop).
         x = buf[ROW.lookup_point + j]
@@ -352,11 +354,13 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
         buf[ROW.lookup_cursor + j] = start + 1.0 if second else start
         within = (x > s_0 or start == 0.0) and x < s_2
         buf[ROW.lookup_within + j] = 1.0 if within else 0.0
-        n_within += 1 if within else 0
+    n_within = 0
     for j in range(m):
         # The others keep their cursor for the walk: from a NaN point it does not move.
+        within = buf[ROW.lookup_within + j] != 0.0
         found = int(buf[ROW.lookup_cursor + j])
-        cursors[j] = found if buf[ROW.lookup_within + j] != 0.0 else cursors[j]
+        cursors[j] = found if within else cursors[j]
+        n_within += 1 if within else 0
     if n_within < m:
         for j in range(m):
             if buf[ROW.lookup_within + j] == 0.0:
@@ -401,17 +405,20 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     half = 0.5 * dt
     if not lane_table:
         load_centreline_window(buf, m, rows, roads, cursors)
-    for j in range(m):
+    # The stages on whole vectors of slots (block.padded_slot_count), whose rows past m
+    # hold copies of a vehicle or what an earlier block left.
+    padded = padded_slot_count(m)
+    for j in range(padded):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
-    _road_stage_block(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half)
+    _road_stage_block(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half)
+    _road_stage_block(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt)
+    _road_stage_block(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, m, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0)
-    for j in range(m):
+    _road_stage_block(buf, padded, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0)
+    for j in range(padded):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
         buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
         buf[ROW.lateral_error + j] = buf[ROW.lateral_error + j] + dt / 6.0 * buf[ROW.e_sum + j]
@@ -490,13 +497,14 @@ def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, cou
         buf[ROW.preview_within + j] = 1.0 if within else 0.0
         n_within += 1 if within else 0
     if n_within > 0:
-        _interval_slopes(buf, m, 0)
-        _interval_slopes(buf, m, 1)
-        _interval_slopes(buf, m, 2)
-        _interval_slopes(buf, m, 3)
+        padded = padded_slot_count(m)  # the slopes and selects on whole vectors of slots
+        _interval_slopes(buf, padded, 0)
+        _interval_slopes(buf, padded, 1)
+        _interval_slopes(buf, padded, 2)
+        _interval_slopes(buf, padded, 3)
         for k in range(count):
             distance = distances[first + k]
-            for j in range(m):
+            for j in range(padded):
                 x = buf[ROW.s + j] + distance
                 s_c, k_c, slope = buf[_KNOT_S + j], buf[_KNOT_CURVATURE + j], buf[_SLOPE + j]
                 s_c, k_c, slope = _interval_reached(buf, j, x, 1, s_c, k_c, slope)

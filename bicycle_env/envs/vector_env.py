@@ -186,8 +186,9 @@ def blocks_per_task(num_envs: int) -> int:
 @njit(cache=True, inline="always")
 def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
                 max_episode_steps, distribution, tire_model, slip_model, on_lane_table):
-    # Blocks first..last-1, in one scratch.
-    floats = np.empty(SCRATCH_FLOATS)
+    # Blocks first..last-1, in one scratch, zeroed: the phases that run on whole vectors
+    # of slots (block.padded_slot_count) compute on slots no block has filled yet.
+    floats = np.zeros(SCRATCH_FLOATS)
     ints = np.empty(SCRATCH_INTS, dtype=np.int64)
     stream = np.empty(1, dtype=np.uint64)
     for b in range(first, last):
