@@ -62,6 +62,7 @@ from ..vehicle.params import P
 from .road_kernels import (
     RD,
     advance_road_block,
+    at_or_past_road_end,
     centreline_in,
     curvature_on,
     knot_interval_at,
@@ -682,7 +683,7 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
                 vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
                 and sideslip_exceeds(vx, vy, max_sideslip, slope)):
             status[i] = STATUS_SPIN_OUT
-        elif not closed and buf[ROW.s + j] >= profiles[road, 0, n_knots[road] - 1]:
+        elif not closed and at_or_past_road_end(buf, j, profiles, road, n_knots[road], not lane_table):
             status[i] = STATUS_ROAD_END
         else:
             status[i] = STATUS_RUNNING

@@ -286,6 +286,19 @@ def load_centreline_window(buf, m, rows, roads, cursors):
                 buf[_WINDOW_HEADING + t * BLOCK_SIZE + j] = profiles[r, 2, knot]
 
 
+@njit(cache=True, inline="always")
+def at_or_past_road_end(buf, j, profiles, road, n_knots, windowed):
+    """Whether slot j's s [m] lies on or past the last knot of its road ``road`` of a
+    stack of profiles. With ``windowed`` (a generated road, whose lookup window the
+    step has loaded: load_centreline_window), the window's last knot, at or before the
+    road's, is compared first, and the road's own is read only for an s past it: each
+    vehicle's road is its own, so that read misses the cache."""
+    s = buf[ROW.s + j]
+    if windowed and s < buf[_WINDOW_S + LOOKUP_INTERVALS * BLOCK_SIZE + j]:
+        return False
+    return s >= profiles[road, 0, n_knots - 1]
+
+
 @njit(cache=True, error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row

@@ -97,7 +97,8 @@ class Batch(NamedTuple):
     ``VehicleParams`` fields, of which ``params`` is the kernel row) and
     ``given_fields`` (n, N_FIELDS: the fields of a vehicle the row's next reset drives
     instead of its own or its drawn one, NaN in column 0 for none; that reset clears
-    it). The roads are a separate core.road_kernels.RoadStack (numba's parallel loops take no tuple
+    it; (0, N_FIELDS) until a vehicle is first given, so that a reset reads none of
+    it: each reset's row would be a load that misses the cache). The roads are a separate core.road_kernels.RoadStack (numba's parallel loops take no tuple
     nested in a tuple)."""
 
     records: np.ndarray
@@ -241,8 +242,8 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 states[j, k] = nominal_state[k]
             draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
                          True, on_lane_table, states[j])
-            given = batch.given_fields[i]
-            if not math.isnan(given[0]):
+            if batch.given_fields.shape[0] > 0 and not math.isnan(batch.given_fields[i, 0]):
+                given = batch.given_fields[i]
                 # After the draw, which is made all the same: the start stays the same.
                 fields = batch.fields[i]
                 for k in range(N_FIELDS):
@@ -508,7 +509,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
                             status=np.zeros(self.num_envs, dtype=np.int64),
                             elapsed=np.zeros(self.num_envs, dtype=np.int64), rng_words=rng_words,
                             fields=fields.reshape(self.num_envs, N_FIELDS),
-                            given_fields=np.full((self.num_envs, N_FIELDS), math.nan))
+                            given_fields=np.full((0, N_FIELDS), math.nan))
         self._one_vehicle_batch = _one_vehicle_batch(self._batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)
         self._task = task.task_array(self.road)
@@ -755,6 +756,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # The next reset of each flagged row drives the vehicle of its row of ``fields``
         # (num_envs, N_FIELDS).
         self._given_vehicles = True
+        if self._batch.given_fields.shape[0] == 0:
+            self._batch = self._batch._replace(given_fields=np.full((self.num_envs, N_FIELDS), math.nan))
+            self._one_vehicle_batch = _one_vehicle_batch(self._batch)
         self._batch.given_fields[rows] = fields[rows]
 
     def step(self, actions):
