@@ -484,7 +484,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
             buf[ROW.edge_right + j] = half_lane
             buf[ROW.target_speed + j] = target
     for j in range(m):
-        i = rows[j]
+        i = np.uint64(rows[j])  # unsigned: numba adds no wraparound test (see write_info)
         vx = buf[ROW.vx + j]
         vy = buf[ROW.vy + j]
         r = buf[ROW.yaw_rate + j]
@@ -662,8 +662,8 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
     n_knots = roads.n_knots
     table = roads.table
     for j in range(m):
-        i = rows[j]
-        road = road_index[i]
+        i = np.uint64(rows[j])  # unsigned: numba adds no wraparound test (see write_info)
+        road = np.uint64(road_index[i])
         lateral = buf[ROW.lateral_error + j]
         progress = min(max(buf[ROW.speed_along_road + j] / buf[ROW.target_speed + j], 0.0), 1.0)
         centring = math.exp(-(lateral / lateral_scale) ** 2)
@@ -842,7 +842,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     max_steer_rear = task[T.max_steer_rear]
     load_vehicles(buf, m, rows, params)
     for j in range(m):
-        i = rows[j]
+        i = np.uint64(rows[j])  # unsigned: numba adds no wraparound test (see write_info)
         _load_record(buf, j, records, i)
         cursors[j] = int(records[i, REC.cursor])
         buf[ROW.lane_cursor + j] = records[i, REC.lane_cursor]

@@ -533,8 +533,9 @@ def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, cou
                 kappa_at_s = buf[ROW.curvature + j]
                 kappa = kappa_at_s if distance == 0.0 else kappa
                 buf[ROW.preview_entry + j] = min(max(kappa / scale, -1.0), 1.0)
+            entry = np.uint64(column + k)  # unsigned indices: no wraparound tests (lane_keeping.write_info)
             for j in range(m):
-                obs[rows[j], column + k] = buf[ROW.preview_entry + j]
+                obs[np.uint64(rows[j]), entry] = buf[ROW.preview_entry + j]
     if n_within < m:
         for j in range(m):
             if buf[ROW.preview_within + j] == 0.0:
