@@ -72,8 +72,10 @@ BLOCK_ROWS = (
     + (
         # vehicle (vx, vy, yaw) at the start and middle of the period, for the road coordinates
         "vx_start", "vy_start", "yaw_start", "vx_mid", "vy_mid", "yaw_mid",
-        # road coordinates, the RK4 stage values and sums, and the centreline lookup
-        "s", "lateral_error", "s_stage", "e_stage", "s_sum", "e_sum", "curvature", "road_heading",
+        # road coordinates, the RK4 stage values and sums, the vehicle (vx, vy, yaw) that
+        # drives the stage, and the centreline lookup
+        "s", "lateral_error", "s_stage", "e_stage", "s_sum", "e_sum", "stage_vx", "stage_vy", "stage_yaw",
+        "curvature", "road_heading",
         # normalised commands
         "steer_cmd", "torque_cmd", "torque_rear_cmd", "steer_rear_cmd", "prev_steer_cmd",
         # observed and scored

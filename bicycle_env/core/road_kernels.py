@@ -384,12 +384,26 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
 
 
 @njit(cache=True, inline="always")
-def _road_stage_block(buf, m, vx_row, vy_row, yaw_row, weight, next_step):
-    # One RK4 stage of (s, e): rates at the stage point, added to the sums with
-    # ``weight`` (the first stage sets them), and the next stage point.
+def _stage_drive(buf, m, vx_row, vy_row, yaw_row):
+    # The vehicle rows that drive the next stage into the stage rows.
     for j in range(m):
-        ds, de = frenet_rates(buf[vx_row + j], buf[vy_row + j], buf[ROW.e_stage + j],
-                              buf[yaw_row + j] - buf[ROW.road_heading + j], buf[ROW.curvature + j])
+        buf[ROW.stage_vx + j] = buf[vx_row + j]
+        buf[ROW.stage_vy + j] = buf[vy_row + j]
+        buf[ROW.stage_yaw + j] = buf[yaw_row + j]
+
+
+# Compiled on its own and called for each stage, with the stage's vehicle rows copied
+# into rows of its own (_stage_drive): inlined four times, its sine and cosine made
+# advance_road_block the largest compile of the step (docs/performance.md, Cold
+# compile), and with the rows as arguments LLVM could not see that they do not overlap.
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _road_stage_block(buf, m, weight, next_step):
+    """One RK4 stage of (s, e) for slots 0..m-1: the rates at the stage point, driven
+    by the stage rows, added to the sums with ``weight`` (the first stage, weight 0,
+    sets them), and the next stage point ``next_step`` [s] on."""
+    for j in range(m):
+        ds, de = frenet_rates(buf[ROW.stage_vx + j], buf[ROW.stage_vy + j], buf[ROW.e_stage + j],
+                              buf[ROW.stage_yaw + j] - buf[ROW.road_heading + j], buf[ROW.curvature + j])
         if weight == 0.0:
             buf[ROW.s_sum + j] = ds
             buf[ROW.e_sum + j] = de
@@ -424,13 +438,16 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     for j in range(padded):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
-    _road_stage_block(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start, 0.0, half)
+    _stage_drive(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
+    _road_stage_block(buf, padded, 0.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, half)
+    _stage_drive(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid)
+    _road_stage_block(buf, padded, 2.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, 2.0, dt)
+    _road_stage_block(buf, padded, 2.0, dt)  # driven by the middle's rows again
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _road_stage_block(buf, padded, ROW.vx, ROW.vy, ROW.yaw, 1.0, 0.0)
+    _stage_drive(buf, padded, ROW.vx, ROW.vy, ROW.yaw)
+    _road_stage_block(buf, padded, 1.0, 0.0)
     for j in range(padded):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
         buf[ROW.s + j] = buf[ROW.s + j] + dt / 6.0 * buf[ROW.s_sum + j]
