@@ -10,8 +10,9 @@ steps it 50 times under uniformly random actions, then records ``--steps`` more 
 with ``perf record -p`` on this process (user-space samples of all its threads), and
 counts each sample for the numba function whose code holds its instruction address:
 the last function start at or below it, among every symbol numba's JIT engine has
-defined (numba keeps that set in a private attribute, ``JitEngine._defined_symbols``;
-the script stops with a message if it is missing). A sample outside numba's code
+defined (numba keeps that set in a private attribute, ``JitEngine._defined_symbols``,
+kernels loaded from its cache included; the script stops with a message if it is
+missing). A sample outside numba's code
 keeps perf's own symbol (libm, libgomp, Python, numpy).
 
 How to read the shares:
@@ -85,10 +86,12 @@ def compiled_function_starts() -> dict[int, str]:
     """Start address -> mangled name of every function numba's JIT engine defines."""
     from numba.core.registry import cpu_target
 
-    engine = cpu_target.target_context.codegen()._engine
+    # numba's JIT engine and its set of defined symbols are private (numba 0.68): read
+    # both here alone, and say so if a numba keeps them elsewhere.
+    engine = getattr(cpu_target.target_context.codegen(), "_engine", None)
     symbols = getattr(engine, "_defined_symbols", None)
     if symbols is None:
-        raise SystemExit(f"{PROG}: this numba ({engine.__class__.__name__}) keeps no _defined_symbols; "
+        raise SystemExit(f"{PROG}: this numba keeps no JIT engine with _defined_symbols; "
                          "the profile cannot name its functions")
     starts = {}
     for name in symbols:

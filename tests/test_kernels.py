@@ -24,6 +24,7 @@ from bicycle_env.core.block import BLOCK_SIZE, BUFFER_SIZE, ROW
 from bicycle_env.roads.road import Road
 from bicycle_env.core.road_kernels import (
     RoadStack,
+    at_or_past_road_end,
     centreline_in,
     curvature_in,
     curvatures_ahead_in,
@@ -352,16 +353,20 @@ def test_block_lookup_gives_centreline_in_bits_and_interval_at_every_point():
         profiles[r, :, :p.shape[1]] = p
     n = 4000
     road_index = rng.integers(0, len(shapes), n)
+    road_index[90:100] = 6  # the repeated first knot, at its s with the window past it
     ends = profiles[road_index, 0, n_knots[road_index] - 1]
     s = rng.uniform(-30.0, ends + 30.0)
     s[:60] = profiles[road_index[:60], 0, rng.integers(0, 2, 60)]  # on knots, the first ones too
     s[60:80] = ends[60:80]
     s[80:90] = np.nan
+    s[90:100] = 0.0
     window_cursors = np.empty(n, dtype=np.int64)
     expected = np.empty((n, 3))
     for i in range(n):
         r = road_index[i]
-        if i % 5 == 4:  # a window anywhere on the road
+        if 90 <= i < 100:
+            window_cursors[i] = 1
+        elif i % 5 == 4:  # a window anywhere on the road
             window_cursors[i] = int(rng.integers(0, n_knots[r] - 1))
         else:  # at a point a few metres behind, as a step's start
             window_cursors[i] = centreline_in(profiles, r, n_knots[r], s[i] - rng.uniform(0.0, 4.0),
@@ -381,14 +386,44 @@ def test_block_lookup_gives_centreline_in_bits_and_interval_at_every_point():
     assert within[generated].mean() > 0.95 and generated.sum() > 1000
     assert not within[s >= ends].any() and not within[80:90].any()
     assert within[(road_index == len(shapes) - 1) & (np.arange(n) % 5 == 4)].mean() < 0.2
+    assert not within[90:100].any() and (np.signbit(kappa[90:100]) == np.signbit(expected[90:100, 0])).all()
+
+
+@njit
+def _road_end_tests(roads, s, cursors, windowed):
+    # road_kernels.at_or_past_road_end for vehicle i at s[i], its window loaded at
+    # cursors[i], one vehicle per block.
+    buf, rows, block_cursors = _block_scratch()
+    out = np.empty(s.shape[0], dtype=np.bool_)
+    for i in range(s.shape[0]):
+        _gather_block(i, 1, s, cursors, ROW.s, buf, rows, block_cursors)
+        load_centreline_window(buf, 1, rows, roads, block_cursors)
+        r = roads.road_index[i]
+        out[i] = at_or_past_road_end(buf, 0, roads.profiles, r, roads.n_knots[r], windowed)
+    return out
+
+
+def test_the_road_end_test_reads_the_road_only_past_the_window():
+    # On or past the last knot only, with the window short of the road's end or at it,
+    # and the same without the window (a lane-table road's form); NaN is not past it.
+    profile = np.array([[0.0, 50.0, 100.0, 150.0, 200.0], [0.0] * 5, [0.0] * 5])
+    profiles = np.ascontiguousarray(profile).reshape((1, 3, 5))
+    s = np.array([199.0, 200.0, 201.0, 120.0, 160.0, 200.0, np.nan, 150.0 - 1e-9])
+    cursors = np.array([3, 3, 3, 0, 0, 2, 3, 3], dtype=np.int64)
+    expected = np.array([False, True, True, False, False, True, False, False])
+    roads = RoadStack(np.zeros(len(s), dtype=np.int64), profiles, np.array([5]), np.zeros((1, 4, 2)),
+                      np.zeros((1, 6)), np.zeros((1, 2, 2)))
+    for windowed in (True, False):
+        np.testing.assert_array_equal(_road_end_tests(roads, s, cursors, windowed), expected)
 
 
 @pytest.mark.parametrize("tire", ["linear", "nonlinear"])
 def test_lane_blocks_equal_one_vehicle_at_a_time(tire):
-    """The vector env steps blocks of 64 slots (vectorised loops and their scalar
-    remainders); each vehicle must come out exactly as the same kernels give it alone.
-    200 vehicles make three full blocks and a remainder of 8."""
-    n = 200
+    """The vector env steps blocks of 64 slots (vectorised loops, whose arithmetic
+    phases run on whole vectors of 8 slots, block.padded_slot_count); each vehicle
+    must come out exactly as the same kernels give it alone. 203 vehicles make three
+    full blocks and one of 11, padded to 16, and the resets leave blocks of fewer."""
+    n = 203
     batched = BicyclePlanarVectorEnv(num_envs=n, tire=tire)
     alone = [BicyclePlanarVectorEnv(num_envs=1, tire=tire) for _ in range(n)]
     obs, _ = batched.reset(seed=11)

@@ -58,7 +58,7 @@ LOOKUP_INTERVALS = 2
 VECTOR_SLOTS = 8
 
 #: Vehicles per block. A block's buffer is ``N_BLOCK_ROWS * BLOCK_SIZE`` floats (about
-#: 44 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
+#: 58 KB), of which each phase touches a few rows, which stay in a core's L1 cache;
 #: 64-vehicle blocks also split 4096 vehicles into 64 blocks for the threads' tasks.
 BLOCK_SIZE = 64
 
@@ -128,7 +128,7 @@ BUFFER_SIZE = N_BLOCK_ROWS * BLOCK_SIZE
 ROW_STATE = ROW.vx
 ROW_PARAMS = getattr(ROW, PARAM_NAMES[0])
 #: The state, held-input and wheel-torque rows lead the buffer (BLOCK_ROWS above).
-N_LEADING_VEHICLE_ROWS = N_STATE + len(HELD_INPUT_NAMES) + 2
+N_LEADING_VEHICLE_ROWS = BLOCK_ROWS.index("torque_rear") + 1
 
 
 @njit(cache=True, inline="always")
@@ -202,9 +202,9 @@ def load_state(buf, j, states, i):
 
 @njit(cache=True, inline="always")
 def padded_slot_count(m):
-    """m slots rounded up to a whole number of VECTOR_SLOTS (at most BLOCK_SIZE); m
-    itself below VECTOR_SLOTS (a single env's one slot: one scalar pass costs no more
-    than one vector)."""
+    """m slots rounded up to a whole number of VECTOR_SLOTS (at most BLOCK_SIZE), for
+    the phases that compute on the buffer alone; m itself below VECTOR_SLOTS (the
+    single env's one slot, and the few of a small batch, are left as they were)."""
     if m < VECTOR_SLOTS:
         return m
     return min(BLOCK_SIZE, (m + VECTOR_SLOTS - 1) // VECTOR_SLOTS * VECTOR_SLOTS)

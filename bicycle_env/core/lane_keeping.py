@@ -709,11 +709,10 @@ INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
     num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
-    copy), a key at a time: a vehicle's values lie a whole row of the info array apart,
-    and a key at a time writes each row's part of the block in one run.
-
-    A step's rows are the block's less its resets, which come in runs of consecutive
-    rows; each run is copied as a contiguous range, which vectorises. Its offsets are
+    copy). A step's rows are the block's less its resets, so they come in runs of
+    consecutive rows; each run is copied a key at a time, as one contiguous range of
+    that key's row, which vectorises (a vehicle's values lie a whole row of the info
+    array apart). Its offsets are
     unsigned, so that numba adds no wraparound test for negative indices, which would
     keep the copy scalar."""
     start = 0

@@ -308,16 +308,18 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     a scalar loop).
 
     On generated roads the lookup window (load_centreline_window) must hold the
-    slots' roads. A point inside the window (past its first knot, or anywhere before
-    its last if it starts at the road's first, and before its last knot) is looked up
-    by a select between its two intervals, so the loop over the slots vectorises; the
-    others (a point beyond the window, or on or beyond the road's last knot) by
-    centreline_in's walk from ``cursors[j]``. Both give the bits and interval of that
-    walk: from any cursor it ends at the last interval whose start is at or below a
-    (non-NaN) point, or the first, and the curvature and heading are the same
-    expressions. Inside the window
-    the interval has a positive span, and the point lies before the road's first
-    knot only in the window's first interval at the road's start."""
+    slots' roads: the step loads it in advance_road_block and the reset in
+    reset_block, and observe_block's lookup and the reward's road-end test
+    (at_or_past_road_end) read it after them. A point x inside the window, s_0 < x <
+    s_2 of its knots s_0, s_1, s_2 (or x < s_2 when it starts at the road's first
+    interval), is looked up by a select between its two intervals, so the loop over the
+    slots vectorises; the others (beyond the window, on or past the road's last knot,
+    NaN) by centreline_in's walk from ``cursors[j]``. Both give the bits and interval
+    of that walk: from any cursor it ends at the last interval whose start is at or
+    below a (non-NaN) point, or the first, and the curvature and heading are the same
+    expressions. Inside the window the interval has a positive span, and a point lies
+    on or before the road's first knot only in the first interval of a window at the
+    road's start."""
     road_index = roads.road_index
     profiles = roads.profiles
     n_knots = roads.n_knots
@@ -394,8 +396,9 @@ def _stage_drive(buf, m, vx_row, vy_row, yaw_row):
 
 # Compiled on its own and called for each stage, with the stage's vehicle rows copied
 # into rows of its own (_stage_drive): inlined four times, its sine and cosine made
-# advance_road_block the largest compile of the step (docs/performance.md, Cold
-# compile), and with the rows as arguments LLVM could not see that they do not overlap.
+# advance_road_block the second-largest compile of the first single env
+# (docs/performance.md, Why the code is as it is), and with the rows as arguments LLVM
+# could not see that they do not overlap.
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _road_stage_block(buf, m, weight, next_step):
     """One RK4 stage of (s, e) for slots 0..m-1: the rates at the stage point, driven
