@@ -245,11 +245,15 @@ def held_inputs_block(buf, m, tire_model):
 
 
 @njit(cache=True, inline="always")
-def _copy_road_drive_rows(buf, m, vx_row, vy_row, yaw_row):
+def copy_drive_rows(buf, m, from_vx, from_vy, from_yaw, to_vx, to_vy, to_yaw):
+    """The (vx, vy, yaw) rows that drive the road coordinates, copied for slots
+    0..m-1 from one triple of rows into another: the vehicle's into those kept for
+    the period's start and middle (advance_vehicle_block), and those into the road
+    stage's (road_kernels.advance_road_block)."""
     for j in range(m):
-        buf[vx_row + j] = buf[ROW.vx + j]
-        buf[vy_row + j] = buf[ROW.vy + j]
-        buf[yaw_row + j] = buf[ROW.yaw + j]
+        buf[to_vx + j] = buf[from_vx + j]
+        buf[to_vy + j] = buf[from_vy + j]
+        buf[to_yaw + j] = buf[from_yaw + j]
 
 
 # Compiled on its own, not inlined into its caller: numba's inliner copies a callee's
@@ -265,7 +269,7 @@ def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
     literally(tire_model)
     literally(slip_model)
     h = dt / substeps
-    _copy_road_drive_rows(buf, m, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
+    copy_drive_rows(buf, m, ROW.vx, ROW.vy, ROW.yaw, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
     for i in range(substeps):
         for j in range(m):
             vx, vy, r, yaw, x, y = rk4_substep(
@@ -279,4 +283,4 @@ def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
             buf[ROW.x + j] = x
             buf[ROW.y + j] = y
         if 2 * (i + 1) == substeps:
-            _copy_road_drive_rows(buf, m, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid)
+            copy_drive_rows(buf, m, ROW.vx, ROW.vy, ROW.yaw, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid)

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from ..roads.road import Road, frenet_rates
-from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW, padded_slot_count
+from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW, copy_drive_rows, padded_slot_count
 from ..common.layout import index_of
 
 #: Rows of a RoadStack's lane table: knot s [m], distance to the left edge [m, + left],
@@ -385,17 +385,8 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
                 buf[ROW.road_heading + j] = heading
 
 
-@njit(cache=True, inline="always")
-def _stage_drive(buf, m, vx_row, vy_row, yaw_row):
-    # The vehicle rows that drive the next stage into the stage rows.
-    for j in range(m):
-        buf[ROW.stage_vx + j] = buf[vx_row + j]
-        buf[ROW.stage_vy + j] = buf[vy_row + j]
-        buf[ROW.stage_yaw + j] = buf[yaw_row + j]
-
-
 # Compiled on its own and called for each stage, with the stage's vehicle rows copied
-# into rows of its own (_stage_drive): inlined four times, its sine and cosine made
+# into rows of its own (block.copy_drive_rows): inlined four times, its sine and cosine made
 # advance_road_block the second-largest compile of the first single env
 # (docs/performance.md, Why the code is as it is), and with the rows as arguments LLVM
 # could not see that they do not overlap.
@@ -441,15 +432,15 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     for j in range(padded):
         buf[ROW.s_stage + j] = buf[ROW.s + j]
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
-    _stage_drive(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start)
+    copy_drive_rows(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 0.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _stage_drive(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid)
+    copy_drive_rows(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 2.0, half)
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
     _road_stage_block(buf, padded, 2.0, dt)  # driven by the middle's rows again
     lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
-    _stage_drive(buf, padded, ROW.vx, ROW.vy, ROW.yaw)
+    copy_drive_rows(buf, padded, ROW.vx, ROW.vy, ROW.yaw, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 1.0, 0.0)
     for j in range(padded):
         # y + dt/6 (k1 + 2 k2 + 2 k3 + k4), the sums accumulated in that order
