@@ -712,9 +712,8 @@ def write_info(buf, m, rows, info):
     copy). A step's rows are the block's less its resets, so they come in runs of
     consecutive rows; each run is copied a key at a time, as one contiguous range of
     that key's row, which vectorises (a vehicle's values lie a whole row of the info
-    array apart). Its offsets are
-    unsigned, so that numba adds no wraparound test for negative indices, which would
-    keep the copy scalar."""
+    array apart). Its offsets are unsigned, so that numba adds no wraparound test for
+    negative indices, which would keep the copy scalar."""
     start = 0
     while start < m:
         end = start + 1
