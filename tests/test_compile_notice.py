@@ -20,7 +20,7 @@ COLD_CACHE_SCRIPT = """
 import os, sys
 from bicycle_env.common import compile_notice as notice
 from bicycle_env.envs.single_env import single_env_kernels
-lk = single_env_kernels(0, 0)
+lk = single_env_kernels(0, 0, 0)
 index = notice.cache_index_path(lk.step_record)
 assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
 print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
@@ -82,7 +82,8 @@ def test_warm_cache_is_silent(capsys):
     env.reset(seed=0)
     env.step(env.action_space.sample())  # compiled or loaded: the index is written
     env.close()
-    kernels = single_env.single_env_kernels(env.unwrapped.task.tire_model, env.unwrapped.task.slip_model)
+    task = env.unwrapped.task
+    kernels = single_env.single_env_kernels(task.tire_model, task.slip_model, task.kernel_features)
     assert not compile_notice.is_cold(kernels.step_record)
     assert not compile_notice.is_cold(kernels.reset_record)
     capsys.readouterr()

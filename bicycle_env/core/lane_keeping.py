@@ -77,6 +77,10 @@ from .layouts import (
     ACT_ACTUATORS,
     ACT_NOISE,
     CONTEXT_COLUMNS,
+    FEATURE_ACTUATORS,
+    FEATURE_CONTEXT,
+    FEATURE_FRICTION_PROFILE,
+    FEATURE_OBSERVATION_NOISE,
     INFO_KEYS,
     N_CONTEXT,
     N_DELAYED,
@@ -391,6 +395,87 @@ def forces_phase(buf, m, tire_model, slip_model):
     raise TypeError("forces_phase is for compiled code")
 
 
+def _has_feature(features, feature):
+    # Whether the literal ``features`` code of a stage's call (layouts.FEATURE_*) has
+    # ``feature``, or TypeError.
+    if not isinstance(features, types.IntegerLiteral):
+        raise TypeError(f"the optional stages take a literal features code, got {features}")
+    return bool(features.literal_value & feature)
+
+
+# The optional stages, each typed on the literal features code: a kernel without the
+# feature compiles nothing of its stage (not even the call), one with it runs the stage
+# where its task array asks for it, so that a kernel of more features than its task's
+# gives the same bits.
+
+def actuation_stage(features, buf, m, rows, actuations, task):
+    """The actuators between the commands and the applied inputs (_actuate_block),
+    with FEATURE_ACTUATORS. Compiled code only."""
+    raise TypeError("actuation_stage is for compiled code")
+
+
+def road_grip_stage(features, buf, m, task):
+    """The friction profile's mu at s (_road_grip_block), with
+    FEATURE_FRICTION_PROFILE. Compiled code only."""
+    raise TypeError("road_grip_stage is for compiled code")
+
+
+def noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task):
+    """The noisy readings of the observation (_observe_with_noise), with
+    FEATURE_OBSERVATION_NOISE. Compiled code only."""
+    raise TypeError("noise_stage is for compiled code")
+
+
+def context_stage(features, buf, m, rows, task, obs):
+    """The observation's context entries (_observe_context), with FEATURE_CONTEXT.
+    Compiled code only."""
+    raise TypeError("context_stage is for compiled code")
+
+
+@overload(actuation_stage, inline="always", prefer_literal=True)
+def _actuation_stage(features, buf, m, rows, actuations, task):
+    if not _has_feature(features, FEATURE_ACTUATORS):
+        return lambda features, buf, m, rows, actuations, task: None
+
+    def stage(features, buf, m, rows, actuations, task):
+        if task[T.actuated] != 0.0:
+            _actuate_block(buf, m, rows, actuations, task)
+    return stage
+
+
+@overload(road_grip_stage, inline="always", prefer_literal=True)
+def _road_grip_stage(features, buf, m, task):
+    if not _has_feature(features, FEATURE_FRICTION_PROFILE):
+        return lambda features, buf, m, task: None
+
+    def stage(features, buf, m, task):
+        if task[T.friction_start] != 0.0:
+            _road_grip_block(buf, m, task)
+    return stage
+
+
+@overload(noise_stage, inline="always", prefer_literal=True)
+def _noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task):
+    if not _has_feature(features, FEATURE_OBSERVATION_NOISE):
+        return lambda features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task: None
+
+    def stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task):
+        if task[T.noisy] != 0.0:
+            _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale)
+    return stage
+
+
+@overload(context_stage, inline="always", prefer_literal=True)
+def _context_stage(features, buf, m, rows, task, obs):
+    if not _has_feature(features, FEATURE_CONTEXT):
+        return lambda features, buf, m, rows, task, obs: None
+
+    def stage(features, buf, m, rows, task, obs):
+        if int(task[T.n_context]) > 0:
+            _observe_context(buf, m, rows, task, obs)
+    return stage
+
+
 # Overloads typed on the literal codes: each model pair compiles only its own loops
 # (and the closed form's where its tire has one), when a kernel first needs it.
 
@@ -437,15 +522,17 @@ def _load_record(buf, j, records, i):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model):
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
     its road of the RoadStack ``roads``) into their rows, and the observation
     ``obs[rows[j]]``. Writes the vehicle, road and command rows back to the records.
     The info values are the buffer's rows of the same names (write_info).
-    ``tire_model``, ``slip_model``: the task's codes, as compile-time constants."""
+    ``tire_model``, ``slip_model``, ``features``: the task's codes, as compile-time
+    constants."""
     literally(tire_model)
     literally(slip_model)
+    literally(features)
     # On whole vectors of slots, as the step's vehicle phase (block.padded_slot_count):
     # the slots past m hold copies of slot 0's vehicle (block.pad_vehicle_slots).
     forces_phase(buf, padded_slot_count(m), tire_model, slip_model)
@@ -507,10 +594,8 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         obs[i, OB.previous_steer] = buf[ROW.steer_cmd + j]
         obs[i, OB.previous_torque] = buf[ROW.torque_cmd + j]
     _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
-    if task[T.noisy] != 0.0:
-        _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale)
-    if int(task[T.n_context]) > 0:
-        _observe_context(buf, m, rows, task, obs)
+    noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task)
+    context_stage(features, buf, m, rows, task, obs)
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -821,18 +906,20 @@ def _actuate_block(buf, m, rows, actuations, task):
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
-               info, tire_model, slip_model):
+               info, tire_model, slip_model, features):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
     vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array, or its only
     row: a batch whose vehicles are all one passes that one; finite actions: the
     caller checks) on its road of the RoadStack ``roads``: apply
     actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
     rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
-    and the record's ``lap`` counts the laps. ``tire_model``, ``slip_model``: the
-    task's ``TIRE_*`` and ``SLIP_*`` codes, which the caller passes as compile-time
-    constants (literally), so that a kernel holds the loops of its own models only."""
+    and the record's ``lap`` counts the laps. ``tire_model``, ``slip_model``,
+    ``features``: the task's ``TIRE_*`` and ``SLIP_*`` codes and its layouts.FEATURE_*
+    bits, which the caller passes as compile-time constants (literally), so that a
+    kernel holds the loops of its own models and optional stages only."""
     literally(tire_model)
     literally(slip_model)
+    literally(features)
     n_action = int(task[T.n_action])
     max_steer = task[T.max_steer]
     max_torque = task[T.max_torque]
@@ -867,10 +954,8 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         buf[ROW.torque_front + j] = torque_cmd * max_torque
         buf[ROW.torque_rear + j] = torque_rear_cmd * max_torque_rear
         buf[ROW.steer_rear + j] = steer_rear_cmd * max_steer_rear
-    if task[T.actuated] != 0.0:
-        _actuate_block(buf, m, rows, actuations, task)
-    if task[T.friction_start] != 0.0:
-        _road_grip_block(buf, m, task)
+    actuation_stage(features, buf, m, rows, actuations, task)
+    road_grip_stage(features, buf, m, task)
 
     dt = task[T.dt]
     padded = padded_slot_count(m)
@@ -884,7 +969,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
         buf[ROW.speed_along_road + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
     if on_road and lane_table:
         _wrap_laps(buf, m, rows, roads, cursors)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features)
     if on_road:
         _score_block(buf, m, rows, task, roads, rewards, status)
     else:
@@ -897,7 +982,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, tire_model,
-                slip_model):
+                slip_model, features):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout layouts.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
@@ -907,6 +992,7 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     codes as step_block's)."""
     literally(tire_model)
     literally(slip_model)
+    literally(features)
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     actuated = task[T.actuated] != 0.0
     load_vehicles(buf, m, rows, params)
@@ -948,11 +1034,10 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
             buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
     elif on_road:
         load_centreline_window(buf, m, rows, roads, cursors)
-    if task[T.friction_start] != 0.0:
-        _road_grip_block(buf, m, task)
+    road_grip_stage(features, buf, m, task)
     _no_reward(buf, m)
     padded = padded_slot_count(m)
     pad_vehicle_slots(buf, m, padded)
     _held_inputs_block_of_model(buf, padded, tire_model)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features)
     write_info(buf, m, rows, info)

@@ -207,6 +207,22 @@ T_NOISE_BOUNDS = getattr(T, NOISE_DEVIATION_NAMES[0] + "_low")
 #: friction profile's edges and mu values (at ``T.friction_start``).
 PREVIEW_START = len(TASK_NAMES)
 
+# --- the kernels' optional stages ------------------------------------------
+#: Bits of the kernels' ``features`` code: which optional stages a task has. Like the
+#: tire and slip codes it is a compile-time constant (numba.literally), so that a
+#: kernel compiles the stages of its own task only: an env without actuators, a
+#: friction profile, observation noise or context entries does not compile their
+#: loops, the largest parts of a cold compile that a default env never runs
+#: (docs/performance.md, Cold compile). ``LaneKeepingSpec.kernel_features`` gives a
+#: task's code; its task array still holds the same settings, which the stages read.
+FEATURE_ACTUATORS = 1  # any actuator not ideal (task "actuated")
+FEATURE_FRICTION_PROFILE = 2  # mu along the road (task "friction_start" > 0)
+FEATURE_OBSERVATION_NOISE = 4  # noisy observations (task "noisy")
+FEATURE_CONTEXT = 8  # context entries at the observation's end (task "n_context" > 0)
+#: Every feature: the code of a kernel that can run any task.
+ALL_FEATURES = FEATURE_ACTUATORS | FEATURE_FRICTION_PROFILE | FEATURE_OBSERVATION_NOISE | FEATURE_CONTEXT
+
+
 #: What a reset needs besides the task array: the road's start point [m], whether
 #: roads are random and whether there is one (0 or 1), the random roads' length [m]
 #: and their largest curvature [1/m]; ``reset_config[RC.<name>]``.

@@ -378,7 +378,7 @@ class BicyclePlanarEnv(gym.Env):
         # The rows of the chosen keys (None: all, in INFO_KEYS order, as they lie).
         self._info_rows = None if self.info_keys == INFO_KEYS else np.array(info_rows(self.info_keys), dtype=np.int64)
         self._info_template = dict.fromkeys(self.info_keys + ("termination_code",))
-        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
+        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model, self.task.kernel_features)
         announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
                                               if self.task.lane_table
                                               else (self._kernels.reset_record, self._kernels.step_record)))
@@ -635,7 +635,7 @@ class BicyclePlanarEnv(gym.Env):
         self.__dict__.update(state)
         # The views of the work arrays, which a copy must share.
         self._bind_work_arrays(self._draw_roads)
-        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model)
+        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model, self.task.kernel_features)
 
 
 # --- one vehicle: the block kernels on a block of one ------------------------------
@@ -742,7 +742,7 @@ def _road_of_profile(floats, ints):
 
 
 @njit(cache=True, inline="always")
-def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model):
+def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
@@ -750,11 +750,11 @@ def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model):
                 record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
                 task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                 obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
-                tire_model, slip_model)
+                tire_model, slip_model, features)
 
 
 @njit(cache=True, inline="always")
-def _step_one(floats, ints, action, obs, roads, tire_model, slip_model):
+def _step_one(floats, ints, action, obs, roads, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     for k in range(int(task[T.n_action])):
         if not math.isfinite(action[k]):
@@ -766,7 +766,7 @@ def _step_one(floats, ints, action, obs, roads, tire_model, slip_model):
                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
                ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
-               tire_model, slip_model)
+               tire_model, slip_model, features)
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
@@ -797,30 +797,32 @@ class SingleEnvKernels(NamedTuple):
 
 
 @functools.cache
-def single_env_kernels(tire_model: int, slip_model: int) -> SingleEnvKernels:
-    """The single env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes: each pair
-    is compiled (and cached on disk, keyed by the codes) on its first use alone, with
-    the loops of its own models only."""
+def single_env_kernels(tire_model: int, slip_model: int, features: int) -> SingleEnvKernels:
+    """The single env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes and the
+    ``features`` code (``LaneKeepingSpec.kernel_features``): each combination is
+    compiled (and cached on disk, keyed by the codes) on its first use alone, with the
+    loops of its own models and optional stages only."""
 
     @njit(cache=True, _nrt=False)
     def reset_record(floats, ints, state, obs):
-        _reset_one(floats, ints, state, obs, _road_of_profile(floats, ints), tire_model, slip_model)
+        _reset_one(floats, ints, state, obs, _road_of_profile(floats, ints), tire_model, slip_model, features)
 
     @njit(cache=True, _nrt=False)
     def step_record(floats, ints, action, obs):
-        return _step_one(floats, ints, action, obs, _road_of_profile(floats, ints), tire_model, slip_model)
+        return _step_one(floats, ints, action, obs, _road_of_profile(floats, ints), tire_model, slip_model,
+                         features)
 
     @njit(cache=True, _nrt=False)
     def reset_record_on_roads(floats, ints, state, obs, profiles, n_knots, lanes, table, samples):
         _reset_one(floats, ints, state, obs,
                    RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
-                   tire_model, slip_model)
+                   tire_model, slip_model, features)
 
     @njit(cache=True, _nrt=False)
     def step_record_on_roads(floats, ints, action, obs, profiles, n_knots, lanes, table, samples):
         return _step_one(floats, ints, action, obs,
                          RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
-                         tire_model, slip_model)
+                         tire_model, slip_model, features)
 
     return SingleEnvKernels(reset_record, step_record, reset_record_on_roads, step_record_on_roads)
 

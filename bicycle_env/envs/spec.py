@@ -45,6 +45,10 @@ from ..core.layouts import (
     INFO_KEYS,
     CONTEXT_NAMES,
     CONTEXT_RANGES,
+    FEATURE_ACTUATORS,
+    FEATURE_CONTEXT,
+    FEATURE_FRICTION_PROFILE,
+    FEATURE_OBSERVATION_NOISE,
     N_CONTEXT,
     N_OBS_FIXED,
     OBSERVATION_NAMES,
@@ -561,6 +565,17 @@ class LaneKeepingSpec:
     def road_speed(self) -> bool:
         """Whether the target speed is the road's speed profile (``target_speed="road"``)."""
         return isinstance(self.target_speed, str)
+
+    @property
+    def kernel_features(self) -> int:
+        """The kernels' features code (``core.layouts.FEATURE_*`` bits): the optional
+        stages this task runs, which its kernels compile (those without them compile
+        faster); the same settings as the task array's "actuated", "friction_start",
+        "noisy" and "n_context"."""
+        return ((FEATURE_ACTUATORS if not self.actuators.ideal else 0)
+                | (FEATURE_FRICTION_PROFILE if self.friction_profile is not None else 0)
+                | (FEATURE_OBSERVATION_NOISE if self.observation_noise.any else 0)
+                | (FEATURE_CONTEXT if self.n_context > 0 else 0))
 
     @property
     def road_set(self) -> bool:

@@ -186,7 +186,7 @@ def blocks_per_task(num_envs: int) -> int:
 
 @njit(cache=True, inline="always")
 def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                max_episode_steps, distribution, tire_model, slip_model, on_lane_table):
+                max_episode_steps, distribution, tire_model, slip_model, on_lane_table, features):
     # Blocks first..last-1, in one scratch, zeroed: the phases that run on whole vectors
     # of slots (block.padded_slot_count) compute on slots no block has filled yet.
     floats = np.zeros(SCRATCH_FLOATS)
@@ -194,7 +194,8 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
     stream = np.empty(1, dtype=np.uint64)
     for b in range(first, last):
         _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
-                   max_episode_steps, distribution, floats, ints, stream, tire_model, slip_model, on_lane_table)
+                   max_episode_steps, distribution, floats, ints, stream, tire_model, slip_model, on_lane_table,
+                   features)
 
 
 # Compiled without reference counting, as the block kernels are (lane_keeping): a block
@@ -202,10 +203,11 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
 # otherwise contend for the arrays' shared counts block after block.
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
-               distribution, floats, ints, stream, tire_model, slip_model, on_lane_table):
+               distribution, floats, ints, stream, tire_model, slip_model, on_lane_table, features):
     literally(tire_model)
     literally(slip_model)
     literally(on_lane_table)
+    literally(features)
     records = batch.records
     lo = b * BLOCK_SIZE
     hi = min(lo + BLOCK_SIZE, records.shape[0])
@@ -223,7 +225,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     truncated = out.truncated
     if n_step > 0:
         step_block(buf, n_step, step_rows, records, batch.actuations, batch.params, actions, task, roads, cursors,
-                   out.obs, rewards, status, out.info, tire_model, slip_model)
+                   out.obs, rewards, status, out.info, tire_model, slip_model, features)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -258,7 +260,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 terminated[i] = False
                 truncated[i] = False
         reset_block(buf, n_reset, reset_rows, records, batch.actuations, batch.params, states, task, roads, cursors,
-                    out.obs, out.info, tire_model, slip_model)
+                    out.obs, out.info, tire_model, slip_model, features)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
@@ -279,9 +281,10 @@ class BatchKernels(NamedTuple):
 
 
 @functools.cache
-def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool) -> BatchKernels:
-    """The vector env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes and the
-    task's ``lane_table`` flag (which kind of start a reset draws), each combination
+def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool, features: int) -> BatchKernels:
+    """The vector env's kernels for the ``TIRE_*`` and ``SLIP_*`` codes, the
+    task's ``lane_table`` flag (which kind of start a reset draws) and its
+    ``features`` code (``LaneKeepingSpec.kernel_features``), each combination
     compiled (and cached on disk, keyed by them) on its first use alone: an env on
     generated roads does not compile the lane table's start, nor one on real roads
     the generated roads'."""
@@ -322,7 +325,7 @@ def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool) -> Batc
         for t in prange((n_blocks + blocks_per_task - 1) // blocks_per_task):
             _run_blocks(t * blocks_per_task, min((t + 1) * blocks_per_task, n_blocks), mode, mask, actions, batch,
                         roads, out, task, reset_config, nominal_state, max_episode_steps, distribution,
-                        tire_model, slip_model, on_lane_table)
+                        tire_model, slip_model, on_lane_table, features)
         return -1
 
     @njit(cache=True, error_model="numpy")
@@ -333,7 +336,7 @@ def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool) -> Batc
             return bad
         _run_blocks(0, block_count(batch.records.shape[0]), mode, mask, actions, batch, roads, out,
                     task, reset_config, nominal_state, max_episode_steps, distribution, tire_model, slip_model,
-                    on_lane_table)
+                    on_lane_table, features)
         return -1
 
     return BatchKernels(run_batch, run_batch_serial)
@@ -464,7 +467,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
-        self._kernels = batch_kernels(task.tire_model, task.slip_model, task.lane_table)
+        self._kernels = batch_kernels(task.tire_model, task.slip_model, task.lane_table, task.kernel_features)
         announce_cold_compile("vector env", self._kernels.run_batch if self.parallel else self._kernels.run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
@@ -888,7 +891,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.__dict__.update(state)
         self._one_vehicle_batch = _one_vehicle_batch(batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
-        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model, self.task.lane_table)
+        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model, self.task.lane_table,
+                                      self.task.kernel_features)
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
