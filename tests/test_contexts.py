@@ -549,7 +549,7 @@ def test_the_single_env_resets_by_the_shared_draw_sequence(road):
     from gymnasium.utils import seeding
 
     from bicycle_env.common.episode_rng import draw_episode_key, new_stream
-    from bicycle_env.core.lane_keeping import draw_episode_on_profiles
+    from bicycle_env.core.lane_keeping import episode_draw_kernel
     from bicycle_env.core.layouts import START, START_ACTUATORS, START_NOISE, START_SIZE
     from bicycle_env.vehicle.actuators import N_ACTUATORS, N_NOISY, NOISY_QUANTITIES
     from bicycle_env.vehicle.params import N_FIELDS
@@ -563,6 +563,7 @@ def test_the_single_env_resets_by_the_shared_draw_sequence(road):
     state, fields, params = np.zeros(START_SIZE), np.zeros(N_FIELDS), np.zeros(len(env.params.to_array()))
     generator, _ = seeding.np_random(11)
     assert not task.lane_table
+    draw_episode_on_profiles = episode_draw_kernel(False, task.kernel_features)
     draw_episode_on_profiles(new_stream(draw_episode_key(generator)), task.reset_config(task.fixed_road()),
                              task.task_array(None), roads, 0, distribution.as_array(), fields, params, True, state)
     if road == "random":

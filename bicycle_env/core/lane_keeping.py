@@ -16,6 +16,7 @@ implementation of the task.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -80,7 +81,9 @@ from .layouts import (
     FEATURE_ACTUATORS,
     FEATURE_CONTEXT,
     FEATURE_FRICTION_PROFILE,
+    FEATURE_LOAD_TRANSFER,
     FEATURE_OBSERVATION_NOISE,
+    FEATURE_VEHICLE_DRAWS,
     INFO_KEYS,
     N_CONTEXT,
     N_DELAYED,
@@ -205,7 +208,7 @@ def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane
 
 @njit(cache=True)
 def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
-                 state):
+                 features, state):
     """The draws of vehicle ``i``'s reset from its episode stream, in the one order both
     envs take (the single env as vehicle 0 of a stack of one): the road (a random
     road's knots into ``roads.profiles[i]`` and ``roads.n_knots[i]``, or one of a road
@@ -214,10 +217,12 @@ def draw_episode(stream, reset_config, task, roads, i, distribution, fields, par
     unless ``draw_start`` is False: the caller's start stands; without a road the
     caller's nominal one), then the actuators and the noise
     (:func:`start_actuators_and_noise`). ``on_lane_table`` is the task's
-    ``lane_table`` flag as a literal bool; ``reset_config`` has the layout ``RC``; of
+    ``lane_table`` flag as a literal bool, ``features`` its kernels' code (a vehicle is
+    drawn only with FEATURE_VEHICLE_DRAWS); ``reset_config`` has the layout ``RC``; of
     ``task`` only the target speed, the road-speed flag and the actuator and noise
     bounds are read, which every road's task array shares."""
     literally(on_lane_table)
+    literally(features)
     if reset_config[RC.random_road] != 0.0:
         n_knots = roads.n_knots
         profile = roads.profiles[i]
@@ -226,28 +231,25 @@ def draw_episode(stream, reset_config, task, roads, i, distribution, fields, par
         fill_knot_headings(profile, n_knots[i], 0.0)
     elif reset_config[RC.road_set] != 0.0:
         draw_road(stream, roads, i)
-    if distribution.shape[0] > 0:
-        draw_vehicle(stream, distribution, fields, params)
+    vehicle_draw_stage(features, stream, distribution, fields, params)
     if draw_start:
         episode_start(stream, reset_config, task, roads, i, state, on_lane_table)
     start_actuators_and_noise(stream, task, state)
 
 
-# The two kinds of reset for callers in Python (the single env): a literal flag given
-# from Python would be re-dispatched by numba at every call.
+@functools.cache
+def episode_draw_kernel(on_lane_table: bool, features: int):
+    """:func:`draw_episode` for callers in Python (the single env), for a task's
+    ``lane_table`` flag and kernel ``features`` code: ``draw(stream, reset_config,
+    task, roads, i, distribution, fields, params, draw_start, state)``. Each
+    combination is compiled (and cached on disk) on its first use alone; a literal
+    flag given from Python would be re-dispatched by numba at every call."""
 
-@njit(cache=True)
-def draw_episode_on_lane_table(stream, reset_config, task, roads, i, distribution, fields, params, draw_start,
-                               state):
-    """:func:`draw_episode` of a lane-table task."""
-    draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, True, state)
-
-
-@njit(cache=True)
-def draw_episode_on_profiles(stream, reset_config, task, roads, i, distribution, fields, params, draw_start,
-                             state):
-    """:func:`draw_episode` of a task on generated or named roads (or none)."""
-    draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, False, state)
+    @njit(cache=True)
+    def draw(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, state):
+        draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
+                     features, state)
+    return draw
 
 
 @njit(cache=True)
@@ -299,11 +301,11 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # keys its cache on the functions' addresses, so every new process would compile it again.
 
 @njit(cache=True, error_model="numpy")
-def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps):
+def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps, features):
     literally(tire_model)
     literally(slip_model)
-    if _any_load_transfer(buf, m):
-        _axle_loads_block(buf, m, tire_model, slip_model)
+    literally(features)
+    axle_loads_stage(features, buf, m, tire_model, slip_model)
     _held_inputs_block_of_model(buf, m, tire_model)
     advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
 
@@ -381,11 +383,13 @@ def _literal_codes(tire_model, slip_model):
     return tire_model.literal_value, slip_model.literal_value
 
 
-def vehicle_phase(buf, m, tire_model, slip_model, dt, substeps):
+def vehicle_phase(buf, m, tire_model, slip_model, dt, substeps, features):
     """Held inputs from the steer/torque rows, then the vehicle's RK4 substeps of slots
     0..m-1, in the loops of the tire and slip models (literal ``TIRE_*`` and
     ``SLIP_*`` codes): a block whose vehicles all have B = 2 takes those of the tire's
-    closed form (TireModel.closed_form), which give the same bits. Compiled code only."""
+    closed form (TireModel.closed_form), which give the same bits; the axle loads of
+    the period first where the literal ``features`` has FEATURE_LOAD_TRANSFER.
+    Compiled code only."""
     raise TypeError("vehicle_phase is for compiled code")
 
 
@@ -430,6 +434,40 @@ def context_stage(features, buf, m, rows, task, obs):
     """The observation's context entries (_observe_context), with FEATURE_CONTEXT.
     Compiled code only."""
     raise TypeError("context_stage is for compiled code")
+
+
+def vehicle_draw_stage(features, stream, distribution, fields, params):
+    """A reset's vehicle from the distribution ``distribution`` (draw_vehicle; none
+    when it is empty), with FEATURE_VEHICLE_DRAWS. Compiled code only."""
+    raise TypeError("vehicle_draw_stage is for compiled code")
+
+
+def axle_loads_stage(features, buf, m, tire_model, slip_model):
+    """The period's axle loads of a block with load transfer (_axle_loads_block),
+    with FEATURE_LOAD_TRANSFER. Compiled code only."""
+    raise TypeError("axle_loads_stage is for compiled code")
+
+
+@overload(vehicle_draw_stage, inline="always", prefer_literal=True)
+def _vehicle_draw_stage(features, stream, distribution, fields, params):
+    if not _has_feature(features, FEATURE_VEHICLE_DRAWS):
+        return lambda features, stream, distribution, fields, params: None
+
+    def stage(features, stream, distribution, fields, params):
+        if distribution.shape[0] > 0:
+            draw_vehicle(stream, distribution, fields, params)
+    return stage
+
+
+@overload(axle_loads_stage, inline="always", prefer_literal=True)
+def _axle_loads_stage(features, buf, m, tire_model, slip_model):
+    if not _has_feature(features, FEATURE_LOAD_TRANSFER):
+        return lambda features, buf, m, tire_model, slip_model: None
+
+    def stage(features, buf, m, tire_model, slip_model):
+        if _any_load_transfer(buf, m):
+            _axle_loads_block(buf, m, tire_model, slip_model)
+    return stage
 
 
 @overload(actuation_stage, inline="always", prefer_literal=True)
@@ -480,19 +518,21 @@ def _context_stage(features, buf, m, rows, task, obs):
 # (and the closed form's where its tire has one), when a kernel first needs it.
 
 @overload(vehicle_phase, inline="always", prefer_literal=True)
-def _vehicle_phase_of_models(buf, m, tire_model, slip_model, dt, substeps):
+def _vehicle_phase_of_models(buf, m, tire_model, slip_model, dt, substeps, features):
     tire, slip = _literal_codes(tire_model, slip_model)
+    # Only the bit the phase reads: the other features' kernels share its copies.
+    load_transfer = FEATURE_LOAD_TRANSFER if _has_feature(features, FEATURE_LOAD_TRANSFER) else 0
     closed_form = TIRE_TABLE[tire].closed_form
     if closed_form is None:
-        def phase(buf, m, tire_model, slip_model, dt, substeps):
-            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps)
+        def phase(buf, m, tire_model, slip_model, dt, substeps, features):
+            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps, load_transfer)
         return phase
 
-    def phase_with_closed_form(buf, m, tire_model, slip_model, dt, substeps):
+    def phase_with_closed_form(buf, m, tire_model, slip_model, dt, substeps, features):
         if _all_closed_form(buf, m):
-            _vehicle_block_of_models(buf, m, closed_form, slip, dt, substeps)
+            _vehicle_block_of_models(buf, m, closed_form, slip, dt, substeps, load_transfer)
         else:
-            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps)
+            _vehicle_block_of_models(buf, m, tire, slip, dt, substeps, load_transfer)
     return phase_with_closed_form
 
 
@@ -960,7 +1000,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     dt = task[T.dt]
     padded = padded_slot_count(m)
     pad_vehicle_slots(buf, m, padded)
-    vehicle_phase(buf, padded, tire_model, slip_model, dt, int(task[T.substeps]))
+    vehicle_phase(buf, padded, tire_model, slip_model, dt, int(task[T.substeps]), features)
     lane_table = task[T.lane_table] != 0.0
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     if on_road:

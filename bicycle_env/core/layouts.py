@@ -211,16 +211,21 @@ PREVIEW_START = len(TASK_NAMES)
 #: Bits of the kernels' ``features`` code: which optional stages a task has. Like the
 #: tire and slip codes it is a compile-time constant (numba.literally), so that a
 #: kernel compiles the stages of its own task only: an env without actuators, a
-#: friction profile, observation noise or context entries does not compile their
-#: loops, the largest parts of a cold compile that a default env never runs
-#: (docs/performance.md, Cold compile). ``LaneKeepingSpec.kernel_features`` gives a
-#: task's code; its task array still holds the same settings, which the stages read.
+#: friction profile, observation noise, context entries, load transfer or a vehicle
+#: distribution does not compile their loops, the largest parts of a cold compile
+#: that a default env never runs (docs/performance.md, Cold compile).
+#: ``LaneKeepingSpec.kernel_features`` gives a task's code; the stages still read
+#: their settings from the task array and the vehicle rows, so that a kernel of more
+#: features than its task's gives the same bits.
 FEATURE_ACTUATORS = 1  # any actuator not ideal (task "actuated")
 FEATURE_FRICTION_PROFILE = 2  # mu along the road (task "friction_start" > 0)
 FEATURE_OBSERVATION_NOISE = 4  # noisy observations (task "noisy")
 FEATURE_CONTEXT = 8  # context entries at the observation's end (task "n_context" > 0)
+FEATURE_LOAD_TRANSFER = 16  # a vehicle with a CG height may drive (its parameter row's "load_transfer")
+FEATURE_VEHICLE_DRAWS = 32  # each reset draws its vehicle from a distribution
 #: Every feature: the code of a kernel that can run any task.
-ALL_FEATURES = FEATURE_ACTUATORS | FEATURE_FRICTION_PROFILE | FEATURE_OBSERVATION_NOISE | FEATURE_CONTEXT
+ALL_FEATURES = (FEATURE_ACTUATORS | FEATURE_FRICTION_PROFILE | FEATURE_OBSERVATION_NOISE | FEATURE_CONTEXT
+                | FEATURE_LOAD_TRANSFER | FEATURE_VEHICLE_DRAWS)
 
 
 #: What a reset needs besides the task array: the road's start point [m], whether

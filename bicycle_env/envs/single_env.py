@@ -18,12 +18,7 @@ from ..vehicle.distributions import VehicleDistribution
 from ..vehicle.dynamics import INPUT_NAMES, N_STATE, S, STATE_NAMES
 from ..common.episode_rng import draw_episode_key, new_stream
 from ..vehicle.friction import FrictionProfile
-from ..core.lane_keeping import (
-    draw_episode_on_lane_table,
-    draw_episode_on_profiles,
-    reset_block,
-    step_block,
-)
+from ..core.lane_keeping import episode_draw_kernel, reset_block, step_block
 from ..vehicle.params import GRAVITY, N_FIELDS, N_PARAMS, VehicleParams
 from ..roads.road import DEFAULT_LANE_WIDTH, Road
 from ..core.road_kernels import RoadStack
@@ -39,8 +34,10 @@ from .spec import (
     check_reset_options,
     check_numeric_info,
     RewardWeights,
+    vehicle_features,
 )
 from ..core.layouts import (
+    ALL_FEATURES,
     INFO_KEYS,
     N_INFO,
     ACT_ACTUATORS,
@@ -378,10 +375,7 @@ class BicyclePlanarEnv(gym.Env):
         # The rows of the chosen keys (None: all, in INFO_KEYS order, as they lie).
         self._info_rows = None if self.info_keys == INFO_KEYS else np.array(info_rows(self.info_keys), dtype=np.int64)
         self._info_template = dict.fromkeys(self.info_keys + ("termination_code",))
-        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model, self.task.kernel_features)
-        announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
-                                              if self.task.lane_table
-                                              else (self._kernels.reset_record, self._kernels.step_record)))
+        self._bind_kernels(self.task.kernel_features)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self.task.dt))}
         self.action_space = self.task.action_space()
@@ -497,9 +491,8 @@ class BicyclePlanarEnv(gym.Env):
         task = self.task
         state = np.zeros(START_SIZE, dtype=np.float64)
         roads = self._draw_roads
-        draw = draw_episode_on_lane_table if task.lane_table else draw_episode_on_profiles
-        draw(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields, self._params[0],
-             given_state is None, state)
+        self._draw_episode(stream, self._reset_config, self._task, roads, 0, self._distribution, self._fields,
+                           self._params[0], given_state is None, state)
         if task.random_road:
             # Its knots are in the work array's profile (or the lane table's stack); its
             # lane width, and so the task array, is the task's.
@@ -518,6 +511,9 @@ class BicyclePlanarEnv(gym.Env):
         if given_params is not None:
             self._vehicle = given_params
             self._params[0] = given_params.to_array()
+            needed = vehicle_features(given_params)
+            if needed & ~self._features:  # its kernels from now on: they drive the task's vehicle bit for bit too
+                self._bind_kernels(self._features | needed)
         if given_state is not None or task.road is None:
             # No start was drawn: the nominal one, with what the options give; the draws
             # from the noise key on stand.
@@ -619,7 +615,8 @@ class BicyclePlanarEnv(gym.Env):
         # cannot be pickled or copied; a copy rebuilds its own at its first render().
         state = self.__dict__.copy()
         state["_renderer"] = None
-        del state["_kernels"]  # compiled functions: found again from the task's models
+        # compiled functions: found again from the task's models and the features
+        del state["_kernels"], state["_draw_episode"]
         return state
 
     def __setstate__(self, state):
@@ -635,7 +632,19 @@ class BicyclePlanarEnv(gym.Env):
         self.__dict__.update(state)
         # The views of the work arrays, which a copy must share.
         self._bind_work_arrays(self._draw_roads)
-        self._kernels = single_env_kernels(self.task.tire_model, self.task.slip_model, self.task.kernel_features)
+        self._bind_kernels(state.get("_features", ALL_FEATURES))  # a pickle from before features: all of them
+
+    def _bind_kernels(self, features: int) -> None:
+        # The compiled kernels of the task's models and lane table for the kernel
+        # ``features`` (core.layouts.FEATURE_*): the task's, and those of a vehicle that
+        # reset options gave.
+        task = self.task
+        self._features = features
+        self._kernels = single_env_kernels(task.tire_model, task.slip_model, features)
+        self._draw_episode = episode_draw_kernel(task.lane_table, features)
+        announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
+                                              if task.lane_table
+                                              else (self._kernels.reset_record, self._kernels.step_record)))
 
 
 # --- one vehicle: the block kernels on a block of one ------------------------------

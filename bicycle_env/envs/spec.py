@@ -48,7 +48,9 @@ from ..core.layouts import (
     FEATURE_ACTUATORS,
     FEATURE_CONTEXT,
     FEATURE_FRICTION_PROFILE,
+    FEATURE_LOAD_TRANSFER,
     FEATURE_OBSERVATION_NOISE,
+    FEATURE_VEHICLE_DRAWS,
     N_CONTEXT,
     N_OBS_FIXED,
     OBSERVATION_NAMES,
@@ -253,6 +255,12 @@ def _require_centreline_in_lane(road: Road, label: str) -> None:
             raise ValueError(f"{label} ({road.name!r}): its centreline leaves the lane, at s = {b[0, k]:g} m the "
                              f"{side} edge is {b[row, k]:g} m from it (it must be > 0 on both sides); give "
                              f"the lane's own centre as the centreline")
+
+
+def vehicle_features(vehicle: VehicleParams) -> int:
+    """The kernels' features (``core.layouts.FEATURE_*``) that driving ``vehicle``
+    needs: FEATURE_LOAD_TRANSFER for a CG height above the ground, else none."""
+    return FEATURE_LOAD_TRANSFER if vehicle.cg_height > 0.0 else 0
 
 
 @dataclass(frozen=True)
@@ -570,12 +578,18 @@ class LaneKeepingSpec:
     def kernel_features(self) -> int:
         """The kernels' features code (``core.layouts.FEATURE_*`` bits): the optional
         stages this task runs, which its kernels compile (those without them compile
-        faster); the same settings as the task array's "actuated", "friction_start",
-        "noisy" and "n_context"."""
+        faster): the task array's "actuated", "friction_start", "noisy" and
+        "n_context" settings, and with a vehicle distribution its draws and load
+        transfer (a distribution may draw a CG height), with a vehicle of a CG height
+        load transfer. A vehicle that reset options give may need load transfer
+        besides: :func:`vehicle_features`."""
+        distribution = isinstance(self.params, VehicleDistribution)
         return ((FEATURE_ACTUATORS if not self.actuators.ideal else 0)
                 | (FEATURE_FRICTION_PROFILE if self.friction_profile is not None else 0)
                 | (FEATURE_OBSERVATION_NOISE if self.observation_noise.any else 0)
-                | (FEATURE_CONTEXT if self.n_context > 0 else 0))
+                | (FEATURE_CONTEXT if self.n_context > 0 else 0)
+                | (FEATURE_VEHICLE_DRAWS | FEATURE_LOAD_TRANSFER if distribution else 0)
+                | (0 if distribution else vehicle_features(self.params)))
 
     @property
     def road_set(self) -> bool:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
 
@@ -43,10 +44,12 @@ from ..core.lane_keeping import (
     reset_block,
     step_block,
 )
-from ..vehicle.params import N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
+from ..vehicle.params import F, N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from ..roads.road import Road
 from ..core.layouts import (
+    ALL_FEATURES,
+    FEATURE_LOAD_TRANSFER,
     INFO_KEYS,
     N_INFO,
     ACTUATION_SIZE,
@@ -57,7 +60,14 @@ from ..core.layouts import (
     T,
     info_rows,
 )
-from .spec import MAX_EPISODE_STEPS, LaneKeepingSpec, check_info_keys, check_numeric_info, check_reset_options
+from .spec import (
+    MAX_EPISODE_STEPS,
+    LaneKeepingSpec,
+    check_info_keys,
+    check_numeric_info,
+    check_reset_options,
+    vehicle_features,
+)
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
 # NUMBA_THREADING_LAYER to choose). workqueue's thread wake-ups are slow and erratic
@@ -243,7 +253,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
             for k in range(START_SIZE):
                 states[j, k] = nominal_state[k]
             draw_episode(stream, reset_config, task, roads, i, distribution, batch.fields[i], batch.params[i],
-                         True, on_lane_table, states[j])
+                         True, on_lane_table, features, states[j])
             if batch.given_fields.shape[0] > 0 and not math.isnan(batch.given_fields[i, 0]):
                 given = batch.given_fields[i]
                 # After the draw, which is made all the same: the start stays the same.
@@ -467,8 +477,6 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.max_episode_steps = int(max_episode_steps)
         self.autoreset_mode = mode
         self.parallel = self.num_envs >= PARALLEL_MIN_ENVS if parallel is None else parallel
-        self._kernels = batch_kernels(task.tire_model, task.slip_model, task.lane_table, task.kernel_features)
-        announce_cold_compile("vector env", self._kernels.run_batch if self.parallel else self._kernels.run_batch_serial)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "autoreset_mode": mode, "render_fps": int(round(1.0 / task.dt))}
         self.single_action_space = task.action_space()
@@ -481,6 +489,8 @@ class BicyclePlanarVectorEnv(VectorEnv):
         #: The flat distribution the resets draw from (empty: the vehicles are fixed).
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
+        self._bind_kernels(functools.reduce(operator.or_, map(vehicle_features, vehicles), task.kernel_features)
+                           if distribution is None else task.kernel_features)
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
         #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
         self._fixed_vehicles = tuple(vehicles) if distribution is None else None
@@ -759,6 +769,9 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # The next reset of each flagged row drives the vehicle of its row of ``fields``
         # (num_envs, N_FIELDS).
         self._given_vehicles = True
+        needed = FEATURE_LOAD_TRANSFER if np.any(fields[rows, F.cg_height] > 0.0) else 0
+        if needed & ~self._features:  # its kernels from now on: they drive the other vehicles bit for bit too
+            self._bind_kernels(self._features | needed)
         if self._batch.given_fields.shape[0] == 0:
             self._batch = self._batch._replace(given_fields=np.full((self.num_envs, N_FIELDS), math.nan))
             self._one_vehicle_batch = _one_vehicle_batch(self._batch)
@@ -891,8 +904,17 @@ class BicyclePlanarVectorEnv(VectorEnv):
         self.__dict__.update(state)
         self._one_vehicle_batch = _one_vehicle_batch(batch)
         self._blocks_per_task = blocks_per_task(self.num_envs)  # for this machine's threads
-        self._kernels = batch_kernels(self.task.tire_model, self.task.slip_model, self.task.lane_table,
-                                      self.task.kernel_features)
+        self._bind_kernels(state.get("_features", ALL_FEATURES))  # a pickle from before features: all of them
+
+    def _bind_kernels(self, features: int) -> None:
+        # The compiled kernels of the task's models and lane table for the kernel
+        # ``features`` (core.layouts.FEATURE_*): the task's and its vehicles', and those
+        # of vehicles that reset options gave.
+        task = self.task
+        self._features = features
+        self._kernels = batch_kernels(task.tire_model, task.slip_model, task.lane_table, features)
+        kernels = self._kernels
+        announce_cold_compile("vector env", kernels.run_batch if self.parallel else kernels.run_batch_serial)
 
     def close_extras(self, **kwargs):
         # Also called (by VectorEnv.__del__) on an instance whose __init__ refused its
