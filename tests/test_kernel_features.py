@@ -23,6 +23,7 @@ from bicycle_env.core.layouts import (
     FEATURE_LOAD_TRANSFER,
     FEATURE_OBSERVATION_NOISE,
     FEATURE_VEHICLE_DRAWS,
+    T,
 )
 from bicycle_env.envs.spec import LaneKeepingSpec, vehicle_features
 
@@ -47,6 +48,21 @@ ROOT = Path(__file__).resolve().parents[1]
 ])
 def test_a_tasks_features_are_its_optional_stages(kwargs, features):
     assert LaneKeepingSpec(**kwargs).kernel_features == features
+
+
+@pytest.mark.parametrize("actuators", [Actuators(), Actuators(steer_lag=0.05), Actuators(steer_rate_limit=1.0)])
+@pytest.mark.parametrize("noise", [ObservationNoise(), ObservationNoise(yaw_rate=(0.0, 0.01))])
+@pytest.mark.parametrize("context_obs", [False, True])
+@pytest.mark.parametrize("friction", [None, FrictionProfile(patches=[(10.0, 20.0, 0.7)])])
+def test_the_features_agree_with_the_task_arrays_flags(actuators, noise, context_obs, friction):
+    # The stages read their flags in the task array: the features code must have each
+    # bit whose flag is on (else a stage would be skipped), and no other.
+    task = LaneKeepingSpec(tire="nonlinear", actuators=actuators, observation_noise=noise, context_obs=context_obs,
+                           friction_profile=friction)
+    array = task.task_array(None)
+    flags = {FEATURE_ACTUATORS: array[T.actuated] != 0.0, FEATURE_OBSERVATION_NOISE: array[T.noisy] != 0.0,
+             FEATURE_CONTEXT: array[T.n_context] > 0, FEATURE_FRICTION_PROFILE: array[T.friction_start] != 0.0}
+    assert {bit: bool(task.kernel_features & bit) for bit in flags} == flags
 
 
 def test_a_vehicle_needs_load_transfer_for_a_cg_height_only():
@@ -107,8 +123,16 @@ def test_the_vector_env_takes_load_transfer_for_a_given_vehicle():
         if np.any(terminated | truncated):  # a given vehicle lasts one episode: then the task's again
             break
     assert step >= 10
+    # Without load transfer the same car drives otherwise: the check above can fail.
+    static = gym.make_vec("BicyclePlanarNonlinear-v0", 3, vectorization_mode="vector_entry_point",
+                          params=bmw.replace(cg_height=0.0))
+    static.reset(seed=7)
+    for action in actions[:step + 1]:
+        static_obs = static.step(action)[0]
+    assert not np.array_equal(static_obs, obs)
     envs.close()
     reference.close()
+    static.close()
 
 
 #: From an empty numba cache: the kernels of a default env compile none of the

@@ -1028,8 +1028,8 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
     without a road; applied inputs; noise key; the episode's actuators and noise
     deviations) with zero commands (and, with actuators, an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
-    as step_block) on its road of the RoadStack ``roads``, and observe them (the model
-    codes as step_block's)."""
+    as step_block) on its road of the RoadStack ``roads``, and observe them (the
+    model and features codes as step_block's)."""
     literally(tire_model)
     literally(slip_model)
     literally(features)
