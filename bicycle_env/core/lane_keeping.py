@@ -410,7 +410,8 @@ def _has_feature(features, feature):
 # The optional stages, each typed on the literal features code: a kernel without the
 # feature compiles nothing of its stage (not even the call), one with it runs the stage
 # where its task array asks for it, so that a kernel of more features than its task's
-# gives the same bits.
+# gives the same bits. One overload each, not one factory over (bit, kernel): numba's
+# inliner refuses the *args such a factory's stage would take.
 
 def actuation_stage(features, buf, m, rows, actuations, task):
     """The actuators between the commands and the applied inputs (_actuate_block),

@@ -36,10 +36,10 @@ from ..vehicle.actuators import (
     Actuators,
     ObservationNoise,
 )
-from ..vehicle.distributions import VehicleDistribution
+from ..vehicle.distributions import VehicleDistribution, fields_rows
 from ..vehicle.params import FIELD_NAMES
 from ..vehicle.friction import FrictionProfile, require_grip_limited_tire
-from ..vehicle.params import GRAVITY, VehicleParams, from_mapping
+from ..vehicle.params import GRAVITY, F, VehicleParams, from_mapping
 from ..roads.road import DEFAULT_LANE_WIDTH, Road, random_road_max_curvature, random_road_max_knots
 from ..core.layouts import (
     INFO_KEYS,
@@ -257,10 +257,16 @@ def _require_centreline_in_lane(road: Road, label: str) -> None:
                              f"the lane's own centre as the centreline")
 
 
+def fields_features(fields: np.ndarray) -> int:
+    """The kernels' features (``core.layouts.FEATURE_*``) that driving the vehicles of
+    the field rows ``fields`` (..., N_FIELDS; ``vehicle.params.F``) needs:
+    FEATURE_LOAD_TRANSFER where one has a CG height above the ground, else none."""
+    return FEATURE_LOAD_TRANSFER if np.any(np.asarray(fields)[..., F.cg_height] > 0.0) else 0
+
+
 def vehicle_features(vehicle: VehicleParams) -> int:
-    """The kernels' features (``core.layouts.FEATURE_*``) that driving ``vehicle``
-    needs: FEATURE_LOAD_TRANSFER for a CG height above the ground, else none."""
-    return FEATURE_LOAD_TRANSFER if vehicle.cg_height > 0.0 else 0
+    """:func:`fields_features` of the one vehicle ``vehicle``."""
+    return fields_features(fields_rows((vehicle,)))
 
 
 @dataclass(frozen=True)

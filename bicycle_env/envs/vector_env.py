@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import functools
 import math
-import operator
 from collections.abc import Mapping
 from typing import Any, NamedTuple, Sequence
 
@@ -44,12 +43,11 @@ from ..core.lane_keeping import (
     reset_block,
     step_block,
 )
-from ..vehicle.params import F, N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
+from ..vehicle.params import N_FIELDS, N_PARAMS, VehicleParams, from_mapping, vehicle_row
 from .rendering import MAX_TRACE_POINTS, TopDownRenderer
 from ..roads.road import Road
 from ..core.layouts import (
     ALL_FEATURES,
-    FEATURE_LOAD_TRANSFER,
     INFO_KEYS,
     N_INFO,
     ACTUATION_SIZE,
@@ -66,7 +64,7 @@ from .spec import (
     check_info_keys,
     check_numeric_info,
     check_reset_options,
-    vehicle_features,
+    fields_features,
 )
 
 # numba's threading layer is its default (TBB, else OpenMP, else workqueue; set
@@ -489,8 +487,6 @@ class BicyclePlanarVectorEnv(VectorEnv):
         #: The flat distribution the resets draw from (empty: the vehicles are fixed).
         self._distribution = np.zeros(0) if distribution is None else distribution.as_array()
         vehicles = vehicles if vehicles is not None else (task.first_vehicle,) * self.num_envs
-        self._bind_kernels(functools.reduce(operator.or_, map(vehicle_features, vehicles), task.kernel_features)
-                           if distribution is None else task.kernel_features)
         self._one_vehicle = distribution is None and all(vehicle == vehicles[0] for vehicle in vehicles)
         #: The fixed vehicles (None with a distribution: batch.fields has the drawn ones).
         self._fixed_vehicles = tuple(vehicles) if distribution is None else None
@@ -506,6 +502,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         roads = task.road_stack(self.num_envs, self.road)
         params = np.array([vehicle.to_array() for vehicle in vehicles]).reshape(self.num_envs, N_PARAMS)
         fields = fields_rows(vehicles)
+        self._bind_kernels(task.kernel_features | fields_features(fields))
         #: The fixed vehicles' fields, which a reset after a given vehicle puts back
         #: (None with a distribution).
         self._fixed_fields = fields.copy() if distribution is None else None
@@ -769,7 +766,7 @@ class BicyclePlanarVectorEnv(VectorEnv):
         # The next reset of each flagged row drives the vehicle of its row of ``fields``
         # (num_envs, N_FIELDS).
         self._given_vehicles = True
-        needed = FEATURE_LOAD_TRANSFER if np.any(fields[rows, F.cg_height] > 0.0) else 0
+        needed = fields_features(fields[rows])
         if needed & ~self._features:  # its kernels from now on: they drive the other vehicles bit for bit too
             self._bind_kernels(self._features | needed)
         if self._batch.given_fields.shape[0] == 0:
