@@ -43,6 +43,12 @@ ROOT = Path(__file__).resolve().parents[1]
     ({"params": PRESETS["report"]}, 0),
     ({"params": VehicleDistribution(vehicles=("report", "bmw_320i"))},
      FEATURE_VEHICLE_DRAWS | FEATURE_LOAD_TRANSFER),
+    # No vehicle of it has a CG height, and no range or scale gives one: no load transfer.
+    ({"params": VehicleDistribution(vehicles=("report",), ranges={"mass": (1200.0, 1600.0)},
+                                    scales={"cg_height": (0.5, 2.0)})},
+     FEATURE_VEHICLE_DRAWS),
+    ({"params": VehicleDistribution(vehicles=("report",), ranges={"cg_height": (0.0, 0.5)})},
+     FEATURE_VEHICLE_DRAWS | FEATURE_LOAD_TRANSFER),
     ({"actuators": Actuators(steer_lag=0.1), "context_obs": True, "params": PRESETS["ford_escort"]},
      FEATURE_ACTUATORS | FEATURE_CONTEXT | FEATURE_LOAD_TRANSFER),
 ])
@@ -136,7 +142,9 @@ def test_the_vector_env_takes_load_transfer_for_a_given_vehicle():
 
 
 #: From an empty numba cache: the kernels of a default env compile none of the
-#: optional stages; an env with actuators and noise compiles those two, no others.
+#: optional stages; an env with actuators and noise compiles those two, no others; a
+#: vector env on a distribution of vehicles without a CG height the draws, and no
+#: load transfer.
 COLD_STAGES_SCRIPT = """
 import gymnasium as gym
 import numpy as np
@@ -156,12 +164,17 @@ print(compiled())
 drive(bicycle_env.BicyclePlanarEnv(actuators=bicycle_env.Actuators(steer_lag=0.1),
                                    observation_noise=bicycle_env.ObservationNoise(vx=0.1)))
 print(compiled())
+envs = gym.make_vec("BicyclePlanar-v0", 2, vectorization_mode="vector_entry_point",
+                    params=bicycle_env.VehicleDistribution(vehicles=("report",), ranges={"mass": (1200.0, 1600.0)}))
+envs.reset(seed=0)
+envs.step(np.zeros((2, 2), dtype=np.float32))
+print(compiled())
 """
 
 
-def test_a_default_env_compiles_no_optional_stage(tmp_path):
+def test_each_env_compiles_only_its_tasks_optional_stages(tmp_path):
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, "-c", COLD_STAGES_SCRIPT], env=env, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines() == ["[]", "['actuators', 'noise']"]
+    assert done.stdout.splitlines() == ["[]", "['actuators', 'noise']", "['actuators', 'noise', 'vehicle draws']"]

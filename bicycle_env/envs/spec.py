@@ -269,6 +269,14 @@ def vehicle_features(vehicle: VehicleParams) -> int:
     return fields_features(fields_rows((vehicle,)))
 
 
+def distribution_features(distribution: VehicleDistribution) -> int:
+    """The kernels' features that drawing from ``distribution`` needs:
+    FEATURE_VEHICLE_DRAWS, and FEATURE_LOAD_TRANSFER where it can draw a CG height
+    above the ground (``distribution.bounds("cg_height")``: a vehicle that has one, or
+    a range or scale that reaches above 0)."""
+    return FEATURE_VEHICLE_DRAWS | (FEATURE_LOAD_TRANSFER if distribution.bounds("cg_height")[1] > 0.0 else 0)
+
+
 @dataclass(frozen=True)
 class LaneKeepingSpec:
     """The lane-keeping task, validated and frozen. Its fields are the arguments of
@@ -585,17 +593,16 @@ class LaneKeepingSpec:
         """The kernels' features code (``core.layouts.FEATURE_*`` bits): the optional
         stages this task runs, which its kernels compile (those without them compile
         faster): the task array's "actuated", "friction_start", "noisy" and
-        "n_context" settings, and with a vehicle distribution its draws and load
-        transfer (a distribution may draw a CG height), with a vehicle of a CG height
-        load transfer. A vehicle that reset options give may need load transfer
-        besides: :func:`vehicle_features`."""
-        distribution = isinstance(self.params, VehicleDistribution)
+        "n_context" settings, and with a vehicle distribution its draws and, where it
+        can draw a CG height, load transfer (:func:`distribution_features`), with a
+        vehicle of a CG height load transfer. A vehicle that reset options give may
+        need load transfer besides: :func:`vehicle_features`."""
         return ((FEATURE_ACTUATORS if not self.actuators.ideal else 0)
                 | (FEATURE_FRICTION_PROFILE if self.friction_profile is not None else 0)
                 | (FEATURE_OBSERVATION_NOISE if self.observation_noise.any else 0)
                 | (FEATURE_CONTEXT if self.n_context > 0 else 0)
-                | (FEATURE_VEHICLE_DRAWS | FEATURE_LOAD_TRANSFER if distribution else 0)
-                | (0 if distribution else vehicle_features(self.params)))
+                | (distribution_features(self.params) if isinstance(self.params, VehicleDistribution)
+                   else vehicle_features(self.params)))
 
     @property
     def road_set(self) -> bool:
