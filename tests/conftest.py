@@ -20,7 +20,10 @@ subprocesses the tests start:
   ``~/.config`` otherwise).
 
 The folder is removed when the session ends with every test passed, and kept (its
-path printed) when one failed, as pytest keeps a failed test's ``tmp_path``.
+path printed) when one failed, as pytest keeps a failed test's ``tmp_path``. Under
+pytest-xdist (the README's test command runs a worker per core) each worker loads
+this file too, with the TMPDIR set here, so its scratch folder is made inside this
+session's and removed by it or with it.
 
 Hypothesis runs with the ``bicycle-env`` profile: no example database, so a run never
 replays a failure found on another machine (every CI run tests the same examples).

@@ -18,7 +18,7 @@ README = (ROOT / "README.md").read_text()
 PYTHON_BLOCKS = python_blocks(README)
 #: The README's test command (the second line of the "Two commands" block that starts
 #: with "python -m pip install").
-TEST_COMMAND = 'python -m pip install "torch==2.13.0" -e ".[test]" && python -m pytest -q'
+TEST_COMMAND = 'python -m pip install "torch==2.13.0" -e ".[test]" && python -m pytest -q -n auto --maxprocesses 4'
 #: The front door's size limit [bytes] (issue 26: everything else lives in docs/).
 MAX_README_BYTES = 12 * 1024
 
