@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -87,3 +88,42 @@ def test_installed_for_the_package():
     ours = [c for c in caching.CacheImpl._locator_classes
             if getattr(c, "package_dir", None) == str(kernel_cache.PACKAGE_DIR)]
     assert len(ours) == 3
+    assert caching.IndexDataCacheFile.save.locks_cache_folder
+    assert kernel_cache.lock_saves(caching.IndexDataCacheFile)  # idempotent: one wrapper
+    assert not hasattr(caching.IndexDataCacheFile.save.__wrapped__, "__wrapped__")
+
+
+#: A process that saves ``N_SAVES`` entries of its own into one numba cache index, from
+#: the moment the file ``go`` exists (so that all of them save at once).
+SAVER = """
+import os, sys, time
+import bicycle_env  # locks the saves
+from numba.core.caching import IndexDataCacheFile
+folder, worker, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+cache = IndexDataCacheFile(folder, "probe", b"stamp")
+while not os.path.exists(os.path.join(folder, "go")):
+    time.sleep(0.001)
+for k in range(n):
+    cache.save((worker, k), ("data", worker, k))
+"""
+N_SAVERS, N_SAVES = 6, 40
+
+
+@pytest.mark.skipif(kernel_cache.fcntl is None, reason="saves are locked on POSIX only")
+def test_processes_saving_into_one_index_keep_every_entry_their_own(tmp_path):
+    # numba's own save reads the index, takes the first free data file name and writes
+    # both back: processes saving at once took one name for two entries (an entry then
+    # loads another's data) or wrote over each other's index (an entry is lost).
+    from numba.core.caching import IndexDataCacheFile
+
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    savers = [subprocess.Popen([sys.executable, "-c", SAVER, str(tmp_path), str(w), str(N_SAVES)], env=env,
+                               stderr=subprocess.PIPE, text=True) for w in range(N_SAVERS)]
+    time.sleep(0.5)
+    (tmp_path / "go").touch()
+    for saver in savers:
+        _, stderr = saver.communicate(timeout=120)
+        assert saver.returncode == 0, stderr
+    cache = IndexDataCacheFile(str(tmp_path), "probe", b"stamp")
+    loaded = {(w, k): cache.load((w, k)) for w in range(N_SAVERS) for k in range(N_SAVES)}
+    assert loaded == {(w, k): ("data", w, k) for w in range(N_SAVERS) for k in range(N_SAVES)}

@@ -141,6 +141,29 @@ def test_the_vector_env_takes_load_transfer_for_a_given_vehicle():
     static.close()
 
 
+def test_a_distribution_without_cg_heights_takes_load_transfer_for_a_given_vehicle():
+    # Its kernels have no load transfer (no draw has a CG height): a given car with one
+    # moves both envs to kernels that have it. Without them the car would drive as the
+    # same car without its CG height.
+    bmw = PRESETS["bmw_320i"]
+    no_cg_heights = VehicleDistribution(vehicles=("report",), ranges={"mass": (1200.0, 1600.0)})
+    env = BicyclePlanarEnv(tire="nonlinear", params=no_cg_heights)
+    given = _drive(env, 60, seed=3, options={"params": bmw})
+    static = _drive(env, 60, seed=3, options={"params": bmw.replace(cg_height=0.0)})
+    assert not np.array_equal(given[-1][0], static[-1][0])
+    actions = np.random.default_rng(0).uniform(-0.5, 0.5, (40, 3, 2)).astype(np.float32)
+    finals = []
+    for car in (bmw, bmw.replace(cg_height=0.0)):
+        envs = gym.make_vec("BicyclePlanarNonlinear-v0", 3, vectorization_mode="vector_entry_point",
+                            params=no_cg_heights)
+        envs.reset(seed=7, options={"params": car})
+        for action in actions[:30]:
+            obs = envs.step(action)[0]
+        finals.append(obs)
+        envs.close()
+    assert not np.array_equal(*finals)
+
+
 #: From an empty numba cache: the kernels of a default env compile none of the
 #: optional stages; an env with actuators and noise compiles those two, no others; a
 #: vector env on a distribution of vehicles without a CG height the draws, and no

@@ -10,8 +10,19 @@ cache when that is not writable), and stamps each entry with a hash of every ``.
 file of the package, so that any change to any of them makes every cached kernel of
 the package stale, and it is compiled afresh.
 
-It uses numba's cache-locator classes (``numba.core.caching``); with a numba that has
-them under other names it installs nothing and numba's per-file stamps apply.
+It also makes numba's cache saves one at a time per cache folder. numba saves an
+entry by reading the folder's index, taking the first free data file name and writing
+both back, with no lock, so two processes saving different kernels of one index at
+once (two closures of a kernel factory, for other tire models or features: the
+workers of a parallel test run, or runs of two tasks started together from a cold
+cache) could take the same name, and the index would then give one of them the
+other's machine code, or write over each other's index and lose entries.
+:func:`install` wraps the save in an exclusive ``flock`` of the cache folder (POSIX;
+elsewhere saves stay as numba makes them).
+
+It uses numba's cache-locator classes and its cache file class
+(``numba.core.caching``); with a numba that has them under other names it installs
+nothing and numba's per-file stamps and saves apply.
 """
 
 from __future__ import annotations
@@ -20,6 +31,11 @@ import functools
 import hashlib
 import os
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: numba's saves stay unlocked
+    fcntl = None
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 
@@ -76,8 +92,10 @@ def install(package_dir: str | os.PathLike = PACKAGE_DIR) -> bool:
 
         impl = caching.CacheImpl
         bases = numba_locator_bases()  # each of them stamped here
+        cache_file = caching.IndexDataCacheFile
     except (ImportError, AttributeError):
         return False
+    lock_saves(cache_file)
     package_dir = os.path.abspath(os.fspath(package_dir))
     classes = impl._locator_classes
     if any(getattr(c, "package_dir", None) == package_dir for c in classes):
@@ -86,4 +104,33 @@ def install(package_dir: str | os.PathLike = PACKAGE_DIR) -> bool:
     for locator in locators:
         locator.package_dir = package_dir
     impl._locator_classes = locators + list(classes)
+    return True
+
+
+def lock_saves(cache_file: type) -> bool:
+    """Make ``cache_file.save`` (numba's ``IndexDataCacheFile``: read the index, name
+    the entry's data file, write both) hold an exclusive ``flock`` of the entry's cache
+    folder, so that processes saving into one index do it one after the other. Every
+    numba cache of the process takes it (a lock changes nothing but the order of the
+    saves). Idempotent; returns whether saves are locked (not without ``fcntl``)."""
+    save = getattr(cache_file, "save", None)
+    if getattr(save, "locks_cache_folder", False):
+        return True
+    if fcntl is None or save is None:
+        return False
+
+    @functools.wraps(save)
+    def locked_save(self, key, data):
+        try:
+            folder = os.open(self._cache_path, os.O_RDONLY)
+        except (AttributeError, OSError):  # no folder to lock: numba's own save says what is wrong
+            return save(self, key, data)
+        try:
+            fcntl.flock(folder, fcntl.LOCK_EX)
+            return save(self, key, data)
+        finally:
+            os.close(folder)  # and with it the lock
+
+    locked_save.locks_cache_folder = True
+    cache_file.save = locked_save
     return True

@@ -272,8 +272,8 @@ def vehicle_features(vehicle: VehicleParams) -> int:
 def distribution_features(distribution: VehicleDistribution) -> int:
     """The kernels' features that drawing from ``distribution`` needs:
     FEATURE_VEHICLE_DRAWS, and FEATURE_LOAD_TRANSFER where it can draw a CG height
-    above the ground (``distribution.bounds("cg_height")``: a vehicle that has one, or
-    a range or scale that reaches above 0)."""
+    above the ground (``distribution.bounds("cg_height")``: a vehicle that has one,
+    which a scale keeps, or a range that reaches above 0)."""
     return FEATURE_VEHICLE_DRAWS | (FEATURE_LOAD_TRANSFER if distribution.bounds("cg_height")[1] > 0.0 else 0)
 
 
