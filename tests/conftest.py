@@ -22,8 +22,8 @@ subprocesses the tests start:
 The folder is removed when the session ends with every test passed, and kept (its
 path printed) when one failed, as pytest keeps a failed test's ``tmp_path``. Under
 pytest-xdist (the README's test command runs a worker per core) each worker loads
-this file too, with the TMPDIR set here, so its scratch folder is made inside this
-session's and removed by it or with it.
+this file too and makes a scratch folder of its own beside the session's, in the
+temp folder the command started with, which it removes or keeps the same way.
 
 Hypothesis runs with the ``bicycle-env`` profile: no example database, so a run never
 replays a failure found on another machine (every CI run tests the same examples).
@@ -39,7 +39,16 @@ from pathlib import Path
 
 import pytest
 
-SCRATCH = Path(tempfile.mkdtemp(prefix="bicycle-env-tests-"))
+#: The temp folder that the test command was started with: a pytest-xdist worker
+#: inherits the TMPDIR set below, and makes its scratch folder beside the session's,
+#: not inside it (a socket's path there would be too long; see below).
+OUTER_TMPDIR_VARIABLE = "BICYCLE_ENV_TESTS_OUTER_TMPDIR"
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    _outer_tmpdir = os.environ.get(OUTER_TMPDIR_VARIABLE)
+else:
+    _outer_tmpdir = None
+    os.environ[OUTER_TMPDIR_VARIABLE] = tempfile.gettempdir()
+SCRATCH = Path(tempfile.mkdtemp(prefix="bicycle-env-tests-", dir=_outer_tmpdir))
 
 # The temp folder of the processes the tests start (the pages' code blocks, the
 # commands, worker processes): the scratch folder itself, which keeps the paths of
