@@ -27,14 +27,19 @@ already holds a run unless ``--force`` (which replaces it) or ``--resume``:
   and the LQR on the other tire model (the agent untrained there); the table is
   also printed, as Markdown;
 * ``lap.png``: road, lane edges, PPO and LQR paths and lateral error of one lap;
+* ``teacher_data.npz`` (``--task roads``): the MPC driver's observations and
+  actions that the policy was cloned from and is pulled toward while PPO trains
+  (``agents.imitation``; ``--teacher none`` trains from scratch);
 * ``tb/``: TensorBoard logs (reward, losses, periodic evaluation, and the vehicle
   metrics ``vehicle/gacc`` and ``vehicle/kus`` when available).
 
 With ``--task roads`` it trains on the roads task, ``BicycleRoads-v0`` (real circuits,
 OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, into
-``runs/ppo_roads_<tire>``), and judges the agent beside the MPC, the LQR and pure
-pursuit on the task's roads, its held-out circuits included (``python -m
-agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
+``runs/ppo_roads_<tire>``), starting from the MPC driver: it records the MPC on the
+task's own roads (600,000 steps), clones it into the policy and keeps pulling PPO
+toward it (``agents.imitation``; ``--teacher none`` trains from scratch). It then
+judges the agent beside the MPC, the LQR and pure pursuit on the task's roads, its
+held-out circuits included (``python -m agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
 task's goals, met or not), ``real_roads.md`` (the same as Markdown) and
 ``monza_lap.png`` (one Monza lap of PPO and the MPC) in place of ``eval.json`` and
 ``lap.png``. ``--vehicles distribution`` (roads, with ``--tire nonlinear``) trains on a vehicle drawn per
@@ -63,10 +68,11 @@ from bicycle_env.common.cli import require_extras
 
 PROG = "train.py"
 #: What training needs beyond the core install (module -> the extra that brings it):
-#: PPO (SB3, torch, TensorBoard logs), the baselines it is judged against (scipy), the
-#: lap plot. The progress bar's tqdm is optional (no bar without it).
+#: PPO (SB3, torch, TensorBoard logs), the baselines it is judged against and the roads
+#: task's MPC teacher (scipy, osqp), the lap plot. The progress bar's tqdm is optional
+#: (no bar without it).
 COMMAND_EXTRAS = {"stable_baselines3": "train", "torch": "train", "tensorboard": "train", "scipy": "train",
-                  "matplotlib": "train"}
+                  "osqp": "train", "matplotlib": "train"}
 if __name__ == "__main__":  # before the imports below, which need scipy
     require_extras(PROG, COMMAND_EXTRAS)
 
@@ -153,7 +159,9 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     (args.out / "real_roads.md").write_text(roads_markdown(report))
     print("\n" + "\n".join(goal_lines(report)))
     print("\n" + roads_summary_line(report))
-    print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json, real_roads.json, real_roads.md, monza_lap.png")
+    teacher = ", teacher_data.npz" if "teacher_seconds" in timing else ""
+    print(f"wrote {args.out}/model.zip, vecnormalize.pkl, config.json{teacher}, real_roads.json, real_roads.md, "
+          "monza_lap.png")
     return report
 
 
@@ -164,7 +172,9 @@ def goal_lines(report: dict) -> list[str]:
 
 def roads_summary_line(report: dict) -> str:
     """The closing line of a roads run (its training and evaluation times)."""
-    return (f"training {report['train_seconds']:.0f} s ({report['steps_run']:,} steps, "
+    teacher = (f"teacher {report['teacher_seconds']:.0f} s ({report['teacher_steps']:,} steps recorded and "
+               "cloned), " if "teacher_seconds" in report else "")
+    return (f"{teacher}training {report['train_seconds']:.0f} s ({report['steps_run']:,} steps, "
             f"{report['steps_per_second']:,.0f} steps/s), evaluation {report['eval_seconds']:.0f} s")
 
 

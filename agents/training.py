@@ -26,6 +26,9 @@ from pathlib import Path
 import bicycle_env  # registers the env ids
 from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_dir, positive_int
 
+from .imitation import (TEACHER_DATA_FILE, TEACHERS, ImitationSettings, TeacherData, TeacherRegularizer,
+                        behaviour_clone, collect_teacher_data)
+
 #: The training command's name, in its usage and error lines.
 PROG = "train.py"
 #: Env id for each tire model (``--tire``).
@@ -125,14 +128,20 @@ VECNORMALIZE_FILE = "vecnormalize.pkl"
 CONFIG_FILE = "config.json"
 #: Files of a run; a folder holding any of them is not trained into without --force.
 RUN_FILES = (CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, "eval.json", "lap.png", "real_roads.json", "real_roads.md",
-             "monza_lap.png")
+             "monza_lap.png", TEACHER_DATA_FILE)
 TB_DIR = "tb"
 TB_RUN_NAME = "ppo"
 #: Options a resumed run takes from its config.json; giving one with --resume is an error.
 RUN_SETTINGS = ("task", "timesteps", "tire", "vehicles", "seed", "n_envs", "vector", "out", "eval_every",
-                "eval_episodes", "checkpoint_every")
+                "eval_episodes", "checkpoint_every", "teacher", "teacher_steps")
 #: What a config.json written before a setting existed means by it.
-LEGACY_SETTINGS = {"task": "lanes", "vehicles": "nominal"}
+LEGACY_SETTINGS = {"task": "lanes", "vehicles": "nominal", "teacher": "none", "teacher_steps": None}
+#: ``--teacher`` without the option, per task: the roads task's PPO learns from the
+#: MPC (docs/training.md, "Learning from the MPC"); the lanes task's from scratch.
+DEFAULT_TEACHER = {"lanes": "none", "roads": "mpc"}
+#: Seed offset of the teacher's collection episodes: clear of the training envs',
+#: the periodic evaluation's (20000+) and the held-out roads' (10000-10019).
+TEACHER_SEED_OFFSET = 30_000
 
 
 @dataclass
@@ -210,6 +219,12 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=positive_int, default=1,
                         help="torch threads (1 leaves the other core to the envs and evaluation)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--teacher", choices=TEACHERS, default=None,
+                        help="mpc (--task roads): record the MPC driver on the training roads, clone it into the "
+                             "policy before PPO and keep pulling PPO toward it; none: PPO from scratch "
+                             "(default: mpc for roads, none for lanes)")
+    parser.add_argument("--teacher-steps", type=positive_int, default=None, metavar="N",
+                        help=f"env steps of the teacher to record (default {ImitationSettings.steps:,})")
     return parser
 
 
@@ -251,6 +266,14 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
                      "task on vehicle distributions)")
     if args.vehicles != "nominal" and args.tire == "linear":
         parser.error("--vehicles distribution draws mu, which the linear tire ignores: add --tire nonlinear")
+    if args.teacher is None:
+        args.teacher = DEFAULT_TEACHER[args.task]
+    if args.teacher != "none" and args.task != "roads":
+        parser.error(f"--teacher {args.teacher} drives the road's speed profile, which only --task roads has")
+    if args.teacher_steps is not None and args.teacher == "none":
+        parser.error("--teacher-steps needs a teacher (--teacher none records none)")
+    if args.teacher_steps is None and args.teacher != "none":
+        args.teacher_steps = ImitationSettings.steps
     if args.timesteps is None:
         args.timesteps = DEFAULT_TIMESTEPS[args.task]
     if args.eval_every is None:
@@ -415,6 +438,35 @@ def run_callbacks(state: RunState):
     return CheckpointAndStop()
 
 
+def run_imitation_settings(args: argparse.Namespace) -> ImitationSettings | None:
+    """The :class:`ImitationSettings` of a new run's ``--teacher`` and
+    ``--teacher-steps`` (None for ``--teacher none``, or args without them)."""
+    teacher = getattr(args, "teacher", "none")
+    if teacher == "none":
+        return None
+    return ImitationSettings(teacher=teacher, steps=args.teacher_steps)
+
+
+def learn_from_teacher(model, venv, env_id: str, env_kwargs: dict, imitation: ImitationSettings, seed: int,
+                       out: Path):
+    """Record the teacher on the run's own env (saved as ``out/teacher_data.npz``) and
+    clone it into ``model``'s policy, printing a line for each: (the data, what
+    config.json keeps of it)."""
+    start = time.perf_counter()
+    data = collect_teacher_data(env_id, env_kwargs, imitation, seed + TEACHER_SEED_OFFSET)
+    collected = time.perf_counter()
+    data.save(out / TEACHER_DATA_FILE)
+    print(f"teacher: {len(data):,} steps of the {imitation.teacher.upper()} driver recorded in "
+          f"{collected - start:.0f} s ({imitation.workers} processes)", flush=True)
+    losses = behaviour_clone(model.policy, venv, data, imitation, seed)
+    cloned = time.perf_counter()
+    print(f"teacher: cloned into the policy in {cloned - collected:.0f} s ({imitation.epochs} epochs, "
+          f"loss {losses[0]:.2e} -> {losses[-1]:.2e})", flush=True)
+    return data, {"settings": {k: v for k, v in asdict(imitation).items() if k != "workers"},
+                  "samples": len(data), "clone_losses": losses,
+                  "collect_seconds": collected - start, "clone_seconds": cloned - collected}
+
+
 def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_env=None,
           env_config: dict | None = None) -> dict:
     """Train (or continue) the run in ``args.out``. Returns the timing and the status,
@@ -453,6 +505,9 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         schedule = LinearDecay(config["ppo"]["learning_rate"])
         model = PPO.load(out / MODEL_FILE, env=venv, device="cpu", tensorboard_log=str(out / TB_DIR),
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
+        imitation = ImitationSettings(**config["imitation"]["settings"]) if "imitation" in config else None
+        if imitation is not None and imitation.regularization_weight > 0:
+            teacher_data = TeacherData.load(out / TEACHER_DATA_FILE)
     else:
         settings = settings or task_ppo_settings(getattr(args, "task", "lanes"))
         out.mkdir(parents=True, exist_ok=True)
@@ -478,6 +533,14 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         schedule = LinearDecay(ppo_kwargs.pop("learning_rate"))
         model = PPO("MlpPolicy", venv, policy_kwargs=policy_kwargs, seed=args.seed, device="cpu",
                     tensorboard_log=str(out / TB_DIR), verbose=0, learning_rate=schedule, **ppo_kwargs)
+        imitation = run_imitation_settings(args)
+        if imitation is not None:
+            teacher_data, config["imitation"] = learn_from_teacher(model, venv, env_id, task_kwargs, imitation,
+                                                                   args.seed, out)
+            write_config(out, config)
+    regularizer = None
+    if imitation is not None and imitation.regularization_weight > 0:
+        regularizer = TeacherRegularizer(model.policy, venv, teacher_data, imitation, seed=args.seed)
     # Periodic evaluation on seeds clear of the held-out roads (10000-10019), its
     # episodes side by side: one policy call per step for all of them.
     eval_vector = "native" if args.vector == "native" else "dummy"
@@ -519,8 +582,15 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         state.updated_steps = model.num_timesteps
         status = "complete"
     state.save(status)
+    if regularizer is not None:
+        regularizer.remove()
     venv.close()
     eval_venv.close()
-    return {"train_seconds": train_seconds, "steps_run": steps_run,
-            "steps_per_second": steps_run / train_seconds if train_seconds > 0 else float("nan"),
-            "num_timesteps": state.updated_steps, "status": status}
+    timing = {"train_seconds": train_seconds, "steps_run": steps_run,
+              "steps_per_second": steps_run / train_seconds if train_seconds > 0 else float("nan"),
+              "num_timesteps": state.updated_steps, "status": status}
+    if not resuming and imitation is not None:
+        record = config["imitation"]
+        timing.update(teacher_seconds=record["collect_seconds"] + record["clone_seconds"],
+                      teacher_steps=record["samples"])
+    return timing

@@ -30,7 +30,7 @@ TRAIN = {"stable_baselines3": "train", "torch": "train", "tensorboard": "train",
          "matplotlib": "train"}
 #: command -> (how runpy runs it, the modules it checks for first -> the extra of each)
 COMMANDS = {
-    "train.py": ("path", TRAIN),
+    "train.py": ("path", {**TRAIN, "osqp": "train"}),  # the roads task's MPC teacher
     "agents.evaluate": ("module", {"scipy": "train", "stable_baselines3": "train", "torch": "train",
                                    "matplotlib": "train", "pygame": "train"}),
     "bicycle_env.studies.report": ("module", {"matplotlib": "plot"}),

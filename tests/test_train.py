@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -299,11 +300,17 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
 
     out = tmp_path / "roads"
     args = training.parse_args(["--task", "roads", "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress",
+                                "--teacher-steps", "200"])
     timing = training.train(args)
     assert timing["status"] == "complete" and timing["steps_run"] == 4 * training.PPOSettings().n_steps
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["args"]["task"] == "roads"
+    # the MPC teacher by default: its data saved beside the model, the clone recorded
+    assert config["args"]["teacher"] == "mpc" and config["args"]["teacher_steps"] == 200
+    assert config["imitation"]["samples"] == 200 and (out / "teacher_data.npz").is_file()
+    assert config["imitation"]["settings"]["regularization_weight"] > 0
+    assert config["imitation"]["clone_losses"][-1] < config["imitation"]["clone_losses"][0]
     assert config["env_kwargs"] == training.ROADS_TRAINING_KWARGS
     assert config["ppo"]["net_arch"] == [128, 128] and training.PPOSettings().net_arch == [64, 64]
     assert training.run_task(out) == "roads" and training.run_task(tmp_path) == "lanes"
@@ -344,8 +351,10 @@ def test_a_roads_run_with_other_preview_distances_is_evaluated_with_them(tmp_pat
                         {**training.ROADS_TRAINING_KWARGS, "preview_distances": distances})
     out = tmp_path / "roads"
     args = training.parse_args(["--task", "roads", "--timesteps", "10", "--n-envs", "2", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress",
+                                "--teacher", "none"])
     assert training.train(args)["status"] == "complete"
+    assert "imitation" not in json.loads((out / "config.json").read_text())
     observation = training.run_observation_kwargs(out)
     assert observation["preview_distances"] == distances
     road = Road.circle(120.0, 600.0)
@@ -379,7 +388,8 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
     out = tmp_path / "distribution"
     args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
                                 "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress",
+                                "--teacher", "none"])
     assert training.train(args)["status"] == "complete"
     config = json.loads((out / "config.json").read_text())
     assert config["args"]["vehicles"] == "distribution"
@@ -400,6 +410,21 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
     kwargs = real_roads.road_kwargs("lqr", road, "roads", preset("bmw_320i").replace(mu=0.6))
     assert kwargs["params"].mu == 0.6 and kwargs["params"].mass == preset("bmw_320i").mass
     assert "| 0.6 | lqr | 2 | 100% |" in real_roads.format_friction_row(*table[2])
+
+
+def test_the_teacher_is_the_roads_tasks_default_and_refused_where_it_cannot_drive(tmp_path, capsys):
+    roads = training.parse_args(["--task", "roads", "--out", str(tmp_path / "a")])
+    assert (roads.teacher, roads.teacher_steps) == ("mpc", training.ImitationSettings().steps)
+    lanes = training.parse_args(["--out", str(tmp_path / "b")])
+    assert (lanes.teacher, lanes.teacher_steps) == ("none", None)
+    assert training.run_imitation_settings(lanes) is None
+    assert training.run_imitation_settings(roads) == training.ImitationSettings()
+    for argv, message in ((["--teacher", "mpc"], "only --task roads has"),
+                          (["--task", "roads", "--teacher", "none", "--teacher-steps", "10"], "needs a teacher"),
+                          (["--task", "roads", "--teacher-steps", "0"], "must be a positive integer")):
+        with pytest.raises(SystemExit) as refused:
+            training.parse_args([*argv, "--out", str(tmp_path / "c")])
+        assert refused.value.code == 2 and message in capsys.readouterr().err
 
 
 def test_vehicle_distribution_is_refused_for_the_lanes_task_and_the_linear_tire(capsys):
@@ -463,14 +488,27 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     monkeypatch.setattr(training, "run_callbacks", stopping_after(update))
     argv = ["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution", "--timesteps", str(2 * update),
             "--n-envs", "4", "--eval-every", "1000000", "--checkpoint-every", "1000000", "--out", str(out),
-            "--no-progress"]
+            "--no-progress", "--teacher-steps", "300"]
+    regularizers = []
+
+    class CountedRegularizer(training.TeacherRegularizer):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            regularizers.append(self)
+
+    monkeypatch.setattr(training, "TeacherRegularizer", CountedRegularizer)
     first = training.train(training.parse_args(argv), settings=training.PPOSettings())
     assert first["status"] == "interrupted" and first["num_timesteps"] == update
     monkeypatch.setattr(training, "run_callbacks", original)
     args = training.parse_args(["--resume", str(out), "--no-progress"])
     assert (args.task, args.tire, args.vehicles, args.resumed_steps) == ("roads", "nonlinear", "distribution", update)
+    assert (args.teacher, args.teacher_steps) == ("mpc", 300)
     second = training.train(args)
     assert second["status"] == "complete" and second["num_timesteps"] == 2 * update
+    # the teacher was recorded once, in the distribution's cars, and pulls the resumed run too
+    assert len(regularizers) == 2 and all(r.steps > 0 for r in regularizers)
+    assert len(regularizers[1].data) == 300
+    np.testing.assert_array_equal(regularizers[1].data.actions, regularizers[0].data.actions)
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["resumed_at"] == [update]
     from stable_baselines3 import PPO
@@ -488,7 +526,7 @@ def test_resume_refuses_a_run_whose_env_kwargs_this_version_would_change(tmp_pat
     out = tmp_path / "run"
     args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
                                 "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000",
+                                "--checkpoint-every", "1000000", "--teacher", "none",
                                 "--out", str(out), "--no-progress"])
     training.train(args)
     config = json.loads((out / "config.json").read_text())
