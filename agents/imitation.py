@@ -96,7 +96,7 @@ class ImitationSettings:
     batch_size: int = 4_096
     learning_rate: float = 1e-3
     steer_weight: float = 4.0
-    regularization_weight: float = 10.0
+    regularization_weight: float = 30.0
     regularization_batch: int = 1_024
     workers: int = field(default=2, compare=False)
 
