@@ -36,14 +36,15 @@ already holds a run unless ``--force`` (which replaces it) or ``--resume``:
 With ``--task roads`` it trains on the roads task, ``BicycleRoads-v0`` (real circuits,
 OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, into
 ``runs/ppo_roads_<tire>``), starting from the MPC driver: it records the MPC on the
-task's own roads (600,000 steps), clones it into the policy and keeps pulling PPO
-toward it (``agents.imitation``; ``--teacher none`` trains from scratch). It then
-judges the agent beside the MPC, the LQR and pure pursuit on the task's roads, its
-held-out circuits included (``python -m agents.real_roads --roads task``): it writes ``real_roads.json`` (the table and the
-task's goals, met or not), ``real_roads.md`` (the same as Markdown) and
-``monza_lap.png`` (one Monza lap of PPO and the MPC) in place of ``eval.json`` and
-``lap.png``. ``--vehicles distribution`` (roads, with ``--tire nonlinear``) trains on a vehicle drawn per
-episode (four cars of ``bicycle_env.PRESETS``, mu ~ U(0.5, 1.05)), into
+task's own roads (600 episodes of up to 1,000 steps), clones it into the policy and
+keeps pulling PPO toward it (``agents.imitation``; ``--teacher none`` trains from
+scratch). It then judges the agent beside the MPC, the LQR and pure pursuit on the
+task's roads, its held-out circuits included (``python -m agents.real_roads --roads
+task``): it writes ``real_roads.json`` (the table and the task's goals, met or not),
+``real_roads.md`` (the same as Markdown) and ``monza_lap.png`` (one Monza lap of PPO
+and the MPC) in place of ``eval.json`` and ``lap.png``. ``--vehicles distribution``
+(roads, with ``--tire nonlinear``) trains on a vehicle drawn per episode (four cars
+of ``bicycle_env.PRESETS``, mu ~ U(0.5, 1.05)), into
 ``runs/ppo_roads_<tire>_distribution``, and adds a table of PPO and the LQR (given
 the true vehicle) on the held-out circuits in each car at mu 1.0 and 0.6.
 

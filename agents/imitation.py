@@ -17,8 +17,8 @@ Three parts, each a function:
 * :class:`TeacherRegularizer`: during PPO, every optimizer step adds the gradient of
   the same least-squares loss on a random minibatch of the data (a hook on the
   policy's optimizer), weighted by :attr:`ImitationSettings.regularization_weight`.
-  Without it PPO walks away from the MPC's line in the hairpins within a few million
-  steps (docs/training.md, "Learning from the MPC").
+  Without it PPO walks away from the MPC's line in the hairpins as it trains
+  (docs/training.md, "Learning from the MPC").
 
 The settings are one frozen :class:`ImitationSettings`; a run's config.json records
 them, and its teacher data is saved beside the model (``teacher_data.npz``) so that
@@ -56,8 +56,6 @@ TEACHERS = ("mpc", "none")
 NOISE_HOLD_STEPS = 4
 #: The torque command's noise as a share of the steer command's.
 TORQUE_NOISE_SHARE = 0.5
-#: Seed spacing of the collection episodes (one env seed per episode).
-EPISODE_SEED_STRIDE = 1
 #: File name of a run's teacher data.
 TEACHER_DATA_FILE = "teacher_data.npz"
 
@@ -69,8 +67,10 @@ class ImitationSettings:
 
     Attributes:
         teacher: one of :data:`TEACHERS`.
-        steps: env steps of teacher data to record (episodes of ``episode_steps``;
-            a lap that ends or a car that leaves the lane ends one sooner).
+        steps: the recording's budget [env steps]: ``steps / episode_steps``
+            episodes of up to ``episode_steps`` each (a noisy episode that leaves the
+            lane ends sooner, so the data holds a little less: 552,291 of 600,000
+            in the roads task).
         episode_steps: the longest collection episode [env steps]; short episodes
             give more random starts, and so more roads and bends, per step.
         noise: the steer command's noise in the noisiest third of the episodes (a
@@ -182,9 +182,8 @@ def _collect_episodes(env_id: str, env_kwargs: dict[str, Any], settings: Imitati
     out = []
     try:
         for episode in episodes:
-            episode_seed = seed + EPISODE_SEED_STRIDE * episode
             rng = np.random.default_rng([seed, episode])
-            obs, info = env.reset(seed=episode_seed)
+            obs, info = env.reset(seed=seed + episode)
             teacher = mpc_teacher(env)
             level = noise_level(settings, episode)
             observations, labels = [], []

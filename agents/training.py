@@ -224,7 +224,8 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                              "policy before PPO and keep pulling PPO toward it; none: PPO from scratch "
                              "(default: mpc for roads, none for lanes)")
     parser.add_argument("--teacher-steps", type=positive_int, default=None, metavar="N",
-                        help=f"env steps of the teacher to record (default {ImitationSettings.steps:,})")
+                        help=f"the teacher's recording budget: N / {ImitationSettings.episode_steps:,} episodes of up "
+                             f"to {ImitationSettings.episode_steps:,} env steps (default {ImitationSettings.steps:,})")
     return parser
 
 

@@ -43,7 +43,7 @@ def replay(actions: np.ndarray, episode: int) -> np.ndarray:
     of collection episode ``episode``."""
     env_id, kwargs = roads_env_kwargs()
     env = gym.make(env_id, **kwargs)
-    obs, _ = env.reset(seed=SEED + imitation.EPISODE_SEED_STRIDE * episode)
+    obs, _ = env.reset(seed=SEED + episode)
     seen = [obs]
     for action in actions[:-1]:
         obs, *_ = env.step(action)
