@@ -37,8 +37,8 @@ With ``--task roads`` it trains on the roads task, ``BicycleRoads-v0`` (real cir
 OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, into
 ``runs/ppo_roads_<tire>``), starting from the MPC driver: it records the MPC on the
 task's own roads (600 episodes of up to 1,000 steps), clones it into the policy and
-keeps pulling PPO toward it (``agents.imitation``; ``--teacher none`` trains from
-scratch). It then judges the agent beside the MPC, the LQR and pure pursuit on the
+keeps pulling PPO toward it (``agents.imitation``; ``--teacher none``, the default of
+``--vehicles distribution``, trains from scratch). It then judges the agent beside the MPC, the LQR and pure pursuit on the
 task's roads, its held-out circuits included (``python -m agents.real_roads --roads
 task``): it writes ``real_roads.json`` (the table and the task's goals, met or not),
 ``real_roads.md`` (the same as Markdown) and ``monza_lap.png`` (one Monza lap of PPO

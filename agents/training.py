@@ -136,8 +136,11 @@ RUN_SETTINGS = ("task", "timesteps", "tire", "vehicles", "seed", "n_envs", "vect
                 "eval_episodes", "checkpoint_every", "teacher", "teacher_steps")
 #: What a config.json written before a setting existed means by it.
 LEGACY_SETTINGS = {"task": "lanes", "vehicles": "nominal", "teacher": "none", "teacher_steps": None}
-#: ``--teacher`` without the option, per task: the roads task's PPO learns from the
-#: MPC (docs/training.md, "Learning from the MPC"); the lanes task's from scratch.
+#: ``--teacher`` without the option, per task, in the nominal vehicle: the roads task's
+#: PPO learns from the MPC (docs/training.md, "Learning from the MPC"); the lanes
+#: task's from scratch. On a vehicle distribution PPO trains from scratch by default:
+#: a policy that cannot tell the cars apart cloned the MPC's per-car actions into a
+#: worse driver of each (docs/training.md, "On the nonlinear tire, in many cars").
 DEFAULT_TEACHER = {"lanes": "none", "roads": "mpc"}
 #: Seed offset of the teacher's collection episodes: clear of the training envs',
 #: the periodic evaluation's (20000+) and the held-out roads' (10000-10019).
@@ -222,7 +225,8 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--teacher", choices=TEACHERS, default=None,
                         help="mpc (--task roads): record the MPC driver on the training roads, clone it into the "
                              "policy before PPO and keep pulling PPO toward it; none: PPO from scratch "
-                             "(default: mpc for roads, none for lanes)")
+                             "(default: mpc for roads in the nominal vehicle, none for lanes and for "
+                             "--vehicles distribution)")
     parser.add_argument("--teacher-steps", type=positive_int, default=None, metavar="N",
                         help=f"the teacher's recording budget: N / {ImitationSettings.episode_steps:,} episodes of up "
                              f"to {ImitationSettings.episode_steps:,} env steps (default {ImitationSettings.steps:,})")
@@ -268,7 +272,7 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
     if args.vehicles != "nominal" and args.tire == "linear":
         parser.error("--vehicles distribution draws mu, which the linear tire ignores: add --tire nonlinear")
     if args.teacher is None:
-        args.teacher = DEFAULT_TEACHER[args.task]
+        args.teacher = DEFAULT_TEACHER[args.task] if args.vehicles == "nominal" else "none"
     if args.teacher != "none" and args.task != "roads":
         parser.error(f"--teacher {args.teacher} drives the road's speed profile, which only --task roads has")
     if args.teacher_steps is not None and args.teacher == "none":

@@ -388,11 +388,10 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
     out = tmp_path / "distribution"
     args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
                                 "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress",
-                                "--teacher", "none"])
+                                "--checkpoint-every", "1000000", "--out", str(out), "--no-progress"])
     assert training.train(args)["status"] == "complete"
     config = json.loads((out / "config.json").read_text())
-    assert config["args"]["vehicles"] == "distribution"
+    assert config["args"]["vehicles"] == "distribution" and "imitation" not in config
     assert config["env_kwargs"] == {"tire": "nonlinear", **training.ROADS_TRAINING_KWARGS, "params": {
         "vehicles": "distribution", "presets": list(training.DISTRIBUTION_PRESETS),
         "mu": list(training.DISTRIBUTION_MU)}}
@@ -415,6 +414,9 @@ def test_roads_task_on_a_vehicle_distribution_records_it_and_scores_per_mu(tmp_p
 def test_the_teacher_is_the_roads_tasks_default_and_refused_where_it_cannot_drive(tmp_path, capsys):
     roads = training.parse_args(["--task", "roads", "--out", str(tmp_path / "a")])
     assert (roads.teacher, roads.teacher_steps) == ("mpc", training.ImitationSettings().steps)
+    distribution = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
+                                        "--out", str(tmp_path / "d")])
+    assert distribution.teacher == "none"  # the cars' actions differ where the policy cannot tell them apart
     lanes = training.parse_args(["--out", str(tmp_path / "b")])
     assert (lanes.teacher, lanes.teacher_steps) == ("none", None)
     assert training.run_imitation_settings(lanes) is None
@@ -488,7 +490,7 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     monkeypatch.setattr(training, "run_callbacks", stopping_after(update))
     argv = ["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution", "--timesteps", str(2 * update),
             "--n-envs", "4", "--eval-every", "1000000", "--checkpoint-every", "1000000", "--out", str(out),
-            "--no-progress", "--teacher-steps", "300"]
+            "--no-progress", "--teacher", "mpc", "--teacher-steps", "300"]
     regularizers = []
 
     class CountedRegularizer(training.TeacherRegularizer):
@@ -526,7 +528,7 @@ def test_resume_refuses_a_run_whose_env_kwargs_this_version_would_change(tmp_pat
     out = tmp_path / "run"
     args = training.parse_args(["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution",
                                 "--timesteps", "10", "--n-envs", "4", "--eval-every", "1000000",
-                                "--checkpoint-every", "1000000", "--teacher", "none",
+                                "--checkpoint-every", "1000000",
                                 "--out", str(out), "--no-progress"])
     training.train(args)
     config = json.loads((out / "config.json").read_text())
