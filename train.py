@@ -27,9 +27,10 @@ already holds a run unless ``--force`` (which replaces it) or ``--resume``:
   and the LQR on the other tire model (the agent untrained there); the table is
   also printed, as Markdown;
 * ``lap.png``: road, lane edges, PPO and LQR paths and lateral error of one lap;
-* ``teacher_data.npz`` (``--task roads``): the MPC driver's observations and
-  actions that the policy was cloned from and is pulled toward while PPO trains
-  (``agents.imitation``; ``--teacher none`` trains from scratch);
+* ``teacher_data.npz`` (``--teacher mpc``, the default of ``--task roads`` in the
+  nominal vehicle): the MPC driver's observations and actions that the policy was
+  cloned from and is pulled toward while PPO trains (``agents.imitation``;
+  ``--teacher none`` trains from scratch);
 * ``tb/``: TensorBoard logs (reward, losses, periodic evaluation, and the vehicle
   metrics ``vehicle/gacc`` and ``vehicle/kus`` when available).
 
@@ -38,9 +39,10 @@ OpenDRIVE lanes and generated roads at the road's speed; 12M steps by default, i
 ``runs/ppo_roads_<tire>``), starting from the MPC driver: it records the MPC on the
 task's own roads (600 episodes of up to 1,000 steps), clones it into the policy and
 keeps pulling PPO toward it (``agents.imitation``; ``--teacher none``, the default of
-``--vehicles distribution``, trains from scratch). It then judges the agent beside the MPC, the LQR and pure pursuit on the
-task's roads, its held-out circuits included (``python -m agents.real_roads --roads
-task``): it writes ``real_roads.json`` (the table and the task's goals, met or not),
+``--vehicles distribution``, trains from scratch). It then judges the agent beside
+the MPC, the LQR and pure pursuit on the task's roads, its held-out circuits
+included (``python -m agents.real_roads --roads task``): it writes
+``real_roads.json`` (the table and the task's goals, met or not),
 ``real_roads.md`` (the same as Markdown) and ``monza_lap.png`` (one Monza lap of PPO
 and the MPC) in place of ``eval.json`` and ``lap.png``. ``--vehicles distribution``
 (roads, with ``--tire nonlinear``) trains on a vehicle drawn per episode (four cars
@@ -51,6 +53,8 @@ the true vehicle) on the held-out circuits in each car at mu 1.0 and 0.6.
 Ctrl-C stops training at the next environment step, saves the model as of the last
 completed PPO update (exit status 130); ``--resume DIR`` continues it with the same
 optimizer, normaliser, step count, learning-rate schedule and TensorBoard curve.
+Ctrl-C while a roads run records or clones its teacher (its first minutes) stops it
+before anything but ``config.json`` is saved: start it again with ``--force``.
 
 Re-evaluate a saved agent, on either tire model, with a frame strip or video::
 

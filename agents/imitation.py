@@ -73,9 +73,9 @@ class ImitationSettings:
             in the roads task).
         episode_steps: the longest collection episode [env steps]; short episodes
             give more random starts, and so more roads and bends, per step.
-        noise: the steer command's noise in the noisiest third of the episodes (a
-            standard deviation, in the command's [-1, 1] units); the middle third gets
-            half of it, the first none.
+        noise: the steer command's noise in every third episode (a standard
+            deviation, in the command's [-1, 1] units; :func:`noise_level`): episode
+            k gets none, half or all of it as k % 3 is 0, 1 or 2.
         epochs: passes of :func:`behaviour_clone` over the data.
         batch_size: its minibatch [samples].
         learning_rate: its Adam step size, decayed linearly to 0.
@@ -205,17 +205,24 @@ def _collect_episodes(env_id: str, env_kwargs: dict[str, Any], settings: Imitati
     return out
 
 
+def collection_processes(settings: ImitationSettings) -> int:
+    """The processes :func:`collect_teacher_data` records in: ``workers``, at most one
+    per episode and per CPU."""
+    return max(1, min(settings.workers, settings.episodes(), os.cpu_count() or 1))
+
+
 def collect_teacher_data(env_id: str, env_kwargs: dict[str, Any], settings: ImitationSettings,
                          seed: int) -> TeacherData:
     """Drive the teacher for :meth:`ImitationSettings.episodes` episodes of the env
     ``gymnasium.make(env_id, **env_kwargs)`` (its own road draws and random starts;
-    episode k resets with seed ``seed + k``) and record (observation, teacher action)
+    episode k resets with seed ``seed + k``, so runs whose seeds differ by a few share
+    most of their episodes' road draws and starts) and record (observation, teacher action)
     at every step, the observation the one the action was chosen on. The result does
     not depend on :attr:`ImitationSettings.workers`."""
     if settings.teacher != "mpc":
         raise ValueError(f"no teacher to collect from (teacher={settings.teacher!r})")
     episodes = list(range(settings.episodes()))
-    workers = max(1, min(settings.workers, len(episodes), os.cpu_count() or 1))
+    workers = collection_processes(settings)
     if workers == 1:
         parts = _collect_episodes(env_id, env_kwargs, settings, seed, episodes)
     else:
@@ -312,8 +319,10 @@ def behaviour_clone(policy, venv, data: TeacherData, settings: ImitationSettings
 class TeacherRegularizer:
     """Adds ``regularization_weight`` x :func:`teacher_loss` on a random minibatch to
     the gradient of every step of ``policy.optimizer`` (PPO's), through a step pre-
-    hook: PPO's own loss and gradient clipping are untouched, and the teacher's pull
-    is the same at every update. :meth:`remove` takes the hook off."""
+    hook: PPO's own loss is untouched, and its gradient is clipped to
+    ``max_grad_norm`` before the teacher's is added, which is not clipped (the pull is
+    the same at every update whatever PPO's gradient is). :meth:`remove` takes the
+    hook off."""
 
     def __init__(self, policy, venv, data: TeacherData, settings: ImitationSettings, seed: int):
         import torch

@@ -27,7 +27,7 @@ import bicycle_env  # registers the env ids
 from bicycle_env.common.cli import HelpFormatter, existing_dir, nonnegative_int, output_dir, positive_int
 
 from .imitation import (TEACHER_DATA_FILE, TEACHERS, ImitationSettings, TeacherData, TeacherRegularizer,
-                        behaviour_clone, collect_teacher_data)
+                        behaviour_clone, collect_teacher_data, collection_processes)
 
 #: The training command's name, in its usage and error lines.
 PROG = "train.py"
@@ -256,6 +256,10 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
         if "env" in config:
             parser.error(f"--resume {args.resume}: that run trained on envs of its own (config.json's env); "
                          "the command that made it resumes it")
+        pulled = config.get("imitation", {}).get("settings", {}).get("regularization_weight", 0) > 0
+        if pulled and not (args.resume / TEACHER_DATA_FILE).is_file():
+            parser.error(f"--resume {args.resume}: the run is pulled toward its teacher's data, and "
+                         f"{TEACHER_DATA_FILE} is not there")
         for key in RUN_SETTINGS:
             setattr(args, key, config["args"].get(key, LEGACY_SETTINGS.get(key)))
         recorded = recorded_env_kwargs(task_env(args.task, args.tire, args.vehicles)[1], args.vehicles)
@@ -276,7 +280,9 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
     if args.teacher != "none" and args.task != "roads":
         parser.error(f"--teacher {args.teacher} drives the road's speed profile, which only --task roads has")
     if args.teacher_steps is not None and args.teacher == "none":
-        parser.error("--teacher-steps needs a teacher (--teacher none records none)")
+        parser.error(f"--teacher-steps needs a teacher, and this run has none (--teacher none"
+                     f"{' is the default of --vehicles distribution' if args.vehicles != 'nominal' else ''}); "
+                     "add --teacher mpc or drop --teacher-steps")
     if args.teacher_steps is None and args.teacher != "none":
         args.teacher_steps = ImitationSettings.steps
     if args.timesteps is None:
@@ -462,7 +468,7 @@ def learn_from_teacher(model, venv, env_id: str, env_kwargs: dict, imitation: Im
     collected = time.perf_counter()
     data.save(out / TEACHER_DATA_FILE)
     print(f"teacher: {len(data):,} steps of the {imitation.teacher.upper()} driver recorded in "
-          f"{collected - start:.0f} s ({imitation.workers} processes)", flush=True)
+          f"{collected - start:.0f} s ({collection_processes(imitation)} processes)", flush=True)
     losses = behaviour_clone(model.policy, venv, data, imitation, seed)
     cloned = time.perf_counter()
     print(f"teacher: cloned into the policy in {cloned - collected:.0f} s ({imitation.epochs} epochs, "
@@ -545,7 +551,8 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
             write_config(out, config)
     regularizer = None
     if imitation is not None and imitation.regularization_weight > 0:
-        regularizer = TeacherRegularizer(model.policy, venv, teacher_data, imitation, seed=args.seed)
+        # Seeded as the training envs are, so a resumed run draws other minibatches.
+        regularizer = TeacherRegularizer(model.policy, venv, teacher_data, imitation, seed=train_seed)
     # Periodic evaluation on seeds clear of the held-out roads (10000-10019), its
     # episodes side by side: one policy call per step for all of them.
     eval_vector = "native" if args.vector == "native" else "dummy"

@@ -78,7 +78,9 @@ def test_labels_are_the_teachers_clean_actions_and_noise_drove_the_env(teacher_d
     assert imitation.noise_level(settings, 0) == 0 and imitation.noise_level(settings, 2) == settings.noise
 
 
-def test_workers_give_the_same_data_as_one_process(teacher_data):
+def test_workers_give_the_same_data_as_one_process(teacher_data, monkeypatch):
+    monkeypatch.setattr(imitation.os, "cpu_count", lambda: 2)  # two processes even on a 1-CPU machine
+    assert imitation.collection_processes(small_settings(workers=2)) == 2
     env_id, kwargs = roads_env_kwargs()
     two = imitation.collect_teacher_data(env_id, kwargs, small_settings(workers=2), SEED)
     np.testing.assert_array_equal(two.observations, teacher_data.observations)
@@ -164,6 +166,10 @@ def test_the_regularizer_pulls_every_optimizer_step_toward_the_teacher(teacher_d
     with torch.no_grad():
         after = float(imitation.teacher_loss(model.policy, venv, teacher_data, settings))
     assert after < 0.5 * before
+    # the normaliser's statistics are read at every step, not kept from the start
+    loss_now = float(imitation.teacher_loss(model.policy, venv, teacher_data, settings).detach())
+    venv.obs_rms.mean = venv.obs_rms.mean + 3.0 * np.sqrt(venv.obs_rms.var)
+    assert float(imitation.teacher_loss(model.policy, venv, teacher_data, settings).detach()) != pytest.approx(loss_now)
     regularizer.remove()
     frozen = [p.detach().clone() for p in model.policy.parameters()]
     optimizer.zero_grad(set_to_none=True)

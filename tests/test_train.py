@@ -423,6 +423,8 @@ def test_the_teacher_is_the_roads_tasks_default_and_refused_where_it_cannot_driv
     assert training.run_imitation_settings(roads) == training.ImitationSettings()
     for argv, message in ((["--teacher", "mpc"], "only --task roads has"),
                           (["--task", "roads", "--teacher", "none", "--teacher-steps", "10"], "needs a teacher"),
+                          (["--task", "roads", "--tire", "nonlinear", "--vehicles", "distribution", "--teacher-steps",
+                            "10"], "the default of --vehicles distribution"),
                           (["--task", "roads", "--teacher-steps", "0"], "must be a positive integer")):
         with pytest.raises(SystemExit) as refused:
             training.parse_args([*argv, "--out", str(tmp_path / "c")])
@@ -505,12 +507,25 @@ def test_a_roads_run_resumes_with_its_task_tire_and_vehicles(tmp_path, monkeypat
     args = training.parse_args(["--resume", str(out), "--no-progress"])
     assert (args.task, args.tire, args.vehicles, args.resumed_steps) == ("roads", "nonlinear", "distribution", update)
     assert (args.teacher, args.teacher_steps) == ("mpc", 300)
+
+    def not_again(*args, **kwargs):
+        raise AssertionError("a resumed run records and clones no teacher")
+
+    monkeypatch.setattr(training, "collect_teacher_data", not_again)
+    monkeypatch.setattr(training, "behaviour_clone", not_again)
     second = training.train(args)
     assert second["status"] == "complete" and second["num_timesteps"] == 2 * update
     # the teacher was recorded once, in the distribution's cars, and pulls the resumed run too
     assert len(regularizers) == 2 and all(r.steps > 0 for r in regularizers)
     assert len(regularizers[1].data) == 300
     np.testing.assert_array_equal(regularizers[1].data.actions, regularizers[0].data.actions)
+    # without its data a pulled run does not resume
+    config = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps({**config, "status": "interrupted"}))
+    (out / "teacher_data.npz").unlink()
+    with pytest.raises(SystemExit) as refused:
+        training.parse_args(["--resume", str(out)])
+    assert refused.value.code == 2
     config = json.loads((out / "config.json").read_text())
     assert config["env_id"] == "BicycleRoads-v0" and config["resumed_at"] == [update]
     from stable_baselines3 import PPO
