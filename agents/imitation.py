@@ -267,6 +267,14 @@ def _mean_action(policy, observations):
     return policy.action_net(policy.mlp_extractor.forward_actor(features))
 
 
+def _weighted_error(mean_actions, teacher_actions, settings: ImitationSettings):
+    # The cloning loss: squared action errors, the steer's weighted by steer_weight.
+    import torch
+
+    weights = torch.tensor([settings.steer_weight, 1.0])
+    return ((mean_actions - teacher_actions) ** 2 * weights).mean()
+
+
 def _actor_parameters(policy) -> list:
     parameters = list(policy.mlp_extractor.policy_net.parameters()) + list(policy.action_net.parameters())
     if not policy.share_features_extractor:
@@ -283,8 +291,7 @@ def teacher_loss(policy, venv, data: TeacherData, settings: ImitationSettings, i
     actions = torch.as_tensor(data.actions)
     if index is not None:
         observations, actions = observations[index], actions[index]
-    weights = torch.tensor([settings.steer_weight, 1.0])
-    return ((_mean_action(policy, _normalised(venv, observations)) - actions) ** 2 * weights).mean()
+    return _weighted_error(_mean_action(policy, _normalised(venv, observations)), actions, settings)
 
 
 def behaviour_clone(policy, venv, data: TeacherData, settings: ImitationSettings, seed: int) -> list[float]:
@@ -296,7 +303,6 @@ def behaviour_clone(policy, venv, data: TeacherData, settings: ImitationSettings
     seed_normalizer(venv, data)
     observations = _normalised(venv, torch.as_tensor(data.observations))
     actions = torch.as_tensor(data.actions)
-    weights = torch.tensor([settings.steer_weight, 1.0])
     optimizer = torch.optim.Adam(_actor_parameters(policy), lr=settings.learning_rate)
     generator = torch.Generator().manual_seed(seed)
     losses = []
@@ -307,7 +313,7 @@ def behaviour_clone(policy, venv, data: TeacherData, settings: ImitationSettings
         total = 0.0
         for start in range(0, len(data), settings.batch_size):
             index = order[start:start + settings.batch_size]
-            loss = ((_mean_action(policy, observations[index]) - actions[index]) ** 2 * weights).mean()
+            loss = _weighted_error(_mean_action(policy, observations[index]), actions[index], settings)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
