@@ -341,7 +341,6 @@ class TeacherRegularizer:
         self.settings = settings
         self.generator = torch.Generator().manual_seed(seed)
         self.steps = 0
-        self.last_loss = math.nan
         self._handle = policy.optimizer.register_step_pre_hook(self._add_gradient)
 
     def _add_gradient(self, optimizer, args, kwargs) -> None:
@@ -351,7 +350,6 @@ class TeacherRegularizer:
         loss = teacher_loss(self.policy, self.venv, self.data, self.settings, index)
         (self.settings.regularization_weight * loss).backward()
         self.steps += 1
-        self.last_loss = float(loss.detach())
 
     def remove(self) -> None:
         self._handle.remove()
