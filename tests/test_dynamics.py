@@ -781,3 +781,30 @@ def test_grip_limited_braking_settles_at_the_load_transfer_fixed_point():
         deceleration = -np.diff(traj[:, 0]) / 0.05
         assert np.allclose(deceleration[10:], expected, rtol=1e-9)
     assert mu * h / L > 0.16
+
+
+@pytest.mark.parametrize("tire", ("linear", "nonlinear", "magic_formula"))
+def test_rk4_substep_is_the_four_stages_written_out_bit_for_bit(tire):
+    """``dynamics.rk4_substep`` runs its four stages as one loop (so that the
+    derivative compiles once): its result is the textbook step, k1 at the start, k2
+    and k3 at the midpoint, k4 at the end, h (k1 + 2 k2 + 2 k3 + k4) / 6, written out
+    here stage by stage from the same derivative, to the last bit."""
+    from bicycle_env.vehicle import dynamics
+    from bicycle_env.vehicle.tires import TIRE_MODELS
+
+    tire_model, slip_model = TIRE_MODELS[tire], dynamics.SLIP_MODELS["small_angle"]
+    p = REPORT_PARAMS.to_row()
+    held = dynamics.held_inputs(0.05, 900.0, 0.0, 0.0, p, tire_model)
+    vx, vy, r, psi, x, y, h = 19.5, 0.4, 0.12, 0.3, 5.0, -2.0, 0.0125
+
+    def derivative_at(vx_, vy_, r_, psi_):
+        return dynamics.state_derivative(vx_, vy_, r_, psi_, held, p, tire_model, slip_model)
+
+    k1 = derivative_at(vx, vy, r, psi)
+    k2 = derivative_at(vx + 0.5 * h * k1[0], vy + 0.5 * h * k1[1], r + 0.5 * h * k1[2], psi + 0.5 * h * k1[3])
+    k3 = derivative_at(vx + 0.5 * h * k2[0], vy + 0.5 * h * k2[1], r + 0.5 * h * k2[2], psi + 0.5 * h * k2[3])
+    k4 = derivative_at(vx + h * k3[0], vy + h * k3[1], r + h * k3[2], psi + h * k3[3])
+    start = (vx, vy, r, psi, x, y)
+    expected = tuple(start[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]) for i in range(6))
+    assert k1 != k2 != k3 != k4  # the stages differ, so a stage out of place would show
+    assert dynamics.rk4_substep(vx, vy, r, psi, x, y, h, held, p, tire_model, slip_model) == expected

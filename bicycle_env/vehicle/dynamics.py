@@ -349,21 +349,32 @@ def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model
 
 @njit(cache=True, inline="always")
 def rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
+    """One classic RK4 step of ``h`` [s] of the state (vx, vy, r, psi, x, y): k1 at
+    the start, k2 and k3 at the midpoint (from k1, then k2), k4 at the end (from k3),
+    the step h (k1 + 2 k2 + 2 k3 + k4) / 6, summed in that order."""
     half = 0.5 * h
-    k1 = state_derivative(vx, vy, r, psi, held, params, tire_model, slip_model)
-    k2 = state_derivative(vx + half * k1[0], vy + half * k1[1], r + half * k1[2],
-                          psi + half * k1[3], held, params, tire_model, slip_model)
-    k3 = state_derivative(vx + half * k2[0], vy + half * k2[1], r + half * k2[2],
-                          psi + half * k2[3], held, params, tire_model, slip_model)
-    k4 = state_derivative(vx + h * k3[0], vy + h * k3[1], r + h * k3[2], psi + h * k3[3],
-                          held, params, tire_model, slip_model)
+    # The four stages are one loop around one call of state_derivative, so numba
+    # types, inlines and lowers the derivative (the tire model and all) once, not four
+    # times: a quarter of the compile of every kernel that advances a vehicle. The
+    # arithmetic is the textbook's, operation for operation, so the bits are too.
+    k = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    weighted = k  # k1 + 2 k2 + 2 k3 + k4, accumulated stage by stage
+    for stage in range(4):
+        if stage == 0:
+            at_vx, at_vy, at_r, at_psi = vx, vy, r, psi
+        else:
+            step = h if stage == 3 else half
+            at_vx, at_vy, at_r, at_psi = vx + step * k[0], vy + step * k[1], r + step * k[2], psi + step * k[3]
+        k = state_derivative(at_vx, at_vy, at_r, at_psi, held, params, tire_model, slip_model)
+        if stage == 0:
+            weighted = k
+        else:
+            weight = 1.0 if stage == 3 else 2.0
+            weighted = (weighted[0] + weight * k[0], weighted[1] + weight * k[1], weighted[2] + weight * k[2],
+                        weighted[3] + weight * k[3], weighted[4] + weight * k[4], weighted[5] + weight * k[5])
     w = h / 6.0
-    return (vx + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
-            vy + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
-            r + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
-            psi + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
-            x + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
-            y + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
+    return (vx + w * weighted[0], vy + w * weighted[1], r + w * weighted[2], psi + w * weighted[3],
+            x + w * weighted[4], y + w * weighted[5])
 
 
 @njit(cache=True)
