@@ -140,7 +140,7 @@ def evaluate_roads_run(args: argparse.Namespace, timing: dict) -> dict:
     table = []
     seeds = range(HELD_OUT_SEED_START, HELD_OUT_SEED_START + args.eval_episodes)
     for road_name, agent, row in real_roads.rows(agents, args.tire, args.out, seeds, roads="task",
-                                                  speed_lead_time=lead):
+                                                  speed_lead_time=lead, workers=real_roads.default_workers()):
         table.append({"road": road_name, "agent": agent, **row})
         print(real_roads.format_row(road_name, agent, row), flush=True)
     monza = sets.circuit("Monza")

@@ -2,7 +2,7 @@
 on shipped OpenDRIVE roads and race circuits, and on the generated held-out roads.
 
     python -m agents.real_roads [--ppo DIR] [--tire linear|nonlinear] [--held-out N] [--roads report|task]
-                                [--speed-lead-time S] [--json FILE]
+                                [--speed-lead-time S] [--json FILE] [--workers N]
     python -m agents.real_roads --spread runs/seed0 runs/seed1 runs/seed2 [--mpc-rows FILE] [--table FILE]
 
 ``--roads task`` drives the roads task's own set (its OpenDRIVE lanes, its 12
@@ -49,8 +49,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing
+import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -60,7 +63,7 @@ import numpy as np
 
 from bicycle_env import GRAVITY, Road, VehicleParams, preset
 from bicycle_env.common.cli import (HelpFormatter, existing_dir, existing_file, float_in, nonnegative_int,
-                                   output_file, require_extras)
+                                   output_file, positive_int, require_extras)
 from bicycle_env.envs.roads_task import ROADS_OBSERVATION_KWARGS
 from bicycle_env.roads import sets
 from bicycle_env.roads.speed_profile import SpeedLimits, speed_profile
@@ -94,6 +97,9 @@ TIME_LIMIT_FACTOR = 2.0
 SETTLE_TIME = 5.0
 #: The frictions of :func:`friction_rows` (a dry road's, a wet one's).
 FRICTION_MUS = (1.0, 0.6)
+#: Processes that drive the table's rows by default: one per core of the project's
+#: 2-core machine (fewer where there are fewer CPUs).
+EVAL_WORKERS = 2
 #: The classical agents, in table order.
 AGENTS = ("mpc", "lqr", "pure_pursuit")
 LATERAL = {"mpc": MPCLaneKeeper, "lqr": LQRLaneKeeper, "pure_pursuit": PurePursuit}
@@ -281,37 +287,71 @@ def drive_roads(agent: str, roads: Sequence[Road], tire: str, task: str, ppo_dir
     return row
 
 
-def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
-         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report",
-         speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME):
-    """(road, agent, result) for every real road and the generated held-out roads;
-    ``roads="task"``: the roads of :func:`task_roads`; ``speed_lead_time``: the
-    classical agents' (:func:`make_agent`)."""
+def default_workers() -> int:
+    """:data:`EVAL_WORKERS`, at most one per CPU."""
+    return max(1, min(EVAL_WORKERS, os.cpu_count() or 1))
+
+
+def _row_jobs(agents: Sequence[str], tire: str, ppo_dir: Path | None, held_out_seeds: Sequence[int],
+              roads: str, speed_lead_time: float) -> list[tuple[str, str, Callable[..., dict[str, Any]], tuple]]:
+    """The table :func:`rows` yields, as (road, agent, the drive function, its arguments)."""
     task = run_task(ppo_dir)
     observation = run_observation_kwargs(ppo_dir)
     if roads == "task":
-        for row_name, row_roads in task_roads(held_out_seeds):
-            for agent in agents:
-                yield row_name, agent, drive_roads(agent, row_roads, tire, task, ppo_dir,
-                                                   speed_lead_time=speed_lead_time)
-        return
-    for road_name, road in real_roads():
-        for agent in agents:
-            yield road_name, agent, drive(agent, [0], tire, road_kwargs(agent, road, task, observation=observation),
-                                          ppo_dir, speed_lead_time=speed_lead_time)
+        return [(row_name, agent, drive_roads, (agent, row_roads, tire, task, ppo_dir, (None,), speed_lead_time))
+                for row_name, row_roads in task_roads(held_out_seeds) for agent in agents]
+    jobs = [(road_name, agent, drive, (agent, [0], tire, road_kwargs(agent, road, task, observation=observation),
+                                       ppo_dir, speed_lead_time))
+            for road_name, road in real_roads() for agent in agents]
     if not held_out_seeds:
-        return
+        return jobs
     held_out = f"generated, seeds {held_out_seeds[0]}-{held_out_seeds[-1]}"
     if task == "roads":
         # A roads-task agent's observation needs a road's speed profile, which the
         # env's seeded random roads lack: the same roads, generated and fixed.
         generated = sets.generated_roads(len(held_out_seeds), held_out_seeds[0])
-        for agent in agents:
-            yield held_out, agent, drive_roads(agent, generated, tire, task, ppo_dir,
-                                               speed_lead_time=speed_lead_time)
+        return jobs + [(held_out, agent, drive_roads, (agent, generated, tire, task, ppo_dir, (None,), speed_lead_time))
+                       for agent in agents]
+    return jobs + [(held_out, agent, drive, (agent, list(held_out_seeds), tire, {}, ppo_dir, speed_lead_time))
+                   for agent in agents]
+
+
+def _run_job(job: tuple[str, str, Callable[..., dict[str, Any]], tuple]) -> dict[str, Any]:
+    _, _, function, arguments = job
+    return function(*arguments)
+
+
+def _start_worker() -> None:
+    # Each process drives one episode at a time: a second torch thread would only
+    # take the other process's core (and the main process sets one, so the PPO rows
+    # come out the same in either).
+    try:
+        import torch
+    except ImportError:
         return
-    for agent in agents:
-        yield held_out, agent, drive(agent, held_out_seeds, tire, {}, ppo_dir, speed_lead_time=speed_lead_time)
+    torch.set_num_threads(1)
+
+
+def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
+         held_out_seeds: Sequence[int] = HELD_OUT_SEEDS, roads: str = "report",
+         speed_lead_time: float = DEFAULT_SPEED_LEAD_TIME, workers: int = 1):
+    """(road, agent, result) for every real road and the generated held-out roads, in
+    table order; ``roads="task"``: the roads of :func:`task_roads`; ``speed_lead_time``:
+    the classical agents' (:func:`make_agent`). ``workers`` > 1 drives the rows in that
+    many processes (spawned: each loads the kernels from numba's cache, so fill it
+    first, as any env made in this process has); the rows are the same but for
+    ``ms_per_step``, a wall time."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+    jobs = _row_jobs(agents, tire, ppo_dir, held_out_seeds, roads, speed_lead_time)
+    if workers == 1:
+        for job in jobs:
+            yield job[0], job[1], _run_job(job)
+        return
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_start_worker) as pool:
+        for job, result in zip(jobs, pool.map(_run_job, jobs)):
+            yield job[0], job[1], result
 
 
 def friction_rows(agents: Sequence[str], tire: str, ppo_dir: Path | None, presets: Sequence[str],
@@ -481,6 +521,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                              f"ahead [s] ({DEFAULT_SPEED_LEAD_TIME:g} s without it; 0: the speed at s, which the "
                              "roads task's reward asks PPO for)")
     parser.add_argument("--json", type=output_file, default=None, help="also write the rows to this JSON file")
+    parser.add_argument("--workers", type=positive_int, default=default_workers(), metavar="N",
+                        help="processes that drive the rows (the rows are the same for any number, but for the "
+                             "policy's ms per step)")
     parser.add_argument("--spread", type=existing_dir, nargs="+", default=None, metavar="DIR",
                         help="evaluate nothing: print the per-seed table of these train.py --task roads runs "
                              "(from each one's real_roads.json)")
@@ -530,7 +573,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     seeds = list(range(HELD_OUT_SEEDS[0], HELD_OUT_SEEDS[0] + args.held_out))
     table = []
     for road_name, agent, r in rows(agents, args.tire, args.ppo, seeds, roads=args.roads,
-                                    speed_lead_time=lead):
+                                    speed_lead_time=lead, workers=args.workers):
         table.append({"road": road_name, "agent": agent, **r})
         print(format_row(road_name, agent, r), flush=True)
     if args.json is not None:

@@ -336,6 +336,18 @@ def test_roads_task_trains_and_its_agent_drives_with_the_tasks_observation(tmp_p
     monkeypatch.setattr(real_roads, "real_roads", lambda: [])
     (name, agent, held_out), = real_roads.rows(["ppo"], "linear", out, held_out_seeds=[10_000, 10_001])
     assert name == "generated, seeds 10000-10001" and agent == "ppo" and held_out["episodes"] == 2
+    # the rows driven in two processes (spawned, so the monkeypatch above does not
+    # reach them: the parent lists the roads) are the serial ones, but for the wall time
+    serial = list(real_roads.rows(["lqr", "ppo"], "linear", out, held_out_seeds=[10_000, 10_001]))
+    parallel = list(real_roads.rows(["lqr", "ppo"], "linear", out, held_out_seeds=[10_000, 10_001], workers=2))
+    assert [(n, a) for n, a, _ in parallel] == [(n, a) for n, a, _ in serial] and len(serial) == 2
+
+    def without_wall_time(row):  # repr: a NaN (no settled steps) equals itself
+        return repr({k: v for k, v in row.items() if k != "ms_per_step"})
+    assert [without_wall_time(r) for *_, r in parallel] == [without_wall_time(r) for *_, r in serial]
+    assert without_wall_time(serial[1][2]) == without_wall_time(held_out)
+    with pytest.raises(ValueError, match="workers"):
+        next(real_roads.rows(["lqr"], "linear", out, workers=0))
     assert gym.spec("BicycleRoads-v0").max_episode_steps > 1000
 
 
