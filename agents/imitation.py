@@ -84,6 +84,12 @@ class ImitationSettings:
         regularization_weight: the loss's weight in PPO's gradient
             (:class:`TeacherRegularizer`); 0 turns it off.
         regularization_batch: samples per optimizer step of the regularizer.
+        steer_emphasis: how much more often the regularizer draws a sample the more
+            the teacher steers there: with probability proportional to
+            1 + steer_emphasis a^2, a the teacher's steer command in [-1, 1]; 0 draws
+            every sample alike. The tight bends where the MPC steers hard are a few
+            percent of the data (|a| > 0.5 in 4.9% of seed 0's samples, 31% of the
+            regularizer's draws at 20), and are where PPO left the MPC's line.
         workers: processes that collect (each drives its own episodes; the data is
             the same for any number).
     """
@@ -98,6 +104,7 @@ class ImitationSettings:
     steer_weight: float = 4.0
     regularization_weight: float = 30.0
     regularization_batch: int = 1_024
+    steer_emphasis: float = 20.0
     workers: int = field(default=2, compare=False)
 
     def __post_init__(self):
@@ -107,7 +114,7 @@ class ImitationSettings:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        for name in ("noise", "learning_rate", "steer_weight", "regularization_weight"):
+        for name in ("noise", "learning_rate", "steer_weight", "regularization_weight", "steer_emphasis"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0):
@@ -323,12 +330,12 @@ def behaviour_clone(policy, venv, data: TeacherData, settings: ImitationSettings
 
 
 class TeacherRegularizer:
-    """Adds ``regularization_weight`` x :func:`teacher_loss` on a random minibatch to
-    the gradient of every step of ``policy.optimizer`` (PPO's), through a step pre-
-    hook: PPO's own loss is untouched, and its gradient is clipped to
-    ``max_grad_norm`` before the teacher's is added, which is not clipped (the pull is
-    the same at every update whatever PPO's gradient is). :meth:`remove` takes the
-    hook off."""
+    """Adds ``regularization_weight`` x :func:`teacher_loss` on a random minibatch
+    (:meth:`draw`: with replacement, weighted by ``steer_emphasis``) to the gradient
+    of every step of ``policy.optimizer`` (PPO's), through a step pre-hook: PPO's own
+    loss is untouched, and its gradient is clipped to ``max_grad_norm`` before the
+    teacher's is added, which is not clipped (the pull is the same at every update
+    whatever PPO's gradient is). :meth:`remove` takes the hook off."""
 
     def __init__(self, policy, venv, data: TeacherData, settings: ImitationSettings, seed: int):
         import torch
@@ -340,14 +347,22 @@ class TeacherRegularizer:
         self.data = data
         self.settings = settings
         self.generator = torch.Generator().manual_seed(seed)
+        steer = torch.as_tensor(data.actions[:, 0], dtype=torch.float64)
+        self.sample_weights = 1.0 + settings.steer_emphasis * steer ** 2
         self.steps = 0
         self._handle = policy.optimizer.register_step_pre_hook(self._add_gradient)
 
-    def _add_gradient(self, optimizer, args, kwargs) -> None:
+    def draw(self):
+        """The next minibatch's sample indices (a torch int64 tensor)."""
         import torch
 
-        index = torch.randint(0, len(self.data), (self.settings.regularization_batch,), generator=self.generator)
-        loss = teacher_loss(self.policy, self.venv, self.data, self.settings, index)
+        batch = self.settings.regularization_batch
+        if self.settings.steer_emphasis == 0:
+            return torch.randint(0, len(self.data), (batch,), generator=self.generator)
+        return torch.multinomial(self.sample_weights, batch, replacement=True, generator=self.generator)
+
+    def _add_gradient(self, optimizer, args, kwargs) -> None:
+        loss = teacher_loss(self.policy, self.venv, self.data, self.settings, self.draw())
         (self.settings.regularization_weight * loss).backward()
         self.steps += 1
 

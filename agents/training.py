@@ -478,6 +478,15 @@ def learn_from_teacher(model, venv, env_id: str, env_kwargs: dict, imitation: Im
                   "collect_seconds": collected - start, "clone_seconds": cloned - collected}
 
 
+def recorded_imitation_settings(config: dict) -> ImitationSettings | None:
+    """The ImitationSettings a run's config.json recorded (None: it learned from no
+    teacher). A run recorded before ``steer_emphasis`` drew its regularizer's samples
+    alike, which 0 does."""
+    if "imitation" not in config:
+        return None
+    return ImitationSettings(**{"steer_emphasis": 0.0, **config["imitation"]["settings"]})
+
+
 def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_env=None,
           env_config: dict | None = None) -> dict:
     """Train (or continue) the run in ``args.out``. Returns the timing and the status,
@@ -516,7 +525,7 @@ def train(args: argparse.Namespace, settings: PPOSettings | None = None, make_en
         schedule = LinearDecay(config["ppo"]["learning_rate"])
         model = PPO.load(out / MODEL_FILE, env=venv, device="cpu", tensorboard_log=str(out / TB_DIR),
                          custom_objects={"learning_rate": schedule, "lr_schedule": schedule})
-        imitation = ImitationSettings(**config["imitation"]["settings"]) if "imitation" in config else None
+        imitation = recorded_imitation_settings(config)
         if imitation is not None and imitation.regularization_weight > 0:
             teacher_data = TeacherData.load(out / TEACHER_DATA_FILE)
     else:

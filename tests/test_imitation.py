@@ -101,7 +101,7 @@ def test_teacher_data_saves_and_loads(tmp_path, teacher_data):
 
 @pytest.mark.parametrize("bad", [{"teacher": "lqr"}, {"steps": 0}, {"noise": -0.1}, {"noise": float("nan")},
                                  {"epochs": 1.5}, {"learning_rate": 0.0}, {"regularization_weight": -1.0},
-                                 {"workers": True}])
+                                 {"steer_emphasis": -1.0}, {"workers": True}])
 def test_settings_refuse_bad_values(bad):
     with pytest.raises(ValueError):
         imitation.ImitationSettings(**bad)
@@ -154,7 +154,7 @@ def test_the_regularizer_pulls_every_optimizer_step_toward_the_teacher(teacher_d
 
     model, venv = ppo_model()
     imitation.seed_normalizer(venv, teacher_data)
-    settings = small_settings(regularization_batch=64)
+    settings = small_settings(regularization_batch=64, steer_emphasis=0.0)  # every sample alike
     optimizer = model.policy.optimizer
     with torch.no_grad():
         before = float(imitation.teacher_loss(model.policy, venv, teacher_data, settings))
@@ -180,3 +180,41 @@ def test_the_regularizer_pulls_every_optimizer_step_toward_the_teacher(teacher_d
     with pytest.raises(ValueError, match="regularization_weight"):
         imitation.TeacherRegularizer(model.policy, venv, teacher_data, small_settings(regularization_weight=0.0), 0)
     venv.close()
+
+
+def test_the_regularizer_draws_hard_steering_as_often_as_its_weights_say(teacher_data):
+    """Sample i is drawn with probability (1 + e a_i^2) / sum_j (1 + e a_j^2), a the
+    teacher's steer command: the share of the draws where |a| > 0.5 is that sum's
+    (within 5 binomial standard deviations), far above the data's own share; with
+    e = 0 the draws are uniform."""
+    model, venv = ppo_model()
+    steer = teacher_data.actions[:, 0].astype(np.float64)
+    hard = np.abs(steer) > 0.5
+    assert 0 < hard.sum() < len(steer)
+    for emphasis in (20.0, 0.0):
+        settings = small_settings(regularization_batch=512, steer_emphasis=emphasis)
+        regularizer = imitation.TeacherRegularizer(model.policy, venv, teacher_data, settings, seed=3)
+        drawn = np.concatenate([regularizer.draw().numpy() for _ in range(40)])
+        weights = 1.0 + emphasis * steer ** 2
+        expected = weights[hard].sum() / weights.sum()
+        share = hard[drawn].mean()
+        assert abs(share - expected) < 5.0 * np.sqrt(expected * (1.0 - expected) / len(drawn)), (emphasis, share)
+        regularizer.remove()
+    assert weights[hard].sum() / weights.sum() == pytest.approx(hard.mean())  # e = 0: the data's share
+    venv.close()
+
+
+def test_a_resumed_run_keeps_the_sampling_its_config_recorded():
+    """--resume builds the ImitationSettings from config.json: a run recorded before
+    steer_emphasis resumes drawing alike (0), a later one with what it recorded, and a
+    run without a teacher with none."""
+    from dataclasses import asdict
+
+    from agents import training
+
+    recorded = asdict(imitation.ImitationSettings(steer_emphasis=7.0))
+    assert training.recorded_imitation_settings({"imitation": {"settings": recorded}}).steer_emphasis == 7.0
+    legacy = {k: v for k, v in recorded.items() if k != "steer_emphasis"}
+    assert training.recorded_imitation_settings({"imitation": {"settings": legacy}}).steer_emphasis == 0.0
+    assert imitation.ImitationSettings().steer_emphasis > 0
+    assert training.recorded_imitation_settings({}) is None
