@@ -785,10 +785,10 @@ def test_grip_limited_braking_settles_at_the_load_transfer_fixed_point():
 
 @pytest.mark.parametrize("tire", ("linear", "nonlinear", "magic_formula"))
 def test_rk4_substep_is_the_four_stages_written_out_bit_for_bit(tire):
-    """``dynamics.rk4_substep`` runs its four stages as one loop (so that the
-    derivative compiles once): its result is the textbook step, k1 at the start, k2
-    and k3 at the midpoint, k4 at the end, h (k1 + 2 k2 + 2 k3 + k4) / 6, written out
-    here stage by stage from the same derivative, to the last bit."""
+    """``dynamics.rk4_substep`` (its derivative compiled once and inlined by LLVM)
+    is the textbook step, k1 at the start, k2 and k3 at the midpoint, k4 at the end,
+    h (k1 + 2 k2 + 2 k3 + k4) / 6, written out here stage by stage from the same
+    derivative, to the last bit."""
     from bicycle_env.vehicle import dynamics
     from bicycle_env.vehicle.tires import TIRE_MODELS
 

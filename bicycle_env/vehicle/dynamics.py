@@ -85,7 +85,7 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit, types
+from numba import literally, njit, types
 from numba.extending import overload
 
 from ..common.layout import index_of
@@ -236,10 +236,12 @@ def held_inputs_of(inputs, p, tire_model):
                        inputs[U.steer_rear], p, tire_model)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)  # compiled once, inlined by LLVM: see state_derivative
 def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(alpha_f, alpha_r, Fyf, Fyr): slip angles [rad] and lateral axle forces [N]
     under the ``HeldInputs`` ``held`` of the vehicle ``p`` (a ``VehicleRow``)."""
+    literally(tire_model)
+    literally(slip_model)
     floor = p.slip_speed_floor
     alpha_f = axle_slip_angle(vx, vy + p.a * yaw_rate, held.steer, held.sin_steer, held.cos_steer,
                               floor, slip_model)
@@ -339,10 +341,18 @@ def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, 
     return dvx, dvy, dr, yaw_rate, vx * cos_yaw - vy * sin_yaw, vx * sin_yaw + vy * cos_yaw
 
 
-@njit(cache=True, inline="always")
+# Compiled by numba once, as a function of its own, and inlined by LLVM where it is
+# called (forceinline: LLVM's alwaysinline). numba's own inlining (inline="always")
+# copies a callee's IR to each call site and types and lowers every copy: RK4's four
+# calls made four copies of the derivative and its tire model in every kernel that
+# advances a vehicle. LLVM then optimises the same code as before, and the loop over a
+# block's vehicles still vectorises (docs/performance.md, Cold compile).
+@njit(cache=True, forceinline=True)
 def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model):
     """Time derivative of the vehicle state (vx, vy, yaw_rate, yaw, x, y) under the
-    ``held_inputs`` ``held``."""
+    ``held_inputs`` ``held``. The model codes are compile-time constants (literally)."""
+    literally(tire_model)
+    literally(slip_model)
     sin_yaw, cos_yaw = sincos(yaw)
     return _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model)
 
@@ -353,28 +363,20 @@ def rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
     the start, k2 and k3 at the midpoint (from k1, then k2), k4 at the end (from k3),
     the step h (k1 + 2 k2 + 2 k3 + k4) / 6, summed in that order."""
     half = 0.5 * h
-    # The four stages are one loop around one call of state_derivative, so numba
-    # types, inlines and lowers the derivative (the tire model and all) once, not four
-    # times: a quarter of the compile of every kernel that advances a vehicle. The
-    # arithmetic is the textbook's, operation for operation, so the bits are too.
-    k = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    weighted = k  # k1 + 2 k2 + 2 k3 + k4, accumulated stage by stage
-    for stage in range(4):
-        if stage == 0:
-            at_vx, at_vy, at_r, at_psi = vx, vy, r, psi
-        else:
-            step = h if stage == 3 else half
-            at_vx, at_vy, at_r, at_psi = vx + step * k[0], vy + step * k[1], r + step * k[2], psi + step * k[3]
-        k = state_derivative(at_vx, at_vy, at_r, at_psi, held, params, tire_model, slip_model)
-        if stage == 0:
-            weighted = k
-        else:
-            weight = 1.0 if stage == 3 else 2.0
-            weighted = (weighted[0] + weight * k[0], weighted[1] + weight * k[1], weighted[2] + weight * k[2],
-                        weighted[3] + weight * k[3], weighted[4] + weight * k[4], weighted[5] + weight * k[5])
+    k1 = state_derivative(vx, vy, r, psi, held, params, tire_model, slip_model)
+    k2 = state_derivative(vx + half * k1[0], vy + half * k1[1], r + half * k1[2],
+                          psi + half * k1[3], held, params, tire_model, slip_model)
+    k3 = state_derivative(vx + half * k2[0], vy + half * k2[1], r + half * k2[2],
+                          psi + half * k2[3], held, params, tire_model, slip_model)
+    k4 = state_derivative(vx + h * k3[0], vy + h * k3[1], r + h * k3[2], psi + h * k3[3],
+                          held, params, tire_model, slip_model)
     w = h / 6.0
-    return (vx + w * weighted[0], vy + w * weighted[1], r + w * weighted[2], psi + w * weighted[3],
-            x + w * weighted[4], y + w * weighted[5])
+    return (vx + w * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            vy + w * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            r + w * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            psi + w * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            x + w * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            y + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
 
 
 @njit(cache=True)
