@@ -344,7 +344,7 @@ def rows(agents: Sequence[str], tire: str, ppo_dir: Path | None,
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
     jobs = _row_jobs(agents, tire, ppo_dir, held_out_seeds, roads, speed_lead_time)
-    if workers == 1:
+    if workers == 1 or len(jobs) <= 1:
         for job in jobs:
             yield job[0], job[1], _run_job(job)
         return
