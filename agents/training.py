@@ -256,7 +256,8 @@ def parse_args(argv=None, description: str | None = None) -> argparse.Namespace:
         if "env" in config:
             parser.error(f"--resume {args.resume}: that run trained on envs of its own (config.json's env); "
                          "the command that made it resumes it")
-        pulled = config.get("imitation", {}).get("settings", {}).get("regularization_weight", 0) > 0
+        imitation = recorded_imitation_settings(config)
+        pulled = imitation is not None and imitation.regularization_weight > 0
         if pulled and not (args.resume / TEACHER_DATA_FILE).is_file():
             parser.error(f"--resume {args.resume}: the run is pulled toward its teacher's data, and "
                          f"{TEACHER_DATA_FILE} is not there")

@@ -199,8 +199,11 @@ def test_the_regularizer_draws_hard_steering_as_often_as_its_weights_say(teacher
         expected = weights[hard].sum() / weights.sum()
         share = hard[drawn].mean()
         assert abs(share - expected) < 5.0 * np.sqrt(expected * (1.0 - expected) / len(drawn)), (emphasis, share)
+        if emphasis > 0:
+            assert expected > 3.0 * hard.mean()  # the hard steering drawn far more often than it occurs
+        else:
+            assert expected == pytest.approx(hard.mean())  # alike: the data's own share
         regularizer.remove()
-    assert weights[hard].sum() / weights.sum() == pytest.approx(hard.mean())  # e = 0: the data's share
     venv.close()
 
 
