@@ -21,17 +21,17 @@ import os, sys
 from bicycle_env.common import compile_notice as notice
 from bicycle_env.envs.single_env import single_env_kernels
 lk = single_env_kernels(0, 0, 0)
-index = notice.cache_index_path(lk.step_record)
+index = notice.cache_index_path(lk.run_record)
 assert str(index).startswith(os.environ["NUMBA_CACHE_DIR"]), index
-print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
-print(notice.announce_cold_compile("single env", lk.reset_record, lk.step_record))
+print(notice.announce_cold_compile("single env", lk.run_record))
+print(notice.announce_cold_compile("single env", lk.run_record))
 index.parent.mkdir(parents=True, exist_ok=True)
 index.write_bytes(b"")
 os.utime(index, (0, 0))                     # older than the source: an edit since
-print(notice.is_cold(lk.step_record))
-source_mtime = os.stat(lk.step_record.py_func.__code__.co_filename).st_mtime
+print(notice.is_cold(lk.run_record))
+source_mtime = os.stat(lk.run_record.py_func.__code__.co_filename).st_mtime
 os.utime(index, (source_mtime + 10, source_mtime + 10))
-print(notice.is_cold(lk.step_record))
+print(notice.is_cold(lk.run_record))
 """
 
 #: A factory's closures share one cache index file (as the envs' per-model kernels do):
@@ -84,8 +84,7 @@ def test_warm_cache_is_silent(capsys):
     env.close()
     task = env.unwrapped.task
     kernels = single_env.single_env_kernels(task.tire_model, task.slip_model, task.kernel_features)
-    assert not compile_notice.is_cold(kernels.step_record)
-    assert not compile_notice.is_cold(kernels.reset_record)
+    assert not compile_notice.is_cold(kernels.run_record)
     capsys.readouterr()
     gym.make("BicyclePlanar-v0").close()
     assert "compiling" not in capsys.readouterr().err

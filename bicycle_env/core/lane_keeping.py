@@ -10,7 +10,7 @@ up to ``block.BLOCK_SIZE`` vehicles at once through a block buffer (see
 write each vehicle's observation, reward, status and info values (an (N_INFO, n)
 array) out. The vector env runs them on blocks of 64
 (``run_batch`` of ``envs.vector_env.batch_kernels``); the single env on a block of
-one (``step_record`` of ``envs.single_env.single_env_kernels``), so there is one
+one (``run_record`` of ``envs.single_env.single_env_kernels``), so there is one
 implementation of the task.
 """
 

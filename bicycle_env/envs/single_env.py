@@ -47,6 +47,7 @@ from ..core.layouts import (
     START,
     START_SIZE,
     STATUS_INVALID_ACTION,
+    STATUS_RUNNING,
     TERMINATION_REASONS,
     I,
     T,
@@ -519,9 +520,10 @@ class BicyclePlanarEnv(gym.Env):
             # from the noise key on stand.
             state[:START.noise_key] = task.nominal_state(self.road, given_state)[:START.noise_key]
         if task.lane_table:
-            self._kernels.reset_record_on_roads(self._floats, self._ints, state, self._obs, *self._road_arrays)
+            self._kernels.run_record_on_roads(RECORD_RESET, self._floats, self._ints, state, self._obs,
+                                              *self._road_arrays)
         else:
-            self._kernels.reset_record(self._floats, self._ints, state, self._obs)
+            self._kernels.run_record(RECORD_RESET, self._floats, self._ints, state, self._obs)
         self._trace = [(float(state[S.x]), float(state[S.y]))]
         if self.render_mode == "human":
             self.render()
@@ -541,10 +543,10 @@ class BicyclePlanarEnv(gym.Env):
         if action.dtype is not _FLOAT64 or not action.flags.c_contiguous:
             action = action.astype(np.float64)  # a 1-D copy is contiguous
         if self._roads is None:
-            reward, status = self._kernels.step_record(self._floats, self._ints, action, self._obs)
+            reward, status = self._kernels.run_record(RECORD_STEP, self._floats, self._ints, action, self._obs)
         else:
-            reward, status = self._kernels.step_record_on_roads(self._floats, self._ints, action, self._obs,
-                                                                *self._road_arrays)
+            reward, status = self._kernels.run_record_on_roads(RECORD_STEP, self._floats, self._ints, action,
+                                                               self._obs, *self._road_arrays)
         if status == STATUS_INVALID_ACTION:
             raise ValueError(f"action must be finite, got {action!r}")
         if self.render_mode is not None:
@@ -642,9 +644,8 @@ class BicyclePlanarEnv(gym.Env):
         self._features = features
         self._kernels = single_env_kernels(task.tire_model, task.slip_model, features)
         self._draw_episode = episode_draw_kernel(task.lane_table, features)
-        announce_cold_compile("single env", *((self._kernels.reset_record_on_roads, self._kernels.step_record_on_roads)
-                                              if task.lane_table
-                                              else (self._kernels.reset_record, self._kernels.step_record)))
+        announce_cold_compile("single env", self._kernels.run_record_on_roads if task.lane_table
+                              else self._kernels.run_record)
 
 
 # --- one vehicle: the block kernels on a block of one ------------------------------
@@ -779,30 +780,40 @@ def _step_one(floats, ints, action, obs, roads, tire_model, slip_model, features
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
+#: ``mode`` of the record kernels (SingleEnvKernels): start the record at the vector
+#: given (a start state), or apply it (an action) for one control period.
+RECORD_RESET = 0
+RECORD_STEP = 1
+
+
 class SingleEnvKernels(NamedTuple):
     """The single env's compiled entry points for one pair of tire and slip models
     (:func:`single_env_kernels`), on the SingleScratch arrays ``floats`` and ``ints``
     (which hold the vehicle's record, its parameters, the task array and a generated
     or named road's profile):
 
-    * ``reset_record(floats, ints, state, obs)``: start the record at ``state``
-      (float64[START_SIZE], layout START; the road part is ignored without a road)
-      with zero inputs, on the profile's road; fills ``obs`` and the info values;
-    * ``step_record(floats, ints, action, obs)``: one control period (validate and
-      apply ``action``, integrate, observe, score); returns (reward, status), status a
-      ``STATUS_*`` code; with a non-finite action nothing is changed and the status is
-      STATUS_INVALID_ACTION;
-    * ``reset_record_on_roads`` and ``step_record_on_roads``: the same for a
-      lane-table task, on road ``ints[road index]`` of the RoadStack of the arrays
-      ``profiles`` ... ``samples`` given after ``obs`` (one by one: numba unboxes an
-      array argument far faster than a tuple of them).
+    * ``run_record(mode, floats, ints, vector, obs)``, returning (reward, status):
 
-    Each is the block kernels on a block of one."""
+      - ``mode`` RECORD_RESET: start the record at ``vector``, a start state
+        (float64[START_SIZE], layout START; the road part is ignored without a
+        road), with zero inputs, on the profile's road; fills ``obs`` and the info
+        values; returns (0.0, STATUS_RUNNING);
+      - ``mode`` RECORD_STEP: one control period with the action ``vector`` (validate
+        and apply it, integrate, observe, score); status is a ``STATUS_*`` code; with a
+        non-finite action nothing is changed and the status is STATUS_INVALID_ACTION;
 
-    reset_record: Any
-    step_record: Any
-    reset_record_on_roads: Any
-    step_record_on_roads: Any
+    * ``run_record_on_roads(mode, ..., obs, profiles, n_knots, lanes, table,
+      samples)``: the same for a lane-table task, on road ``ints[road index]`` of the
+      RoadStack of the arrays given after ``obs`` (one by one: numba unboxes an array
+      argument far faster than a tuple of them).
+
+    Each is the block kernels on a block of one. Reset and step share one entry
+    point so that the code both reach (the observation, the road lookups) is
+    optimised and emitted by LLVM once per kernel, not once for each (the cold
+    compile: docs/performance.md)."""
+
+    run_record: Any
+    run_record_on_roads: Any
 
 
 @functools.cache
@@ -813,27 +824,22 @@ def single_env_kernels(tire_model: int, slip_model: int, features: int) -> Singl
     loops of its own models and optional stages only."""
 
     @njit(cache=True, _nrt=False)
-    def reset_record(floats, ints, state, obs):
-        _reset_one(floats, ints, state, obs, _road_of_profile(floats, ints), tire_model, slip_model, features)
+    def run_record(mode, floats, ints, vector, obs):
+        roads = _road_of_profile(floats, ints)
+        if mode == RECORD_RESET:
+            _reset_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+            return 0.0, STATUS_RUNNING
+        return _step_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
 
     @njit(cache=True, _nrt=False)
-    def step_record(floats, ints, action, obs):
-        return _step_one(floats, ints, action, obs, _road_of_profile(floats, ints), tire_model, slip_model,
-                         features)
+    def run_record_on_roads(mode, floats, ints, vector, obs, profiles, n_knots, lanes, table, samples):
+        roads = RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples)
+        if mode == RECORD_RESET:
+            _reset_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+            return 0.0, STATUS_RUNNING
+        return _step_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
 
-    @njit(cache=True, _nrt=False)
-    def reset_record_on_roads(floats, ints, state, obs, profiles, n_knots, lanes, table, samples):
-        _reset_one(floats, ints, state, obs,
-                   RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
-                   tire_model, slip_model, features)
-
-    @njit(cache=True, _nrt=False)
-    def step_record_on_roads(floats, ints, action, obs, profiles, n_knots, lanes, table, samples):
-        return _step_one(floats, ints, action, obs,
-                         RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples),
-                         tire_model, slip_model, features)
-
-    return SingleEnvKernels(reset_record, step_record, reset_record_on_roads, step_record_on_roads)
+    return SingleEnvKernels(run_record, run_record_on_roads)
 
 
 def _validate_state_option(options: dict[str, Any]) -> dict[str, float] | None:
