@@ -34,7 +34,7 @@ _announced: set[str] = set()
 
 
 def cache_index_path(kernel) -> Path | None:
-    """Where numba keeps the cache index of the ``@njit(cache=True)`` ``kernel``
+    """Where numba keeps the cache index of the cached numba ``kernel``
     (None when no cache location applies)."""
     py_func = kernel.py_func
     source = inspect.getfile(py_func)

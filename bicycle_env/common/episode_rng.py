@@ -16,7 +16,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from .kernels import kernel
 
 _GOLDEN_GAMMA = np.uint64(0x9E3779B97F4A7C15)
 _MIX_1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -61,7 +62,7 @@ def pcg64_words(rng: np.random.Generator) -> np.ndarray:
                      words["inc"] & _MASK_64], dtype=np.uint64)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _mul_64x64(a, b):
     # (high, low) 64-bit words of the 128-bit product a b, from 32-bit halves.
     a_lo = a & _LOW_32
@@ -76,7 +77,7 @@ def _mul_64x64(a, b):
     return high, a * b
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def pcg64_next(words):
     """The next 64 raw bits of the PCG64 generator in ``words`` (uint64[4],
     pcg64_words layout, advanced in place): numpy's ``bit_generator.random_raw()``."""
@@ -93,7 +94,7 @@ def pcg64_next(words):
     return (mixed >> rot) | (mixed << ((np.uint64(64) - rot) & _U63))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def pcg64_episode_key(words):
     """``draw_episode_key`` of the PCG64 generator in ``words``."""
     return pcg64_next(words) >> _U1
@@ -104,7 +105,7 @@ def new_stream(key: int) -> np.ndarray:
     return np.array([key], dtype=np.uint64)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _unit_of_state(z):
     # SplitMix64's output function of the state z, top 53 bits as a float in [0, 1).
     z = (z ^ (z >> np.uint64(30))) * _MIX_1
@@ -113,7 +114,7 @@ def _unit_of_state(z):
     return float(z >> np.uint64(11)) * _TO_UNIT
 
 
-@njit(cache=True)
+@kernel()
 def next_uniform(stream):
     """The next draw in [0, 1) from ``stream`` (uint64[1], advanced in place).
     SplitMix64 (Steele, Lea and Flood 2014), top 53 bits."""
@@ -129,14 +130,14 @@ def next_uniform(stream):
 _KEY_SCALE = 9007199254740992.0  # 2^53
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def next_counter_key(stream):
     """A key for counter_normal drawn from ``stream``: an integer in [0, 2^53) as a
     float64 (exact), so that a float record can keep it."""
     return next_uniform(stream) * _KEY_SCALE
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def counter_uniform(key, counter):
     """Draw number ``counter`` (an integer >= 0, as a float) in [0, 1) of the stream
     new_stream(key): SplitMix64's state is key + (counter + 1) gamma, so any draw is
@@ -144,7 +145,7 @@ def counter_uniform(key, counter):
     return _unit_of_state(np.uint64(key) + (np.uint64(counter) + np.uint64(1)) * _GOLDEN_GAMMA)
 
 
-@njit(cache=True)
+@kernel()
 def counter_normal(key, counter):
     """A standard normal draw from draws 2 counter and 2 counter + 1 of the stream of
     ``key`` (Box and Muller 1958: sqrt(-2 ln(1 - u1)) cos(2 pi u2))."""
@@ -155,7 +156,7 @@ def counter_normal(key, counter):
     return math.sqrt(-2.0 * math.log(1.0 - u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def next_uniform_in(stream, low, high):
     """The next draw in [low, high) from ``stream``."""
     return low + (high - low) * next_uniform(stream)

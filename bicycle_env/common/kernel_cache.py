@@ -85,7 +85,7 @@ def numba_locator_bases() -> tuple[type, ...]:
 
 def install(package_dir: str | os.PathLike = PACKAGE_DIR) -> bool:
     """Stamp the cached kernels of the package in ``package_dir`` with its whole
-    source; before the package's first ``@njit(cache=True)`` (numba picks a kernel's
+    source; before the package's first cached kernel is decorated (numba picks a kernel's
     locator when it is decorated). Idempotent; returns whether it is installed."""
     try:
         from numba.core import caching

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from numba import njit
+from .kernels import kernel
 
 # pi/2 split into three parts of 33 significant bits each: k * part is exact for
 # |k| < 2^20, so x - k pi/2 loses nothing to rounding (fdlibm's pio2_1/2/3).
@@ -88,7 +88,7 @@ _TWO_PI = 2.0 * math.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 
 
-@njit(cache=True)
+@kernel()
 def sincos(x):
     """(sin x, cos x) of an angle x [rad], vectorisable (see the module docstring)."""
     quadrant = np.floor(x * _TWO_OVER_PI + 0.5)
@@ -109,7 +109,7 @@ def sincos(x):
     return sin_x, cos_x
 
 
-@njit(cache=True)
+@kernel()
 def wrap_angle(angle):
     """Angle [rad] wrapped to [-pi, pi), vectorisable (np.floor, not the modulo's
     library call)."""
@@ -120,7 +120,7 @@ def wrap_angle(angle):
     return wrapped - _TWO_PI if wrapped >= math.pi else wrapped
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def atan(x):
     """Arctangent of x [rad], vectorisable (see the module docstring)."""
     u = abs(x)

@@ -23,8 +23,9 @@ at no cost to the loops. The single env runs the same kernels on a block of one.
 
 from __future__ import annotations
 
-from numba import literally, njit
+from numba import literally
 
+from ..common.kernels import kernel
 from ..vehicle.dynamics import (
     HELD_INPUT_NAMES,
     N_STATE,
@@ -131,7 +132,7 @@ ROW_PARAMS = getattr(ROW, PARAM_NAMES[0])
 N_LEADING_VEHICLE_ROWS = BLOCK_ROWS.index("torque_rear") + 1
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def held_at(buf, j):
     """Slot j's ``dynamics.HeldInputs``."""
     return HeldInputs(steer=buf[ROW.steer + j], sin_steer=buf[ROW.sin_steer + j],
@@ -141,7 +142,7 @@ def held_at(buf, j):
                       fx_rear=buf[ROW.fx_rear + j])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def vehicle_at(buf, j):
     """Slot j's ``params.VehicleRow``, from its parameter rows. The constructor takes
     every field by name, so a field added to PARAM_NAMES and not here fails to compile."""
@@ -163,7 +164,7 @@ def vehicle_at(buf, j):
 # atomic increment and decrement of the array's reference count in the per-vehicle
 # loops (measured: see docs/performance.md).
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def load_vehicle(buf, j, params, i):
     """Vehicle ``params[i]`` (a row of an (n, N_PARAMS) array, columns params.P) into
     slot j."""
@@ -171,7 +172,7 @@ def load_vehicle(buf, j, params, i):
         buf[ROW_PARAMS + k * BLOCK_SIZE + j] = params[i, k]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def load_vehicles(buf, m, rows, params):
     """The vehicles of slots 0..m-1: ``params[rows[j]]`` into slot j, or, when
     ``params`` has one row (a batch whose vehicles are all one passes that one), that
@@ -187,7 +188,7 @@ def load_vehicles(buf, m, rows, params):
         load_vehicle(buf, j, params, rows[j])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def load_state(buf, j, states, i):
     """The vehicle state in ``states[i]`` (its first N_STATE entries, dynamics.S
     order) into slot j."""
@@ -200,7 +201,7 @@ def load_state(buf, j, states, i):
 # slot with its own vehicle. tire_model and slip_model must be compile-time
 # constants for the loops to vectorise (the callers dispatch on them).
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def padded_slot_count(m):
     """m slots rounded up to a whole number of VECTOR_SLOTS (at most BLOCK_SIZE), for
     the phases that compute on the buffer alone; m itself below VECTOR_SLOTS (the
@@ -210,7 +211,7 @@ def padded_slot_count(m):
     return min(BLOCK_SIZE, (m + VECTOR_SLOTS - 1) // VECTOR_SLOTS * VECTOR_SLOTS)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def pad_vehicle_slots(buf, m, padded):
     """Slots m..padded-1 as copies of slot 0's vehicle: its state, held inputs,
     wheel torques, parameters and ax, which the vehicle phase reads. A phase run on
@@ -230,7 +231,7 @@ def pad_vehicle_slots(buf, m, padded):
         buf[ROW.ax + j] = buf[ROW.ax]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def held_inputs_block(buf, m, tire_model):
     """Fill the held-input rows of slots 0..m-1 from their steer and torque rows."""
     for j in range(m):
@@ -244,7 +245,7 @@ def held_inputs_block(buf, m, tire_model):
         buf[ROW.fx_rear + j] = held.fx_rear
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def copy_drive_rows(buf, m, from_vx, from_vy, from_yaw, to_vx, to_vy, to_yaw):
     """The (vx, vy, yaw) rows that drive the road coordinates, copied for slots
     0..m-1 from one triple of rows into another: the vehicle's into those kept for
@@ -259,7 +260,7 @@ def copy_drive_rows(buf, m, from_vx, from_vy, from_yaw, to_vx, to_vy, to_yaw):
 # Compiled on its own, not inlined into its caller: numba's inliner copies a callee's
 # IR block by block, each block with the callee's whole scope, so a loop this large
 # cost more to inline than to compile once (docs/performance.md, Cold compile).
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
     """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of slots
     0..m-1 under their held inputs (the substeps of dynamics.rk4_advance); the (vx,

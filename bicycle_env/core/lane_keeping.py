@@ -20,9 +20,10 @@ import functools
 import math
 
 import numpy as np
-from numba import literally, njit, types
+from numba import literally, types
 from numba.extending import overload
 
+from ..common.kernels import kernel
 from .block import (
     BLOCK_SIZE,
     ROW,
@@ -116,12 +117,12 @@ from ..vehicle.tires import CLOSED_FORM_SHAPE_FACTOR, TIRE_TABLE
 from ..common.trig import wrap_angle
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _clip_unit(value):
     return min(max(value, -1.0), 1.0)
 
 
-@njit(cache=True)
+@kernel()
 def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     """Fill ``state`` (float64[8], layout dynamics.S) with the randomised start at
     s = 0 of a road whose centreline starts at (start_x, start_y) [m] with the heading
@@ -130,7 +131,7 @@ def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     random_start_at(stream, 0.0, start_x, start_y, profile[2, 0], target_speed, state)
 
 
-@njit(cache=True)
+@kernel()
 def random_start_at(stream, s, x, y, heading, target_speed, state):
     """:func:`random_start_state` at arc length s [m], where the centreline is at
     (x, y) [m] with ``heading`` [rad]."""
@@ -147,7 +148,7 @@ def random_start_at(stream, s, x, y, heading, target_speed, state):
     state[S.lateral_error] = offset
 
 
-@njit(cache=True)
+@kernel()
 def draw_road(stream, roads, i):
     """Vehicle ``i``'s road this episode: one of the RoadStack's roads, uniformly, from
     ``stream`` (roads.road_index[i] is set; returned)."""
@@ -157,7 +158,7 @@ def draw_road(stream, roads, i):
     return road_index[i]
 
 
-@njit(cache=True)
+@kernel()
 def start_on_road(stream, roads, i, target_speed, road_speed, state):
     """Fill ``state`` with vehicle ``i``'s randomised start on its road of the RoadStack
     ``roads``: at s = 0, or (where the road's RD.start_span > 0) at a sample of its
@@ -206,7 +207,7 @@ def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane
     return start_on_profile
 
 
-@njit(cache=True)
+@kernel()
 def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
                  features, state):
     """The draws of vehicle ``i``'s reset from its episode stream, in the one order both
@@ -245,14 +246,14 @@ def episode_draw_kernel(on_lane_table: bool, features: int):
     combination is compiled (and cached on disk) on its first use alone; a literal
     flag given from Python would be re-dispatched by numba at every call."""
 
-    @njit(cache=True)
+    @kernel()
     def draw(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, state):
         draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
                      features, state)
     return draw
 
 
-@njit(cache=True)
+@kernel()
 def start_actuators_and_noise(stream, task, start):
     """The last draws of a reset, into the start state ``start`` (layout layouts.START):
     the episode's actuators (each ranged one of the task's bounds), then the
@@ -264,7 +265,7 @@ def start_actuators_and_noise(stream, task, start):
                        start[START_NOISE:START_NOISE + N_NOISY])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def sideslip_exceeds(vx, vy, max_sideslip, slope):
     """|atan2(vy, vx)| > max_sideslip [rad] without the arctangent: the body velocity
     lies outside the cone |vy| <= slope vx about +x (limit below pi/2, slope its
@@ -300,7 +301,7 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # Not one advance_vehicle_block(buf, m, tire_fn, slip_fn, ...): numba 0.68 vectorises it, but
 # keys its cache on the functions' addresses, so every new process would compile it again.
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps, features):
     literally(tire_model)
     literally(slip_model)
@@ -310,7 +311,7 @@ def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps, featu
     advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _any_load_transfer(buf, m):
     # Whether a vehicle of slots 0..m-1 has a CG height (params.load_transfer > 0).
     for j in range(m):
@@ -319,7 +320,7 @@ def _any_load_transfer(buf, m):
     return False
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _axle_loads_block(buf, m, tire_model, slip_model):
     # The axle loads of the period (dynamics.period_axle_loads: from ax under the new
     # inputs at its start) replace the static loads in the parameter rows, which the
@@ -336,7 +337,7 @@ def _axle_loads_block(buf, m, tire_model, slip_model):
         buf[ROW.fz_rear + j] = fz_rear
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _forces_block_of_models(buf, m, tire_model, slip_model):
     literally(tire_model)
     literally(slip_model)
@@ -360,13 +361,13 @@ def _forces_block_of_models(buf, m, tire_model, slip_model):
         buf[ROW.fy_rear + j] = fy_r
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def _held_inputs_block_of_model(buf, m, tire_model):
     literally(tire_model)
     held_inputs_block(buf, m, tire_model)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _all_closed_form(buf, m):
     # Whether every vehicle of slots 0..m-1 has the shape factor of the closed form.
     for j in range(m):
@@ -554,7 +555,7 @@ def _forces_phase_of_models(buf, m, tire_model, slip_model):
     return phase_with_closed_form
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _load_record(buf, j, records, i):
     # The vehicle state and road coordinates of records[i] (or of a start state) into slot j.
     load_state(buf, j, records, i)
@@ -562,7 +563,7 @@ def _load_record(buf, j, records, i):
     buf[ROW.lateral_error + j] = records[i, S.lateral_error]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
@@ -639,7 +640,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
     context_stage(features, buf, m, rows, task, obs)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed):
     # The preview entries: the road's curvature (and with road speeds its target speed)
     # at the preview distances ahead of s. A distance of 0 takes the curvature that
@@ -663,7 +664,7 @@ def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_tabl
                 obs[rows[j], N_OBS_FIXED + k] = math.copysign(math.sqrt(abs(scaled)), scaled)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed):
     # A road with a lane table (a closed one wraps): point by point.
     n_preview = int(task[T.n_preview])
@@ -693,7 +694,7 @@ def _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed):
                 obs[i, N_OBS_FIXED + n_preview + k] = _clip_unit(math.sqrt(speed_sq) / OBS_SPEED_SCALE)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale):
     # Observation entries 0-5 of slot j's readings (true, or the sensors' noisy ones),
     # scaled as the env's observation table says: the lateral error by the distance to
@@ -713,7 +714,7 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral
     obs[i, OB.speed_error] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
 
 
-@njit(cache=True)
+@kernel()
 def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
@@ -735,7 +736,7 @@ def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_sc
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _observe_context(buf, m, rows, task, obs):
     # The vehicle context after the preview: each entry's parameter row, centred and
     # scaled (layouts.CONTEXT_RANGES; the centres and inverse half-widths follow the
@@ -755,7 +756,7 @@ def _observe_context(buf, m, rows, task, obs):
             obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _score_block(buf, m, rows, task, roads, rewards, status):
     # The reward's terms (RewardWeights; the penalties each in [-weight, 0]) into their
     # rows, their sum and the outcome, after observe_block (which finds the heading
@@ -815,7 +816,7 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
             status[i] = STATUS_RUNNING
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _no_reward(buf, m):
     # The reward terms of a reset, or of a step without a road: all zero.
     for j in range(m):
@@ -831,7 +832,7 @@ def _no_reward(buf, m):
 INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
     num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
@@ -854,7 +855,7 @@ def write_info(buf, m, rows, info):
         start = end
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _wrap_laps(buf, m, rows, roads, cursors):
     # s into [0, lap length) on closed roads, counting the laps (both ways: a vehicle
     # that rolls back over the start line loses one).
@@ -871,7 +872,7 @@ def _wrap_laps(buf, m, rows, roads, cursors):
                 buf[ROW.lane_cursor + j] = 0.0
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_cmd, steer_rear_cmd):
     # The commands given ``delay`` periods ago (Actuators.delay_steps); vehicle i's
     # queue shifts by one and takes these.
@@ -886,7 +887,7 @@ def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_c
     return out
 
 
-@njit(cache=True)
+@kernel()
 def _road_grip_block(buf, m, task):
     # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
     # interval keeps the vehicle's), held for the period: the block's rows are
@@ -906,7 +907,7 @@ def _road_grip_block(buf, m, task):
             buf[ROW.mu + j] = mu
 
 
-@njit(cache=True)
+@kernel()
 def _actuate_block(buf, m, rows, actuations, task):
     # The actuators (bicycle_env.vehicle.actuators) between the commands and the applied
     # inputs: delay, then lag, then the steer rate limit, from the record's applied
@@ -945,7 +946,7 @@ def _actuate_block(buf, m, rows, actuations, task):
         actuations[i, ACT.applied_steer_rear] = steer_rear
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
                info, tire_model, slip_model, features):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
@@ -1021,7 +1022,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     write_info(buf, m, rows, info)
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, tire_model,
                 slip_model, features):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],

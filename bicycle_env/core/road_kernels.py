@@ -10,8 +10,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from ..common.kernels import kernel
 from ..roads.road import Road, frenet_rates
 from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW, copy_drive_rows, padded_slot_count
 from ..common.layout import index_of
@@ -79,7 +79,7 @@ def lane_knots(road: "Road", speed_s=None, speed_sq=None) -> np.ndarray:
 # Compiled kernels.
 # ---------------------------------------------------------------------------
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _knot_interval(profiles, road, last, s, cursor):
     # The knot interval [s_c, s_c+1) holding s (clamped to the first and last), found
     # by walking from ``cursor``: sequential queries cost O(1).
@@ -91,7 +91,7 @@ def _knot_interval(profiles, road, last, s, cursor):
     return c
 
 
-@njit(cache=True)
+@kernel()
 def knot_interval_at(stack, road, n_knots, s):
     """The knot interval (cursor) that a walk from any cursor finds for s [m] on road
     ``road`` of a stack of knot tables (profiles or lane tables, knot s in row 0),
@@ -110,7 +110,7 @@ def knot_interval_at(stack, road, n_knots, s):
     return lo
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def centreline_in(profiles, road, n_knots, s, cursor):
     """(kappa [1/m], heading [rad], knot cursor) of the centreline of road ``road`` of
     a stack of profiles (n_roads, 3, max_knots; each a Road.profile in its first
@@ -133,7 +133,7 @@ def centreline_in(profiles, road, n_knots, s, cursor):
     return k0 + slope * u, profiles[road, 2, c] + (k0 + 0.5 * slope * u) * u, c
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def curvature_in(profiles, road, n_knots, s, cursor):
     """(kappa [1/m], knot cursor): the curvature of :func:`centreline_in` alone, for
     the observation's preview."""
@@ -148,7 +148,7 @@ def curvature_in(profiles, road, n_knots, s, cursor):
     return k0 + (profiles[road, 1, c + 1] - k0) / span * (s - profiles[road, 0, c]), c
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def curvatures_ahead_in(profiles, road, n_knots, s, cursor, kappa_at_s, distances, first, count, scale, out, row,
                         column):
     """:func:`curvature_in` at s + distances[first + k] [m] for k < count, divided by
@@ -193,7 +193,7 @@ def curvatures_ahead_in(profiles, road, n_knots, s, cursor, kappa_at_s, distance
         out[row, column + k] = min(max(kappa / scale, -1.0), 1.0)
 
 
-@njit(cache=True)
+@kernel()
 def lap_position(s, lap_length):
     """(s wrapped into [0, lap_length) [m], whole laps wrapped off) on a closed road of
     ``lap_length`` [m]; (s, 0) on an open one (lap_length 0)."""
@@ -203,7 +203,7 @@ def lap_position(s, lap_length):
     return s, 0.0
 
 
-@njit(cache=True)
+@kernel()
 def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     """:func:`centreline_in` on a road that may be closed (``lap_length`` [m] > 0, the
     heading gaining ``lap_heading`` [rad] a lap): s wraps at the lap, and the heading
@@ -216,7 +216,7 @@ def centreline_on(profiles, road, n_knots, s, cursor, lap_length, lap_heading):
     return kappa, heading + turns * lap_heading, c
 
 
-@njit(cache=True)
+@kernel()
 def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     """:func:`curvature_in` with s wrapped at the lap of a closed road (centreline_on)."""
     s_lap, turns = lap_position(s, lap_length)
@@ -225,7 +225,7 @@ def curvature_on(profiles, road, n_knots, s, cursor, lap_length):
     return curvature_in(profiles, road, n_knots, s_lap, cursor)
 
 
-@njit(cache=True)
+@kernel()
 def lane_in(lanes, road, n_lane_knots, s, cursor, lap_length):
     """(left edge [m], right edge [m], target speed squared [m^2/s^2], cursor) of lane
     table ``lanes[road]`` (rows LANE) at s [m], wrapped at ``lap_length`` (0: open),
@@ -261,7 +261,7 @@ if LOOKUP_INTERVALS != 2:
     raise ImportError("road_kernels.lookup_centreline_block is written out for 2 lookup intervals")
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def load_centreline_window(buf, m, rows, roads, cursors):
     """The lookup window of slots 0..m-1 of a block buffer on generated roads (the
     profiles of the RoadStack ``roads``): the knots of LOOKUP_INTERVALS intervals from
@@ -286,7 +286,7 @@ def load_centreline_window(buf, m, rows, roads, cursors):
                 buf[_WINDOW_HEADING + t * BLOCK_SIZE + j] = profiles[r, 2, knot]
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def at_or_past_road_end(buf, j, profiles, road, n_knots, windowed):
     """Whether slot j's s [m] lies on or past the last knot of its road ``road`` of a
     stack of profiles. With ``windowed`` (a generated road, whose lookup window the
@@ -299,7 +299,7 @@ def at_or_past_road_end(buf, j, profiles, road, n_knots, windowed):
     return s >= profiles[road, 0, n_knots - 1]
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
@@ -390,7 +390,7 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
 # advance_road_block the second-largest compile of the first single env
 # (docs/performance.md, Why the code is as it is), and with the rows as arguments LLVM
 # could not see that they do not overlap.
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _road_stage_block(buf, m, weight, next_step):
     """One RK4 stage of (s, e) for slots 0..m-1: the rates at the stage point, driven
     by the stage rows, added to the sums with ``weight`` (the first stage, weight 0,
@@ -408,7 +408,7 @@ def _road_stage_block(buf, m, weight, next_step):
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j] + next_step * de
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after
@@ -460,7 +460,7 @@ if PREVIEW_INTERVALS != 4:
     raise ImportError("road_kernels.preview_curvatures_block is written out for 4 preview intervals")
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _interval_slopes(buf, m, t):
     # Row t of the preview slopes: interval t's (k_t+1 - k_t) / span, as
     # curvature_in divides it, or NaN for a step.
@@ -470,7 +470,7 @@ def _interval_slopes(buf, m, t):
         buf[_SLOPE + t * BLOCK_SIZE + j] = slope if span > 0.0 else math.nan
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _interval_reached(buf, j, x, t, s_c, k_c, slope):
     # (start, curvature, slope) of preview interval t if x lies at or past its start,
     # else the ones given; loaded either way, so that the choice is a select.
@@ -481,7 +481,7 @@ def _interval_reached(buf, j, x, t, s_c, k_c, slope):
     return s_t if reached else s_c, k_t if reached else k_c, slope_t if reached else slope
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, count, scale, obs, column):
     """:func:`curvatures_ahead_in` for slots 0..m-1 of a block buffer, each on its road
     ``roads.road_index[rows[j]]`` of the RoadStack ``roads``, at the arc length in its

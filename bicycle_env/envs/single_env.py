@@ -9,8 +9,7 @@ from typing import Any, NamedTuple, Sequence
 import gymnasium as gym
 import numpy as np
 
-from numba import njit
-
+from ..common.kernels import kernel
 from ..core.block import BUFFER_SIZE
 from ..vehicle.actuators import N_ACTUATORS, N_NOISY, Actuators, ObservationNoise
 from ..common.compile_notice import announce_cold_compile
@@ -730,7 +729,7 @@ def single_scratch(profile_columns: int, task_size: int) -> SingleScratch:
     return SingleScratch(np.zeros(_single_floats_size(profile_columns, task_size)), ints)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _vehicle_and_task(floats, ints):
     # SingleScratch.record, .params and .task, in compiled code.
     task_first = _SINGLE_PROFILE + 3 * ints[_SINGLE_PROFILE_COLUMNS]
@@ -738,7 +737,7 @@ def _vehicle_and_task(floats, ints):
             floats[task_first:task_first + ints[_SINGLE_TASK_SIZE]])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _road_of_profile(floats, ints):
     # The RoadStack of one generated or named road (or none, no knots): the work
     # array's profile as road 0. The lane table, road table and samples, which only a
@@ -751,7 +750,7 @@ def _road_of_profile(floats, ints):
                      profiles, profile, profiles)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     ints[_SINGLE_ROW] = 0
@@ -763,7 +762,7 @@ def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model, features
                 tire_model, slip_model, features)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _step_one(floats, ints, action, obs, roads, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     for k in range(int(task[T.n_action])):
@@ -823,7 +822,7 @@ def single_env_kernels(tire_model: int, slip_model: int, features: int) -> Singl
     compiled (and cached on disk, keyed by the codes) on its first use alone, with the
     loops of its own models and optional stages only."""
 
-    @njit(cache=True, _nrt=False)
+    @kernel(_nrt=False)
     def run_record(mode, floats, ints, vector, obs):
         roads = _road_of_profile(floats, ints)
         if mode == RECORD_RESET:
@@ -831,7 +830,7 @@ def single_env_kernels(tire_model: int, slip_model: int, features: int) -> Singl
             return 0.0, STATUS_RUNNING
         return _step_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
 
-    @njit(cache=True, _nrt=False)
+    @kernel(_nrt=False)
     def run_record_on_roads(mode, floats, ints, vector, obs, profiles, n_knots, lanes, table, samples):
         roads = RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples)
         if mode == RECORD_RESET:

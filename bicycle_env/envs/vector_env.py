@@ -31,8 +31,9 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
-from numba import literally, njit, prange
+from numba import literally, prange
 
+from ..common.kernels import kernel
 from ..core.block import BLOCK_SIZE, BUFFER_SIZE
 from ..common.compile_notice import announce_cold_compile
 from ..vehicle.distributions import VehicleDistribution, fields_rows
@@ -132,7 +133,7 @@ class StepOutput(NamedTuple):
 
 
 
-@njit(cache=True)
+@kernel()
 def first_invalid_row(actions, n_action, mode, mask):
     """Index of the first row of ``actions`` that a ``mode`` step would step (see
     MODE_*) with a non-finite entry, or -1."""
@@ -149,7 +150,7 @@ def first_invalid_row(actions, n_action, mode, mask):
 
 # --- batch drivers: blocks of BLOCK_SIZE vehicles, each run by the block kernels ---------
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _collect_rows(mode, mask, lo, hi, step_rows, reset_rows):
     # Counters typed int64 from the start: a literal 0 would have numba compile the
     # block kernels they are passed to once more, for the literal type.
@@ -176,7 +177,7 @@ SCRATCH_INTS = 3 * BLOCK_SIZE
 TASKS_PER_THREAD = 4
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def block_count(num_vehicles):
     """How many blocks of BLOCK_SIZE vehicles ``num_vehicles`` make (the last one
     partly filled)."""
@@ -192,7 +193,7 @@ def blocks_per_task(num_envs: int) -> int:
     return max(1, block_count(num_envs) // (TASKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
                 max_episode_steps, distribution, tire_model, slip_model, on_lane_table, features):
     # Blocks first..last-1, in one scratch, zeroed: the phases that run on whole vectors
@@ -209,7 +210,7 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
 # Compiled without reference counting, as the block kernels are (lane_keeping): a block
 # only borrows the batch's arrays and its task's scratch, and the threads would
 # otherwise contend for the arrays' shared counts block after block.
-@njit(cache=True, error_model="numpy", _nrt=False)
+@kernel(error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
                distribution, floats, ints, stream, tire_model, slip_model, on_lane_table, features):
     literally(tire_model)
@@ -297,7 +298,7 @@ def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool, feature
     generated roads does not compile the lane table's start, nor one on real roads
     the generated roads'."""
 
-    @njit(cache=True, error_model="numpy", parallel=True)
+    @kernel(error_model="numpy", parallel=True)
     def run_batch(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
                   distribution, blocks_per_task):
         """One batched step of the vehicles of ``batch`` (a Batch) on their roads of
@@ -336,7 +337,7 @@ def batch_kernels(tire_model: int, slip_model: int, on_lane_table: bool, feature
                         tire_model, slip_model, on_lane_table, features)
         return -1
 
-    @njit(cache=True, error_model="numpy")
+    @kernel(error_model="numpy")
     def run_batch_serial(mode, mask, actions, batch, roads, out, task, reset_config, nominal_state,
                          max_episode_steps, distribution):
         bad = first_invalid_row(actions, int(task[T.n_action]), mode, mask)

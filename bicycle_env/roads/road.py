@@ -24,8 +24,8 @@ from pathlib import Path
 from typing import Callable, NamedTuple
 
 import numpy as np
-from numba import njit
 
+from ..common.kernels import kernel
 from ..common.episode_rng import draw_episode_key, new_stream, next_uniform, next_uniform_in
 from ..vehicle.params import GRAVITY
 from ..common.trig import sincos, wrap_angle  # noqa: F401  (wrap_angle is part of this module's API)
@@ -471,7 +471,7 @@ BOUNDARY_FIELDS = ("boundary_s", "boundary_left", "boundary_right")
 KNOT_OK, KNOT_NOT_FINITE, KNOT_OUT_OF_ORDER = range(3)
 
 
-@njit(cache=True)
+@kernel()
 def first_bad_knot(knot_s, knot_k):
     """(problem, index) of the first knot that breaks a Road's rules: KNOT_NOT_FINITE
     (a NaN or infinite s or curvature), else KNOT_OUT_OF_ORDER (s not starting at 0,
@@ -550,7 +550,7 @@ def random_road_max_knots(length: float) -> int:
     return 2 + 4 * (int(math.ceil(max(length - RANDOM_FIRST_STRAIGHT, 0.0) / shortest_curve)) + 1)
 
 
-@njit(cache=True)
+@kernel()
 def random_road_knots(stream, length, max_curvature, knot_s, knot_k):
     """Fill ``knot_s``/``knot_k`` with a random road of at least ``length`` [m] drawn
     from ``stream`` (see Road.random); returns the knot count. The arrays need
@@ -587,7 +587,7 @@ def random_road_knots(stream, length, max_curvature, knot_s, knot_k):
     return n
 
 
-@njit(cache=True)
+@kernel()
 def fill_knot_headings(profile, n_knots, start_heading):
     """Row 2 of a profile: the centreline heading [rad] at each of the first
     ``n_knots`` knots, integrating the piecewise-linear curvature exactly."""
@@ -597,7 +597,7 @@ def fill_knot_headings(profile, n_knots, start_heading):
             profile[1, i] + profile[1, i - 1])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
     """(ds/dt [m/s], de/dt [m/s]) of a body moving at (vx, vy) [m/s] in its own
     frame, at lateral error e [m] and heading error [rad] from a centreline of the
@@ -610,7 +610,7 @@ def frenet_rates(vx, vy, lateral_error, heading_error, curvature):
 
 
 
-@njit(cache=True)
+@kernel()
 def project_onto_samples(samples, x, y, hint):
     """Project (x, y) onto the sampled centreline, searching from segment ``hint``.
 

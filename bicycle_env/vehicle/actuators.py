@@ -38,8 +38,8 @@ import math
 from dataclasses import dataclass, fields
 
 import numpy as np
-from numba import njit
 
+from ..common.kernels import kernel
 from ..common.episode_rng import next_uniform
 
 #: The largest ``Actuators.delay_steps`` (the record keeps this many past commands).
@@ -138,7 +138,7 @@ def _store_range(config, name: str, given, low, high) -> None:
     object.__setattr__(config, name, low if low == high else (low, high))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _draw_between(stream, low, high):
     # A fixed value takes no draw, so that fixed actuators leave the stream alone.
     if low == high:
@@ -146,7 +146,7 @@ def _draw_between(stream, low, high):
     return low + (high - low) * next_uniform(stream)
 
 
-@njit(cache=True)
+@kernel()
 def draw_episode_actuators(stream, bounds, out):
     """The episode's actuators: ``bounds`` (float64[2 N_ACTUATORS], (low, high) of each
     of ACTUATOR_NAMES) to ``out`` (float64[N_ACTUATORS], ACTUATOR_NAMES order), each
@@ -161,7 +161,7 @@ def draw_episode_actuators(stream, bounds, out):
             out[k] = _draw_between(stream, low, high)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def lag_retention(lag, dt):
     """exp(-dt / lag): the share of the previous input a period keeps (0 without lag)."""
     return math.exp(-dt / lag) if lag > 0.0 else 0.0
@@ -212,7 +212,7 @@ class ObservationNoise:
         return any(self.bounds(name)[1] > 0.0 for name in NOISY_QUANTITIES)
 
 
-@njit(cache=True)
+@kernel()
 def draw_episode_noise(stream, bounds, out):
     """The episode's sensor noise: ``bounds`` (float64[2 N_NOISY], (low, high) of each
     of NOISY_QUANTITIES) to ``out`` (float64[N_NOISY]), each ranged one drawn from ``stream``
@@ -221,13 +221,13 @@ def draw_episode_noise(stream, bounds, out):
         out[k] = _draw_between(stream, bounds[2 * k], bounds[2 * k + 1])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def lagged(previous, target, retention):
     """A first-order lag's input after one period: target + (previous - target) retention."""
     return target + (previous - target) * retention
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def rate_limited(previous, target, max_change):
     """``target``, or ``previous`` moved towards it by ``max_change`` (> 0, or inf)
     when it is further away (so that within reach the target is met exactly)."""

@@ -37,8 +37,8 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
-from numba import njit
 
+from ..common.kernels import kernel
 from ..common.episode_rng import next_uniform
 from ..common.layout import index_of
 from .params import (
@@ -432,7 +432,7 @@ _RULES_START = len(DISTRIBUTION_NAMES)
 _VEHICLES_START = _RULES_START + N_FIELDS * N_RULE
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _range_at(u, low, high, log):
     # ParameterRange.at
     if log != 0.0:
@@ -442,7 +442,7 @@ def _range_at(u, low, high, log):
     return min(max(value, low), high)
 
 
-@njit(cache=True)
+@kernel()
 def draw_vehicle(stream, encoding, fields, row):
     """Draw a vehicle of the distribution ``encoding`` (:meth:`VehicleDistribution.as_array`)
     from ``stream`` (episode_rng, advanced by ``n_draws`` uniforms): its fields go to

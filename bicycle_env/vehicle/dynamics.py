@@ -85,9 +85,10 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import literally, njit, types
+from numba import literally, types
 from numba.extending import overload
 
+from ..common.kernels import kernel
 from ..common.layout import index_of
 from .params import VehicleParams, VehicleRow
 from .tires import GRIP_LIMITED, AxleTire, tire_force, tire_model_code
@@ -202,7 +203,7 @@ def _axle_slip_angle(vx, lateral_velocity, steer, sin_steer, cos_steer, speed_fl
     return dispatch
 
 
-@njit(cache=True)
+@kernel()
 def drive_force(torque, radius, peak_force, tire_model):
     """Longitudinal axle force [N] of a wheel torque [N m]: Fx = Q / R_e (report eq. 1/2).
 
@@ -217,7 +218,7 @@ def drive_force(torque, radius, peak_force, tire_model):
     return force
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def held_inputs(steer, torque_f, torque_r, steer_rear, p, tire_model):
     """The ``HeldInputs`` of a held input: steer angles with their sines and cosines,
     and Fx from ``drive_force``. ``p`` is a ``VehicleRow``."""
@@ -229,14 +230,14 @@ def held_inputs(steer, torque_f, torque_r, steer_rear, p, tire_model):
                       fx_rear=drive_force(torque_r, p.radius_rear, p.mu * p.fz_rear, tire_model))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def held_inputs_of(inputs, p, tire_model):
     """``held_inputs`` of an input vector (steer, torque_front, torque_rear, steer_rear)."""
     return held_inputs(inputs[U.steer], inputs[U.torque_front], inputs[U.torque_rear],
                        inputs[U.steer_rear], p, tire_model)
 
 
-@njit(cache=True, forceinline=True)  # compiled once, inlined by LLVM: see state_derivative
+@kernel(forceinline=True)  # compiled once, inlined by LLVM: see state_derivative
 def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(alpha_f, alpha_r, Fyf, Fyr): slip angles [rad] and lateral axle forces [N]
     under the ``HeldInputs`` ``held`` of the vehicle ``p`` (a ``VehicleRow``)."""
@@ -254,7 +255,7 @@ def axle_lateral_forces(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     return alpha_f, alpha_r, tire_force(tire_model, alpha_f, front), tire_force(tire_model, alpha_r, rear)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def resistance_forces(vx, p):
     """(F_drag, F_roll) [N]: the aerodynamic drag 0.5 rho C_d A Vx |Vx| and the rolling
     resistance c_rr m g clip(Vx / v_floor, -1, 1) of the vehicle ``p`` (a
@@ -265,7 +266,7 @@ def resistance_forces(vx, p):
     return drag, rolling
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def axle_loads(p, ax):
     """(Fzf, Fzr) [N]: the axle loads of the vehicle ``p`` (a ``VehicleRow``, whose
     fz_front and fz_rear are the static loads) at the body longitudinal acceleration
@@ -276,7 +277,7 @@ def axle_loads(p, ax):
     return (min(max(p.fz_front - transfer, 0.0), total), min(max(p.fz_rear + transfer, 0.0), total))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def with_axle_loads(p, fz_front, fz_rear):
     """The ``VehicleRow`` ``p`` with the axle loads fz_front, fz_rear [N] in place of
     its static ones. Every field by name, so that a field added to PARAM_NAMES and
@@ -291,7 +292,7 @@ def with_axle_loads(p, fz_front, fz_rear):
         mf_e_rear=p.mf_e_rear)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def body_sideslip(vx, vy):
     """The body sideslip angle atan2(Vy, Vx) [rad] of the CG's velocity, in [-pi, pi]
     (0 at rest), written with ``trig.atan`` and selects so that a block loop that
@@ -302,7 +303,7 @@ def body_sideslip(vx, vy):
     return math.copysign(0.5 * math.pi, vy) if vx == 0.0 and vy != 0.0 else angle
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(dVx/dt, dVy/dt, dr/dt, ay, ax): body-frame accelerations [m/s^2, rad/s^2] and
     the CG's lateral and longitudinal accelerations ay = dVy/dt + r Vx and
@@ -321,7 +322,7 @@ def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     return ax + yaw_rate * vy, ay - yaw_rate * vx, yaw_moment * p.inv_yaw_inertia, ay, ax
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def period_axle_loads(vx, vy, yaw_rate, steer, torque_f, torque_r, steer_rear, p, ax, tire_model, slip_model):
     """(Fzf, Fzr) [N] held over a control period of the vehicle ``p`` (a ``VehicleRow``
     with its static loads) from the state (vx, vy, yaw_rate) at its start under its
@@ -335,7 +336,7 @@ def period_axle_loads(vx, vy, yaw_rate, steer, torque_f, torque_r, steer_rear, p
     return axle_loads(p, body_accelerations(vx, vy, yaw_rate, held, loaded, tire_model, slip_model)[4])
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model):
     dvx, dvy, dr, _, _ = body_accelerations(vx, vy, yaw_rate, held, params, tire_model, slip_model)
     return dvx, dvy, dr, yaw_rate, vx * cos_yaw - vy * sin_yaw, vx * sin_yaw + vy * cos_yaw
@@ -347,7 +348,7 @@ def _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, 
 # calls made four copies of the derivative and its tire model in every kernel that
 # advances a vehicle. LLVM then optimises the same code as before, and the loop over a
 # block's vehicles still vectorises (docs/performance.md, Cold compile).
-@njit(cache=True, forceinline=True)
+@kernel(forceinline=True)
 def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model):
     """Time derivative of the vehicle state (vx, vy, yaw_rate, yaw, x, y) under the
     ``held_inputs`` ``held``. The model codes are compile-time constants (literally)."""
@@ -357,7 +358,7 @@ def state_derivative(vx, vy, yaw_rate, yaw, held, params, tire_model, slip_model
     return _planar_rates(vx, vy, yaw_rate, sin_yaw, cos_yaw, held, params, tire_model, slip_model)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
     """One classic RK4 step of ``h`` [s] of the state (vx, vy, r, psi, x, y): k1 at
     the start, k2 and k3 at the midpoint (from k1, then k2), k4 at the end (from k3),
@@ -379,7 +380,7 @@ def rk4_substep(vx, vy, r, psi, x, y, h, held, params, tire_model, slip_model):
             y + w * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]))
 
 
-@njit(cache=True)
+@kernel()
 def rk4_advance(state, held, params, tire_model, slip_model, dt, substeps):
     """Advance the vehicle ``state`` (float64[6+]: vx, vy, yaw_rate, yaw, x, y first)
     in place by ``dt`` [s] under the inputs ``held`` (zero-order hold; see
@@ -452,7 +453,7 @@ def simulate(initial_state, inputs, dt: float, params: VehicleParams | None = No
                      slip_model_code(slip), float(dt), int(substeps))
 
 
-@njit(cache=True)
+@kernel()
 def _simulate(state, inputs, params, tire_model, slip_model, dt, substeps):
     out = np.empty((inputs.shape[0] + 1, N_STATE))
     out[0] = state

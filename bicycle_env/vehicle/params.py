@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
-from numba import njit
 
+from ..common.kernels import kernel
 from ..common.layout import index_of
 
 #: Standard gravity [m/s^2]; the report's closed-form numbers use this value.
@@ -296,7 +296,7 @@ N_FIELDS = len(FIELD_NAMES)
 F = index_of(FIELD_NAMES, "FieldIndex")
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def static_loads(fields):
     """(Fzf, Fzr) [N] of a fields row: VehicleParams.static_load_front and _rear."""
     wheelbase = fields[F.a] + fields[F.b]
@@ -304,7 +304,7 @@ def static_loads(fields):
             fields[F.a] * fields[F.mass] * GRAVITY / wheelbase)
 
 
-@njit(cache=True)
+@kernel()
 def vehicle_row(fields, row):
     """Fill ``row`` (float64[N_PARAMS], columns ``P``) from a fields row
     (float64[N_FIELDS], ``FIELD_NAMES`` order): the one map from a vehicle's fields

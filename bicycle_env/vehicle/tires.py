@@ -56,6 +56,7 @@ import numpy as np
 from numba import njit, types, vectorize
 from numba.extending import overload
 
+from ..common.kernels import kernel
 from ..common.trig import atan, sincos
 
 TIRE_LINEAR = 0
@@ -75,13 +76,13 @@ AXLE_TIRE_NAMES = ("cornering_stiffness", "peak_force", "shape_factor", "mf_b", 
 AxleTire = namedtuple("AxleTire", AXLE_TIRE_NAMES)
 
 
-@njit(cache=True)
+@kernel()
 def linear_tire_force(slip_angle, cornering_stiffness):
     """Fy = C alpha [N]."""
     return cornering_stiffness * slip_angle
 
 
-@njit(cache=True, error_model="numpy")
+@kernel(error_model="numpy")
 def report_nonlinear_tire_force_shape_two(slip_angle, cornering_stiffness, peak_force):
     """The report's tire at B = 2 [N]: A sin(2 atan u) = 2 A u / (1 + u^2) with
     u = C alpha / (2 A), that is C alpha (2 A)^2 / ((2 A)^2 + (C alpha)^2), written
@@ -134,17 +135,17 @@ def _magic_formula_force(slip_angle, axle):
     return force
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _linear_force(slip_angle, axle):
     return linear_tire_force(slip_angle, axle.cornering_stiffness)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@kernel(inline="always", error_model="numpy")
 def _shape_two_force(slip_angle, axle):
     return report_nonlinear_tire_force_shape_two(slip_angle, axle.cornering_stiffness, axle.peak_force)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline="always")
 def _linear_load_force(slip_angle, axle):
     return axle.mf_b * axle.mf_c * axle.peak_force * slip_angle
 
