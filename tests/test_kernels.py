@@ -321,7 +321,7 @@ def _lookup_blocks(roads, s, window_cursors, kappa, heading, cursors, within):
         m = min(BLOCK_SIZE, n - lo)
         _gather_block(lo, m, s, window_cursors, ROW.s_stage, buf, rows, block_cursors)
         load_centreline_window(buf, m, rows, roads, block_cursors)
-        lookup_centreline_block(buf, m, rows, roads, block_cursors, ROW.s_stage, False)
+        lookup_centreline_block(buf, m, rows, roads, block_cursors, ROW.s_stage)
         for j in range(m):
             kappa[lo + j] = buf[ROW.curvature + j]
             heading[lo + j] = buf[ROW.road_heading + j]

@@ -66,12 +66,13 @@ from .road_kernels import (
     advance_road_block,
     at_or_past_road_end,
     centreline_in,
+    centreline_lookup,
     curvature_on,
     knot_interval_at,
     lane_in,
     lap_position,
+    literal_road_kind,
     load_centreline_window,
-    lookup_centreline_block,
     preview_curvatures_block,
 )
 from .layouts import (
@@ -564,14 +565,17 @@ def _load_record(buf, j, records, i):
 
 
 @kernel(error_model="numpy", _nrt=False)
-def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features):
+def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, on_lane_table, tire_model, slip_model,
+                  features):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
     under the held inputs in the buffer, the centreline and the lane at s (each slot on
     its road of the RoadStack ``roads``) into their rows, and the observation
     ``obs[rows[j]]``. Writes the vehicle, road and command rows back to the records.
     The info values are the buffer's rows of the same names (write_info).
-    ``tire_model``, ``slip_model``, ``features``: the task's codes, as compile-time
-    constants."""
+    ``on_lane_table``, ``tire_model``, ``slip_model``, ``features``: the task's kind
+    of road (road_kernels.literal_road_kind: its ``lane_table``) and codes, as
+    compile-time constants."""
+    literally(on_lane_table)
     literally(tire_model)
     literally(slip_model)
     literally(features)
@@ -580,13 +584,10 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
     forces_phase(buf, padded_slot_count(m), tire_model, slip_model)
     road_index = roads.road_index
     n_knots = roads.n_knots
-    table = roads.table
-    lanes = roads.lanes
-    lane_table = task[T.lane_table] != 0.0
     road_speed = task[T.road_speed] != 0.0
     on_road = n_knots[road_index[rows[0]]] > 0
     if on_road:
-        lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s, lane_table)
+        centreline_lookup(on_lane_table, buf, m, rows, roads, cursors, ROW.s)
         for j in range(m):
             buf[ROW.heading_error + j] = wrap_angle(buf[ROW.yaw + j] - buf[ROW.road_heading + j])
     else:
@@ -594,24 +595,8 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
             buf[ROW.curvature + j] = 0.0
             buf[ROW.road_heading + j] = 0.0
             buf[ROW.heading_error + j] = 0.0
-    target = task[T.target_speed]
-    half_lane = task[T.half_lane]
     lateral_asinh_scale = task[T.lateral_asinh_scale]
-    if on_road and lane_table:
-        for j in range(m):
-            road = road_index[rows[j]]
-            left, right, speed_sq, cursor = lane_in(lanes, road, int(table[road, RD.n_lane_knots]),
-                                                    buf[ROW.s + j], int(buf[ROW.lane_cursor + j]),
-                                                    table[road, RD.lap_length])
-            buf[ROW.edge_left + j] = left
-            buf[ROW.edge_right + j] = right
-            buf[ROW.lane_cursor + j] = cursor
-            buf[ROW.target_speed + j] = math.sqrt(speed_sq) if road_speed else target
-    else:
-        for j in range(m):
-            buf[ROW.edge_left + j] = half_lane
-            buf[ROW.edge_right + j] = half_lane
-            buf[ROW.target_speed + j] = target
+    lane_stage(on_lane_table, buf, m, rows, task, roads, on_road, road_speed)
     for j in range(m):
         i = np.uint64(rows[j])  # unsigned: numba adds no wraparound test (see write_info)
         vx = buf[ROW.vx + j]
@@ -635,33 +620,139 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
         obs[i, OB.previous_steer] = buf[ROW.steer_cmd + j]
         obs[i, OB.previous_torque] = buf[ROW.torque_cmd + j]
-    _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed)
+    _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, on_lane_table, road_speed)
     noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task)
     context_stage(features, buf, m, rows, task, obs)
 
 
 @kernel(error_model="numpy", _nrt=False)
-def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, lane_table, road_speed):
+def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, on_lane_table, road_speed):
     # The preview entries: the road's curvature (and with road speeds its target speed)
     # at the preview distances ahead of s. A distance of 0 takes the curvature that
     # observe_block looked up at s (the same lookup from the same cursor, so the same
     # bits). A pass of its own, after the observation's other entries.
+    literally(on_lane_table)
     n_preview = int(task[T.n_preview])
     if not on_road:
         for j in range(m):
             for k in range(n_preview):
                 obs[rows[j], N_OBS_FIXED + k] = 0.0
         return
-    if not lane_table:
-        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, n_preview,
-                                 task[T.curvature_scale], obs, N_OBS_FIXED)
-    else:
-        _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed)
+    preview_stage(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed)
     if task[T.curvature_sqrt] != 0.0:
         for j in range(m):
             for k in range(n_preview):
                 scaled = obs[rows[j], N_OBS_FIXED + k]
                 obs[rows[j], N_OBS_FIXED + k] = math.copysign(math.sqrt(abs(scaled)), scaled)
+
+
+# The choices between the two kinds of road (road_kernels.literal_road_kind), each
+# typed on the kernel's literal on_lane_table: a kernel compiles the lookups of its own
+# kind only (the lane tables' of real roads, or the generated profiles' windows).
+
+def lane_stage(on_lane_table, buf, m, rows, task, roads, on_road, road_speed):
+    """The lane's edges and target speed rows of slots 0..m-1: from the lane tables at
+    s on roads with lane tables (_lane_from_tables), the task's half lane and target
+    speed otherwise. Compiled code only."""
+    raise TypeError("lane_stage is for compiled code")
+
+
+def preview_stage(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
+    """The observation's preview entries of slots 0..m-1 on the kernel's kind of road:
+    point by point on lane tables (_preview_on_lane_table), by
+    road_kernels.preview_curvatures_block on profiles. Compiled code only."""
+    raise TypeError("preview_stage is for compiled code")
+
+
+def lap_wrap_stage(on_lane_table, buf, m, rows, roads, cursors):
+    """The laps of a closed road (_wrap_laps) on roads with lane tables, nothing on
+    profiles (which have no laps). Compiled code only."""
+    raise TypeError("lap_wrap_stage is for compiled code")
+
+
+def start_cursors_stage(on_lane_table, buf, m, rows, roads, cursors):
+    """A reset's knot cursors at s of slots 0..m-1: by bisection on lane tables (a start
+    along a long road), none to find on profiles (s = 0: the cursors stay 0), whose
+    lookup window they load (road_kernels.load_centreline_window). Compiled code only."""
+    raise TypeError("start_cursors_stage is for compiled code")
+
+
+@overload(lane_stage, inline="always", prefer_literal=True)
+def _lane_stage_of_roads(on_lane_table, buf, m, rows, task, roads, on_road, road_speed):
+    if literal_road_kind(on_lane_table):
+        def on_lane_tables(on_lane_table, buf, m, rows, task, roads, on_road, road_speed):
+            if on_road:
+                _lane_from_tables(buf, m, rows, task, roads, road_speed)
+            else:
+                _constant_lane(buf, m, task)
+        return on_lane_tables
+    return lambda on_lane_table, buf, m, rows, task, roads, on_road, road_speed: _constant_lane(buf, m, task)
+
+
+@overload(preview_stage, inline="always", prefer_literal=True)
+def _preview_stage_of_roads(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
+    if literal_road_kind(on_lane_table):
+        def on_lane_tables(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
+            _preview_on_lane_table(buf, m, rows, task, roads, cursors, obs, road_speed)
+        return on_lane_tables
+
+    def on_profiles(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
+        preview_curvatures_block(buf, m, rows, roads, cursors, task, PREVIEW_START, int(task[T.n_preview]),
+                                 task[T.curvature_scale], obs, N_OBS_FIXED)
+    return on_profiles
+
+
+@overload(lap_wrap_stage, inline="always", prefer_literal=True)
+def _lap_wrap_stage_of_roads(on_lane_table, buf, m, rows, roads, cursors):
+    if literal_road_kind(on_lane_table):
+        def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors):
+            _wrap_laps(buf, m, rows, roads, cursors)
+        return on_lane_tables
+    return lambda on_lane_table, buf, m, rows, roads, cursors: None
+
+
+@overload(start_cursors_stage, inline="always", prefer_literal=True)
+def _start_cursors_stage_of_roads(on_lane_table, buf, m, rows, roads, cursors):
+    if literal_road_kind(on_lane_table):
+        def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors):
+            for j in range(m):
+                r = roads.road_index[rows[j]]
+                s = buf[ROW.s + j]
+                cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
+                buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
+        return on_lane_tables
+
+    def on_profiles(on_lane_table, buf, m, rows, roads, cursors):
+        load_centreline_window(buf, m, rows, roads, cursors)
+    return on_profiles
+
+
+@kernel(inline="always")
+def _constant_lane(buf, m, task):
+    # The task's half lane on both sides and its target speed (no lane table).
+    half_lane = task[T.half_lane]
+    target = task[T.target_speed]
+    for j in range(m):
+        buf[ROW.edge_left + j] = half_lane
+        buf[ROW.edge_right + j] = half_lane
+        buf[ROW.target_speed + j] = target
+
+
+@kernel(inline="always")
+def _lane_from_tables(buf, m, rows, task, roads, road_speed):
+    # The lane's edges at s from each slot's lane table, and its target speed (the
+    # table's with road speeds, else the task's); the lane cursors move on.
+    target = task[T.target_speed]
+    lanes, table, road_index = roads.lanes, roads.table, roads.road_index
+    for j in range(m):
+        road = road_index[rows[j]]
+        left, right, speed_sq, cursor = lane_in(lanes, road, int(table[road, RD.n_lane_knots]),
+                                                buf[ROW.s + j], int(buf[ROW.lane_cursor + j]),
+                                                table[road, RD.lap_length])
+        buf[ROW.edge_left + j] = left
+        buf[ROW.edge_right + j] = right
+        buf[ROW.lane_cursor + j] = cursor
+        buf[ROW.target_speed + j] = math.sqrt(speed_sq) if road_speed else target
 
 
 @kernel(inline="always")
@@ -948,17 +1039,20 @@ def _actuate_block(buf, m, rows, actuations, task):
 
 @kernel(error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
-               info, tire_model, slip_model, features):
+               info, on_lane_table, tire_model, slip_model, features):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
     vehicle params[rows[j]] (a row of the (n, N_PARAMS) parameter array, or its only
     row: a batch whose vehicles are all one passes that one; finite actions: the
     caller checks) on its road of the RoadStack ``roads``: apply
     actions[rows[j]], integrate, observe, score; their reward and STATUS_* code go to
     rewards[rows[j]] and status[rows[j]]. On a closed road s wraps at the lap length
-    and the record's ``lap`` counts the laps. ``tire_model``, ``slip_model``,
-    ``features``: the task's ``TIRE_*`` and ``SLIP_*`` codes and its layouts.FEATURE_*
-    bits, which the caller passes as compile-time constants (literally), so that a
-    kernel holds the loops of its own models and optional stages only."""
+    and the record's ``lap`` counts the laps. ``on_lane_table``, ``tire_model``,
+    ``slip_model``, ``features``: the task's kind of road (its ``lane_table``:
+    road_kernels.literal_road_kind), ``TIRE_*`` and ``SLIP_*`` codes and its
+    layouts.FEATURE_* bits, which the caller passes as compile-time constants
+    (literally), so that a kernel holds the lookups of its own roads and the loops of
+    its own models and optional stages only."""
+    literally(on_lane_table)
     literally(tire_model)
     literally(slip_model)
     literally(features)
@@ -1003,15 +1097,15 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     padded = padded_slot_count(m)
     pad_vehicle_slots(buf, m, padded)
     vehicle_phase(buf, padded, tire_model, slip_model, dt, int(task[T.substeps]), features)
-    lane_table = task[T.lane_table] != 0.0
     on_road = roads.n_knots[roads.road_index[rows[0]]] > 0
     if on_road:
-        advance_road_block(buf, m, rows, roads, cursors, dt, lane_table)
+        advance_road_block(buf, m, rows, roads, cursors, dt, on_lane_table)
     for j in range(m):
         buf[ROW.speed_along_road + j] = (buf[ROW.s + j] - buf[ROW.s_before + j]) / dt if on_road else 0.0
-    if on_road and lane_table:
-        _wrap_laps(buf, m, rows, roads, cursors)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features)
+    if on_road:
+        lap_wrap_stage(on_lane_table, buf, m, rows, roads, cursors)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, on_lane_table, tire_model, slip_model,
+                  features)
     if on_road:
         _score_block(buf, m, rows, task, roads, rewards, status)
     else:
@@ -1023,15 +1117,16 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
 
 
 @kernel(error_model="numpy", _nrt=False)
-def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, tire_model,
-                slip_model, features):
+def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, on_lane_table,
+                tire_model, slip_model, features):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],
     layout layouts.START: vehicle state and road coordinates, the road part ignored
     without a road; applied inputs; noise key; the episode's actuators and noise
     deviations) with zero commands (and, with actuators, an empty delay
     queue) and no laps, each driving the vehicle params[rows[j]] (or params' only row,
     as step_block) on its road of the RoadStack ``roads``, and observe them (the
-    model and features codes as step_block's)."""
+    road kind, model and features codes as step_block's)."""
+    literally(on_lane_table)
     literally(tire_model)
     literally(slip_model)
     literally(features)
@@ -1067,19 +1162,13 @@ def reset_block(buf, m, rows, records, actuations, params, states, task, roads, 
         actuations[i, ACT.torque_retention] = lag_retention(states[j, START.torque_lag], task[T.dt])
         for k in range(N_NOISY):
             actuations[i, ACT_NOISE + k] = states[j, START_NOISE + k]
-    if on_road and task[T.lane_table] != 0.0:
-        # A start along a long road: the cursors by bisection, not a walk from s = 0.
-        for j in range(m):
-            r = roads.road_index[rows[j]]
-            s = buf[ROW.s + j]
-            cursors[j] = knot_interval_at(roads.profiles, r, roads.n_knots[r], s)
-            buf[ROW.lane_cursor + j] = knot_interval_at(roads.lanes, r, int(roads.table[r, RD.n_lane_knots]), s)
-    elif on_road:
-        load_centreline_window(buf, m, rows, roads, cursors)
+    if on_road:
+        start_cursors_stage(on_lane_table, buf, m, rows, roads, cursors)
     road_grip_stage(features, buf, m, task)
     _no_reward(buf, m)
     padded = padded_slot_count(m)
     pad_vehicle_slots(buf, m, padded)
     _held_inputs_block_of_model(buf, padded, tire_model)
-    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, tire_model, slip_model, features)
+    observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, on_lane_table, tire_model, slip_model,
+                  features)
     write_info(buf, m, rows, info)

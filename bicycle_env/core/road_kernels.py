@@ -10,6 +10,8 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import literally, types
+from numba.extending import overload
 
 from ..common.kernels import kernel
 from ..roads.road import Road, frenet_rates
@@ -299,40 +301,59 @@ def at_or_past_road_end(buf, j, profiles, road, n_knots, windowed):
     return s >= profiles[road, 0, n_knots - 1]
 
 
-@kernel(error_model="numpy", _nrt=False)
-def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
-    """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
-    ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
-    ``roads`` (centreline_in, and its knot interval into ``cursors[j]``); with
-    ``lane_table``, across the start line of a closed road (centreline_on, a search:
-    a scalar loop).
+def literal_road_kind(on_lane_table) -> bool:
+    """The value of a kernel's ``on_lane_table`` argument, a literal bool (numba's
+    BooleanLiteral) that says which roads the kernel drives: True for roads with lane
+    tables (a task's ``lane_table``: real roads and road sets), False for generated and
+    named road profiles. A kernel compiles the lookups of its own kind of road only;
+    TypeError for a bool that is not a compile-time constant."""
+    if not isinstance(on_lane_table, types.BooleanLiteral):
+        raise TypeError(f"the road kernels take a literal on_lane_table, got {on_lane_table}")
+    return on_lane_table.literal_value
 
-    On generated roads the lookup window (load_centreline_window) must hold the
-    slots' roads: the step loads it in advance_road_block and the reset in
-    reset_block, and observe_block's lookup and the reward's road-end test
-    (at_or_past_road_end) read it after them. A point x inside the window, s_0 < x <
-    s_2 of its knots s_0, s_1, s_2 (or x < s_2 when it starts at the road's first
-    interval), is looked up by a select between its two intervals, so the loop over the
-    slots vectorises; the others (beyond the window, on or past the road's last knot,
-    NaN) by centreline_in's walk from ``cursors[j]``. Both give the bits and interval
-    of that walk: from any cursor it ends at the last interval whose start is at or
-    below a (non-NaN) point, or the first, and the curvature and heading are the same
-    expressions. Inside the window the interval has a positive span, and a point lies
-    on or before the road's first knot only in the first interval of a window at the
-    road's start."""
+
+@kernel(error_model="numpy", _nrt=False)
+def lookup_centreline_on_lane_tables(buf, m, rows, roads, cursors, s_row):
+    """The curvature and heading rows of slots 0..m-1 at the arc lengths in row
+    ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
+    ``roads`` of roads with lane tables, across the start line of a closed road
+    (centreline_on, a search: a scalar loop), and each knot interval into
+    ``cursors[j]``."""
     road_index = roads.road_index
     profiles = roads.profiles
     n_knots = roads.n_knots
     table = roads.table
-    # Two loops rather than a test in one: the generated roads' loop then holds no call.
-    if lane_table:
-        for j in range(m):
-            r = road_index[rows[j]]
-            kappa, heading, cursors[j] = centreline_on(profiles, r, n_knots[r], buf[s_row + j], cursors[j],
-                                                       table[r, RD.lap_length], table[r, RD.lap_heading])
-            buf[ROW.curvature + j] = kappa
-            buf[ROW.road_heading + j] = heading
-        return
+    for j in range(m):
+        r = road_index[rows[j]]
+        kappa, heading, cursors[j] = centreline_on(profiles, r, n_knots[r], buf[s_row + j], cursors[j],
+                                                   table[r, RD.lap_length], table[r, RD.lap_heading])
+        buf[ROW.curvature + j] = kappa
+        buf[ROW.road_heading + j] = heading
+
+
+@kernel(error_model="numpy", _nrt=False)
+def lookup_centreline_block(buf, m, rows, roads, cursors, s_row):
+    """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
+    ``s_row``, each on its generated or named road ``roads.road_index[rows[j]]`` of
+    the RoadStack ``roads`` (centreline_in, and its knot interval into
+    ``cursors[j]``); roads with lane tables take lookup_centreline_on_lane_tables
+    (:func:`centreline_lookup` chooses).
+
+    The lookup window (load_centreline_window) must hold the slots' roads: the step
+    loads it in advance_road_block and the reset in reset_block, and observe_block's
+    lookup and the reward's road-end test (at_or_past_road_end) read it after them. A
+    point x inside the window, s_0 < x < s_2 of its knots s_0, s_1, s_2 (or x < s_2
+    when it starts at the road's first interval), is looked up by a select between its
+    two intervals, so the loop over the slots vectorises; the others (beyond the
+    window, on or past the road's last knot, NaN) by centreline_in's walk from
+    ``cursors[j]``. Both give the bits and interval of that walk: from any cursor it
+    ends at the last interval whose start is at or below a (non-NaN) point, or the
+    first, and the curvature and heading are the same expressions. Inside the window
+    the interval has a positive span, and a point lies on or before the road's first
+    knot only in the first interval of a window at the road's start."""
+    road_index = roads.road_index
+    profiles = roads.profiles
+    n_knots = roads.n_knots
     # The points into a row of their own: the loop below then reads and writes rows at
     # constant offsets only, which LLVM sees do not overlap. That loop runs on whole
     # vectors of slots (block.padded_slot_count): the slots past m compute on what
@@ -385,6 +406,43 @@ def lookup_centreline_block(buf, m, rows, roads, cursors, s_row, lane_table):
                 buf[ROW.road_heading + j] = heading
 
 
+def centreline_lookup(on_lane_table, buf, m, rows, roads, cursors, s_row):
+    """The centreline's lookup of slots 0..m-1 at row ``s_row`` on the kernel's kind of
+    road (``on_lane_table``, a literal bool: :func:`literal_road_kind`):
+    lookup_centreline_on_lane_tables or lookup_centreline_block, the other not
+    compiled. Compiled code only."""
+    raise TypeError("centreline_lookup is for compiled code")
+
+
+def centreline_window_load(on_lane_table, buf, m, rows, roads, cursors):
+    """load_centreline_window on generated and named roads (``on_lane_table`` a literal
+    False), nothing on roads with lane tables, whose lookups read no window. Compiled
+    code only."""
+    raise TypeError("centreline_window_load is for compiled code")
+
+
+@overload(centreline_lookup, inline="always", prefer_literal=True)
+def _centreline_lookup_of_roads(on_lane_table, buf, m, rows, roads, cursors, s_row):
+    if literal_road_kind(on_lane_table):
+        def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors, s_row):
+            lookup_centreline_on_lane_tables(buf, m, rows, roads, cursors, s_row)
+        return on_lane_tables
+
+    def on_profiles(on_lane_table, buf, m, rows, roads, cursors, s_row):
+        lookup_centreline_block(buf, m, rows, roads, cursors, s_row)
+    return on_profiles
+
+
+@overload(centreline_window_load, inline="always", prefer_literal=True)
+def _centreline_window_load_of_roads(on_lane_table, buf, m, rows, roads, cursors):
+    if literal_road_kind(on_lane_table):
+        return lambda on_lane_table, buf, m, rows, roads, cursors: None
+
+    def on_profiles(on_lane_table, buf, m, rows, roads, cursors):
+        load_centreline_window(buf, m, rows, roads, cursors)
+    return on_profiles
+
+
 # Compiled on its own and called for each stage, with the stage's vehicle rows copied
 # into rows of its own (block.copy_drive_rows): inlined four times, its sine and cosine made
 # advance_road_block the second-largest compile of the first single env
@@ -409,7 +467,7 @@ def _road_stage_block(buf, m, weight, next_step):
 
 
 @kernel(error_model="numpy", _nrt=False)
-def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
+def advance_road_block(buf, m, rows, roads, cursors, dt, on_lane_table):
     """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after
     advance_vehicle_block, whose substeps must therefore be even).
@@ -418,14 +476,15 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
     on the time scale of the vehicle's path, not of its tire dynamics, so one classic
     RK4 step per control period follows them as closely as the vehicle's own
     substeps (tests/test_env.py checks it against a projection onto the centreline).
-    ``roads`` is a RoadStack; with ``lane_table`` (layouts.T.lane_table) the lookups
-    cross the start line of a closed road (the caller wraps s after the step). The
+    ``roads`` is a RoadStack of the kernel's kind of road (``on_lane_table``, a literal
+    bool: :func:`literal_road_kind`); on roads with lane tables the lookups cross the
+    start line of a closed road (the caller wraps s after the step). The
     curvature and road-heading rows must hold the centreline at s, and ``cursors``
     its knot interval (the lane-keeping kernels keep the last observation's lookup at
     s in the record): the first stage starts from them, without a lookup of its own."""
+    literally(on_lane_table)
     half = 0.5 * dt
-    if not lane_table:
-        load_centreline_window(buf, m, rows, roads, cursors)
+    centreline_window_load(on_lane_table, buf, m, rows, roads, cursors)
     # The stages on whole vectors of slots (block.padded_slot_count), whose rows past m
     # hold copies of a vehicle or what an earlier block left.
     padded = padded_slot_count(m)
@@ -434,12 +493,12 @@ def advance_road_block(buf, m, rows, roads, cursors, dt, lane_table):
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j]
     copy_drive_rows(buf, padded, ROW.vx_start, ROW.vy_start, ROW.yaw_start, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 0.0, half)
-    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    centreline_lookup(on_lane_table, buf, m, rows, roads, cursors, ROW.s_stage)
     copy_drive_rows(buf, padded, ROW.vx_mid, ROW.vy_mid, ROW.yaw_mid, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 2.0, half)
-    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    centreline_lookup(on_lane_table, buf, m, rows, roads, cursors, ROW.s_stage)
     _road_stage_block(buf, padded, 2.0, dt)  # driven by the middle's rows again
-    lookup_centreline_block(buf, m, rows, roads, cursors, ROW.s_stage, lane_table)
+    centreline_lookup(on_lane_table, buf, m, rows, roads, cursors, ROW.s_stage)
     copy_drive_rows(buf, padded, ROW.vx, ROW.vy, ROW.yaw, ROW.stage_vx, ROW.stage_vy, ROW.stage_yaw)
     _road_stage_block(buf, padded, 1.0, 0.0)
     for j in range(padded):

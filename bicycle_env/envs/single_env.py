@@ -751,7 +751,7 @@ def _road_of_profile(floats, ints):
 
 
 @kernel(inline="always")
-def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model, features):
+def _reset_one(floats, ints, state, obs, roads, on_lane_table, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     ints[_SINGLE_ROW] = 0
     rows = ints[_SINGLE_ROW:_SINGLE_ROW + 1]
@@ -759,11 +759,11 @@ def _reset_one(floats, ints, state, obs, roads, tire_model, slip_model, features
                 record[RECORD_SIZE:].reshape((1, ACTUATION_SIZE)), params, state.reshape((1, state.shape[0])),
                 task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                 obs.reshape((1, obs.shape[0])), floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
-                tire_model, slip_model, features)
+                on_lane_table, tire_model, slip_model, features)
 
 
 @kernel(inline="always")
-def _step_one(floats, ints, action, obs, roads, tire_model, slip_model, features):
+def _step_one(floats, ints, action, obs, roads, on_lane_table, tire_model, slip_model, features):
     record, params, task = _vehicle_and_task(floats, ints)
     for k in range(int(task[T.n_action])):
         if not math.isfinite(action[k]):
@@ -775,7 +775,7 @@ def _step_one(floats, ints, action, obs, roads, tire_model, slip_model, features
                task, roads, ints[_SINGLE_CURSOR:_SINGLE_CURSOR + 1],
                obs.reshape((1, obs.shape[0])), floats[_SINGLE_REWARD:_SINGLE_REWARD + 1],
                ints[_SINGLE_STATUS:_SINGLE_STATUS + 1], floats[_SINGLE_INFO:_SINGLE_RECORD].reshape((N_INFO, 1)),
-               tire_model, slip_model, features)
+               on_lane_table, tire_model, slip_model, features)
     return floats[_SINGLE_REWARD], ints[_SINGLE_STATUS]
 
 
@@ -826,17 +826,17 @@ def single_env_kernels(tire_model: int, slip_model: int, features: int) -> Singl
     def run_record(mode, floats, ints, vector, obs):
         roads = _road_of_profile(floats, ints)
         if mode == RECORD_RESET:
-            _reset_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+            _reset_one(floats, ints, vector, obs, roads, False, tire_model, slip_model, features)
             return 0.0, STATUS_RUNNING
-        return _step_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+        return _step_one(floats, ints, vector, obs, roads, False, tire_model, slip_model, features)
 
     @kernel(_nrt=False)
     def run_record_on_roads(mode, floats, ints, vector, obs, profiles, n_knots, lanes, table, samples):
         roads = RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples)
         if mode == RECORD_RESET:
-            _reset_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+            _reset_one(floats, ints, vector, obs, roads, True, tire_model, slip_model, features)
             return 0.0, STATUS_RUNNING
-        return _step_one(floats, ints, vector, obs, roads, tire_model, slip_model, features)
+        return _step_one(floats, ints, vector, obs, roads, True, tire_model, slip_model, features)
 
     return SingleEnvKernels(run_record, run_record_on_roads)
 

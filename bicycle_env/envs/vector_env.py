@@ -234,7 +234,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
     truncated = out.truncated
     if n_step > 0:
         step_block(buf, n_step, step_rows, records, batch.actuations, batch.params, actions, task, roads, cursors,
-                   out.obs, rewards, status, out.info, tire_model, slip_model, features)
+                   out.obs, rewards, status, out.info, on_lane_table, tire_model, slip_model, features)
         for j in range(n_step):
             i = step_rows[j]
             elapsed[i] += 1
@@ -269,7 +269,7 @@ def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, no
                 terminated[i] = False
                 truncated[i] = False
         reset_block(buf, n_reset, reset_rows, records, batch.actuations, batch.params, states, task, roads, cursors,
-                    out.obs, out.info, tire_model, slip_model, features)
+                    out.obs, out.info, on_lane_table, tire_model, slip_model, features)
     if mode == MODE_NEXT_STEP:
         for i in range(lo, hi):
             mask[i] = terminated[i] or truncated[i]
