@@ -20,3 +20,14 @@ def kernel(**options):
       called from Python (through numba's Python wrapper) and from other kernels as
       before."""
     return njit(cache=True, no_cfunc_wrapper=True, **options)
+
+
+#: ``jit_options`` of the overloads that choose a kernel's code by a literal argument
+#: (the optional stages, the model phases, the road kind's lookups: core.lane_keeping,
+#: core.road_kernels): each implementation is compiled once per literal and called,
+#: not inlined into its caller's IR (``inline="always"``), which numba does after
+#: compiling it on its own all the same, so that the copy was typed and lowered twice
+#: (5% of the first single env's Python calls: docs/performance.md). LLVM inlines
+#: the calls, which hold a call or two each. The block kernels' error model, and
+#: no reference counting: the stages only borrow their caller's arrays.
+OVERLOAD_OPTIONS = {"error_model": "numpy", "_nrt": False, "no_cfunc_wrapper": True}

@@ -23,7 +23,7 @@ import numpy as np
 from numba import literally, types
 from numba.extending import overload
 
-from ..common.kernels import kernel
+from ..common.kernels import OVERLOAD_OPTIONS, kernel
 from .block import (
     BLOCK_SIZE,
     ROW,
@@ -191,7 +191,7 @@ def episode_start(stream, reset_config, task, roads, i, state, on_lane_table):
     raise TypeError("episode_start is for compiled code")
 
 
-@overload(episode_start, inline="always", prefer_literal=True)
+@overload(episode_start, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane_table):
     if not isinstance(on_lane_table, types.BooleanLiteral):
         raise TypeError(f"episode_start takes a literal on_lane_table, got {on_lane_table}")
@@ -410,10 +410,11 @@ def _has_feature(features, feature):
 
 
 # The optional stages, each typed on the literal features code: a kernel without the
-# feature compiles nothing of its stage (not even the call), one with it runs the stage
-# where its task array asks for it, so that a kernel of more features than its task's
-# gives the same bits. One overload each, not one factory over (bit, kernel): numba's
-# inliner refuses the *args such a factory's stage would take.
+# feature compiles nothing of its stage but an empty function (which LLVM inlines away),
+# one with it runs the stage where its task array asks for it, so that a kernel of more
+# features than its task's gives the same bits. One overload each, not one factory over
+# (bit, kernel), whose stages would take *args. Each overload's implementation is
+# compiled once and called (common.kernels.OVERLOAD_OPTIONS).
 
 def actuation_stage(features, buf, m, rows, actuations, task):
     """The actuators between the commands and the applied inputs (_actuate_block),
@@ -451,7 +452,7 @@ def axle_loads_stage(features, buf, m, tire_model, slip_model):
     raise TypeError("axle_loads_stage is for compiled code")
 
 
-@overload(vehicle_draw_stage, inline="always", prefer_literal=True)
+@overload(vehicle_draw_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _vehicle_draw_stage(features, stream, distribution, fields, params):
     if not _has_feature(features, FEATURE_VEHICLE_DRAWS):
         return lambda features, stream, distribution, fields, params: None
@@ -462,7 +463,7 @@ def _vehicle_draw_stage(features, stream, distribution, fields, params):
     return stage
 
 
-@overload(axle_loads_stage, inline="always", prefer_literal=True)
+@overload(axle_loads_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _axle_loads_stage(features, buf, m, tire_model, slip_model):
     if not _has_feature(features, FEATURE_LOAD_TRANSFER):
         return lambda features, buf, m, tire_model, slip_model: None
@@ -473,7 +474,7 @@ def _axle_loads_stage(features, buf, m, tire_model, slip_model):
     return stage
 
 
-@overload(actuation_stage, inline="always", prefer_literal=True)
+@overload(actuation_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _actuation_stage(features, buf, m, rows, actuations, task):
     if not _has_feature(features, FEATURE_ACTUATORS):
         return lambda features, buf, m, rows, actuations, task: None
@@ -484,7 +485,7 @@ def _actuation_stage(features, buf, m, rows, actuations, task):
     return stage
 
 
-@overload(road_grip_stage, inline="always", prefer_literal=True)
+@overload(road_grip_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _road_grip_stage(features, buf, m, task):
     if not _has_feature(features, FEATURE_FRICTION_PROFILE):
         return lambda features, buf, m, task: None
@@ -495,7 +496,7 @@ def _road_grip_stage(features, buf, m, task):
     return stage
 
 
-@overload(noise_stage, inline="always", prefer_literal=True)
+@overload(noise_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task):
     if not _has_feature(features, FEATURE_OBSERVATION_NOISE):
         return lambda features, buf, m, rows, actuations, obs, on_road, lateral_asinh_scale, task: None
@@ -506,7 +507,7 @@ def _noise_stage(features, buf, m, rows, actuations, obs, on_road, lateral_asinh
     return stage
 
 
-@overload(context_stage, inline="always", prefer_literal=True)
+@overload(context_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _context_stage(features, buf, m, rows, task, obs):
     if not _has_feature(features, FEATURE_CONTEXT):
         return lambda features, buf, m, rows, task, obs: None
@@ -520,7 +521,7 @@ def _context_stage(features, buf, m, rows, task, obs):
 # Overloads typed on the literal codes: each model pair compiles only its own loops
 # (and the closed form's where its tire has one), when a kernel first needs it.
 
-@overload(vehicle_phase, inline="always", prefer_literal=True)
+@overload(vehicle_phase, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _vehicle_phase_of_models(buf, m, tire_model, slip_model, dt, substeps, features):
     tire, slip = _literal_codes(tire_model, slip_model)
     # Only the bit the phase reads: the other features' kernels share its copies.
@@ -539,7 +540,7 @@ def _vehicle_phase_of_models(buf, m, tire_model, slip_model, dt, substeps, featu
     return phase_with_closed_form
 
 
-@overload(forces_phase, inline="always", prefer_literal=True)
+@overload(forces_phase, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _forces_phase_of_models(buf, m, tire_model, slip_model):
     tire, slip = _literal_codes(tire_model, slip_model)
     closed_form = TIRE_TABLE[tire].closed_form
@@ -677,7 +678,7 @@ def start_cursors_stage(on_lane_table, buf, m, rows, roads, cursors):
     raise TypeError("start_cursors_stage is for compiled code")
 
 
-@overload(lane_stage, inline="always", prefer_literal=True)
+@overload(lane_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _lane_stage_of_roads(on_lane_table, buf, m, rows, task, roads, on_road, road_speed):
     if literal_road_kind(on_lane_table):
         def on_lane_tables(on_lane_table, buf, m, rows, task, roads, on_road, road_speed):
@@ -689,7 +690,7 @@ def _lane_stage_of_roads(on_lane_table, buf, m, rows, task, roads, on_road, road
     return lambda on_lane_table, buf, m, rows, task, roads, on_road, road_speed: _constant_lane(buf, m, task)
 
 
-@overload(preview_stage, inline="always", prefer_literal=True)
+@overload(preview_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _preview_stage_of_roads(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
     if literal_road_kind(on_lane_table):
         def on_lane_tables(on_lane_table, buf, m, rows, task, roads, cursors, obs, road_speed):
@@ -702,7 +703,7 @@ def _preview_stage_of_roads(on_lane_table, buf, m, rows, task, roads, cursors, o
     return on_profiles
 
 
-@overload(lap_wrap_stage, inline="always", prefer_literal=True)
+@overload(lap_wrap_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _lap_wrap_stage_of_roads(on_lane_table, buf, m, rows, roads, cursors):
     if literal_road_kind(on_lane_table):
         def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors):
@@ -711,7 +712,7 @@ def _lap_wrap_stage_of_roads(on_lane_table, buf, m, rows, roads, cursors):
     return lambda on_lane_table, buf, m, rows, roads, cursors: None
 
 
-@overload(start_cursors_stage, inline="always", prefer_literal=True)
+@overload(start_cursors_stage, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _start_cursors_stage_of_roads(on_lane_table, buf, m, rows, roads, cursors):
     if literal_road_kind(on_lane_table):
         def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors):

@@ -13,7 +13,7 @@ import numpy as np
 from numba import literally, types
 from numba.extending import overload
 
-from ..common.kernels import kernel
+from ..common.kernels import OVERLOAD_OPTIONS, kernel
 from ..roads.road import Road, frenet_rates
 from .block import BLOCK_SIZE, LOOKUP_INTERVALS, PREVIEW_INTERVALS, ROW, copy_drive_rows, padded_slot_count
 from ..common.layout import index_of
@@ -421,7 +421,7 @@ def centreline_window_load(on_lane_table, buf, m, rows, roads, cursors):
     raise TypeError("centreline_window_load is for compiled code")
 
 
-@overload(centreline_lookup, inline="always", prefer_literal=True)
+@overload(centreline_lookup, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _centreline_lookup_of_roads(on_lane_table, buf, m, rows, roads, cursors, s_row):
     if literal_road_kind(on_lane_table):
         def on_lane_tables(on_lane_table, buf, m, rows, roads, cursors, s_row):
@@ -433,7 +433,7 @@ def _centreline_lookup_of_roads(on_lane_table, buf, m, rows, roads, cursors, s_r
     return on_profiles
 
 
-@overload(centreline_window_load, inline="always", prefer_literal=True)
+@overload(centreline_window_load, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _centreline_window_load_of_roads(on_lane_table, buf, m, rows, roads, cursors):
     if literal_road_kind(on_lane_table):
         return lambda on_lane_table, buf, m, rows, roads, cursors: None
