@@ -193,9 +193,7 @@ def episode_start(stream, reset_config, task, roads, i, state, on_lane_table):
 
 @overload(episode_start, prefer_literal=True, jit_options=OVERLOAD_OPTIONS)
 def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane_table):
-    if not isinstance(on_lane_table, types.BooleanLiteral):
-        raise TypeError(f"episode_start takes a literal on_lane_table, got {on_lane_table}")
-    if on_lane_table.literal_value:
+    if literal_road_kind(on_lane_table):
         def start_on_lane_table(stream, reset_config, task, roads, i, state, on_lane_table):
             start_on_road(stream, roads, i, task[T.target_speed], task[T.road_speed] != 0.0, state)
         return start_on_lane_table

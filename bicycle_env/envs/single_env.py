@@ -785,6 +785,15 @@ RECORD_RESET = 0
 RECORD_STEP = 1
 
 
+@kernel(inline="always")
+def _run_one(mode, floats, ints, vector, obs, roads, on_lane_table, tire_model, slip_model, features):
+    # A record kernel's body (SingleEnvKernels), on the RoadStack ``roads``.
+    if mode == RECORD_RESET:
+        _reset_one(floats, ints, vector, obs, roads, on_lane_table, tire_model, slip_model, features)
+        return 0.0, STATUS_RUNNING
+    return _step_one(floats, ints, vector, obs, roads, on_lane_table, tire_model, slip_model, features)
+
+
 class SingleEnvKernels(NamedTuple):
     """The single env's compiled entry points for one pair of tire and slip models
     (:func:`single_env_kernels`), on the SingleScratch arrays ``floats`` and ``ints``
@@ -824,19 +833,13 @@ def single_env_kernels(tire_model: int, slip_model: int, features: int) -> Singl
 
     @kernel(_nrt=False)
     def run_record(mode, floats, ints, vector, obs):
-        roads = _road_of_profile(floats, ints)
-        if mode == RECORD_RESET:
-            _reset_one(floats, ints, vector, obs, roads, False, tire_model, slip_model, features)
-            return 0.0, STATUS_RUNNING
-        return _step_one(floats, ints, vector, obs, roads, False, tire_model, slip_model, features)
+        return _run_one(mode, floats, ints, vector, obs, _road_of_profile(floats, ints), False, tire_model,
+                        slip_model, features)
 
     @kernel(_nrt=False)
     def run_record_on_roads(mode, floats, ints, vector, obs, profiles, n_knots, lanes, table, samples):
         roads = RoadStack(ints[_SINGLE_ROAD:_SINGLE_ROAD + 1], profiles, n_knots, lanes, table, samples)
-        if mode == RECORD_RESET:
-            _reset_one(floats, ints, vector, obs, roads, True, tire_model, slip_model, features)
-            return 0.0, STATUS_RUNNING
-        return _step_one(floats, ints, vector, obs, roads, True, tire_model, slip_model, features)
+        return _run_one(mode, floats, ints, vector, obs, roads, True, tire_model, slip_model, features)
 
     return SingleEnvKernels(run_record, run_record_on_roads)
 
