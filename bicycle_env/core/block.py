@@ -260,7 +260,7 @@ def copy_drive_rows(buf, m, from_vx, from_vy, from_yaw, to_vx, to_vy, to_yaw):
 # Compiled on its own, not inlined into its caller: numba's inliner copies a callee's
 # IR block by block, each block with the callee's whole scope, so a loop this large
 # cost more to inline than to compile once (docs/performance.md, Cold compile).
-@kernel(error_model="numpy")
+@kernel(inner=True, error_model="numpy")
 def advance_vehicle_block(buf, m, tire_model, slip_model, dt, substeps):
     """``substeps`` (even) RK4 steps of dt / substeps for the vehicle rows of slots
     0..m-1 under their held inputs (the substeps of dynamics.rk4_advance); the (vx,

@@ -123,7 +123,7 @@ def _clip_unit(value):
     return min(max(value, -1.0), 1.0)
 
 
-@kernel()
+@kernel(inner=True)
 def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     """Fill ``state`` (float64[8], layout dynamics.S) with the randomised start at
     s = 0 of a road whose centreline starts at (start_x, start_y) [m] with the heading
@@ -132,7 +132,7 @@ def random_start_state(stream, profile, start_x, start_y, target_speed, state):
     random_start_at(stream, 0.0, start_x, start_y, profile[2, 0], target_speed, state)
 
 
-@kernel()
+@kernel(inner=True)
 def random_start_at(stream, s, x, y, heading, target_speed, state):
     """:func:`random_start_state` at arc length s [m], where the centreline is at
     (x, y) [m] with ``heading`` [rad]."""
@@ -149,7 +149,7 @@ def random_start_at(stream, s, x, y, heading, target_speed, state):
     state[S.lateral_error] = offset
 
 
-@kernel()
+@kernel(inner=True)
 def draw_road(stream, roads, i):
     """Vehicle ``i``'s road this episode: one of the RoadStack's roads, uniformly, from
     ``stream`` (roads.road_index[i] is set; returned)."""
@@ -159,7 +159,7 @@ def draw_road(stream, roads, i):
     return road_index[i]
 
 
-@kernel()
+@kernel(inner=True)
 def start_on_road(stream, roads, i, target_speed, road_speed, state):
     """Fill ``state`` with vehicle ``i``'s randomised start on its road of the RoadStack
     ``roads``: at s = 0, or (where the road's RD.start_span > 0) at a sample of its
@@ -206,7 +206,7 @@ def _episode_start_of_roads(stream, reset_config, task, roads, i, state, on_lane
     return start_on_profile
 
 
-@kernel()
+@kernel(inner=True)
 def draw_episode(stream, reset_config, task, roads, i, distribution, fields, params, draw_start, on_lane_table,
                  features, state):
     """The draws of vehicle ``i``'s reset from its episode stream, in the one order both
@@ -252,7 +252,7 @@ def episode_draw_kernel(on_lane_table: bool, features: int):
     return draw
 
 
-@kernel()
+@kernel(inner=True)
 def start_actuators_and_noise(stream, task, start):
     """The last draws of a reset, into the start state ``start`` (layout layouts.START):
     the episode's actuators (each ranged one of the task's bounds), then the
@@ -300,7 +300,7 @@ def sideslip_exceeds(vx, vy, max_sideslip, slope):
 # Not one advance_vehicle_block(buf, m, tire_fn, slip_fn, ...): numba 0.68 vectorises it, but
 # keys its cache on the functions' addresses, so every new process would compile it again.
 
-@kernel(error_model="numpy")
+@kernel(inner=True, error_model="numpy")
 def _vehicle_block_of_models(buf, m, tire_model, slip_model, dt, substeps, features):
     literally(tire_model)
     literally(slip_model)
@@ -319,7 +319,7 @@ def _any_load_transfer(buf, m):
     return False
 
 
-@kernel(error_model="numpy")
+@kernel(inner=True, error_model="numpy")
 def _axle_loads_block(buf, m, tire_model, slip_model):
     # The axle loads of the period (dynamics.period_axle_loads: from ax under the new
     # inputs at its start) replace the static loads in the parameter rows, which the
@@ -336,7 +336,7 @@ def _axle_loads_block(buf, m, tire_model, slip_model):
         buf[ROW.fz_rear + j] = fz_rear
 
 
-@kernel(error_model="numpy")
+@kernel(inner=True, error_model="numpy")
 def _forces_block_of_models(buf, m, tire_model, slip_model):
     literally(tire_model)
     literally(slip_model)
@@ -360,7 +360,7 @@ def _forces_block_of_models(buf, m, tire_model, slip_model):
         buf[ROW.fy_rear + j] = fy_r
 
 
-@kernel(error_model="numpy")
+@kernel(inner=True, error_model="numpy")
 def _held_inputs_block_of_model(buf, m, tire_model):
     literally(tire_model)
     held_inputs_block(buf, m, tire_model)
@@ -563,7 +563,7 @@ def _load_record(buf, j, records, i):
     buf[ROW.lateral_error + j] = records[i, S.lateral_error]
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, on_lane_table, tire_model, slip_model,
                   features):
     """Observe slots 0..m-1 (after a step or a reset): slip angles, forces and ay
@@ -624,7 +624,7 @@ def observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, 
     context_stage(features, buf, m, rows, task, obs)
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def _observe_preview(buf, m, rows, task, roads, cursors, obs, on_road, on_lane_table, road_speed):
     # The preview entries: the road's curvature (and with road speeds its target speed)
     # at the preview distances ahead of s. A distance of 0 takes the curvature that
@@ -804,7 +804,7 @@ def _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral
     obs[i, OB.speed_error] = _clip_unit((vx - buf[ROW.target_speed + j]) / OBS_SPEED_ERROR_SCALE)
 
 
-@kernel()
+@kernel(inner=True)
 def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_scale):
     # Observation entries 0-5 again from the sensors' readings (ObservationNoise): five
     # draws per observation; the road's two only count on a road (without one the
@@ -826,7 +826,7 @@ def _observe_with_noise(buf, m, rows, actuations, obs, on_road, lateral_asinh_sc
         _observe_readings(buf, j, obs, i, vx, vy, r, lateral, heading_error, lateral_asinh_scale)
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def _observe_context(buf, m, rows, task, obs):
     # The vehicle context after the preview: each entry's parameter row, centred and
     # scaled (layouts.CONTEXT_RANGES; the centres and inverse half-widths follow the
@@ -846,11 +846,13 @@ def _observe_context(buf, m, rows, task, obs):
             obs[i, first + k] = _clip_unit((value - task[centres + k]) * task[centres + N_CONTEXT + k])
 
 
-@kernel(error_model="numpy", _nrt=False)
-def _score_block(buf, m, rows, task, roads, rewards, status):
+@kernel(inner=True, error_model="numpy", _nrt=False)
+def _score_block(buf, m, rows, task, roads, rewards, status, on_lane_table):
     # The reward's terms (RewardWeights; the penalties each in [-weight, 0]) into their
     # rows, their sum and the outcome, after observe_block (which finds the heading
-    # error, the lane edges and the target speed).
+    # error, the lane edges and the target speed). on_lane_table is the caller's literal
+    # road kind, so that a generated road's kernel holds no lap test.
+    literally(on_lane_table)
     w_heading = task[T.w_heading]
     w_speed = task[T.w_speed]
     w_steer_rate = task[T.w_steer_rate]
@@ -873,7 +875,6 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
     fine_scale = task[T.fine_lateral_scale]
     max_sideslip = task[T.max_sideslip]
     slope = task[T.sideslip_slope]
-    lane_table = task[T.lane_table] != 0.0
     road_index = roads.road_index
     profiles = roads.profiles
     n_knots = roads.n_knots
@@ -883,9 +884,13 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
         road = np.uint64(road_index[i])
         lateral = buf[ROW.lateral_error + j]
         progress = min(max(buf[ROW.speed_along_road + j] / buf[ROW.target_speed + j], 0.0), 1.0)
-        centring = math.exp(-(lateral / lateral_scale) ** 2)
+        # Squares as products: numba compiles x ** 2 through a subroutine of its own
+        # (the same bits: its loop multiplies 1.0 by x * x).
+        coarse = lateral / lateral_scale
+        centring = math.exp(-(coarse * coarse))
         if fine_share > 0.0:
-            centring = (1.0 - fine_share) * centring + fine_share * math.exp(-(lateral / fine_scale) ** 2)
+            fine = lateral / fine_scale
+            centring = (1.0 - fine_share) * centring + fine_share * math.exp(-(fine * fine))
         buf[ROW.reward_progress + j] = progress * centring
         rewards[i] = buf[ROW.reward_progress + j] + (
             buf[ROW.reward_heading + j] + buf[ROW.reward_speed + j] + buf[ROW.reward_steer_rate + j]
@@ -893,14 +898,14 @@ def _score_block(buf, m, rows, task, roads, rewards, status):
         vx = buf[ROW.vx + j]
         vy = buf[ROW.vy + j]
         # A closed road has no end: its episodes end by time.
-        closed = lane_table and table[road, RD.lap_length] > 0.0
+        closed = on_lane_table and table[road, RD.lap_length] > 0.0
         if lateral > buf[ROW.edge_left + j] or -lateral > buf[ROW.edge_right + j]:
             status[i] = STATUS_OFF_LANE
         elif abs(buf[ROW.heading_error + j]) > 0.5 * math.pi or (
                 vx * vx + vy * vy > SPIN_MIN_SPEED * SPIN_MIN_SPEED
                 and sideslip_exceeds(vx, vy, max_sideslip, slope)):
             status[i] = STATUS_SPIN_OUT
-        elif not closed and at_or_past_road_end(buf, j, profiles, road, n_knots[road], not lane_table):
+        elif not closed and at_or_past_road_end(buf, j, profiles, road, n_knots[road], not on_lane_table):
             status[i] = STATUS_ROAD_END
         else:
             status[i] = STATUS_RUNNING
@@ -922,7 +927,7 @@ def _no_reward(buf, m):
 INFO_ROWS = np.array([getattr(ROW, key) for key in INFO_KEYS], dtype=np.int64)
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def write_info(buf, m, rows, info):
     """The info values of slots 0..m-1 into columns rows[j] of ``info`` (N_INFO,
     num_envs: each key a contiguous row, so the info dict takes rows, not a transposing
@@ -945,7 +950,7 @@ def write_info(buf, m, rows, info):
         start = end
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def _wrap_laps(buf, m, rows, roads, cursors):
     # s into [0, lap length) on closed roads, counting the laps (both ways: a vehicle
     # that rolls back over the start line loses one).
@@ -977,7 +982,7 @@ def _delayed_commands(actuations, i, delay, steer_cmd, torque_cmd, torque_rear_c
     return out
 
 
-@kernel()
+@kernel(inner=True)
 def _road_grip_block(buf, m, task):
     # The friction profile's mu at each slot's s replaces its vehicle's mu row (a NaN
     # interval keeps the vehicle's), held for the period: the block's rows are
@@ -997,7 +1002,7 @@ def _road_grip_block(buf, m, task):
             buf[ROW.mu + j] = mu
 
 
-@kernel()
+@kernel(inner=True)
 def _actuate_block(buf, m, rows, actuations, task):
     # The actuators (bicycle_env.vehicle.actuators) between the commands and the applied
     # inputs: delay, then lag, then the steer rate limit, from the record's applied
@@ -1036,7 +1041,7 @@ def _actuate_block(buf, m, rows, actuations, task):
         actuations[i, ACT.applied_steer_rear] = steer_rear
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def step_block(buf, m, rows, records, actuations, params, actions, task, roads, cursors, obs, rewards, status,
                info, on_lane_table, tire_model, slip_model, features):
     """One control period for the vehicles records[rows[j]], j < m, each driving the
@@ -1106,7 +1111,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     observe_block(buf, m, rows, records, actuations, task, roads, cursors, obs, on_lane_table, tire_model, slip_model,
                   features)
     if on_road:
-        _score_block(buf, m, rows, task, roads, rewards, status)
+        _score_block(buf, m, rows, task, roads, rewards, status, on_lane_table)
     else:
         _no_reward(buf, m)
         for j in range(m):
@@ -1115,7 +1120,7 @@ def step_block(buf, m, rows, records, actuations, params, actions, task, roads, 
     write_info(buf, m, rows, info)
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def reset_block(buf, m, rows, records, actuations, params, states, task, roads, cursors, obs, info, on_lane_table,
                 tire_model, slip_model, features):
     """Start the vehicles records[rows[j]], j < m, at states[j] (float64[START_SIZE],

@@ -263,7 +263,7 @@ if LOOKUP_INTERVALS != 2:
     raise ImportError("road_kernels.lookup_centreline_block is written out for 2 lookup intervals")
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def load_centreline_window(buf, m, rows, roads, cursors):
     """The lookup window of slots 0..m-1 of a block buffer on generated roads (the
     profiles of the RoadStack ``roads``): the knots of LOOKUP_INTERVALS intervals from
@@ -312,7 +312,7 @@ def literal_road_kind(on_lane_table) -> bool:
     return on_lane_table.literal_value
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def lookup_centreline_on_lane_tables(buf, m, rows, roads, cursors, s_row):
     """The curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its road ``roads.road_index[rows[j]]`` of the RoadStack
@@ -331,7 +331,7 @@ def lookup_centreline_on_lane_tables(buf, m, rows, roads, cursors, s_row):
         buf[ROW.road_heading + j] = heading
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def lookup_centreline_block(buf, m, rows, roads, cursors, s_row):
     """Curvature and heading rows of slots 0..m-1 at the arc lengths in row
     ``s_row``, each on its generated or named road ``roads.road_index[rows[j]]`` of
@@ -448,7 +448,7 @@ def _centreline_window_load_of_roads(on_lane_table, buf, m, rows, roads, cursors
 # advance_road_block the second-largest compile of the first single env
 # (docs/performance.md, Why the code is as it is), and with the rows as arguments LLVM
 # could not see that they do not overlap.
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def _road_stage_block(buf, m, weight, next_step):
     """One RK4 stage of (s, e) for slots 0..m-1: the rates at the stage point, driven
     by the stage rows, added to the sums with ``weight`` (the first stage, weight 0,
@@ -466,7 +466,7 @@ def _road_stage_block(buf, m, weight, next_step):
         buf[ROW.e_stage + j] = buf[ROW.lateral_error + j] + next_step * de
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def advance_road_block(buf, m, rows, roads, cursors, dt, on_lane_table):
     """One RK4 step of dt for the road coordinates (s, e) of slots 0..m-1, driven by
     the vehicle rows at the start, middle and end of the period (after
@@ -540,7 +540,7 @@ def _interval_reached(buf, j, x, t, s_c, k_c, slope):
     return s_t if reached else s_c, k_t if reached else k_c, slope_t if reached else slope
 
 
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def preview_curvatures_block(buf, m, rows, roads, cursors, distances, first, count, scale, obs, column):
     """:func:`curvatures_ahead_in` for slots 0..m-1 of a block buffer, each on its road
     ``roads.road_index[rows[j]]`` of the RoadStack ``roads``, at the arc length in its

@@ -210,7 +210,7 @@ def _run_blocks(first, last, mode, mask, actions, batch, roads, out, task, reset
 # Compiled without reference counting, as the block kernels are (lane_keeping): a block
 # only borrows the batch's arrays and its task's scratch, and the threads would
 # otherwise contend for the arrays' shared counts block after block.
-@kernel(error_model="numpy", _nrt=False)
+@kernel(inner=True, error_model="numpy", _nrt=False)
 def _run_block(b, mode, mask, actions, batch, roads, out, task, reset_config, nominal_state, max_episode_steps,
                distribution, floats, ints, stream, tire_model, slip_model, on_lane_table, features):
     literally(tire_model)

@@ -146,7 +146,7 @@ def _draw_between(stream, low, high):
     return low + (high - low) * next_uniform(stream)
 
 
-@kernel()
+@kernel(inner=True)
 def draw_episode_actuators(stream, bounds, out):
     """The episode's actuators: ``bounds`` (float64[2 N_ACTUATORS], (low, high) of each
     of ACTUATOR_NAMES) to ``out`` (float64[N_ACTUATORS], ACTUATOR_NAMES order), each
@@ -212,7 +212,7 @@ class ObservationNoise:
         return any(self.bounds(name)[1] > 0.0 for name in NOISY_QUANTITIES)
 
 
-@kernel()
+@kernel(inner=True)
 def draw_episode_noise(stream, bounds, out):
     """The episode's sensor noise: ``bounds`` (float64[2 N_NOISY], (low, high) of each
     of NOISY_QUANTITIES) to ``out`` (float64[N_NOISY]), each ranged one drawn from ``stream``
