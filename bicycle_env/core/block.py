@@ -142,7 +142,7 @@ def held_at(buf, j):
                       fx_rear=buf[ROW.fx_rear + j])
 
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def vehicle_at(buf, j):
     """Slot j's ``params.VehicleRow``, from its parameter rows. The constructor takes
     every field by name, so a field added to PARAM_NAMES and not here fails to compile."""
@@ -245,7 +245,7 @@ def held_inputs_block(buf, m, tire_model):
         buf[ROW.fx_rear + j] = held.fx_rear
 
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def copy_drive_rows(buf, m, from_vx, from_vy, from_yaw, to_vx, to_vy, to_yaw):
     """The (vx, vy, yaw) rows that drive the road coordinates, copied for slots
     0..m-1 from one triple of rows into another: the vehicle's into those kept for

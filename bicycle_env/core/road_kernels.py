@@ -81,7 +81,7 @@ def lane_knots(road: "Road", speed_s=None, speed_sq=None) -> np.ndarray:
 # Compiled kernels.
 # ---------------------------------------------------------------------------
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def _knot_interval(profiles, road, last, s, cursor):
     # The knot interval [s_c, s_c+1) holding s (clamped to the first and last), found
     # by walking from ``cursor``: sequential queries cost O(1).
@@ -519,7 +519,7 @@ if PREVIEW_INTERVALS != 4:
     raise ImportError("road_kernels.preview_curvatures_block is written out for 4 preview intervals")
 
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def _interval_slopes(buf, m, t):
     # Row t of the preview slopes: interval t's (k_t+1 - k_t) / span, as
     # curvature_in divides it, or NaN for a step.
@@ -529,7 +529,7 @@ def _interval_slopes(buf, m, t):
         buf[_SLOPE + t * BLOCK_SIZE + j] = slope if span > 0.0 else math.nan
 
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def _interval_reached(buf, j, x, t, s_c, k_c, slope):
     # (start, curvature, slope) of preview interval t if x lies at or past its start,
     # else the ones given; loaded either way, so that the choice is a select.

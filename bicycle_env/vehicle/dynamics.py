@@ -303,7 +303,7 @@ def body_sideslip(vx, vy):
     return math.copysign(0.5 * math.pi, vy) if vx == 0.0 and vy != 0.0 else angle
 
 
-@kernel(inner=True, forceinline=True)
+@kernel(inline="always")
 def body_accelerations(vx, vy, yaw_rate, held, p, tire_model, slip_model):
     """(dVx/dt, dVy/dt, dr/dt, ay, ax): body-frame accelerations [m/s^2, rad/s^2] and
     the CG's lateral and longitudinal accelerations ay = dVy/dt + r Vx and
