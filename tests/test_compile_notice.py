@@ -64,7 +64,7 @@ def test_cold_cache_prints_one_line_once(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["True", "False", "True", "False"]
     lines = [line for line in done.stderr.splitlines() if line.startswith("bicycle_env: compiling")]
-    assert lines == ["bicycle_env: compiling the single env's kernels once (15-60 s); "
+    assert lines == ["bicycle_env: compiling the single env's kernels once (10-45 s); "
                      "later runs load them from numba's cache"]
 
 

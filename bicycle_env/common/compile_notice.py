@@ -8,7 +8,7 @@ kernel's cache index is missing, or holds no entry for it that is fresh (numba's
 check of the source stamp, which :mod:`.kernel_cache` makes the whole package's),
 it prints once per process::
 
-    bicycle_env: compiling the single env's kernels once (15-60 s); later runs load them from numba's cache
+    bicycle_env: compiling the single env's kernels once (10-45 s); later runs load them from numba's cache
 
 The check reads the index file only (numba's own cache locators say where it lives),
 not the cached code. It is a forecast: an index with an entry for other argument
@@ -28,7 +28,7 @@ from .kernel_cache import numba_locator_bases
 #: cache: it covers the project's 2-core machines at their quick and slow hours and
 #: under load (measured by ``benchmarks/compile_time.py``; see
 #: docs/performance.md#cold-compile).
-COLD_COMPILE_SECONDS = {"single env": (15, 60), "vector env": (15, 60)}
+COLD_COMPILE_SECONDS = {"single env": (10, 45), "vector env": (3, 15)}
 
 _announced: set[str] = set()
 
