@@ -63,6 +63,29 @@ def test_an_inner_kernel_takes_no_inline_option():
         kernel(inner=True, inline="always")
 
 
+@kernel(inner=True)
+def _printed(x):
+    print("x is", x)  # numba's print boxes x through the function environment
+    return x
+
+
+@kernel()
+def _entry_of_printed(x):
+    return _printed(x) + 1.0
+
+
+def test_environment_readers_finds_an_inner_kernel_that_reads_its_environment():
+    # The positive control of the single env's check below: compiled, not run (it
+    # would raise numba's "missing Environment").
+    from numba import types
+
+    from bicycle_env.common.kernels import environment_readers
+
+    _entry_of_printed.compile((types.float64,))
+    _, readers = environment_readers()
+    assert any("_printed" in name for name in readers), readers
+
+
 #: A package whose inner kernel two entry points call, in two processes: the second
 #: compiles its entry point against the inner kernel loaded from numba's cache.
 KERN = """

@@ -27,8 +27,9 @@ from .kernel_cache import numba_locator_bases
 #: The range [s] the notice gives for each kind of env's first compile from an empty
 #: cache: it covers the project's 2-core machines at their quick and slow hours and
 #: under load (measured by ``benchmarks/compile_time.py``; see
-#: docs/performance.md#cold-compile).
-COLD_COMPILE_SECONDS = {"single env": (10, 45), "vector env": (3, 15)}
+#: docs/performance.md#cold-compile). A vector env made after a single env of its id
+#: compiles only its own entry points (the low end); made first, the block kernels too.
+COLD_COMPILE_SECONDS = {"single env": (10, 45), "vector env": (3, 45)}
 
 _announced: set[str] = set()
 

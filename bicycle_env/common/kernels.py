@@ -21,13 +21,19 @@ from __future__ import annotations
 
 import weakref
 
+import llvmlite.binding as ll
+from llvmlite import ir as llvmir
 from numba import njit
+from numba.core import cgutils
 from numba.core.codegen import JITCodeLibrary
 from numba.core.compiler import CompilerBase, DefaultPassBuilder
 from numba.core.compiler_machinery import register_pass
 from numba.core.registry import CPUDispatcher
 from numba.core.typed_passes import NativeLowering
 
+
+#: How numba's function environment globals are named (its mangler's prefix).
+_ENVIRONMENT_PREFIX = "_ZN08NumbaEnv"
 
 #: The inner kernels' libraries compiled in this process (environment_readers).
 _LINKED_ONLY_LIBRARIES: weakref.WeakSet = weakref.WeakSet()
@@ -43,11 +49,13 @@ class _LinkedOnlyLibrary(JITCodeLibrary):
         super().__init__(codegen, name)
         _LINKED_ONLY_LIBRARIES.add(self)
 
-    def finalize(self):
-        self._raise_if_finalized()
-        for library in dict.fromkeys(self._linking_libraries):
-            self._reload_init.update(library._reload_init)
-            self._final_module.link_in(library._get_module_for_linking(), preserve=True)
+    def _optimize_final_module(self):
+        # numba's finalize links the callees' modules into this one, then calls this:
+        # the entry point optimises the linked code instead.
+        pass
+
+    def _finalize_final_module(self):
+        # Where numba would hand the module to the JIT to emit: nothing runs it here.
         self._finalize_dynamic_globals()
         self._finalized = True
 
@@ -62,20 +70,34 @@ class _LinkedOnlyLibrary(JITCodeLibrary):
         return 0
 
     def serialize_using_object_code(self):
-        # The cache keeps the module its callers link, as LLVM bitcode, which numba
-        # loads as a library of its own (and emits then).
-        return (self.name, "bitcode", self._get_module_for_linking().as_bitcode())
+        # numba's cache entry of a library is its machine code and the module its
+        # callers link. An inner kernel's machine code is an object of its module's
+        # environment globals alone (numba sets them when it loads the entry), not of
+        # its functions: emitted unoptimised at the load, they would also be the
+        # definitions that a later entry point's calls bind to (the first loaded of
+        # two weak definitions wins), and its step ran several times slower.
+        linked = self._get_module_for_linking()
+        environments = self._codegen._create_empty_module(self.name + ".environments")
+        for variable in linked.global_variables:
+            if variable.name.startswith(_ENVIRONMENT_PREFIX):
+                slot = llvmir.GlobalVariable(environments, cgutils.voidptr_t, variable.name)
+                slot.linkage = "common"
+                slot.initializer = cgutils.get_null_value(cgutils.voidptr_t)
+        machine_code = self._codegen._tm.emit_object(ll.parse_assembly(str(environments)))
+        return (self.name, "object", (machine_code, linked.as_bitcode()))
 
     @property
     def codegen(self):
-        return _CodegenWithoutEnvironment(self._codegen)
+        return _CodegenWithoutEnvironment(super().codegen)
 
 
 class _CodegenWithoutEnvironment:
     # The codegen, less the setting of the function's environment pointer: that global
-    # is defined only once the module is emitted, in an entry point's, and an inner
-    # kernel's code does not read it (only the Python wrapper, which it has none of,
-    # does: environment_readers, which tests/test_inner_kernels.py calls).
+    # is defined only once the module is emitted, in an entry point's, after numba set
+    # the entry's own. An inner kernel's code must not read it: the Python wrapper it
+    # has none of does, and so would object mode, print or an exception built from
+    # run-time values (numba then raises "missing Environment"; environment_readers
+    # finds such code, and tests/test_inner_kernels.py runs it on the single env).
 
     def __init__(self, codegen):
         self._codegen = codegen
@@ -89,7 +111,8 @@ class _CodegenWithoutEnvironment:
 
 @register_pass(mutates_CFG=True, analysis_only=False)
 class _LinkedOnlyLowering(NativeLowering):
-    # numba's lowering, into a _LinkedOnlyLibrary.
+    # numba's lowering pass makes the function's code library when it has none: this
+    # one makes it a _LinkedOnlyLibrary first, and numba lowers into it as usual.
     _name = "bicycle_env_linked_only_lowering"
 
     def run_pass(self, state):
@@ -106,6 +129,9 @@ class InnerKernelCompiler(CompilerBase):
 
     def define_pipelines(self):
         manager = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        passes = [pass_class for pass_class, _ in manager.passes]
+        if passes.count(NativeLowering) != 1:  # a parallel kernel lowers through numba's parfor pass
+            raise TypeError(f"an inner kernel is lowered by numba's NativeLowering once, not by {passes}")
         manager.passes = [(_LinkedOnlyLowering if pass_class is NativeLowering else pass_class, description)
                           for pass_class, description in manager.passes]
         manager.finalize()
@@ -119,7 +145,7 @@ def environment_readers() -> tuple[int, list[str]]:
     (_CodegenWithoutEnvironment)."""
     libraries = list(_LINKED_ONLY_LIBRARIES)
     readers = [function.name for library in libraries for function in library.linked_module().functions
-               if not function.is_declaration and "NumbaEnv" in str(function)]
+               if not function.is_declaration and _ENVIRONMENT_PREFIX in str(function)]
     return len(libraries), readers
 
 
@@ -151,6 +177,8 @@ def kernel(*, inner: bool = False, **options):
         return njit(cache=True, no_cfunc_wrapper=True, **options)
     if options.get("inline", "never") != "never":
         raise ValueError("an inner kernel is compiled on its own and called: it takes no inline option")
+    if options.get("parallel"):
+        raise ValueError("an inner kernel cannot be parallel: numba lowers a parallel loop into a library of its own")
 
     def decorate(function):
         dispatcher = njit(cache=True, no_cfunc_wrapper=True, no_cpython_wrapper=True,
