@@ -15,7 +15,8 @@ bit for bit as before.
 It replaces two pieces of numba's compiler for these kernels (the code library and the
 lowering pass that makes it) through numba's ``pipeline_class`` option, and relies on
 numba's code library's internals (``numba.core.codegen.JITCodeLibrary``), which
-tests/test_inner_kernels.py checks for each numba this package installs with."""
+tests/test_inner_kernels.py exercises with the numba installed (written against numba
+0.68; pyproject.toml sets no upper bound)."""
 
 from __future__ import annotations
 
@@ -73,9 +74,9 @@ class _LinkedOnlyLibrary(JITCodeLibrary):
         # numba's cache entry of a library is its machine code and the module its
         # callers link. An inner kernel's machine code is an object of its module's
         # environment globals alone (numba sets them when it loads the entry), not of
-        # its functions: emitted unoptimised at the load, they would also be the
-        # definitions that a later entry point's calls bind to (the first loaded of
-        # two weak definitions wins), and its step ran several times slower.
+        # its functions: the load would emit them unoptimised, and a later entry
+        # point's calls could bind to those definitions (of two weak definitions, the
+        # first loaded wins).
         linked = self._get_module_for_linking()
         environments = self._codegen._create_empty_module(self.name + ".environments")
         for variable in linked.global_variables:
